@@ -1,0 +1,13 @@
+"""hybrid: muscle-driven human motion with elastic skeletal muscle and fat.
+
+Pipeline, one subpackage per stage::
+
+    anatomy   slice label volumes -> polygons -> tissue cells   (issue 3)
+    elastic   polyhedral elastic layer: cells, forces, integrators
+    ...       muscles/fat, MuJoCo coupling, results, rendering (later issues)
+
+SI units everywhere in code (m, kg, s, N, rad); degrees only at user-facing
+interfaces, where they are named so.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,153 @@
+"""Restoring forces of eq. (3), vectorized over all cells.
+
+For every cell: ``A = sum_i r_i R0_i^T`` (``r_i`` the vertex offsets from the
+centroid, ``R0_i`` the rest offsets), the rotation ``Q`` of eq. (3) (refined
+from a warm start, :mod:`hybrid.elastic.rotation`), and vertex forces
+``k (Q R0_i - r_i)``. Each cell's forces sum to zero (``sum_i R0_i = 0`` and
+``sum_i r_i = 0``) and, once ``Q`` solves eq. (3), have zero moment about the
+centroid.
+
+Everything is a fixed sparse product, so a force evaluation is a handful of
+long vector operations and no Python loop over cells or vertices:
+
+* ``A = C x``: ``C`` is ``(3 ncell, nvert)`` with ``C[(j, c), v] = R0_s[j]``
+  for the slot ``s`` of vertex ``v`` in cell ``c`` (valid because the rest
+  offsets of a cell sum to zero, so ``sum_i x_i R0_i^T = sum_i r_i R0_i^T``).
+* ``sum_slots k Q R0 = C^T (k Q)``: the same matrix, transposed.
+* ``sum_slots k r = L x`` with ``L = diag(k_v) - P^T diag(k_c / n_c) P``, ``P`` the
+  ``(ncell, nvert)`` cell-vertex incidence: the linear stiffness.
+
+``[C; P]`` is stored as one matrix and ``[C^T, P^T]`` as another, so a force
+evaluation is two sparse products plus the rotation refinement.
+
+Rest shapes change in time (contracting muscles), so the values of ``C`` are
+refreshed from ``slot_rest`` on every evaluation; its pattern never changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+from .model import CellModel
+from .rotation import refine_rotations_t
+
+
+@dataclasses.dataclass(eq=False)
+class CellForces:
+    """Result of one force evaluation.
+
+    Attributes:
+        vert_force: ``(nvert, 3)`` elastic force on every vertex, N.
+        cell_rot: ``(3, 3, ncell)`` rotations used (component-major).
+        cell_cov: ``(3, 3, ncell)`` ``A = sum_i r_i R0_i^T``, m^2 (component-major).
+    """
+
+    vert_force: np.ndarray
+    cell_rot: np.ndarray
+    cell_cov: np.ndarray
+
+
+class ForceEvaluator:
+    """Sparse operators of one model and the evaluation of eq. (3).
+
+    Owned by one integrator (it keeps a work copy of the rest-shape operator).
+    """
+
+    def __init__(self, model: CellModel):
+        self.model = model
+        n, ns, nv = model.ncell, model.nslot, model.nvert
+        # one stacked operator [C; P]: rows (j, c) for A = C x, then rows c for P x
+        rows = np.concatenate([(np.arange(3)[:, None] * n + model.slot_cell[None, :]).ravel(),
+                               3 * n + model.slot_cell])
+        cols = np.concatenate([np.tile(model.slot_vert, 3), model.slot_vert])
+        tag = np.arange(1, 4 * ns + 1, dtype=float)  # source index + 1
+        self._fwd, self._perm = self._tagged(tag, rows, cols, (4 * n, nv))
+        self._bwd, self._perm_t = self._tagged(tag, cols, rows, (nv, 4 * n))
+        self._values = np.empty(4 * ns)
+        self._values[3 * ns:] = 1.0
+        self._kv = np.bincount(model.slot_vert, weights=model.slot_k, minlength=nv)[:, None]
+        self._kc_n = (model.cell_k / model.cell_nvert)[:, None]
+        self._k = model.cell_k
+        self._rhs = np.empty((4 * n, 3))
+        self._rest_key = None
+
+    @staticmethod
+    def _tagged(tag, rows, cols, shape):
+        """CSR matrix whose entry order is known: ``perm[e]`` = source index of entry e."""
+        m = sp.csr_matrix((tag, (rows, cols)), shape=shape)
+        m.sort_indices()
+        return m, (m.data - 1).astype(np.int64)
+
+    def set_rest(self, slot_rest: np.ndarray, version=None) -> None:
+        """Load rest shapes ``(nslot, 3)`` into the operators.
+
+        Skipped when ``version`` is given and equals the last one loaded for
+        the same array (see :attr:`Control.rest_version`).
+        """
+        key = (id(slot_rest), version)
+        if version is not None and key == self._rest_key:
+            return
+        ns = self.model.nslot
+        self._values[: 3 * ns] = slot_rest.T.ravel()
+        self._fwd.data[:] = self._values[self._perm]
+        self._bwd.data[:] = self._values[self._perm_t]
+        self._rest_key = key
+
+    def linear_force(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nvert, 3)`` ``L x = sum_slots k r``, N (not on the hot path)."""
+        m = self.model
+        inc = sp.csr_matrix((np.ones(m.nslot), (m.slot_cell, m.slot_vert)),
+                            shape=(m.ncell, m.nvert))
+        return self._kv * vert_pos - inc.T @ (self._kc_n * (inc @ vert_pos))
+
+    def evaluate(self, vert_pos: np.ndarray, slot_rest: np.ndarray, cell_rot: np.ndarray,
+                 rotation_iterations: int, rest_version=None, goal_only: bool = False
+                 ) -> CellForces:
+        """Forces at ``vert_pos (nvert, 3)`` for rest shapes ``slot_rest (nslot, 3)``
+        (centred per cell), warm-starting from ``cell_rot (3, 3, ncell)``.
+
+        With ``goal_only`` the returned ``vert_force`` is ``sum_slots k Q R0``
+        alone (what the implicit integrator's local step needs).
+        """
+        n = self.model.ncell
+        self.set_rest(slot_rest, rest_version)
+        prod = self._fwd @ vert_pos  # (4n, 3): A rows (j, c) x i, then P x rows
+        # A[(j, c), i] -> cov_t[i, j, c]
+        cov_t = np.ascontiguousarray(np.transpose(prod[: 3 * n].reshape(3, n, 3), (2, 0, 1)))
+        rot_t = refine_rotations_t(cell_rot, cov_t, rotation_iterations)
+        rhs = self._rhs
+        rhs[: 3 * n] = np.transpose(self._k * rot_t, (1, 2, 0)).reshape(3 * n, 3)
+        if goal_only:
+            rhs[3 * n:] = 0.0
+            return CellForces(self._bwd @ rhs, rot_t, cov_t)
+        np.multiply(prod[3 * n:], self._kc_n, out=rhs[3 * n:])
+        # C^T (k Q) + P^T (k/n) P x - diag(k_v) x  =  sum_slots k (Q R0 - r)
+        force = self._bwd @ rhs
+        force -= self._kv * vert_pos
+        return CellForces(force, rot_t, cov_t)
+
+def restoring_forces(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
+                     cell_rot: np.ndarray, rotation_iterations: int = 2) -> CellForces:
+    """One-off evaluation of eq. (3) (builds the operators; use
+    :class:`ForceEvaluator` in a loop). ``cell_rot`` is ``(3, 3, ncell)``."""
+    return ForceEvaluator(model).evaluate(vert_pos, slot_rest, cell_rot, rotation_iterations)
+
+
+def elastic_energy(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
+                   cell_rot: np.ndarray) -> float:
+    """``sum_cells k/2 sum_i |Q R0_i - r_i|^2``, J, for rotations ``(3, 3, ncell)``."""
+    d = slot_deviation(model, vert_pos, slot_rest, cell_rot)
+    return 0.5 * float(np.einsum("s,sj,sj->", model.slot_k, d, d))
+
+
+def slot_deviation(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
+                   cell_rot: np.ndarray) -> np.ndarray:
+    """``(nslot, 3)`` ``Q R0_i - r_i`` per slot, m (eq. 5 of the paper uses its norm)."""
+    xs = vert_pos[model.slot_vert]
+    cen = np.add.reduceat(xs, model.cell_adr, axis=0) / model.cell_nvert[:, None]
+    rel = xs - cen[model.slot_cell]
+    q = np.transpose(cell_rot, (2, 0, 1))[model.slot_cell]
+    return np.einsum("sij,sj->si", q, slot_rest) - rel

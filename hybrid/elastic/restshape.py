@@ -1,0 +1,73 @@
+"""Rest shapes that change in time (eq. 4 of the paper).
+
+A contracting muscle cell gets a new rest shape: scaled by ``c`` along the
+muscle's long axis ``a`` and by ``sqrt(1/c)`` across it, so its rest volume is
+kept: ``R' = sqrt(1/c) R + (c - sqrt(1/c)) (R . a) a``. Scaling is always
+applied to the model's original rest shape (``model.slot_rest``), with the
+total contraction ``c``, never compounded on the previous step's shape, so the
+result does not depend on the time step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .model import CellModel
+
+
+def axial_scale(slot_rest: np.ndarray, slot_axis: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Eq. (4) for many slots.
+
+    Args:
+        slot_rest: ``(n, 3)`` rest offsets, m.
+        slot_axis: ``(n, 3)`` unit long axis per slot.
+        c: ``(n,)`` or scalar contraction factor, ``c > 0`` (``c < 1`` shortens).
+
+    Returns:
+        ``(n, 3)`` scaled offsets; volume-preserving (det = c * (1/c) = 1).
+    """
+    c = np.asarray(c, dtype=float)
+    if np.any(~(c > 0)):
+        raise ValueError("contraction factors must be positive")
+    across = np.sqrt(1.0 / c)
+    along = np.einsum("ij,ij->i", slot_rest, slot_axis)
+    return across[..., None] * slot_rest + ((c - across) * along)[:, None] * slot_axis
+
+
+class CellScaler:
+    """Applies eq. (4) to a fixed set of cells, fast enough for every time step.
+
+    Args:
+        model: the cell model.
+        cells: ``(m,)`` cell indices to scale.
+        cell_axis: ``(m, 3)`` long axis of each of those cells (normalised here).
+    """
+
+    def __init__(self, model: CellModel, cells, cell_axis):
+        cells = np.asarray(cells, dtype=np.int64)
+        axis = np.asarray(cell_axis, dtype=float).reshape(len(cells), 3)
+        norm = np.linalg.norm(axis, axis=1)
+        if np.any(~(norm > 0)):
+            raise ValueError("every scaled cell needs a non-zero long axis")
+        axis = axis / norm[:, None]
+        nv = model.cell_nvert[cells]
+        self.slots = np.concatenate(
+            [np.arange(a, a + n) for a, n in zip(model.cell_adr[cells], nv)]
+        ) if len(cells) else np.zeros(0, np.int64)
+        #: ``(len(slots),)`` index into ``cells`` of each slot.
+        self.slot_owner = np.repeat(np.arange(len(cells)), nv)
+        self.slot_axis = axis[self.slot_owner]
+        self.rest0 = np.array(model.slot_rest[self.slots])
+        self.ncells = len(cells)
+
+    def apply(self, control, cell_c) -> None:
+        """Write scaled rest shapes into ``control.slot_rest`` and bump its version.
+
+        Args:
+            control: a :class:`~hybrid.elastic.state.Control`.
+            cell_c: scalar or ``(m,)`` total contraction factor of each cell.
+        """
+        c = np.broadcast_to(np.asarray(cell_c, dtype=float), (self.ncells,))
+        control.slot_rest[self.slots] = axial_scale(self.rest0, self.slot_axis,
+                                                    c[self.slot_owner])
+        control.rest_changed()
