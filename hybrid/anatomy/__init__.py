@@ -1,0 +1,24 @@
+"""Tissues from slice images: label volumes -> polygons -> tissue cells.
+
+``load_volume`` + ``load_table`` read a segmentation (the shipped phantom is
+one: ``phantom_paths()``); ``build_tissues`` turns it into a
+:class:`TissueModel`, which finalizes into the elastic layer's cell model.
+"""
+
+from .build import BuildSettings, build_tissues, stack_mesh
+from .phantom import make_phantom, phantom_paths
+from .polygon import PolygonError
+from .table import Tissue, TissueTable, load_table, parse_table
+from .tissue import PAPER_COUNTS, TissueModel
+from .volume import LabelVolume, load_volume
+
+
+def load_phantom(settings: BuildSettings = BuildSettings()) -> TissueModel:
+    """Build the tissue model of the shipped phantom (generated on first use)."""
+    vol, tab = phantom_paths()
+    return build_tissues(load_volume(vol), load_table(tab), settings)
+
+
+__all__ = ["BuildSettings", "LabelVolume", "PAPER_COUNTS", "PolygonError", "Tissue",
+           "TissueModel", "TissueTable", "build_tissues", "load_phantom", "load_table",
+           "load_volume", "make_phantom", "parse_table", "phantom_paths", "stack_mesh"]

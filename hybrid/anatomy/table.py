@@ -1,0 +1,137 @@
+"""The tissue table: what each label of a label volume is.
+
+A JSON file::
+
+    {"tissues": [
+      {"label": 1, "name": "femur", "kind": "bone", "order": 12},
+      {"label": 30, "name": "semitendinosus", "kind": "muscle", "origin": "hip_bone",
+       "insertion": "tibia", "contractile": true, "order": 5},
+      {"label": 2, "name": "fat", "kind": "fat", "order": 12}
+    ]}
+
+``order`` is the polygon order (rays per slice): 3-8 for muscles (default
+from the region's shape), any for bones (default 12), the fat ring's ray count
+(default 12). Muscles name their ``origin`` and ``insertion`` bones; the
+muscle's upper (proximal, larger z) end rides on the origin bone and its lower
+end on the insertion bone. ``contractile`` marks muscles that contract in the
+knee-flexion experiment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+
+KINDS = ("bone", "muscle", "fat")
+
+
+@dataclasses.dataclass(frozen=True)
+class Tissue:
+    label: int
+    name: str
+    kind: str
+    order: int | None = None
+    origin: str | None = None
+    insertion: str | None = None
+    contractile: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class TissueTable:
+    tissues: tuple[Tissue, ...]
+
+    def by_kind(self, kind: str) -> list[Tissue]:
+        return [t for t in self.tissues if t.kind == kind]
+
+    @property
+    def bones(self) -> list[Tissue]:
+        return self.by_kind("bone")
+
+    @property
+    def muscles(self) -> list[Tissue]:
+        return self.by_kind("muscle")
+
+    @property
+    def fat(self) -> Tissue | None:
+        f = self.by_kind("fat")
+        return f[0] if f else None
+
+    def get(self, name: str) -> Tissue:
+        for t in self.tissues:
+            if t.name == name:
+                return t
+        raise KeyError(f"no tissue named {name!r}; known: {', '.join(t.name for t in self.tissues)}")
+
+    def to_json(self) -> dict:
+        rows = []
+        for t in self.tissues:
+            d = {k: v for k, v in dataclasses.asdict(t).items() if v is not None}
+            if t.kind != "muscle":
+                d.pop("contractile", None)
+            rows.append(d)
+        return {"tissues": rows}
+
+    def save(self, path) -> None:
+        pathlib.Path(path).write_text(json.dumps(self.to_json(), indent=1) + "\n")
+
+
+def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
+    """Validate a decoded JSON table. ValueError names the entry and the fix."""
+    if not isinstance(data, dict) or not isinstance(data.get("tissues"), list):
+        raise ValueError(f"{source}: expected an object with a list 'tissues'")
+    allowed = {f.name for f in dataclasses.fields(Tissue)}
+    tissues, labels, names = [], set(), set()
+    for i, row in enumerate(data["tissues"]):
+        where = f"{source}, entry {i}"
+        if not isinstance(row, dict):
+            raise ValueError(f"{where}: expected an object")
+        unknown = set(row) - allowed
+        if unknown:
+            raise ValueError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+        for key in ("label", "name", "kind"):
+            if key not in row:
+                raise ValueError(f"{where}: missing '{key}'")
+        t = Tissue(**row)
+        where = f"{source}, tissue {t.name!r}"
+        if not isinstance(t.label, int) or t.label <= 0:
+            raise ValueError(f"{where}: label must be a positive integer (0 is background)")
+        if t.kind not in KINDS:
+            raise ValueError(f"{where}: kind must be one of {KINDS}, got {t.kind!r}")
+        if t.label in labels:
+            raise ValueError(f"{where}: label {t.label} is used twice")
+        if t.name in names:
+            raise ValueError(f"{where}: name is used twice")
+        if t.order is not None and (not isinstance(t.order, int) or t.order < 3):
+            raise ValueError(f"{where}: order must be an integer >= 3")
+        if t.kind == "muscle":
+            if t.order is not None and t.order > 8:
+                raise ValueError(f"{where}: muscle polygons are 3- to 8-gons, got {t.order}")
+            if not t.origin or not t.insertion:
+                raise ValueError(f"{where}: a muscle needs 'origin' and 'insertion' bones")
+        labels.add(t.label)
+        names.add(t.name)
+        tissues.append(t)
+    table = TissueTable(tuple(tissues))
+    bones = {b.name for b in table.bones}
+    for m in table.muscles:
+        for end in (m.origin, m.insertion):
+            if end not in bones:
+                raise ValueError(f"{source}, muscle {m.name!r}: bone {end!r} is not in the table "
+                                 f"(bones: {', '.join(sorted(bones))})")
+    if len(table.by_kind("fat")) > 1:
+        raise ValueError(f"{source}: at most one fat tissue")
+    if not table.bones:
+        raise ValueError(f"{source}: needs at least one bone")
+    return table
+
+
+def load_table(path) -> TissueTable:
+    path = pathlib.Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"tissue table {path} does not exist") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"tissue table {path} is not valid JSON: {e}") from None
+    return parse_table(data, str(path))
