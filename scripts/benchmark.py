@@ -89,16 +89,40 @@ def rotation_error(steps: int = 300) -> float:
     return float(np.abs(s.rotations() - polar_rotation_svd(cov)).max())
 
 
+def bench_build() -> dict:
+    """Seconds to build the phantom's tissue model at paper scale and from all slices."""
+    from hybrid.anatomy import BuildSettings, build_tissues, load_table, load_volume, phantom_paths
+    vol_path, tab_path = phantom_paths()
+    volume, table = load_volume(vol_path), load_table(tab_path)
+    out = {}
+    for key, step in (("paper_scale", 5), ("all_slices_5x", 1)):
+        t = time.perf_counter()
+        tm = build_tissues(volume, table, BuildSettings(slice_step=step))
+        out[f"{key}_s"] = time.perf_counter() - t
+        out[f"{key}_cells"] = tm.ncell
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
+    p.add_argument("--suite", choices=("all", "elastic", "build"), default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = p.parse_args(argv)
-    rows = [bench_scale(s) for s in args.scales]
-    rot_err = rotation_error()
+    do_elastic = args.suite in ("all", "elastic")
+    rows = [bench_scale(s) for s in args.scales] if do_elastic else []
+    rot_err = rotation_error() if do_elastic else None
+    build = bench_build() if args.suite in ("all", "build") else None
     if args.json:
-        json.dump({"scales": rows, "rotation_error_1_pass": rot_err}, sys.stdout, indent=1)
+        json.dump({"scales": rows, "rotation_error_1_pass": rot_err, "build": build},
+                  sys.stdout, indent=1)
         print()
+        return 0
+    if build:
+        print(f"tissue build from the phantom: paper scale (every 5th slice, "
+              f"{build['paper_scale_cells']} cells) {build['paper_scale_s']:.2f} s; all slices "
+              f"({build['all_slices_5x_cells']} cells) {build['all_slices_5x_s']:.2f} s")
+    if not do_elastic:
         return 0
     print(f"{'scale':>5} {'ncell':>6} {'nslot':>7} {'nvert':>6} {'force ms':>9} "
           f"{'paper ms':>9} {'sympl ms':>9} {'impl it ms':>10} {'us/cell sym':>11} {'rss MB':>7}")

@@ -306,7 +306,6 @@ def _assemble(table, slices, settings, tissue_index, bone_index) -> TissueModel:
                          b[(ti, 1, j)], b[(ti, 2, j)], b[(ti, 2, q)], b[(ti, 1, q)]], np.int64))
                     cell_tissue.append(ti)
                     cell_axis.append(np.array([0.0, 0.0, 1.0]))
-    del fat
     pos = np.array(pos, float)
     used = np.unique(np.concatenate(cell_verts)) if cell_verts else np.zeros(0, np.int64)
     remap = np.full(len(pos), -1, np.int64)
@@ -325,7 +324,19 @@ def _assemble(table, slices, settings, tissue_index, bone_index) -> TissueModel:
         slice_z=np.array([s[1] for s in slices]),
         bone_meshes=_bone_meshes(table, slices),
         shared_members=shared,
+        slice_index=np.array([s[0] for s in slices], np.int64),
+        slice_polygons=[{n: p for n, p in s[3].items()} for s in slices],
+        fat_rings=[_fat_ring(s[2], tissue_index[fat.name]) if fat else None for s in slices],
     )
+
+
+def _fat_ring(recs, ti):
+    """``(inner (n, 2), outer (n, 2))`` fat-ring vertices of a slice before merging."""
+    inner = [(r[2], r[3], r[4]) for r in recs if r[0] == ti and r[1] == 1]
+    outer = [(r[2], r[3], r[4]) for r in recs if r[0] == ti and r[1] == 2]
+    if not inner:
+        return None
+    return (np.array([p[1:] for p in sorted(inner)]), np.array([p[1:] for p in sorted(outer)]))
 
 
 def stack_mesh(rings: list[np.ndarray]) -> trimesh.Trimesh:

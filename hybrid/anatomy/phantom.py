@@ -87,7 +87,7 @@ MUSCLES = [
     ("vastus_intermedius", "femur", "patella", False, 5,
      [(0.60, 2, 28, 14, 6), (0.72, 8, 26, 18, 9), (0.84, 10, 26, 16, 8)]),
     ("sartorius", "hip_bone", "tibia", False, 4,
-     [(0.46, -30, 8, 6, 5), (0.52, -55, -15, 8, 6), (0.62, -55, 5, 9, 7), (0.76, -42, 40, 10, 7),
+     [(0.46, -30, 8, 6, 5), (0.52, -42, -14, 8, 6), (0.62, -48, 5, 9, 7), (0.76, -42, 40, 10, 7),
       (0.90, 30, 60, 9, 6), (0.935, 45, 45, 7, 5)]),
     ("gracilis", "hip_bone", "tibia", False, 4,
      [(0.47, -36, -6, 6, 5), (0.55, -56, -12, 8, 7), (0.72, -66, -10, 10, 8),
@@ -143,6 +143,7 @@ SKIN = [(0.03, 0, -10, 40, 58), (0.085, 0, -10, 38, 42), (0.12, 0, -10, 36, 48),
         (1.02, 2, -12, 88, 88)]
 
 FAT_LABEL = 1
+FAT_MIN = 0.006  # m, thinnest subcutaneous fat over muscle
 FAT_RAYS = 12
 BONE_ORDER = 12
 
@@ -158,7 +159,7 @@ def _interp(keys, z):
 
 #: muscle keyframe radii are those of the belly cores; drawn this much larger,
 #: the muscles fill the limb as in the atlas (overlaps resolved by priority)
-MUSCLE_SCALE = 1.3
+MUSCLE_SCALE = 1.6
 
 
 def _taper(keys, z):
@@ -184,6 +185,17 @@ def _star_shaped(region: np.ndarray, samples: int = 24) -> np.ndarray:
     out = np.zeros_like(region)
     out[rows[keep], cols[keep]] = True
     return out
+
+
+def _star_region(region: np.ndarray) -> np.ndarray:
+    """:func:`_star_shaped` until it no longer changes (the centroid moves as
+    pixels are cut)."""
+    for _ in range(10):
+        cut = _star_shaped(region)
+        if cut.sum() == region.sum():
+            break
+        region = cut
+    return cut
 
 
 def phantom_table() -> TissueTable:
@@ -212,7 +224,9 @@ def make_phantom() -> tuple[LabelVolume, TissueTable]:
             e = _interp(BONES[t.name], z)
             if e is not None:
                 m = ((xx - e[0]) / e[2]) ** 2 + ((yy - e[1]) / e[3]) ** 2 <= 1.0
-                sl[m & inside & (sl == 0)] = t.label
+                m &= inside & (sl == 0)
+                if m.any():
+                    sl[_star_region(m)] = t.label
         # muscles: each pixel goes to the muscle whose ellipse it is deepest in
         # (smallest normalised distance), so regions meet along smooth borders
         # and stay star-shaped about their centres
@@ -224,21 +238,21 @@ def make_phantom() -> tuple[LabelVolume, TissueTable]:
             if e is None:
                 continue
             f = _taper(keys, z)
+            # keep the centre well under the fat layer (the keyframes are coarse)
+            u = np.hypot((e[0] - skin[0]) / (skin[2] - FAT_MIN), (e[1] - skin[1]) / (skin[3] - FAT_MIN))
+            if u > 0.8:
+                e[:2] = skin[:2] + (e[:2] - skin[:2]) * (0.8 / u)
             d = ((xx - e[0]) / (e[2] * f)) ** 2 + ((yy - e[1]) / (e[3] * f)) ** 2
             win = d <= best
             best[win] = d[win]
             owner[win] = 20 + i
-        free = inside & (sl == 0)
+        # muscles stay under a subcutaneous fat layer at least FAT_MIN thick
+        under = (((xx - skin[0]) / (skin[2] - FAT_MIN)) ** 2
+                 + ((yy - skin[1]) / (skin[3] - FAT_MIN)) ** 2 <= 1.0)
+        free = under & (sl == 0)
         owner[~free] = 0
         for label in np.unique(owner[owner > 0]):
-            region = owner == label
-            for _ in range(10):  # the centroid moves as pixels are cut; repeat
-                cut = _star_shaped(region)
-                done = cut.sum() == region.sum()
-                region = cut
-                if done:
-                    break
-            sl[region] = label
+            sl[_star_region(owner == label)] = label
         sl[inside & (sl == 0)] = FAT_LABEL
     volume = LabelVolume(labels, np.array([DZ, PIXEL, PIXEL]),
                          np.array([-HALF, -HALF, zs[0]]))

@@ -39,7 +39,12 @@ class Tissue:
 
 @dataclasses.dataclass(frozen=True)
 class TissueTable:
+    """The tissues, plus optional volume geometry for ``.npy`` volumes
+    (``spacing_m``: slice, row, col pitch; ``origin_m``: x, y, z; metres)."""
+
     tissues: tuple[Tissue, ...]
+    spacing: tuple | None = None
+    origin: tuple | None = None
 
     def by_kind(self, kind: str) -> list[Tissue]:
         return [t for t in self.tissues if t.kind == kind]
@@ -70,7 +75,12 @@ class TissueTable:
             if t.kind != "muscle":
                 d.pop("contractile", None)
             rows.append(d)
-        return {"tissues": rows}
+        out = {"tissues": rows}
+        if self.spacing is not None:
+            out["spacing_m"] = list(self.spacing)
+        if self.origin is not None:
+            out["origin_m"] = list(self.origin)
+        return out
 
     def save(self, path) -> None:
         pathlib.Path(path).write_text(json.dumps(self.to_json(), indent=1) + "\n")
@@ -80,6 +90,10 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
     """Validate a decoded JSON table. ValueError names the entry and the fix."""
     if not isinstance(data, dict) or not isinstance(data.get("tissues"), list):
         raise ValueError(f"{source}: expected an object with a list 'tissues'")
+    extra = set(data) - {"tissues", "spacing_m", "origin_m"}
+    if extra:
+        raise ValueError(f"{source}: unknown keys {sorted(extra)}; allowed: tissues, spacing_m, "
+                         f"origin_m")
     allowed = {f.name for f in dataclasses.fields(Tissue)}
     tissues, labels, names = [], set(), set()
     for i, row in enumerate(data["tissues"]):
@@ -112,7 +126,7 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
         labels.add(t.label)
         names.add(t.name)
         tissues.append(t)
-    table = TissueTable(tuple(tissues))
+    table = TissueTable(tuple(tissues), data.get("spacing_m"), data.get("origin_m"))
     bones = {b.name for b in table.bones}
     for m in table.muscles:
         for end in (m.origin, m.insertion):

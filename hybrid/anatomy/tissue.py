@@ -56,6 +56,10 @@ class TissueModel:
         bone_meshes: bone name -> ``trimesh.Trimesh`` in world coordinates, m.
         shared_members: for each shared vertex (``vert_members > 1``), the
             names of the tissues merged into it.
+        slice_index: ``(nslice,)`` index in the label volume of each slice used.
+        slice_polygons: per slice used, tissue name -> ``(n, 2)`` polygon
+            ``(x, y)`` before merging, m (for drawing the construction).
+        fat_rings: per slice used, ``(inner (n, 2), outer (n, 2))`` or None.
     """
 
     table: TissueTable
@@ -69,6 +73,9 @@ class TissueModel:
     slice_z: np.ndarray
     bone_meshes: dict
     shared_members: dict
+    slice_index: np.ndarray
+    slice_polygons: list
+    fat_rings: list
 
     @property
     def nvert(self) -> int:

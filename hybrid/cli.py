@@ -1,0 +1,81 @@
+"""The ``hybrid`` command line (also ``python -m hybrid``).
+
+Each subcommand parses its arguments and calls the library; a bad input ends
+with a one-line message on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+class CliError(Exception):
+    """A user-facing error: printed as one line, exit status 2."""
+
+
+def _cmd_build(args) -> int:
+    from .anatomy import BuildSettings, build_tissues, load_table, load_volume, phantom_paths
+    from .anatomy.export import export_meshes, slice_overlay
+
+    if args.labels is None:
+        vol_path, tab_path = phantom_paths()
+        tab_path = args.tissues or tab_path
+    else:
+        vol_path = args.labels
+        if args.tissues is None:
+            raise CliError("a label volume needs its tissue table: pass --tissues TABLE.json")
+        tab_path = args.tissues
+    table = load_table(tab_path)
+    volume = load_volume(vol_path, spacing=table.spacing, origin=table.origin)
+    settings = BuildSettings(slice_step=args.slice_step, fat_rays=args.rays,
+                             muscle_order=args.muscle_order, merge_distance=args.merge_distance)
+    tm = build_tissues(volume, table, settings)
+    if args.json:
+        print(json.dumps(tm.counts()))
+    else:
+        print(tm.counts_table())
+    if args.out:
+        paths = export_meshes(tm, args.out, args.format)
+        overlay = slice_overlay(volume, tm, f"{args.out}/slices.png")
+        if not args.json:
+            print(f"wrote {len(paths)} meshes and {overlay} to {args.out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hybrid", description="Muscle-driven motion with elastic "
+                                "muscle and fat. SI units; angles on the command line in degrees.")
+    sub = p.add_subparsers(dest="command", required=True)
+    b = sub.add_parser("build", help="build the tissue model from a label volume",
+                       description="Build tissue cells from a label volume (the shipped phantom "
+                       "when LABELS is left out); print the counts beside the paper's Table 1.")
+    b.add_argument("labels", nargs="?", help="label volume (.h5 or .npy)")
+    b.add_argument("--tissues", help="tissue table (JSON)")
+    b.add_argument("--slice-step", type=int, default=5, help="use every K-th slice (default 5)")
+    b.add_argument("--rays", type=int, default=None, help="rays of the fat ring (default 12)")
+    b.add_argument("--muscle-order", type=int, default=None,
+                   help="polygon order of every muscle, 3-8 (default: the table's)")
+    b.add_argument("--merge-distance", type=float, default=0.006,
+                   help="shared-vertex merge distance, m (default 0.006)")
+    b.add_argument("--out", help="directory for the meshes and the slice overlay image")
+    b.add_argument("--format", choices=("ply", "obj", "glb"), default="ply")
+    b.add_argument("--json", action="store_true", help="print the counts as JSON")
+    b.set_defaults(func=_cmd_build)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (CliError, ValueError, KeyError, OSError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+        print(f"hybrid {args.command}: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
