@@ -44,6 +44,17 @@ from .table import Tissue, TissueTable
 from .volume import LabelVolume
 
 Z0, Z1, DZ = 0.03, 1.02, 0.005  # m
+
+#: joint centres and foot end points of the phantom, world frame, m: the hip
+#: centre is the femoral head's, the knee's lies midway between the femoral
+#: condyles at the joint line, the ankle's at the talar dome
+LANDMARKS = {
+    "hip": (-0.005, -0.002, 0.94),
+    "knee": (0.0, 0.0, 0.52),
+    "ankle": (0.0, 0.0, 0.08),
+    "heel": (0.0, -0.055, 0.03),
+    "toe": (0.0, 0.2, 0.03),
+}
 PIXEL = 0.001  # m
 HALF = 0.125  # m, half-width of the image
 Z_ANKLE, Z_KNEE, Z_HIP = 0.08, 0.52, 0.94

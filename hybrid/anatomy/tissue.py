@@ -130,8 +130,8 @@ class TissueModel:
         """Build the elastic layer's model.
 
         Args:
-            stiffness: ``(ncell,)`` k per cell, N/m (or a scalar).
-            density: ``(ncell,)`` kg/m^3 per cell (or a scalar); cell mass is
+            stiffness: k per chosen cell, N/m (``(len(cells),)`` or a scalar).
+            density: kg/m^3 per chosen cell (or a scalar); cell mass is
                 density times rest volume.
             gravity: m/s^2.
             cells: optional subset of cell indices (e.g. no fat); vertices not
@@ -142,8 +142,8 @@ class TissueModel:
             its vertices and cells the index in this tissue model.
         """
         cells = np.arange(self.ncell) if cells is None else np.asarray(cells, np.int64)
-        k = np.broadcast_to(np.asarray(stiffness, float), (self.ncell,))[cells]
-        rho = np.broadcast_to(np.asarray(density, float), (self.ncell,))[cells]
+        k = np.broadcast_to(np.asarray(stiffness, float), (len(cells),))
+        rho = np.broadcast_to(np.asarray(density, float), (len(cells),))
         vol = self.cell_volumes()[cells]
         used = np.unique(np.concatenate([self.cell_verts[c] for c in cells])) if len(cells) \
             else np.zeros(0, np.int64)

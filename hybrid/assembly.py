@@ -1,0 +1,310 @@
+"""From a scene to everything both simulators share (the static side).
+
+:func:`assemble` builds, from a :class:`hybrid.scene.Scene`: the tissue model
+(phantom or synthetic), the elastic cell model with only the components the
+scene asks for (no fat cells in a scene without fat), stiffness and masses
+(see :mod:`hybrid.scene` for the presets), the skeleton's bodies with the soft
+tissue's mass taken off the bones, which vertices ride on which body, the
+hinge, and the muscles. Nothing here steps time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
+from .anatomy import tissue as T
+from .elastic import CellModel, max_frequency, stable_dt
+from .muscles import Activation, Contraction, MuscleSet
+from .scene import Scene
+from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
+from .skeleton.inertia import split_mass
+
+#: maximum isometric forces (N), PCSA (Ward 2009) x 61 N/cm^2 (REFERENCE_DATA)
+MAX_ISOMETRIC_FORCE = {"biceps_femoris_long": 690.0, "biceps_femoris_short": 310.0,
+                       "semimembranosus": 1120.0, "semitendinosus": 290.0}
+SPECIFIC_TENSION = 61e4  # N/m^2, for muscles without a tabulated force
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Hinge:
+    """The one hinge a scene drives. World frame at the reference pose (q = 0).
+
+    Attributes:
+        point: ``(3,)`` a point on the axis, m. axis: ``(3,)`` unit axis.
+        range_rad: ``(2,)`` limits. damping: N m s/rad.
+        distal: ``(nbody,)`` bool, bodies the hinge moves.
+        mass: kg, com: ``(3,)`` m, inertia_axis: kg m^2 about the axis — of
+            the distal bodies together.
+    """
+
+    point: np.ndarray
+    axis: np.ndarray
+    range_rad: np.ndarray
+    damping: float
+    distal: np.ndarray
+    mass: float
+    com: np.ndarray
+    inertia_axis: float
+
+
+@dataclasses.dataclass(eq=False)
+class SceneModel:
+    """Static description of a scene, shared by the coupled and the pure solver.
+
+    Attributes:
+        scene: the scene settings.
+        tissue: the tissue model it was built from.
+        cell: the elastic layer's model.
+        vert_index / cell_index: ``(nvert,)`` / ``(ncell,)`` tissue-model index of
+            each cell-model vertex / cell.
+        body_names: ``(nbody,)`` bodies in MJCF order (parents first).
+        body_defs: the skeleton (see :mod:`hybrid.skeleton.mjcf`).
+        body_origin: ``(nbody, 3)`` body frame origins at the reference pose, m.
+        vert_body: ``(nvert,)`` body index of each riding (kinematic) vertex, -1 free.
+        vert_local: ``(nvert, 3)`` riding vertices in their body's frame, m.
+        hinge: the hinge.
+        muscles: the muscles (may be empty).
+        cell_kind: ``(ncell,)`` "muscle" or "fat".
+        info: build figures for the record (moduli, masses, step limits).
+    """
+
+    scene: Scene
+    tissue: TissueModel
+    cell: CellModel
+    vert_index: np.ndarray
+    cell_index: np.ndarray
+    body_names: list
+    body_defs: list
+    body_origin: np.ndarray
+    vert_body: np.ndarray
+    vert_local: np.ndarray
+    hinge: Hinge
+    muscles: MuscleSet
+    cell_kind: np.ndarray
+    info: dict
+
+
+def _tissues(scene: Scene) -> tuple[TissueModel, dict, str]:
+    a = scene.anatomy
+    settings = BuildSettings(slice_step=a.slice_step, fat_rays=a.fat_rays,
+                             merge_distance=a.merge_distance)
+    if a.source == "phantom":
+        from .anatomy.phantom import LANDMARKS
+        return load_phantom(settings), LANDMARKS, "knee"
+    from .anatomy.synthetic import LANDMARKS, single_muscle_volume
+    vol, table = single_muscle_volume()
+    return build_tissues(vol, table, settings), LANDMARKS, "hinge"
+
+
+def _select_cells(tm: TissueModel, scene: Scene) -> np.ndarray:
+    a = scene.anatomy
+    names = [m.name for m in tm.table.muscles]
+    if a.muscles == "all":
+        chosen = names
+    elif a.muscles == "none":
+        chosen = []
+    else:
+        unknown = [m for m in a.muscles if m not in names]
+        if unknown:
+            raise ValueError(f"scene {scene.name!r}: unknown muscle(s) {unknown}; the model "
+                             f"has {', '.join(names)}")
+        chosen = list(a.muscles)
+    cells = [tm.tissue_cells(m) for m in chosen]
+    if a.fat:
+        if tm.table.fat is None:
+            raise ValueError(f"scene {scene.name!r} asks for fat, but the anatomy has none")
+        cells.append(tm.kind_cells("fat"))
+    if not cells:
+        raise ValueError(f"scene {scene.name!r} has neither muscles nor fat: nothing to simulate")
+    return np.sort(np.concatenate(cells)), chosen
+
+
+def _cell_heights(tm: TissueModel, cells) -> np.ndarray:
+    h = np.empty(len(cells))
+    for i, c in enumerate(cells):
+        v = tm.vert_pos[tm.cell_verts[c]]
+        n = len(v) // 2
+        h[i] = np.linalg.norm(v[n:].mean(0) - v[:n].mean(0))
+    return h
+
+
+def _materials(tm, scene, cells, chosen, active):
+    """Per-cell stiffness (N/m) and density (kg/m^3) or node mass; info for the record."""
+    mat = scene.materials
+    kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cells]])
+    names = np.array([tm.table.tissues[i].name for i in tm.cell_tissue[cells]])
+    n = np.array([len(tm.cell_verts[c]) for c in cells])
+    vol = tm.cell_volumes()[cells]
+    info = {}
+    if mat.preset == "paper":
+        k = np.where(kinds == "fat", mat.paper_fat_k, mat.paper_muscle_k)
+        mass = mat.paper_node_mass * n
+        return k, mass / vol, info
+    h = _cell_heights(tm, cells)
+    is_active = np.isin(names, active)
+    e_active = mat.active_modulus_pa
+    if e_active == "calibrate" and len(active):
+        f = scene.activation.floor
+        total_f, total_a = 0.0, 0.0
+        for m in active:
+            sel = names == m
+            area = vol[sel].sum() / h[sel].sum()  # mean cross-section, m^2
+            total_a += area
+            total_f += MAX_ISOMETRIC_FORCE.get(m, SPECIFIC_TENSION * area)
+        e_active = total_f / (total_a * (1.0 - f)) if f < 1 else mat.passive_modulus_pa
+        info["max_isometric_force_n"] = total_f
+    elif e_active == "calibrate":
+        e_active = mat.passive_modulus_pa
+    info["active_modulus_pa"] = float(e_active)
+    modulus = np.where(kinds == "fat", mat.fat_modulus_pa,
+                       np.where(is_active, e_active, mat.passive_modulus_pa))
+    # a prism's end face holds n/2 vertices: k = 2 E A / ((n/2) h) with A = V / h
+    k = 4.0 * modulus * vol / (n * h**2)
+    rho = np.where(kinds == "fat", mat.fat_density, mat.muscle_density)
+    return k, rho, info
+
+
+def _fat_on_bones(tm: TissueModel, vert_bone: np.ndarray) -> np.ndarray:
+    """Every inner (non-skin) fat vertex rides on the nearest bone of its slice."""
+    out = vert_bone.copy()
+    fat_verts = np.unique(np.concatenate([tm.cell_verts[c] for c in tm.kind_cells("fat")]))
+    inner = fat_verts[(tm.vert_class[fat_verts] & T.SKIN) == 0]
+    bones = [b.name for b in tm.table.bones]
+    for v in inner[out[inner] < 0]:  # build time only
+        s = int(np.argmin(np.abs(tm.slice_z - tm.vert_pos[v, 2])))
+        best, dist = -1, np.inf
+        for bi, b in enumerate(bones):
+            poly = tm.slice_polygons[s].get(b)
+            if poly is not None:
+                d = np.linalg.norm(poly.mean(0) - tm.vert_pos[v, :2])
+                if d < dist:
+                    best, dist = bi, d
+        out[v] = best
+    return out
+
+
+def assemble(scene: Scene) -> SceneModel:
+    """Build the :class:`SceneModel` of a scene (see the module docstring)."""
+    tm, landmarks, hinge_key = _tissues(scene)
+    cells, chosen = _select_cells(tm, scene)
+    act = scene.activation
+    contractile = [m.name for m in tm.table.muscles if m.contractile and m.name in chosen]
+    if act.muscles == "contractile":
+        active = contractile
+    elif act.muscles == "none":
+        active = []
+    else:
+        unknown = [m for m in act.muscles if m not in chosen]
+        if unknown:
+            raise ValueError(f"scene {scene.name!r}: [activation] muscles {unknown} are not in "
+                             f"the scene's muscles")
+        active = list(act.muscles)
+    k, rho, info = _materials(tm, scene, cells, chosen, active)
+    vert_bone = tm.vert_bone
+    if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:
+        vert_bone = _fat_on_bones(tm, vert_bone)
+    tm_ride = dataclasses.replace(tm, vert_bone=vert_bone)
+    gravity = GRAVITY if scene.body.gravity else np.zeros(3)
+    cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells)
+
+    # bodies and the soft tissue's share of the segment masses
+    bone_names = [b.name for b in tm.table.bones]
+    free = cm.free_vert
+    fz = cm.vert_rest[free, 2]
+    if scene.anatomy.source == "phantom":
+        from .skeleton import segment_of
+        seg = segment_of(fz, landmarks)
+        soft_mass = np.array([cm.vert_mass[free][seg == s].sum() for s in range(3)])
+        soft_com = np.array([cm.vert_mass[free][seg == s] @ cm.vert_rest[free][seg == s]
+                             / max(soft_mass[s], 1e-12) for s in range(3)])
+        b = scene.body
+        body_defs, seg_info = leg_bodies(tm.bone_meshes, b.mass_kg, b.knee_range_deg,
+                                         b.knee_damping, soft_mass, soft_com, landmarks)
+        body_of_bone = BONE_BODY
+        info["segments_kg"] = {k2: v.mass for k2, v in seg_info["segments"].items()}
+        info["bone_bodies_kg"] = {k2: v.mass for k2, v in seg_info["bones"].items()}
+        info["soft_tissue_kg"] = dict(zip(("thigh", "shank", "foot"), soft_mass.tolist()))
+        hinge_joint = "knee"
+    else:
+        from .anatomy.synthetic import LOWER_LENGTH, LOWER_MASS
+        hp = np.asarray(landmarks["hinge"], float)
+        lower = free[fz < hp[2]]
+        seg = SegmentInertia(LOWER_MASS, hp - [0, 0, LOWER_LENGTH / 2],
+                             np.diag([1, 1, 0.05]) * LOWER_MASS * LOWER_LENGTH**2 / 12)
+        sm = cm.vert_mass[lower].sum()
+        sc = cm.vert_mass[lower] @ cm.vert_rest[lower] / max(sm, 1e-12)
+        lower_body = split_mass(seg, sm, sc)
+        b = scene.body
+        body_defs = [BodyDef("upper", None, tuple(hp), ("upper",), None),
+                     BodyDef("lower", "upper", tuple(hp), ("lower",), lower_body,
+                             JointDef("knee", (-1.0, 0.0, 0.0), tuple(b.knee_range_deg),
+                                      b.knee_damping))]
+        body_of_bone = {"upper": "upper", "lower": "lower"}
+        hinge_joint = "knee"
+    body_names = [d.name for d in body_defs]
+    body_origin = np.array([d.origin for d in body_defs], float)
+    bidx = {n: i for i, n in enumerate(body_names)}
+    vb_tm = vert_bone[vert_index]
+    vert_body = np.array([bidx[body_of_bone[bone_names[v]]] if v >= 0 else -1 for v in vb_tm],
+                         np.int64)
+    vert_local = np.where(vert_body[:, None] >= 0,
+                          cm.vert_rest - body_origin[np.maximum(vert_body, 0)], 0.0)
+
+    # the hinge: its body and everything below it in the tree
+    joint_body = next(d for d in body_defs if d.joint is not None and d.joint.name == hinge_joint)
+    distal = np.zeros(len(body_defs), bool)
+    for i, d in enumerate(body_defs):
+        distal[i] = d.name == joint_body.name or (d.parent is not None and distal[bidx[d.parent]])
+    parts = [d.inertia for d, dd in zip(body_defs, distal) if dd and d.inertia is not None]
+    whole = combine(parts)
+    j = joint_body.joint
+    axis = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
+    point = np.asarray(joint_body.origin, float)
+    hinge = Hinge(point=point, axis=axis, range_rad=np.radians(j.range_deg), damping=j.damping,
+                  distal=distal, mass=whole.mass, com=whole.com,
+                  inertia_axis=whole.about_axis(point, axis))
+
+    # muscles
+    cell_tissue_names = [tm.table.tissues[i].name for i in tm.cell_tissue[cell_index]]
+    cell_muscle = np.array([chosen.index(n) if n in chosen else -1 for n in cell_tissue_names],
+                           np.int64)
+    muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
+                        distal, point, axis,
+                        Activation(act.start, act.ramp, act.hold, act.release),
+                        Contraction(act.c, act.period, act.floor))
+    kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
+    info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
+                elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
+                hinge_inertia_kgm2=hinge.inertia_axis, distal_mass_kg=hinge.mass,
+                max_frequency_rad_s=max_frequency(cm, exact=cm.nvert < 20000),
+                active_muscles=list(active))
+    return SceneModel(scene=scene, tissue=tm_ride, cell=cm, vert_index=vert_index,
+                      cell_index=cell_index, body_names=body_names, body_defs=body_defs,
+                      body_origin=body_origin, vert_body=vert_body, vert_local=vert_local,
+                      hinge=hinge, muscles=muscles, cell_kind=kinds, info=info)
+
+
+def check_time_step(sm: SceneModel) -> None:
+    """Refuse a time step the chosen integrator cannot hold (linear analysis,
+    the exact highest mode of the model)."""
+    sim = sm.scene.simulation
+    if sim.integrator == "implicit":
+        return
+    w = sm.info["max_frequency_rad_s"]
+    if w == 0:
+        return
+    damping = sm.scene.materials.damping
+    limit = 2.0 / w if sim.integrator == "symplectic" else damping / w**2
+    sub_dt = sim.dt / sim.substeps
+    if sub_dt > limit:
+        why = (f"its stable step is {limit:.3g} s" if limit > 0 else
+               "forward Euler is unstable at every step without damping")
+        raise ValueError(
+            f"scene {sm.scene.name!r}: dt = {sim.dt:g} s in {sim.substeps} substep(s) is past "
+            f"what the {sim.integrator} integrator can hold for this model (highest elastic mode "
+            f"{w:.0f} rad/s; {why}). Use integrator = 'implicit' or 'symplectic' with dt <= "
+            f"{2.0 / w:.3g} s, or more substeps")

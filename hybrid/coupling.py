@@ -1,0 +1,109 @@
+"""The coupled simulator: bones in MuJoCo, muscles and fat in the elastic layer.
+
+This module is the only place that touches both worlds. One step, always in
+this order (see :mod:`hybrid.simulation` for the splitting and its accuracy):
+
+1. read the bone poses and velocities from ``MjData`` and move every riding
+   vertex with its bone;
+2. advance the elastic layer (``substeps`` substeps);
+3. turn the cells' reaction on the riding vertices into one force and torque
+   per body and apply them through ``mj_applyFT`` into ``qfrc_applied``,
+   which is zeroed first;
+4. ``mj_step`` (or, for a kinematically driven hinge, set the prescribed angle
+   and velocity and ``mj_forward``).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from .assembly import SceneModel
+from .skeleton import build_spec, reduced
+from .simulation import SimulatorBase
+
+
+class HybridSimulator(SimulatorBase):
+    """MuJoCo skeleton + elastic tissue. ``model``/``data`` are MuJoCo's."""
+
+    solver = "hybrid"
+
+    def __init__(self, sm: SceneModel):
+        super().__init__(sm)
+        gravity = sm.cell.gravity
+        spec = build_spec(sm.body_defs, sm.tissue.bone_meshes, gravity=gravity,
+                          timestep=self.dt)
+        self.spec = reduced(spec, ["knee"])
+        self.model = self.spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._bodies = np.array([self.model.body(n).id for n in sm.body_names])
+        self._jnt = self.model.joint("knee")
+        self._qadr = int(self.model.jnt_qposadr[self._jnt.id])
+        self._dadr = int(self.model.jnt_dofadr[self._jnt.id])
+        q0 = self.drive.angle(0.0) if self.drive else np.radians(sm.scene.body.initial_knee_deg)
+        self.data.qpos[self._qadr] = q0
+        mujoco.mj_forward(self.model, self.data)
+        self._vel6 = np.zeros(6)
+        self._force_b = np.zeros((len(self._bodies), 3))
+        self._torque_b = np.zeros((len(self._bodies), 3))
+        #: generalized force the tissues applied to the knee in the last step, N m
+        self.knee_qfrc = 0.0
+
+    @property
+    def angle(self) -> float:
+        return float(self.data.qpos[self._qadr])
+
+    @property
+    def velocity(self) -> float:
+        return float(self.data.qvel[self._dadr])
+
+    def body_poses(self):
+        d = self.data
+        b = self._bodies
+        rot = d.xmat[b].reshape(-1, 3, 3)
+        origin = d.xpos[b].copy()
+        omega = np.zeros((len(b), 3))
+        vel = np.zeros((len(b), 3))
+        for i, bid in enumerate(b):  # one call per body (a handful), not per vertex
+            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_XBODY, int(bid),
+                                     self._vel6, 0)
+            omega[i] = self._vel6[:3]
+            vel[i] = self._vel6[3:]
+        return rot, origin, omega, vel
+
+    def apply_tissue_forces(self, force: np.ndarray, points: np.ndarray) -> None:
+        """Step 3: per-body resultant at the body's CoM into ``qfrc_applied``."""
+        m, d = self.model, self.data
+        kb = self._kin_body
+        fb, tb = self._force_b, self._torque_b
+        fb[:] = 0.0
+        tb[:] = 0.0
+        np.add.at(fb, kb, force)
+        com = d.xipos[self._bodies]
+        np.add.at(tb, kb, np.cross(points - com[kb], force))
+        d.qfrc_applied[:] = 0.0
+        for i, bid in enumerate(self._bodies):
+            if np.any(fb[i]) or np.any(tb[i]):
+                mujoco.mj_applyFT(m, d, fb[i], tb[i], com[i], int(bid), d.qfrc_applied)
+        self.knee_qfrc = float(d.qfrc_applied[self._dadr])
+
+    def step(self) -> None:
+        force, points = self.advance_tissue()  # steps 1-2
+        self.apply_tissue_forces(force, points)  # step 3
+        axis = self.distal_rotation() @ self.sm.hinge.axis
+        self.last_tissue_torque = self.tissue_hinge_torque(force, points, axis)
+        if self.drive is None:  # step 4
+            mujoco.mj_step(self.model, self.data)
+        else:
+            t = self.time + self.dt
+            self.data.qpos[self._qadr] = self.drive.angle(t)
+            self.data.qvel[self._dadr] = self.drive.velocity(t)
+            self.data.time = t
+            mujoco.mj_forward(self.model, self.data)
+        self.time += self.dt
+        self.steps += 1
+        if not np.isfinite(self.data.qpos[self._qadr]):
+            from .elastic import DivergenceError
+            raise DivergenceError("non-finite", self.steps, self.time,
+                                  "the knee angle became NaN in MuJoCo",
+                                  hint="Reduce dt or check the joint limit settings")

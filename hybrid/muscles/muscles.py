@@ -1,0 +1,150 @@
+"""Muscles on the elastic layer: contraction (eq. 4), tension, joint torque.
+
+* Contraction: every cell of an active muscle gets its rest shape scaled along
+  the muscle's long axis (origin-insertion line) by the schedule's factor and
+  across it by ``sqrt(1 / factor)`` (:class:`hybrid.elastic.CellScaler`).
+* Tension (paper section 3.2): the resultant of the forces of the muscle's
+  two end cells on their attachment vertices, ``|sum_s k (Q R0_s - r_s)|`` over
+  the end polygon's slots, at the origin and at the insertion; the muscle's
+  tension is their mean.
+* Joint torque: each muscle's contribution is the moment about the hinge axis
+  of the forces its cells exert on vertices riding on bodies distal to the
+  hinge; the effective moment arm is torque / tension.
+
+All of it is vectorized over the slots involved (no loop over muscles, cells
+or vertices per step).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..elastic import CellModel, CellScaler, Control, State
+from .activation import Activation, Contraction
+
+
+class MuscleSet:
+    """The muscles of one scene.
+
+    Args:
+        model: the elastic cell model.
+        names: ``(nmuscle,)`` muscle names.
+        cell_muscle: ``(ncell,)`` muscle index of every cell, -1 for non-muscle.
+        cell_axis: ``(ncell, 3)`` unit long axis per cell.
+        active: names of the contracting muscles.
+        vert_body: ``(nvert,)`` body index of riding vertices, -1 for free ones.
+        distal: ``(nbody,)`` bool, bodies moved by the hinge.
+        hinge_point, hinge_axis: ``(3,)`` the hinge line (world, reference pose).
+        activation, contraction: the schedule of the active muscles.
+    """
+
+    def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
+                 distal, hinge_point, hinge_axis, activation: Activation,
+                 contraction: Contraction):
+        self.model = model
+        self.names = list(names)
+        self.nmuscle = len(self.names)
+        self.activation = activation
+        self.contraction = contraction
+        self.hinge_point = np.asarray(hinge_point, float)
+        self.hinge_axis = np.asarray(hinge_axis, float) / np.linalg.norm(hinge_axis)
+        cell_muscle = np.asarray(cell_muscle, np.int64)
+        idx = {n: i for i, n in enumerate(self.names)}
+        unknown = [a for a in active if a not in idx]
+        if unknown:
+            raise ValueError(f"unknown muscle(s) {unknown} to activate; the scene has "
+                             f"{', '.join(self.names) or 'no muscles'}")
+        self.active = np.array([idx[a] for a in active], np.int64)
+        act_cells = np.flatnonzero(np.isin(cell_muscle, self.active))
+        self._scaler = CellScaler(model, act_cells, cell_axis[act_cells]) if len(act_cells) \
+            else None
+        #: muscle cells (muscle order), for volumes
+        self.cell_muscle = cell_muscle
+        slot_muscle = cell_muscle[model.slot_cell]
+        vb = np.asarray(vert_body, np.int64)
+        riding = vb[model.slot_vert] >= 0
+        # torque slots: muscle slots on vertices riding on distal bodies
+        distal = np.asarray(distal, bool)
+        on_distal = riding & distal[np.maximum(vb[model.slot_vert], 0)]
+        self._torque_slots = np.flatnonzero((slot_muscle >= 0) & on_distal)
+        # end slots: top polygon of each muscle's last cell (origin), bottom of its first
+        end_slots, end_owner = [], []
+        for m in range(self.nmuscle):
+            cells = np.flatnonzero(cell_muscle == m)
+            if not len(cells):
+                raise ValueError(f"muscle {self.names[m]!r} has no cells")
+            lo, hi = cells[0], cells[-1]
+            n_lo, n_hi = model.cell_nvert[lo] // 2, model.cell_nvert[hi] // 2
+            end_slots += [model.cell_adr[lo] + np.arange(n_lo),
+                          model.cell_adr[hi] + n_hi + np.arange(n_hi)]
+            end_owner += [np.full(n_lo, 2 * m + 1), np.full(n_hi, 2 * m)]  # even: origin
+        self._end_slots = np.concatenate(end_slots) if end_slots else np.zeros(0, np.int64)
+        self._end_owner = np.concatenate(end_owner) if end_owner else np.zeros(0, np.int64)
+        slots = np.union1d(self._torque_slots, self._end_slots)
+        self._slots = slots
+        self._pos_torque = np.searchsorted(slots, self._torque_slots)
+        self._pos_end = np.searchsorted(slots, self._end_slots)
+        # cells involved, as padded vertex lists for their centroids
+        cells = np.unique(model.slot_cell[slots])
+        self._cells = cells
+        nmax = int(model.cell_nvert[cells].max()) if len(cells) else 1
+        pad = np.zeros((len(cells), nmax), np.int64)
+        w = np.zeros((len(cells), nmax))
+        for i, c in enumerate(cells):  # build time only
+            v = model.cell_vertices(c)
+            pad[i, :len(v)] = v
+            w[i, :len(v)] = 1.0 / len(v)
+        self._pad, self._w = pad, w
+        self._slot_cellpos = np.searchsorted(cells, model.slot_cell[slots])
+
+    # ------------------------------------------------------------------
+    def factor(self, t: float) -> float:
+        """Rest-length factor of the active muscles at time ``t``."""
+        return self.contraction.factor(self.activation, t)
+
+    def apply_contraction(self, control: Control, t: float) -> None:
+        """Set the active muscles' rest shapes for time ``t`` (eq. 4)."""
+        if self._scaler is not None:
+            self._scaler.apply(control, self.factor(t))
+
+    def slot_forces(self, state: State, control: Control) -> np.ndarray:
+        """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
+        m = self.model
+        x = state.vert_pos
+        cen = np.einsum("cv,cvj->cj", self._w, x[self._pad])
+        s = self._slots
+        rel = x[m.slot_vert[s]] - cen[self._slot_cellpos]
+        q = state.cell_rot[:, :, m.slot_cell[s]]  # (3, 3, n)
+        goal = np.einsum("ijn,nj->ni", q, control.slot_rest[s])
+        return m.slot_k[s, None] * (goal - rel)
+
+    def measure(self, state: State, control: Control, distal_pose) -> dict:
+        """Tensions (N), hinge torques (N m) and moment arms (m) of every muscle.
+
+        Args:
+            distal_pose: ``(R (3, 3), p (3,))`` the current rotation of the
+                distal bodies and the hinge point, to place the hinge axis.
+        """
+        f = self.slot_forces(state, control)
+        fe = f[self._pos_end]
+        ends = np.zeros((2 * self.nmuscle, 3))
+        np.add.at(ends, self._end_owner, fe)
+        t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
+        tension = t_end.mean(axis=1)
+        rot, point = distal_pose
+        axis = rot @ self.hinge_axis
+        ts = self._torque_slots
+        p = state.vert_pos[self.model.slot_vert[ts]] - point
+        tau = np.cross(p, f[self._pos_torque]) @ axis
+        torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
+                             minlength=self.nmuscle)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
+        return {"tension": tension, "tension_origin": t_end[:, 0],
+                "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm}
+
+    def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nmuscle,)`` current volume of every muscle, m^3."""
+        v = self.model.volumes(vert_pos)
+        mask = self.cell_muscle >= 0
+        return np.bincount(self.cell_muscle[mask], weights=v[mask], minlength=self.nmuscle)

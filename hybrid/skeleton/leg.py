@@ -1,0 +1,82 @@
+"""The lower-limb skeleton of the phantom: bodies, joints, inertia.
+
+Bodies: ``hip_bone`` (fixed to the world), ``femur`` (hip hinge), ``tibia``
+(knee hinge; carries the fibula's mesh), ``patella`` (welded to the tibia: the
+patellar ligament is taken as inextensible), ``foot`` (ankle hinge). Hinge axes
+are medial-lateral (x). Positive knee angle = flexion (the foot moves
+posteriorly), so the knee axis is -x.
+
+Inertia: de Leva (1996) male segments between the phantom's joint centres:
+thigh (hip-knee) on the femur, shank (knee-ankle) on the tibia, foot
+(heel-toe) on the foot. Soft tissue that the elastic layer integrates (its
+free vertices' lumped masses) is taken off the segment whose region it lies
+in (below the knee: shank; below the ankle: foot; otherwise thigh), see
+:func:`hybrid.skeleton.inertia.split_mass`. Vertices that ride on a bone are
+kinematic: their mass is the bone's, inside the de Leva numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..anatomy.phantom import LANDMARKS
+from .inertia import DEFAULT_BODY_MASS, SegmentInertia, segment, split_mass
+from .mjcf import BodyDef, JointDef
+
+#: default knee range, degrees: slight hyperextension to deep flexion
+#: (REFERENCE_DATA: AAOS 0-135 deg, up to ~10 deg hyperextension is normal)
+KNEE_RANGE_DEG = (-5.0, 135.0)
+HIP_RANGE_DEG = (-30.0, 120.0)
+ANKLE_RANGE_DEG = (-50.0, 30.0)
+
+#: which body each phantom bone's mesh and riding vertices belong to
+BONE_BODY = {"hip_bone": "hip_bone", "femur": "femur", "patella": "patella",
+             "tibia": "tibia", "fibula": "tibia", "foot": "foot"}
+
+
+def segment_of(z: np.ndarray, landmarks=LANDMARKS) -> np.ndarray:
+    """``(n,)`` 0 thigh, 1 shank, 2 foot for heights ``z`` (m)."""
+    return np.where(z < landmarks["ankle"][2], 2, np.where(z < landmarks["knee"][2], 1, 0))
+
+
+def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, knee_range=KNEE_RANGE_DEG,
+               knee_damping: float = 0.0, soft_mass=None, soft_com=None,
+               landmarks=LANDMARKS) -> tuple[list[BodyDef], dict]:
+    """Body definitions of the leg.
+
+    Args:
+        bone_names: bone names present (meshes).
+        soft_mass: ``(3,)`` kg of free soft tissue in thigh, shank, foot.
+        soft_com: ``(3, 3)`` their centres of mass, m.
+
+    Returns:
+        ``(bodies, info)``; ``info`` has the de Leva segments and the bone
+        bodies' shares, for documentation and the pure reference solver.
+    """
+    hip, knee, ankle = (np.asarray(landmarks[k], float) for k in ("hip", "knee", "ankle"))
+    segs = [segment("thigh", hip, knee, body_mass), segment("shank", knee, ankle, body_mass),
+            segment("foot", landmarks["heel"], landmarks["toe"], body_mass)]
+    soft_mass = np.zeros(3) if soft_mass is None else np.asarray(soft_mass, float)
+    soft_com = np.array([s.com for s in segs]) if soft_com is None else np.asarray(soft_com)
+    bone = [split_mass(s, m, c) for s, m, c in zip(segs, soft_mass, soft_com)]
+    names = set(bone_names)
+
+    def meshes(body):
+        return tuple(sorted(n for n, b in BONE_BODY.items() if b == body and n in names))
+
+    x = (1.0, 0.0, 0.0)
+    bodies = [
+        BodyDef("hip_bone", None, tuple(hip), meshes("hip_bone"), None),
+        BodyDef("femur", "hip_bone", tuple(hip), meshes("femur"), bone[0],
+                JointDef("hip", x, HIP_RANGE_DEG)),
+        BodyDef("tibia", "femur", tuple(knee), meshes("tibia"), bone[1],
+                JointDef("knee", (-1.0, 0.0, 0.0), tuple(knee_range), knee_damping)),
+        BodyDef("patella", "tibia", tuple(knee), meshes("patella"),
+                SegmentInertia(1e-4, knee + [0, 0.04, 0.03], 1e-9 * np.eye(3))),
+        BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
+                JointDef("ankle", x, ANKLE_RANGE_DEG)),
+    ]
+    info = {"segments": dict(zip(("thigh", "shank", "foot"), segs)),
+            "bones": dict(zip(("thigh", "shank", "foot"), bone)),
+            "soft_mass": soft_mass}
+    return bodies, info
