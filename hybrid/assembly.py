@@ -187,6 +187,24 @@ def _fat_on_bones(tm: TissueModel, vert_bone: np.ndarray) -> np.ndarray:
     return out
 
 
+def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,
+                        band: float) -> np.ndarray:
+    """Vertices shared with a bone within ``band`` (m) of the hinge's level stop
+    riding on it (muscle origins and insertions keep riding).
+
+    A cell that crosses the joint line with vertices tied to the bones on both
+    sides would brace the joint like a splint: the paper's own artifact
+    ("inner fat and some muscle points are tied rigidly to bone", the skin
+    sinking behind the knee). Releasing them lets the tissue over the joint
+    slide and fold.
+    """
+    out = vert_bone.copy()
+    near = np.abs(tm.vert_pos[:, 2] - z_joint) < band
+    keep = (tm.vert_class & T.MUSCLE_END) > 0
+    out[near & ~keep] = -1
+    return out
+
+
 def assemble(scene: Scene) -> SceneModel:
     """Build the :class:`SceneModel` of a scene (see the module docstring)."""
     tm, landmarks, hinge_key = _tissues(scene)
@@ -207,6 +225,8 @@ def assemble(scene: Scene) -> SceneModel:
     vert_bone = tm.vert_bone
     if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:
         vert_bone = _fat_on_bones(tm, vert_bone)
+    vert_bone = _release_near_joint(tm, vert_bone, landmarks[hinge_key][2],
+                                    scene.anatomy.joint_release)
     tm_ride = dataclasses.replace(tm, vert_bone=vert_bone)
     gravity = GRAVITY if scene.body.gravity else np.zeros(3)
     cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells)

@@ -49,6 +49,7 @@ class AnatomySettings:
     fat: bool = True
     fat_inner: str = "shared"  # shared | bone (every inner fat vertex rides on a bone)
     merge_distance: float = 0.006
+    joint_release: float = 0.03  # m: bone-shared vertices this close to the hinge's level do not ride
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +75,9 @@ class BodySettings:
     drive: str = "dynamic"  # dynamic | kinematic
     drive_deg: tuple = ((0.0, 0.0), (1.0, 90.0))  # kinematic: (t s, angle deg) points
     gravity: bool = True
+    wrap_radius: float = 0.028  # m, condyle wrapping cylinder on the hinge axis; 0 = none
+    wrap_half_length: float = 0.05  # m, along the axis
+    wrap_stiffness: float = 2e4  # N/m per vertex
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +102,7 @@ class SimulationSettings:
     implicit_iterations: int = 10
     implicit_tol: float = 1e-9
     rotation_iterations: int = 1
+    allow_inverted: bool = False  # True: a cell turned inside out does not stop the run
 
 
 @dataclasses.dataclass(frozen=True)

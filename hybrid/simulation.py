@@ -18,6 +18,10 @@ step, in one fixed order:
    returned as forces at points, for the subclass to apply to the bones before
    it advances them.
 
+A wrapping cylinder on the proximal bone (:mod:`hybrid.skeleton.wrap`) pushes
+free vertices out of the condyles in step 3; its reaction goes to the
+proximal bone, which is fixed in the shipped scenes.
+
 This is a first-order (Lie) splitting: the bones see the tissue forces of the
 start of the step and the tissue sees the bones moving with their velocity
 of the start of the step, so the coupling adds an O(dt) error on top of the
@@ -30,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from .assembly import SceneModel, check_time_step
-from .elastic import make_control, make_integrator, make_state
+from .elastic import DivergenceCheck, make_control, make_integrator, make_state
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -69,7 +73,8 @@ class SimulatorBase:
         self.dt = sim.dt
         self.substeps = sim.substeps
         settings = dict(damping=sm.scene.materials.damping,
-                        rotation_iterations=sim.rotation_iterations)
+                        rotation_iterations=sim.rotation_iterations,
+                        check=DivergenceCheck(allow_inverted=sim.allow_inverted))
         if sim.integrator == "implicit":
             settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
         self.integrator = make_integrator(sim.integrator, sm.cell, self.dt / self.substeps,
@@ -82,6 +87,13 @@ class SimulatorBase:
         self._distal_kin = sm.hinge.distal[self._kin_body]
         self.drive = KinematicDrive(sm.scene.body.drive_deg) \
             if sm.scene.body.drive == "kinematic" else None
+        self.wrapping = None
+        b = sm.scene.body
+        if b.wrap_radius > 0:
+            from .skeleton.wrap import WrapCylinder, Wrapping
+            self.wrapping = Wrapping(
+                WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
+                             b.wrap_stiffness), sm.cell.vert_rest, ~sm.cell.vert_kinematic)
         self.time = 0.0
         self.steps = 0
         self.last_tissue_torque = 0.0
@@ -126,6 +138,8 @@ class SimulatorBase:
         force[:] = 0.0
         for s in range(self.substeps):
             self.sm.muscles.apply_contraction(ctrl, self.time + s * h)
+            if self.wrapping is not None:
+                ctrl.vert_force[self.wrapping.verts] = self.wrapping.forces(st.vert_pos)
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v
             self.integrator.step(st, ctrl)

@@ -71,7 +71,7 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, knee_range=KNEE
                 JointDef("hip", x, HIP_RANGE_DEG)),
         BodyDef("tibia", "femur", tuple(knee), meshes("tibia"), bone[1],
                 JointDef("knee", (-1.0, 0.0, 0.0), tuple(knee_range), knee_damping)),
-        BodyDef("patella", "tibia", tuple(knee), meshes("patella"),
+        BodyDef("patella", "femur", tuple(knee), meshes("patella"),
                 SegmentInertia(1e-4, knee + [0, 0.04, 0.03], 1e-9 * np.eye(3))),
         BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
                 JointDef("ankle", x, ANKLE_RANGE_DEG)),
