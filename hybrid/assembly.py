@@ -68,6 +68,7 @@ class SceneModel:
         vert_local: ``(nvert, 3)`` riding vertices in their body's frame, m.
         hinge: the hinge.
         muscles: the muscles (may be empty).
+        pins: pinned muscle ends (:mod:`hybrid.muscles.pins`) or None.
         cell_kind: ``(ncell,)`` "muscle" or "fat".
         info: build figures for the record (moduli, masses, step limits).
     """
@@ -84,6 +85,7 @@ class SceneModel:
     vert_local: np.ndarray
     hinge: Hinge
     muscles: MuscleSet
+    pins: object
     cell_kind: np.ndarray
     info: dict
 
@@ -143,7 +145,7 @@ def _materials(tm, scene, cells, chosen, active):
     if mat.preset == "paper":
         k = np.where(kinds == "fat", mat.paper_fat_k, mat.paper_muscle_k)
         mass = mat.paper_node_mass * n
-        return k, mass / vol, info
+        return k, mass / vol, np.zeros(len(cells)), info
     h = _cell_heights(tm, cells)
     is_active = np.isin(names, active)
     e_active = mat.active_modulus_pa
@@ -165,7 +167,31 @@ def _materials(tm, scene, cells, chosen, active):
     # a prism's end face holds n/2 vertices: k = 2 E A / ((n/2) h) with A = V / h
     k = 4.0 * modulus * vol / (n * h**2)
     rho = np.where(kinds == "fat", mat.fat_density, mat.muscle_density)
-    return k, rho, info
+    kvol = np.where(kinds == "muscle", mat.muscle_volume_ratio * k / _grad_norm2(tm, cells),
+                    0.0)
+    return k, rho, kvol, info
+
+
+def cell_muscle_of(cm, tm, cell_index, name) -> np.ndarray:
+    """``(ncell,)`` bool: cells of muscle ``name``."""
+    ti = [t.name for t in tm.table.tissues].index(name)
+    return tm.cell_tissue[cell_index] == ti
+
+
+def _grad_norm2(tm: TissueModel, cells) -> np.ndarray:
+    """``(len(cells),)`` ``sum_i |dV/dx_i|^2`` of each cell at rest, m^4."""
+    from .elastic.geometry import local_boundary_triangles
+    out = np.empty(len(cells))
+    for i, c in enumerate(cells):  # build time only
+        p = tm.vert_pos[tm.cell_verts[c]]
+        tri = local_boundary_triangles(len(p))
+        a, b, cc = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+        g = np.zeros_like(p)
+        np.add.at(g, tri[:, 0], np.cross(b, cc))
+        np.add.at(g, tri[:, 1], np.cross(cc, a))
+        np.add.at(g, tri[:, 2], np.cross(a, b))
+        out[i] = float((g / 6.0) ** 2 @ np.ones(3) @ np.ones(len(p)))
+    return out
 
 
 def _fat_on_bones(tm: TissueModel, vert_bone: np.ndarray) -> np.ndarray:
@@ -185,6 +211,20 @@ def _fat_on_bones(tm: TissueModel, vert_bone: np.ndarray) -> np.ndarray:
                     best, dist = bi, d
         out[v] = best
     return out
+
+
+def _max_frequency(cm: CellModel, pins) -> float:
+    """Highest linear mode of the cells, raised for the pins' springs: a pinned
+    face vertex gets ``k_pin / n`` more stiffness, so ``w^2`` grows by at most
+    ``max k_pin / (n m)`` (a safe, slightly pessimistic bound)."""
+    w = max_frequency(cm, exact=cm.nvert < 20000)
+    if pins is None or pins.npin == 0:
+        return w
+    extra = 0.0
+    for i in range(pins.npin):  # build time only
+        verts = pins.mean[i].indices
+        extra = max(extra, pins.k[i] / len(verts) / cm.vert_mass[verts].min())
+    return float(np.sqrt(w * w + extra))
 
 
 def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,
@@ -221,15 +261,25 @@ def assemble(scene: Scene) -> SceneModel:
             raise ValueError(f"scene {scene.name!r}: [activation] muscles {unknown} are not in "
                              f"the scene's muscles")
         active = list(act.muscles)
-    k, rho, info = _materials(tm, scene, cells, chosen, active)
+    k, rho, kvol, info = _materials(tm, scene, cells, chosen, active)
     vert_bone = tm.vert_bone
     if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:
         vert_bone = _fat_on_bones(tm, vert_bone)
     vert_bone = _release_near_joint(tm, vert_bone, landmarks[hinge_key][2],
                                     scene.anatomy.joint_release)
+    pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name)
+    if scene.anatomy.muscle_ends == "pin":
+        for name in chosen:
+            t = tm.table.get(name)
+            mc = tm.tissue_cells(name)
+            lo, hi = tm.cell_verts[mc[0]], tm.cell_verts[mc[-1]]
+            for face, bone in ((lo[:len(lo) // 2], t.insertion), (hi[len(hi) // 2:], t.origin)):
+                pin_faces.append((name, face, bone))
+                vert_bone = vert_bone.copy()
+                vert_bone[face] = -1
     tm_ride = dataclasses.replace(tm, vert_bone=vert_bone)
     gravity = GRAVITY if scene.body.gravity else np.zeros(3)
-    cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells)
+    cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells, kvol)
 
     # bodies and the soft tissue's share of the segment masses
     bone_names = [b.name for b in tm.table.bones]
@@ -288,6 +338,24 @@ def assemble(scene: Scene) -> SceneModel:
                   distal=distal, mass=whole.mass, com=whole.com,
                   inertia_axis=whole.about_axis(point, axis))
 
+    # pins: tissue-model ids -> cell-model ids
+    pins = None
+    if pin_faces:
+        from .muscles.pins import Pins
+        inv = np.full(tm.nvert, -1, np.int64)
+        inv[vert_index] = np.arange(len(vert_index))
+        faces = [inv[f] for _, f, _ in pin_faces]
+        pbody = np.array([bidx[body_of_bone[b]] for _, _, b in pin_faces], np.int64)
+        centre = np.array([cm.vert_rest[f].mean(axis=0) for f in faces])
+        # k_pin = n k / 2 with k the end cell's: per vertex, half the cell's stiffness
+        kpin = []
+        for (name, _, _), f in zip(pin_faces, faces):
+            own = np.flatnonzero(np.isin(cm.slot_vert, f)
+                                 & (cell_muscle_of(cm, tm, cell_index, name)[cm.slot_cell]))
+            kpin.append(0.5 * len(f) * cm.slot_k[own].max())
+        pins = Pins(faces, pbody, centre - body_origin[pbody], np.array(kpin),
+                    np.array([chosen.index(n) for n, _, _ in pin_faces]), cm.nvert)
+
     # muscles
     cell_tissue_names = [tm.table.tissues[i].name for i in tm.cell_tissue[cell_index]]
     cell_muscle = np.array([chosen.index(n) if n in chosen else -1 for n in cell_tissue_names],
@@ -300,12 +368,12 @@ def assemble(scene: Scene) -> SceneModel:
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
                 hinge_inertia_kgm2=hinge.inertia_axis, distal_mass_kg=hinge.mass,
-                max_frequency_rad_s=max_frequency(cm, exact=cm.nvert < 20000),
+                max_frequency_rad_s=_max_frequency(cm, pins),
                 active_muscles=list(active))
     return SceneModel(scene=scene, tissue=tm_ride, cell=cm, vert_index=vert_index,
                       cell_index=cell_index, body_names=body_names, body_defs=body_defs,
                       body_origin=body_origin, vert_body=vert_body, vert_local=vert_local,
-                      hinge=hinge, muscles=muscles, cell_kind=kinds, info=info)
+                      hinge=hinge, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
 
 
 def check_time_step(sm: SceneModel) -> None:

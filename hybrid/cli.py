@@ -44,10 +44,58 @@ def _cmd_build(args) -> int:
     return 0
 
 
+def _cmd_scenes(args) -> int:
+    from .scene import list_scenes
+    for name, desc in list_scenes().items():
+        print(f"{name:18s} {desc}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    from .run import format_summary, run_scene
+    from .scene import load_scene
+    scene = load_scene(args.scene).with_overrides(
+        solver=args.solver, integrator=args.integrator, dt=args.dt, duration=args.duration,
+        substeps=args.substeps)
+    if args.video and not args.video.endswith(".mp4"):
+        raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
+    summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
+                        width=args.width, height=args.height, fps=args.fps,
+                        progress=not args.quiet)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+        for kind, path in (("results", args.out), ("video", args.video)):
+            if path:
+                print(f"wrote {kind}: {path}")
+    return 1 if summary["error"] else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hybrid", description="Muscle-driven motion with elastic "
                                 "muscle and fat. SI units; angles on the command line in degrees.")
     sub = p.add_subparsers(dest="command", required=True)
+    sc = sub.add_parser("scenes", help="list the shipped scenes")
+    sc.set_defaults(func=_cmd_scenes)
+    sm = sub.add_parser("simulate", help="run a scene",
+                        description="Run a scene (a shipped name or a .toml file); show progress; "
+                        "print a summary. Exit 1 if the simulation diverged.")
+    sm.add_argument("scene", help="scene name (see 'hybrid scenes') or path to a .toml file")
+    sm.add_argument("--solver", choices=("hybrid", "pure"))
+    sm.add_argument("--integrator", choices=("paper", "symplectic", "implicit"))
+    sm.add_argument("--dt", type=float, help="time step, s")
+    sm.add_argument("--substeps", type=int, help="elastic substeps per step")
+    sm.add_argument("--duration", type=float, help="simulated time, s")
+    sm.add_argument("--out", help="results file (.h5)")
+    sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
+    sm.add_argument("--camera", default="side", choices=("side", "knee"))
+    sm.add_argument("--width", type=int, default=640)
+    sm.add_argument("--height", type=int, default=480)
+    sm.add_argument("--fps", type=int, default=30)
+    sm.add_argument("--quiet", action="store_true", help="no progress line")
+    sm.add_argument("--json", action="store_true", help="print the summary as JSON")
+    sm.set_defaults(func=_cmd_simulate)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
                        description="Build tissue cells from a label volume (the shipped phantom "
                        "when LABELS is left out); print the counts beside the paper's Table 1.")

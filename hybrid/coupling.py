@@ -9,8 +9,9 @@ this order (see :mod:`hybrid.simulation` for the splitting and its accuracy):
 3. turn the cells' reaction on the riding vertices into one force and torque
    per body and apply them through ``mj_applyFT`` into ``qfrc_applied``,
    which is zeroed first;
-4. ``mj_step`` (or, for a kinematically driven hinge, set the prescribed angle
-   and velocity and ``mj_forward``).
+4. ``mj_step`` (split as ``mj_step1`` before step 1, so that the poses read
+   are those of time t, and ``mj_step2`` after step 3; or, for a kinematically
+   driven hinge, set the prescribed angle and velocity and ``mj_forward``).
 """
 
 from __future__ import annotations
@@ -71,10 +72,11 @@ class HybridSimulator(SimulatorBase):
             vel[i] = self._vel6[3:]
         return rot, origin, omega, vel
 
-    def apply_tissue_forces(self, force: np.ndarray, points: np.ndarray) -> None:
+    def apply_tissue_forces(self, force: np.ndarray, points: np.ndarray,
+                            bodies: np.ndarray) -> None:
         """Step 3: per-body resultant at the body's CoM into ``qfrc_applied``."""
         m, d = self.model, self.data
-        kb = self._kin_body
+        kb = bodies
         fb, tb = self._force_b, self._torque_b
         fb[:] = 0.0
         tb[:] = 0.0
@@ -88,12 +90,16 @@ class HybridSimulator(SimulatorBase):
         self.knee_qfrc = float(d.qfrc_applied[self._dadr])
 
     def step(self) -> None:
-        force, points = self.advance_tissue()  # steps 1-2
-        self.apply_tissue_forces(force, points)  # step 3
+        if self.drive is None:
+            # positions and velocities of time t (mj_step would integrate before
+            # its kinematics could be read back, leaving them one step stale)
+            mujoco.mj_step1(self.model, self.data)
+        force, points, bodies = self.advance_tissue()  # steps 1-2
+        self.apply_tissue_forces(force, points, bodies)  # step 3
         axis = self.distal_rotation() @ self.sm.hinge.axis
-        self.last_tissue_torque = self.tissue_hinge_torque(force, points, axis)
-        if self.drive is None:  # step 4
-            mujoco.mj_step(self.model, self.data)
+        self.last_tissue_torque = self.tissue_hinge_torque(force, points, bodies, axis)
+        if self.drive is None:  # step 4: forces, constraint and Euler integration
+            mujoco.mj_step2(self.model, self.data)
         else:
             t = self.time + self.dt
             self.data.qpos[self._qadr] = self.drive.angle(t)

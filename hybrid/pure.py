@@ -86,9 +86,9 @@ class PureSimulator(SimulatorBase):
 
     def step(self) -> None:
         h = self.sm.hinge
-        force, points = self.advance_tissue()
+        force, points, bodies = self.advance_tissue()
         axis = h.axis  # the hinge axis is fixed in space (proximal side fixed)
-        tau_tissue = self.tissue_hinge_torque(force, points, axis)
+        tau_tissue = self.tissue_hinge_torque(force, points, bodies, axis)
         self.last_tissue_torque = tau_tissue
         dt = self.dt
         if self.drive is None:

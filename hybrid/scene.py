@@ -21,6 +21,13 @@ Material presets:
   1120 + 290 = 2410 N; other muscles: 61 N/cm^2 x their cross-section): about
   3.2 MPa on the phantom. The modulus used is in the results file.
 
+  Muscle cells also keep their volume: each stores ``kappa / 2 (V - V0)^2``
+  (:mod:`hybrid.elastic.volume`) with ``kappa = r k / sum_i |dV/dx_i|^2``,
+  ``r = muscle_volume_ratio`` (default 2): the volume mode is then r times as
+  stiff as the cell's shape stiffness whatever the cell's proportions (a
+  stiffness from a bulk modulus would make thin cells arbitrarily stiff and
+  the explicit step arbitrarily small).
+
   A stiff muscle on 25 mm cells has fast elastic modes: the explicit
   integrators' step limit is a CFL bound, ``dt < ~h / sqrt(E / rho)``, about
   0.45 ms for the calibrated hamstrings (0.66 MPa would be the most a 1 ms
@@ -50,6 +57,7 @@ class AnatomySettings:
     fat_inner: str = "shared"  # shared | bone (every inner fat vertex rides on a bone)
     merge_distance: float = 0.006
     joint_release: float = 0.03  # m: bone-shared vertices this close to the hinge's level do not ride
+    muscle_ends: str = "pin"  # pin (end polygon's centroid pinned to the bone) | rigid (it rides)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,6 +69,7 @@ class MaterialSettings:
     muscle_density: float = 1060.0
     fat_density: float = 920.0
     damping: float = 10.0  # 1/s, mass-proportional
+    muscle_volume_ratio: float = 2.0  # volume term of muscle cells, relative to their shape stiffness; 0: none
     paper_muscle_k: float = 1e6
     paper_fat_k: float = 5e5
     paper_node_mass: float = 1.0
@@ -75,9 +84,9 @@ class BodySettings:
     drive: str = "dynamic"  # dynamic | kinematic
     drive_deg: tuple = ((0.0, 0.0), (1.0, 90.0))  # kinematic: (t s, angle deg) points
     gravity: bool = True
-    wrap_radius: float = 0.028  # m, condyle wrapping cylinder on the hinge axis; 0 = none
+    wrap_radius: float = 0.045  # m, condyle wrapping cylinder on the hinge axis; 0 = none
     wrap_half_length: float = 0.05  # m, along the axis
-    wrap_stiffness: float = 2e4  # N/m per vertex
+    wrap_frequency: float = 2000.0  # rad/s: contact stiffness m w^2 per vertex
 
 
 @dataclasses.dataclass(frozen=True)
@@ -171,6 +180,8 @@ def _check_section(name, obj, source):
             bad(f"source must be 'phantom' or 'single_muscle', got {obj.source!r}")
         if obj.fat_inner not in ("shared", "bone"):
             bad("fat_inner must be 'shared' or 'bone'")
+        if obj.muscle_ends not in ("pin", "rigid"):
+            bad("muscle_ends must be 'pin' or 'rigid'")
         if not (obj.muscles in ("all", "none") or isinstance(obj.muscles, (list, tuple))):
             bad("muscles must be 'all', 'none' or a list of muscle names")
     elif name == "materials":
@@ -185,6 +196,8 @@ def _check_section(name, obj, source):
                 bad(f"{k} must be positive")
         if not obj.damping >= 0:
             bad("damping must be >= 0 (1/s)")
+        if not obj.muscle_volume_ratio >= 0:
+            bad("muscle_volume_ratio must be >= 0")
     elif name == "body":
         lo, hi = obj.knee_range_deg
         if not lo < hi:

@@ -88,12 +88,18 @@ class SimulatorBase:
         self.drive = KinematicDrive(sm.scene.body.drive_deg) \
             if sm.scene.body.drive == "kinematic" else None
         self.wrapping = None
+        self.last_pin_force = self.last_pin_point = None
+        # the wrapping cylinder sits on the hinge's parent body
+        joint_body = next(i for i, d in enumerate(sm.body_defs) if d.joint is not None
+                          and d.joint.name == "knee")
+        self._wrap_body = sm.body_names.index(sm.body_defs[joint_body].parent)
         b = sm.scene.body
         if b.wrap_radius > 0:
             from .skeleton.wrap import WrapCylinder, Wrapping
             self.wrapping = Wrapping(
                 WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
-                             b.wrap_stiffness), sm.cell.vert_rest, ~sm.cell.vert_kinematic)
+                             b.wrap_frequency), sm.cell.vert_rest, ~sm.cell.vert_kinematic,
+                sm.cell.vert_mass)
         self.time = 0.0
         self.steps = 0
         self.last_tissue_torque = 0.0
@@ -119,38 +125,65 @@ class SimulatorBase:
         raise NotImplementedError
 
     # -- the shared elastic part of a step ---------------------------------
+    def attached_points(self, body: np.ndarray, local: np.ndarray):
+        """``(n, 3)`` world positions and velocities of points fixed on bodies."""
+        rot, origin, omega, vel = self.body_poses()
+        rel = np.einsum("nij,nj->ni", rot[body], local)
+        return origin[body] + rel, vel[body] + np.cross(omega[body], rel)
+
     def riding_vertices(self) -> tuple[np.ndarray, np.ndarray]:
         """``(nkin, 3)`` positions and velocities of the riding vertices, from the bones."""
-        rot, origin, omega, vel = self.body_poses()
-        b = self._kin_body
-        rel = np.einsum("nij,nj->ni", rot[b], self._kin_local)
-        return origin[b] + rel, vel[b] + np.cross(omega[b], rel)
+        return self.attached_points(self._kin_body, self._kin_local)
 
-    def advance_tissue(self) -> tuple[np.ndarray, np.ndarray]:
-        """Steps 1-3; returns ``(forces (nkin, 3) N, points (nkin, 3) m)`` on the bones."""
+    def advance_tissue(self):
+        """Steps 1-3. Returns ``(forces (n, 3) N, points (n, 3) m, bodies (n,))``: the
+        loads on the bones (riding vertices, then pins, then wrapping)."""
         p, v = self.riding_vertices()
         st, ctrl = self.state, self.control
         kin = self.sm.cell.kin_vert
         st.vert_pos[kin] = p
         st.vert_vel[kin] = v
+        pins, wrap = self.sm.pins, self.wrapping
+        if pins is not None:
+            pp, pv = self.attached_points(pins.body, pins.local)
+            pin_reaction = np.zeros((pins.npin, 3))
+        if wrap is not None:
+            wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
         force = self._kin_force
         force[:] = 0.0
         for s in range(self.substeps):
             self.sm.muscles.apply_contraction(ctrl, self.time + s * h)
-            if self.wrapping is not None:
-                ctrl.vert_force[self.wrapping.verts] = self.wrapping.forces(st.vert_pos)
+            ctrl.vert_force[:] = 0.0
+            if wrap is not None:
+                fw = wrap.forces(st.vert_pos)
+                ctrl.vert_force[wrap.verts] += fw
+                wrap_reaction -= fw
+            if pins is not None:
+                fv, fp = pins.forces(st.vert_pos, pp + (s * h) * pv)
+                ctrl.vert_force += fv
+                pin_reaction -= fp
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v
             self.integrator.step(st, ctrl)
             force += st.kin_force
         force /= self.substeps
-        self._kin_point[:] = p
-        return force, p
+        parts_f, parts_p, parts_b = [force], [p], [self._kin_body]
+        if pins is not None:
+            self.last_pin_force = pin_reaction / self.substeps
+            self.last_pin_point = pp
+            parts_f.append(self.last_pin_force)
+            parts_p.append(pp)
+            parts_b.append(pins.body)
+        if wrap is not None:
+            parts_f.append(wrap_reaction / self.substeps)
+            parts_p.append(st.vert_pos[wrap.verts])
+            parts_b.append(np.full(len(wrap.verts), self._wrap_body))
+        return np.concatenate(parts_f), np.concatenate(parts_p), np.concatenate(parts_b)
 
-    def tissue_hinge_torque(self, force: np.ndarray, points: np.ndarray, axis_world) -> float:
-        """Moment about the hinge axis of the tissue forces on distal bodies, N m."""
-        d = self._distal_kin
+    def tissue_hinge_torque(self, force, points, bodies, axis_world) -> float:
+        """Moment about the hinge axis of the tissue loads on distal bodies, N m."""
+        d = self.sm.hinge.distal[bodies]
         pivot = self.hinge_point_world()
         return float(np.cross(points[d] - pivot, force[d]).sum(axis=0) @ axis_world)
 
@@ -164,8 +197,12 @@ class SimulatorBase:
     def frame(self, with_positions: bool = True) -> dict:
         """Everything a results frame holds, at the current time."""
         m = self.sm.muscles
+        pins = self.sm.pins
+        pin = None if pins is None or self.last_pin_force is None else (
+            self.last_pin_force, self.last_pin_point, pins.muscle,
+            self.sm.hinge.distal[pins.body])
         meas = m.measure(self.state, self.control, (self.distal_rotation(),
-                                                     self.hinge_point_world()))
+                                                     self.hinge_point_world()), pin)
         out = {"time": self.time, "angle": self.angle, "velocity": self.velocity,
                "tissue_torque": self.last_tissue_torque,
                "muscle": meas, "muscle_volume": m.volumes(self.state.vert_pos)}

@@ -9,7 +9,9 @@ Per sampled slice (every ``slice_step``-th):
    region: a skin vertex and an inner vertex per ray;
 3. vertices of *different* tissues closer than ``merge_distance`` merge into
    one at their centroid (greedily, closest pairs first; a merged vertex never
-   holds two vertices of one tissue, and bones never merge with each other).
+   holds two vertices of one tissue, bones never merge with each other, and a
+   muscle merges only with its own origin and insertion bones: one passing
+   another bone slides past it, as the hamstrings pass the femur).
 
 Cells: one prism per muscle per pair of adjacent sampled slices, one 8-vertex
 cell per fat sector per pair. Vertices riding on a bone: those merged with a
@@ -187,8 +189,13 @@ def build_tissues(volume: LabelVolume, table: TissueTable,
     return _assemble(table, slices, settings, tissue_index, bone_index)
 
 
-def _merge_slice(recs, kinds, distance):
-    """Clusters of record indices (greedy, closest first, one vertex per tissue)."""
+def _merge_slice(recs, kinds, distance, attach=None):
+    """Clusters of record indices (greedy, closest first, one vertex per tissue).
+
+    ``attach``: tissue index -> set of bone tissue indices a muscle may merge
+    with (its origin and insertion bones); a muscle passing another bone
+    slides past it instead of being glued to it.
+    """
     n = len(recs)
     parent = list(range(n))
     members = [{recs[i][0]} for i in range(n)]
@@ -215,6 +222,12 @@ def _merge_slice(recs, kinds, distance):
         fa, fb = find(a), find(b)
         if fa == fb or members[fa] & members[fb]:
             continue
+        if attach is not None:
+            merged = members[fa] | members[fb]
+            bones = {t for t in merged if kinds[t] == "bone"}
+            if bones and any(kinds[t] == "muscle" and not bones <= attach.get(t, set())
+                             for t in merged):
+                continue
         parent[fb] = fa
         members[fa] |= members[fb]
     return [find(i) for i in range(n)]
@@ -225,8 +238,10 @@ def _assemble(table, slices, settings, tissue_index, bone_index) -> TissueModel:
     kinds = [t.kind for t in tissues]
     pos, vbone, vclass, vmembers, shared = [], [], [], [], {}
     lookup = []  # per slice: dict (tissue, role, j) -> global vertex id
+    attach = {tissue_index[t.name]: {tissue_index[t.origin], tissue_index[t.insertion]}
+              for t in tissues if t.kind == "muscle"}
     for k, z, recs, _ in slices:
-        roots = _merge_slice(recs, kinds, settings.merge_distance)
+        roots = _merge_slice(recs, kinds, settings.merge_distance, attach)
         cluster = {}
         for i, r in enumerate(roots):
             cluster.setdefault(r, []).append(i)

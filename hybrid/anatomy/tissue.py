@@ -126,7 +126,7 @@ class TissueModel:
         return "\n".join(lines)
 
     def to_cell_model(self, stiffness, density, gravity=(0.0, 0.0, -9.81),
-                      cells=None) -> tuple[CellModel, np.ndarray, np.ndarray]:
+                      cells=None, volume_stiffness=0.0) -> tuple[CellModel, np.ndarray, np.ndarray]:
         """Build the elastic layer's model.
 
         Args:
@@ -136,6 +136,7 @@ class TissueModel:
             gravity: m/s^2.
             cells: optional subset of cell indices (e.g. no fat); vertices not
                 used by any chosen cell are left out.
+            volume_stiffness: kappa per chosen cell, N/m^5 (or a scalar).
 
         Returns:
             ``(model, vert_index, cell_index)``: the cell model, and for each of
@@ -144,6 +145,7 @@ class TissueModel:
         cells = np.arange(self.ncell) if cells is None else np.asarray(cells, np.int64)
         k = np.broadcast_to(np.asarray(stiffness, float), (len(cells),))
         rho = np.broadcast_to(np.asarray(density, float), (len(cells),))
+        kvol = np.broadcast_to(np.asarray(volume_stiffness, float), (len(cells),))
         vol = self.cell_volumes()[cells]
         used = np.unique(np.concatenate([self.cell_verts[c] for c in cells])) if len(cells) \
             else np.zeros(0, np.int64)
@@ -151,6 +153,7 @@ class TissueModel:
         remap[used] = np.arange(len(used))
         b = CellModelBuilder(gravity=gravity)
         b.add_vertices(self.vert_pos[used], kinematic=self.vert_bone[used] >= 0)
-        for c, kc, m in zip(cells, k, rho * np.abs(vol)):
-            b.add_cell(remap[self.cell_verts[c]], kc, m, group=int(self.cell_tissue[c]))
+        for c, kc, m, kv in zip(cells, k, rho * np.abs(vol), kvol):
+            b.add_cell(remap[self.cell_verts[c]], kc, m, group=int(self.cell_tissue[c]),
+                       volume_stiffness=kv)
         return b.finalize(), used, cells

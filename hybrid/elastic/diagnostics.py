@@ -113,14 +113,39 @@ def max_frequency(model: CellModel, exact: bool = False) -> float:
     if free.size == 0 or model.ncell == 0:
         return 0.0
     m = model.vert_mass[free]
+    vol = None
+    if np.any(model.cell_kvol > 0):
+        from .volume import VolumeTerm
+        vol = VolumeTerm(model).gradients(model.vert_rest)  # (vert, grad, cell)
     if not exact:
-        # Gershgorin on M^-1 L: row i of L sums, in absolute value, to at most
-        # 2 k_c (1 - 1/n_c) per cell c containing vertex i.
+        # Gershgorin on M^-1 K: row i of L sums, in absolute value, to at most
+        # 2 k_c (1 - 1/n_c) per cell c containing vertex i; the volume term's
+        # Gauss-Newton Hessian kappa g g^T adds kappa |g_i|_1 sum_j |g_j|_1.
         per_slot = 2.0 * model.slot_k * (1.0 - 1.0 / model.cell_nvert[model.slot_cell])
-        row = np.bincount(model.slot_vert, weights=per_slot, minlength=model.nvert)[free]
-        return float(np.sqrt(np.max(row / m)))
-    lff = stiffness_matrix(model)[free][:, free]
-    s = sp.diags(1.0 / np.sqrt(m))
+        row = np.bincount(model.slot_vert, weights=per_slot, minlength=model.nvert)
+        if vol is not None:
+            v, g, c = vol
+            l1 = np.abs(g).sum(axis=1)
+            per_cell = np.bincount(c, weights=l1, minlength=model.ncell)
+            row = row + np.bincount(v, weights=model.cell_kvol[c] * l1 * per_cell[c],
+                                    minlength=model.nvert)
+        return float(np.sqrt(np.max(row[free] / m)))
+    lap = sp.kron(stiffness_matrix(model), sp.eye(3)).tocsr()
+    if vol is not None:
+        v, g, c = vol
+        rows, cols, vals = [], [], []
+        for cell in np.unique(c):  # build-time analysis, not a time step
+            sel = c == cell
+            idx = (3 * v[sel][:, None] + np.arange(3)).ravel()
+            gg = g[sel].ravel()
+            rows.append(np.repeat(idx, len(idx)))
+            cols.append(np.tile(idx, len(idx)))
+            vals.append(model.cell_kvol[cell] * np.outer(gg, gg).ravel())
+        lap = lap + sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows),
+                                                          np.concatenate(cols))), shape=lap.shape)
+    f3 = (3 * free[:, None] + np.arange(3)).ravel()
+    lff = lap[f3][:, f3]
+    s = sp.diags(1.0 / np.sqrt(np.repeat(m, 3)))
     op = (s @ lff @ s).tocsc()
     if op.shape[0] < 50:
         lam = np.linalg.eigvalsh(op.toarray())[-1]

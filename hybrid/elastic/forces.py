@@ -73,6 +73,9 @@ class ForceEvaluator:
         self._k = model.cell_k
         self._rhs = np.empty((4 * n, 3))
         self._rest_key = None
+        from .volume import VolumeTerm
+        vt = VolumeTerm(model)
+        self.volume = vt if vt.active else None
 
     @staticmethod
     def _tagged(tag, rows, cols, shape):
@@ -110,7 +113,9 @@ class ForceEvaluator:
         (centred per cell), warm-starting from ``cell_rot (3, 3, ncell)``.
 
         With ``goal_only`` the returned ``vert_force`` is ``sum_slots k Q R0``
-        alone (what the implicit integrator's local step needs).
+        (what the implicit integrator's local step needs) plus the volume
+        term's force, which the implicit integrator treats explicitly within
+        each iteration.
         """
         n = self.model.ncell
         self.set_rest(slot_rest, rest_version)
@@ -122,11 +127,16 @@ class ForceEvaluator:
         rhs[: 3 * n] = np.transpose(self._k * rot_t, (1, 2, 0)).reshape(3 * n, 3)
         if goal_only:
             rhs[3 * n:] = 0.0
-            return CellForces(self._bwd @ rhs, rot_t, cov_t)
+            out = self._bwd @ rhs
+            if self.volume is not None:
+                out += self.volume.forces(vert_pos)[0]
+            return CellForces(out, rot_t, cov_t)
         np.multiply(prod[3 * n:], self._kc_n, out=rhs[3 * n:])
         # C^T (k Q) + P^T (k/n) P x - diag(k_v) x  =  sum_slots k (Q R0 - r)
         force = self._bwd @ rhs
         force -= self._kv * vert_pos
+        if self.volume is not None:
+            force += self.volume.forces(vert_pos)[0]
         return CellForces(force, rot_t, cov_t)
 
 def restoring_forces(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
@@ -138,9 +148,14 @@ def restoring_forces(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarr
 
 def elastic_energy(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
                    cell_rot: np.ndarray) -> float:
-    """``sum_cells k/2 sum_i |Q R0_i - r_i|^2``, J, for rotations ``(3, 3, ncell)``."""
+    """``sum_cells k/2 sum_i |Q R0_i - r_i|^2`` plus the volume terms, J, for
+    rotations ``(3, 3, ncell)``."""
     d = slot_deviation(model, vert_pos, slot_rest, cell_rot)
-    return 0.5 * float(np.einsum("s,sj,sj->", model.slot_k, d, d))
+    e = 0.5 * float(np.einsum("s,sj,sj->", model.slot_k, d, d))
+    if np.any(model.cell_kvol > 0):
+        from .volume import VolumeTerm
+        e += VolumeTerm(model).forces(vert_pos)[1]
+    return e
 
 
 def slot_deviation(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,

@@ -53,6 +53,8 @@ class CellModel:
         cell_adr: ``(ncell,)`` first slot of each cell.
         cell_nvert: ``(ncell,)`` vertex count of each cell.
         cell_k: ``(ncell,)`` stiffness, N/m.
+        cell_kvol: ``(ncell,)`` volume stiffness kappa: each cell also stores
+            ``kappa / 2 (V - V_rest)^2``, N/m^5 (0: no volume term).
         cell_group: ``(ncell,)`` int tag (e.g. tissue id); opaque to this layer.
         cell_volume: ``(ncell,)`` rest volume, m^3 (positive).
         cell_size: ``(ncell,)`` rms distance of the rest vertices from the
@@ -74,6 +76,7 @@ class CellModel:
     cell_adr: np.ndarray
     cell_nvert: np.ndarray
     cell_k: np.ndarray
+    cell_kvol: np.ndarray
     cell_group: np.ndarray
     cell_volume: np.ndarray
     cell_size: np.ndarray
@@ -179,6 +182,7 @@ class CellModelBuilder:
         self._cells: list[np.ndarray] = []
         self._k: list[float] = []
         self._cmass: list[float] = []
+        self._kvol: list[float] = []
         self._group: list[int] = []
         self._nvert = 0
 
@@ -213,7 +217,8 @@ class CellModelBuilder:
     def add_vertex(self, pos, mass=0.0, kinematic=False) -> int:
         return int(self.add_vertices(np.reshape(pos, (1, 3)), mass, kinematic)[0])
 
-    def add_cell(self, verts, stiffness: float, mass: float, group: int = 0) -> int:
+    def add_cell(self, verts, stiffness: float, mass: float, group: int = 0,
+                 volume_stiffness: float = 0.0) -> int:
         """Add one cell; returns its index.
 
         Args:
@@ -222,14 +227,16 @@ class CellModelBuilder:
             stiffness: k of eq. (3), N/m.
             mass: the cell's mass, kg, shared equally by its vertices.
             group: an int tag kept in ``cell_group``.
+            volume_stiffness: kappa of the cell's volume term, N/m^5.
         """
         self._cells.append(np.asarray(verts, dtype=np.int64).ravel())
         self._k.append(float(stiffness))
         self._cmass.append(float(mass))
+        self._kvol.append(float(volume_stiffness))
         self._group.append(int(group))
         return len(self._cells) - 1
 
-    def add_cells(self, verts, stiffness, mass, group=0) -> np.ndarray:
+    def add_cells(self, verts, stiffness, mass, group=0, volume_stiffness=0.0) -> np.ndarray:
         """Add cells of one size: ``verts (n, nv)``; other arguments scalar or ``(n,)``."""
         verts = np.asarray(verts, dtype=np.int64)
         n = verts.shape[0]
@@ -241,6 +248,7 @@ class CellModelBuilder:
         self._k.extend(k.tolist())
         self._cmass.extend(m.tolist())
         self._group.extend(g.tolist())
+        self._kvol.extend(np.broadcast_to(np.asarray(volume_stiffness, float), (n,)).tolist())
         return np.arange(first, first + n)
 
     # ------------------------------------------------------------------------
@@ -268,6 +276,12 @@ class CellModelBuilder:
             raise ValueError(
                 f"cell {c}: stiffness must be positive and finite (N/m), got {cell_k[c]!r}"
             )
+        cell_kvol = np.asarray(self._kvol, float)
+        bad = np.flatnonzero(~(cell_kvol >= 0) | ~np.isfinite(cell_kvol))
+        if bad.size:
+            c = int(bad[0])
+            raise ValueError(f"cell {c}: volume stiffness must be >= 0 and finite (N/m^5), got "
+                             f"{cell_kvol[c]!r}")
         bad = np.flatnonzero(~(cell_m >= 0) | ~np.isfinite(cell_m))
         if bad.size:
             c = int(bad[0])
@@ -310,6 +324,7 @@ class CellModelBuilder:
             cell_adr=_frozen(cell_adr),
             cell_nvert=_frozen(cell_nvert),
             cell_k=_frozen(cell_k),
+            cell_kvol=_frozen(cell_kvol),
             cell_group=_frozen(np.asarray(self._group, np.int64)),
             cell_volume=_frozen(volume),
             cell_size=_frozen(cell_size),

@@ -118,12 +118,14 @@ class MuscleSet:
         goal = np.einsum("ijn,nj->ni", q, control.slot_rest[s])
         return m.slot_k[s, None] * (goal - rel)
 
-    def measure(self, state: State, control: Control, distal_pose) -> dict:
+    def measure(self, state: State, control: Control, distal_pose, pins=None) -> dict:
         """Tensions (N), hinge torques (N m) and moment arms (m) of every muscle.
 
         Args:
             distal_pose: ``(R (3, 3), p (3,))`` the current rotation of the
                 distal bodies and the hinge point, to place the hinge axis.
+            pins: optional ``(force on bone (npin, 3), point (npin, 3), muscle
+                (npin,), distal (npin,) bool)`` of pinned ends.
         """
         f = self.slot_forces(state, control)
         fe = f[self._pos_end]
@@ -138,6 +140,10 @@ class MuscleSet:
         tau = np.cross(p, f[self._pos_torque]) @ axis
         torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
                              minlength=self.nmuscle)
+        if pins is not None:
+            pf, pp, pm, pd = pins
+            tp = np.cross(pp[pd] - point, pf[pd]) @ axis
+            torque = torque + np.bincount(pm[pd], weights=tp, minlength=self.nmuscle)
         with np.errstate(divide="ignore", invalid="ignore"):
             arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
         return {"tension": tension, "tension_origin": t_end[:, 0],

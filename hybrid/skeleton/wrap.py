@@ -9,9 +9,11 @@ skeletal models give them a wrapping surface (e.g. OpenSim's wrap cylinders).
 
 Here: a cylinder on the proximal bone, along the hinge axis through the
 femoral condyles. Every free soft-tissue vertex that starts outside it gets a
-penalty force ``k (R - r)`` radially outward when it is inside (``r < R``)
-within the cylinder's length. The reaction goes to the cylinder's body.
-Vectorized over the candidate vertices.
+penalty force ``k_i (R - r)`` radially outward when it is inside (``r < R``)
+within the cylinder's length, ``k_i = m_i w^2`` with a contact frequency
+``w`` below the elastic layer's fastest mode (so the contact never sets the
+explicit step). The reaction goes to the cylinder's body. Vectorized over the
+candidate vertices.
 """
 
 from __future__ import annotations
@@ -24,13 +26,13 @@ import numpy as np
 @dataclasses.dataclass(frozen=True)
 class WrapCylinder:
     """Attributes (SI): ``point``/``axis`` the cylinder's axis at the reference
-    pose, ``radius``, ``half_length`` along the axis, ``stiffness`` N/m per vertex."""
+    pose, ``radius``, ``half_length`` along the axis, ``frequency`` rad/s."""
 
     point: np.ndarray
     axis: np.ndarray
     radius: float
     half_length: float
-    stiffness: float
+    frequency: float
 
 
 class Wrapping:
@@ -43,7 +45,8 @@ class Wrapping:
         free: ``(nvert,)`` bool, integrated vertices.
     """
 
-    def __init__(self, cylinder: WrapCylinder, vert_rest: np.ndarray, free: np.ndarray):
+    def __init__(self, cylinder: WrapCylinder, vert_rest: np.ndarray, free: np.ndarray,
+                 vert_mass: np.ndarray):
         self.cyl = cylinder
         a = np.asarray(cylinder.axis, float)
         self._axis = a / np.linalg.norm(a)
@@ -52,6 +55,7 @@ class Wrapping:
         along = rel @ self._axis
         radial = np.linalg.norm(rel - np.outer(along, self._axis), axis=1)
         self.verts = np.flatnonzero(free & (radial >= cylinder.radius))
+        self.k = vert_mass[self.verts] * cylinder.frequency**2
         self.last_force = np.zeros((len(self.verts), 3))
 
     def forces(self, vert_pos: np.ndarray) -> np.ndarray:
@@ -62,7 +66,7 @@ class Wrapping:
         r = np.sqrt(np.einsum("ij,ij->i", radial, radial))
         depth = self.cyl.radius - r
         inside = (depth > 0) & (np.abs(along) <= self.cyl.half_length) & (r > 0)
-        scale = np.where(inside, self.cyl.stiffness * depth / np.where(r > 0, r, 1.0), 0.0)
+        scale = np.where(inside, self.k * depth / np.where(r > 0, r, 1.0), 0.0)
         f = scale[:, None] * radial
         self.last_force = f
         return f

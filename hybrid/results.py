@@ -1,0 +1,190 @@
+"""Results files: one HDF5 file per run, written frame by frame.
+
+Memory stays flat (each frame goes to disk as it is made) and a run that is
+interrupted keeps every frame written so far: the file is valid at every
+frame, and its ``complete`` attribute turns true only at a normal end (an
+error is recorded in ``error``).
+
+Schema ``hybrid-results`` version 1 (F frames, SI units):
+
+=================================  ==========================================
+attributes                         ``schema``, ``schema_version``, ``scene``,
+                                   ``scene_json``, ``solver``, ``integrator``,
+                                   ``dt``, ``substeps``, ``duration``,
+                                   ``wall_time_s``, ``steps``, ``version``,
+                                   ``complete``, ``error``, ``info_json``
+``/time``                          (F,) s
+``/joints/knee/angle``             (F,) rad (flexion positive)
+``/joints/knee/velocity``          (F,) rad/s
+``/joints/knee/tissue_torque``     (F,) N m, all tissue forces on the distal
+                                   bones about the hinge axis
+``/muscles/<name>/tension``        (F,) N (also ``tension_origin``,
+                                   ``tension_insertion``)
+``/muscles/<name>/knee_torque``    (F,) N m
+``/muscles/<name>/moment_arm``     (F,) m (torque / tension)
+``/muscles/<name>/volume``         (F,) m^3
+``/tissue/vert_pos``               (F, nvert, 3) m, float32
+``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
+static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
+                                   ``slot_vert``, ``slot_rest``, ``cell_kind``
+                                   (0 muscle, 1 fat), ``cell_tissue`` (index
+                                   into ``tissue_names``), ``vert_class``,
+                                   ``vert_body``, ``fat_cells``
+static ``/bones/<name>/``          ``vertices`` (reference pose, m),
+                                   ``faces``, attribute ``body``
+``/bodies/names``                  body names
+=================================  ==========================================
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import h5py
+import numpy as np
+
+from . import __version__
+
+SCHEMA = "hybrid-results"
+SCHEMA_VERSION = 1
+MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm")
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    return str(o)
+
+
+class ResultsWriter:
+    """Streams frames of a simulator into an HDF5 file (see the module docstring)."""
+
+    def __init__(self, path, sim):
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        sm = sim.sm
+        self.sim = sim
+        self.f = h5py.File(self.path, "w")
+        f = self.f
+        scene = sm.scene
+        f.attrs.update(schema=SCHEMA, schema_version=SCHEMA_VERSION, scene=scene.name,
+                       scene_json=json.dumps(scene.to_dict(), default=_json_default),
+                       solver=sim.solver, integrator=scene.simulation.integrator,
+                       dt=sim.dt, substeps=sim.substeps, duration=scene.simulation.duration,
+                       wall_time_s=0.0, steps=0, version=__version__, complete=False, error="",
+                       info_json=json.dumps(sm.info, default=_json_default))
+        cm = sm.cell
+        t = f.create_group("tissue")
+        t["vert_rest"] = cm.vert_rest
+        t["cell_adr"] = cm.cell_adr
+        t["cell_nvert"] = cm.cell_nvert
+        t["slot_vert"] = cm.slot_vert
+        t["slot_rest"] = cm.slot_rest
+        t["cell_kind"] = (sm.cell_kind == "fat").astype(np.int8)
+        t["cell_tissue"] = sm.tissue.cell_tissue[sm.cell_index]
+        t["tissue_names"] = np.array([x.name for x in sm.tissue.table.tissues], dtype="S")
+        t["vert_class"] = sm.tissue.vert_class[sm.vert_index]
+        t["vert_body"] = sm.vert_body
+        t["fat_cells"] = np.flatnonzero(sm.cell_kind == "fat")
+        t.attrs["muscle_names"] = json.dumps(sm.muscles.names)
+        t.attrs["active_muscles"] = json.dumps([sm.muscles.names[i] for i in sm.muscles.active])
+        bones = f.create_group("bones")
+        from .skeleton.leg import BONE_BODY
+        for name, mesh in sm.tissue.bone_meshes.items():
+            g = bones.create_group(name)
+            g["vertices"] = np.asarray(mesh.vertices)
+            g["faces"] = np.asarray(mesh.faces)
+            g.attrs["body"] = BONE_BODY.get(name, name)
+        f["bodies/names"] = np.array(sm.body_names, dtype="S")
+        nv, nb = cm.nvert, len(sm.body_names)
+        self._series = {}
+
+        def series(name, shape=(), dtype="f8"):
+            self._series[name] = f.create_dataset(name, (0,) + shape, maxshape=(None,) + shape,
+                                                  dtype=dtype, chunks=(max(1, 64 if not shape
+                                                                           else 1),) + shape)
+        series("time")
+        for q in ("angle", "velocity", "tissue_torque"):
+            series(f"joints/knee/{q}")
+        for m in sm.muscles.names:
+            for q in MUSCLE_FIELDS + ("volume",):
+                series(f"muscles/{m}/{q}")
+        series("tissue/vert_pos", (nv, 3), "f4")
+        series("bodies/pos", (nb, 3))
+        series("bodies/rot", (nb, 3, 3))
+        self.nframe = 0
+        self._rows = []
+        self._scalar_order = self._scalar_names()
+
+    #: scalar series are written in blocks of this many frames (the arrays
+    #: every frame); a block still in memory is written on close, also after
+    #: an error
+    BLOCK = 32
+
+    def append(self, fr: dict) -> None:
+        n = self.nframe
+        s = self._series
+        for name in ("tissue/vert_pos", "bodies/pos", "bodies/rot"):
+            s[name].resize(n + 1, axis=0)
+        s["tissue/vert_pos"][n] = fr["vert_pos"]
+        s["bodies/pos"][n] = fr["body_pos"]
+        s["bodies/rot"][n] = fr["body_rot"]
+        meas = fr["muscle"]
+        row = [fr["time"], fr["angle"], fr["velocity"], fr["tissue_torque"]]
+        for q in MUSCLE_FIELDS:
+            row.extend(meas[q])
+        row.extend(fr["muscle_volume"])
+        self._rows.append(row)
+        self.nframe = n + 1
+        if len(self._rows) >= self.BLOCK:
+            self._write_rows()
+
+    def _scalar_names(self) -> list[str]:
+        names = ["time", "joints/knee/angle", "joints/knee/velocity", "joints/knee/tissue_torque"]
+        muscles = self.sim.sm.muscles.names
+        for q in MUSCLE_FIELDS + ("volume",):
+            names += [f"muscles/{m}/{q}" for m in muscles]
+        return names
+
+    def _write_rows(self) -> None:
+        if not self._rows:
+            return
+        block = np.array(self._rows, float)
+        start = self.nframe - len(self._rows)
+        for j, name in enumerate(self._scalar_order):
+            d = self._series[name]
+            d.resize(self.nframe, axis=0)
+            d[start:self.nframe] = block[:, j]
+        self._rows = []
+        self.f.flush()
+
+    def close(self, wall_time: float, steps: int, error: str = "") -> None:
+        if self.f:
+            self._write_rows()
+            self.f.attrs.update(wall_time_s=float(wall_time), steps=int(steps),
+                                complete=not error, error=error)
+            self.f.close()
+            self.f = None
+
+
+def open_results(path) -> h5py.File:
+    """Open a results file for reading, checking that it is one of ours."""
+    p = pathlib.Path(path)
+    if not p.exists():
+        raise ValueError(f"results file {p} does not exist")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as e:
+        raise ValueError(f"{p} is not a readable HDF5 file ({e})") from None
+    if f.attrs.get("schema") != SCHEMA:
+        f.close()
+        raise ValueError(f"{p} is not a hybrid results file (no schema '{SCHEMA}')")
+    v = int(f.attrs.get("schema_version", -1))
+    if v != SCHEMA_VERSION:
+        f.close()
+        raise ValueError(f"{p} has results schema version {v}; this hybrid {__version__} reads "
+                         f"version {SCHEMA_VERSION}: simulate the scene again")
+    return f

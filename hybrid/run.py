@@ -1,0 +1,123 @@
+"""Running a scene: the loop, progress, results file, optional live video.
+
+``run_scene(scene, out=..., video=...)`` builds the simulator the scene names,
+steps it to the scene's duration, writes a frame every ``frame_every`` steps,
+and returns a summary. Rendering code is imported only when a video is asked
+for.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+
+from .elastic import DivergenceError
+from .simulation import make_simulator
+
+
+class Progress:
+    """Simulated time, steps per second and time left, at most twice a second."""
+
+    def __init__(self, total_steps: int, dt: float, stream=sys.stderr, enabled: bool = True):
+        self.total = total_steps
+        self.dt = dt
+        self.stream = stream
+        self.enabled = enabled
+        self.t0 = time.perf_counter()
+        self.last = 0.0
+        self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
+
+    def update(self, step: int, force: bool = False) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if not force and now - self.last < (0.5 if self.tty else 5.0):
+            return
+        self.last = now
+        el = now - self.t0
+        rate = step / el if el > 0 else 0.0
+        left = (self.total - step) / rate if rate > 0 else float("nan")
+        msg = (f"t = {step * self.dt:.3f} / {self.total * self.dt:.3f} s  "
+               f"{rate:,.0f} steps/s  {left:.1f} s left")
+        self.stream.write(("\r" + msg) if self.tty else msg + "\n")
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.tty:
+            self.stream.write("\n")
+
+
+def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
+              height: int = 480, fps: int = 30, progress: bool = True) -> dict:
+    """Simulate ``scene``; write results (``out``) and a video (``video``) if given.
+
+    Returns a summary dict: final and peak knee angle (deg), peak tension per
+    muscle (N), wall time (s), real-time factor, frames, steps, error.
+    """
+    sim = make_simulator(scene)
+    sc = scene.simulation
+    nstep = int(round(sc.duration / sc.dt))
+    every = scene.output.frame_every
+    writer = None
+    live = None
+    if out is not None:
+        from .results import ResultsWriter
+        writer = ResultsWriter(out, sim)
+    if video is not None:
+        from .render.live import LiveVideo
+        live = LiveVideo(sim, video, camera=camera, width=width, height=height, fps=fps)
+    names = sim.sm.muscles.names
+    peak = np.zeros(len(names))
+    peak_angle = -np.inf
+    prog = Progress(nstep, sc.dt, enabled=progress)
+    error = ""
+    frames = 0
+    t0 = time.perf_counter()
+    try:
+        for i in range(nstep + 1):
+            if i % every == 0 or i == nstep:
+                fr = sim.frame(with_positions=writer is not None or live is not None)
+                peak = np.maximum(peak, fr["muscle"]["tension"])
+                if writer is not None:
+                    writer.append(fr)
+                if live is not None:
+                    live.add(fr)
+                frames += 1
+            peak_angle = max(peak_angle, sim.angle)
+            if i == nstep:
+                break
+            sim.step()
+            prog.update(i + 1)
+    except DivergenceError as e:
+        error = str(e)
+    finally:
+        wall = time.perf_counter() - t0
+        prog.done()
+        if writer is not None:
+            writer.close(wall, sim.steps, error)
+        if live is not None:
+            live.close()
+    return {
+        "scene": scene.name, "solver": sim.solver, "integrator": sc.integrator, "dt": sc.dt,
+        "final_knee_deg": float(np.degrees(sim.angle)),
+        "peak_knee_deg": float(np.degrees(peak_angle)),
+        "peak_tension_n": dict(zip(names, peak.tolist())),
+        "wall_time_s": wall, "simulated_s": sim.time,
+        "real_time_factor": sim.time / wall if wall > 0 else float("inf"),
+        "frames": frames, "steps": sim.steps, "error": error,
+    }
+
+
+def format_summary(s: dict) -> str:
+    lines = [f"{s['scene']} ({s['solver']}, {s['integrator']}, dt = {s['dt']:g} s): "
+             f"{s['steps']} steps, {s['simulated_s']:.3f} s simulated in {s['wall_time_s']:.2f} s "
+             f"wall (real-time factor {s['real_time_factor']:.2f})",
+             f"knee angle: final {s['final_knee_deg']:.1f} deg, peak {s['peak_knee_deg']:.1f} deg"]
+    top = sorted(s["peak_tension_n"].items(), key=lambda kv: -kv[1])[:4]
+    if top:
+        lines.append("peak tensions: " + ", ".join(f"{n} {t:.0f} N" for n, t in top))
+    if s["error"]:
+        lines.append(f"stopped early: {s['error']}")
+    return "\n".join(lines)
