@@ -220,11 +220,7 @@ def _max_frequency(cm: CellModel, pins) -> float:
     w = max_frequency(cm, exact=cm.nvert < 20000)
     if pins is None or pins.npin == 0:
         return w
-    extra = 0.0
-    for i in range(pins.npin):  # build time only
-        verts = pins.mean[i].indices
-        extra = max(extra, pins.k[i] / len(verts) / cm.vert_mass[verts].min())
-    return float(np.sqrt(w * w + extra))
+    return float(np.sqrt(w * w + pins.anchors.max_vertex_stiffness(cm.vert_mass)))
 
 
 def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,

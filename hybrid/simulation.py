@@ -77,6 +77,8 @@ class SimulatorBase:
                         check=DivergenceCheck(allow_inverted=sim.allow_inverted))
         if sim.integrator == "implicit":
             settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
+        if sm.pins is not None:
+            settings["anchors"] = sm.pins.anchors
         self.integrator = make_integrator(sim.integrator, sm.cell, self.dt / self.substeps,
                                           **settings)
         self.state = make_state(sm.cell)
@@ -159,14 +161,15 @@ class SimulatorBase:
                 fw = wrap.forces(st.vert_pos)
                 ctrl.vert_force[wrap.verts] += fw
                 wrap_reaction -= fw
-            if pins is not None:
-                fv, fp = pins.forces(st.vert_pos, pp + (s * h) * pv)
-                ctrl.vert_force += fv
-                pin_reaction -= fp
+            if pins is not None:  # explicit: start of substep; implicit: its end
+                lead = s if self.integrator.name != "implicit" else s + 1
+                ctrl.anchor_target = pp + (lead * h) * pv
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v
             self.integrator.step(st, ctrl)
             force += st.kin_force
+            if pins is not None:
+                pin_reaction += st.anchor_force
         force /= self.substeps
         parts_f, parts_p, parts_b = [force], [p], [self._kin_body]
         if pins is not None:

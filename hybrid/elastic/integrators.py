@@ -62,7 +62,8 @@ class Integrator:
     name = "base"
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
-                 rotation_iterations: int = 1, check: DivergenceCheck | None = DivergenceCheck()):
+                 rotation_iterations: int = 1, check: DivergenceCheck | None = DivergenceCheck(),
+                 anchors=None):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         if not (np.isfinite(damping) and damping >= 0):
@@ -74,6 +75,7 @@ class Integrator:
         self.damping = float(damping)
         self.rotation_iterations = int(rotation_iterations)
         self.check = check
+        self.anchors = anchors
         free = ~model.vert_kinematic
         # per-vertex 1/m, zero on kinematic vertices (they are overwritten anyway)
         self._inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)[:, None]
@@ -91,6 +93,13 @@ class Integrator:
     def _external_accel(self, control: Control) -> np.ndarray:
         """``(nvert, 3)`` gravity plus external force over mass (0 on kinematic)."""
         return self._gravity + control.vert_force * self._inv_mass
+
+    def _anchor_force(self, state: State, control: Control, pos: np.ndarray):
+        """Vertex forces of the anchors at ``pos`` (and their reaction into the state)."""
+        a = self.anchors
+        f = a.spring_force(pos, control.anchor_target)
+        state.anchor_force = -f
+        return a.share @ f
 
     def _finish(self, state: State, control: Control, old_pos: np.ndarray, force) -> None:
         m = self.model
@@ -116,6 +125,8 @@ class _Explicit(Integrator):
         h = self.dt
         old = state.vert_pos.copy()
         force = self._forces(state, old, control).vert_force
+        if self.anchors is not None:
+            force = force + self._anchor_force(state, control, old)
         acc = force * self._inv_mass
         acc += self._external_accel(control)
         if self.damping:
@@ -155,8 +166,8 @@ class ProjectiveImplicit(Integrator):
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 1, check: DivergenceCheck | None = DivergenceCheck(),
-                 max_iterations: int = 10, tol: float = 1e-9):
-        super().__init__(model, dt, damping, rotation_iterations, check)
+                 max_iterations: int = 10, tol: float = 1e-9, anchors=None):
+        super().__init__(model, dt, damping, rotation_iterations, check, anchors)
         if int(max_iterations) < 1:
             raise ValueError("max_iterations must be >= 1")
         if not tol >= 0:
@@ -166,6 +177,8 @@ class ProjectiveImplicit(Integrator):
         h = self.dt
         f, k = model.free_vert, model.kin_vert
         lap = stiffness_matrix(model)
+        if anchors is not None:
+            lap = (lap + anchors.matrix()).tocsr()  # linear: into the constant matrix
         coef = 1.0 / h**2 + self.damping / h
         mf = model.vert_mass[f]
         a_ff = (sp.diags(coef * mf) + lap[f][:, f]).tocsc()
@@ -187,6 +200,9 @@ class ProjectiveImplicit(Integrator):
                            + self._external_accel(control)[f])
         if m.nkin:
             rhs0 -= self._a_fk @ control.kin_pos
+        if self.anchors is not None:
+            a = self.anchors
+            rhs0 += (a.share @ (a.k[:, None] * control.anchor_target))[f]
         pos = old.copy()
         pos[m.kin_vert] = control.kin_pos
         pos[f] = x0 + h * v0  # predictor
@@ -202,6 +218,8 @@ class ProjectiveImplicit(Integrator):
         state.vert_pos[:] = pos
         state.vert_vel[f] = (pos[f] - x0) / h
         force = self._forces(state, pos, control).vert_force
+        if self.anchors is not None:
+            force = force + self._anchor_force(state, control, pos)
         self._finish(state, control, old, force)
 
 
@@ -211,8 +229,8 @@ _REGISTRY = {"paper": PaperEuler, "symplectic": SymplecticEuler, "implicit": Pro
 def make_integrator(name: str, model: CellModel, dt: float, **settings) -> Integrator:
     """Integrator by name: ``paper``, ``symplectic`` or ``implicit``.
 
-    ``settings`` are passed on (``damping``, ``rotation_iterations``, ``check``;
-    for ``implicit`` also ``max_iterations`` and ``tol``).
+    ``settings`` are passed on (``damping``, ``rotation_iterations``, ``check``,
+    ``anchors``; for ``implicit`` also ``max_iterations`` and ``tol``).
     """
     try:
         cls = _REGISTRY[name]

@@ -33,6 +33,8 @@ class State:
             integrators, at its end for ``implicit``).
         kin_force: ``(nkin, 3)`` the same force on each kinematic vertex, N
             (``vert_force[model.kin_vert]``): the reaction a bone receives.
+        anchor_force: ``(nanchor, 3)`` force of the tissue on each anchor's
+            target over the last step, N (see :mod:`hybrid.elastic.anchors`).
     """
 
     time: float
@@ -42,6 +44,7 @@ class State:
     cell_rot: np.ndarray
     vert_force: np.ndarray
     kin_force: np.ndarray
+    anchor_force: np.ndarray = None
 
     def rotations(self) -> np.ndarray:
         """``(ncell, 3, 3)`` the cell rotations, one matrix per cell (a view)."""
@@ -70,6 +73,7 @@ class Control:
         kin_vel: ``(nkin, 3)`` their velocities, m/s.
         vert_force: ``(nvert, 3)`` external force on every vertex besides
             gravity, N (ignored on kinematic vertices).
+        anchor_target: ``(nanchor, 3)`` anchor targets for the step, m.
         rest_version: bump it (or call :meth:`rest_changed`) after changing
             ``slot_rest`` in place; the integrators reload rest shapes only
             when it changed. :class:`~hybrid.elastic.restshape.CellScaler`
@@ -80,6 +84,7 @@ class Control:
     kin_pos: np.ndarray
     kin_vel: np.ndarray
     vert_force: np.ndarray
+    anchor_target: np.ndarray = None
     rest_version: int = 0
 
     def rest_changed(self) -> None:
