@@ -103,21 +103,93 @@ def bench_build() -> dict:
     return out
 
 
+def _rss_mb() -> float:
+    """Current resident set size, MB (Linux /proc)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+
+
+def _largest_stable(scene_name: str, integrator: str, dts, substeps, duration: float):
+    """The largest (dt, substeps) of the candidates that builds and runs ``duration``."""
+    from hybrid.elastic import DivergenceError
+    from hybrid.scene import load_scene
+    from hybrid.simulation import make_simulator
+    for dt, sub in zip(dts, substeps):
+        sc = load_scene(scene_name).with_overrides(integrator=integrator, dt=dt, substeps=sub,
+                                                   duration=duration)
+        try:
+            sim = make_simulator(sc)
+            t = time.perf_counter()
+            for _ in range(int(round(duration / dt))):
+                sim.step()
+            wall = time.perf_counter() - t
+            return {"dt": dt, "substeps": sub, "rtf": duration / wall,
+                    "wall_per_sim_s": wall / duration}
+        except (ValueError, DivergenceError):
+            continue
+    return None
+
+
+def bench_knee(duration: float = 1.0) -> dict:
+    """knee_flexion: wall time per simulated second, memory over a run, and
+    every integrator's real-time factor at its largest stable dt."""
+    import tempfile
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    out = {}
+    sc = load_scene("knee_flexion")
+    with tempfile.TemporaryDirectory() as d:
+        rss0 = _rss_mb()
+        s1 = run_scene(sc.with_overrides(duration=duration / 2), out=f"{d}/a.h5", progress=False)
+        rss1 = _rss_mb()
+        s2 = run_scene(sc.with_overrides(duration=duration * 1.5), out=f"{d}/b.h5",
+                       progress=False)
+        rss2 = _rss_mb()
+    out["default"] = {"dt": sc.simulation.dt, "substeps": sc.simulation.substeps,
+                      "wall_per_sim_s": s2["wall_time_s"] / s2["simulated_s"],
+                      "rss_before_mb": rss0, "rss_after_short_mb": rss1,
+                      "rss_after_long_mb": rss2,
+                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "peak_knee_deg": s2["peak_knee_deg"], "final_knee_deg": s2["final_knee_deg"]}
+    del s1
+    out["largest_stable"] = {
+        "symplectic": _largest_stable("knee_flexion", "symplectic", [1e-3] * 4, [1, 2, 4, 6], 0.3),
+        "implicit": _largest_stable("knee_flexion", "implicit", [4e-3, 2e-3, 1e-3, 1e-3, 1e-3],
+                                    [1, 1, 1, 2, 4], 0.3),
+        "paper": _largest_stable("knee_flexion", "paper", [1e-3], [6], 0.3),
+    }
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--suite", choices=("all", "elastic", "build"), default="all")
+    p.add_argument("--suite", choices=("all", "elastic", "build", "knee"), default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = p.parse_args(argv)
     do_elastic = args.suite in ("all", "elastic")
     rows = [bench_scale(s) for s in args.scales] if do_elastic else []
     rot_err = rotation_error() if do_elastic else None
     build = bench_build() if args.suite in ("all", "build") else None
+    knee = bench_knee() if args.suite in ("all", "knee") else None
     if args.json:
-        json.dump({"scales": rows, "rotation_error_1_pass": rot_err, "build": build},
-                  sys.stdout, indent=1)
+        json.dump({"scales": rows, "rotation_error_1_pass": rot_err, "build": build,
+                   "knee": knee}, sys.stdout, indent=1)
         print()
         return 0
+    if knee:
+        d = knee["default"]
+        print(f"knee_flexion default (dt {d['dt']:g} s, {d['substeps']} substeps): "
+              f"{d['wall_per_sim_s']:.2f} s wall per simulated s; peak knee "
+              f"{d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg; RSS "
+              f"{d['rss_after_short_mb']:.0f} MB after a 0.5 s run, {d['rss_after_long_mb']:.0f} MB "
+              f"after a 1.5 s run (peak {d['peak_rss_mb']:.0f} MB)")
+        for name, r in knee["largest_stable"].items():
+            if r is None:
+                print(f"  {name:10s} no stable setting among those tried")
+            else:
+                print(f"  {name:10s} largest stable: dt {r['dt']:g} s x {r['substeps']} substeps: "
+                      f"real-time factor {r['rtf']:.3f} ({r['wall_per_sim_s']:.2f} s wall/sim s)")
     if build:
         print(f"tissue build from the phantom: paper scale (every 5th slice, "
               f"{build['paper_scale_cells']} cells) {build['paper_scale_s']:.2f} s; all slices "

@@ -112,3 +112,48 @@ def test_rotation_is_proper_for_reflected_and_flat_cells(rng):
     # a collapsed cell keeps its previous rotation
     prev = polar_rotation_svd(rng.standard_normal((5, 3, 3)))
     np.testing.assert_allclose(refine_rotations(prev, collapsed, 3), prev, atol=1e-15)
+
+
+def test_volume_term_force_is_minus_energy_gradient_and_balanced(rng):
+    from conftest import prism_points
+    from hybrid.elastic import CellModelBuilder
+    from hybrid.elastic.volume import VolumeTerm
+    b = CellModelBuilder()
+    v = b.add_vertices(prism_points(5))
+    b.add_cell(v, 1.0, 0.01, volume_stiffness=1e9)
+    m = b.finalize()
+    vt = VolumeTerm(m)
+    x = m.vert_rest * 1.1 + 1e-4 * rng.standard_normal(m.vert_rest.shape)
+    f, e = vt.forces(x)
+    eps = 1e-8
+    num = np.zeros_like(x)
+    for i in range(x.size):
+        xp = x.copy().ravel()
+        xp[i] += eps
+        xm = x.copy().ravel()
+        xm[i] -= eps
+        num.ravel()[i] = -(vt.forces(xp.reshape(-1, 3))[1] - vt.forces(xm.reshape(-1, 3))[1]) / (2 * eps)
+    np.testing.assert_allclose(f, num, rtol=1e-5, atol=1e-9 * np.abs(f).max())
+    assert np.abs(f.sum(axis=0)).max() < 1e-12 * np.abs(f).max() * len(x)
+    moment = np.cross(x - x.mean(0), f).sum(axis=0)
+    assert np.abs(moment).max() < 1e-12 * np.abs(f).max()
+
+
+def test_anchor_reaction_balances_its_pull():
+    from conftest import column_model
+    from hybrid.elastic import make_control, make_integrator, make_state
+    from hybrid.elastic.anchors import Anchors
+    model = column_model(ncell=2, n_gon=4, fixed_bottom=True, gravity=(0, 0, -9.81))
+    top = model.free_vert[-4:]
+    anchors = Anchors([top], [500.0], model.nvert)
+    for name in ("symplectic", "implicit"):
+        state, ctrl = make_state(model), make_control(model)
+        ctrl.anchor_target = model.vert_rest[top].mean(axis=0, keepdims=True) + [0, 0, 0.002]
+        integ = make_integrator(name, model, 2e-4, damping=80.0, anchors=anchors)
+        for _ in range(4000):
+            integ.step(state, ctrl)
+        # at rest: weight = pull of the bone below + pull of the anchor above
+        weight = model.vert_mass[model.free_vert].sum() * np.array([0, 0, -9.81])
+        total = state.kin_force.sum(axis=0) + state.anchor_force.sum(axis=0)
+        np.testing.assert_allclose(total, weight, rtol=1e-5, atol=1e-8)
+        assert state.anchor_force[0, 2] < 0  # the anchor is pulled down

@@ -44,7 +44,15 @@ class VolumeTerm:
         return np.bincount(self.owner, weights=six, minlength=len(self.cells)) / 6.0
 
     def forces(self, vert_pos: np.ndarray) -> tuple[np.ndarray, float]:
-        """``((nvert, 3) forces N, energy J)`` at ``vert_pos``."""
+        """``((nvert, 3) forces N, energy J)`` at ``vert_pos``.
+
+        A blown-up state gives inf/NaN quietly here; the divergence check of
+        the step that produced it names it.
+        """
+        with np.errstate(over="ignore", invalid="ignore"):
+            return self._forces(vert_pos)
+
+    def _forces(self, vert_pos):
         a, b, c = (vert_pos[self.tri[:, i]] for i in range(3))
         bc = np.cross(b, c)
         vol = np.bincount(self.owner, weights=np.einsum("ij,ij->i", a, bc),

@@ -1,0 +1,214 @@
+"""Muscle-driven knee flexion: coupled (MuJoCo) against the pure reference."""
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hybrid.assembly import assemble
+from hybrid.coupling import HybridSimulator
+from hybrid.muscles import Activation, Contraction
+from hybrid.pure import PureSimulator
+from hybrid.results import ResultsWriter, open_results
+from hybrid.scene import load_scene, parse_scene
+from hybrid.simulation import rotation_about
+from hybrid.skeleton import segment
+
+
+def scene(name, **sim):
+    return load_scene(name).with_overrides(**sim)
+
+
+def replace(sc, section, **kw):
+    return dataclasses.replace(sc, **{section: dataclasses.replace(getattr(sc, section), **kw)})
+
+
+def run_both(sc, steps):
+    h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
+    for _ in range(steps):
+        h.step()
+        p.step()
+    return h, p
+
+
+@pytest.mark.parametrize("name, steps", [("single_muscle", 300), ("knee_flexion", 40)])
+def test_coupled_equals_pure_reference_at_the_same_dt(name, steps):
+    """Both take the same splitting and integrators; MuJoCo's Euler step, its
+    composite inertia and gravity differ from the reference's only in the
+    order of floating-point operations, so the two agree to round-off (1e-9
+    rad, far below any discretization error) while the limit is not touched."""
+    h, p = run_both(scene(name), steps)
+    assert h.angle > 1e-3  # it moved
+    assert abs(h.angle - p.angle) < 1e-9
+    th = h.frame(False)["muscle"]["tension"]
+    tp = p.frame(False)["muscle"]["tension"]
+    np.testing.assert_allclose(th, tp, rtol=1e-7, atol=1e-9)
+
+
+def test_coupled_converges_at_first_order_to_a_fine_reference():
+    """Lie splitting and semi-implicit Euler are both first order: halving dt
+    halves the difference to a fine reference (pure solver, dt/16)."""
+    base = scene("single_muscle")
+    duration = 0.2
+    ref = PureSimulator.from_scene(base.with_overrides(dt=1 / 64_000, substeps=1))
+    for _ in range(int(round(duration * 64_000))):
+        ref.step()
+    errors = []
+    for dt in (1 / 4000, 1 / 8000, 1 / 16000):
+        sim = HybridSimulator.from_scene(base.with_overrides(dt=dt, substeps=1))
+        for _ in range(int(round(duration / dt))):
+            sim.step()
+        errors.append(abs(sim.angle - ref.angle))
+    orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all((orders > 0.7) & (orders < 1.4)), (errors, orders)
+
+
+def test_reported_knee_torque_is_what_mujoco_received():
+    sim = HybridSimulator.from_scene(scene("knee_flexion"))
+    for _ in range(30):
+        sim.step()
+        assert sim.last_tissue_torque == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
+    assert abs(sim.knee_qfrc) > 0.1
+
+
+def test_at_rest_without_activation_or_gravity_nothing_moves():
+    sc = replace(replace(scene("knee_flexion"), "activation", muscles="none"), "body",
+                 gravity=False)
+    sim = HybridSimulator.from_scene(sc)
+    for _ in range(20):
+        sim.step()
+    assert abs(sim.angle) < 1e-12
+    assert np.abs(sim.state.vert_pos - sim.sm.cell.vert_rest).max() < 1e-10
+
+
+@pytest.mark.parametrize("cls", [HybridSimulator, PureSimulator])
+def test_riding_vertices_stay_on_their_bones(cls):
+    sim = cls.from_scene(scene("single_muscle"))
+    for _ in range(200):
+        sim.step()
+    assert sim.angle > 0.1
+    sm = sim.sm
+    kin = sm.cell.kin_vert
+    body = sm.vert_body[kin]
+    distal = sm.hinge.distal[body]
+    rest = sm.cell.vert_rest[kin]
+    r = rotation_about(sm.hinge.axis, sim.angle)
+    expect = np.where(distal[:, None], sm.hinge.point + (rest - sm.hinge.point) @ r.T, rest)
+    p, _ = sim.riding_vertices()
+    np.testing.assert_allclose(p, expect, atol=1e-12)
+
+
+def test_joint_limit_holds_and_both_solvers_share_the_limit_law():
+    """A strong contraction drives the hinge into a 30 degree limit. The soft
+    limit (time constant 5 ms) lets it in by a little at impact: we allow 2
+    degrees. MuJoCo's constraint and the reference's re-implementation of its
+    law agree to 1e-6 rad through the impact."""
+    sc = replace(scene("single_muscle", duration=0.4), "body", knee_range_deg=(-5.0, 30.0))
+    h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
+    worst, diff = -np.inf, 0.0
+    for _ in range(400):
+        h.step()
+        p.step()
+        worst = max(worst, h.angle)
+        diff = max(diff, abs(h.angle - p.angle))
+    assert worst > np.radians(29.0)  # it reached the limit
+    assert worst < np.radians(32.0)
+    assert diff < 1e-6
+
+
+def test_contracting_muscle_keeps_its_volume_within_the_stated_bound():
+    """Bound: 15 % (measured ~11 % on single_muscle with the default volume
+    term; without it the isometric muscle swells by ~25 %)."""
+    sim = HybridSimulator.from_scene(scene("single_muscle"))
+    v0 = sim.sm.muscles.volumes(sim.state.vert_pos)[0]
+    worst = 0.0
+    for i in range(500):
+        sim.step()
+        if i % 20 == 0:
+            worst = max(worst, abs(sim.sm.muscles.volumes(sim.state.vert_pos)[0] / v0 - 1))
+    assert worst < 0.15
+
+
+def test_scenes_build_only_what_they_need():
+    single = assemble(scene("single_muscle"))
+    assert "fat" not in set(single.cell_kind)
+    sleeve = assemble(scene("fat_sleeve"))
+    assert set(sleeve.cell_kind) == {"fat"} and sleeve.muscles.nmuscle == 0
+    code = ("import sys; from hybrid.run import run_scene; from hybrid.scene import load_scene; "
+            "run_scene(load_scene('single_muscle').with_overrides(duration=0.01), progress=False); "
+            "print(any(m.startswith('hybrid.render') for m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_kinematic_drive_follows_its_profile():
+    sc = scene("fat_sleeve", duration=0.3)
+    sim = HybridSimulator.from_scene(sc)
+    for _ in range(int(round(0.3 / sim.dt))):
+        sim.step()
+    assert sim.angle == pytest.approx(sim.drive.angle(0.3), abs=1e-12)
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"simulation": {"integrator": "rk4"}}, "integrator must be one of"),
+    ({"simulation": {"dtt": 0.1}}, r"unknown key\(s\) \['dtt'\]"),
+    ({"bogus": {}}, r"unknown section\(s\) \['bogus'\]"),
+    ({"anatomy": {"muscles": ["biceps_femoris_long", "nope"]}}, r"unknown muscle\(s\) \['nope'\]"),
+    ({"activation": {"muscles": ["gracilis"]}, "anatomy": {"muscles": ["semitendinosus"]}},
+     "not in the scene's muscles"),
+])
+def test_bad_scene_files_are_clear(data, message):
+    with pytest.raises(ValueError, match=message):
+        assemble(parse_scene({"name": "t", **data}, "t.toml"))
+
+
+def test_unknown_scene_name():
+    with pytest.raises(ValueError, match="unknown scene 'nope'.*knee_flexion"):
+        load_scene("nope")
+
+
+def test_explicit_step_past_the_limit_is_refused_at_build():
+    with pytest.raises(ValueError, match="past what the symplectic integrator can hold"):
+        assemble_check(scene("knee_flexion", substeps=1))
+    with pytest.raises(ValueError, match="forward Euler is unstable"):
+        assemble_check(replace(scene("paper_parameters", integrator="paper"), "materials",
+                               damping=0.0))
+
+
+def assemble_check(sc):
+    from hybrid.assembly import check_time_step
+    check_time_step(assemble(sc))
+
+
+def test_results_file_streams_and_survives_an_error(tmp_path):
+    sim = HybridSimulator.from_scene(scene("single_muscle"))
+    w = ResultsWriter(tmp_path / "r.h5", sim)
+    for _ in range(3):
+        sim.step()
+        w.append(sim.frame())
+    w.close(0.1, sim.steps, error="stopped on purpose")
+    with open_results(tmp_path / "r.h5") as f:
+        assert f["time"].shape == (3,) and f["tissue/vert_pos"].shape[0] == 3
+        assert not f.attrs["complete"] and "purpose" in f.attrs["error"]
+        assert f["muscles/muscle/tension"].shape == (3,)
+        assert f["joints/knee/angle"][-1] == pytest.approx(sim.angle)
+
+
+def test_contraction_schedule_is_closed_form():
+    act = Activation(start=0.1, ramp=0.05, hold=0.2, release=0.1)
+    con = Contraction(c=0.998, period=1e-3, floor=0.7)
+    assert con.factor(act, 0.05) == 1.0
+    # A(t) at 0.2 s: 0.025 (ramp) + 0.05 (hold so far)
+    assert con.factor(act, 0.2) == pytest.approx(0.998 ** 75)
+    assert con.factor(act, 0.34) == pytest.approx(0.7)  # 0.998^215 = 0.65: the floor
+    assert con.factor(act, 0.4) == pytest.approx(1 - 0.3 * 0.5)  # halfway through release
+    assert con.factor(act, 1.0) == 1.0
+
+
+def test_de_leva_thigh_inertia_matches_reference_data():
+    thigh = segment("thigh", (0, 0, 0.4222), (0, 0, 0), body_mass=75.0)
+    assert thigh.mass == pytest.approx(0.1416 * 75)
+    sag = thigh.inertia[0, 0]  # about the medial-lateral axis through the CoM
+    assert sag == pytest.approx(0.205, rel=0.02)  # REFERENCE_DATA: ~0.205 kg m^2
