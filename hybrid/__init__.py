@@ -10,4 +10,11 @@ SI units everywhere in code (m, kg, s, N, rad); degrees only at user-facing
 interfaces, where they are named so.
 """
 
+import os as _os
+
+# Off-screen rendering runs through EGL (Mesa without a GPU, the GPU where there
+# is one). MuJoCo reads this when it is first imported, so it is set here,
+# before any module of the package imports mujoco; a user's choice wins.
+_os.environ.setdefault("MUJOCO_GL", "egl")
+
 __version__ = "0.1.0"

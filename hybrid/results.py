@@ -32,7 +32,8 @@ static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
                                    ``vert_body``, ``fat_cells``
 static ``/bones/<name>/``          ``vertices`` (reference pose, m),
                                    ``faces``, attribute ``body``
-``/bodies/names``                  body names
+``/bodies/names``, ``origin``      body names; (nbody, 3) frame origins at
+                                   the reference pose, m
 =================================  ==========================================
 """
 
@@ -99,6 +100,7 @@ class ResultsWriter:
             g["faces"] = np.asarray(mesh.faces)
             g.attrs["body"] = BONE_BODY.get(name, name)
         f["bodies/names"] = np.array(sm.body_names, dtype="S")
+        f["bodies/origin"] = sm.body_origin
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
 

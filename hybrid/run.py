@@ -66,7 +66,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         from .results import ResultsWriter
         writer = ResultsWriter(out, sim)
     if video is not None:
-        from .render.live import LiveVideo
+        from .render import LiveVideo
         live = LiveVideo(sim, video, camera=camera, width=width, height=height, fps=fps)
     names = sim.sm.muscles.names
     peak = np.zeros(len(names))

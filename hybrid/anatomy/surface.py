@@ -23,18 +23,18 @@ def _cap(ring: np.ndarray, centre: int, flip: bool) -> list:
     return [(a, c, b) for a, b, c in tris] if flip else tris
 
 
-def muscle_faces(tm: TissueModel, name: str, cap_vertex_base: int) -> tuple[np.ndarray, np.ndarray]:
-    """Closed surface of one muscle.
+def prism_rings(cell_verts: list) -> list:
+    """The polygons of a stack of prisms (cells in order along the stack): each
+    cell's bottom polygon, then the last cell's top."""
+    n = len(cell_verts[0]) // 2
+    return [np.asarray(c[:n]) for c in cell_verts] + [np.asarray(cell_verts[-1][n:])]
 
-    Returns ``(faces (nf, 3), cap_centres (2,))``: the faces index the tissue
-    vertices plus two extra cap-centre vertices numbered ``cap_vertex_base``
-    and ``cap_vertex_base + 1`` (the centroids of the end polygons; see
-    :func:`cap_centres`).
-    """
-    cells = tm.tissue_cells(name)
-    cv = [tm.cell_verts[c] for c in cells]
-    n = len(cv[0]) // 2
-    rings = [c[:n] for c in cv] + [cv[-1][n:]]
+
+def tube_faces(rings: list, cap_vertex_base: int) -> np.ndarray:
+    """``(nf, 3)`` outward triangles of a closed tube through ``rings`` (vertex
+    ids, bottom to top), capped by two fans around extra vertices numbered
+    ``cap_vertex_base`` (bottom centre) and ``cap_vertex_base + 1`` (top)."""
+    n = len(rings[0])
     faces = []
     for lo, hi in zip(rings[:-1], rings[1:]):
         for j in range(n):
@@ -42,7 +42,7 @@ def muscle_faces(tm: TissueModel, name: str, cap_vertex_base: int) -> tuple[np.n
             faces += [(lo[j], lo[q], hi[q]), (lo[j], hi[q], hi[j])]
     faces += _cap(rings[0], cap_vertex_base, flip=False)
     faces += _cap(rings[-1], cap_vertex_base + 1, flip=True)
-    return np.array(faces, np.int64), np.array([rings[0], rings[-1]], dtype=object)
+    return np.array(faces, np.int64)
 
 
 def skin_faces(tm: TissueModel) -> np.ndarray:
@@ -71,9 +71,11 @@ def skin_mesh(tm: TissueModel, vert_pos: np.ndarray | None = None) -> trimesh.Tr
 
 
 def muscle_mesh(tm: TissueModel, name: str, vert_pos: np.ndarray | None = None) -> trimesh.Trimesh:
+    """Closed surface of one muscle (its prisms' side faces, capped)."""
     pos = tm.vert_pos if vert_pos is None else vert_pos
-    faces, ends = muscle_faces(tm, name, len(pos))
-    extra = np.array([pos[list(ends[0])].mean(0), pos[list(ends[1])].mean(0)])
+    rings = prism_rings([tm.cell_verts[c] for c in tm.tissue_cells(name)])
+    faces = tube_faces(rings, len(pos))
+    extra = np.array([pos[rings[0]].mean(0), pos[rings[-1]].mean(0)])
     mesh = trimesh.Trimesh(np.concatenate([pos, extra]), faces, process=False)
     mesh.remove_unreferenced_vertices()
     return mesh

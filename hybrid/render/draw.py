@@ -1,0 +1,140 @@
+"""Drawing runs: from a results file (stills, video, mesh sequence) or live.
+
+All of it goes through :class:`hybrid.render.stage.Stage`; a results file is
+read one frame at a time, so memory stays flat.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from ..results import open_results
+from . import colormap as cmap
+from .stage import Stage
+from .topology import Topology, from_results, from_scene_model
+from .video import VideoSink, write_sheet
+
+
+def _label(kind: str, t: float) -> str:
+    name = {"none": "", "area": "skin area change", "deformation": "fat deformation degree"}[kind]
+    return f"t = {t:.3f} s  {name}".strip()
+
+
+def _check_frames(frames, n: int) -> list[int]:
+    frames = list(frames)
+    bad = [k for k in frames if not 0 <= k < n]
+    if bad:
+        raise ValueError(f"frame(s) {bad} outside the run, which has frames 0..{n - 1}")
+    return frames
+
+
+def render_results(path, out, camera: str = "side", colormap: str = "none", frames=None,
+                   width: int = 640, height: int = 480, fps: int = 30) -> pathlib.Path:
+    """Draw a results file into ``out``: ``.mp4`` (every frame, or ``frames``) or
+    ``.png`` (a sheet of ``frames``, default 100 200 300 as in the paper)."""
+    out = pathlib.Path(out)
+    if out.suffix.lower() not in (".mp4", ".png"):
+        raise ValueError(f"output must be .mp4 or .png, got {out.name!r}")
+    with open_results(path) as f:
+        topo = from_results(f)
+        n = f["time"].shape[0]
+        if n == 0:
+            raise ValueError(f"{path} holds no frames")
+        if frames is None:
+            frames = range(n) if out.suffix.lower() == ".mp4" else [100, 200, 300]
+        frames = _check_frames(frames, n)
+        stage = Stage(topo, width, height, colormap)
+        try:
+            def image(k):
+                stage.update(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
+                             f["bodies/rot"][k])
+                return cmap.legend(stage.render(camera), colormap,
+                                   _label(colormap, float(f["time"][k])))
+            if out.suffix.lower() == ".png":
+                return write_sheet(out, [image(k) for k in frames])
+            sink = VideoSink(out, width, height, fps)
+            try:
+                for k in frames:
+                    sink.add(image(k))
+            finally:
+                sink.close()
+        finally:
+            stage.close()
+    return out
+
+
+def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply",
+                         frames=None) -> list[pathlib.Path]:
+    """One mesh file per frame (skin with the colour map as vertex colours,
+    muscles, bones posed) through trimesh, for Blender or MeshLab."""
+    import trimesh
+    if fmt not in ("ply", "glb"):
+        raise ValueError(f"mesh sequence format must be ply or glb, got {fmt!r}")
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    with open_results(path) as f:
+        topo = from_results(f)
+        n = f["time"].shape[0]
+        frames = _check_frames(range(n) if frames is None else frames, n)
+        quads = topo.skin_quads()
+        rest_area = cmap.quad_areas(topo.vert_rest, quads)
+        for k in frames:
+            x = f["tissue/vert_pos"][k].astype(float)
+            parts = []
+            if len(quads):
+                if colormap == "area":
+                    vals = cmap.area_change(x, rest_area, quads)
+                elif colormap == "deformation":
+                    vals = cmap.deformation_degree(x, topo, topo.fat_cells)
+                else:
+                    vals = None
+                verts = x[quads.ravel()]
+                nq = len(quads)
+                b = 4 * np.arange(nq)
+                faces = np.concatenate([np.stack([b, b + 1, b + 2], 1), np.stack([b, b + 2, b + 3], 1)])
+                colours = (np.repeat(cmap.colour_of(vals, colormap), 4, axis=0) if vals is not None
+                           else np.tile([245, 210, 160], (4 * nq, 1)))
+                parts.append(trimesh.Trimesh(verts, faces, vertex_colors=colours, process=False))
+            for name in topo.muscle_names:
+                faces, rings = topo.muscle_surface(name)
+                pts = np.concatenate([x, x[rings[0]].mean(0, keepdims=True),
+                                      x[rings[-1]].mean(0, keepdims=True)])
+                m = trimesh.Trimesh(pts, faces, process=False)
+                m.remove_unreferenced_vertices()
+                m.visual.vertex_colors = [200, 40, 40, 255] if name in topo.active else [180, 120, 110, 255]
+                parts.append(m)
+            for bone, (v, fc, body) in topo.bones.items():
+                bi = topo.body_names.index(body)
+                r, p = f["bodies/rot"][k][bi], f["bodies/pos"][k][bi]
+                parts.append(trimesh.Trimesh((v - topo.body_origin[bi]) @ r.T + p, fc,
+                                             vertex_colors=[235, 228, 210, 255], process=False))
+            mesh = trimesh.util.concatenate(parts)
+            p = out_dir / f"frame_{k:05d}.{fmt}"
+            mesh.export(p)
+            written.append(p)
+    return written
+
+
+class LiveVideo:
+    """Renders a running simulation frame by frame into an MP4 (streamed)."""
+
+    def __init__(self, sim, path, camera: str = "side", colormap: str = "none",
+                 width: int = 640, height: int = 480, fps: int = 30):
+        self.topo: Topology = from_scene_model(sim.sm)
+        self.stage = Stage(self.topo, width, height, colormap)
+        self.stage.set_camera(camera)  # validates the name now, not at the first frame
+        self.camera = camera
+        self.colormap = colormap
+        self.sink = VideoSink(path, width, height, fps)
+
+    def add(self, fr: dict) -> None:
+        self.stage.update(fr["vert_pos"], fr["body_pos"], fr["body_rot"])
+        self.sink.add(cmap.legend(self.stage.render(self.camera), self.colormap,
+                                  _label(self.colormap, fr["time"])))
+
+    def close(self) -> None:
+        self.sink.close()
+        self.stage.close()

@@ -1,0 +1,264 @@
+"""The MuJoCo scene that draws a run, off screen (``MUJOCO_GL=egl``).
+
+Built with ``MjSpec`` from a :class:`~hybrid.render.topology.Topology`:
+
+* every bone as its mesh on a mocap body posed from the frame;
+* every muscle as a closed mesh on the world body, opaque, in its own colour
+  (contracting muscles in saturated reds, passive ones in muted tones);
+* the skin as one mesh with four vertices of its own per fat cell, so each
+  cell's skin face can carry a flat colour; semi-transparent (alpha 0.16,
+  which MuJoCo's two-pass blending shows as ~0.3) without a colour map, opaque
+  with one (a 256x1 texture indexed by per-vertex texture coordinates).
+
+Each frame writes the deformed vertices and fresh area-weighted normals into
+``model.mesh_vert``/``mesh_normal`` (converted into each geom's compiled
+frame, since the compiler re-centres meshes) and uploads them with
+``mjr_uploadMesh``. Shadows are off by default (they cost most of a frame).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import scipy.sparse as sp
+
+from . import colormap as cmap
+from .topology import Topology
+
+#: cameras: name -> (lookat (3,), distance m, azimuth deg, elevation deg)
+CAMERAS = {"side": ((0.0, -0.1, 0.55), 1.25, 180.0, -5.0),
+           "knee": ((0.0, -0.04, 0.52), 0.6, 160.0, -10.0)}
+FAT_RGBA = (0.96, 0.82, 0.62, 0.16)
+
+
+def _muscle_rgba(i: int, active: bool) -> list:
+    if active:
+        shades = [(0.85, 0.08, 0.08), (0.95, 0.35, 0.05), (0.75, 0.0, 0.3), (0.95, 0.15, 0.45)]
+        r, g, b = shades[i % len(shades)]
+    else:
+        h = (i * 0.137) % 1.0
+        r, g, b = 0.55 + 0.25 * h, 0.35 + 0.15 * (1 - h), 0.35 + 0.2 * h
+    return [r, g, b, 1.0]
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, q)
+    return m.reshape(3, 3)
+
+
+class _Mesh:
+    """One deforming mesh: vertex gather, faces, its ids in the compiled model."""
+
+    def __init__(self, name: str, faces: np.ndarray):
+        self.name = name
+        self.faces = faces
+        self.mesh_id = -1
+        self.geom_id = -1
+
+    def finish(self, model, nvert: int):
+        self.mesh_id = model.mesh(self.name).id
+        self.geom_id = model.geom(self.name).id
+        self.adr = int(model.mesh_vertadr[self.mesh_id])
+        self.n = int(model.mesh_vertnum[self.mesh_id])
+        self.nadr = int(model.mesh_normaladr[self.mesh_id])
+        self.tadr = int(model.mesh_texcoordadr[self.mesh_id])
+        if self.n != nvert or int(model.mesh_normalnum[self.mesh_id]) != nvert:
+            raise RuntimeError(f"mesh {self.name}: the compiler changed its vertex count")
+        # face-vertex incidence for area-weighted normals
+        f = self.faces
+        rows = f.ravel()
+        cols = np.repeat(np.arange(len(f)), 3)
+        self.vf = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(nvert, len(f)))
+        self.pos = model.geom_pos[self.geom_id].copy()
+        self.rot = _quat_to_mat(model.geom_quat[self.geom_id])
+
+
+class Stage:
+    """A renderer for one topology. ``render(vert_pos, body_pos, body_rot, ...)`` -> image.
+
+    Args:
+        topo: the run's topology.
+        width, height: image size, pixels.
+        colormap: ``none``, ``area`` or ``deformation``.
+        shadows: draw shadows (slow on a CPU).
+    """
+
+    def __init__(self, topo: Topology, width: int = 640, height: int = 480,
+                 colormap: str = "none", shadows: bool = False):
+        if colormap not in cmap.COLORMAPS:
+            raise ValueError(f"unknown colour map {colormap!r}; choose one of "
+                             f"{', '.join(cmap.COLORMAPS)}")
+        self.topo = topo
+        self.colormap = colormap
+        self.width, self.height = int(width), int(height)
+        if self.width < 16 or self.height < 16:
+            raise ValueError("width and height must be at least 16 pixels")
+        spec = mujoco.MjSpec()
+        spec.visual.global_.offwidth = max(self.width, 640)
+        spec.visual.global_.offheight = max(self.height, 480)
+        spec.visual.quality.shadowsize = 1024 if shadows else 0
+        spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+        spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
+        spec.worldbody.add_light(pos=[-1.5, -1.0, 2.0], dir=[1.0, 0.6, -1.0],
+                                 castshadow=bool(shadows))
+        spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[1.0, 1.0, 1.0],
+                         rgb2=[0.82, 0.85, 0.9], width=64, height=64)
+        nv = len(topo.vert_rest)
+        # bones on mocap bodies
+        self._bone_body = {}
+        for name, (verts, faces, body) in topo.bones.items():
+            spec.add_mesh(name=f"bone_{name}", uservert=np.asarray(verts, float).ravel(),
+                          userface=np.asarray(faces, np.int32).ravel(),
+                          inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+            b = spec.worldbody.add_body(name=f"bone_{name}", mocap=True)
+            b.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"bone_{name}",
+                       contype=0, conaffinity=0, rgba=[0.93, 0.9, 0.82, 1.0])
+            self._bone_body[name] = body
+        # muscles
+        self._muscles = []
+        x0 = np.asarray(topo.vert_rest, float)
+        for i, name in enumerate(topo.muscle_names):
+            faces, rings = topo.muscle_surface(name)
+            used = np.unique(faces[faces < nv])
+            local = np.full(nv + 2, -1, np.int64)
+            local[used] = np.arange(len(used))
+            local[nv], local[nv + 1] = len(used), len(used) + 1
+            mesh = _Mesh(f"muscle_{name}", local[faces])
+            mesh.src = used
+            mesh.rings = (rings[0], rings[-1])
+            pts = np.concatenate([x0[used], x0[rings[0]].mean(0, keepdims=True),
+                                  x0[rings[-1]].mean(0, keepdims=True)])
+            spec.add_mesh(name=mesh.name, uservert=pts.ravel(),
+                          userface=mesh.faces.astype(np.int32).ravel(),
+                          inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+            spec.worldbody.add_geom(name=mesh.name, type=mujoco.mjtGeom.mjGEOM_MESH,
+                                    meshname=mesh.name, contype=0, conaffinity=0,
+                                    rgba=_muscle_rgba(i, name in topo.active))
+            self._muscles.append(mesh)
+        # skin: 4 own vertices per fat cell
+        self._skin = None
+        if len(topo.fat_cells):
+            quads = topo.skin_quads()
+            self._quads = quads
+            self._rest_area = cmap.quad_areas(x0, quads)
+            nq = len(quads)
+            faces = np.concatenate([np.stack([4 * np.arange(nq), 4 * np.arange(nq) + 1,
+                                              4 * np.arange(nq) + 2], 1),
+                                    np.stack([4 * np.arange(nq), 4 * np.arange(nq) + 2,
+                                              4 * np.arange(nq) + 3], 1)])
+            skin = _Mesh("skin", faces)
+            skin.src = quads.ravel()
+            kw = {}
+            if colormap != "none":
+                tex = spec.add_texture(name="cmap", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                                       width=cmap.NTEX, height=1, nchannel=3)
+                tex.data = np.tile(cmap.texture(colormap)[None], (1, 1, 1)).tobytes()
+                mat = spec.add_material(name="cmap", emission=0.55, specular=0.1)
+                mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "cmap"
+                mat.texuniform = False
+                kw = dict(material="cmap", rgba=[1, 1, 1, 1])
+            else:
+                kw = dict(rgba=list(FAT_RGBA))
+            spec.add_mesh(name="skin", uservert=x0[skin.src].ravel(),
+                          userface=faces.astype(np.int32).ravel(),
+                          usertexcoord=np.full((4 * nq, 2), 0.5).ravel(),
+                          inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+            spec.worldbody.add_geom(name="skin", type=mujoco.mjtGeom.mjGEOM_MESH,
+                                    meshname="skin", contype=0, conaffinity=0, **kw)
+            self._skin = skin
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        for m in self._muscles:
+            m.finish(self.model, len(m.src) + 2)
+        if self._skin is not None:
+            self._skin.finish(self.model, len(self._skin.src))
+        self._mocap = {name: self.model.body(f"bone_{name}").mocapid[0] for name in topo.bones}
+        self._bone_rest = {name: np.asarray(v, float).mean(axis=0)
+                           for name, (v, _, _) in topo.bones.items()}
+        self.renderer = mujoco.Renderer(self.model, self.height, self.width)
+        self.scene_option = mujoco.MjvOption()
+        self.scene_option.flags[mujoco.mjtVisFlag.mjVIS_LIGHT] = False
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
+        self.camera = mujoco.MjvCamera()
+        self.values = None
+        #: seconds spent updating and uploading meshes (for the benchmark)
+        self.mesh_seconds = 0.0
+
+    # ------------------------------------------------------------------
+    def close(self) -> None:
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
+
+    def set_camera(self, name: str) -> None:
+        if name not in CAMERAS:
+            raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERAS)}")
+        lookat, dist, az, el = CAMERAS[name]
+        self.camera.lookat[:] = lookat
+        self.camera.distance = dist
+        self.camera.azimuth = az
+        self.camera.elevation = el
+
+    def _upload(self, mesh: _Mesh, pts: np.ndarray, u=None) -> None:
+        m = self.model
+        local = (pts - mesh.pos) @ mesh.rot  # R^T (p - pos), row vectors
+        m.mesh_vert[mesh.adr:mesh.adr + mesh.n] = local
+        f = mesh.faces
+        fn = np.cross(local[f[:, 1]] - local[f[:, 0]], local[f[:, 2]] - local[f[:, 0]])
+        vn = mesh.vf @ fn
+        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+        m.mesh_normal[mesh.nadr:mesh.nadr + mesh.n] = vn
+        if u is not None and mesh.tadr >= 0:
+            m.mesh_texcoord[mesh.tadr:mesh.tadr + mesh.n, 0] = u
+        self.renderer._gl_context.make_current()
+        mujoco.mjr_uploadMesh(m, self.renderer._mjr_context, mesh.mesh_id)
+
+    def colour_values(self, vert_pos: np.ndarray) -> np.ndarray | None:
+        """Per-fat-cell values of the colour map at ``vert_pos`` (None for ``none``)."""
+        if self.colormap == "area":
+            return cmap.area_change(vert_pos, self._rest_area, self._quads)
+        if self.colormap == "deformation":
+            out = np.empty(len(self.topo.fat_cells))
+            n = self.topo.cell_nvert[self.topo.fat_cells]
+            for k in np.unique(n):  # one batch per vertex count (fat cells: one)
+                sel = n == k
+                out[sel] = cmap.deformation_degree(vert_pos, self.topo,
+                                                   self.topo.fat_cells[sel])
+            return out
+        return None
+
+    def update(self, vert_pos: np.ndarray, body_pos: np.ndarray, body_rot: np.ndarray) -> None:
+        """Pose the bones and deform the meshes for one frame."""
+        import time
+        t = time.perf_counter()
+        names = self.topo.body_names
+        for bone, body in self._bone_body.items():
+            b = names.index(body)
+            mid = self._mocap[bone]
+            # bone meshes are in world coordinates at the reference pose; the
+            # body's motion since then: x -> R x + (p - R p0), p0 its rest origin
+            self.data.mocap_pos[mid] = body_pos[b] - body_rot[b] @ self._origin_of(body)
+            q = np.zeros(4)
+            mujoco.mju_mat2Quat(q, np.ascontiguousarray(body_rot[b]).ravel())
+            self.data.mocap_quat[mid] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        for mesh in self._muscles:
+            pts = np.concatenate([vert_pos[mesh.src], vert_pos[mesh.rings[0]].mean(0, keepdims=True),
+                                  vert_pos[mesh.rings[1]].mean(0, keepdims=True)])
+            self._upload(mesh, pts)
+        if self._skin is not None:
+            self.values = self.colour_values(vert_pos)
+            u = None if self.values is None else np.repeat(cmap.to_u(self.values, self.colormap), 4)
+            self._upload(self._skin, vert_pos[self._skin.src], u)
+        self.mesh_seconds += time.perf_counter() - t
+
+    def _origin_of(self, body: str) -> np.ndarray:
+        return self.topo.body_origin[self.topo.body_names.index(body)]
+
+    def render(self, camera: str = "side") -> np.ndarray:
+        """``(height, width, 3)`` uint8 image of the current frame."""
+        self.set_camera(camera)
+        self.renderer.update_scene(self.data, self.camera, self.scene_option)
+        return self.renderer.render()
