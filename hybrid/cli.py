@@ -60,6 +60,7 @@ def _cmd_simulate(args) -> int:
     if args.video and not args.video.endswith(".mp4"):
         raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
+                        colormap=args.colormap,
                         width=args.width, height=args.height, fps=args.fps,
                         progress=not args.quiet)
     if args.json:
@@ -70,6 +71,21 @@ def _cmd_simulate(args) -> int:
             if path:
                 print(f"wrote {kind}: {path}")
     return 1 if summary["error"] else 0
+
+
+def _cmd_render(args) -> int:
+    out = args.out
+    if args.mesh_sequence:
+        from .render import export_mesh_sequence
+        paths = export_mesh_sequence(args.results, out, args.colormap, args.mesh_format,
+                                     args.frames)
+        print(f"wrote {len(paths)} meshes to {out}")
+        return 0
+    from .render import render_results
+    path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,
+                          frames=args.frames, width=args.width, height=args.height, fps=args.fps)
+    print(f"wrote {path}")
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -90,12 +106,30 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--out", help="results file (.h5)")
     sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
     sm.add_argument("--camera", default="side", choices=("side", "knee"))
+    sm.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
+                    help="colour map on the skin of the video")
     sm.add_argument("--width", type=int, default=640)
     sm.add_argument("--height", type=int, default=480)
     sm.add_argument("--fps", type=int, default=30)
     sm.add_argument("--quiet", action="store_true", help="no progress line")
     sm.add_argument("--json", action="store_true", help="print the summary as JSON")
     sm.set_defaults(func=_cmd_simulate)
+    rd = sub.add_parser("render", help="draw a results file",
+                        description="Draw a results file again: a video (.mp4, every frame or "
+                        "--frames) or a sheet of stills (.png, --frames, default 100 200 300), or "
+                        "with --mesh-sequence one mesh file per frame into the directory --out.")
+    rd.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
+    rd.add_argument("--out", required=True, help="FILE.mp4, FILE.png, or a directory")
+    rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
+    rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
+    rd.add_argument("--camera", default="side", choices=("side", "knee"))
+    rd.add_argument("--width", type=int, default=640)
+    rd.add_argument("--height", type=int, default=480)
+    rd.add_argument("--fps", type=int, default=30)
+    rd.add_argument("--mesh-sequence", action="store_true",
+                    help="export meshes (skin colours = colour map) instead of images")
+    rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
+    rd.set_defaults(func=_cmd_render)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
                        description="Build tissue cells from a label volume (the shipped phantom "
                        "when LABELS is left out); print the counts beside the paper's Table 1.")

@@ -101,6 +101,7 @@ class ResultsWriter:
             g.attrs["body"] = BONE_BODY.get(name, name)
         f["bodies/names"] = np.array(sm.body_names, dtype="S")
         f["bodies/origin"] = sm.body_origin
+        f["bodies"].attrs["hinge_point"] = sm.hinge.point
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
 

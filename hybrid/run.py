@@ -50,7 +50,8 @@ class Progress:
 
 
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
-              height: int = 480, fps: int = 30, progress: bool = True) -> dict:
+              height: int = 480, fps: int = 30, progress: bool = True,
+              colormap: str = "none") -> dict:
     """Simulate ``scene``; write results (``out``) and a video (``video``) if given.
 
     Returns a summary dict: final and peak knee angle (deg), peak tension per
@@ -67,7 +68,8 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         writer = ResultsWriter(out, sim)
     if video is not None:
         from .render import LiveVideo
-        live = LiveVideo(sim, video, camera=camera, width=width, height=height, fps=fps)
+        live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
+                         height=height, fps=fps)
     names = sim.sm.muscles.names
     peak = np.zeros(len(names))
     peak_angle = -np.inf

@@ -25,9 +25,9 @@ import scipy.sparse as sp
 from . import colormap as cmap
 from .topology import Topology
 
-#: cameras: name -> (lookat (3,), distance m, azimuth deg, elevation deg)
-CAMERAS = {"side": ((0.0, -0.1, 0.55), 1.25, 180.0, -5.0),
-           "knee": ((0.0, -0.04, 0.52), 0.6, 160.0, -10.0)}
+#: cameras, looking from the lateral side (Figs. 6, 7): name -> (azimuth deg,
+#: elevation deg); ``side`` frames the whole model, ``knee`` the hinge
+CAMERAS = {"side": (180.0, -5.0), "knee": (160.0, -10.0)}
 FAT_RGBA = (0.96, 0.82, 0.62, 0.16)
 
 
@@ -182,6 +182,8 @@ class Stage:
         self.scene_option.flags[mujoco.mjtVisFlag.mjVIS_LIGHT] = False
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self.camera = mujoco.MjvCamera()
+        x = np.concatenate([x0] + [np.asarray(v) for v, _, _ in topo.bones.values()])
+        self._extent = (x.min(axis=0), x.max(axis=0))
         self.values = None
         #: seconds spent updating and uploading meshes (for the benchmark)
         self.mesh_seconds = 0.0
@@ -195,9 +197,15 @@ class Stage:
     def set_camera(self, name: str) -> None:
         if name not in CAMERAS:
             raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERAS)}")
-        lookat, dist, az, el = CAMERAS[name]
-        self.camera.lookat[:] = lookat
-        self.camera.distance = dist
+        az, el = CAMERAS[name]
+        lo, hi = self._extent
+        if name == "side":
+            self.camera.lookat[:] = 0.5 * (lo + hi) + [0.0, -0.05 * (hi[2] - lo[2]), 0.0]
+            self.camera.distance = 1.25 * (hi[2] - lo[2])
+        else:
+            self.camera.lookat[:] = self.topo.hinge_point + [0.0, -0.04, 0.0]
+            self.camera.distance = 0.6 * (hi[2] - lo[2]) ** 0.5 * 0.8
+        self.camera.distance = max(self.camera.distance, 0.2)
         self.camera.azimuth = az
         self.camera.elevation = el
 

@@ -33,6 +33,7 @@ class Topology:
     bones: dict  # name -> (vertices (n, 3), faces (f, 3), body name)
     body_names: list
     body_origin: np.ndarray  # (nbody, 3) body frame origins at the reference pose
+    hinge_point: np.ndarray  # (3,) the knee (hinge) centre, m
 
     def cell_vertices(self, c: int) -> np.ndarray:
         a = self.cell_adr[c]
@@ -65,7 +66,8 @@ def from_results(f) -> Topology:
                     muscle_names=names, active=set(json.loads(t.attrs["active_muscles"])),
                     muscle_cells=cells, bones=bones,
                     body_names=[n.decode() for n in f["bodies/names"][()]],
-                    body_origin=f["bodies/origin"][()])
+                    body_origin=f["bodies/origin"][()],
+                    hinge_point=np.asarray(f["bodies"].attrs["hinge_point"]))
 
 
 def from_scene_model(sm) -> Topology:
@@ -80,4 +82,5 @@ def from_scene_model(sm) -> Topology:
                     slot_vert=cm.slot_vert, slot_rest=cm.slot_rest,
                     fat_cells=np.flatnonzero(sm.cell_kind == "fat"), muscle_names=names,
                     active={names[i] for i in sm.muscles.active}, muscle_cells=cells,
-                    bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin)
+                    bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin,
+                    hinge_point=sm.hinge.point)
