@@ -15,6 +15,13 @@ class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (no usage block) and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
 def _cmd_build(args) -> int:
     from .anatomy import BuildSettings, build_tissues, load_table, load_volume, phantom_paths
     from .anatomy.export import export_meshes, slice_overlay
@@ -89,9 +96,9 @@ def _cmd_render(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hybrid", description="Muscle-driven motion with elastic "
+    p = _Parser(prog="hybrid", description="Muscle-driven motion with elastic "
                                 "muscle and fat. SI units; angles on the command line in degrees.")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sc = sub.add_parser("scenes", help="list the shipped scenes")
     sc.set_defaults(func=_cmd_scenes)
     sm = sub.add_parser("simulate", help="run a scene",

@@ -161,10 +161,48 @@ def bench_knee(duration: float = 1.0) -> dict:
     return out
 
 
+def bench_render(nframes: int = 60) -> dict:
+    """640x480 frames of the paper-scale leg with every mesh updated: frames per
+    second with and without shadows, and the share spent updating meshes."""
+    import tempfile
+    from hybrid.render.stage import Stage
+    from hybrid.render.topology import from_results
+    from hybrid.results import open_results
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        path = f"{d}/r.h5"
+        run_scene(load_scene("knee_flexion").with_overrides(duration=0.3), out=path,
+                  progress=False)
+        with open_results(path) as f:
+            topo = from_results(f)
+            frames = [(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
+                       f["bodies/rot"][k]) for k in range(f["time"].shape[0])]
+        for shadows in (False, True):
+            for cm in ("none", "area"):
+                st = Stage(topo, 640, 480, cm, shadows=shadows)
+                st.update(*frames[0])
+                st.render()  # warm up
+                st.mesh_seconds = 0.0
+                t = time.perf_counter()
+                for k in range(nframes):
+                    st.update(*frames[k % len(frames)])
+                    st.render()
+                wall = time.perf_counter() - t
+                out[f"{'shadows' if shadows else 'no_shadows'}_{cm}"] = {
+                    "fps": nframes / wall, "mesh_share": st.mesh_seconds / wall}
+                st.close()
+    out["triangles"] = int(sum(len(topo.muscle_surface(n)[0]) for n in topo.muscle_names)
+                           + 2 * len(topo.fat_cells))
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--suite", choices=("all", "elastic", "build", "knee"), default="all")
+    p.add_argument("--suite", choices=("all", "elastic", "build", "knee", "render"),
+                   default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = p.parse_args(argv)
     do_elastic = args.suite in ("all", "elastic")
@@ -172,11 +210,18 @@ def main(argv=None) -> int:
     rot_err = rotation_error() if do_elastic else None
     build = bench_build() if args.suite in ("all", "build") else None
     knee = bench_knee() if args.suite in ("all", "knee") else None
+    render = bench_render() if args.suite in ("all", "render") else None
     if args.json:
         json.dump({"scales": rows, "rotation_error_1_pass": rot_err, "build": build,
-                   "knee": knee}, sys.stdout, indent=1)
+                   "knee": knee, "render": render}, sys.stdout, indent=1)
         print()
         return 0
+    if render:
+        print(f"rendering 640x480, paper-scale leg ({render['triangles']} deforming triangles), "
+              f"all meshes updated every frame:")
+        for key, r in render.items():
+            if key != "triangles":
+                print(f"  {key:20s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
     if knee:
         d = knee["default"]
         print(f"knee_flexion default (dt {d['dt']:g} s, {d['substeps']} substeps): "

@@ -59,3 +59,12 @@ def test_benchmark_script_json():
     row = data["scales"][0]
     assert {"scale", "ncell", "nvert", "force_ms", "step_ms", "peak_rss_mb"} <= set(row)
     assert {"paper", "symplectic", "implicit_iteration"} <= set(row["step_ms"])
+
+
+def test_knee_flexion_and_render_scripts(tmp_path):
+    run("scripts/knee_flexion.py", "--scene", "single_muscle", "--duration", "0.01",
+        "--out", str(tmp_path / "k.h5"), "--video", str(tmp_path / "k.mp4"))
+    assert (tmp_path / "k.mp4").stat().st_size > 0
+    run("scripts/render_run.py", str(tmp_path / "k.h5"), "--out", str(tmp_path / "k.png"),
+        "--frames", "0", "1", "--colormap", "deformation", "--width", "160", "--height", "120")
+    assert (tmp_path / "k.png").exists()

@@ -1,0 +1,159 @@
+"""Off-screen rendering (EGL through Mesa, no GPU), colour maps, video, CLI."""
+
+import pathlib
+import subprocess
+import sys
+
+import h5py
+import imageio_ffmpeg
+import numpy as np
+import pytest
+
+from hybrid.render import render_results
+from hybrid.render.colormap import area_change, deformation_degree, quad_areas
+from hybrid.render.stage import Stage
+from hybrid.render.topology import from_results
+from hybrid.results import open_results
+from hybrid.run import run_scene
+from hybrid.scene import load_scene
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def knee_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("run") / "knee.h5"
+    run_scene(load_scene("knee_flexion").with_overrides(duration=0.02), out=path, progress=False)
+    return path
+
+
+def saturated(img, colour):
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    if colour == "red":
+        return (r > g + 80) & (r > b + 80)
+    if colour == "blue":
+        return (b > r + 80) & (b > g + 40)
+    return (np.abs(r - g) > 60) | (np.abs(r - b) > 60) | (np.abs(g - b) > 60)
+
+
+def stage_for(path, colormap):
+    f = open_results(path)
+    topo = from_results(f)
+    return f, topo, Stage(topo, 320, 240, colormap)
+
+
+def test_contracting_muscle_shows_through_the_fat(knee_run):
+    f, topo, st = stage_for(knee_run, "none")
+    try:
+        st.update(f["tissue/vert_pos"][0].astype(float), f["bodies/pos"][0], f["bodies/rot"][0])
+        img = st.render("side")
+        red = saturated(img, "red")
+        assert red.sum() > 100  # the hamstrings' red, seen through alpha-blended fat
+        # the same pixels are tinted by the fat drawn over them: not the pure muscle red
+        assert img[red][:, 1].mean() > 20
+    finally:
+        st.close()
+        f.close()
+
+
+def gap_stretched(topo, x, gap, factor):
+    """Stretch fat slice-gap ``gap`` along the limb by ``factor`` (its upper ring
+    moves; the gap above is squeezed or stretched the other way)."""
+    quads = topo.skin_quads()[gap * 12:(gap + 1) * 12]
+    bottom = np.unique(quads[:, :2].ravel())
+    top = np.unique(quads[:, 2:].ravel())
+    y = x.copy()
+    z0 = y[bottom, 2].mean()
+    y[top, 2] = z0 + factor * (y[top, 2] - z0)
+    return y
+
+
+@pytest.mark.parametrize("factor, colour", [(1.4, "blue"), (0.6, "red")])
+def test_area_map_grown_blue_shrunk_red_rest_white(knee_run, factor, colour):
+    f, topo, st = stage_for(knee_run, "area")
+    try:
+        x0 = topo.vert_rest
+        st.update(x0, f["bodies/pos"][0], f["bodies/rot"][0])
+        img = st.render("side")[:, : 320 - 90]  # leave out the colour bar
+        assert saturated(img, "any").sum() < 20  # undeformed: white
+        quads = topo.skin_quads()
+        x = gap_stretched(topo, x0, 20, factor)
+        vals = area_change(x, quad_areas(x0, quads), quads)
+        assert (vals[20 * 12:21 * 12] > 0.1).all() if factor > 1 else (vals[20 * 12:21 * 12] < -0.1).all()
+        st.update(x, f["bodies/pos"][0], f["bodies/rot"][0])
+        img = st.render("side")[:, : 320 - 90]
+        assert saturated(img, colour).sum() > 30
+    finally:
+        st.close()
+        f.close()
+
+
+def test_deformation_map_white_at_rest(knee_run):
+    f, topo, st = stage_for(knee_run, "deformation")
+    try:
+        st.update(topo.vert_rest, f["bodies/pos"][0], f["bodies/rot"][0])
+        assert np.abs(st.values).max() < 1e-12
+        img = st.render("knee")[:, : 320 - 90]
+        assert saturated(img, "any").sum() < 20
+        d = deformation_degree(topo.vert_rest * 1.0, topo, topo.fat_cells)
+        assert np.abs(d).max() < 1e-12
+    finally:
+        st.close()
+        f.close()
+
+
+def test_video_decodes_with_expected_frames(knee_run, tmp_path):
+    out = render_results(knee_run, tmp_path / "v.mp4", width=160, height=120, fps=10)
+    nframes, _ = imageio_ffmpeg.count_frames_and_secs(str(out))
+    with h5py.File(knee_run) as f:
+        assert nframes == f["time"].shape[0]
+    gen = imageio_ffmpeg.read_frames(str(out))
+    meta = next(gen)
+    assert tuple(meta["size"]) == (160, 120)
+    frame = next(gen)
+    assert len(frame) == 160 * 120 * 3
+
+
+def hybrid_cli(*args):
+    return subprocess.run([sys.executable, "-m", "hybrid", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_cli_end_to_end(tmp_path):
+    res = hybrid_cli("simulate", "single_muscle", "--duration", "0.02", "--out",
+                     str(tmp_path / "r.h5"), "--video", str(tmp_path / "r.mp4"), "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert "knee angle" in res.stdout and "real-time factor" in res.stdout
+    res = hybrid_cli("render", str(tmp_path / "r.h5"), "--out", str(tmp_path / "s.png"),
+                     "--frames", "0", "2", "--width", "160", "--height", "120")
+    assert res.returncode == 0, res.stderr
+    assert (tmp_path / "s.png").stat().st_size > 1000
+    res = hybrid_cli("render", str(tmp_path / "r.h5"), "--out", str(tmp_path / "seq"),
+                     "--mesh-sequence", "--frames", "0", "1")
+    assert res.returncode == 0 and len(list((tmp_path / "seq").glob("*.ply"))) == 2
+    assert hybrid_cli("scenes").stdout.count("\n") == 4
+
+
+def fake_results(path, version):
+    with h5py.File(path, "w") as f:
+        f.attrs["schema"] = "hybrid-results"
+        f.attrs["schema_version"] = version
+
+
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "no_such_scene"], "unknown scene"),
+    (["simulate", "single_muscle", "--integrator", "rk4"], "invalid choice"),
+    (["render", "missing.h5", "--out", "x.png"], "does not exist"),
+    (["render", "{bad}", "--out", "x.png"], "schema version 99"),
+    (["render", "{run}", "--out", "x.png", "--frames", "999"], "outside the run"),
+    (["render", "{run}", "--out", "x.gif"], "must be .mp4 or .png"),
+])
+def test_cli_bad_input_one_line(args, message, tmp_path):
+    fake_results(tmp_path / "bad.h5", 99)
+    run = tmp_path / "run.h5"
+    run_scene(load_scene("single_muscle").with_overrides(duration=0.01), out=run, progress=False)
+    args = [a.replace("{bad}", str(tmp_path / "bad.h5")).replace("{run}", str(run)) for a in args]
+    res = hybrid_cli(*args)
+    assert res.returncode == 2
+    assert message in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
