@@ -212,3 +212,22 @@ def test_de_leva_thigh_inertia_matches_reference_data():
     assert thigh.mass == pytest.approx(0.1416 * 75)
     sag = thigh.inertia[0, 0]  # about the medial-lateral axis through the CoM
     assert sag == pytest.approx(0.205, rel=0.02)  # REFERENCE_DATA: ~0.205 kg m^2
+
+
+def test_shipped_mjcf_model_loads_and_matches_the_scene():
+    import pathlib
+    import mujoco
+    path = pathlib.Path(__file__).resolve().parents[1] / "models" / "leg.xml"
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert [m.joint(i).name for i in range(m.njnt)] == ["hip", "knee", "ankle"]
+    # the file stores 6 significant digits
+    np.testing.assert_allclose(m.jnt_range[m.joint("knee").id], np.radians([-5.0, 135.0]),
+                               atol=1e-5)
+    sm = assemble(scene("knee_flexion"))
+    tibia = next(d for d in sm.body_defs if d.name == "tibia")
+    assert m.body("tibia").mass[0] == pytest.approx(tibia.inertia.mass, rel=1e-5)
+    # a hinge about -x through the knee centre: flexion moves the foot backwards
+    d = mujoco.MjData(m)
+    d.qpos[m.joint("knee").qposadr[0]] = np.radians(90)
+    mujoco.mj_kinematics(m, d)
+    assert d.xpos[m.body("foot").id][1] < -0.3

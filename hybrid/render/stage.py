@@ -201,7 +201,7 @@ class Stage:
         lo, hi = self._extent
         if name == "side":
             self.camera.lookat[:] = 0.5 * (lo + hi) + [0.0, -0.05 * (hi[2] - lo[2]), 0.0]
-            self.camera.distance = 1.25 * (hi[2] - lo[2])
+            self.camera.distance = 1.5 * (hi[2] - lo[2])
         else:
             self.camera.lookat[:] = self.topo.hinge_point + [0.0, -0.04, 0.0]
             self.camera.distance = 0.6 * (hi[2] - lo[2]) ** 0.5 * 0.8

@@ -141,12 +141,9 @@ def reduced(spec: mujoco.MjSpec, keep_joints) -> mujoco.MjSpec:
     return out
 
 
-def write_model(spec: mujoco.MjSpec, bone_meshes: dict, path) -> pathlib.Path:
-    """Write the MJCF file and its STL meshes (``<dir>/meshes/<bone>.stl``)."""
+def write_model(spec: mujoco.MjSpec, path) -> pathlib.Path:
+    """Write the MJCF file (meshes inline, so the file stands alone)."""
     path = pathlib.Path(path)
-    mesh_dir = path.parent / "meshes"
-    mesh_dir.mkdir(parents=True, exist_ok=True)
-    for name, mesh in bone_meshes.items():
-        mesh.export(mesh_dir / f"{name}.stl")
+    path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(spec.to_xml())
     return path
