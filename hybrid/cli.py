@@ -95,6 +95,22 @@ def _cmd_render(args) -> int:
     return 0
 
 
+def _cmd_report(args) -> int:
+    if args.which == "error-vs-runtime":
+        from .report.error_runtime import run_sweep
+        summary = run_sweep(args.scenes or ("single_muscle", "knee_flexion"), args.out,
+                            quick=args.quick, progress=None if args.quiet else print)
+        print(json.dumps({k: v for k, v in summary.items()}, indent=1, default=str))
+    else:
+        from .report.stability import run_map
+        rows = run_map(args.scenes or ("single_muscle", "knee_flexion"), args.out,
+                       steps=args.steps)
+        print(open(f"{args.out}/stability.md").read())
+        del rows
+    print(f"wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="hybrid", description="Muscle-driven motion with elastic "
                                 "muscle and fat. SI units; angles on the command line in degrees.")
@@ -137,6 +153,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
     rd.set_defaults(func=_cmd_render)
+    rp = sub.add_parser("report", help="error against run time; stability map",
+                        description="error-vs-runtime: sweep solvers, integrators and time steps "
+                        "against a converged reference (CSV, log-log plot, markdown table). "
+                        "stability: stiffness x dt x integrator map (CSV, picture, table). Runs "
+                        "go through a process pool.")
+    rp.add_argument("which", choices=("error-vs-runtime", "stability"))
+    rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
+    rp.add_argument("--out", default="out/report", help="output directory")
+    rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
+    rp.add_argument("--steps", type=int, default=100, help="steps per stability-map cell")
+    rp.add_argument("--quiet", action="store_true")
+    rp.set_defaults(func=_cmd_report)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
                        description="Build tissue cells from a label volume (the shipped phantom "
                        "when LABELS is left out); print the counts beside the paper's Table 1.")

@@ -86,7 +86,7 @@ class BodySettings:
     gravity: bool = True
     wrap_radius: float = 0.045  # m, condyle wrapping cylinder on the hinge axis; 0 = none
     wrap_half_length: float = 0.05  # m, along the axis
-    wrap_frequency: float = 2000.0  # rad/s: contact stiffness m w^2 per vertex
+    wrap_frequency: float = 2000.0  # rad/s: contact stiffness m w^2 per vertex (capped at 1/dt)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,8 +110,9 @@ class SimulationSettings:
     substeps: int = 1
     implicit_iterations: int = 10
     implicit_tol: float = 1e-9
-    rotation_iterations: int = 1
+    rotation_iterations: int = 2
     allow_inverted: bool = False  # True: a cell turned inside out does not stop the run
+    check_dt: bool = True  # refuse an explicit step past the predicted limit at build time
 
 
 @dataclasses.dataclass(frozen=True)

@@ -67,7 +67,8 @@ class SimulatorBase:
     solver = "base"
 
     def __init__(self, sm: SceneModel):
-        check_time_step(sm)
+        if sm.scene.simulation.check_dt:
+            check_time_step(sm)
         self.sm = sm
         sim = sm.scene.simulation
         self.dt = sim.dt
@@ -100,8 +101,9 @@ class SimulatorBase:
             from .skeleton.wrap import WrapCylinder, Wrapping
             self.wrapping = Wrapping(
                 WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
-                             b.wrap_frequency), sm.cell.vert_rest, ~sm.cell.vert_kinematic,
-                sm.cell.vert_mass)
+                             # capped so that the penalty never sets the explicit step
+                             min(b.wrap_frequency, self.substeps / self.dt)),
+                sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass)
         self.time = 0.0
         self.steps = 0
         self.last_tissue_torque = 0.0

@@ -65,9 +65,9 @@ class DivergenceCheck:
     """Settings of the per-step divergence check.
 
     Attributes:
-        max_step_ratio: a free vertex that moves farther than this multiple of
-            its smallest cell's size (rms radius) in one step counts as a
-            runaway (energy blow-up).
+        max_step_ratio: a free vertex that moves, relative to its cell's
+            centroid, farther than this multiple of its smallest cell's size
+            (rms radius) in one step counts as a runaway (energy blow-up).
         allow_inverted: if False, a cell whose best linear fit to its rest
             shape is inverted (``det A <= 0``) raises.
         every: run the check every this many steps (1 = every step).
@@ -197,6 +197,13 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
     """
     free = model.free_vert
     disp = state.vert_pos - old_pos
+    if model.ncell:
+        # motion relative to the vertex's cell: a whole cell carried along
+        # (a bone moving it, a fast but rigid swing) is no runaway
+        mean = np.add.reduceat(disp[model.slot_vert], model.cell_adr, axis=0)
+        mean /= model.cell_nvert[:, None]
+        c0 = model.vert_cell0
+        disp = disp - np.where(c0[:, None] >= 0, mean[np.maximum(c0, 0)], 0.0)
     ratio2 = np.einsum("ij,ij->i", disp, disp) * model.vert_inv_size2
     worst2 = float(np.max(ratio2)) if ratio2.size else 0.0
     if not worst2 <= settings.max_step_ratio**2:  # also catches NaN
@@ -212,7 +219,7 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
                                   cells, verts, _hint(model, integrator, dt))
         raise DivergenceError(
             "runaway", state.step, state.time,
-            f"a vertex moved {worst:.3g} times its cell size in one step "
+            f"a vertex moved {worst:.3g} times its cell size against its cell in one step "
             f"(limit {settings.max_step_ratio:g}): the energy is blowing up", cells, verts, _hint(model, integrator, dt))
     if cell_cov is not None and not settings.allow_inverted and model.ncell:
         det = _det3_t(cell_cov)

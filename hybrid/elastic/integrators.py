@@ -54,15 +54,17 @@ class Integrator:
         dt: time step, s (> 0).
         damping: mass-proportional damping rate alpha, 1/s (>= 0).
         rotation_iterations: passes of the warm-started rotation refinement per
-            force evaluation (1 is enough at stable steps: the warm start is
-            already close; see the benchmark's rotation-error column).
+            force evaluation. Two by default: with one, the rotation lags the
+            deformation by ~1e-4 rad and the forces are slightly
+            non-conservative (an undamped column gained 70 % energy over 1e5
+            steps); with two it does not drift (tests/test_stability.py).
         check: divergence-check settings; ``None`` disables the check.
     """
 
     name = "base"
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
-                 rotation_iterations: int = 1, check: DivergenceCheck | None = DivergenceCheck(),
+                 rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
                  anchors=None):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
@@ -165,7 +167,7 @@ class ProjectiveImplicit(Integrator):
     name = "implicit"
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
-                 rotation_iterations: int = 1, check: DivergenceCheck | None = DivergenceCheck(),
+                 rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
                  max_iterations: int = 10, tol: float = 1e-9, anchors=None):
         super().__init__(model, dt, damping, rotation_iterations, check, anchors)
         if int(max_iterations) < 1:

@@ -148,6 +148,13 @@ class CellModel:
         """``(nvert,)`` ``1 / vert_size**2`` on free vertices, 0 on kinematic ones, 1/m^2."""
         return _frozen(np.where(self.vert_kinematic, 0.0, 1.0 / self.vert_size**2))
 
+    @cached_property
+    def vert_cell0(self) -> np.ndarray:
+        """``(nvert,)`` the first cell using each vertex, -1 if none."""
+        first = np.full(self.nvert, -1, np.int64)
+        first[self.slot_vert[::-1]] = self.slot_cell[::-1]
+        return _frozen(first)
+
     def cell_vertices(self, c: int) -> np.ndarray:
         """Vertex indices of cell ``c``."""
         a = self.cell_adr[c]

@@ -132,9 +132,11 @@ def refine_rotations_t(rot_t: np.ndarray, cov_t: np.ndarray, iterations: int) ->
         ``(3, 3, n)`` refined rotations (a new array unless ``iterations == 0``).
     """
     scale = 1e-12 * np.abs(cov_t).sum(axis=(0, 1)) + _EPS
-    for _ in range(iterations):
-        omega = _newton_step_t(rot_t, cov_t, scale)
-        rot_t = np.einsum("ijn,jkn->ikn", _rodrigues_t(omega), rot_t)
+    # a blown-up state overflows here quietly; the step's divergence check names it
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(iterations):
+            omega = _newton_step_t(rot_t, cov_t, scale)
+            rot_t = np.einsum("ijn,jkn->ikn", _rodrigues_t(omega), rot_t)
     return rot_t
 
 

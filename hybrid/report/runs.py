@@ -1,0 +1,110 @@
+"""One run of a sweep: a scene with settings, measured against time.
+
+:func:`measure` simulates and samples, at fixed report times, the knee angle,
+every muscle's tension and the skin vertices' positions; it returns them with
+the wall time, or the reason the run could not be made: ``refused`` (the
+scene's validation said no, e.g. an explicit step past its limit) or
+``diverged`` (the typed divergence error while running). Runs are plain
+functions of picklable arguments, so any ``concurrent.futures.Executor`` (a
+process pool, dask.distributed's, Ray's) can run them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..anatomy import tissue as T
+from ..elastic import DivergenceError
+from ..scene import load_scene
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """What to run: a scene name with overrides (SI)."""
+
+    scene: str
+    solver: str
+    integrator: str
+    dt: float
+    substeps: int = 1
+    iterations: int = 10
+    duration: float = 0.3
+    sample_dt: float = 0.01
+    materials: tuple = ()  # (key, value) overrides of [materials]
+    body: tuple = ()  # (key, value) overrides of [body]
+    check_dt: bool = True
+    steps: int | None = None  # if set, run this many steps instead of the duration
+
+    def label(self) -> str:
+        it = f" it{self.iterations}" if self.integrator == "implicit" else ""
+        return f"{self.solver} {self.integrator}{it}"
+
+
+def build_scene(spec: RunSpec):
+    sc = load_scene(spec.scene)
+    sim = dataclasses.replace(sc.simulation, solver=spec.solver, integrator=spec.integrator,
+                              dt=spec.dt, substeps=spec.substeps, duration=spec.duration,
+                              implicit_iterations=spec.iterations, implicit_tol=0.0,
+                              check_dt=spec.check_dt)
+    mat = dataclasses.replace(sc.materials, **dict(spec.materials))
+    body = dataclasses.replace(sc.body, **dict(spec.body))
+    return dataclasses.replace(sc, simulation=sim, materials=mat, body=body)
+
+
+def measure(spec: RunSpec) -> dict:
+    """Simulate ``spec``; samples every ``sample_dt`` (s). Never raises for a
+    run that fails: the result says ``status`` and ``error``."""
+    from ..simulation import make_simulator
+    out = {"spec": spec, "status": "ok", "error": "", "wall_s": 0.0}
+    try:
+        sim = make_simulator(build_scene(spec))
+    except ValueError as e:
+        out.update(status="refused", error=str(e))
+        return out
+    skin = np.flatnonzero((sim.sm.tissue.vert_class[sim.sm.vert_index] & T.SKIN) > 0)
+    nsteps = spec.steps if spec.steps is not None else int(round(spec.duration / spec.dt))
+    every = max(1, int(round(spec.sample_dt / spec.dt)))
+    times, angles, tensions, skins = [], [], [], []
+    t0 = time.perf_counter()
+    try:
+        for i in range(nsteps):
+            sim.step()
+            if (i + 1) % every == 0:
+                fr = sim.frame(with_positions=False)
+                times.append(sim.time)
+                angles.append(sim.angle)
+                tensions.append(fr["muscle"]["tension"])
+                skins.append(sim.state.vert_pos[skin].copy())
+    except DivergenceError as e:
+        out.update(status="diverged", error=str(e))
+    out["wall_s"] = time.perf_counter() - t0
+    out["simulated_s"] = sim.time
+    out["time"] = np.array(times)
+    out["angle"] = np.array(angles)
+    nm = sim.sm.muscles.nmuscle
+    out["tension"] = np.array(tensions, float).reshape(len(times), nm)
+    out["skin"] = np.array(skins, float).reshape(len(times), len(skin), 3)
+    return out
+
+
+def errors_against(run: dict, ref: dict) -> dict:
+    """Errors of ``run`` against ``ref`` at the report times they share."""
+    if run["status"] != "ok" or len(run["time"]) == 0:
+        return {}
+    common, ir, jr = np.intersect1d(np.round(run["time"], 9), np.round(ref["time"], 9),
+                                    return_indices=True)
+    if len(common) == 0:
+        return {}
+    da = np.degrees(run["angle"][ir] - ref["angle"][jr])
+    out = {"angle_max_deg": float(np.abs(da).max()),
+           "angle_rms_deg": float(np.sqrt(np.mean(da**2)))}
+    if run["skin"].shape[1]:
+        ds = run["skin"][ir] - ref["skin"][jr]
+        out["skin_rms_mm"] = 1000 * float(np.sqrt(np.mean(np.sum(ds**2, axis=2))))
+    tr, tf = run["tension"][ir], ref["tension"][jr]
+    if tf.size and np.any(tf):
+        out["tension_rel_rms"] = float(np.sqrt(np.mean((tr - tf) ** 2)) / np.sqrt(np.mean(tf**2)))
+    return out

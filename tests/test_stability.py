@@ -1,0 +1,159 @@
+"""Stability on stiff and extreme cases: each runs stably or stops with a clear
+error (a validation error at build time, the typed divergence error while
+running); never NaN, never a hang. The fast subset of ``hybrid report stability``."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import column_model
+from hybrid.assembly import assemble, check_time_step
+from hybrid.elastic import (
+    CellModelBuilder, DivergenceError, elastic_energy, kinetic_energy, make_control,
+    make_integrator, make_state, stable_dt,
+)
+from hybrid.report.runs import RunSpec, measure
+from hybrid.report.stability import cell_spec, predicted_limit
+from hybrid.scene import load_scene
+
+
+def outcome(spec):
+    r = measure(spec)
+    if r["status"] == "ok":
+        assert np.all(np.isfinite(r["angle"])) and np.all(np.isfinite(r["skin"]))
+    return r
+
+
+def test_implicit_holds_k_1e9_at_dt_1e2_on_the_small_scene():
+    r = outcome(cell_spec("single_muscle", "implicit", 1e9, 1e-2, 50))
+    assert r["status"] == "ok", r["error"]
+
+
+@pytest.mark.parametrize("integrator", ["paper", "symplectic"])
+def test_explicit_past_the_predicted_limit_diverges_with_the_typed_error(integrator):
+    k = 1e6
+    limit = predicted_limit("single_muscle", "symplectic", k)
+    r = outcome(cell_spec("single_muscle", integrator, k, 5 * limit, 200))
+    assert r["status"] == "diverged"
+    assert "simulation diverged" in r["error"] and "step" in r["error"]
+    # with the build-time check on, the same run is refused with the limit named
+    spec = dataclasses.replace(cell_spec("single_muscle", integrator, k, 5 * limit, 200),
+                               check_dt=True)
+    r = measure(spec)
+    assert r["status"] == "refused" and "stable step" in r["error"] or "unstable" in r["error"]
+
+
+def test_paper_parameters_scene_runs_or_refuses_clearly():
+    """Table 2 taken literally puts 1 kg on every node: ~7 t of tissue on a
+    1 kg shank. The tissue alone is stable at 1 ms (limit 1.6 ms), but its
+    reaction reaches the light bone explicitly (first-order splitting) and the
+    coupled system blows up within a few steps: the typed error says so."""
+    r = outcome(RunSpec("paper_parameters", "hybrid", "symplectic", 1e-3, steps=30,
+                        duration=0.03))
+    assert r["status"] in ("ok", "diverged"), r["error"]
+    if r["status"] == "diverged":
+        assert "simulation diverged" in r["error"] and "at step" in r["error"]
+    with pytest.raises(ValueError, match="forward Euler is unstable|past what the paper"):
+        sc = load_scene("paper_parameters").with_overrides(integrator="paper")
+        sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials, damping=0.0))
+        check_time_step(assemble(sc))
+
+
+def extreme(**activation):
+    sc = load_scene("single_muscle")
+    return dataclasses.replace(sc, activation=dataclasses.replace(sc.activation, **activation))
+
+
+@pytest.mark.parametrize("activation", [
+    {"floor": 0.5},  # contraction to half the rest length
+    {"ramp": 0.0},  # full activation switched on in one step
+    {"ramp": 0.0, "c": 0.99, "floor": 0.5},  # both, ten times the paper's rate
+])
+def test_extreme_contractions_run_or_stop_clearly(activation):
+    from hybrid.simulation import make_simulator
+    sim = make_simulator(extreme(**activation).with_overrides(duration=0.3))
+    try:
+        for _ in range(300):
+            sim.step()
+        assert np.all(np.isfinite(sim.state.vert_pos)) and np.isfinite(sim.angle)
+    except DivergenceError as e:
+        assert "simulation diverged" in str(e)
+
+
+def test_knee_driven_into_its_limit_at_high_speed():
+    from hybrid.simulation import make_simulator
+    sc = extreme(ramp=0.0, c=0.99)
+    sc = dataclasses.replace(sc, body=dataclasses.replace(sc.body, knee_range_deg=(-5.0, 20.0)))
+    sim = make_simulator(sc.with_overrides(duration=0.3))
+    peak, speed = -np.inf, 0.0
+    for _ in range(300):
+        sim.step()
+        peak = max(peak, sim.angle)
+        speed = max(speed, abs(sim.velocity))
+    assert speed > 5.0  # rad/s: it hit the limit fast
+    assert peak < np.radians(20.0 + 3.0)  # the soft limit lets it in by under 3 degrees
+
+
+def test_inverted_or_flat_cells_are_refused_at_build():
+    from conftest import prism_points
+    for pts, cell in ((prism_points(4), [3, 2, 1, 0, 7, 6, 5, 4]),
+                      (prism_points(4, height=1e-12), list(range(8)))):
+        b = CellModelBuilder()
+        b.add_vertices(pts)
+        b.add_cell(cell, 1.0, 1.0)
+        with pytest.raises(ValueError, match="inverted|flat"):
+            b.finalize()
+
+
+def test_mass_ratio_of_a_million():
+    b = CellModelBuilder(gravity=(0, 0, -9.81))
+    m = column_model(ncell=3, n_gon=4)
+    mass = np.full(m.nvert, 1e-3)
+    mass[-1] = 1e3  # 1e6 times the others
+    v = b.add_vertices(m.vert_rest, mass=mass, kinematic=m.vert_kinematic)
+    for c in range(m.ncell):
+        b.add_cell(v[m.cell_vertices(c)], 50.0, 0.0)
+    model = b.finalize()
+    for name, dt in (("symplectic", 0.9 * stable_dt(model, "symplectic", exact=True)),
+                     ("implicit", 1e-2)):
+        state, ctrl = make_state(model), make_control(model)
+        integ = make_integrator(name, model, dt, damping=1.0, check=None)
+        for _ in range(300):
+            integ.step(state, ctrl)
+        assert np.all(np.isfinite(state.vert_pos))
+
+
+def test_stiffness_1e10_with_dt_1e2():
+    model = column_model(ncell=3, n_gon=6, k=1e10, gravity=(0, 0, -9.81))
+    state, ctrl = make_state(model), make_control(model)
+    integ = make_integrator("implicit", model, 1e-2)
+    for _ in range(50):
+        integ.step(state, ctrl)
+    assert np.abs(state.vert_pos - model.vert_rest).max() < 1e-6
+    sc = load_scene("single_muscle")
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, preset="paper", paper_muscle_k=1e10)).with_overrides(dt=1e-2, substeps=1)
+    with pytest.raises(ValueError, match="past what the symplectic integrator can hold"):
+        check_time_step(assemble(sc))
+
+
+def test_very_long_run_does_not_gain_energy():
+    model = column_model(ncell=3, n_gon=4)
+    state, ctrl = make_state(model), make_control(model)
+    rng = np.random.default_rng(5)
+    state.vert_vel[model.free_vert] = 0.05 * rng.standard_normal((len(model.free_vert), 3))
+    dt = 0.3 * stable_dt(model, "symplectic", exact=True)
+    integ = make_integrator("symplectic", model, dt)
+    energies = []
+    for i in range(100_000):
+        integ.step(state, ctrl)
+        if i % 500 == 0:
+            energies.append(kinetic_energy(model, state)
+                            + elastic_energy(model, state.vert_pos, ctrl.slot_rest, state.cell_rot))
+    e = np.array(energies)
+    n = len(e) // 10
+    # no upward drift beyond the symplectic bound 2 h w E0 (test_elastic_dynamics)
+    from hybrid.elastic import max_frequency
+    bound = 2 * dt * max_frequency(model, exact=True) * e[0]
+    assert e[-n:].mean() <= e[:n].mean() + 0.1 * bound
