@@ -102,19 +102,23 @@ def _tissues(scene: Scene) -> tuple[TissueModel, dict, str]:
     return build_tissues(vol, table, settings), LANDMARKS, "hinge"
 
 
+def _choose(selection, every_word: str, every: list, scene: Scene, what: str) -> list:
+    """A muscle selection: ``every_word`` (all of ``every``), "none", or names."""
+    if selection == every_word:
+        return list(every)
+    if selection == "none":
+        return []
+    unknown = [m for m in selection if m not in every]
+    if unknown:
+        raise ValueError(f"scene {scene.name!r}: {what} {unknown}; the choice is "
+                         f"{', '.join(every) or 'none'}")
+    return list(selection)
+
+
 def _select_cells(tm: TissueModel, scene: Scene) -> np.ndarray:
     a = scene.anatomy
-    names = [m.name for m in tm.table.muscles]
-    if a.muscles == "all":
-        chosen = names
-    elif a.muscles == "none":
-        chosen = []
-    else:
-        unknown = [m for m in a.muscles if m not in names]
-        if unknown:
-            raise ValueError(f"scene {scene.name!r}: unknown muscle(s) {unknown}; the model "
-                             f"has {', '.join(names)}")
-        chosen = list(a.muscles)
+    chosen = _choose(a.muscles, "all", [m.name for m in tm.table.muscles], scene,
+                     "unknown muscle(s)")
     cells = [tm.tissue_cells(m) for m in chosen]
     if a.fat:
         if tm.table.fat is None:
@@ -246,17 +250,11 @@ def assemble(scene: Scene) -> SceneModel:
     tm, landmarks, hinge_key = _tissues(scene)
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
-    contractile = [m.name for m in tm.table.muscles if m.contractile and m.name in chosen]
     if act.muscles == "contractile":
-        active = contractile
-    elif act.muscles == "none":
-        active = []
+        active = [m.name for m in tm.table.muscles if m.contractile and m.name in chosen]
     else:
-        unknown = [m for m in act.muscles if m not in chosen]
-        if unknown:
-            raise ValueError(f"scene {scene.name!r}: [activation] muscles {unknown} are not in "
-                             f"the scene's muscles")
-        active = list(act.muscles)
+        active = _choose(act.muscles, "contractile", chosen, scene,
+                         "[activation] muscles not in the scene's muscles:")
     k, rho, kvol, info = _materials(tm, scene, cells, chosen, active)
     vert_bone = tm.vert_bone
     if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:

@@ -49,6 +49,7 @@ class HybridSimulator(SimulatorBase):
         self._torque_b = np.zeros((len(self._bodies), 3))
         #: generalized force the tissues applied to the knee in the last step, N m
         self.knee_qfrc = 0.0
+        self._bad_qacc = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
 
     @property
     def angle(self) -> float:
@@ -108,8 +109,13 @@ class HybridSimulator(SimulatorBase):
             mujoco.mj_forward(self.model, self.data)
         self.time += self.dt
         self.steps += 1
-        if not np.isfinite(self.data.qpos[self._qadr]):
+        # MuJoCo resets an unstable state and only warns (as dm_control's
+        # check_invalid_state does, turn that into the typed error)
+        bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self._qadr]):
             from .elastic import DivergenceError
-            raise DivergenceError("non-finite", self.steps, self.time,
-                                  "the knee angle became NaN in MuJoCo",
-                                  hint="Reduce dt or check the joint limit settings")
+            raise DivergenceError(
+                "non-finite", self.steps, self.time,
+                "MuJoCo found a non-finite or huge acceleration of the knee and reset its state",
+                hint="The tissue's reaction on the bones is explicit (first-order splitting): "
+                     "reduce dt, or make the tissue softer or the bones heavier")

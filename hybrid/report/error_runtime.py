@@ -103,10 +103,12 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
             evidence = errors_against(results[ref2_spec], ref)
             scene_rows = [_row(results[s], ref) for s in specs]
             rows += scene_rows
+            best = _best(scene_rows, 0.5)
             summary[scene] = {"reference": {"solver": "pure", "integrator": "symplectic",
                                             "dt": ref_spec.dt, "duration": ref_spec.duration},
                               "reference_check_2dt": evidence,
-                              "best_within_0.5_deg": _best(scene_rows, 0.5)}
+                              "best_within_0.5_deg": best,
+                              "paper_scheme": _paper_extrapolation(scene, scene_rows, best)}
     finally:
         if own:
             executor.shutdown()
@@ -119,6 +121,28 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
         summary["plot"] = "matplotlib not installed (pip install -e '.[report]')"
     summary["csv"] = str(out / "runs.csv")
     return summary
+
+
+def _paper_extrapolation(scene: str, rows: list[dict], best: dict) -> dict:
+    """The paper's scheme is refused or diverges at every step tried; what it
+    would cost at its predicted stable step, from the measured cost of one
+    explicit step (the symplectic runs'), and how much faster the best run is."""
+    from ..assembly import assemble
+    from ..elastic import stable_dt
+    from ..scene import load_scene
+    sc = load_scene(scene)
+    sm = assemble(sc)
+    limit = stable_dt(sm.cell, "paper", sc.materials.damping, exact=sm.cell.nvert < 20000)
+    sym = [r for r in rows if r["status"] == "ok" and r["integrator"] == "symplectic"
+           and r["solver"] == "hybrid"]
+    out = {"ran": any(r["status"] == "ok" for r in rows if r["integrator"] == "paper"),
+           "predicted_stable_dt_s": limit}
+    if sym and limit > 0 and best:
+        per_step = min(r["wall_per_sim_s"] * r["dt"] for r in sym)
+        out["extrapolated_wall_per_sim_s"] = per_step / limit
+        fastest = min(b["wall_per_sim_s"] for b in best.values())
+        out["best_speedup"] = out["extrapolated_wall_per_sim_s"] / fastest
+    return out
 
 
 def _best(rows: list[dict], tol_deg: float) -> dict:
@@ -167,6 +191,12 @@ def _write_markdown(path, rows, summary):
         for key, b in sorted(s["best_within_0.5_deg"].items(), key=lambda kv: kv[1]["wall_per_sim_s"]):
             lines.append(f"- {key}: dt {b['dt']:.3g} s, {b['wall_per_sim_s']:.3g} s wall per "
                          f"simulated s (max error {b['angle_max_deg']:.3g} deg)")
+        p = s.get("paper_scheme", {})
+        if "extrapolated_wall_per_sim_s" in p:
+            lines.append(f"- paper (eqs. 1-2): ran at no step tried; its predicted stable step "
+                         f"is {p['predicted_stable_dt_s']:.2g} s, i.e. about "
+                         f"{p['extrapolated_wall_per_sim_s']:.3g} s wall per simulated s: the "
+                         f"fastest setting above is ~{p['best_speedup']:.0f}x faster")
         lines.append("")
     pathlib.Path(path).write_text("\n".join(lines) + "\n")
 
