@@ -51,9 +51,9 @@ def bench_scale(scale: int, repeat: int = 5) -> dict:
     force_ms = _best_ms(lambda: ev.evaluate(state.vert_pos, ctrl.slot_rest, state.cell_rot, 1,
                                             ctrl.rest_version), repeat, number)
     step_ms = {}
-    for name in ("paper", "symplectic"):
+    for name, passes in (("paper", 2), ("symplectic", 2), ("symplectic_1pass", 1)):
         s = make_state(model)
-        integ = make_integrator(name, model, 1e-6)
+        integ = make_integrator(name.split("_")[0], model, 1e-6, rotation_iterations=passes)
         step_ms[name] = _best_ms(lambda: integ.step(s, ctrl), repeat, number)
     # one implicit iteration = (time with 6 iterations - time with 1) / 5
     times = {}
@@ -241,12 +241,16 @@ def main(argv=None) -> int:
               f"({build['all_slices_5x_cells']} cells) {build['all_slices_5x_s']:.2f} s")
     if not do_elastic:
         return 0
+    print("force ms: one evaluation of eq. 3 with one rotation pass; step ms: a whole step "
+          "(forces with the default two rotation passes, update, divergence check)")
     print(f"{'scale':>5} {'ncell':>6} {'nslot':>7} {'nvert':>6} {'force ms':>9} "
-          f"{'paper ms':>9} {'sympl ms':>9} {'impl it ms':>10} {'us/cell sym':>11} {'rss MB':>7}")
+          f"{'paper ms':>9} {'sympl ms':>9} {'sympl 1p':>9} {'impl it ms':>10} "
+          f"{'us/cell sym':>11} {'rss MB':>7}")
     for r in rows:
         sm = r["step_ms"]
         print(f"{r['scale']:>5} {r['ncell']:>6} {r['nslot']:>7} {r['nvert']:>6} "
               f"{r['force_ms']:>9.3f} {sm['paper']:>9.3f} {sm['symplectic']:>9.3f} "
+              f"{sm['symplectic_1pass']:>9.3f} "
               f"{sm['implicit_iteration']:>10.3f} {1e3 * sm['symplectic'] / r['ncell']:>11.3f} "
               f"{r['peak_rss_mb']:>7.0f}")
     if len(rows) > 1:

@@ -70,12 +70,13 @@ class DivergenceCheck:
             (rms radius) in one step counts as a runaway (energy blow-up).
         allow_inverted: if False, a cell whose best linear fit to its rest
             shape is inverted (``det A <= 0``) raises.
-        every: run the check every this many steps (1 = every step).
+        every: run the runaway and inversion checks every this many steps;
+            non-finite values are looked for after every step.
     """
 
     max_step_ratio: float = 1.0
     allow_inverted: bool = False
-    every: int = 1
+    every: int = 4
 
 
 def kinetic_energy(model: CellModel, state: State) -> float:

@@ -111,7 +111,8 @@ class Integrator:
         state.kin_force = force[m.kin_vert]
         state.step += 1
         state.time += self.dt
-        if self.check is not None and state.step % self.check.every == 0:
+        if self.check is not None and (state.step % self.check.every == 0
+                                       or not np.isfinite(state.vert_pos.sum())):
             check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt)
 
     def step(self, state: State, control: Control) -> None:  # pragma: no cover - abstract
