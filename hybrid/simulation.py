@@ -31,6 +31,8 @@ and their converged answer is the same.
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
 
 from .assembly import SceneModel, check_time_step
@@ -61,7 +63,7 @@ class KinematicDrive:
         return float((self.q[i + 1] - self.q[i]) / (self.t[i + 1] - self.t[i]))
 
 
-class SimulatorBase:
+class SimulatorBase(abc.ABC):
     """Elastic side of both simulators (see the module docstring)."""
 
     solver = "base"
@@ -116,17 +118,19 @@ class SimulatorBase:
         return cls(assemble(scene))
 
     # -- to be provided by the subclasses --------------------------------
+    @abc.abstractmethod
     def body_poses(self):
         """``(R (nbody, 3, 3), origin (nbody, 3), omega (nbody, 3), v_origin (nbody, 3))``."""
-        raise NotImplementedError
 
     @property
+    @abc.abstractmethod
     def angle(self) -> float:
-        raise NotImplementedError
+        """Hinge angle, rad (flexion positive)."""
 
     @property
+    @abc.abstractmethod
     def velocity(self) -> float:
-        raise NotImplementedError
+        """Hinge angular velocity, rad/s."""
 
     # -- the shared elastic part of a step ---------------------------------
     def attached_points(self, body: np.ndarray, local: np.ndarray):
@@ -218,8 +222,9 @@ class SimulatorBase:
             out["body_pos"] = origin
         return out
 
-    def step(self) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def step(self) -> None:
+        """Advance the whole scene by ``dt``, in the module docstring's order."""
 
 
 def make_simulator(scene):

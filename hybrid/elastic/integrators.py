@@ -34,6 +34,8 @@ Schemes (``h = dt``, ``f`` the total force, ``m`` the lumped mass):
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -46,7 +48,7 @@ from .state import Control, State
 INTEGRATORS = ("paper", "symplectic", "implicit")
 
 
-class Integrator:
+class Integrator(abc.ABC):
     """Base class: settings common to every scheme.
 
     Args:
@@ -115,8 +117,9 @@ class Integrator:
                                        or not np.isfinite(state.vert_pos.sum())):
             check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt)
 
-    def step(self, state: State, control: Control) -> None:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def step(self, state: State, control: Control) -> None:
+        """Advance ``state`` by ``dt`` in place, with the inputs in ``control``."""
 
 
 class _Explicit(Integrator):
