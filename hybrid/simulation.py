@@ -11,7 +11,7 @@ step, in one fixed order:
 
 1. the bone poses at ``t`` (from the subclass) move every riding vertex
    rigidly with its bone (positions and velocities);
-2. the active muscles' rest shapes are set for the (sub)step's time (eq. 4);
+2. the active muscles' rest shapes are set for the step's start time (eq. 4);
 3. the elastic layer advances ``dt`` in ``substeps`` substeps, the riding
    vertices moving on with their bone's velocity;
 4. the reaction of the cells on the riding vertices (mean over substeps) is
@@ -160,8 +160,10 @@ class SimulatorBase(abc.ABC):
         h = self.dt / self.substeps
         force = self._kin_force
         force[:] = 0.0
+        # rest shapes for the step, once, at its start time (they change by a
+        # factor c^(dt/1 ms) per step: the substeps share them)
+        self.sm.muscles.apply_contraction(ctrl, self.time)
         for s in range(self.substeps):
-            self.sm.muscles.apply_contraction(ctrl, self.time + s * h)
             ctrl.vert_force[:] = 0.0
             if wrap is not None:
                 fw = wrap.forces(st.vert_pos)

@@ -231,3 +231,14 @@ def test_shipped_mjcf_model_loads_and_matches_the_scene():
     d.qpos[m.joint("knee").qposadr[0]] = np.radians(90)
     mujoco.mj_kinematics(m, d)
     assert d.xpos[m.body("foot").id][1] < -0.3
+
+
+def test_runs_are_deterministic_bit_for_bit(tmp_path):
+    from hybrid.run import run_scene
+    import h5py
+    sc = scene("single_muscle", duration=0.05)
+    for name in ("a", "b"):
+        run_scene(sc, out=tmp_path / f"{name}.h5", progress=False)
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
+        for key in ("tissue/vert_pos", "joints/knee/angle", "muscles/muscle/tension"):
+            assert np.array_equal(a[key][()], b[key][()])

@@ -201,10 +201,10 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
     if model.ncell:
         # motion relative to the vertex's cell: a whole cell carried along
         # (a bone moving it, a fast but rigid swing) is no runaway
-        mean = np.add.reduceat(disp[model.slot_vert], model.cell_adr, axis=0)
+        mean = np.add.reduceat(np.take(disp, model.slot_vert, axis=0), model.cell_adr, axis=0)
         mean /= model.cell_nvert[:, None]
         c0 = model.vert_cell0
-        disp = disp - np.where(c0[:, None] >= 0, mean[np.maximum(c0, 0)], 0.0)
+        disp = disp - np.where(c0[:, None] >= 0, np.take(mean, np.maximum(c0, 0), axis=0), 0.0)
     ratio2 = np.einsum("ij,ij->i", disp, disp) * model.vert_inv_size2
     worst2 = float(np.max(ratio2)) if ratio2.size else 0.0
     if not worst2 <= settings.max_step_ratio**2:  # also catches NaN

@@ -19,6 +19,12 @@ import scipy.sparse as sp
 from .model import CellModel
 
 
+def _cross_t(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Cross products of component-major ``(3, n)`` vectors."""
+    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2],
+                     u[0] * v[1] - u[1] * v[0]])
+
+
 class VolumeTerm:
     """The volume forces of one model's cells with ``cell_kvol > 0``."""
 
@@ -27,6 +33,7 @@ class VolumeTerm:
         self.cells = cells
         mask = np.isin(model.tri_cell, cells)
         self.tri = model.tri_vert[mask]
+        self._t0, self._t1, self._t2 = (np.ascontiguousarray(self.tri[:, i]) for i in range(3))
         self.owner = np.searchsorted(cells, model.tri_cell[mask])
         self.kappa = model.cell_kvol[cells]
         self.v0 = model.cell_volume[cells]
@@ -53,14 +60,21 @@ class VolumeTerm:
             return self._forces(vert_pos)
 
     def _forces(self, vert_pos):
-        a, b, c = (vert_pos[self.tri[:, i]] for i in range(3))
-        bc = np.cross(b, c)
-        vol = np.bincount(self.owner, weights=np.einsum("ij,ij->i", a, bc),
+        # component-major (3, ntri) arrays: every product is one long vector op
+        xt = np.ascontiguousarray(vert_pos.T)
+        # np.take: several times faster than fancy indexing here
+        a, b, c = (np.take(xt, t, axis=1) for t in (self._t0, self._t1, self._t2))
+        bc = _cross_t(b, c)
+        vol = np.bincount(self.owner, weights=np.einsum("it,it->t", a, bc),
                           minlength=len(self.cells)) / 6.0
         dv = vol - self.v0
-        coef = (-self.kappa * dv / 6.0)[self.owner][:, None]
-        stacked = np.concatenate([coef * bc, coef * np.cross(c, a), coef * np.cross(a, b)])
-        return self.scatter @ stacked, 0.5 * float(self.kappa @ dv**2)
+        coef = (-self.kappa * dv / 6.0)[self.owner]
+        stacked = np.concatenate([bc, _cross_t(c, a), _cross_t(a, b)], axis=1)
+        stacked *= np.tile(coef, 3)
+        force = np.empty((vert_pos.shape[0], 3))
+        for i in range(3):  # the three components, one sparse product each
+            force[:, i] = self.scatter @ stacked[i]
+        return force, 0.5 * float(self.kappa @ dv**2)
 
     def gradients(self, vert_pos: np.ndarray):
         """Per cell ``dV/dx`` as ``(vertex ids (m,), gradients (m, 3), model cell (m,))``."""

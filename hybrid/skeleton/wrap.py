@@ -60,7 +60,7 @@ class Wrapping:
 
     def forces(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(ncand, 3)`` penalty forces on the candidate vertices at ``vert_pos``, N."""
-        rel = vert_pos[self.verts] - self._point
+        rel = np.take(vert_pos, self.verts, axis=0) - self._point
         along = rel @ self._axis
         radial = rel - along[:, None] * self._axis
         r = np.sqrt(np.einsum("ij,ij->i", radial, radial))
