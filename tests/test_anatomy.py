@@ -148,6 +148,8 @@ def test_phantom_counts_are_near_table_1():
         assert t.contractile
     model, _, _ = tm.to_cell_model(1e3, 1000.0)  # finalizes: every cell valid
     assert model.nkin > 0
+    skin = skin_mesh(tm)
+    assert skin.is_watertight and skin.volume > 0.005  # m^3: a leg, not a sliver
 
 
 def test_phantom_is_generated_identically():

@@ -111,9 +111,9 @@ class MuscleSet:
         """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
         m = self.model
         x = state.vert_pos
-        cen = np.einsum("cv,cvj->cj", self._w, x[self._pad])
+        cen = np.einsum("cv,cvj->cj", self._w, np.take(x, self._pad, axis=0))
         s = self._slots
-        rel = x[m.slot_vert[s]] - cen[self._slot_cellpos]
+        rel = np.take(x, m.slot_vert[s], axis=0) - cen[self._slot_cellpos]
         q = state.cell_rot[:, :, m.slot_cell[s]]  # (3, 3, n)
         goal = np.einsum("ijn,nj->ni", q, control.slot_rest[s])
         return m.slot_k[s, None] * (goal - rel)
