@@ -90,6 +90,7 @@ def signed_volumes(
     """
     xt = np.ascontiguousarray(np.asarray(vert_pos, float).T)  # (3, nvert)
     a, b, c = (np.take(xt, tri_vert[:, i], axis=1) for i in range(3))
-    six_v = (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
-             + a[2] * (b[0] * c[1] - b[1] * c[0]))
+    with np.errstate(over="ignore", invalid="ignore"):  # a blown-up state: NaN volumes
+        six_v = (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
+                 + a[2] * (b[0] * c[1] - b[1] * c[0]))
     return np.bincount(tri_cell, weights=six_v, minlength=ncell) / 6.0
