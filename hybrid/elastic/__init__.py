@@ -5,6 +5,7 @@ Pipeline position: tissue cells (:mod:`hybrid.anatomy`) are finalized into a
 an integrator from :func:`make_integrator` advances the state.
 """
 
+from .anchors import Anchors
 from .diagnostics import (
     DivergenceCheck,
     DivergenceError,
@@ -21,9 +22,10 @@ from .model import CellModel, CellModelBuilder
 from .restshape import CellScaler, axial_scale
 from .rotation import polar_rotation_svd, refine_rotations, rotation_residual
 from .state import Control, State, make_control, make_state
+from .volume import VolumeTerm
 
 __all__ = [
-    "CellForces", "ForceEvaluator", "elastic_energy", "slot_deviation", "CellModel", "CellModelBuilder", "CellScaler", "Control",
+    "Anchors", "VolumeTerm", "CellForces", "ForceEvaluator", "elastic_energy", "slot_deviation", "CellModel", "CellModelBuilder", "CellScaler", "Control",
     "DivergenceCheck", "DivergenceError", "INTEGRATORS", "Integrator", "State",
     "angular_momentum", "axial_scale", "gravity_energy", "kinetic_energy",
     "linear_momentum", "make_control", "make_integrator", "make_state",
