@@ -169,8 +169,8 @@ class SimulatorBase(abc.ABC):
                 fw = wrap.forces(st.vert_pos)
                 ctrl.vert_force[wrap.verts] += fw
                 wrap_reaction -= fw
-            if pins is not None:  # explicit: start of substep; implicit: its end
-                lead = s if self.integrator.name != "implicit" else s + 1
+            if pins is not None:  # where the step's forces act: its start or its end
+                lead = s + 1 if self.integrator.forces_at_end else s
                 ctrl.anchor_target = pp + (lead * h) * pv
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v

@@ -64,6 +64,9 @@ class Integrator(abc.ABC):
     """
 
     name = "base"
+    #: True where the step's forces act at its end positions (backward Euler):
+    #: time-varying targets (kinematic vertices, anchors) are then wanted there
+    forces_at_end = False
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
@@ -169,6 +172,7 @@ class ProjectiveImplicit(Integrator):
     """
 
     name = "implicit"
+    forces_at_end = True
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
