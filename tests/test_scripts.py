@@ -68,3 +68,21 @@ def test_knee_flexion_and_render_scripts(tmp_path):
     run("scripts/render_run.py", str(tmp_path / "k.h5"), "--out", str(tmp_path / "k.png"),
         "--frames", "0", "1", "--colormap", "deformation", "--width", "160", "--height", "120")
     assert (tmp_path / "k.png").exists()
+
+
+def test_report_scripts_on_tiny_cases(tmp_path):
+    run("scripts/report_error_vs_runtime.py", "--scenes", "single_muscle", "--quick", "--quiet",
+        "--out", str(tmp_path / "evr"))
+    assert (tmp_path / "evr" / "runs.csv").read_text().count("\n") > 5
+    assert (tmp_path / "evr" / "error_vs_runtime.md").exists()
+    run("scripts/report_stability.py", "--scenes", "single_muscle", "--steps", "3",
+        "--out", str(tmp_path / "stab"))
+    table = (tmp_path / "stab" / "stability.md").read_text()
+    assert "single_muscle, implicit" in table
+
+
+def test_make_skeleton_script(tmp_path):
+    import mujoco
+    run("scripts/make_skeleton.py", "--out", str(tmp_path / "leg.xml"))
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "leg.xml"))
+    assert m.njnt == 3
