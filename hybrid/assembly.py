@@ -16,7 +16,7 @@ import numpy as np
 
 from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
 from .anatomy import tissue as T
-from .elastic import CellModel, max_frequency, stable_dt
+from .elastic import CellModel, max_frequency
 from .muscles import Activation, Contraction, MuscleSet
 from .scene import Scene
 from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies

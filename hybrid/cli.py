@@ -103,10 +103,8 @@ def _cmd_report(args) -> int:
         print(json.dumps({k: v for k, v in summary.items()}, indent=1, default=str))
     else:
         from .report.stability import run_map
-        rows = run_map(args.scenes or ("single_muscle", "knee_flexion"), args.out,
-                       steps=args.steps)
+        run_map(args.scenes or ("single_muscle", "knee_flexion"), args.out, steps=args.steps)
         print(open(f"{args.out}/stability.md").read())
-        del rows
     print(f"wrote {args.out}")
     return 0
 

@@ -89,7 +89,6 @@ class SimulatorBase(abc.ABC):
         kin = sm.cell.kin_vert
         self._kin_body = sm.vert_body[kin]
         self._kin_local = sm.vert_local[kin]
-        self._distal_kin = sm.hinge.distal[self._kin_body]
         self.drive = KinematicDrive(sm.scene.body.drive_deg) \
             if sm.scene.body.drive == "kinematic" else None
         self.wrapping = None
@@ -110,7 +109,6 @@ class SimulatorBase(abc.ABC):
         self.steps = 0
         self.last_tissue_torque = 0.0
         self._kin_force = np.zeros((sm.cell.nkin, 3))
-        self._kin_point = np.zeros((sm.cell.nkin, 3))
 
     @classmethod
     def from_scene(cls, scene):

@@ -99,13 +99,6 @@ class ForceEvaluator:
         self._bwd.data[:] = self._values[self._perm_t]
         self._rest_key = key
 
-    def linear_force(self, vert_pos: np.ndarray) -> np.ndarray:
-        """``(nvert, 3)`` ``L x = sum_slots k r``, N (not on the hot path)."""
-        m = self.model
-        inc = sp.csr_matrix((np.ones(m.nslot), (m.slot_cell, m.slot_vert)),
-                            shape=(m.ncell, m.nvert))
-        return self._kv * vert_pos - inc.T @ (self._kc_n * (inc @ vert_pos))
-
     def evaluate(self, vert_pos: np.ndarray, slot_rest: np.ndarray, cell_rot: np.ndarray,
                  rotation_iterations: int, rest_version=None, goal_only: bool = False
                  ) -> CellForces:

@@ -56,7 +56,6 @@ class Wrapping:
         radial = np.linalg.norm(rel - np.outer(along, self._axis), axis=1)
         self.verts = np.flatnonzero(free & (radial >= cylinder.radius))
         self.k = vert_mass[self.verts] * cylinder.frequency**2
-        self.last_force = np.zeros((len(self.verts), 3))
 
     def forces(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(ncand, 3)`` penalty forces on the candidate vertices at ``vert_pos``, N."""
@@ -68,5 +67,4 @@ class Wrapping:
         inside = (depth > 0) & (np.abs(along) <= self.cyl.half_length) & (r > 0)
         scale = np.where(inside, self.k * depth / np.where(r > 0, r, 1.0), 0.0)
         f = scale[:, None] * radial
-        self.last_force = f
         return f
