@@ -217,16 +217,6 @@ def _fat_on_bones(tm: TissueModel, vert_bone: np.ndarray) -> np.ndarray:
     return out
 
 
-def _max_frequency(cm: CellModel, pins) -> float:
-    """Highest linear mode of the cells, raised for the pins' springs: a pinned
-    face vertex gets ``k_pin / n`` more stiffness, so ``w^2`` grows by at most
-    ``max k_pin / (n m)`` (a safe, slightly pessimistic bound)."""
-    w = max_frequency(cm, exact=cm.nvert < 20000)
-    if pins is None or pins.npin == 0:
-        return w
-    return float(np.sqrt(w * w + pins.anchors.max_vertex_stiffness(cm.vert_mass)))
-
-
 def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,
                         band: float) -> np.ndarray:
     """Vertices shared with a bone within ``band`` (m) of the hinge's level stop
@@ -362,7 +352,8 @@ def assemble(scene: Scene) -> SceneModel:
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
                 hinge_inertia_kgm2=hinge.inertia_axis, distal_mass_kg=hinge.mass,
-                max_frequency_rad_s=_max_frequency(cm, pins),
+                max_frequency_rad_s=max_frequency(cm, cm.nvert < 20000,
+                                                   None if pins is None else pins.anchors),
                 active_muscles=list(active))
     return SceneModel(scene=scene, tissue=tm_ride, cell=cm, vert_index=vert_index,
                       cell_index=cell_index, body_names=body_names, body_defs=body_defs,
@@ -370,18 +361,35 @@ def assemble(scene: Scene) -> SceneModel:
                       hinge=hinge, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
 
 
-def check_time_step(sm: SceneModel) -> None:
+def check_time_step(sm: SceneModel, integrator=None) -> None:
     """Refuse a time step the chosen integrator cannot hold (linear analysis,
-    the exact highest mode of the model)."""
+    the exact highest mode of the model; for a multirate symplectic step, of
+    its soft and its stiff part)."""
     sim = sm.scene.simulation
     if sim.integrator == "implicit":
+        return
+    damping = sm.scene.materials.damping
+    sub_dt = sim.dt / sim.substeps
+    parts = getattr(integrator, "frequencies", None)
+    if parts is not None:
+        w_soft, w_stiff = parts()
+        h = sub_dt / integrator.stiff_substeps
+        for w, step, what, fix in (
+                (w_soft, sub_dt, f"its soft part ({integrator.slow.cells.size} cells)",
+                 "more substeps"),
+                (w_stiff, h, f"its stiff part ({integrator.stiff.sum()} cells, "
+                 f"{integrator.stiff_substeps} stiff substeps)", "more stiff_substeps")):
+            if w * step >= 2.0:
+                raise ValueError(
+                    f"scene {sm.scene.name!r}: dt = {sim.dt:g} s is past what the multirate "
+                    f"symplectic step holds for {what}: highest mode {w:.0f} rad/s, stable step "
+                    f"{2.0 / w:.3g} s, step taken {step:.3g} s. Use {fix}, or the implicit "
+                    f"integrator")
         return
     w = sm.info["max_frequency_rad_s"]
     if w == 0:
         return
-    damping = sm.scene.materials.damping
     limit = 2.0 / w if sim.integrator == "symplectic" else damping / w**2
-    sub_dt = sim.dt / sim.substeps
     if sub_dt > limit:
         why = (f"its stable step is {limit:.3g} s" if limit > 0 else
                "forward Euler is unstable at every step without damping")
@@ -389,4 +397,4 @@ def check_time_step(sm: SceneModel) -> None:
             f"scene {sm.scene.name!r}: dt = {sim.dt:g} s in {sim.substeps} substep(s) is past "
             f"what the {sim.integrator} integrator can hold for this model (highest elastic mode "
             f"{w:.0f} rad/s; {why}). Use integrator = 'implicit' or 'symplectic' with dt <= "
-            f"{2.0 / w:.3g} s, or more substeps")
+            f"{2.0 / w:.3g} s, more substeps, or stiff_substeps (multirate)")

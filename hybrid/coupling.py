@@ -21,6 +21,7 @@ import numpy as np
 
 from .assembly import SceneModel
 from .skeleton import build_spec, reduced
+from .elastic.geometry import cross_rows
 from .simulation import SimulatorBase
 
 
@@ -45,8 +46,6 @@ class HybridSimulator(SimulatorBase):
         self.data.qpos[self._qadr] = q0
         mujoco.mj_forward(self.model, self.data)
         self._vel6 = np.zeros(6)
-        self._force_b = np.zeros((len(self._bodies), 3))
-        self._torque_b = np.zeros((len(self._bodies), 3))
         #: generalized force the tissues applied to the knee in the last step, N m
         self.knee_qfrc = 0.0
         self._bad_qacc = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
@@ -73,21 +72,15 @@ class HybridSimulator(SimulatorBase):
             vel[i] = self._vel6[3:]
         return rot, origin, omega, vel
 
-    def apply_tissue_forces(self, force: np.ndarray, points: np.ndarray,
-                            bodies: np.ndarray) -> None:
-        """Step 3: per-body resultant at the body's CoM into ``qfrc_applied``."""
+    def apply_tissue_forces(self, force_b: np.ndarray, moment_b: np.ndarray) -> None:
+        """Step 3: each body's resultant (force, moment about the world origin,
+        ``(nbody, 3)``) at the body's CoM into ``qfrc_applied``."""
         m, d = self.model, self.data
-        kb = bodies
-        fb, tb = self._force_b, self._torque_b
-        fb[:] = 0.0
-        tb[:] = 0.0
-        np.add.at(fb, kb, force)
         com = d.xipos[self._bodies]
-        np.add.at(tb, kb, np.cross(points - com[kb], force))
+        torque = moment_b - cross_rows(com, force_b)
         d.qfrc_applied[:] = 0.0
-        for i, bid in enumerate(self._bodies):
-            if np.any(fb[i]) or np.any(tb[i]):
-                mujoco.mj_applyFT(m, d, fb[i], tb[i], com[i], int(bid), d.qfrc_applied)
+        for i, bid in enumerate(self._bodies):  # a handful of bodies
+            mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)
         self.knee_qfrc = float(d.qfrc_applied[self._dadr])
 
     def step(self) -> None:
@@ -95,10 +88,10 @@ class HybridSimulator(SimulatorBase):
             # positions and velocities of time t (mj_step would integrate before
             # its kinematics could be read back, leaving them one step stale)
             mujoco.mj_step1(self.model, self.data)
-        force, points, bodies = self.advance_tissue()  # steps 1-2
-        self.apply_tissue_forces(force, points, bodies)  # step 3
+        force_b, moment_b = self.advance_tissue()  # steps 1-2
+        self.apply_tissue_forces(force_b, moment_b)  # step 3
         axis = self.distal_rotation() @ self.sm.hinge.axis
-        self.last_tissue_torque = self.tissue_hinge_torque(force, points, bodies, axis)
+        self.last_tissue_torque = self.tissue_hinge_torque(force_b, moment_b, axis)
         if self.drive is None:  # step 4: forces, constraint and Euler integration
             mujoco.mj_step2(self.model, self.data)
         else:

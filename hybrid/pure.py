@@ -86,9 +86,9 @@ class PureSimulator(SimulatorBase):
 
     def step(self) -> None:
         h = self.sm.hinge
-        force, points, bodies = self.advance_tissue()
+        force_b, moment_b = self.advance_tissue()
         axis = h.axis  # the hinge axis is fixed in space (proximal side fixed)
-        tau_tissue = self.tissue_hinge_torque(force, points, bodies, axis)
+        tau_tissue = self.tissue_hinge_torque(force_b, moment_b, axis)
         self.last_tissue_torque = tau_tissue
         dt = self.dt
         if self.drive is None:

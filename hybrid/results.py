@@ -1,9 +1,12 @@
 """Results files: one HDF5 file per run, written frame by frame.
 
-Memory stays flat (each frame goes to disk as it is made) and a run that is
-interrupted keeps every frame written so far: the file is valid at every
-frame, and its ``complete`` attribute turns true only at a normal end (an
-error is recorded in ``error``).
+Memory stays flat (frames go to disk in blocks of ``ResultsWriter.BLOCK``
+frames as they are made) and a run that is interrupted keeps every frame
+made so far: an error or Ctrl-C writes the block in memory before the file is
+closed (only a killed process loses it, at most one block); the file is valid
+after every block, and its ``complete`` attribute turns true only at a normal
+end (an error is recorded in ``error``). Attribute ``stiff_substeps`` and
+``backend`` record the multirate setting and the force backend used.
 
 Schema ``hybrid-results`` version 1 (F frames, SI units):
 
@@ -74,7 +77,9 @@ class ResultsWriter:
         f.attrs.update(schema=SCHEMA, schema_version=SCHEMA_VERSION, scene=scene.name,
                        scene_json=json.dumps(scene.to_dict(), default=_json_default),
                        solver=sim.solver, integrator=scene.simulation.integrator,
-                       dt=sim.dt, substeps=sim.substeps, duration=scene.simulation.duration,
+                       dt=sim.dt, substeps=sim.substeps,
+                       stiff_substeps=scene.simulation.stiff_substeps,
+                       backend=sim.integrator.backend, duration=scene.simulation.duration,
                        wall_time_s=0.0, steps=0, version=__version__, complete=False, error="",
                        info_json=json.dumps(sm.info, default=_json_default))
         cm = sm.cell
@@ -120,21 +125,20 @@ class ResultsWriter:
         series("bodies/rot", (nb, 3, 3))
         self.nframe = 0
         self._rows = []
+        self._arrays = {name: [] for name in self.ARRAYS}
         self._scalar_order = self._scalar_names()
 
-    #: scalar series are written in blocks of this many frames (the arrays
-    #: every frame); a block still in memory is written on close, also after
-    #: an error
-    BLOCK = 32
+    #: frames are written in blocks of this many (each of the ~150 series
+    #: costs an HDF5 call per block, not per frame); a block still in memory
+    #: is written on close, also after an error
+    BLOCK = 128
+    #: the array series and the frame keys that fill them
+    ARRAYS = {"tissue/vert_pos": "vert_pos", "bodies/pos": "body_pos", "bodies/rot": "body_rot"}
 
     def append(self, fr: dict) -> None:
         n = self.nframe
-        s = self._series
-        for name in ("tissue/vert_pos", "bodies/pos", "bodies/rot"):
-            s[name].resize(n + 1, axis=0)
-        s["tissue/vert_pos"][n] = fr["vert_pos"]
-        s["bodies/pos"][n] = fr["body_pos"]
-        s["bodies/rot"][n] = fr["body_rot"]
+        for name, key in self.ARRAYS.items():
+            self._arrays[name].append(np.array(fr[key], dtype=self._series[name].dtype))
         meas = fr["muscle"]
         row = [fr["time"], fr["angle"], fr["velocity"], fr["tissue_torque"]]
         for q in MUSCLE_FIELDS:
@@ -161,6 +165,11 @@ class ResultsWriter:
             d = self._series[name]
             d.resize(self.nframe, axis=0)
             d[start:self.nframe] = block[:, j]
+        for name, frames in self._arrays.items():
+            d = self._series[name]
+            d.resize(self.nframe, axis=0)
+            d[start:self.nframe] = np.stack(frames)
+            frames.clear()
         self._rows = []
         self.f.flush()
 

@@ -31,8 +31,11 @@ Material presets:
   A stiff muscle on 25 mm cells has fast elastic modes: the explicit
   integrators' step limit is a CFL bound, ``dt < ~h / sqrt(E / rho)``, about
   0.45 ms for the calibrated hamstrings (0.66 MPa would be the most a 1 ms
-  explicit step holds, a fifth of the force). The shipped scenes therefore
-  take substeps or the implicit integrator.
+  explicit step holds, a fifth of the force). Only those few cells are that
+  stiff (58 of the knee's 760; the rest stay below 600 rad/s), so the shipped
+  knee scenes subcycle just them (``[simulation] stiff_substeps``, a
+  multirate symplectic step: :class:`hybrid.elastic.integrators.MultirateSymplectic`);
+  ``substeps`` subdivides the whole step instead.
 * ``paper``: Table 2 literally: k = 1e6 (muscle) and 5e5 (fat) N/m, 1 kg per
   node (cell-vertex slot).
 """
@@ -108,9 +111,11 @@ class SimulationSettings:
     dt: float = 1e-3
     duration: float = 1.0
     substeps: int = 1
+    stiff_substeps: int = 1  # > 1: symplectic only; the stiff cells are subcycled (multirate)
     implicit_iterations: int = 10
     implicit_tol: float = 1e-9
     rotation_iterations: int = 2
+    backend: str = "auto"  # force evaluation: auto (numba where installed) | numpy | numba
     allow_inverted: bool = False  # True: a cell turned inside out does not stop the run
     check_dt: bool = True  # refuse an explicit step past the predicted limit at build time
 
@@ -137,8 +142,14 @@ class Scene:
     output: OutputSettings = OutputSettings()
 
     def with_overrides(self, **sim) -> "Scene":
-        """A copy with ``simulation`` settings replaced (None values ignored)."""
+        """A copy with ``simulation`` settings replaced (None values ignored).
+
+        Naming an integrator other than ``symplectic`` without a
+        ``stiff_substeps`` resets that to 1 (only the symplectic step is multirate).
+        """
         sim = {k: v for k, v in sim.items() if v is not None}
+        if sim.get("integrator", "symplectic") != "symplectic":
+            sim.setdefault("stiff_substeps", 1)
         return dataclasses.replace(self, simulation=_section(
             "simulation", {**dataclasses.asdict(self.simulation), **sim}, self.name))
 
@@ -225,6 +236,13 @@ def _check_section(name, obj, source):
             bad("duration must be positive (s)")
         if obj.substeps < 1:
             bad("substeps must be >= 1")
+        if obj.backend not in ("auto", "numpy", "numba"):
+            bad(f"backend must be 'auto', 'numpy' or 'numba', got {obj.backend!r}")
+        if obj.stiff_substeps < 1:
+            bad("stiff_substeps must be >= 1")
+        if obj.stiff_substeps > 1 and obj.integrator != "symplectic":
+            bad(f"stiff_substeps > 1 (multirate) needs integrator = 'symplectic', not "
+                f"{obj.integrator!r}; set stiff_substeps = 1 or use substeps")
     elif name == "output":
         if obj.frame_every < 1:
             bad("frame_every must be >= 1")

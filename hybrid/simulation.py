@@ -13,14 +13,18 @@ step, in one fixed order:
    rigidly with its bone (positions and velocities);
 2. the active muscles' rest shapes are set for the step's start time (eq. 4);
 3. the elastic layer advances ``dt`` in ``substeps`` substeps, the riding
-   vertices moving on with their bone's velocity;
+   vertices moving on with their bone's velocity (with ``stiff_substeps > 1``
+   each substep is multirate: the stiff cells are subcycled, see
+   :class:`hybrid.elastic.integrators.MultirateSymplectic`);
 4. the reaction of the cells on the riding vertices (mean over substeps) is
    returned as forces at points, for the subclass to apply to the bones before
    it advances them.
 
 A wrapping cylinder on the proximal bone (:mod:`hybrid.skeleton.wrap`) pushes
-free vertices out of the condyles in step 3; its reaction goes to the
-proximal bone, which is fixed in the shipped scenes.
+free vertices out of the condyles in step 3 (the integrator's ``contact``,
+its stiffness capped per vertex at what the step that moves the vertex
+holds); its reaction goes to the proximal bone, which is fixed in the shipped
+scenes.
 
 This is a first-order (Lie) splitting: the bones see the tissue forces of the
 start of the step and the tissue sees the bones moving with their velocity
@@ -34,9 +38,12 @@ from __future__ import annotations
 import abc
 
 import numpy as np
+import scipy.sparse as sp
 
 from .assembly import SceneModel, check_time_step
 from .elastic import DivergenceCheck, make_control, make_integrator, make_state
+from .elastic.geometry import cross_rows
+from .elastic.partition import stiff_cells
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -69,21 +76,37 @@ class SimulatorBase(abc.ABC):
     solver = "base"
 
     def __init__(self, sm: SceneModel):
-        if sm.scene.simulation.check_dt:
-            check_time_step(sm)
         self.sm = sm
         sim = sm.scene.simulation
         self.dt = sim.dt
         self.substeps = sim.substeps
+        h = self.dt / self.substeps
         settings = dict(damping=sm.scene.materials.damping,
-                        rotation_iterations=sim.rotation_iterations,
+                        rotation_iterations=sim.rotation_iterations, backend=sim.backend,
                         check=DivergenceCheck(allow_inverted=sim.allow_inverted))
         if sim.integrator == "implicit":
             settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
         if sm.pins is not None:
             settings["anchors"] = sm.pins.anchors
-        self.integrator = make_integrator(sim.integrator, sm.cell, self.dt / self.substeps,
-                                          **settings)
+        # the contact's stiffness is capped at what the step moving each vertex holds
+        contact_cap = np.full(sm.cell.nvert, 1.0 / h)
+        if sim.stiff_substeps > 1:
+            stiff = stiff_cells(sm.cell, h)
+            settings.update(stiff_substeps=sim.stiff_substeps, stiff=stiff)
+            contact_cap[sm.cell.slot_vert[stiff[sm.cell.slot_cell]]] *= sim.stiff_substeps
+        self.wrapping = None
+        b = sm.scene.body
+        if b.wrap_radius > 0:
+            from .skeleton.wrap import WrapCylinder, wrapping
+            self.wrapping = wrapping(
+                WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
+                             b.wrap_frequency),
+                sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
+                sim.backend)
+            settings["contact"] = self.wrapping
+        self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
+        if sim.check_dt:
+            check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
         self.control = make_control(sm.cell, self.state)
         kin = sm.cell.kin_vert
@@ -91,24 +114,23 @@ class SimulatorBase(abc.ABC):
         self._kin_local = sm.vert_local[kin]
         self.drive = KinematicDrive(sm.scene.body.drive_deg) \
             if sm.scene.body.drive == "kinematic" else None
-        self.wrapping = None
         self.last_pin_force = self.last_pin_point = None
         # the wrapping cylinder sits on the hinge's parent body
         joint_body = next(i for i, d in enumerate(sm.body_defs) if d.joint is not None
                           and d.joint.name == "knee")
         self._wrap_body = sm.body_names.index(sm.body_defs[joint_body].parent)
-        b = sm.scene.body
-        if b.wrap_radius > 0:
-            from .skeleton.wrap import WrapCylinder, Wrapping
-            self.wrapping = Wrapping(
-                WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
-                             # capped so that the penalty never sets the explicit step
-                             min(b.wrap_frequency, self.substeps / self.dt)),
-                sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass)
         self.time = 0.0
         self.steps = 0
         self.last_tissue_torque = 0.0
-        self._kin_force = np.zeros((sm.cell.nkin, 3))
+        # points fixed on bodies: the riding vertices, then the pins
+        self._att_body, self._att_local = self._kin_body, self._kin_local
+        if sm.pins is not None:
+            self._att_body = np.concatenate([self._kin_body, sm.pins.body])
+            self._att_local = np.concatenate([self._kin_local, sm.pins.local])
+        self._att_load = np.zeros((len(self._att_body), 3))
+        self._att_sum = sp.csr_matrix(
+            (np.ones(len(self._att_body)), (self._att_body, np.arange(len(self._att_body)))),
+            shape=(len(sm.body_names), len(self._att_body)))
 
     @classmethod
     def from_scene(cls, scene):
@@ -131,70 +153,78 @@ class SimulatorBase(abc.ABC):
         """Hinge angular velocity, rad/s."""
 
     # -- the shared elastic part of a step ---------------------------------
-    def attached_points(self, body: np.ndarray, local: np.ndarray):
-        """``(n, 3)`` world positions and velocities of points fixed on bodies."""
-        rot, origin, omega, vel = self.body_poses()
-        rel = np.einsum("nij,nj->ni", rot[body], local)
-        return origin[body] + rel, vel[body] + np.cross(omega[body], rel)
+    def attached_points(self, body: np.ndarray, local: np.ndarray, poses=None):
+        """``(n, 3)`` world positions and velocities of points fixed on bodies
+        (``poses``: a :meth:`body_poses` result, fetched if not given)."""
+        rot, origin, omega, vel = self.body_poses() if poses is None else poses
+        r = rot[body]
+        rel = (r[:, :, 0] * local[:, 0:1] + r[:, :, 1] * local[:, 1:2]
+               + r[:, :, 2] * local[:, 2:3])
+        return origin[body] + rel, vel[body] + cross_rows(omega[body], rel)
 
-    def riding_vertices(self) -> tuple[np.ndarray, np.ndarray]:
+    def riding_vertices(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
         """``(nkin, 3)`` positions and velocities of the riding vertices, from the bones."""
-        return self.attached_points(self._kin_body, self._kin_local)
+        return self.attached_points(self._kin_body, self._kin_local, poses)
 
     def advance_tissue(self):
-        """Steps 1-3. Returns ``(forces (n, 3) N, points (n, 3) m, bodies (n,))``: the
-        loads on the bones (riding vertices, then pins, then wrapping)."""
-        p, v = self.riding_vertices()
+        """Steps 1-3. Returns ``(force (nbody, 3) N, moment (nbody, 3) N m)``: the
+        resultant of the tissue's loads on each body (riding vertices, pins,
+        wrapping), the moment about the world origin."""
+        poses = self.body_poses()
+        # riding vertices and pin points: one set of points fixed on bodies
+        x, xv = self.attached_points(self._att_body, self._att_local, poses)
+        nkin = self.sm.cell.nkin
+        p, v = x[:nkin], xv[:nkin]
         st, ctrl = self.state, self.control
         kin = self.sm.cell.kin_vert
         st.vert_pos[kin] = p
         st.vert_vel[kin] = v
         pins, wrap = self.sm.pins, self.wrapping
+        # the loads on the attached points (riding vertices, then pins), summed
+        # over the substeps
+        load = self._att_load
+        load[:] = 0.0
         if pins is not None:
-            pp, pv = self.attached_points(pins.body, pins.local)
-            pin_reaction = np.zeros((pins.npin, 3))
+            pp, pv = x[nkin:], xv[nkin:]
+            ctrl.anchor_vel = pv
         if wrap is not None:
             wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
-        force = self._kin_force
-        force[:] = 0.0
         # rest shapes for the step, once, at its start time (they change by a
         # factor c^(dt/1 ms) per step: the substeps share them)
         self.sm.muscles.apply_contraction(ctrl, self.time)
         for s in range(self.substeps):
-            ctrl.vert_force[:] = 0.0
-            if wrap is not None:
-                fw = wrap.forces(st.vert_pos)
-                ctrl.vert_force[wrap.verts] += fw
-                wrap_reaction -= fw
-            if pins is not None:  # where the step's forces act: its start or its end
-                lead = s + 1 if self.integrator.forces_at_end else s
-                ctrl.anchor_target = pp + (lead * h) * pv
+            if pins is not None:  # the targets at the substep's start, moving on
+                ctrl.anchor_target = pp + (s * h) * pv
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v
             self.integrator.step(st, ctrl)
-            force += st.kin_force
+            load[:nkin] += st.kin_force
             if pins is not None:
-                pin_reaction += st.anchor_force
-        force /= self.substeps
-        parts_f, parts_p, parts_b = [force], [p], [self._kin_body]
+                load[nkin:] += st.anchor_force
+            if wrap is not None:
+                wrap_reaction += st.contact_force
+        load /= self.substeps
         if pins is not None:
-            self.last_pin_force = pin_reaction / self.substeps
+            self.last_pin_force = load[nkin:].copy()
             self.last_pin_point = pp
-            parts_f.append(self.last_pin_force)
-            parts_p.append(pp)
-            parts_b.append(pins.body)
-        if wrap is not None:
-            parts_f.append(wrap_reaction / self.substeps)
-            parts_p.append(st.vert_pos[wrap.verts])
-            parts_b.append(np.full(len(wrap.verts), self._wrap_body))
-        return np.concatenate(parts_f), np.concatenate(parts_p), np.concatenate(parts_b)
+        # per-body resultants: one sparse sum over the attached points
+        fm = self._att_sum @ np.concatenate([load, cross_rows(x, load)], axis=1)
+        fb, mb = fm[:, :3], fm[:, 3:]
+        if wrap is not None:  # the candidates in contact, on the wrapping body
+            on = np.flatnonzero((wrap_reaction != 0.0).any(axis=1))
+            fw = wrap_reaction[on] / self.substeps
+            fb[self._wrap_body] += fw.sum(axis=0)
+            mb[self._wrap_body] += cross_rows(st.vert_pos[wrap.verts[on]], fw).sum(axis=0)
+        return fb, mb
 
-    def tissue_hinge_torque(self, force, points, bodies, axis_world) -> float:
-        """Moment about the hinge axis of the tissue loads on distal bodies, N m."""
-        d = self.sm.hinge.distal[bodies]
+    def tissue_hinge_torque(self, force_b, moment_b, axis_world) -> float:
+        """Moment about the hinge axis of the tissue loads on the distal bodies, N m
+        (from :meth:`advance_tissue`'s per-body resultants)."""
+        d = self.sm.hinge.distal
         pivot = self.hinge_point_world()
-        return float(np.cross(points[d] - pivot, force[d]).sum(axis=0) @ axis_world)
+        f, m = force_b[d].sum(axis=0), moment_b[d].sum(axis=0)
+        return float((m - cross_rows(pivot, f)) @ axis_world)
 
     def hinge_point_world(self) -> np.ndarray:
         return self.sm.hinge.point  # proximal side is fixed in every scene

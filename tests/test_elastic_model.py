@@ -94,3 +94,23 @@ def test_cell_scaler_writes_control_from_original_rest():
     np.testing.assert_allclose(ctrl.slot_rest[s, 2], 0.8 * m.slot_rest[s, 2])
     np.testing.assert_array_equal(ctrl.slot_rest[:8], m.slot_rest[:8])
     assert ctrl.rest_version == v0 + 2
+
+
+def test_cell_scaler_skips_a_write_that_changes_nothing():
+    m = column_model(ncell=2, n_gon=4)
+    ctrl = make_control(m)
+    scaler = CellScaler(m, [1], [[0, 0, 1.0]])
+    scaler.apply(ctrl, 0.7)
+    v = ctrl.rest_version
+    scaler.apply(ctrl, 0.7)  # held at the same factor: nothing to do
+    assert ctrl.rest_version == v
+    ctrl.slot_rest[:] = m.slot_rest  # someone else wrote (and says so)
+    ctrl.rest_changed()
+    scaler.apply(ctrl, 0.7)
+    assert ctrl.rest_version == v + 2
+    s = slice(m.cell_adr[1], m.cell_adr[1] + 8)
+    np.testing.assert_allclose(ctrl.slot_rest[s], axial_scale(m.slot_rest[s], [[0, 0, 1.0]] * 8,
+                                                              0.7))
+    other = make_control(m)  # another control gets its own write
+    scaler.apply(other, 0.7)
+    np.testing.assert_array_equal(other.slot_rest, ctrl.slot_rest)

@@ -154,6 +154,9 @@ def test_kinematic_drive_follows_its_profile():
 @pytest.mark.parametrize("data, message", [
     ({"simulation": {"integrator": "rk4"}}, "integrator must be one of"),
     ({"simulation": {"dtt": 0.1}}, r"unknown key\(s\) \['dtt'\]"),
+    ({"simulation": {"integrator": "implicit", "stiff_substeps": 4}},
+     "stiff_substeps > 1 \\(multirate\\) needs integrator = 'symplectic'"),
+    ({"simulation": {"backend": "cuda"}}, "backend must be 'auto', 'numpy' or 'numba'"),
     ({"bogus": {}}, r"unknown section\(s\) \['bogus'\]"),
     ({"anatomy": {"muscles": ["biceps_femoris_long", "nope"]}}, r"unknown muscle\(s\) \['nope'\]"),
     ({"activation": {"muscles": ["gracilis"]}, "anatomy": {"muscles": ["semitendinosus"]}},
@@ -171,10 +174,52 @@ def test_unknown_scene_name():
 
 def test_explicit_step_past_the_limit_is_refused_at_build():
     with pytest.raises(ValueError, match="past what the symplectic integrator can hold"):
-        assemble_check(scene("knee_flexion", substeps=1))
+        assemble_check(scene("knee_flexion", substeps=1, stiff_substeps=1))
     with pytest.raises(ValueError, match="forward Euler is unstable"):
         assemble_check(replace(scene("paper_parameters", integrator="paper"), "materials",
                                damping=0.0))
+
+
+def test_multirate_step_past_either_part_is_refused_at_build():
+    with pytest.raises(ValueError, match=r"stiff part \(58 cells, 2 stiff substeps\)"):
+        HybridSimulator.from_scene(scene("knee_flexion", stiff_substeps=2))
+    # a longer step moves more cells into the stiff part (those past it on their own)
+    sim = HybridSimulator.from_scene(scene("knee_flexion", dt=0.004, stiff_substeps=40))
+    w_soft, w_stiff = sim.integrator.frequencies()
+    assert sim.integrator.stiff.sum() > 58 and w_soft * 0.004 < 2 and w_stiff * 1e-4 < 2
+
+
+def test_multirate_knee_follows_the_uniformly_substepped_knee():
+    """Subcycling only the 58 hamstring cells (the default scene) against
+    subcycling all cells: both are first-order schemes at dt = 1 ms, the
+    multirate one adds only the O(dt) error of holding the soft forces over a
+    step; over the first 0.3 s (0 to ~50 deg) they agree within 0.5 deg."""
+    steps = 300
+    a = HybridSimulator.from_scene(scene("knee_flexion"))
+    b = HybridSimulator.from_scene(scene("knee_flexion", substeps=6, stiff_substeps=1))
+    assert a.integrator.stiff.sum() == 58
+    for _ in range(steps):
+        a.step()
+        b.step()
+    assert np.degrees(a.angle) > 30
+    assert abs(np.degrees(a.angle - b.angle)) < 0.5
+    ta, tb = (s.frame(False)["muscle"]["tension"] for s in (a, b))
+    assert np.abs(ta - tb).max() < 0.05 * ta.max()
+
+
+def test_numpy_and_numba_backends_run_the_same_knee():
+    from hybrid.elastic.kernels import available
+    if not available():
+        pytest.skip("numba is not installed")
+    sims = [HybridSimulator.from_scene(scene("knee_flexion", backend=b))
+            for b in ("numpy", "numba")]
+    for _ in range(60):
+        for s in sims:
+            s.step()
+    assert sims[0].integrator.backend == "numpy" and sims[1].integrator.backend == "numba"
+    assert abs(sims[0].angle - sims[1].angle) < 1e-9
+    np.testing.assert_allclose(sims[1].state.vert_pos, sims[0].state.vert_pos, rtol=0,
+                               atol=1e-10)
 
 
 def assemble_check(sc):

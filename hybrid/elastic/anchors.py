@@ -35,6 +35,15 @@ class Anchors:
         self.mean = sp.csr_matrix((vals, (rows, cols)), shape=(self.n, nvert))
         self.share = self.mean.T.tocsr()
         self.verts = np.unique(cols)
+        self.groups = [np.asarray(g, np.int64) for g in groups]
+
+    def subset(self, anchors: np.ndarray, vert_map: np.ndarray, nvert: int) -> "Anchors":
+        """The anchors ``anchors`` (ids) on a sub-model whose vertex ``vert_map[v]``
+        is vertex ``v`` here (every vertex of those anchors must be in it)."""
+        groups = [vert_map[self.groups[i]] for i in anchors]
+        if any(np.any(g < 0) for g in groups):
+            raise ValueError("an anchor's vertices are not all in the sub-model")
+        return Anchors(groups, self.k[anchors], nvert)
 
     def spring_force(self, vert_pos: np.ndarray, target: np.ndarray) -> np.ndarray:
         """``(nanchor, 3)`` force of each spring on the tissue, ``-k (A x - p)``, N."""

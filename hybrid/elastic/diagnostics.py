@@ -108,8 +108,20 @@ def stiffness_matrix(model: CellModel) -> sp.csr_matrix:
     return (d.T @ sp.diags(model.slot_k) @ d).tocsr()
 
 
-def max_frequency(model: CellModel, exact: bool = False) -> float:
-    """Largest angular frequency ``w_max`` (rad/s) of the free vertices' linear modes."""
+def max_frequency(model: CellModel, exact: bool = False, anchors=None) -> float:
+    """Largest angular frequency ``w_max`` (rad/s) of the free vertices' linear modes.
+
+    With ``anchors`` (:class:`~hybrid.elastic.anchors.Anchors`), raised for
+    their springs: an anchored vertex gets ``k / n`` more stiffness, so ``w^2``
+    grows by at most ``max k / (n m)`` (a safe, slightly pessimistic bound).
+    """
+    w = _cell_frequency(model, exact)
+    if anchors is None or anchors.n == 0:
+        return w
+    return float(np.sqrt(w * w + anchors.max_vertex_stiffness(model.vert_mass)))
+
+
+def _cell_frequency(model: CellModel, exact: bool) -> float:
     free = model.free_vert
     if free.size == 0 or model.ncell == 0:
         return 0.0

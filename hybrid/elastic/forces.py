@@ -22,6 +22,10 @@ evaluation is two sparse products plus the rotation refinement.
 
 Rest shapes change in time (contracting muscles), so the values of ``C`` are
 refreshed from ``slot_rest`` on every evaluation; its pattern never changes.
+
+That is the ``numpy`` backend, the reference. The ``numba`` backend
+(:mod:`hybrid.elastic.kernels`) computes the same in one compiled loop over
+cells; ``backend="auto"`` (the default) takes it where numba is installed.
 """
 
 from __future__ import annotations
@@ -54,10 +58,27 @@ class ForceEvaluator:
     """Sparse operators of one model and the evaluation of eq. (3).
 
     Owned by one integrator (it keeps a work copy of the rest-shape operator).
+
+    Args:
+        model: the cell model.
+        backend: ``"auto"``, ``"numpy"`` or ``"numba"`` (see the module docstring).
+        rest_index: ``(nslot,)`` where ``model`` is part of a larger one
+            (:mod:`hybrid.elastic.partition`): the larger model's slot of each
+            of its slots. ``evaluate`` then takes the larger model's rest
+            shapes (and picks its own without a copy on the numba backend).
     """
 
-    def __init__(self, model: CellModel):
+    def __init__(self, model: CellModel, backend: str = "auto", rest_index=None):
+        from .kernels import resolve_backend
         self.model = model
+        self.rest_index = (np.arange(model.nslot) if rest_index is None
+                           else np.ascontiguousarray(rest_index, np.int64))
+        self._own_rest = rest_index is None
+        self._picked = (None, None)
+        self.backend = resolve_backend(backend)
+        if self.backend == "numba":
+            self._init_numba(model)
+            return
         n, ns, nv = model.ncell, model.nslot, model.nvert
         # one stacked operator [C; P]: rows (j, c) for A = C x, then rows c for P x
         rows = np.concatenate([(np.arange(3)[:, None] * n + model.slot_cell[None, :]).ravel(),
@@ -76,6 +97,29 @@ class ForceEvaluator:
         from .volume import VolumeTerm
         vt = VolumeTerm(model)
         self.volume = vt if vt.active else None
+
+    def _init_numba(self, model: CellModel) -> None:
+        self._tri_adr = np.searchsorted(model.tri_cell, np.arange(model.ncell + 1))
+        self._tri_vert = np.ascontiguousarray(model.tri_vert)
+        self._cells = np.arange(model.ncell)
+        self.volume = None
+
+    def _evaluate_numba(self, vert_pos, slot_rest, cell_rot, rotation_iterations, goal_only):
+        from .kernels import cell_forces
+        m = self.model
+        if not self._own_rest:
+            slot_rest = slot_rest[self.rest_index]
+        force = np.zeros((m.nvert, 3))
+        rot = np.empty((3, 3, m.ncell))
+        cov = np.empty((3, 3, m.ncell))
+        # a blown-up state overflows quietly; the step's divergence check names it
+        cell_forces(np.ascontiguousarray(vert_pos, dtype=float), self._cells, m.slot_vert,
+                    m.cell_adr, m.cell_nvert, m.cell_k,
+                    np.ascontiguousarray(slot_rest, dtype=float),
+                    np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
+                    self._tri_vert, self._tri_adr, m.cell_kvol, m.cell_volume, bool(goal_only),
+                    force, rot, cov)
+        return CellForces(force, rot, cov)
 
     @staticmethod
     def _tagged(tag, rows, cols, shape):
@@ -110,6 +154,14 @@ class ForceEvaluator:
         term's force, which the implicit integrator treats explicitly within
         each iteration.
         """
+        if self.backend == "numba":
+            return self._evaluate_numba(vert_pos, slot_rest, cell_rot, rotation_iterations,
+                                        goal_only)
+        if not self._own_rest:  # pick this part's rest shapes, again only when they changed
+            key = (id(slot_rest), rest_version)
+            if rest_version is None or key != self._picked[0]:
+                self._picked = (key, slot_rest[self.rest_index])
+            slot_rest = self._picked[1]
         n = self.model.ncell
         self.set_rest(slot_rest, rest_version)
         prod = self._fwd @ vert_pos  # (4n, 3): A rows (j, c) x i, then P x rows
@@ -133,10 +185,12 @@ class ForceEvaluator:
         return CellForces(force, rot_t, cov_t)
 
 def restoring_forces(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,
-                     cell_rot: np.ndarray, rotation_iterations: int = 2) -> CellForces:
+                     cell_rot: np.ndarray, rotation_iterations: int = 2,
+                     backend: str = "auto") -> CellForces:
     """One-off evaluation of eq. (3) (builds the operators; use
     :class:`ForceEvaluator` in a loop). ``cell_rot`` is ``(3, 3, ncell)``."""
-    return ForceEvaluator(model).evaluate(vert_pos, slot_rest, cell_rot, rotation_iterations)
+    return ForceEvaluator(model, backend).evaluate(vert_pos, slot_rest, cell_rot,
+                                                   rotation_iterations)
 
 
 def elastic_energy(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray,

@@ -14,6 +14,13 @@
   explicit schemes, at the end positions for ``implicit`` (backward Euler).
   ``kin_force`` is what a bone riding those vertices receives over the step,
   so momentum passes between the layers exactly;
+* optional ``anchors`` (:mod:`hybrid.elastic.anchors`): targets
+  ``control.anchor_target`` at the step's start moving with
+  ``control.anchor_vel``; their reaction is ``state.anchor_force``;
+* optional ``contact``: a penalty obstacle with ``verts`` (candidate
+  vertices) and ``forces(vert_pos)`` (:mod:`hybrid.elastic.contact`),
+  evaluated at the step's start positions; its reaction is
+  ``state.contact_force``;
 * the per-step :class:`~hybrid.elastic.diagnostics.DivergenceCheck`.
 
 Schemes (``h = dt``, ``f`` the total force, ``m`` the lumped mass):
@@ -21,6 +28,9 @@ Schemes (``h = dt``, ``f`` the total force, ``m`` the lumped mass):
 ``paper``       eqs. (1)-(2) as printed: ``v' = v + h f(x)/m``, ``x' = x + h v``
                 (forward Euler; old velocity in the position update).
 ``symplectic``  semi-implicit Euler: ``v' = v + h f(x)/m``, ``x' = x + h v'``.
+                With ``stiff_substeps = n > 1`` it is multirate
+                (:class:`MultirateSymplectic`): the stiff cells' forces are
+                subcycled ``n`` times within the step.
 ``implicit``    backward Euler solved by projective dynamics (Bouaziz et al.
                 2014): each cell's energy ``k/2 sum_i |x_i - c - Q R0_i|^2`` is a
                 projective constraint. A *local* step finds every cell's ``Q``
@@ -40,9 +50,11 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .contact import CylinderContact
 from .diagnostics import DivergenceCheck, check_step, stiffness_matrix
 from .forces import ForceEvaluator
 from .model import CellModel
+from .partition import stiff_cells, submodel
 from .state import Control, State
 
 INTEGRATORS = ("paper", "symplectic", "implicit")
@@ -61,6 +73,10 @@ class Integrator(abc.ABC):
             non-conservative (an undamped column gained 70 % energy over 1e5
             steps); with two it does not drift (tests/test_stability.py).
         check: divergence-check settings; ``None`` disables the check.
+        anchors: :class:`~hybrid.elastic.anchors.Anchors` or None.
+        contact: a penalty obstacle (see the module docstring) or None.
+        backend: force evaluation backend, ``"auto"``, ``"numpy"`` or ``"numba"``
+            (:mod:`hybrid.elastic.kernels`).
     """
 
     name = "base"
@@ -70,7 +86,7 @@ class Integrator(abc.ABC):
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
-                 anchors=None):
+                 anchors=None, contact=None, backend: str = "auto"):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         if not (np.isfinite(damping) and damping >= 0):
@@ -83,11 +99,13 @@ class Integrator(abc.ABC):
         self.rotation_iterations = int(rotation_iterations)
         self.check = check
         self.anchors = anchors
+        self.contact = contact
         free = ~model.vert_kinematic
         # per-vertex 1/m, zero on kinematic vertices (they are overwritten anyway)
         self._inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)[:, None]
         self._gravity = free[:, None] * model.gravity[None, :]
-        self._eval = ForceEvaluator(model)
+        self._eval = ForceEvaluator(model, backend)
+        self.backend = self._eval.backend
         self._last_cov = None
 
     def _forces(self, state: State, pos: np.ndarray, control: Control, goal_only=False):
@@ -101,12 +119,26 @@ class Integrator(abc.ABC):
         """``(nvert, 3)`` gravity plus external force over mass (0 on kinematic)."""
         return self._gravity + control.vert_force * self._inv_mass
 
-    def _anchor_force(self, state: State, control: Control, pos: np.ndarray):
+    @staticmethod
+    def _anchor_target(control: Control, after: float) -> np.ndarray:
+        """``(nanchor, 3)`` anchor targets ``after`` seconds into the step."""
+        if control.anchor_vel is None or after == 0.0:
+            return control.anchor_target
+        return control.anchor_target + after * control.anchor_vel
+
+    def _anchor_force(self, state: State, control: Control, pos: np.ndarray, after=0.0):
         """Vertex forces of the anchors at ``pos`` (and their reaction into the state)."""
         a = self.anchors
-        f = a.spring_force(pos, control.anchor_target)
+        f = a.spring_force(pos, self._anchor_target(control, after))
         state.anchor_force = -f
         return a.share @ f
+
+    def _contact_accel(self, state: State, pos: np.ndarray, acc: np.ndarray) -> None:
+        """Add the contact's acceleration at ``pos`` to ``acc``; reaction into the state."""
+        c = self.contact
+        f = c.forces(pos)
+        state.contact_force = -f
+        acc[c.verts] += f * self._inv_mass[c.verts]
 
     def _finish(self, state: State, control: Control, old_pos: np.ndarray, force) -> None:
         m = self.model
@@ -138,6 +170,8 @@ class _Explicit(Integrator):
             force = force + self._anchor_force(state, control, old)
         acc = force * self._inv_mass
         acc += self._external_accel(control)
+        if self.contact is not None:
+            self._contact_accel(state, old, acc)
         if self.damping:
             acc -= self.damping * state.vert_vel
         if self.use_new_velocity:
@@ -176,8 +210,10 @@ class ProjectiveImplicit(Integrator):
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
-                 max_iterations: int = 10, tol: float = 1e-9, anchors=None):
-        super().__init__(model, dt, damping, rotation_iterations, check, anchors)
+                 max_iterations: int = 10, tol: float = 1e-9, anchors=None, contact=None,
+                 backend: str = "auto"):
+        super().__init__(model, dt, damping, rotation_iterations, check, anchors, contact,
+                         backend)
         if int(max_iterations) < 1:
             raise ValueError("max_iterations must be >= 1")
         if not tol >= 0:
@@ -206,13 +242,15 @@ class ProjectiveImplicit(Integrator):
         x0 = old[f]
         v0 = state.vert_vel[f]
         # the part of the right-hand side that does not change over the iterations
-        rhs0 = self._mf * (x0 * (1.0 / h**2 + self.damping / h) + v0 / h
-                           + self._external_accel(control)[f])
+        acc = self._external_accel(control)
+        if self.contact is not None:  # explicit: at the start positions
+            self._contact_accel(state, old, acc)
+        rhs0 = self._mf * (x0 * (1.0 / h**2 + self.damping / h) + v0 / h + acc[f])
         if m.nkin:
             rhs0 -= self._a_fk @ control.kin_pos
         if self.anchors is not None:
             a = self.anchors
-            rhs0 += (a.share @ (a.k[:, None] * control.anchor_target))[f]
+            rhs0 += (a.share @ (a.k[:, None] * self._anchor_target(control, h)))[f]
         pos = old.copy()
         pos[m.kin_vert] = control.kin_pos
         pos[f] = x0 + h * v0  # predictor
@@ -229,9 +267,299 @@ class ProjectiveImplicit(Integrator):
         state.vert_vel[f] = (pos[f] - x0) / h
         force = self._forces(state, pos, control).vert_force
         if self.anchors is not None:
-            force = force + self._anchor_force(state, control, pos)
+            force = force + self._anchor_force(state, control, pos, h)
         self._finish(state, control, old, force)
 
+
+class MultirateSymplectic(SymplecticEuler):
+    """Symplectic Euler with the stiff cells subcycled (multirate, impulse form).
+
+    The forces split into a soft part (every cell not marked stiff, gravity,
+    external forces, damping and the anchors and contact candidates that
+    touch no stiff cell) and a stiff part (the stiff cells, with the anchors
+    and contact candidates on their vertices). One step of ``dt``:
+
+    1. kick: every vertex's velocity takes ``dt`` of the soft part at the
+       start positions;
+    2. ``n = stiff_substeps`` substeps of ``h = dt / n`` of symplectic Euler
+       under the stiff part alone, on the stiff cells' vertices (kinematic ones
+       moving on linearly to ``control.kin_pos``, anchors to their targets);
+    3. every other vertex drifts ``dt`` with its new velocity.
+
+    Each stage is a symplectic map (a kick by a potential force, a symplectic
+    sub-flow, a drift), so their composition is symplectic: the impulse
+    multiple-time-step method (Grubmueller et al. 1991; Tuckerman, Berne and
+    Martyna 1992, r-RESPA) in its first-order, one-sided form. With ``n = 1``
+    it is exactly :class:`SymplecticEuler`. The soft part must satisfy
+    ``w_soft dt < 2``, the stiff part ``w_stiff h < 2``
+    (:func:`hybrid.elastic.partition.stiff_cells` picks the stiff cells
+    from their own frequency; ``hybrid.assembly.check_time_step`` checks both
+    limits with exact eigenvalues). The price of the speed: the soft forces
+    on the stiff cells' vertices are held over the step (an O(dt) splitting
+    error of the same order as the scheme's own), and as for every impulse
+    method a soft force coupled to a stiff mode whose half period is a
+    multiple of ``dt`` can resonate; the scenes' damping absorbs it
+    (tests/test_elastic_dynamics.py runs the knee's partition for 1e4 steps).
+
+    Extra args:
+        stiff_substeps: ``n`` (>= 1).
+        stiff: ``(ncell,)`` bool, the stiff cells; default
+            ``stiff_cells(model, dt)``.
+    """
+
+    name = "symplectic"
+
+    def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
+                 rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
+                 anchors=None, contact=None, backend: str = "auto", stiff_substeps: int = 2,
+                 stiff=None):
+        super().__init__(model, dt, damping, rotation_iterations, check, anchors, contact,
+                         backend)
+        if int(stiff_substeps) < 1:
+            raise ValueError("stiff_substeps must be >= 1")
+        self.stiff_substeps = int(stiff_substeps)
+        stiff = stiff_cells(model, self.dt) if stiff is None else np.asarray(stiff, bool)
+        if stiff.shape != (model.ncell,):
+            raise ValueError(f"stiff must be a ({model.ncell},) bool mask, got {stiff.shape}")
+        self.stiff = stiff
+        touched = np.zeros(model.nvert, bool)
+        touched[model.slot_vert[stiff[model.slot_cell]]] = True
+        fast_anchor = np.zeros(0, bool)
+        if anchors is not None:
+            fast_anchor = np.array([touched[g].any() for g in anchors.groups], bool)
+            for i in np.flatnonzero(fast_anchor):
+                touched[anchors.groups[i]] = True
+        self._fast_anchor = np.flatnonzero(fast_anchor)
+        self._slow_anchor = np.flatnonzero(~fast_anchor)
+        extra_fast = np.flatnonzero(touched)
+        fast_cand = np.zeros(0, bool)
+        extra_slow = np.zeros(0, np.int64)
+        if contact is not None:
+            fast_cand = touched[contact.verts]
+            extra_slow = contact.verts[~fast_cand]
+        if anchors is not None and self._slow_anchor.size:
+            extra_slow = np.concatenate([extra_slow] + [anchors.groups[i]
+                                                        for i in self._slow_anchor])
+        # free vertices of no cell still take the kick and the drift
+        self.fast = submodel(model, stiff, extra_fast)
+        self.slow = submodel(model, ~stiff, extra_slow)
+        fm, sm = self.fast.model, self.slow.model
+        self._slow_eval = ForceEvaluator(sm, self.backend, self.slow.slots)
+        self._fast_eval = ForceEvaluator(fm, self.backend, self.fast.slots)
+        self._fast_inv_mass = self._inv_mass[self.fast.verts]
+        self._drift = np.setdiff1d(np.arange(model.nvert), self.fast.verts)
+        kin_index = np.full(model.nvert, -1, np.int64)
+        kin_index[model.kin_vert] = np.arange(model.nkin)
+        self._fast_kin = kin_index[self.fast.verts[fm.kin_vert]]
+        self._anchor_fast = self._anchor_slow = None
+        if anchors is not None:
+            if self._fast_anchor.size:
+                self._anchor_fast = anchors.subset(self._fast_anchor, self.fast.vert_map,
+                                                   fm.nvert)
+            if self._slow_anchor.size:
+                self._anchor_slow = anchors.subset(self._slow_anchor, self.slow.vert_map,
+                                                   sm.nvert)
+        self._contact_fast = self._contact_slow = None
+        self._fast_cand = self._slow_cand = np.zeros(0, np.int64)
+        if contact is not None:
+            self._fast_cand = np.flatnonzero(fast_cand)
+            self._slow_cand = np.flatnonzero(~fast_cand)
+            if self._fast_cand.size:
+                self._contact_fast = contact.subset(fast_cand, self.fast.vert_map)
+            if self._slow_cand.size:
+                self._contact_slow = contact.subset(~fast_cand, self.slow.vert_map)
+                self._slow_cand_verts = contact.verts[~fast_cand]
+        self._cov = np.zeros((3, 3, model.ncell))
+        if self.backend == "numba":
+            self._kernel = self._kernel_inputs()
+
+    def _kernel_inputs(self) -> dict:
+        """The static arrays of the compiled step (whole-model vertex and cell ids)."""
+        m, a, c = self.model, self.anchors, self.contact
+        fast_cand = np.zeros(0, bool) if c is None else np.isin(np.arange(len(c.verts)),
+                                                                 self._fast_cand)
+
+        def groups(ids):
+            g = [] if a is None else [a.groups[i] for i in ids]
+            adr = np.concatenate([[0], np.cumsum([len(x) for x in g])]).astype(np.int64)
+            verts = (np.concatenate(g) if g else np.zeros(0)).astype(np.int64)
+            k = np.zeros(0) if a is None else np.ascontiguousarray(a.k[ids])
+            return adr, verts, k
+
+        if c is not None and not isinstance(c, CylinderContact):
+            raise ValueError("the numba backend handles cylinder contacts only; use "
+                             "backend = 'numpy' for another kind of contact")
+        sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
+        empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
+        return dict(
+            slot_vert=m.slot_vert, cell_adr=m.cell_adr, cell_nvert=m.cell_nvert, cell_k=m.cell_k,
+            tri_vert=np.ascontiguousarray(m.tri_vert),
+            tri_adr=np.searchsorted(m.tri_cell, np.arange(m.ncell + 1)),
+            cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
+            slow_cells=self.slow.cells, fast_cells=self.fast.cells, fast_verts=self.fast.verts,
+            drift_verts=self._drift, kin=self.fast.verts[self.fast.model.kin_vert],
+            sa_adr=sa[0], sa_vert=sa[1], sa_k=sa[2], fa_adr=fa[0], fa_vert=fa[1], fa_k=fa[2],
+            sc_verts=empty_i if c is None else c.verts[~fast_cand],
+            sc_k=empty_f if c is None else c.k[~fast_cand],
+            fc_verts=empty_i if c is None else c.verts[fast_cand],
+            fc_k=empty_f if c is None else c.k[fast_cand],
+            c_point=np.zeros(3) if c is None else c.point,
+            c_axis=np.array([1.0, 0.0, 0.0]) if c is None else c.axis,
+            c_radius=0.0 if c is None else c.radius,
+            c_half=0.0 if c is None else c.half_length)
+
+    def _step_numba(self, state: State, control: Control) -> None:
+        from .kernels import multirate_step
+        k, n = self._kernel, self.stiff_substeps
+        old = state.vert_pos.copy()
+        na = 0 if self.anchors is None else self.anchors.n
+        if na:
+            target = control.anchor_target
+            tvel = np.zeros_like(target) if control.anchor_vel is None else control.anchor_vel
+        else:
+            target = tvel = np.zeros((0, 3))
+        ncand = 0 if self.contact is None else len(self.contact.verts)
+        sa_out = np.empty((len(self._slow_anchor), 3))
+        fa_sum = np.empty((len(self._fast_anchor), 3))
+        sc_out = np.empty((ncand - len(self._fast_cand), 3))
+        fc_sum = np.empty((len(self._fast_cand), 3))
+        force = np.empty_like(old)
+        cov = self._cov
+        multirate_step(
+            state.vert_pos, state.vert_vel, state.cell_rot, cov, force, self._inv_mass[:, 0],
+            np.ascontiguousarray(self._external_accel(control)), self.damping, self.dt, n,
+            self.rotation_iterations, k["slot_vert"], k["cell_adr"], k["cell_nvert"],
+            k["cell_k"], np.ascontiguousarray(control.slot_rest, dtype=float), k["tri_vert"],
+            k["tri_adr"], k["cell_kvol"], k["cell_v0"], k["slow_cells"], k["fast_cells"],
+            k["fast_verts"], k["drift_verts"], k["kin"],
+            np.ascontiguousarray(control.kin_pos[self._fast_kin]),
+            np.ascontiguousarray(control.kin_vel[self._fast_kin]),
+            k["sa_adr"], k["sa_vert"], k["sa_k"], np.ascontiguousarray(target[self._slow_anchor]),
+            k["fa_adr"], k["fa_vert"], k["fa_k"], np.ascontiguousarray(target[self._fast_anchor]),
+            np.ascontiguousarray(tvel[self._fast_anchor]),
+            k["sc_verts"], k["sc_k"], k["fc_verts"], k["fc_k"], k["c_point"], k["c_axis"],
+            k["c_radius"], k["c_half"], sa_out, fa_sum, sc_out, fc_sum)
+        self._last_cov = cov
+        if na:
+            out = np.empty((na, 3))
+            out[self._slow_anchor] = -sa_out
+            out[self._fast_anchor] = -fa_sum / n
+            state.anchor_force = out
+        if self.contact is not None:
+            out = np.empty((ncand, 3))
+            out[self._slow_cand] = -sc_out
+            out[self._fast_cand] = -fc_sum / n
+            state.contact_force = out
+        self._finish(state, control, old, force)
+
+    def frequencies(self, exact: bool = True) -> tuple[float, float]:
+        """``(w_soft, w_stiff)`` rad/s: the highest linear modes of the two parts
+        (each on its own vertices, with their whole lumped masses)."""
+        from .diagnostics import max_frequency
+        return (max_frequency(self.slow.model, exact, self._anchor_slow),
+                max_frequency(self.fast.model, exact, self._anchor_fast))
+
+    def step(self, state: State, control: Control) -> None:
+        if self.backend == "numba":
+            self._step_numba(state, control)
+            return
+        h, n = self.dt, self.stiff_substeps
+        model = self.model
+        old = state.vert_pos.copy()
+        slow, fast = self.slow, self.fast
+        rest = control.slot_rest  # each part picks its own slots
+        # 1. kick by the soft part at the start positions
+        xs = old[slow.verts]
+        res = self._slow_eval.evaluate(xs, rest, state.cell_rot[:, :, slow.cells],
+                                       self.rotation_iterations, control.rest_version)
+        fs = res.vert_force
+        if self._anchor_slow is not None:
+            fa_slow = self._anchor_slow.spring_force(xs, control.anchor_target[self._slow_anchor])
+            fs = fs + self._anchor_slow.share @ fa_slow
+        force = np.zeros((model.nvert, 3))
+        force[slow.verts] = fs
+        acc = force * self._inv_mass
+        acc += self._external_accel(control)
+        if self._contact_slow is not None:
+            fc_slow = self._contact_slow.forces(xs)
+            cv = self._slow_cand_verts
+            acc[cv] += fc_slow * self._inv_mass[cv]
+        if self.damping:
+            acc -= self.damping * state.vert_vel
+        state.vert_vel += h * acc
+        self._cov[:, :, slow.cells] = res.cell_cov
+        state.cell_rot[:, :, slow.cells] = res.cell_rot
+        # 2. the stiff part, subcycled
+        xf = old[fast.verts]
+        vf = state.vert_vel[fast.verts]
+        rot = np.ascontiguousarray(state.cell_rot[:, :, fast.cells])
+        kin_start = xf[fast.model.kin_vert]
+        kin_step = control.kin_pos[self._fast_kin] - kin_start
+        kin_vel = control.kin_vel[self._fast_kin]
+        na = 0 if self._anchor_fast is None else self._anchor_fast.n
+        target = vtarget = np.zeros((na, 3))
+        if na:
+            target = control.anchor_target[self._fast_anchor]
+            if control.anchor_vel is not None:
+                vtarget = control.anchor_vel[self._fast_anchor]
+        fsum, asum, csum, cov = self._subcycle(xf, vf, rot, control, kin_start, kin_step,
+                                               kin_vel, target, vtarget)
+        # 3. everything else drifts
+        d = self._drift
+        state.vert_pos[d] += h * state.vert_vel[d]
+        state.vert_pos[fast.verts] = xf
+        state.vert_vel[fast.verts] = vf
+        state.cell_rot[:, :, fast.cells] = rot
+        self._cov[:, :, fast.cells] = cov
+        self._last_cov = self._cov
+        force[fast.verts] += fsum / n
+        if self.anchors is not None:
+            out = np.zeros((self.anchors.n, 3))
+            out[self._fast_anchor] = asum / n
+            if self._anchor_slow is not None:
+                out[self._slow_anchor] = -fa_slow
+            state.anchor_force = out
+        if self.contact is not None:
+            out = np.zeros((len(self.contact.verts), 3))
+            out[self._fast_cand] = csum / n
+            if self._contact_slow is not None:
+                out[self._slow_cand] = -fc_slow
+            state.contact_force = out
+        self._finish(state, control, old, force)
+
+    def _subcycle(self, xf, vf, rot, control, kin_start, kin_step, kin_vel, target, vtarget):
+        """Step 2 in place on ``xf``, ``vf``, ``rot``; returns the sums over the
+        substeps of the forces on the vertices, on the anchors' targets and on the
+        obstacle, and the last covariances."""
+        n = self.stiff_substeps
+        hs = self.dt / n
+        af, cf = self._anchor_fast, self._contact_fast
+        fsum = np.zeros_like(xf)
+        asum = np.zeros((len(target), 3))
+        ncand = 0 if cf is None else len(cf.verts)
+        csum = np.zeros((ncand, 3))
+        kin = self.fast.model.kin_vert
+        for i in range(n):
+            r = self._fast_eval.evaluate(xf, control.slot_rest, rot, self.rotation_iterations,
+                                         control.rest_version)
+            rot[:] = r.cell_rot
+            f = r.vert_force
+            if af is not None:
+                fa = af.spring_force(xf, target + (i * hs) * vtarget)
+                f += af.share @ fa
+                asum -= fa
+            fsum += f
+            a = f * self._fast_inv_mass
+            if cf is not None:
+                fc = cf.forces(xf)
+                a[cf.verts] += fc * self._fast_inv_mass[cf.verts]
+                csum -= fc
+            vf += hs * a
+            xf += hs * vf
+            if kin.size:
+                xf[kin] = kin_start + ((i + 1) / n) * kin_step
+                vf[kin] = kin_vel
+        return fsum, asum, csum, r.cell_cov
 
 _REGISTRY = {"paper": PaperEuler, "symplectic": SymplecticEuler, "implicit": ProjectiveImplicit}
 
@@ -240,7 +568,9 @@ def make_integrator(name: str, model: CellModel, dt: float, **settings) -> Integ
     """Integrator by name: ``paper``, ``symplectic`` or ``implicit``.
 
     ``settings`` are passed on (``damping``, ``rotation_iterations``, ``check``,
-    ``anchors``; for ``implicit`` also ``max_iterations`` and ``tol``).
+    ``anchors``, ``contact``, ``backend``; for ``implicit`` also ``max_iterations`` and
+    ``tol``; for ``symplectic`` also ``stiff_substeps`` and ``stiff``, which
+    make it :class:`MultirateSymplectic` when ``stiff_substeps > 1``).
     """
     try:
         cls = _REGISTRY[name]
@@ -249,6 +579,11 @@ def make_integrator(name: str, model: CellModel, dt: float, **settings) -> Integ
             f"unknown integrator {name!r}; choose one of {', '.join(INTEGRATORS)}"
         ) from None
     try:
+        if name == "symplectic" and settings.get("stiff_substeps", 1) > 1:
+            return MultirateSymplectic(model, dt, **settings)
+        settings.pop("stiff", None)
+        if settings.pop("stiff_substeps", 1) != 1:
+            raise ValueError(f"stiff_substeps > 1 needs the symplectic integrator, not {name!r}")
         return cls(model, dt, **settings)
     except TypeError as e:
         raise ValueError(f"bad setting for the {name} integrator: {e}") from None

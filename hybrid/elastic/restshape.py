@@ -29,9 +29,14 @@ def axial_scale(slot_rest: np.ndarray, slot_axis: np.ndarray, c: np.ndarray) -> 
     c = np.asarray(c, dtype=float)
     if np.any(~(c > 0)):
         raise ValueError("contraction factors must be positive")
+    along = np.einsum("ij,ij->i", slot_rest, slot_axis)[:, None] * slot_axis
+    return _scale(slot_rest, along, c[..., None] if c.ndim else c)
+
+
+def _scale(rest: np.ndarray, along: np.ndarray, c) -> np.ndarray:
+    """Eq. (4) given the along-axis part ``(R . a) a`` of every offset."""
     across = np.sqrt(1.0 / c)
-    along = np.einsum("ij,ij->i", slot_rest, slot_axis)
-    return across[..., None] * slot_rest + ((c - across) * along)[:, None] * slot_axis
+    return across * rest + (c - across) * along
 
 
 class CellScaler:
@@ -59,15 +64,28 @@ class CellScaler:
         self.slot_axis = axis[self.slot_owner]
         self.rest0 = np.array(model.slot_rest[self.slots])
         self.ncells = len(cells)
+        self._along = np.einsum("ij,ij->i", self.rest0, self.slot_axis)[:, None] * self.slot_axis
+        self._last = None  # (control, its rest_version after the last write, factors)
 
     def apply(self, control, cell_c) -> None:
         """Write scaled rest shapes into ``control.slot_rest`` and bump its version.
+
+        Nothing is written (and the version stays) when the factors are those
+        this scaler last wrote into the same, since unchanged, control: a
+        muscle held at its floor costs nothing per step.
 
         Args:
             control: a :class:`~hybrid.elastic.state.Control`.
             cell_c: scalar or ``(m,)`` total contraction factor of each cell.
         """
         c = np.broadcast_to(np.asarray(cell_c, dtype=float), (self.ncells,))
-        control.slot_rest[self.slots] = axial_scale(self.rest0, self.slot_axis,
-                                                    c[self.slot_owner])
+        if np.any(~(c > 0)):
+            raise ValueError("contraction factors must be positive")
+        last = self._last
+        if (last is not None and last[0] is control and last[1] == control.rest_version
+                and np.array_equal(last[2], c)):
+            return
+        control.slot_rest[self.slots] = _scale(self.rest0, self._along,
+                                               c[self.slot_owner][:, None])
         control.rest_changed()
+        self._last = (control, control.rest_version, c.copy())

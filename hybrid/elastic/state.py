@@ -35,6 +35,8 @@ class State:
             (``vert_force[model.kin_vert]``): the reaction a bone receives.
         anchor_force: ``(nanchor, 3)`` force of the tissue on each anchor's
             target over the last step, N (see :mod:`hybrid.elastic.anchors`).
+        contact_force: ``(ncand, 3)`` force of the tissue on the integrator's
+            contact obstacle over the last step, per candidate vertex, N.
     """
 
     time: float
@@ -45,6 +47,7 @@ class State:
     vert_force: np.ndarray
     kin_force: np.ndarray
     anchor_force: np.ndarray = None
+    contact_force: np.ndarray = None
 
     def rotations(self) -> np.ndarray:
         """``(ncell, 3, 3)`` the cell rotations, one matrix per cell (a view)."""
@@ -73,7 +76,10 @@ class Control:
         kin_vel: ``(nkin, 3)`` their velocities, m/s.
         vert_force: ``(nvert, 3)`` external force on every vertex besides
             gravity, N (ignored on kinematic vertices).
-        anchor_target: ``(nanchor, 3)`` anchor targets for the step, m.
+        anchor_target: ``(nanchor, 3)`` anchor targets at the step's start, m.
+        anchor_vel: ``(nanchor, 3)`` their velocity over the step, m/s (None:
+            fixed targets). An integrator whose forces act at the step's end
+            (or within it) moves the targets on with it.
         rest_version: bump it (or call :meth:`rest_changed`) after changing
             ``slot_rest`` in place; the integrators reload rest shapes only
             when it changed. :class:`~hybrid.elastic.restshape.CellScaler`
@@ -85,6 +91,7 @@ class Control:
     kin_vel: np.ndarray
     vert_force: np.ndarray
     anchor_target: np.ndarray = None
+    anchor_vel: np.ndarray = None
     rest_version: int = 0
 
     def rest_changed(self) -> None:

@@ -20,7 +20,32 @@ from __future__ import annotations
 import numpy as np
 
 from ..elastic import CellModel, CellScaler, Control, State
+from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction
+
+
+def _surface_triangles(model: CellModel, cell_muscle: np.ndarray):
+    """The muscles' cell-boundary triangles without the faces two cells of one
+    muscle share (they cancel in the divergence-theorem volume), and the muscle
+    of each: ``(ntri, 3)``, ``(ntri,)``."""
+    on = np.flatnonzero(cell_muscle[model.tri_cell] >= 0)
+    tri = model.tri_vert[on]
+    owner = cell_muscle[model.tri_cell[on]]
+    # a shared face appears twice with opposite orientation: same sorted vertices,
+    # opposite parity of the rotation that sorts them
+    key = np.sort(tri, axis=1)
+    order = np.argsort(tri, axis=1)
+    parity = ((order[:, 0] < order[:, 1]).astype(int) + (order[:, 1] < order[:, 2])
+              + (order[:, 0] < order[:, 2])) % 2
+    rows = np.concatenate([owner[:, None], key], axis=1)
+    _, inv, counts = np.unique(rows, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.ravel()
+    keep = counts[inv] == 1
+    # a pair of one face in both orientations cancels; anything else stays
+    pair = counts[inv] == 2
+    psum = np.bincount(inv, weights=parity, minlength=len(counts))
+    keep |= pair & (psum[inv] != 1)
+    return tri[keep], owner[keep]
 
 
 class MuscleSet:
@@ -60,6 +85,7 @@ class MuscleSet:
             else None
         #: muscle cells (muscle order), for volumes
         self.cell_muscle = cell_muscle
+        self._vol_tri, self._vol_owner = _surface_triangles(model, cell_muscle)
         slot_muscle = cell_muscle[model.slot_cell]
         vb = np.asarray(vert_body, np.int64)
         riding = vb[model.slot_vert] >= 0
@@ -129,20 +155,20 @@ class MuscleSet:
         """
         f = self.slot_forces(state, control)
         fe = f[self._pos_end]
-        ends = np.zeros((2 * self.nmuscle, 3))
-        np.add.at(ends, self._end_owner, fe)
+        ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)
+                         for j in range(3)], axis=1)
         t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
         tension = t_end.mean(axis=1)
         rot, point = distal_pose
         axis = rot @ self.hinge_axis
         ts = self._torque_slots
         p = state.vert_pos[self.model.slot_vert[ts]] - point
-        tau = np.cross(p, f[self._pos_torque]) @ axis
+        tau = cross_rows(p, f[self._pos_torque]) @ axis
         torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
                              minlength=self.nmuscle)
         if pins is not None:
             pf, pp, pm, pd = pins
-            tp = np.cross(pp[pd] - point, pf[pd]) @ axis
+            tp = cross_rows(pp[pd] - point, pf[pd]) @ axis
             torque = torque + np.bincount(pm[pd], weights=tp, minlength=self.nmuscle)
         with np.errstate(divide="ignore", invalid="ignore"):
             arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
@@ -151,6 +177,7 @@ class MuscleSet:
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""
-        v = self.model.volumes(vert_pos)
-        mask = self.cell_muscle >= 0
-        return np.bincount(self.cell_muscle[mask], weights=v[mask], minlength=self.nmuscle)
+        t = self._vol_tri
+        a, b, c = (np.take(vert_pos, t[:, i], axis=0) for i in range(3))
+        six = np.einsum("ij,ij->i", a, cross_rows(b, c))
+        return np.bincount(self._vol_owner, weights=six, minlength=self.nmuscle) / 6.0

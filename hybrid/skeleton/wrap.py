@@ -12,8 +12,9 @@ femoral condyles. Every free soft-tissue vertex that starts outside it gets a
 penalty force ``k_i (R - r)`` radially outward when it is inside (``r < R``)
 within the cylinder's length, ``k_i = m_i w^2`` with a contact frequency
 ``w`` below the elastic layer's fastest mode (so the contact never sets the
-explicit step). The reaction goes to the cylinder's body. Vectorized over the
-candidate vertices.
+explicit step). The reaction goes to the cylinder's body. The contact itself
+is the elastic layer's :class:`hybrid.elastic.contact.CylinderContact`; this
+module places it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
+from ..elastic.contact import CylinderContact
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,36 +38,29 @@ class WrapCylinder:
     frequency: float
 
 
-class Wrapping:
-    """Penalty contact of the free vertices with one cylinder fixed in the world.
+def wrapping(cylinder: WrapCylinder, vert_rest: np.ndarray, free: np.ndarray,
+             vert_mass: np.ndarray, max_frequency=np.inf,
+             backend: str = "auto") -> CylinderContact:
+    """The contact of the free vertices with ``cylinder`` (fixed in the world).
 
     Args:
         cylinder: the obstacle (on a body that does not move in the scene).
         vert_rest: ``(nvert, 3)`` rest positions; candidates are free vertices
             outside the cylinder at rest.
         free: ``(nvert,)`` bool, integrated vertices.
+        vert_mass: ``(nvert,)`` kg.
+        max_frequency: rad/s, scalar or ``(nvert,)``: a cap on the contact
+            frequency per vertex (what the explicit step that moves the vertex
+            holds), applied below ``cylinder.frequency``.
+        backend: of the contact's force evaluation (:mod:`hybrid.elastic.kernels`).
     """
-
-    def __init__(self, cylinder: WrapCylinder, vert_rest: np.ndarray, free: np.ndarray,
-                 vert_mass: np.ndarray):
-        self.cyl = cylinder
-        a = np.asarray(cylinder.axis, float)
-        self._axis = a / np.linalg.norm(a)
-        self._point = np.asarray(cylinder.point, float)
-        rel = vert_rest - self._point
-        along = rel @ self._axis
-        radial = np.linalg.norm(rel - np.outer(along, self._axis), axis=1)
-        self.verts = np.flatnonzero(free & (radial >= cylinder.radius))
-        self.k = vert_mass[self.verts] * cylinder.frequency**2
-
-    def forces(self, vert_pos: np.ndarray) -> np.ndarray:
-        """``(ncand, 3)`` penalty forces on the candidate vertices at ``vert_pos``, N."""
-        rel = np.take(vert_pos, self.verts, axis=0) - self._point
-        along = rel @ self._axis
-        radial = rel - along[:, None] * self._axis
-        r = np.sqrt(np.einsum("ij,ij->i", radial, radial))
-        depth = self.cyl.radius - r
-        inside = (depth > 0) & (np.abs(along) <= self.cyl.half_length) & (r > 0)
-        scale = np.where(inside, self.k * depth / np.where(r > 0, r, 1.0), 0.0)
-        f = scale[:, None] * radial
-        return f
+    axis = np.asarray(cylinder.axis, float)
+    axis = axis / np.linalg.norm(axis)
+    rel = vert_rest - np.asarray(cylinder.point, float)
+    along = rel @ axis
+    radial = np.linalg.norm(rel - np.outer(along, axis), axis=1)
+    verts = np.flatnonzero(free & (radial >= cylinder.radius))
+    cap = np.broadcast_to(np.asarray(max_frequency, float), (len(vert_rest),))[verts]
+    k = vert_mass[verts] * np.minimum(cylinder.frequency, cap)**2
+    return CylinderContact(cylinder.point, axis, cylinder.radius, cylinder.half_length, verts, k,
+                           backend)

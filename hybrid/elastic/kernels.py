@@ -1,0 +1,354 @@
+"""The force evaluation of eq. (3) as one compiled loop over cells (numba).
+
+:class:`~hybrid.elastic.forces.ForceEvaluator` has two backends that compute
+the same thing:
+
+* ``numpy`` -- the reference: two fixed sparse products and the rotation
+  refinement as long vector operations over ``(3, 3, ncell)`` arrays
+  (:mod:`hybrid.elastic.forces`, :mod:`hybrid.elastic.rotation`). Its cost
+  has a floor of some hundred numpy calls per evaluation, whatever the
+  model's size: ~0.1 ms for the knee's 101 stiff cells, which a multirate
+  step evaluates six times per millisecond.
+* ``numba`` -- this module: per cell, the centroid, ``A = sum_i r_i R0_i^T``,
+  the same safeguarded Newton iteration for ``Q`` (scalar 3x3 arithmetic,
+  the same formulas as :func:`hybrid.elastic.rotation._newton_step_t`), the
+  forces ``k (Q R0_i - r_i)`` and the volume term, in one pass. Results agree
+  with the numpy backend to round-off (summation order differs;
+  tests/test_elastic_forces.py compares them); each is deterministic.
+
+numba is a dependency because this is what lets an explicit step of the knee
+run faster than real time on one core (issue 4); it compiles on first use
+(a few seconds) and caches the machine code beside this file. Where numba is
+missing, ``backend = "auto"`` falls back to numpy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # pragma: no cover - exercised by whichever is installed
+    import numba
+
+    _AVAILABLE = True
+except ImportError:  # pragma: no cover
+    numba = None
+    _AVAILABLE = False
+
+BACKENDS = ("auto", "numpy", "numba")
+
+
+def available() -> bool:
+    """Whether the numba backend can be used here."""
+    return _AVAILABLE
+
+
+def resolve_backend(name: str) -> str:
+    """``"numpy"`` or ``"numba"`` for a backend setting (``auto``: numba if installed)."""
+    if name not in BACKENDS:
+        raise ValueError(f"unknown backend {name!r}; choose one of {', '.join(BACKENDS)}")
+    if name == "auto":
+        return "numba" if _AVAILABLE else "numpy"
+    if name == "numba" and not _AVAILABLE:
+        raise ValueError("backend 'numba' needs the numba package: pip install numba, or use "
+                         "backend = 'numpy'")
+    return name
+
+
+def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot, iterations,
+                 tri_vert, tri_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
+    """Forces of the cells ``cells`` (ids), added to ``force (nvert, 3)``; their
+    rotations (warm-started from ``rot``) and covariances into ``rot_out`` and
+    ``cov_out`` (all ``(3, 3, ncell)``; ``rot_out`` may be ``rot``).
+
+    ``goal_only``: the force is ``sum k Q R0_i`` (the implicit integrator's
+    local step) plus the volume term, as in the numpy backend.
+    """
+    q = np.empty((3, 3))
+    a = np.empty((3, 3))
+    r = np.empty((3, 3))
+    qn = np.empty((3, 3))
+    grad = np.empty((32, 9))  # per-triangle volume gradients of one cell (grown if needed)
+    for c in cells:
+        s0 = cell_adr[c]
+        n = cell_nvert[c]
+        cx = 0.0
+        cy = 0.0
+        cz = 0.0
+        for s in range(s0, s0 + n):
+            v = slot_vert[s]
+            cx += pos[v, 0]
+            cy += pos[v, 1]
+            cz += pos[v, 2]
+        cx /= n
+        cy /= n
+        cz /= n
+        for i in range(3):
+            for j in range(3):
+                a[i, j] = 0.0
+                q[i, j] = rot[i, j, c]
+        for s in range(s0, s0 + n):
+            v = slot_vert[s]
+            rx = pos[v, 0] - cx
+            ry = pos[v, 1] - cy
+            rz = pos[v, 2] - cz
+            for j in range(3):
+                w = slot_rest[s, j]
+                a[0, j] += rx * w
+                a[1, j] += ry * w
+                a[2, j] += rz * w
+        scale = 0.0
+        for i in range(3):
+            for j in range(3):
+                scale += abs(a[i, j])
+        scale = 1e-12 * scale + 1e-300
+        for _ in range(iterations):
+            # gradient g = sum_j Q_j x A_j and M = A Q^T
+            g0 = 0.0
+            g1 = 0.0
+            g2 = 0.0
+            for j in range(3):
+                g0 += q[1, j] * a[2, j] - q[2, j] * a[1, j]
+                g1 += q[2, j] * a[0, j] - q[0, j] * a[2, j]
+                g2 += q[0, j] * a[1, j] - q[1, j] * a[0, j]
+            for i in range(3):
+                for j in range(3):
+                    r[i, j] = a[i, 0] * q[j, 0] + a[i, 1] * q[j, 1] + a[i, 2] * q[j, 2]
+            tr = r[0, 0] + r[1, 1] + r[2, 2]
+            ha = tr - r[0, 0]
+            hb = tr - r[1, 1]
+            hc = tr - r[2, 2]
+            hd = -0.5 * (r[0, 1] + r[1, 0])
+            he = -0.5 * (r[0, 2] + r[2, 0])
+            hf = -0.5 * (r[1, 2] + r[2, 1])
+            c00 = hb * hc - hf * hf
+            c01 = he * hf - hd * hc
+            c02 = hd * hf - hb * he
+            c11 = ha * hc - he * he
+            c12 = hd * he - ha * hf
+            c22 = ha * hb - hd * hd
+            det = ha * c00 + hd * c01 + he * c02
+            if ha > scale and c22 > scale * scale and det > scale ** 3:
+                inv = 1.0 / det
+                w0 = (c00 * g0 + c01 * g1 + c02 * g2) * inv
+                w1 = (c01 * g0 + c11 * g1 + c12 * g2) * inv
+                w2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+            else:
+                inv = 1.0 / (abs(tr) + scale)
+                w0 = g0 * inv
+                w1 = g1 * inv
+                w2 = g2 * inv
+            theta = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            if theta > 0.0:
+                x0 = w0 / theta
+                x1 = w1 / theta
+                x2 = w2 / theta
+            else:
+                x0 = w0
+                x1 = w1
+                x2 = w2
+            co = np.cos(theta)
+            si = np.sin(theta)
+            oc = 1.0 - co
+            r[0, 0] = oc * x0 * x0 + co
+            r[1, 1] = oc * x1 * x1 + co
+            r[2, 2] = oc * x2 * x2 + co
+            r[0, 1] = oc * x0 * x1 - si * x2
+            r[1, 0] = oc * x1 * x0 + si * x2
+            r[0, 2] = oc * x0 * x2 + si * x1
+            r[2, 0] = oc * x2 * x0 - si * x1
+            r[1, 2] = oc * x1 * x2 - si * x0
+            r[2, 1] = oc * x2 * x1 + si * x0
+            for i in range(3):
+                for j in range(3):
+                    qn[i, j] = r[i, 0] * q[0, j] + r[i, 1] * q[1, j] + r[i, 2] * q[2, j]
+            q[:, :] = qn
+        for i in range(3):
+            for j in range(3):
+                rot_out[i, j, c] = q[i, j]
+                cov_out[i, j, c] = a[i, j]
+        k = cell_k[c]
+        for s in range(s0, s0 + n):
+            v = slot_vert[s]
+            p0 = slot_rest[s, 0]
+            p1 = slot_rest[s, 1]
+            p2 = slot_rest[s, 2]
+            f0 = q[0, 0] * p0 + q[0, 1] * p1 + q[0, 2] * p2
+            f1 = q[1, 0] * p0 + q[1, 1] * p1 + q[1, 2] * p2
+            f2 = q[2, 0] * p0 + q[2, 1] * p1 + q[2, 2] * p2
+            if not goal_only:
+                f0 -= pos[v, 0] - cx
+                f1 -= pos[v, 1] - cy
+                f2 -= pos[v, 2] - cz
+            force[v, 0] += k * f0
+            force[v, 1] += k * f1
+            force[v, 2] += k * f2
+        kv = cell_kvol[c]
+        if kv > 0.0:
+            # dV/dx of each triangle's corners (b x c, c x a, a x b) / 6, then the force
+            t0 = tri_adr[c]
+            nt = tri_adr[c + 1] - t0
+            if grad.shape[0] < nt:
+                grad = np.empty((nt, 9))
+            six = 0.0
+            for t in range(nt):
+                i0 = tri_vert[t0 + t, 0]
+                i1 = tri_vert[t0 + t, 1]
+                i2 = tri_vert[t0 + t, 2]
+                ax, ay, az = pos[i0, 0], pos[i0, 1], pos[i0, 2]
+                bx, by, bz = pos[i1, 0], pos[i1, 1], pos[i1, 2]
+                qx, qy, qz = pos[i2, 0], pos[i2, 1], pos[i2, 2]
+                grad[t, 0] = by * qz - bz * qy
+                grad[t, 1] = bz * qx - bx * qz
+                grad[t, 2] = bx * qy - by * qx
+                grad[t, 3] = qy * az - qz * ay
+                grad[t, 4] = qz * ax - qx * az
+                grad[t, 5] = qx * ay - qy * ax
+                grad[t, 6] = ay * bz - az * by
+                grad[t, 7] = az * bx - ax * bz
+                grad[t, 8] = ax * by - ay * bx
+                six += ax * grad[t, 0] + ay * grad[t, 1] + az * grad[t, 2]
+            coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
+            for t in range(nt):
+                for m in range(3):
+                    ia = tri_vert[t0 + t, m]
+                    force[ia, 0] += coef * grad[t, 3 * m]
+                    force[ia, 1] += coef * grad[t, 3 * m + 1]
+                    force[ia, 2] += coef * grad[t, 3 * m + 2]
+
+
+def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
+    """:meth:`hybrid.elastic.contact.CylinderContact.forces` into ``out (ncand, 3)``."""
+    for i in range(verts.shape[0]):
+        v = verts[i]
+        r0 = pos[v, 0] - point[0]
+        r1 = pos[v, 1] - point[1]
+        r2 = pos[v, 2] - point[2]
+        al = r0 * axis[0] + r1 * axis[1] + r2 * axis[2]
+        q0 = r0 - al * axis[0]
+        q1 = r1 - al * axis[1]
+        q2 = r2 - al * axis[2]
+        r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        depth = radius - r
+        if depth > 0.0 and abs(al) <= half_length and r > 0.0:
+            s = k[i] * depth / r
+            out[i, 0] = s * q0
+            out[i, 1] = s * q1
+            out[i, 2] = s * q2
+        else:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+
+
+def _anchor_forces(pos, adr, verts, k, target, tvel, t, force, out):
+    """Anchor springs ``-k (mean(x_group) - (target + t tvel))`` into ``out
+    (nanchor, 3)``, their share ``/ n`` added to ``force`` on each group vertex."""
+    for a in range(k.shape[0]):
+        n = adr[a + 1] - adr[a]
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for s in range(adr[a], adr[a + 1]):
+            m0 += pos[verts[s], 0]
+            m1 += pos[verts[s], 1]
+            m2 += pos[verts[s], 2]
+        f0 = -k[a] * (m0 / n - (target[a, 0] + t * tvel[a, 0]))
+        f1 = -k[a] * (m1 / n - (target[a, 1] + t * tvel[a, 1]))
+        f2 = -k[a] * (m2 / n - (target[a, 2] + t * tvel[a, 2]))
+        out[a, 0] = f0
+        out[a, 1] = f1
+        out[a, 2] = f2
+        for s in range(adr[a], adr[a + 1]):
+            force[verts[s], 0] += f0 / n
+            force[verts[s], 1] += f1 / n
+            force[verts[s], 2] += f2 / n
+
+
+def _multirate_step(pos, vel, rot, cov, force, inv_mass, accel, damping, h, substeps,
+                    iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, tri_vert,
+                    tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts, drift_verts,
+                    kin, kin_end, kin_vel,
+                    sa_adr, sa_vert, sa_k, sa_target, fa_adr, fa_vert, fa_k, fa_target, fa_vel,
+                    sc_verts, sc_k, fc_verts, fc_k, c_point, c_axis, c_radius, c_half,
+                    sa_out, fa_sum, sc_out, fc_sum):
+    """One step of :class:`~hybrid.elastic.integrators.MultirateSymplectic`, in place on
+    the whole model's ``pos``/``vel (nvert, 3)``, ``rot``/``cov (3, 3, ncell)``.
+
+    ``force`` gets the step's cell and anchor force per vertex (soft part at the
+    start, stiff part averaged over the substeps); ``accel (nvert, 3)`` is gravity
+    plus external force over mass; ``kin (nk,)`` are the stiff part's kinematic
+    vertices, moving linearly to ``kin_end`` with velocity ``kin_vel``. The soft
+    anchors' and contact's forces (on the tissue) go to ``sa_out``/``sc_out``, the
+    stiff ones' sums over the substeps to ``fa_sum``/``fc_sum``.
+    """
+    nv = pos.shape[0]
+    zero3 = np.zeros((sa_k.shape[0], 3))
+    force[:] = 0.0
+    # 1. kick by the soft part
+    _cell_forces_jit(pos, slow_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
+                     iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, force, rot, cov)
+    _anchor_forces(pos, sa_adr, sa_vert, sa_k, sa_target, zero3, 0.0, force, sa_out)
+    _cylinder_forces_jit(pos, sc_verts, sc_k, c_point, c_axis, c_radius, c_half, sc_out)
+    for v in range(nv):
+        for j in range(3):
+            vel[v, j] += h * (force[v, j] * inv_mass[v] + accel[v, j] - damping * vel[v, j])
+    for c in range(sc_verts.shape[0]):
+        v = sc_verts[c]
+        for j in range(3):
+            vel[v, j] += h * sc_out[c, j] * inv_mass[v]
+    # 2. the stiff part, subcycled on its vertices
+    hs = h / substeps
+    fast = np.zeros((nv, 3))
+    fa = np.empty((fa_k.shape[0], 3))
+    fc = np.empty((fc_verts.shape[0], 3))
+    kin_start = np.empty((kin.shape[0], 3))
+    for e in range(kin.shape[0]):
+        for j in range(3):
+            kin_start[e, j] = pos[kin[e], j]
+    fa_sum[:] = 0.0
+    fc_sum[:] = 0.0
+    for i in range(substeps):
+        for v in fast_verts:
+            fast[v, 0] = 0.0
+            fast[v, 1] = 0.0
+            fast[v, 2] = 0.0
+        _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
+                         rot, iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, fast,
+                         rot, cov)
+        _anchor_forces(pos, fa_adr, fa_vert, fa_k, fa_target, fa_vel, i * hs, fast, fa)
+        _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
+        for v in fast_verts:
+            for j in range(3):
+                force[v, j] += fast[v, j] / substeps
+                vel[v, j] += hs * fast[v, j] * inv_mass[v]
+        for c in range(fc_verts.shape[0]):
+            v = fc_verts[c]
+            for j in range(3):
+                vel[v, j] += hs * fc[c, j] * inv_mass[v]
+                fc_sum[c, j] += fc[c, j]
+        for a in range(fa_k.shape[0]):
+            for j in range(3):
+                fa_sum[a, j] += fa[a, j]
+        for v in fast_verts:
+            for j in range(3):
+                pos[v, j] += hs * vel[v, j]
+        frac = (i + 1) / substeps
+        for e in range(kin.shape[0]):
+            v = kin[e]
+            for j in range(3):
+                pos[v, j] = kin_start[e, j] + frac * (kin_end[e, j] - kin_start[e, j])
+                vel[v, j] = kin_vel[e, j]
+    # 3. everything else drifts
+    for v in drift_verts:
+        for j in range(3):
+            pos[v, j] += h * vel[v, j]
+
+
+if _AVAILABLE:
+    _options = dict(cache=True, nogil=True, error_model="numpy")
+    _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
+    _cylinder_forces_jit = cylinder_forces = numba.njit(**_options)(_cylinder_forces)
+    _anchor_forces = numba.njit(**_options)(_anchor_forces)
+    multirate_step = numba.njit(**_options)(_multirate_step)
+else:  # pragma: no cover
+    cell_forces = cylinder_forces = multirate_step = None
