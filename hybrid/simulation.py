@@ -109,6 +109,9 @@ class SimulatorBase(abc.ABC):
             check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
         self.control = make_control(sm.cell, self.state)
+        if sm.pins is not None:  # pins at their rest points until the first step
+            self.control.anchor_target = sm.pins.anchors.mean @ sm.cell.vert_rest
+        self.integrator.warm_up(self.state, self.control)
         kin = sm.cell.kin_vert
         self._kin_body = sm.vert_body[kin]
         self._kin_local = sm.vert_local[kin]
@@ -224,7 +227,7 @@ class SimulatorBase(abc.ABC):
         d = self.sm.hinge.distal
         pivot = self.hinge_point_world()
         f, m = force_b[d].sum(axis=0), moment_b[d].sum(axis=0)
-        return float((m - cross_rows(pivot, f)) @ axis_world)
+        return float((m - cross_rows(pivot, f)) @ axis_world)  # moment about the pivot
 
     def hinge_point_world(self) -> np.ndarray:
         return self.sm.hinge.point  # proximal side is fixed in every scene

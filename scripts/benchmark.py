@@ -28,7 +28,10 @@ import numpy as np
 from hybrid.elastic import (
     ForceEvaluator, make_control, make_integrator, make_state, polar_rotation_svd,
 )
+from hybrid.elastic.kernels import available as numba_available
 from hybrid.elastic.lattice import limb_lattice
+
+BACKENDS = ("numpy", "numba") if numba_available() else ("numpy",)
 
 
 def _best_ms(fn, repeat: int, number: int) -> float:
@@ -47,19 +50,27 @@ def bench_scale(scale: int, repeat: int = 5) -> dict:
     number = max(10, 200 // scale)
     state = make_state(model)
     ctrl = make_control(model, state)
-    ev = ForceEvaluator(model)
-    force_ms = _best_ms(lambda: ev.evaluate(state.vert_pos, ctrl.slot_rest, state.cell_rot, 1,
-                                            ctrl.rest_version), repeat, number)
+    force_ms = {}
+    for backend in BACKENDS:
+        ev = ForceEvaluator(model, backend)
+        force_ms[backend] = _best_ms(lambda: ev.evaluate(
+            state.vert_pos, ctrl.slot_rest, state.cell_rot, 1, ctrl.rest_version), repeat, number)
     step_ms = {}
     for name, passes in (("paper", 2), ("symplectic", 2), ("symplectic_1pass", 1)):
         s = make_state(model)
-        integ = make_integrator(name.split("_")[0], model, 1e-6, rotation_iterations=passes)
+        integ = make_integrator(name.split("_")[0], model, 1e-6, rotation_iterations=passes,
+                                backend="numpy")
         step_ms[name] = _best_ms(lambda: integ.step(s, ctrl), repeat, number)
+    if "numba" in BACKENDS:
+        s = make_state(model)
+        integ = make_integrator("symplectic", model, 1e-6, backend="numba")
+        step_ms["symplectic_numba"] = _best_ms(lambda: integ.step(s, ctrl), repeat, number)
     # one implicit iteration = (time with 6 iterations - time with 1) / 5
     times = {}
     for iters in (1, 6):
         s = make_state(model)
-        integ = make_integrator("implicit", model, 1e-3, max_iterations=iters, tol=0.0)
+        integ = make_integrator("implicit", model, 1e-3, max_iterations=iters, tol=0.0,
+                                backend="numpy")
         times[iters] = _best_ms(lambda: integ.step(s, ctrl), repeat, max(3, number // 4))
     step_ms["implicit_iteration"] = (times[6] - times[1]) / 5
     step_ms["implicit_step_1_iteration"] = times[1]
@@ -109,54 +120,79 @@ def _rss_mb() -> float:
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
-def _largest_stable(scene_name: str, integrator: str, dts, substeps, duration: float):
-    """The largest (dt, substeps) of the candidates that builds and runs ``duration``."""
+def _largest_stable(scene_name: str, integrator: str, settings, duration: float):
+    """The first of the candidate ``(dt, substeps, stiff_substeps)`` (largest step
+    first) that builds and runs ``duration``, with its real-time factor."""
     from hybrid.elastic import DivergenceError
     from hybrid.scene import load_scene
     from hybrid.simulation import make_simulator
-    for dt, sub in zip(dts, substeps):
+    for dt, sub, stiff in settings:
         sc = load_scene(scene_name).with_overrides(integrator=integrator, dt=dt, substeps=sub,
-                                                   duration=duration)
+                                                   stiff_substeps=stiff, duration=duration)
         try:
             sim = make_simulator(sc)
             t = time.perf_counter()
             for _ in range(int(round(duration / dt))):
                 sim.step()
             wall = time.perf_counter() - t
-            return {"dt": dt, "substeps": sub, "rtf": duration / wall,
+            return {"dt": dt, "substeps": sub, "stiff_substeps": stiff, "rtf": duration / wall,
                     "wall_per_sim_s": wall / duration}
         except (ValueError, DivergenceError):
             continue
     return None
 
 
-def bench_knee(duration: float = 1.0) -> dict:
-    """knee_flexion: wall time per simulated second, memory over a run, and
-    every integrator's real-time factor at its largest stable dt."""
+def _knee_runs(sc, repeat: int, out_dir: str) -> list[float]:
+    """Wall seconds per simulated second of ``repeat`` runs of ``sc`` (results file on)."""
+    from hybrid.run import run_scene
+    walls = []
+    for i in range(repeat):
+        s = run_scene(sc, out=f"{out_dir}/r{i}.h5", progress=False)
+        walls.append(s["wall_time_s"] / s["simulated_s"])
+    return walls
+
+
+def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
+    """knee_flexion: wall time per simulated second (the default scene, with its
+    results file, best and median of ``repeat`` runs; and with other settings),
+    memory over a run, and every integrator's real-time factor at its largest
+    stable dt."""
     import tempfile
     from hybrid.run import run_scene
     from hybrid.scene import load_scene
     out = {}
-    sc = load_scene("knee_flexion")
+    sc = load_scene("knee_flexion").with_overrides(duration=duration)
+    variants = {"default": {}, "numpy_backend": {"backend": "numpy"},
+                "uniform_6_substeps": {"substeps": 6, "stiff_substeps": 1}}
     with tempfile.TemporaryDirectory() as d:
+        run_scene(sc.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
+        for key, over in variants.items():
+            walls = _knee_runs(sc.with_overrides(**over), repeat if key == "default" else 1, d)
+            out[key] = {"wall_per_sim_s_best": min(walls),
+                        "wall_per_sim_s_median": float(np.median(walls)), "runs": walls}
         rss0 = _rss_mb()
         s1 = run_scene(sc.with_overrides(duration=duration / 2), out=f"{d}/a.h5", progress=False)
         rss1 = _rss_mb()
-        s2 = run_scene(sc.with_overrides(duration=duration * 1.5), out=f"{d}/b.h5",
+        s2 = run_scene(sc.with_overrides(duration=duration * 3), out=f"{d}/b.h5",
                        progress=False)
         rss2 = _rss_mb()
-    out["default"] = {"dt": sc.simulation.dt, "substeps": sc.simulation.substeps,
-                      "wall_per_sim_s": s2["wall_time_s"] / s2["simulated_s"],
-                      "rss_before_mb": rss0, "rss_after_short_mb": rss1,
-                      "rss_after_long_mb": rss2,
-                      "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                      "peak_knee_deg": s2["peak_knee_deg"], "final_knee_deg": s2["final_knee_deg"]}
+    sim = sc.simulation
+    out["default"].update(dt=sim.dt, substeps=sim.substeps, stiff_substeps=sim.stiff_substeps,
+                          duration=duration, rss_before_mb=rss0, rss_after_short_mb=rss1,
+                          rss_after_long_mb=rss2, long_duration=duration * 3,
+                          peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                          peak_knee_deg=s2["peak_knee_deg"], final_knee_deg=s2["final_knee_deg"])
     del s1
     out["largest_stable"] = {
-        "symplectic": _largest_stable("knee_flexion", "symplectic", [1e-3] * 4, [1, 2, 4, 6], 0.3),
-        "implicit": _largest_stable("knee_flexion", "implicit", [4e-3, 2e-3, 1e-3, 1e-3, 1e-3],
-                                    [1, 1, 1, 2, 4], 0.3),
-        "paper": _largest_stable("knee_flexion", "paper", [1e-3], [6], 0.3),
+        "symplectic": _largest_stable("knee_flexion", "symplectic",
+                                      [(1e-3, n, 1) for n in (1, 2, 4, 6)], 0.3),
+        "symplectic multirate": _largest_stable(
+            "knee_flexion", "symplectic",
+            [(4e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 4), (1e-3, 1, 5), (1e-3, 1, 6)], 0.3),
+        "implicit": _largest_stable("knee_flexion", "implicit",
+                                    [(4e-3, 1, 1), (2e-3, 1, 1), (1e-3, 1, 1), (1e-3, 2, 1),
+                                     (1e-3, 4, 1)], 0.3),
+        "paper": _largest_stable("knee_flexion", "paper", [(1e-3, 6, 1)], 0.3),
     }
     return out
 
@@ -224,33 +260,42 @@ def main(argv=None) -> int:
                 print(f"  {key:20s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
     if knee:
         d = knee["default"]
-        print(f"knee_flexion default (dt {d['dt']:g} s, {d['substeps']} substeps): "
-              f"{d['wall_per_sim_s']:.2f} s wall per simulated s; peak knee "
-              f"{d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg; RSS "
-              f"{d['rss_after_short_mb']:.0f} MB after a 0.5 s run, {d['rss_after_long_mb']:.0f} MB "
-              f"after a 1.5 s run (peak {d['peak_rss_mb']:.0f} MB)")
+        print(f"knee_flexion, {d['duration']:g} s simulated, default scene (dt {d['dt']:g} s, "
+              f"{d['substeps']} substep, {d['stiff_substeps']} stiff substeps, numba), results "
+              f"file written: {d['wall_per_sim_s_best']:.3f} s wall per simulated s (best of "
+              f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
+        for key in ("numpy_backend", "uniform_6_substeps"):
+            print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
+        print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg; "
+              f"RSS {d['rss_after_short_mb']:.0f} MB after a {d['duration'] / 2:g} s run, "
+              f"{d['rss_after_long_mb']:.0f} MB after a {d['long_duration']:g} s run "
+              f"(peak {d['peak_rss_mb']:.0f} MB)")
         for name, r in knee["largest_stable"].items():
             if r is None:
-                print(f"  {name:10s} no stable setting among those tried")
+                print(f"  {name:20s} no stable setting among those tried")
             else:
-                print(f"  {name:10s} largest stable: dt {r['dt']:g} s x {r['substeps']} substeps: "
-                      f"real-time factor {r['rtf']:.3f} ({r['wall_per_sim_s']:.2f} s wall/sim s)")
+                print(f"  {name:20s} largest stable: dt {r['dt']:g} s x {r['substeps']} "
+                      f"substeps x {r['stiff_substeps']} stiff: real-time factor "
+                      f"{r['rtf']:.3f} ({r['wall_per_sim_s']:.2f} s wall/sim s)")
     if build:
         print(f"tissue build from the phantom: paper scale (every 5th slice, "
               f"{build['paper_scale_cells']} cells) {build['paper_scale_s']:.2f} s; all slices "
               f"({build['all_slices_5x_cells']} cells) {build['all_slices_5x_s']:.2f} s")
     if not do_elastic:
         return 0
-    print("force ms: one evaluation of eq. 3 with one rotation pass; step ms: a whole step "
-          "(forces with the default two rotation passes, update, divergence check)")
-    print(f"{'scale':>5} {'ncell':>6} {'nslot':>7} {'nvert':>6} {'force ms':>9} "
-          f"{'paper ms':>9} {'sympl ms':>9} {'sympl 1p':>9} {'impl it ms':>10} "
-          f"{'us/cell sym':>11} {'rss MB':>7}")
+    print("force ms: one evaluation of eq. 3 with one rotation pass (numpy | numba backend); "
+          "step ms: a whole step (forces with the default two rotation passes, update, "
+          "divergence check), numpy backend unless named")
+    print(f"{'scale':>5} {'ncell':>6} {'nslot':>7} {'nvert':>6} {'force np':>9} "
+          f"{'force nb':>9} {'paper ms':>9} {'sympl ms':>9} {'sympl 1p':>9} {'sympl nb':>9} "
+          f"{'impl it ms':>10} {'us/cell sym':>11} {'rss MB':>7}")
     for r in rows:
         sm = r["step_ms"]
+        fm = r["force_ms"]
         print(f"{r['scale']:>5} {r['ncell']:>6} {r['nslot']:>7} {r['nvert']:>6} "
-              f"{r['force_ms']:>9.3f} {sm['paper']:>9.3f} {sm['symplectic']:>9.3f} "
-              f"{sm['symplectic_1pass']:>9.3f} "
+              f"{fm['numpy']:>9.3f} {fm.get('numba', float('nan')):>9.3f} {sm['paper']:>9.3f} "
+              f"{sm['symplectic']:>9.3f} {sm['symplectic_1pass']:>9.3f} "
+              f"{sm.get('symplectic_numba', float('nan')):>9.3f} "
               f"{sm['implicit_iteration']:>10.3f} {1e3 * sm['symplectic'] / r['ncell']:>11.3f} "
               f"{r['peak_rss_mb']:>7.0f}")
     if len(rows) > 1:
@@ -258,9 +303,8 @@ def main(argv=None) -> int:
         ratio = (b["step_ms"]["symplectic"] / b["ncell"]) / (a["step_ms"]["symplectic"] / a["ncell"])
         print(f"per-cell cost of a symplectic step at {b['scale']}x relative to "
               f"{a['scale']}x: {ratio:.2f}")
-    print(f"rotation error after 300 steps with 1 Newton pass per step: {rot_err:.2e}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -27,10 +27,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import trimesh
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .mesh import Mesh
 from .polygon import PolygonError, polygon, ring
 from .table import TissueTable
 from .tissue import (
@@ -354,7 +354,7 @@ def _fat_ring(recs, ti):
     return (np.array([p[1:] for p in sorted(inner)]), np.array([p[1:] for p in sorted(outer)]))
 
 
-def stack_mesh(rings: list[np.ndarray]) -> trimesh.Trimesh:
+def stack_mesh(rings: list[np.ndarray]) -> Mesh:
     """Closed surface through stacked polygons ``[(n, 3), ...]`` (bottom to top) with caps."""
     n = len(rings[0])
     verts = np.concatenate(rings + [r.mean(axis=0, keepdims=True) for r in (rings[0], rings[-1])])
@@ -370,7 +370,7 @@ def stack_mesh(rings: list[np.ndarray]) -> trimesh.Trimesh:
         q = (j + 1) % n
         faces.append((bot, q, j))
         faces.append((top, last + j, last + q))
-    return trimesh.Trimesh(verts, np.array(faces), process=False)
+    return Mesh(verts, np.array(faces))
 
 
 def _bone_meshes(table, slices) -> dict:

@@ -8,7 +8,6 @@ positions). Triangles are oriented outward.
 from __future__ import annotations
 
 import numpy as np
-import trimesh
 
 from .tissue import TissueModel
 
@@ -51,7 +50,7 @@ def skin_faces(tm: TissueModel) -> np.ndarray:
     return np.array([tm.cell_verts[c][SKIN_QUAD] for c in fat], np.int64).reshape(-1, 4)
 
 
-def skin_mesh(tm: TissueModel, vert_pos: np.ndarray | None = None) -> trimesh.Trimesh:
+def skin_mesh(tm: TissueModel, vert_pos: np.ndarray | None = None):
     """Closed skin surface (side quads split in two, end rings capped)."""
     pos = tm.vert_pos if vert_pos is None else vert_pos
     quads = skin_faces(tm)
@@ -65,17 +64,19 @@ def skin_mesh(tm: TissueModel, vert_pos: np.ndarray | None = None) -> trimesh.Tr
     nv = len(pos)
     caps = _cap(bottom, nv, flip=False) + _cap(top, nv + 1, flip=True)
     verts = np.concatenate([pos, extra])
+    import trimesh  # analysis and export only: not on the simulation path
     mesh = trimesh.Trimesh(verts, np.concatenate([tris, np.array(caps)]), process=False)
     mesh.remove_unreferenced_vertices()
     return mesh
 
 
-def muscle_mesh(tm: TissueModel, name: str, vert_pos: np.ndarray | None = None) -> trimesh.Trimesh:
+def muscle_mesh(tm: TissueModel, name: str, vert_pos: np.ndarray | None = None):
     """Closed surface of one muscle (its prisms' side faces, capped)."""
     pos = tm.vert_pos if vert_pos is None else vert_pos
     rings = prism_rings([tm.cell_verts[c] for c in tm.tissue_cells(name)])
     faces = tube_faces(rings, len(pos))
     extra = np.array([pos[rings[0]].mean(0), pos[rings[-1]].mean(0)])
+    import trimesh
     mesh = trimesh.Trimesh(np.concatenate([pos, extra]), faces, process=False)
     mesh.remove_unreferenced_vertices()
     return mesh

@@ -53,7 +53,7 @@ class TissueModel:
         cell_axis: ``(ncell, 3)`` unit long axis (muscle origin-insertion
             direction; +z for fat cells).
         slice_z: ``(nslice,)`` heights of the slices used, m.
-        bone_meshes: bone name -> ``trimesh.Trimesh`` in world coordinates, m.
+        bone_meshes: bone name -> ``hybrid.anatomy.mesh.Mesh`` in world coordinates, m.
         shared_members: for each shared vertex (``vert_members > 1``), the
             names of the tissues merged into it.
         slice_index: ``(nslice,)`` index in the label volume of each slice used.

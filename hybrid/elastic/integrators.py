@@ -103,7 +103,7 @@ class Integrator(abc.ABC):
         free = ~model.vert_kinematic
         # per-vertex 1/m, zero on kinematic vertices (they are overwritten anyway)
         self._inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)[:, None]
-        self._gravity = free[:, None] * model.gravity[None, :]
+        self._gravity = np.ascontiguousarray(free[:, None] * model.gravity[None, :])
         self._eval = ForceEvaluator(model, backend)
         self.backend = self._eval.backend
         self._last_cov = None
@@ -155,6 +155,13 @@ class Integrator(abc.ABC):
     @abc.abstractmethod
     def step(self, state: State, control: Control) -> None:
         """Advance ``state`` by ``dt`` in place, with the inputs in ``control``."""
+
+    def warm_up(self, state: State, control: Control) -> None:
+        """Take one step on a copy of ``state`` (``state`` and ``control`` are left
+        as they are), so that compiled kernels are loaded now rather than in the
+        first real step (numba: ~0.3 s from its cache, seconds to compile)."""
+        if self.backend == "numba":
+            self.step(state.copy(), control)
 
 
 class _Explicit(Integrator):
@@ -392,7 +399,7 @@ class MultirateSymplectic(SymplecticEuler):
         sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
-            slot_vert=m.slot_vert, cell_adr=m.cell_adr, cell_nvert=m.cell_nvert, cell_k=m.cell_k,
+            inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
             tri_vert=np.ascontiguousarray(m.tri_vert),
             tri_adr=np.searchsorted(m.tri_cell, np.arange(m.ncell + 1)),
             cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
@@ -410,46 +417,38 @@ class MultirateSymplectic(SymplecticEuler):
 
     def _step_numba(self, state: State, control: Control) -> None:
         from .kernels import multirate_step
-        k, n = self._kernel, self.stiff_substeps
+        k, m = self._kernel, self.model
         old = state.vert_pos.copy()
         na = 0 if self.anchors is None else self.anchors.n
+        target, tvel = k["no_target"], k["no_target"]
         if na:
-            target = control.anchor_target
-            tvel = np.zeros_like(target) if control.anchor_vel is None else control.anchor_vel
-        else:
-            target = tvel = np.zeros((0, 3))
-        ncand = 0 if self.contact is None else len(self.contact.verts)
-        sa_out = np.empty((len(self._slow_anchor), 3))
-        fa_sum = np.empty((len(self._fast_anchor), 3))
-        sc_out = np.empty((ncand - len(self._fast_cand), 3))
-        fc_sum = np.empty((len(self._fast_cand), 3))
+            target = np.ascontiguousarray(control.anchor_target, dtype=float)
+            if control.anchor_vel is not None:
+                tvel = np.ascontiguousarray(control.anchor_vel, dtype=float)
+            else:
+                tvel = np.zeros((na, 3))
+        anchor_out = np.empty((na, 3))
+        contact_out = np.empty((0 if self.contact is None else len(self.contact.verts), 3))
         force = np.empty_like(old)
-        cov = self._cov
         multirate_step(
-            state.vert_pos, state.vert_vel, state.cell_rot, cov, force, self._inv_mass[:, 0],
-            np.ascontiguousarray(self._external_accel(control)), self.damping, self.dt, n,
-            self.rotation_iterations, k["slot_vert"], k["cell_adr"], k["cell_nvert"],
-            k["cell_k"], np.ascontiguousarray(control.slot_rest, dtype=float), k["tri_vert"],
-            k["tri_adr"], k["cell_kvol"], k["cell_v0"], k["slow_cells"], k["fast_cells"],
-            k["fast_verts"], k["drift_verts"], k["kin"],
-            np.ascontiguousarray(control.kin_pos[self._fast_kin]),
-            np.ascontiguousarray(control.kin_vel[self._fast_kin]),
-            k["sa_adr"], k["sa_vert"], k["sa_k"], np.ascontiguousarray(target[self._slow_anchor]),
-            k["fa_adr"], k["fa_vert"], k["fa_k"], np.ascontiguousarray(target[self._fast_anchor]),
-            np.ascontiguousarray(tvel[self._fast_anchor]),
-            k["sc_verts"], k["sc_k"], k["fc_verts"], k["fc_k"], k["c_point"], k["c_axis"],
-            k["c_radius"], k["c_half"], sa_out, fa_sum, sc_out, fc_sum)
-        self._last_cov = cov
+            state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force, k["inv_mass"],
+            self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
+            self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
+            m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
+            k["tri_vert"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
+            k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
+            np.ascontiguousarray(control.kin_pos, dtype=float),
+            np.ascontiguousarray(control.kin_vel, dtype=float),
+            self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
+            self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
+            self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand, k["fc_verts"],
+            k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"], k["c_half"],
+            anchor_out, contact_out)
+        self._last_cov = self._cov
         if na:
-            out = np.empty((na, 3))
-            out[self._slow_anchor] = -sa_out
-            out[self._fast_anchor] = -fa_sum / n
-            state.anchor_force = out
+            state.anchor_force = anchor_out
         if self.contact is not None:
-            out = np.empty((ncand, 3))
-            out[self._slow_cand] = -sc_out
-            out[self._fast_cand] = -fc_sum / n
-            state.contact_force = out
+            state.contact_force = contact_out
         self._finish(state, control, old, force)
 
     def frequencies(self, exact: bool = True) -> tuple[float, float]:

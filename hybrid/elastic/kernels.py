@@ -240,10 +240,12 @@ def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
             out[i, 2] = 0.0
 
 
-def _anchor_forces(pos, adr, verts, k, target, tvel, t, force, out):
-    """Anchor springs ``-k (mean(x_group) - (target + t tvel))`` into ``out
-    (nanchor, 3)``, their share ``/ n`` added to ``force`` on each group vertex."""
-    for a in range(k.shape[0]):
+def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
+    """Springs of the anchors ``ids`` (rows of ``target``/``tvel``, groups in CSR
+    ``adr``/``verts``): ``-k (mean(x_group) - (target + t tvel))`` into ``out
+    (len(ids), 3)``, each group vertex's share ``/ n`` added to ``force``."""
+    for a in range(ids.shape[0]):
+        row = ids[a]
         n = adr[a + 1] - adr[a]
         m0 = 0.0
         m1 = 0.0
@@ -252,9 +254,9 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, t, force, out):
             m0 += pos[verts[s], 0]
             m1 += pos[verts[s], 1]
             m2 += pos[verts[s], 2]
-        f0 = -k[a] * (m0 / n - (target[a, 0] + t * tvel[a, 0]))
-        f1 = -k[a] * (m1 / n - (target[a, 1] + t * tvel[a, 1]))
-        f2 = -k[a] * (m2 / n - (target[a, 2] + t * tvel[a, 2]))
+        f0 = -k[a] * (m0 / n - (target[row, 0] + t * tvel[row, 0]))
+        f1 = -k[a] * (m1 / n - (target[row, 1] + t * tvel[row, 1]))
+        f2 = -k[a] * (m2 / n - (target[row, 2] + t * tvel[row, 2]))
         out[a, 0] = f0
         out[a, 1] = f1
         out[a, 2] = f2
@@ -264,49 +266,62 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, t, force, out):
             force[verts[s], 2] += f2 / n
 
 
-def _multirate_step(pos, vel, rot, cov, force, inv_mass, accel, damping, h, substeps,
-                    iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, tri_vert,
-                    tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts, drift_verts,
-                    kin, kin_end, kin_vel,
-                    sa_adr, sa_vert, sa_k, sa_target, fa_adr, fa_vert, fa_k, fa_target, fa_vel,
-                    sc_verts, sc_k, fc_verts, fc_k, c_point, c_axis, c_radius, c_half,
-                    sa_out, fa_sum, sc_out, fc_sum):
+def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping, h,
+                    substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
+                    tri_vert, tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
+                    drift_verts, kin, kin_row, kin_end, kin_vel,
+                    sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k, target, tvel,
+                    sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius,
+                    c_half, anchor_out, contact_out):
     """One step of :class:`~hybrid.elastic.integrators.MultirateSymplectic`, in place on
     the whole model's ``pos``/``vel (nvert, 3)``, ``rot``/``cov (3, 3, ncell)``.
 
     ``force`` gets the step's cell and anchor force per vertex (soft part at the
-    start, stiff part averaged over the substeps); ``accel (nvert, 3)`` is gravity
-    plus external force over mass; ``kin (nk,)`` are the stiff part's kinematic
-    vertices, moving linearly to ``kin_end`` with velocity ``kin_vel``. The soft
-    anchors' and contact's forces (on the tissue) go to ``sa_out``/``sc_out``, the
-    stiff ones' sums over the substeps to ``fa_sum``/``fc_sum``.
+    start, stiff part averaged over the substeps); the external acceleration is
+    ``gravity (nvert, 3)`` (0 on kinematic vertices) plus ``ext_force * inv_mass``.
+    ``kin (nk,)`` are the stiff part's kinematic vertices, ``kin_row`` their rows
+    in ``kin_end``/``kin_vel``, to which they move linearly. Anchors ``sa_ids``
+    (soft) and ``fa_ids`` (stiff) are rows of ``target``/``tvel`` (CSR groups
+    ``*_adr``/``*_vert``); contact candidates ``sc_ids``/``fc_ids`` are rows of
+    ``contact_out``. ``anchor_out``/``contact_out`` get the reactions on the
+    anchors' targets and on the obstacle (stiff part: mean over the substeps).
     """
     nv = pos.shape[0]
-    zero3 = np.zeros((sa_k.shape[0], 3))
     force[:] = 0.0
     # 1. kick by the soft part
     _cell_forces_jit(pos, slow_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
                      iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, force, rot, cov)
-    _anchor_forces(pos, sa_adr, sa_vert, sa_k, sa_target, zero3, 0.0, force, sa_out)
-    _cylinder_forces_jit(pos, sc_verts, sc_k, c_point, c_axis, c_radius, c_half, sc_out)
+    fa = np.empty((sa_ids.shape[0], 3))
+    _anchor_forces(pos, sa_adr, sa_vert, sa_k, target, tvel, sa_ids, 0.0, force, fa)
+    for a in range(sa_ids.shape[0]):
+        for j in range(3):
+            anchor_out[sa_ids[a], j] = -fa[a, j]
+    fc = np.empty((sc_verts.shape[0], 3))
+    _cylinder_forces_jit(pos, sc_verts, sc_k, c_point, c_axis, c_radius, c_half, fc)
     for v in range(nv):
         for j in range(3):
-            vel[v, j] += h * (force[v, j] * inv_mass[v] + accel[v, j] - damping * vel[v, j])
+            vel[v, j] += h * ((force[v, j] + ext_force[v, j]) * inv_mass[v] + gravity[v, j]
+                              - damping * vel[v, j])
     for c in range(sc_verts.shape[0]):
         v = sc_verts[c]
         for j in range(3):
-            vel[v, j] += h * sc_out[c, j] * inv_mass[v]
+            vel[v, j] += h * fc[c, j] * inv_mass[v]
+            contact_out[sc_ids[c], j] = -fc[c, j]
     # 2. the stiff part, subcycled on its vertices
     hs = h / substeps
     fast = np.zeros((nv, 3))
-    fa = np.empty((fa_k.shape[0], 3))
+    fa = np.empty((fa_ids.shape[0], 3))
     fc = np.empty((fc_verts.shape[0], 3))
     kin_start = np.empty((kin.shape[0], 3))
     for e in range(kin.shape[0]):
         for j in range(3):
             kin_start[e, j] = pos[kin[e], j]
-    fa_sum[:] = 0.0
-    fc_sum[:] = 0.0
+    for a in range(fa_ids.shape[0]):
+        for j in range(3):
+            anchor_out[fa_ids[a], j] = 0.0
+    for c in range(fc_verts.shape[0]):
+        for j in range(3):
+            contact_out[fc_ids[c], j] = 0.0
     for i in range(substeps):
         for v in fast_verts:
             fast[v, 0] = 0.0
@@ -315,7 +330,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, accel, damping, h, subs
         _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
                          rot, iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, fast,
                          rot, cov)
-        _anchor_forces(pos, fa_adr, fa_vert, fa_k, fa_target, fa_vel, i * hs, fast, fa)
+        _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, fast, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
         for v in fast_verts:
             for j in range(3):
@@ -325,19 +340,20 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, accel, damping, h, subs
             v = fc_verts[c]
             for j in range(3):
                 vel[v, j] += hs * fc[c, j] * inv_mass[v]
-                fc_sum[c, j] += fc[c, j]
-        for a in range(fa_k.shape[0]):
+                contact_out[fc_ids[c], j] -= fc[c, j] / substeps
+        for a in range(fa_ids.shape[0]):
             for j in range(3):
-                fa_sum[a, j] += fa[a, j]
+                anchor_out[fa_ids[a], j] -= fa[a, j] / substeps
         for v in fast_verts:
             for j in range(3):
                 pos[v, j] += hs * vel[v, j]
         frac = (i + 1) / substeps
         for e in range(kin.shape[0]):
             v = kin[e]
+            r = kin_row[e]
             for j in range(3):
-                pos[v, j] = kin_start[e, j] + frac * (kin_end[e, j] - kin_start[e, j])
-                vel[v, j] = kin_vel[e, j]
+                pos[v, j] = kin_start[e, j] + frac * (kin_end[r, j] - kin_start[e, j])
+                vel[v, j] = kin_vel[r, j]
     # 3. everything else drifts
     for v in drift_verts:
         for j in range(3):

@@ -4,7 +4,9 @@ For each scene: a converged reference (the pure solver, symplectic, at a very
 small dt; its difference to the same solver at twice that dt is reported as
 the evidence of convergence), then a sweep over solver (hybrid, pure) x
 integrator (paper, symplectic, implicit with several iteration counts) x dt
-(a factor of 2 apart, from small to the largest that runs). Every run is
+(a factor of 2 apart, from small to the largest that runs), and on the
+knee the multirate symplectic step (the stiff cells subcycled, the substep
+kept at 1/6 ms: ``stiff_substeps = 6 dt / 1 ms``). Every run is
 measured against the reference at the same report times: knee angle (max and
 RMS, degrees), skin vertex positions (RMS, mm), muscle tension (relative
 RMS), and wall time per simulated second.
@@ -28,9 +30,10 @@ import pathlib
 
 import numpy as np
 
-from .runs import RunSpec, errors_against, measure
+from .runs import RunSpec, errors_against, measure, variant
 
-COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "status",
+COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "stiff_substeps",
+           "status",
            "wall_per_sim_s", "angle_max_deg", "angle_rms_deg", "skin_rms_mm",
            "tension_rel_rms", "error"]
 
@@ -43,6 +46,8 @@ PLANS = {
                      [1 / 4000, 1 / 2000, 1 / 1000, 1 / 500]),
 }
 QUICK = {"single_muscle": (0.05, 1 / 16000, [1 / 8000, 1 / 4000], [1 / 2000, 1 / 1000])}
+#: per scene: multirate symplectic (dt s, stiff substeps), the stiff substep 1/6 ms
+MULTIRATE = {"knee_flexion": [(1 / 250, 24), (1 / 500, 12), (1 / 1000, 6), (1 / 2000, 3)]}
 
 
 def plan(scene: str, quick: bool = False) -> tuple[RunSpec, RunSpec, list[RunSpec]]:
@@ -62,14 +67,23 @@ def plan(scene: str, quick: bool = False) -> tuple[RunSpec, RunSpec, list[RunSpe
             for dt in imp:
                 runs.append(RunSpec(scene, solver, "implicit", dt, iterations=it,
                                     duration=duration))
+        for dt, n in ([] if quick else MULTIRATE.get(scene, [])):
+            runs.append(RunSpec(scene, solver, "symplectic", dt, stiff_substeps=n,
+                                duration=duration))
     return ref, ref2, runs
+
+
+def _key(r: dict) -> str:
+    return f"{r['solver']} {variant(r['integrator'], r['iterations'], r['stiff_substeps'])}"
 
 
 def _row(run: dict, ref: dict) -> dict:
     s = run["spec"]
     row = {"scene": s.scene, "solver": s.solver, "integrator": s.integrator,
            "iterations": s.iterations if s.integrator == "implicit" else "",
-           "dt": s.dt, "substeps": s.substeps, "status": run["status"],
+           "dt": s.dt, "substeps": s.substeps,
+           "stiff_substeps": s.stiff_substeps if s.stiff_substeps > 1 else "",
+           "status": run["status"],
            "error": run["error"].split(". ")[0][:200]}
     if run["status"] == "ok":
         row["wall_per_sim_s"] = run["wall_s"] / max(run["simulated_s"], 1e-12)
@@ -134,7 +148,7 @@ def _paper_extrapolation(scene: str, rows: list[dict], best: dict) -> dict:
     sm = assemble(sc)
     limit = stable_dt(sm.cell, "paper", sc.materials.damping, exact=sm.cell.nvert < 20000)
     sym = [r for r in rows if r["status"] == "ok" and r["integrator"] == "symplectic"
-           and r["solver"] == "hybrid"]
+           and r["solver"] == "hybrid" and not r["stiff_substeps"]]
     out = {"ran": any(r["status"] == "ok" for r in rows if r["integrator"] == "paper"),
            "predicted_stable_dt_s": limit}
     if sym and limit > 0 and best:
@@ -152,8 +166,7 @@ def _best(rows: list[dict], tol_deg: float) -> dict:
     for r in rows:
         if r["status"] != "ok" or r.get("angle_max_deg", np.inf) > tol_deg:
             continue
-        key = f"{r['solver']} {r['integrator']}" + (f" it{r['iterations']}" if r["iterations"]
-                                                   else "")
+        key = _key(r)
         if key not in best or r["wall_per_sim_s"] < best[key]["wall_per_sim_s"]:
             best[key] = {"dt": r["dt"], "wall_per_sim_s": r["wall_per_sim_s"],
                          "angle_max_deg": r["angle_max_deg"]}
@@ -173,12 +186,14 @@ def _fmt(v, spec=".3g"):
 
 
 def _write_markdown(path, rows, summary):
-    lines = ["| scene | solver | integrator | it | dt (s) | status | wall s / sim s | "
-             "angle max (deg) | angle RMS (deg) | skin RMS (mm) | tension rel RMS |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| scene | solver | integrator | it | dt (s) | stiff substeps | status | "
+             "wall s / sim s | angle max (deg) | angle RMS (deg) | skin RMS (mm) | "
+             "tension rel RMS |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scene']} | {r['solver']} | {r['integrator']} | {r['iterations']} | "
-                     f"{r['dt']:.3g} | {r['status']} | {_fmt(r.get('wall_per_sim_s'))} | "
+                     f"{r['dt']:.3g} | {r['stiff_substeps']} | {r['status']} | "
+                     f"{_fmt(r.get('wall_per_sim_s'))} | "
                      f"{_fmt(r.get('angle_max_deg'))} | {_fmt(r.get('angle_rms_deg'))} | "
                      f"{_fmt(r.get('skin_rms_mm'))} | {_fmt(r.get('tension_rel_rms'))} |")
     lines.append("")
@@ -211,8 +226,7 @@ def _plot(path, rows):
         groups = {}
         for r in rows:
             if r["scene"] == scene and r["status"] == "ok" and r.get("angle_max_deg", 0) > 0:
-                key = f"{r['solver']} {r['integrator']}" + (f" it{r['iterations']}"
-                                                           if r["iterations"] else "")
+                key = _key(r)
                 groups.setdefault(key, []).append((r["wall_per_sim_s"], r["angle_max_deg"]))
         for key, pts in sorted(groups.items()):
             pts.sort()

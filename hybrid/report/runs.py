@@ -30,6 +30,7 @@ class RunSpec:
     integrator: str
     dt: float
     substeps: int = 1
+    stiff_substeps: int = 1  # > 1: the multirate symplectic step (stiff cells subcycled)
     iterations: int = 10
     duration: float = 0.3
     sample_dt: float = 0.01
@@ -39,14 +40,24 @@ class RunSpec:
     steps: int | None = None  # if set, run this many steps instead of the duration
 
     def label(self) -> str:
-        it = f" it{self.iterations}" if self.integrator == "implicit" else ""
-        return f"{self.solver} {self.integrator}{it}"
+        return f"{self.solver} {variant(self.integrator, self.iterations, self.stiff_substeps)}"
+
+
+def variant(integrator: str, iterations=None, stiff_substeps=1) -> str:
+    """How a sweep names an integrator setting: ``implicit it10``, ``symplectic``,
+    ``symplectic multirate`` (the stiff-substep count follows dt in a sweep)."""
+    if integrator == "implicit":
+        return f"implicit it{iterations}"
+    if integrator == "symplectic" and stiff_substeps not in (1, "", None):
+        return "symplectic multirate"
+    return integrator
 
 
 def build_scene(spec: RunSpec):
     sc = load_scene(spec.scene)
     sim = dataclasses.replace(sc.simulation, solver=spec.solver, integrator=spec.integrator,
-                              dt=spec.dt, substeps=spec.substeps, duration=spec.duration,
+                              dt=spec.dt, substeps=spec.substeps,
+                              stiff_substeps=spec.stiff_substeps, duration=spec.duration,
                               implicit_iterations=spec.iterations, implicit_tol=0.0,
                               check_dt=spec.check_dt)
     mat = dataclasses.replace(sc.materials, **dict(spec.materials))

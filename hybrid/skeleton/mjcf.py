@@ -72,7 +72,7 @@ def build_spec(bodies: list[BodyDef], bone_meshes: dict, mesh_dir: str | None = 
 
     Args:
         bodies: body definitions, parents before children.
-        bone_meshes: bone name -> ``trimesh.Trimesh`` (world coordinates, m).
+        bone_meshes: bone name -> ``hybrid.anatomy.mesh.Mesh`` (world coordinates, m).
         mesh_dir: if given, meshes are referenced as ``<mesh_dir>/<bone>.stl``
             files (for a model file on disk); otherwise vertex data is inlined.
     """
