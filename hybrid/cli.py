@@ -63,7 +63,7 @@ def _cmd_simulate(args) -> int:
     from .scene import load_scene
     scene = load_scene(args.scene).with_overrides(
         solver=args.solver, integrator=args.integrator, dt=args.dt, duration=args.duration,
-        substeps=args.substeps, stiff_substeps=args.stiff_substeps)
+        substeps=args.substeps, stiff_substeps=args.stiff_substeps, backend=args.backend)
     if args.video and not args.video.endswith(".mp4"):
         raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
@@ -125,6 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--substeps", type=int, help="elastic substeps per step")
     sm.add_argument("--stiff-substeps", type=int,
                     help="substeps of the stiff cells only (multirate symplectic)")
+    sm.add_argument("--backend", choices=("auto", "numpy", "numba"),
+                    help="force evaluation: numba kernels or the numpy reference")
     sm.add_argument("--duration", type=float, help="simulated time, s")
     sm.add_argument("--out", help="results file (.h5)")
     sm.add_argument("--video", help="video file (.mp4), rendered while simulating")

@@ -305,8 +305,11 @@ class MultirateSymplectic(SymplecticEuler):
     on the stiff cells' vertices are held over the step (an O(dt) splitting
     error of the same order as the scheme's own), and as for every impulse
     method a soft force coupled to a stiff mode whose half period is a
-    multiple of ``dt`` can resonate; the scenes' damping absorbs it
-    (tests/test_elastic_dynamics.py runs the knee's partition for 1e4 steps).
+    multiple of ``dt`` can resonate (none seen: tests/test_multirate.py runs
+    2e4 undamped steps 4x past the uniform limit without energy growth; the
+    knee scene runs 3 s). The numba backend runs the whole step in one call
+    (:func:`hybrid.elastic.kernels.multirate_step`), the numpy one in array
+    operations on the two parts' sub-models; they agree to round-off.
 
     Extra args:
         stiff_substeps: ``n`` (>= 1).
