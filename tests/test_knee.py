@@ -287,3 +287,14 @@ def test_runs_are_deterministic_bit_for_bit(tmp_path):
     with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
         for key in ("tissue/vert_pos", "joints/knee/angle", "muscles/muscle/tension"):
             assert np.array_equal(a[key][()], b[key][()])
+
+
+def test_multirate_knee_is_deterministic_bit_for_bit():
+    runs = []
+    for _ in range(2):
+        sim = HybridSimulator.from_scene(scene("knee_flexion"))
+        for _ in range(50):
+            sim.step()
+        runs.append((sim.state.vert_pos.copy(), sim.angle, sim.state.anchor_force.copy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and runs[0][1] == runs[1][1]
+    assert np.array_equal(runs[0][2], runs[1][2])
