@@ -90,8 +90,8 @@ class HybridSimulator(SimulatorBase):
             mujoco.mj_step1(self.model, self.data)
         force_b, moment_b = self.advance_tissue()  # steps 1-2
         self.apply_tissue_forces(force_b, moment_b)  # step 3
-        axis = self.distal_rotation() @ self.sm.hinge.axis
-        self.last_tissue_torque = self.tissue_hinge_torque(force_b, moment_b, axis)
+        # the proximal side is fixed: the hinge axis stays where it is in the world
+        self.last_tissue_torque = self.tissue_hinge_torque(force_b, moment_b, self.sm.hinge.axis)
         if self.drive is None:  # step 4: forces, constraint and Euler integration
             mujoco.mj_step2(self.model, self.data)
         else:

@@ -225,9 +225,13 @@ class SimulatorBase(abc.ABC):
         """Moment about the hinge axis of the tissue loads on the distal bodies, N m
         (from :meth:`advance_tissue`'s per-body resultants)."""
         d = self.sm.hinge.distal
-        pivot = self.hinge_point_world()
-        f, m = force_b[d].sum(axis=0), moment_b[d].sum(axis=0)
-        return float((m - cross_rows(pivot, f)) @ axis_world)  # moment about the pivot
+        p = self.hinge_point_world()
+        f, m = force_b[d].sum(axis=0).tolist(), moment_b[d].sum(axis=0).tolist()
+        # the moment about the pivot, m - p x f, along the axis (3-vectors: plain floats)
+        mp = (m[0] - (p[1] * f[2] - p[2] * f[1]), m[1] - (p[2] * f[0] - p[0] * f[2]),
+              m[2] - (p[0] * f[1] - p[1] * f[0]))
+        a = axis_world
+        return float(mp[0] * a[0] + mp[1] * a[1] + mp[2] * a[2])
 
     def hinge_point_world(self) -> np.ndarray:
         return self.sm.hinge.point  # proximal side is fixed in every scene

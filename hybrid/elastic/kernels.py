@@ -68,17 +68,23 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
     r = np.empty((3, 3))
     qn = np.empty((3, 3))
     grad = np.empty((32, 9))  # per-triangle volume gradients of one cell (grown if needed)
+    loc = np.empty((32, 3))  # the cell's vertex offsets from its centroid (grown if needed)
     for c in cells:
         s0 = cell_adr[c]
         n = cell_nvert[c]
+        if loc.shape[0] < n:
+            loc = np.empty((n, 3))
         cx = 0.0
         cy = 0.0
         cz = 0.0
-        for s in range(s0, s0 + n):
-            v = slot_vert[s]
-            cx += pos[v, 0]
-            cy += pos[v, 1]
-            cz += pos[v, 2]
+        for i in range(n):
+            v = slot_vert[s0 + i]
+            loc[i, 0] = pos[v, 0]
+            loc[i, 1] = pos[v, 1]
+            loc[i, 2] = pos[v, 2]
+            cx += loc[i, 0]
+            cy += loc[i, 1]
+            cz += loc[i, 2]
         cx /= n
         cy /= n
         cz /= n
@@ -86,13 +92,15 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
             for j in range(3):
                 a[i, j] = 0.0
                 q[i, j] = rot[i, j, c]
-        for s in range(s0, s0 + n):
-            v = slot_vert[s]
-            rx = pos[v, 0] - cx
-            ry = pos[v, 1] - cy
-            rz = pos[v, 2] - cz
+        for i in range(n):
+            rx = loc[i, 0] - cx
+            ry = loc[i, 1] - cy
+            rz = loc[i, 2] - cz
+            loc[i, 0] = rx
+            loc[i, 1] = ry
+            loc[i, 2] = rz
             for j in range(3):
-                w = slot_rest[s, j]
+                w = slot_rest[s0 + i, j]
                 a[0, j] += rx * w
                 a[1, j] += ry * w
                 a[2, j] += rz * w
@@ -176,9 +184,9 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
             f1 = q[1, 0] * p0 + q[1, 1] * p1 + q[1, 2] * p2
             f2 = q[2, 0] * p0 + q[2, 1] * p1 + q[2, 2] * p2
             if not goal_only:
-                f0 -= pos[v, 0] - cx
-                f1 -= pos[v, 1] - cy
-                f2 -= pos[v, 2] - cz
+                f0 -= loc[s - s0, 0]
+                f1 -= loc[s - s0, 1]
+                f2 -= loc[s - s0, 2]
             force[v, 0] += k * f0
             force[v, 1] += k * f1
             force[v, 2] += k * f2

@@ -65,7 +65,8 @@ class CellScaler:
         self.rest0 = np.array(model.slot_rest[self.slots])
         self.ncells = len(cells)
         self._along = np.einsum("ij,ij->i", self.rest0, self.slot_axis)[:, None] * self.slot_axis
-        self._last = None  # (control, its rest_version after the last write, factors)
+        #: (control, its rest_version after the last write, factors, the scalar given)
+        self._last = None
 
     def apply(self, control, cell_c) -> None:
         """Write scaled rest shapes into ``control.slot_rest`` and bump its version.
@@ -78,14 +79,17 @@ class CellScaler:
             control: a :class:`~hybrid.elastic.state.Control`.
             cell_c: scalar or ``(m,)`` total contraction factor of each cell.
         """
+        last = self._last
+        unchanged = last is not None and last[0] is control and last[1] == control.rest_version
+        if unchanged and isinstance(cell_c, float) and cell_c == last[3]:
+            return  # the common case, a scalar factor held: no array work at all
         c = np.broadcast_to(np.asarray(cell_c, dtype=float), (self.ncells,))
         if np.any(~(c > 0)):
             raise ValueError("contraction factors must be positive")
-        last = self._last
-        if (last is not None and last[0] is control and last[1] == control.rest_version
-                and np.array_equal(last[2], c)):
+        if unchanged and np.array_equal(last[2], c):
             return
         control.slot_rest[self.slots] = _scale(self.rest0, self._along,
                                                c[self.slot_owner][:, None])
         control.rest_changed()
-        self._last = (control, control.rest_version, c.copy())
+        self._last = (control, control.rest_version, c.copy(),
+                      cell_c if isinstance(cell_c, float) else None)
