@@ -114,12 +114,6 @@ def bench_build() -> dict:
     return out
 
 
-def _rss_mb() -> float:
-    """Current resident set size, MB (Linux /proc)."""
-    with open("/proc/self/statm") as f:
-        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
-
-
 def _largest_stable(scene_name: str, integrator: str, settings, duration: float):
     """The first of the candidate ``(dt, substeps, stiff_substeps)`` (largest step
     first) that builds and runs ``duration``, with its real-time factor."""
@@ -140,6 +134,22 @@ def _largest_stable(scene_name: str, integrator: str, settings, duration: float)
         except (ValueError, DivergenceError):
             continue
     return None
+
+
+def _peak_rss_of_run(duration: float, out: str) -> dict:
+    """Peak resident memory (MB) of a fresh process that runs the default knee
+    scene for ``duration`` s with its results file, and the run's knee angles."""
+    import subprocess
+    code = ("import json, resource; from hybrid.run import run_scene; "
+            "from hybrid.scene import load_scene; "
+            f"s = run_scene(load_scene('knee_flexion').with_overrides(duration={duration!r}), "
+            f"out={out!r}, progress=False); "
+            "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF)"
+            ".ru_maxrss / 1024, 'peak_knee_deg': s['peak_knee_deg'], "
+            "'final_knee_deg': s['final_knee_deg']}))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _knee_runs(sc, repeat: int, out_dir: str) -> list[float]:
@@ -170,19 +180,15 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
             walls = _knee_runs(sc.with_overrides(**over), repeat if key == "default" else 1, d)
             out[key] = {"wall_per_sim_s_best": min(walls),
                         "wall_per_sim_s_median": float(np.median(walls)), "runs": walls}
-        rss0 = _rss_mb()
-        s1 = run_scene(sc.with_overrides(duration=duration / 2), out=f"{d}/a.h5", progress=False)
-        rss1 = _rss_mb()
-        s2 = run_scene(sc.with_overrides(duration=duration * 3), out=f"{d}/b.h5",
-                       progress=False)
-        rss2 = _rss_mb()
+        # memory: the main job alone in a fresh process, a short and a long run
+        short, long = (_peak_rss_of_run(t, f"{d}/m.h5") for t in (duration / 2, duration * 3))
     sim = sc.simulation
     out["default"].update(dt=sim.dt, substeps=sim.substeps, stiff_substeps=sim.stiff_substeps,
-                          duration=duration, rss_before_mb=rss0, rss_after_short_mb=rss1,
-                          rss_after_long_mb=rss2, long_duration=duration * 3,
-                          peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                          peak_knee_deg=s2["peak_knee_deg"], final_knee_deg=s2["final_knee_deg"])
-    del s1
+                          duration=duration, long_duration=duration * 3,
+                          peak_rss_short_mb=short["peak_rss_mb"],
+                          peak_rss_long_mb=long["peak_rss_mb"],
+                          peak_knee_deg=long["peak_knee_deg"],
+                          final_knee_deg=long["final_knee_deg"])
     out["largest_stable"] = {
         "symplectic": _largest_stable("knee_flexion", "symplectic",
                                       [(1e-3, n, 1) for n in (1, 2, 4, 6)], 0.3),
@@ -266,10 +272,10 @@ def main(argv=None) -> int:
               f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
         for key in ("numpy_backend", "uniform_6_substeps"):
             print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
-        print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg; "
-              f"RSS {d['rss_after_short_mb']:.0f} MB after a {d['duration'] / 2:g} s run, "
-              f"{d['rss_after_long_mb']:.0f} MB after a {d['long_duration']:g} s run "
-              f"(peak {d['peak_rss_mb']:.0f} MB)")
+        print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg "
+              f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "
+              f"{d['peak_rss_short_mb']:.0f} MB for a {d['duration'] / 2:g} s run, "
+              f"{d['peak_rss_long_mb']:.0f} MB for a {d['long_duration']:g} s run")
         for name, r in knee["largest_stable"].items():
             if r is None:
                 print(f"  {name:20s} no stable setting among those tried")
