@@ -103,6 +103,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
             live.close()
     return {
         "scene": scene.name, "solver": sim.solver, "integrator": sc.integrator, "dt": sc.dt,
+        "stiff_substeps": sc.stiff_substeps, "backend": sim.integrator.backend,
         "final_knee_deg": float(np.degrees(sim.angle)),
         "peak_knee_deg": float(np.degrees(peak_angle)),
         "peak_tension_n": dict(zip(names, peak.tolist())),
@@ -113,7 +114,9 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
 
 
 def format_summary(s: dict) -> str:
-    lines = [f"{s['scene']} ({s['solver']}, {s['integrator']}, dt = {s['dt']:g} s): "
+    mr = (f" x {s['stiff_substeps']} stiff substeps" if s.get("stiff_substeps", 1) > 1 else "")
+    lines = [f"{s['scene']} ({s['solver']}, {s['integrator']}, dt = {s['dt']:g} s{mr}, "
+             f"{s.get('backend', 'numpy')}): "
              f"{s['steps']} steps, {s['simulated_s']:.3f} s simulated in {s['wall_time_s']:.2f} s "
              f"wall (real-time factor {s['real_time_factor']:.2f})",
              f"knee angle: final {s['final_knee_deg']:.1f} deg, peak {s['peak_knee_deg']:.1f} deg"]
