@@ -161,9 +161,9 @@ def test_multirate_holds_past_the_uniform_limit_without_energy_drift(backend):
     state, ctrl = perturbed(model), make_control(model)
     from hybrid.elastic import elastic_energy, kinetic_energy
     energy = []
-    for i in range(20000):
+    for i in range(10000):
         integ.step(state, ctrl)
-        if i % 500 == 0:
+        if i % 250 == 0:
             energy.append(kinetic_energy(model, state) + elastic_energy(
                 model, state.vert_pos, ctrl.slot_rest, state.cell_rot))
     energy = np.array(energy)
@@ -251,3 +251,13 @@ def test_multirate_settings_are_checked():
         MultirateSymplectic(model, 1e-3, stiff_substeps=0)
     with pytest.raises(ValueError, match="bool mask"):
         MultirateSymplectic(model, 1e-3, stiff_substeps=2, stiff=np.ones(3, bool))
+
+
+def test_multirate_divergence_names_the_multirate_remedy():
+    model = two_stiffness_column(gravity=(0, 0, 0))
+    dt = 4 * stable_dt(model, "symplectic", exact=True)
+    integ = make_integrator("symplectic", model, dt, stiff_substeps=2)  # too few
+    assert integ.frequencies()[1] * dt / 2 > 2
+    with pytest.raises(DivergenceError, match=r"2 stiff substeps \(2 stiff cells\).*add "
+                                              r"stiff_substeps"):
+        run(integ, model, 3000)

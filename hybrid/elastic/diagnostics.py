@@ -202,12 +202,17 @@ def _hint(model: CellModel, integrator: str, dt: float) -> str:
 
 def check_step(model: CellModel, settings: DivergenceCheck, state: State,
                old_pos: np.ndarray, cell_cov: np.ndarray | None, integrator: str,
-               dt: float) -> None:
+               dt: float, hint=None) -> None:
     """Raise :class:`DivergenceError` if the step just taken is not trustworthy.
 
     ``cell_cov`` is the ``(3, 3, ncell)`` covariance of the last force
-    evaluation (its determinant tells an inverted cell), or None.
+    evaluation (its determinant tells an inverted cell), or None. ``hint``: a
+    callable giving the remedy to name (called only on an error); by default
+    the integrator's predicted step limit.
     """
+    def remedy() -> str:
+        return hint() if hint is not None else _hint(model, integrator, dt)
+
     free = model.free_vert
     disp = state.vert_pos - old_pos
     if model.ncell:
@@ -229,11 +234,11 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
         if not np.all(finite) or not np.all(np.isfinite(state.vert_vel[free])):
             raise DivergenceError("non-finite", state.step, state.time,
                                   "positions or velocities became NaN or infinite",
-                                  cells, verts, _hint(model, integrator, dt))
+                                  cells, verts, remedy())
         raise DivergenceError(
             "runaway", state.step, state.time,
             f"a vertex moved {worst:.3g} times its cell size against its cell in one step "
-            f"(limit {settings.max_step_ratio:g}): the energy is blowing up", cells, verts, _hint(model, integrator, dt))
+            f"(limit {settings.max_step_ratio:g}): the energy is blowing up", cells, verts, remedy())
     if cell_cov is not None and not settings.allow_inverted and model.ncell:
         det = _det3_t(cell_cov)
         bad = np.flatnonzero(det <= 0.0)
@@ -242,4 +247,4 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
             raise DivergenceError(
                 "inverted", state.step, state.time,
                 f"{bad.size} cell(s) turned inside out relative to their rest shape",
-                order, (), _hint(model, integrator, dt))
+                order, (), remedy())

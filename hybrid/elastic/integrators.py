@@ -150,11 +150,16 @@ class Integrator(abc.ABC):
         state.time += self.dt
         if self.check is not None and (state.step % self.check.every == 0
                                        or not np.isfinite(state.vert_pos.sum())):
-            check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt)
+            check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt,
+                       self._remedy)
 
     @abc.abstractmethod
     def step(self, state: State, control: Control) -> None:
         """Advance ``state`` by ``dt`` in place, with the inputs in ``control``."""
+
+    #: a zero-argument callable naming the remedy in a divergence error, or None
+    #: for the default (the predicted step limit)
+    _remedy = None
 
     def warm_up(self, state: State, control: Control) -> None:
         """Take one step on a copy of ``state`` (``state`` and ``control`` are left
@@ -306,7 +311,7 @@ class MultirateSymplectic(SymplecticEuler):
     error of the same order as the scheme's own), and as for every impulse
     method a soft force coupled to a stiff mode whose half period is a
     multiple of ``dt`` can resonate (none seen: tests/test_multirate.py runs
-    2e4 undamped steps 4x past the uniform limit without energy growth; the
+    1e4 undamped steps 4x past the uniform limit without energy growth; the
     knee scene runs 3 s). The numba backend runs the whole step in one call
     (:func:`hybrid.elastic.kernels.multirate_step`), the numpy one in array
     operations on the two parts' sub-models; they agree to round-off.
@@ -453,6 +458,15 @@ class MultirateSymplectic(SymplecticEuler):
         if self.contact is not None:
             state.contact_force = contact_out
         self._finish(state, control, old, force)
+
+    def _remedy(self) -> str:
+        w_soft, w_stiff = self.frequencies()
+        n = self.stiff_substeps
+        return (f"multirate step dt = {self.dt:.3g} s with {n} stiff substeps "
+                f"({int(self.stiff.sum())} stiff cells); predicted limits: soft part dt < "
+                f"{2.0 / max(w_soft, 1e-300):.3g} s, stiff part dt / {n} < "
+                f"{2.0 / max(w_stiff, 1e-300):.3g} s. Reduce dt, add stiff_substeps or "
+                f"damping, or use the implicit integrator")
 
     def frequencies(self, exact: bool = True) -> tuple[float, float]:
         """``(w_soft, w_stiff)`` rad/s: the highest linear modes of the two parts
