@@ -298,3 +298,20 @@ def test_multirate_knee_is_deterministic_bit_for_bit():
         runs.append((sim.state.vert_pos.copy(), sim.angle, sim.state.anchor_force.copy()))
     assert np.array_equal(runs[0][0], runs[1][0]) and runs[0][1] == runs[1][1]
     assert np.array_equal(runs[0][2], runs[1][2])
+
+
+def test_default_scene_flexes_past_90_degrees_within_a_second_and_holds():
+    """The paper's experiment, as shipped (multirate symplectic, dt 1 ms): the
+    knee passes 90 deg at ~0.39 s, overshoots to ~125 deg (inside the 135 deg
+    limit) and settles to ~87-100 deg."""
+    sim = HybridSimulator.from_scene(scene("knee_flexion"))
+    crossed, peak = None, 0.0
+    for _ in range(1200):
+        sim.step()
+        deg = np.degrees(sim.angle)
+        peak = max(peak, deg)
+        if crossed is None and deg >= 90:
+            crossed = sim.time
+    assert crossed is not None and crossed < 0.6
+    assert peak < 135 + 2  # the soft limit's allowance
+    assert 80 < np.degrees(sim.angle) < 110
