@@ -157,3 +157,18 @@ def test_very_long_run_does_not_gain_energy():
     from hybrid.elastic import max_frequency
     bound = 2 * dt * max_frequency(model, exact=True) * e[0]
     assert e[-n:].mean() <= e[:n].mean() + 0.1 * bound
+
+
+def test_error_sweep_plans_the_multirate_step_on_the_knee():
+    from hybrid.report.error_runtime import plan
+    from hybrid.report.runs import build_scene, variant
+    _, _, runs = plan("knee_flexion")
+    mr = [r for r in runs if r.stiff_substeps > 1]
+    assert {r.solver for r in mr} == {"hybrid", "pure"}
+    for r in mr:  # the stiff substep stays 1/6 ms
+        assert r.dt / r.stiff_substeps == pytest.approx(1e-3 / 6)
+        assert build_scene(r).simulation.stiff_substeps == r.stiff_substeps
+    # every other run is uniform, whatever the scene file says
+    assert all(build_scene(r).simulation.stiff_substeps == 1 for r in runs if r not in mr)
+    assert variant("symplectic", 10, 6) == "symplectic multirate"
+    assert variant("implicit", 3, 1) == "implicit it3" and variant("paper") == "paper"
