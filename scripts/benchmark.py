@@ -189,17 +189,22 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
                           peak_rss_long_mb=long["peak_rss_mb"],
                           peak_knee_deg=long["peak_knee_deg"],
                           final_knee_deg=long["final_knee_deg"])
+    # the whole scene (1.5 s: flexion to 125 deg and the hold), not a short window:
+    # some settings that hold the first 0.3 s diverge at large flexion
+    full = load_scene("knee_flexion").simulation.duration
     out["largest_stable"] = {
         "symplectic": _largest_stable("knee_flexion", "symplectic",
-                                      [(1e-3, n, 1) for n in (1, 2, 4, 6)], 0.3),
+                                      [(1e-3, n, 1) for n in (1, 2, 4, 6)], full),
         "symplectic multirate": _largest_stable(
             "knee_flexion", "symplectic",
-            [(4e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 4), (1e-3, 1, 5), (1e-3, 1, 6)], 0.3),
+            [(4e-3, 1, 24), (2e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 4), (1e-3, 1, 5),
+             (1e-3, 1, 6)], full),
         "implicit": _largest_stable("knee_flexion", "implicit",
                                     [(4e-3, 1, 1), (2e-3, 1, 1), (1e-3, 1, 1), (1e-3, 2, 1),
-                                     (1e-3, 4, 1)], 0.3),
-        "paper": _largest_stable("knee_flexion", "paper", [(1e-3, 6, 1)], 0.3),
+                                     (1e-3, 4, 1)], full),
+        "paper": _largest_stable("knee_flexion", "paper", [(1e-3, 6, 1)], full),
     }
+    out["largest_stable_duration_s"] = full
     return out
 
 
@@ -276,6 +281,8 @@ def main(argv=None) -> int:
               f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "
               f"{d['peak_rss_short_mb']:.0f} MB for a {d['duration'] / 2:g} s run, "
               f"{d['peak_rss_long_mb']:.0f} MB for a {d['long_duration']:g} s run")
+        print(f"  largest stable dt over the whole scene "
+              f"({knee['largest_stable_duration_s']:g} s simulated), largest candidate first:")
         for name, r in knee["largest_stable"].items():
             if r is None:
                 print(f"  {name:20s} no stable setting among those tried")
