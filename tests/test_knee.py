@@ -315,3 +315,13 @@ def test_default_scene_flexes_past_90_degrees_within_a_second_and_holds():
     assert crossed is not None and crossed < 0.6
     assert peak < 135 + 2  # the soft limit's allowance
     assert 80 < np.degrees(sim.angle) < 110
+
+
+def test_multirate_knee_at_2_ms_runs_the_whole_scene():
+    """Regression: with a stiff-cell threshold of 2 an adductor cell sat at 1.97
+    of its limit in the soft part and the run diverged at 0.47 s (large
+    flexion); the threshold's margin (1.5) moves it to the stiff part."""
+    sim = HybridSimulator.from_scene(scene("knee_flexion", dt=2e-3, stiff_substeps=12))
+    for _ in range(750):  # 1.5 s
+        sim.step()
+    assert 80 < np.degrees(sim.angle) < 110

@@ -11,7 +11,7 @@ from hybrid.elastic import (
 from hybrid.elastic.contact import CylinderContact
 from hybrid.elastic.integrators import MultirateSymplectic, SymplecticEuler
 from hybrid.elastic.kernels import available
-from hybrid.elastic.partition import cell_frequencies, stiff_cells, submodel
+from hybrid.elastic.partition import STIFF_THRESHOLD, cell_frequencies, stiff_cells, submodel
 
 needs_numba = pytest.mark.skipif(not available(), reason="numba is not installed")
 
@@ -73,10 +73,10 @@ def test_stiff_cells_are_those_past_the_step_on_their_own():
     model = two_stiffness_column()
     w = cell_frequencies(model)
     is_stiff = np.isin(np.arange(model.ncell), [5, 6])
-    dt = 2.0 / np.sqrt(w[~is_stiff].max() * w[is_stiff].min())  # between the two kinds
+    dt = STIFF_THRESHOLD / np.sqrt(w[~is_stiff].max() * w[is_stiff].min())  # between them
     mask = stiff_cells(model, dt)
     assert mask.tolist() == [j in (5, 6) for j in range(model.ncell)]
-    assert np.all(w[mask] * dt > 2) and np.all(w[~mask] * dt <= 2)
+    assert np.all(w[mask] * dt > STIFF_THRESHOLD) and np.all(w[~mask] * dt <= STIFF_THRESHOLD)
     with pytest.raises(ValueError, match="dt must be"):
         stiff_cells(model, 0.0)
 

@@ -130,15 +130,21 @@ def cell_frequencies(model: CellModel) -> np.ndarray:
     return np.sqrt(out)
 
 
-def stiff_cells(model: CellModel, dt: float, threshold: float = 2.0) -> np.ndarray:
+#: a cell is stiff when its own frequency bound times dt exceeds this
+STIFF_THRESHOLD = 1.5
+
+
+def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD) -> np.ndarray:
     """``(ncell,)`` bool: cells with ``cell_frequencies * dt > threshold``.
 
-    The symplectic step holds a mode while ``w dt < 2``; by default a cell is
-    stiff when its own bound alone is past that. The bound is pessimistic
-    (about twice the exact mode on the phantom's cells), which leaves the soft
-    part room for the coupling between its cells; the exact highest modes of
-    both parts are checked before a run (``hybrid.assembly.check_time_step``).
-    On the knee scene at dt = 1 ms it picks exactly the 58 cells of the four
+    The symplectic step holds a mode while ``w dt < 2``. The per-cell bound is
+    pessimistic at rest (about twice the exact mode on the phantom's cells),
+    but a cell stiffens as it deforms: on the knee at dt = 2 ms a threshold of
+    2 left an adductor cell at 1.97 in the soft part, and the run diverged at
+    large flexion (0.47 s) although the exact check at rest passed; 1.5 keeps
+    a 25 % margin and runs the whole scene. The exact highest modes of both
+    parts are checked before a run (``hybrid.assembly.check_time_step``). On
+    the knee scene at dt = 1 ms it picks exactly the 58 cells of the four
     contracting hamstrings (bounds 4,800-12,100 rad/s; every other cell is
     below 1,200).
     """
