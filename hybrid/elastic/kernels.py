@@ -1,4 +1,5 @@
-"""The force evaluation of eq. (3) as one compiled loop over cells (numba).
+"""The time step's hot loops compiled (numba): eq. (3) over cells, contact,
+anchors, and the whole multirate symplectic step.
 
 :class:`~hybrid.elastic.forces.ForceEvaluator` has two backends that compute
 the same thing:
@@ -7,14 +8,19 @@ the same thing:
   refinement as long vector operations over ``(3, 3, ncell)`` arrays
   (:mod:`hybrid.elastic.forces`, :mod:`hybrid.elastic.rotation`). Its cost
   has a floor of some hundred numpy calls per evaluation, whatever the
-  model's size: ~0.1 ms for the knee's 101 stiff cells, which a multirate
+  model's size: ~0.1 ms for the knee's 58 stiff cells, which a multirate
   step evaluates six times per millisecond.
 * ``numba`` -- this module: per cell, the centroid, ``A = sum_i r_i R0_i^T``,
   the same safeguarded Newton iteration for ``Q`` (scalar 3x3 arithmetic,
   the same formulas as :func:`hybrid.elastic.rotation._newton_step_t`), the
-  forces ``k (Q R0_i - r_i)`` and the volume term, in one pass. Results agree
+  forces ``k (Q R0_i - r_i)`` and the volume term, in one pass
+  (:func:`cell_forces`); :func:`cylinder_forces` is
+  :class:`~hybrid.elastic.contact.CylinderContact`'s penalty, and
+  :func:`multirate_step` the whole step of
+  :class:`~hybrid.elastic.integrators.MultirateSymplectic`. Results agree
   with the numpy backend to round-off (summation order differs;
-  tests/test_elastic_forces.py compares them); each is deterministic.
+  tests/test_multirate.py compares forces, contact, trajectories and
+  reactions); each is deterministic (no fastmath, no threads).
 
 numba is a dependency because this is what lets an explicit step of the knee
 run faster than real time on one core (issue 4); it compiles on first use
