@@ -181,12 +181,12 @@ def test_explicit_step_past_the_limit_is_refused_at_build():
 
 
 def test_multirate_step_past_either_part_is_refused_at_build():
-    with pytest.raises(ValueError, match=r"stiff part \(58 cells, 2 stiff substeps\)"):
+    with pytest.raises(ValueError, match=r"stiff part \(154 cells, 2 stiff substeps\)"):
         HybridSimulator.from_scene(scene("knee_flexion", stiff_substeps=2))
     # a longer step moves more cells into the stiff part (those past it on their own)
     sim = HybridSimulator.from_scene(scene("knee_flexion", dt=0.004, stiff_substeps=40))
     w_soft, w_stiff = sim.integrator.frequencies()
-    assert sim.integrator.stiff.sum() > 58 and w_soft * 0.004 < 2 and w_stiff * 1e-4 < 2
+    assert sim.integrator.stiff.sum() > 154 and w_soft * 0.004 < 2 and w_stiff * 1e-4 < 2
 
 
 def test_multirate_knee_follows_the_uniformly_substepped_knee():
@@ -197,7 +197,7 @@ def test_multirate_knee_follows_the_uniformly_substepped_knee():
     steps = 300
     a = HybridSimulator.from_scene(scene("knee_flexion"))
     b = HybridSimulator.from_scene(scene("knee_flexion", substeps=6, stiff_substeps=1))
-    assert a.integrator.stiff.sum() == 58
+    assert a.integrator.stiff.sum() == 154  # the 58 hamstring cells and their ring
     for _ in range(steps):
         a.step()
         b.step()

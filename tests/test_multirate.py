@@ -74,9 +74,12 @@ def test_stiff_cells_are_those_past_the_step_on_their_own():
     w = cell_frequencies(model)
     is_stiff = np.isin(np.arange(model.ncell), [5, 6])
     dt = STIFF_THRESHOLD / np.sqrt(w[~is_stiff].max() * w[is_stiff].min())  # between them
-    mask = stiff_cells(model, dt)
+    mask = stiff_cells(model, dt, layers=0)
     assert mask.tolist() == [j in (5, 6) for j in range(model.ncell)]
     assert np.all(w[mask] * dt > STIFF_THRESHOLD) and np.all(w[~mask] * dt <= STIFF_THRESHOLD)
+    # the default adds the ring of cells sharing their vertices (the column: 4 and 7)
+    assert stiff_cells(model, dt).tolist() == [j in (4, 5, 6, 7) for j in range(model.ncell)]
+    assert stiff_cells(model, dt, layers=2).tolist() == [j >= 3 for j in range(model.ncell)]
     with pytest.raises(ValueError, match="dt must be"):
         stiff_cells(model, 0.0)
 
@@ -155,7 +158,7 @@ def test_multirate_holds_past_the_uniform_limit_without_energy_drift(backend):
     with pytest.raises(DivergenceError):
         run(make_integrator("symplectic", model, dt, backend=backend), model, 2000)
     integ = make_integrator("symplectic", model, dt, stiff_substeps=8, backend=backend)
-    assert isinstance(integ, MultirateSymplectic) and integ.stiff.sum() == 2
+    assert isinstance(integ, MultirateSymplectic) and integ.stiff.sum() == 4  # 2 + their ring
     w_soft, w_stiff = integ.frequencies()
     assert w_soft * dt < 2 and w_stiff * dt / 8 < 2
     state, ctrl = perturbed(model), make_control(model)
@@ -258,6 +261,25 @@ def test_multirate_divergence_names_the_multirate_remedy():
     dt = 4 * stable_dt(model, "symplectic", exact=True)
     integ = make_integrator("symplectic", model, dt, stiff_substeps=2)  # too few
     assert integ.frequencies()[1] * dt / 2 > 2
-    with pytest.raises(DivergenceError, match=r"2 stiff substeps \(2 stiff cells\).*add "
+    with pytest.raises(DivergenceError, match=r"2 stiff substeps \(4 stiff cells\).*add "
                                               r"stiff_substeps"):
         run(integ, model, 3000)
+
+
+@needs_numba
+def test_numba_runaway_measure_equals_the_numpy_one():
+    from hybrid.elastic.kernels import worst_step_ratio2
+    model = two_stiffness_column()
+    rng = np.random.default_rng(8)
+    old = model.vert_rest + 1e-3 * rng.standard_normal(model.vert_rest.shape)
+    pos = old + 2e-3 * rng.standard_normal(old.shape)
+    disp = pos - old
+    mean = np.add.reduceat(disp[model.slot_vert], model.cell_adr) / model.cell_nvert[:, None]
+    rel = disp - mean[model.vert_cell0]
+    ref = (np.einsum("ij,ij->i", rel, rel) * model.vert_inv_size2).max()
+    got = worst_step_ratio2(pos, old, model.slot_vert, model.cell_adr, model.cell_nvert,
+                            model.vert_cell0, model.vert_inv_size2)
+    assert got == pytest.approx(ref, rel=1e-12)
+    pos[3, 1] = np.nan
+    assert np.isnan(worst_step_ratio2(pos, old, model.slot_vert, model.cell_adr,
+                                      model.cell_nvert, model.vert_cell0, model.vert_inv_size2))

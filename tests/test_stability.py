@@ -172,3 +172,30 @@ def test_error_sweep_plans_the_multirate_step_on_the_knee():
     assert all(build_scene(r).simulation.stiff_substeps == 1 for r in runs if r not in mr)
     assert variant("symplectic", 10, 6) == "symplectic multirate"
     assert variant("implicit", 3, 1) == "implicit it3" and variant("paper") == "paper"
+
+
+def test_multirate_knee_at_rest_undamped_keeps_its_energy():
+    """The knee with its calibrated (stiff) hamstrings held, no damping, no
+    gravity, perturbed: a symplectic step keeps the energy bounded. Without the
+    ring of neighbour cells in the stiff part the multirate step's impulses
+    resonated with the stiff modes and it blew up after ~4 s."""
+    import dataclasses
+    from hybrid.coupling import HybridSimulator
+    from hybrid.elastic import kinetic_energy
+    from hybrid.scene import load_scene
+    sc = load_scene("knee_flexion")
+    sc = dataclasses.replace(
+        sc, materials=dataclasses.replace(sc.materials, damping=0.0),
+        activation=dataclasses.replace(sc.activation, start=1e3),  # stiff, not contracting
+        body=dataclasses.replace(sc.body, gravity=False, knee_damping=0.0))
+    sim = HybridSimulator.from_scene(sc)
+    assert sim.integrator.stiff.sum() > 58  # the hamstrings and their ring
+    free = sim.sm.cell.free_vert
+    sim.state.vert_pos[free] += 2e-4 * np.random.default_rng(0).standard_normal((len(free), 3))
+    energy = []
+    for i in range(4500):
+        sim.step()
+        if i % 100 == 0:
+            energy.append(kinetic_energy(sim.sm.cell, sim.state))
+    energy = np.array(energy)
+    assert energy[-10:].max() < 1.5 * energy[:10].max()

@@ -202,17 +202,25 @@ def _hint(model: CellModel, integrator: str, dt: float) -> str:
 
 def check_step(model: CellModel, settings: DivergenceCheck, state: State,
                old_pos: np.ndarray, cell_cov: np.ndarray | None, integrator: str,
-               dt: float, hint=None) -> None:
+               dt: float, hint=None, backend: str = "numpy") -> None:
     """Raise :class:`DivergenceError` if the step just taken is not trustworthy.
 
     ``cell_cov`` is the ``(3, 3, ncell)`` covariance of the last force
     evaluation (its determinant tells an inverted cell), or None. ``hint``: a
     callable giving the remedy to name (called only on an error); by default
-    the integrator's predicted step limit.
+    the integrator's predicted step limit. ``backend = "numba"`` measures the
+    worst step in one compiled loop (the report, if there is one, in numpy).
     """
     def remedy() -> str:
         return hint() if hint is not None else _hint(model, integrator, dt)
 
+    if backend == "numba" and model.ncell:
+        from .kernels import worst_step_ratio2
+        worst2 = worst_step_ratio2(state.vert_pos, old_pos, model.slot_vert, model.cell_adr,
+                                   model.cell_nvert, model.vert_cell0, model.vert_inv_size2)
+        if worst2 <= settings.max_step_ratio**2:
+            _check_inverted(model, settings, state, cell_cov, remedy)
+            return
     free = model.free_vert
     disp = state.vert_pos - old_pos
     if model.ncell:
@@ -239,6 +247,10 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
             "runaway", state.step, state.time,
             f"a vertex moved {worst:.3g} times its cell size against its cell in one step "
             f"(limit {settings.max_step_ratio:g}): the energy is blowing up", cells, verts, remedy())
+    _check_inverted(model, settings, state, cell_cov, remedy)
+
+
+def _check_inverted(model, settings, state, cell_cov, remedy) -> None:
     if cell_cov is not None and not settings.allow_inverted and model.ncell:
         det = _det3_t(cell_cov)
         bad = np.flatnonzero(det <= 0.0)

@@ -151,7 +151,7 @@ class Integrator(abc.ABC):
         if self.check is not None and (state.step % self.check.every == 0
                                        or not np.isfinite(state.vert_pos.sum())):
             check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt,
-                       self._remedy)
+                       self._remedy, self.backend)
 
     @abc.abstractmethod
     def step(self, state: State, control: Control) -> None:
@@ -556,7 +556,8 @@ class MultirateSymplectic(SymplecticEuler):
         csum = np.zeros((ncand, 3))
         kin = self.fast.model.kin_vert
         for i in range(n):
-            r = self._fast_eval.evaluate(xf, control.slot_rest, rot, self.rotation_iterations,
+            r = self._fast_eval.evaluate(xf, control.slot_rest, rot,
+                                         self.rotation_iterations if i == 0 else 1,
                                          control.rest_version)
             rot[:] = r.cell_rot
             f = r.vert_force

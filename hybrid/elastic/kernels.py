@@ -341,9 +341,11 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
             fast[v, 0] = 0.0
             fast[v, 1] = 0.0
             fast[v, 2] = 0.0
+        # later substeps start from the rotation of the last one, 1/n of a step
+        # old: one refinement pass is enough there
         _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                         rot, iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, fast,
-                         rot, cov)
+                         rot, iterations if i == 0 else 1, tri_vert, tri_adr, cell_kvol, cell_v0,
+                         False, fast, rot, cov)
         _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, fast, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
         for v in fast_verts:
@@ -374,11 +376,43 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
             pos[v, j] += h * vel[v, j]
 
 
+def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, inv_size2):
+    """The largest squared step of a vertex against its first cell's mean step,
+    over the cell size squared (:func:`hybrid.elastic.diagnostics.check_step`'s
+    runaway measure); NaN if any is NaN."""
+    worst = 0.0
+    for v in range(pos.shape[0]):
+        c = vert_cell0[v]
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        if c >= 0:
+            n = cell_nvert[c]
+            for s in range(cell_adr[c], cell_adr[c] + n):
+                u = slot_vert[s]
+                m0 += pos[u, 0] - old[u, 0]
+                m1 += pos[u, 1] - old[u, 1]
+                m2 += pos[u, 2] - old[u, 2]
+            m0 /= n
+            m1 /= n
+            m2 /= n
+        d0 = pos[v, 0] - old[v, 0] - m0
+        d1 = pos[v, 1] - old[v, 1] - m1
+        d2 = pos[v, 2] - old[v, 2] - m2
+        r = (d0 * d0 + d1 * d1 + d2 * d2) * inv_size2[v]
+        if not r <= worst:  # a NaN sticks
+            worst = r
+            if r != r:
+                return r
+    return worst
+
+
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
     _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
     _cylinder_forces_jit = cylinder_forces = numba.njit(**_options)(_cylinder_forces)
     _anchor_forces = numba.njit(**_options)(_anchor_forces)
     multirate_step = numba.njit(**_options)(_multirate_step)
+    worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
 else:  # pragma: no cover
-    cell_forces = cylinder_forces = multirate_step = None
+    cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None

@@ -134,8 +134,18 @@ def cell_frequencies(model: CellModel) -> np.ndarray:
 STIFF_THRESHOLD = 1.5
 
 
-def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD) -> np.ndarray:
-    """``(ncell,)`` bool: cells with ``cell_frequencies * dt > threshold``.
+def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD,
+                layers: int = 1) -> np.ndarray:
+    """``(ncell,)`` bool: cells with ``cell_frequencies * dt > threshold``, and
+    ``layers`` rings of their neighbours (cells sharing a vertex).
+
+    The ring is what keeps the multirate step stable: without it a soft cell
+    sharing a vertex with a stiff one pushes that vertex with its whole step's
+    force in one impulse, and an impulse method resonates with the stiff modes
+    it kicks (the knee at rest, undamped, blew up after 4 s; with one ring it
+    holds its energy like the uniformly substepped step; tests). The ring's
+    cells are soft: they only move the interface to vertices the stiff modes
+    barely reach.
 
     The symplectic step holds a mode while ``w dt < 2``. The per-cell bound is
     pessimistic at rest (about twice the exact mode on the phantom's cells),
@@ -144,10 +154,21 @@ def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD)
     large flexion (0.47 s) although the exact check at rest passed; 1.5 keeps
     a 25 % margin and runs the whole scene. The exact highest modes of both
     parts are checked before a run (``hybrid.assembly.check_time_step``). On
-    the knee scene at dt = 1 ms it picks exactly the 58 cells of the four
-    contracting hamstrings (bounds 4,800-12,100 rad/s; every other cell is
-    below 1,200).
+    the knee scene at dt = 1 ms the threshold picks exactly the 58 cells of
+    the four contracting hamstrings (bounds 4,800-12,100 rad/s; every other
+    cell is below 1,200), the ring 96 more: 154 stiff cells.
     """
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
-    return cell_frequencies(model) * dt > threshold
+    if int(layers) < 0:
+        raise ValueError("layers must be >= 0")
+    stiff = cell_frequencies(model) * dt > threshold
+    for _ in range(int(layers)):
+        if not stiff.any():
+            break
+        vert = np.zeros(model.nvert, bool)
+        vert[model.slot_vert[stiff[model.slot_cell]]] = True
+        touch = np.zeros(model.ncell, bool)
+        np.logical_or.at(touch, model.slot_cell, vert[model.slot_vert])
+        stiff = stiff | touch
+    return stiff
