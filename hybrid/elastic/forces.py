@@ -99,8 +99,8 @@ class ForceEvaluator:
         self.volume = vt if vt.active else None
 
     def _init_numba(self, model: CellModel) -> None:
-        self._tri_adr = np.searchsorted(model.tri_cell, np.arange(model.ncell + 1))
-        self._tri_vert = np.ascontiguousarray(model.tri_vert)
+        from .kernels import local_triangles
+        self._tri_local, self._tri_adr = local_triangles(model)
         self._cells = np.arange(model.ncell)
         self.volume = None
 
@@ -117,7 +117,7 @@ class ForceEvaluator:
                     m.cell_adr, m.cell_nvert, m.cell_k,
                     np.ascontiguousarray(slot_rest, dtype=float),
                     np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
-                    self._tri_vert, self._tri_adr, m.cell_kvol, m.cell_volume, bool(goal_only),
+                    self._tri_local, self._tri_adr, m.cell_kvol, m.cell_volume, bool(goal_only),
                     force, rot, cov)
         return CellForces(force, rot, cov)
 

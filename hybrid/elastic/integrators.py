@@ -405,11 +405,12 @@ class MultirateSymplectic(SymplecticEuler):
             raise ValueError("the numba backend handles cylinder contacts only; use "
                              "backend = 'numpy' for another kind of contact")
         sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
+        from .kernels import local_triangles
+        tri_local, tri_adr = local_triangles(m)
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
-            tri_vert=np.ascontiguousarray(m.tri_vert),
-            tri_adr=np.searchsorted(m.tri_cell, np.arange(m.ncell + 1)),
+            tri_local=tri_local, tri_adr=tri_adr,
             cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
             slow_cells=self.slow.cells, fast_cells=self.fast.cells, fast_verts=self.fast.verts,
             drift_verts=self._drift, kin=self.fast.verts[self.fast.model.kin_vert],
@@ -443,7 +444,7 @@ class MultirateSymplectic(SymplecticEuler):
             self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
             self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
             m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
-            k["tri_vert"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
+            k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
             k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
             np.ascontiguousarray(control.kin_pos, dtype=float),
             np.ascontiguousarray(control.kin_vel, dtype=float),

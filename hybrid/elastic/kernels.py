@@ -8,7 +8,7 @@ the same thing:
   refinement as long vector operations over ``(3, 3, ncell)`` arrays
   (:mod:`hybrid.elastic.forces`, :mod:`hybrid.elastic.rotation`). Its cost
   has a floor of some hundred numpy calls per evaluation, whatever the
-  model's size: ~0.1 ms for the knee's 58 stiff cells, which a multirate
+  model's size: ~0.1 ms for the knee's 154 stiff cells, which a multirate
   step evaluates six times per millisecond.
 * ``numba`` -- this module: per cell, the centroid, ``A = sum_i r_i R0_i^T``,
   the same safeguarded Newton iteration for ``Q`` (scalar 3x3 arithmetic,
@@ -61,10 +61,12 @@ def resolve_backend(name: str) -> str:
 
 
 def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot, iterations,
-                 tri_vert, tri_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
+                 tri_local, tri_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
     """Forces of the cells ``cells`` (ids), added to ``force (nvert, 3)``; their
     rotations (warm-started from ``rot``) and covariances into ``rot_out`` and
-    ``cov_out`` (all ``(3, 3, ncell)``; ``rot_out`` may be ``rot``).
+    ``cov_out`` (all ``(3, 3, ncell)``; ``rot_out`` may be ``rot``). The volume
+    term's boundary triangles of cell ``c`` are rows ``tri_adr[c]:tri_adr[c+1]``
+    of ``tri_local``, in slot-local vertex numbers (:func:`local_triangles`).
 
     ``goal_only``: the force is ``sum k Q R0_i`` (the implicit integrator's
     local step) plus the volume term, as in the numpy backend.
@@ -73,13 +75,14 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
     a = np.empty((3, 3))
     r = np.empty((3, 3))
     qn = np.empty((3, 3))
-    grad = np.empty((32, 9))  # per-triangle volume gradients of one cell (grown if needed)
     loc = np.empty((32, 3))  # the cell's vertex offsets from its centroid (grown if needed)
+    grad = np.empty((32, 3))  # its volume gradient per vertex, times 6
     for c in cells:
         s0 = cell_adr[c]
         n = cell_nvert[c]
         if loc.shape[0] < n:
             loc = np.empty((n, 3))
+            grad = np.empty((n, 3))
         cx = 0.0
         cy = 0.0
         cz = 0.0
@@ -180,8 +183,40 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
             for j in range(3):
                 rot_out[i, j, c] = q[i, j]
                 cov_out[i, j, c] = a[i, j]
+        # the volume term: dV/dx_i = (1/6) sum over the triangles at i of the cross
+        # product of the other two corners (centred positions: the same volume)
+        kv = cell_kvol[c]
+        coef = 0.0
+        if kv > 0.0:
+            for i in range(n):
+                grad[i, 0] = 0.0
+                grad[i, 1] = 0.0
+                grad[i, 2] = 0.0
+            six = 0.0
+            for t in range(tri_adr[c], tri_adr[c + 1]):
+                i0 = tri_local[t, 0]
+                i1 = tri_local[t, 1]
+                i2 = tri_local[t, 2]
+                ax, ay, az = loc[i0, 0], loc[i0, 1], loc[i0, 2]
+                bx, by, bz = loc[i1, 0], loc[i1, 1], loc[i1, 2]
+                qx, qy, qz = loc[i2, 0], loc[i2, 1], loc[i2, 2]
+                gx = by * qz - bz * qy
+                gy = bz * qx - bx * qz
+                gz = bx * qy - by * qx
+                grad[i0, 0] += gx
+                grad[i0, 1] += gy
+                grad[i0, 2] += gz
+                grad[i1, 0] += qy * az - qz * ay
+                grad[i1, 1] += qz * ax - qx * az
+                grad[i1, 2] += qx * ay - qy * ax
+                grad[i2, 0] += ay * bz - az * by
+                grad[i2, 1] += az * bx - ax * bz
+                grad[i2, 2] += ax * by - ay * bx
+                six += ax * gx + ay * gy + az * gz
+            coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
         k = cell_k[c]
-        for s in range(s0, s0 + n):
+        for i in range(n):
+            s = s0 + i
             v = slot_vert[s]
             p0 = slot_rest[s, 0]
             p1 = slot_rest[s, 1]
@@ -190,44 +225,33 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
             f1 = q[1, 0] * p0 + q[1, 1] * p1 + q[1, 2] * p2
             f2 = q[2, 0] * p0 + q[2, 1] * p1 + q[2, 2] * p2
             if not goal_only:
-                f0 -= loc[s - s0, 0]
-                f1 -= loc[s - s0, 1]
-                f2 -= loc[s - s0, 2]
-            force[v, 0] += k * f0
-            force[v, 1] += k * f1
-            force[v, 2] += k * f2
-        kv = cell_kvol[c]
-        if kv > 0.0:
-            # dV/dx of each triangle's corners (b x c, c x a, a x b) / 6, then the force
-            t0 = tri_adr[c]
-            nt = tri_adr[c + 1] - t0
-            if grad.shape[0] < nt:
-                grad = np.empty((nt, 9))
-            six = 0.0
-            for t in range(nt):
-                i0 = tri_vert[t0 + t, 0]
-                i1 = tri_vert[t0 + t, 1]
-                i2 = tri_vert[t0 + t, 2]
-                ax, ay, az = pos[i0, 0], pos[i0, 1], pos[i0, 2]
-                bx, by, bz = pos[i1, 0], pos[i1, 1], pos[i1, 2]
-                qx, qy, qz = pos[i2, 0], pos[i2, 1], pos[i2, 2]
-                grad[t, 0] = by * qz - bz * qy
-                grad[t, 1] = bz * qx - bx * qz
-                grad[t, 2] = bx * qy - by * qx
-                grad[t, 3] = qy * az - qz * ay
-                grad[t, 4] = qz * ax - qx * az
-                grad[t, 5] = qx * ay - qy * ax
-                grad[t, 6] = ay * bz - az * by
-                grad[t, 7] = az * bx - ax * bz
-                grad[t, 8] = ax * by - ay * bx
-                six += ax * grad[t, 0] + ay * grad[t, 1] + az * grad[t, 2]
-            coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
-            for t in range(nt):
-                for m in range(3):
-                    ia = tri_vert[t0 + t, m]
-                    force[ia, 0] += coef * grad[t, 3 * m]
-                    force[ia, 1] += coef * grad[t, 3 * m + 1]
-                    force[ia, 2] += coef * grad[t, 3 * m + 2]
+                f0 -= loc[i, 0]
+                f1 -= loc[i, 1]
+                f2 -= loc[i, 2]
+            f0 *= k
+            f1 *= k
+            f2 *= k
+            if kv > 0.0:
+                f0 += coef * grad[i, 0]
+                f1 += coef * grad[i, 1]
+                f2 += coef * grad[i, 2]
+            force[v, 0] += f0
+            force[v, 1] += f1
+            force[v, 2] += f2
+
+
+def local_triangles(model) -> tuple[np.ndarray, np.ndarray]:
+    """``(tri_local (ntri, 3), tri_adr (ncell + 1,))``: every cell's boundary
+    triangles (``model.tri_vert``) in the cell's own slot numbering, and where
+    each cell's rows start (triangles are stored cell by cell)."""
+    tri_adr = np.searchsorted(model.tri_cell, np.arange(model.ncell + 1))
+    local = np.empty_like(model.tri_vert)
+    for c in range(model.ncell):  # build time only
+        verts = model.cell_vertices(c)
+        t = model.tri_vert[tri_adr[c]:tri_adr[c + 1]]
+        order = np.argsort(verts)
+        local[tri_adr[c]:tri_adr[c + 1]] = order[np.searchsorted(verts[order], t)]
+    return np.ascontiguousarray(local), tri_adr
 
 
 def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
@@ -282,7 +306,7 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
 
 def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping, h,
                     substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                    tri_vert, tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
+                    tri_local, tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
                     drift_verts, kin, kin_row, kin_end, kin_vel,
                     sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k, target, tvel,
                     sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius,
@@ -304,7 +328,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     force[:] = 0.0
     # 1. kick by the soft part
     _cell_forces_jit(pos, slow_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
-                     iterations, tri_vert, tri_adr, cell_kvol, cell_v0, False, force, rot, cov)
+                     iterations, tri_local, tri_adr, cell_kvol, cell_v0, False, force, rot, cov)
     fa = np.empty((sa_ids.shape[0], 3))
     _anchor_forces(pos, sa_adr, sa_vert, sa_k, target, tvel, sa_ids, 0.0, force, fa)
     for a in range(sa_ids.shape[0]):
@@ -344,7 +368,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
         # later substeps start from the rotation of the last one, 1/n of a step
         # old: one refinement pass is enough there
         _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                         rot, iterations if i == 0 else 1, tri_vert, tri_adr, cell_kvol, cell_v0,
+                         rot, iterations if i == 0 else 1, tri_local, tri_adr, cell_kvol, cell_v0,
                          False, fast, rot, cov)
         _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, fast, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
