@@ -32,10 +32,13 @@ Material presets:
   integrators' step limit is a CFL bound, ``dt < ~h / sqrt(E / rho)``, about
   0.45 ms for the calibrated hamstrings (0.66 MPa would be the most a 1 ms
   explicit step holds, a fifth of the force). Only those few cells are that
-  stiff (58 of the knee's 760; the rest stay below 600 rad/s), so the shipped
-  knee scenes subcycle just them (``[simulation] stiff_substeps``, a
-  multirate symplectic step: :class:`hybrid.elastic.integrators.MultirateSymplectic`);
-  ``substeps`` subdivides the whole step instead.
+  stiff (58 of the knee's 760; the rest stay below 700 rad/s), so the shipped
+  knee scene subcycles just them and the ring of cells sharing their vertices
+  (``[simulation] stiff_substeps``, a multirate symplectic step:
+  :class:`hybrid.elastic.integrators.MultirateSymplectic`; the choice of cells:
+  :func:`hybrid.elastic.partition.stiff_cells`); ``substeps`` subdivides the
+  whole step instead. ``backend`` picks the force kernels (numba where
+  installed, or the numpy reference: :mod:`hybrid.elastic.kernels`).
 * ``paper``: Table 2 literally: k = 1e6 (muscle) and 5e5 (fat) N/m, 1 kg per
   node (cell-vertex slot).
 """
