@@ -160,13 +160,17 @@ class Scene:
         return dataclasses.asdict(self)
 
 
+def _reject_unknown(given, known, what: str, where: str = "") -> None:
+    """A clear error naming the keys of ``given`` not in ``known``."""
+    unknown = set(given) - set(known)
+    if unknown:
+        raise ValueError(f"{what} {sorted(unknown)}{where}; known: {', '.join(known)}")
+
+
 def _section(name: str, data: dict, source: str):
     cls = SECTIONS[name]
     fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(fields)
-    if unknown:
-        raise ValueError(f"{source}: unknown key(s) {sorted(unknown)} in [{name}]; known: "
-                         f"{', '.join(sorted(fields))}")
+    _reject_unknown(data, sorted(fields), f"{source}: unknown key(s)", f" in [{name}]")
     out = {}
     for key, value in data.items():
         default = fields[key].default
@@ -255,10 +259,7 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     data = dict(data)
     name = data.pop("name", pathlib.Path(source).stem)
     description = data.pop("description", "")
-    unknown = set(data) - set(SECTIONS)
-    if unknown:
-        raise ValueError(f"{source}: unknown section(s) {sorted(unknown)}; known: "
-                         f"{', '.join(SECTIONS)}")
+    _reject_unknown(data, list(SECTIONS), f"{source}: unknown section(s)")
     parts = {}
     for sec, value in data.items():
         if not isinstance(value, dict):

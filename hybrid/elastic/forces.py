@@ -100,7 +100,8 @@ class ForceEvaluator:
 
     def _init_numba(self, model: CellModel) -> None:
         from .kernels import local_triangles
-        self._tri_local, self._tri_adr = local_triangles(model)
+        self.local_triangles = local_triangles(model)
+        self._tri_local, self._tri_adr = self.local_triangles
         self._cells = np.arange(model.ncell)
         self.volume = None
 

@@ -80,9 +80,6 @@ class Integrator(abc.ABC):
     """
 
     name = "base"
-    #: True where the step's forces act at its end positions (backward Euler):
-    #: time-varying targets (kinematic vertices, anchors) are then wanted there
-    forces_at_end = False
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
@@ -218,7 +215,6 @@ class ProjectiveImplicit(Integrator):
     """
 
     name = "implicit"
-    forces_at_end = True
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
@@ -359,8 +355,9 @@ class MultirateSymplectic(SymplecticEuler):
         self.fast = submodel(model, stiff, extra_fast)
         self.slow = submodel(model, ~stiff, extra_slow)
         fm, sm = self.fast.model, self.slow.model
-        self._slow_eval = ForceEvaluator(sm, self.backend, self.slow.slots)
-        self._fast_eval = ForceEvaluator(fm, self.backend, self.fast.slots)
+        if self.backend == "numpy":  # the numba step works on whole-model arrays
+            self._slow_eval = ForceEvaluator(sm, "numpy", self.slow.slots)
+            self._fast_eval = ForceEvaluator(fm, "numpy", self.fast.slots)
         self._fast_inv_mass = self._inv_mass[self.fast.verts]
         self._drift = np.setdiff1d(np.arange(model.nvert), self.fast.verts)
         kin_index = np.full(model.nvert, -1, np.int64)
@@ -376,6 +373,7 @@ class MultirateSymplectic(SymplecticEuler):
                                                    sm.nvert)
         self._contact_fast = self._contact_slow = None
         self._fast_cand = self._slow_cand = np.zeros(0, np.int64)
+        self._fast_cand_mask = fast_cand
         if contact is not None:
             self._fast_cand = np.flatnonzero(fast_cand)
             self._slow_cand = np.flatnonzero(~fast_cand)
@@ -391,8 +389,7 @@ class MultirateSymplectic(SymplecticEuler):
     def _kernel_inputs(self) -> dict:
         """The static arrays of the compiled step (whole-model vertex and cell ids)."""
         m, a, c = self.model, self.anchors, self.contact
-        fast_cand = np.zeros(0, bool) if c is None else np.isin(np.arange(len(c.verts)),
-                                                                 self._fast_cand)
+        fast_cand = self._fast_cand_mask
 
         def groups(ids):
             g = [] if a is None else [a.groups[i] for i in ids]
@@ -405,8 +402,7 @@ class MultirateSymplectic(SymplecticEuler):
             raise ValueError("the numba backend handles cylinder contacts only; use "
                              "backend = 'numpy' for another kind of contact")
         sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
-        from .kernels import local_triangles
-        tri_local, tri_adr = local_triangles(m)
+        tri_local, tri_adr = self._eval.local_triangles  # the whole model's, built once
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),

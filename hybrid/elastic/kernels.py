@@ -245,12 +245,12 @@ def local_triangles(model) -> tuple[np.ndarray, np.ndarray]:
     triangles (``model.tri_vert``) in the cell's own slot numbering, and where
     each cell's rows start (triangles are stored cell by cell)."""
     tri_adr = np.searchsorted(model.tri_cell, np.arange(model.ncell + 1))
-    local = np.empty_like(model.tri_vert)
-    for c in range(model.ncell):  # build time only
-        verts = model.cell_vertices(c)
-        t = model.tri_vert[tri_adr[c]:tri_adr[c + 1]]
-        order = np.argsort(verts)
-        local[tri_adr[c]:tri_adr[c + 1]] = order[np.searchsorted(verts[order], t)]
+    # a (cell, vertex) pair names one slot (no cell repeats a vertex)
+    slot_key = model.slot_cell * model.nvert + model.slot_vert
+    order = np.argsort(slot_key)
+    tri_key = model.tri_cell[:, None] * model.nvert + model.tri_vert
+    slot = order[np.searchsorted(slot_key[order], tri_key)]
+    local = slot - model.cell_adr[model.tri_cell][:, None]
     return np.ascontiguousarray(local), tri_adr
 
 
