@@ -118,14 +118,16 @@ def _choose(selection, every_word: str, every: list, scene: Scene, what: str) ->
 def _select_cells(tm: TissueModel, scene: Scene) -> np.ndarray:
     a = scene.anatomy
     chosen = _choose(a.muscles, "all", [m.name for m in tm.table.muscles], scene,
-                     "unknown muscle(s)")
+                     "[anatomy] muscles: unknown muscle(s)")
     cells = [tm.tissue_cells(m) for m in chosen]
     if a.fat:
         if tm.table.fat is None:
-            raise ValueError(f"scene {scene.name!r} asks for fat, but the anatomy has none")
+            raise ValueError(f"scene {scene.name!r}: [anatomy] fat = true, but the anatomy has "
+                             f"no fat; set fat = false")
         cells.append(tm.kind_cells("fat"))
     if not cells:
-        raise ValueError(f"scene {scene.name!r} has neither muscles nor fat: nothing to simulate")
+        raise ValueError(f"scene {scene.name!r}: [anatomy] muscles and fat select neither "
+                         f"muscles nor fat: nothing to simulate")
     return np.sort(np.concatenate(cells)), chosen
 
 

@@ -1,14 +1,29 @@
 """The ``hybrid`` command line (also ``python -m hybrid``).
 
-Each subcommand parses its arguments and calls the library; a bad input ends
-with a one-line message on stderr and exit status 2, never a traceback.
+Each subcommand parses its arguments and calls the library. Exit status and
+what is printed:
+
+* 0: done; results on stdout (``--json``: strict JSON, a non-finite number as
+  ``null``);
+* 2: bad input, one line on stderr naming the key or option and the fix,
+  never a traceback: options are checked by the same rules as scene files
+  (:mod:`hybrid.rules`), and output paths before anything is written
+  (:mod:`hybrid.outputs`);
+* 1: the simulation diverged: the summary on stdout, the typed error's one
+  line on stderr, the results file kept with ``complete = false``;
+* 130 / 143: stopped by SIGINT (Ctrl-C) / SIGTERM: one line on stderr; a
+  running simulation first writes its frames so far (``complete = false``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import pathlib
 import sys
+
+from .interrupt import Interrupted, StopSignals, exit_status
+from .rules import Number, Rule, rules_of
 
 
 class CliError(Exception):
@@ -20,6 +35,33 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _option(rule: Rule):
+    """An argparse ``type`` that checks the text with a rule (the message names the option)."""
+    numeric = isinstance(getattr(rule, "rule", rule), Number)
+
+    def parse(text: str):
+        value = text
+        if numeric:
+            try:
+                value = int(text)
+            except ValueError:
+                try:
+                    value = float(text)
+                except ValueError:
+                    raise argparse.ArgumentTypeError(
+                        f"must be {rule.describe()}, got {text!r}") from None
+        try:
+            return rule(value)
+        except (ValueError, TypeError):
+            raise argparse.ArgumentTypeError(f"must be {rule.describe()}, got {text!r}") from None
+    return parse
+
+
+def _scene_input(name) -> str | None:
+    """The scene file a ``simulate`` argument names (None for a shipped name)."""
+    return name if str(name).endswith(".toml") else None
 
 
 def _cmd_build(args) -> int:
@@ -38,9 +80,15 @@ def _cmd_build(args) -> int:
     volume = load_volume(vol_path, spacing=table.spacing, origin=table.origin)
     settings = BuildSettings(slice_step=args.slice_step, fat_rays=args.rays,
                              muscle_order=args.muscle_order, merge_distance=args.merge_distance)
+    if args.out:
+        from .outputs import check_paths
+        check_paths({"label volume": vol_path, "tissue table": tab_path}, {})
+        if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
+            raise CliError(f"--out {args.out} is a file; give a directory for the meshes")
     tm = build_tissues(volume, table, settings)
     if args.json:
-        print(json.dumps(tm.counts()))
+        from .scene import strict_json
+        print(strict_json(tm.counts(), non_finite="null"))
     else:
         print(tm.counts_table())
     if args.out:
@@ -59,25 +107,41 @@ def _cmd_scenes(args) -> int:
 
 
 def _cmd_simulate(args) -> int:
+    from .outputs import check_paths
     from .run import format_summary, run_scene
-    from .scene import load_scene
+    from .scene import load_scene, strict_json
+    if args.video:
+        from .render.video import video_settings
+        if not args.video.endswith(".mp4"):
+            raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
+        video_settings(args.video, width=args.width, height=args.height, fps=args.fps,
+                       camera=args.camera, colormap=args.colormap)
+    check_paths({"scene file": _scene_input(args.scene)}, {"--out": args.out,
+                                                          "--video": args.video})
     scene = load_scene(args.scene).with_overrides(
         solver=args.solver, integrator=args.integrator, dt=args.dt, duration=args.duration,
         substeps=args.substeps, stiff_substeps=args.stiff_substeps, backend=args.backend)
-    if args.video and not args.video.endswith(".mp4"):
-        raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
                         colormap=args.colormap,
                         width=args.width, height=args.height, fps=args.fps,
                         progress=not args.quiet)
+    if summary["stopped_by"]:
+        kept = [p for p in (args.out, args.video) if p]
+        print(f"hybrid simulate: {summary['error']}; {summary['frames']} frames written"
+              + (f" to {' and '.join(kept)} (complete = false)" if kept else ""),
+              file=sys.stderr)
+        return exit_status(summary["stopped_by"])
     if args.json:
-        print(json.dumps(summary))
+        print(strict_json(summary, non_finite="null"))
     else:
         print(format_summary(summary))
         for kind, path in (("results", args.out), ("video", args.video)):
             if path:
                 print(f"wrote {kind}: {path}")
-    return 1 if summary["error"] else 0
+    if summary["error"]:
+        print(f"hybrid simulate: {summary['error']}", file=sys.stderr)
+        return 1
+    return 0
 
 
 def _cmd_render(args) -> int:
@@ -98,9 +162,10 @@ def _cmd_render(args) -> int:
 def _cmd_report(args) -> int:
     if args.which == "error-vs-runtime":
         from .report.error_runtime import run_sweep
+        from .scene import strict_json
         summary = run_sweep(args.scenes or ("single_muscle", "knee_flexion"), args.out,
-                            quick=args.quick, progress=None if args.quiet else print)
-        print(json.dumps({k: v for k, v in summary.items()}, indent=1, default=str))
+                            quick=args.quick, progress=None if args.quiet else _progress)
+        print(strict_json(summary, non_finite="null", indent=1))
     else:
         from .report.stability import run_map
         run_map(args.scenes or ("single_muscle", "knee_flexion"), args.out, steps=args.steps)
@@ -109,7 +174,17 @@ def _cmd_report(args) -> int:
     return 0
 
 
+def _progress(line: str) -> None:
+    print(line, file=sys.stderr)
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .anatomy.build import BuildSettings
+    from .render.video import VideoSettings
+    from .scene import SimulationSettings
+    sim = {k: _option(r) for k, r in rules_of(SimulationSettings).items()}
+    video = {k: _option(r) for k, r in rules_of(VideoSettings).items()}
+    build = {k: _option(r) for k, r in rules_of(BuildSettings).items()}
     p = _Parser(prog="hybrid", description="Muscle-driven motion with elastic "
                                 "muscle and fat. SI units; angles on the command line in degrees.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -121,21 +196,21 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("scene", help="scene name (see 'hybrid scenes') or path to a .toml file")
     sm.add_argument("--solver", choices=("hybrid", "pure"))
     sm.add_argument("--integrator", choices=("paper", "symplectic", "implicit"))
-    sm.add_argument("--dt", type=float, help="time step, s")
-    sm.add_argument("--substeps", type=int, help="elastic substeps per step")
-    sm.add_argument("--stiff-substeps", type=int,
+    sm.add_argument("--dt", type=sim["dt"], help="time step, s")
+    sm.add_argument("--substeps", type=sim["substeps"], help="elastic substeps per step")
+    sm.add_argument("--stiff-substeps", type=sim["stiff_substeps"],
                     help="substeps of the stiff cells only (multirate symplectic)")
     sm.add_argument("--backend", choices=("auto", "numpy", "numba"),
                     help="force evaluation: numba kernels or the numpy reference")
-    sm.add_argument("--duration", type=float, help="simulated time, s")
+    sm.add_argument("--duration", type=sim["duration"], help="simulated time, s")
     sm.add_argument("--out", help="results file (.h5)")
     sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
     sm.add_argument("--camera", default="side", choices=("side", "knee"))
     sm.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
                     help="colour map on the skin of the video")
-    sm.add_argument("--width", type=int, default=640)
-    sm.add_argument("--height", type=int, default=480)
-    sm.add_argument("--fps", type=int, default=30)
+    sm.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
+    sm.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
+    sm.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
     sm.add_argument("--quiet", action="store_true", help="no progress line")
     sm.add_argument("--json", action="store_true", help="print the summary as JSON")
     sm.set_defaults(func=_cmd_simulate)
@@ -148,9 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
     rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
     rd.add_argument("--camera", default="side", choices=("side", "knee"))
-    rd.add_argument("--width", type=int, default=640)
-    rd.add_argument("--height", type=int, default=480)
-    rd.add_argument("--fps", type=int, default=30)
+    rd.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
+    rd.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
+    rd.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
     rd.add_argument("--mesh-sequence", action="store_true",
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
@@ -164,7 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
-    rp.add_argument("--steps", type=int, default=100, help="steps per stability-map cell")
+    rp.add_argument("--steps", type=_option(Number(1, 100_000, integer=True)), default=100,
+                    help="steps per stability-map cell (1-100000)")
     rp.add_argument("--quiet", action="store_true")
     rp.set_defaults(func=_cmd_report)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
@@ -172,11 +248,13 @@ def build_parser() -> argparse.ArgumentParser:
                        "when LABELS is left out); print the counts beside the paper's Table 1.")
     b.add_argument("labels", nargs="?", help="label volume (.h5 or .npy)")
     b.add_argument("--tissues", help="tissue table (JSON)")
-    b.add_argument("--slice-step", type=int, default=5, help="use every K-th slice (default 5)")
-    b.add_argument("--rays", type=int, default=None, help="rays of the fat ring (default 12)")
-    b.add_argument("--muscle-order", type=int, default=None,
+    b.add_argument("--slice-step", type=build["slice_step"], default=5,
+                   help="use every K-th slice (default 5)")
+    b.add_argument("--rays", type=build["fat_rays"], default=None,
+                   help="rays of the fat ring, 3-64 (default 12)")
+    b.add_argument("--muscle-order", type=build["muscle_order"], default=None,
                    help="polygon order of every muscle, 3-8 (default: the table's)")
-    b.add_argument("--merge-distance", type=float, default=0.006,
+    b.add_argument("--merge-distance", type=build["merge_distance"], default=0.006,
                    help="shared-vertex merge distance, m (default 0.006)")
     b.add_argument("--out", help="directory for the meshes and the slice overlay image")
     b.add_argument("--format", choices=("ply", "obj", "glb"), default="ply")
@@ -186,14 +264,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run one command; returns its exit status (see the module docstring)."""
+    from .elastic import DivergenceError
     parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except (CliError, ValueError, KeyError, OSError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-        print(f"hybrid {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+    command = ""
+    with StopSignals():
+        try:
+            try:
+                args = parser.parse_args(argv)
+            except SystemExit as e:  # --help, or a usage error already printed
+                return e.code if isinstance(e.code, int) else 2
+            command = args.command
+            return args.func(args)
+        except (CliError, ValueError, KeyError, OSError) as e:
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+            print(f"hybrid {command}: error: {msg}", file=sys.stderr)
+            return 2
+        except DivergenceError as e:
+            print(f"hybrid {command}: {e}", file=sys.stderr)
+            return 1
+        except (Interrupted, KeyboardInterrupt) as e:
+            sig = e if isinstance(e, Interrupted) else Interrupted(2)
+            print(f"hybrid {command}: interrupted by {sig.name}", file=sys.stderr)
+            return sig.exit_status
 
 
 if __name__ == "__main__":

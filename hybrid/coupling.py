@@ -16,6 +16,8 @@ this order (see :mod:`hybrid.simulation` for the splitting and its accuracy):
 
 from __future__ import annotations
 
+import sys
+
 import mujoco
 import numpy as np
 
@@ -31,6 +33,7 @@ class HybridSimulator(SimulatorBase):
     solver = "hybrid"
 
     def __init__(self, sm: SceneModel):
+        _route_mujoco_warnings()
         super().__init__(sm)
         gravity = sm.cell.gravity
         spec = build_spec(sm.body_defs, sm.tissue.bone_meshes, gravity=gravity,
@@ -107,8 +110,30 @@ class HybridSimulator(SimulatorBase):
         bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
         if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self._qadr]):
             from .elastic import DivergenceError
+            said = f" ({_MUJOCO_SAID.pop()})" if _MUJOCO_SAID else ""
+            _MUJOCO_SAID.clear()
             raise DivergenceError(
                 "non-finite", self.steps, self.time,
-                "MuJoCo found a non-finite or huge acceleration of the knee and reset its state",
+                f"MuJoCo found a non-finite or huge acceleration of the knee and reset its "
+                f"state{said}",
                 hint="The tissue's reaction on the bones is explicit (first-order splitting): "
                      "reduce dt, or make the tissue softer or the bones heavier")
+
+
+#: MuJoCo's last unstable-state warning, kept for the typed error's message
+_MUJOCO_SAID: list[str] = []
+
+
+def _on_mujoco_warning(message: str) -> None:
+    """MuJoCo's warnings: the unstable-state one becomes part of our typed
+    error (see :meth:`HybridSimulator.step`); others go to stderr, never stdout."""
+    if "QACC" in message:
+        _MUJOCO_SAID[:] = [message.strip()]
+    else:
+        print(f"MuJoCo warning: {message.strip()}", file=sys.stderr)
+
+
+def _route_mujoco_warnings() -> None:
+    """Install :func:`_on_mujoco_warning` unless the user has a handler of their own."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_on_mujoco_warning)

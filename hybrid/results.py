@@ -1,12 +1,18 @@
 """Results files: one HDF5 file per run, written frame by frame.
 
 Memory stays flat (frames go to disk in blocks of ``ResultsWriter.BLOCK``
-frames as they are made) and a run that is interrupted keeps every frame
-made so far: an error or Ctrl-C writes the block in memory before the file is
-closed (only a killed process loses it, at most one block); the file is valid
-after every block, and its ``complete`` attribute turns true only at a normal
-end (an error is recorded in ``error``). Attribute ``stiff_substeps`` and
-``backend`` record the multirate setting and the force backend used.
+frames as they are made) and a run that is stopped keeps every frame made so
+far: a divergence, Ctrl-C (SIGINT) or SIGTERM writes the block in memory
+before the file is closed; its ``complete`` attribute turns true only at a
+normal end, and ``error`` says why a run stopped (``"interrupted by SIGINT
+..."`` or the divergence). The file is written under a temporary name beside
+the target and renamed when closed (:mod:`hybrid.outputs`): a crash or a
+killed process never leaves a half file under the final name nor destroys a
+previous one. No frame holding a non-finite value is ever stored (the
+simulator's ``frame()`` raises the typed divergence error first). JSON
+attributes are strict JSON (no NaN/Infinity tokens; an infinite scene value
+is the string ``"inf"``). Attributes ``stiff_substeps`` and ``backend``
+record the multirate setting and the force backend used.
 
 Schema ``hybrid-results`` version 1 (F frames, SI units):
 
@@ -49,18 +55,12 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .outputs import AtomicFile
+from .scene import strict_json
 
 SCHEMA = "hybrid-results"
 SCHEMA_VERSION = 1
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm")
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    return str(o)
 
 
 class ResultsWriter:
@@ -68,20 +68,28 @@ class ResultsWriter:
 
     def __init__(self, path, sim):
         self.path = pathlib.Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = AtomicFile(self.path)
         sm = sim.sm
         self.sim = sim
-        self.f = h5py.File(self.path, "w")
+        self.f = h5py.File(self.file.tmp, "w")
+        try:
+            self._start(sm)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _start(self, sm) -> None:
+        sim = self.sim
         f = self.f
         scene = sm.scene
         f.attrs.update(schema=SCHEMA, schema_version=SCHEMA_VERSION, scene=scene.name,
-                       scene_json=json.dumps(scene.to_dict(), default=_json_default),
+                       scene_json=scene.to_json(),
                        solver=sim.solver, integrator=scene.simulation.integrator,
                        dt=sim.dt, substeps=sim.substeps,
                        stiff_substeps=scene.simulation.stiff_substeps,
                        backend=sim.integrator.backend, duration=scene.simulation.duration,
                        wall_time_s=0.0, steps=0, version=__version__, complete=False, error="",
-                       info_json=json.dumps(sm.info, default=_json_default))
+                       info_json=strict_json(sm.info))
         cm = sm.cell
         t = f.create_group("tissue")
         t["vert_rest"] = cm.vert_rest
@@ -169,13 +177,31 @@ class ResultsWriter:
         self._rows = []
         self.f.flush()
 
-    def close(self, wall_time: float, steps: int, error: str = "") -> None:
+    def close(self, wall_time: float, steps: int, error: str = "") -> pathlib.Path:
+        """Write what is left, the run's totals and why it stopped (``error``;
+        empty: it ran to the end, ``complete = true``), and put the file under its name."""
         if self.f:
-            self._write_rows()
-            self.f.attrs.update(wall_time_s=float(wall_time), steps=int(steps),
-                                complete=not error, error=error)
-            self.f.close()
+            try:
+                self._write_rows()
+                self.f.attrs.update(wall_time_s=float(wall_time), steps=int(steps),
+                                    complete=not error, error=error)
+                self.f.close()
+            except BaseException:
+                self.abort()
+                raise
             self.f = None
+            self.file.commit()
+        return self.path
+
+    def abort(self) -> None:
+        """Drop the unfinished file (a previous file of that name stays as it was)."""
+        if self.f:
+            try:
+                self.f.close()
+            except Exception:
+                pass
+            self.f = None
+        self.file.discard()
 
 
 def _append(dset, start: int, data: np.ndarray) -> None:

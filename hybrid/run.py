@@ -8,6 +8,7 @@ for.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 
@@ -51,56 +52,84 @@ class Progress:
 
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
               height: int = 480, fps: int = 30, progress: bool = True,
-              colormap: str = "none") -> dict:
+              colormap: str = "none", handle_signals: bool = True) -> dict:
     """Simulate ``scene``; write results (``out``) and a video (``video``) if given.
 
+    The video settings and both paths are checked before anything is built
+    or written. With ``handle_signals`` (in the main thread), SIGINT (Ctrl-C)
+    and SIGTERM stop the run at the end of the current step: the frames so
+    far are written, the results file says ``complete = false`` and why, and
+    the summary's ``stopped_by`` names the signal. A divergence stops it the
+    same way (``error``). Any other exception drops the unfinished files
+    (:mod:`hybrid.outputs`) and propagates.
+
     Returns a summary dict: final and peak knee angle (deg), peak tension per
-    muscle (N), wall time (s), real-time factor, frames, steps, error.
+    muscle (N), wall time (s), real-time factor, frames, steps, error,
+    stopped_by (a signal name or "").
     """
+    from .interrupt import StopSignals
+    from .outputs import check_paths
+    if video is not None:
+        from .render.video import video_settings
+        video_settings(video, width=width, height=height, fps=fps, camera=camera,
+                       colormap=colormap)
+    check_paths({}, {"results file": out, "video": video})
     sim = make_simulator(scene)
     sc = scene.simulation
     nstep = int(round(sc.duration / sc.dt))
     every = scene.output.frame_every
     writer = None
     live = None
-    if out is not None:
-        from .results import ResultsWriter
-        writer = ResultsWriter(out, sim)
-    if video is not None:
-        from .render import LiveVideo
-        live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
-                         height=height, fps=fps)
     names = sim.sm.muscles.names
     peak = np.zeros(len(names))
-    peak_angle = -np.inf
-    prog = Progress(nstep, sc.dt, enabled=progress)
-    error = ""
+    peak_angle = sim.angle
+    error = stopped_by = ""
     frames = 0
-    t0 = time.perf_counter()
+    signals = StopSignals()
     try:
-        for i in range(nstep + 1):
-            if i % every == 0 or i == nstep:
-                fr = sim.frame(with_positions=writer is not None or live is not None)
-                peak = np.maximum(peak, fr["muscle"]["tension"])
-                if writer is not None:
-                    writer.append(fr)
-                if live is not None:
-                    live.add(fr)
-                frames += 1
-            peak_angle = max(peak_angle, sim.angle)
-            if i == nstep:
-                break
-            sim.step()
-            prog.update(i + 1)
-    except DivergenceError as e:
-        error = str(e)
-    finally:
-        wall = time.perf_counter() - t0
-        prog.done()
-        if writer is not None:
-            writer.close(wall, sim.steps, error)
-        if live is not None:
-            live.close()
+        if out is not None:
+            from .results import ResultsWriter
+            writer = ResultsWriter(out, sim)
+        if video is not None:
+            from .render import LiveVideo
+            live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
+                             height=height, fps=fps)
+        prog = Progress(nstep, sc.dt, enabled=progress)
+        t0 = time.perf_counter()
+        with (signals if handle_signals else contextlib.nullcontext()), signals.deferred():
+            try:
+                for i in range(nstep + 1):
+                    if i % every == 0 or i == nstep:
+                        fr = sim.frame(with_positions=writer is not None or live is not None)
+                        peak = np.maximum(peak, fr["muscle"]["tension"])
+                        if writer is not None:
+                            writer.append(fr)
+                        if live is not None:
+                            live.add(fr)
+                        frames += 1
+                    peak_angle = max(peak_angle, sim.angle)
+                    if i == nstep:
+                        break
+                    if signals.pending:
+                        stopped_by = signals.pending
+                        error = (f"interrupted by {stopped_by} at step {sim.steps}, "
+                                 f"t = {sim.time:.6g} s")
+                        break
+                    sim.step()
+                    prog.update(i + 1)
+            except DivergenceError as e:
+                error = str(e)
+            wall = time.perf_counter() - t0
+            prog.done()
+            if writer is not None:
+                writer.close(wall, sim.steps, error)
+            if live is not None:
+                live.close()
+    except BaseException:
+        for w in (writer, live):
+            if w is not None:
+                w.abort()
+        raise
     return {
         "scene": scene.name, "solver": sim.solver, "integrator": sc.integrator, "dt": sc.dt,
         "stiff_substeps": sc.stiff_substeps, "backend": sim.integrator.backend,
@@ -109,7 +138,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         "peak_tension_n": dict(zip(names, peak.tolist())),
         "wall_time_s": wall, "simulated_s": sim.time,
         "real_time_factor": sim.time / wall if wall > 0 else float("inf"),
-        "frames": frames, "steps": sim.steps, "error": error,
+        "frames": frames, "steps": sim.steps, "error": error, "stopped_by": stopped_by,
     }
 
 
@@ -123,6 +152,4 @@ def format_summary(s: dict) -> str:
     top = sorted(s["peak_tension_n"].items(), key=lambda kv: -kv[1])[:4]
     if top:
         lines.append("peak tensions: " + ", ".join(f"{n} {t:.0f} N" for n, t in top))
-    if s["error"]:
-        lines.append(f"stopped early: {s['error']}")
     return "\n".join(lines)

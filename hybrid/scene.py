@@ -2,7 +2,11 @@
 
 A scene file has the sections below (every key optional, defaults shown in
 the dataclasses). Angles are in degrees in the file (named ``*_deg``); all
-else is SI. An unknown section, key, muscle or bone is an error naming it.
+else is SI. Every key carries its rule (:mod:`hybrid.rules`: type, shape,
+finiteness, range, on the same line as its default) and :func:`check_scene`
+adds the checks across keys and the bounds on work (:data:`MAX_STEPS`,
+:data:`MAX_ELASTIC_STEPS`, :data:`MAX_FRAMES`). An unknown section, key,
+muscle or bone is an error naming it; so is any value a rule refuses.
 Shipped scenes live in ``hybrid/scenes/``; ``hybrid scenes`` lists them.
 
 Material presets:
@@ -50,87 +54,118 @@ import math
 import pathlib
 import tomllib
 
+from .elastic.integrators import INTEGRATORS
+from .rules import Choice, Flag, InvalidValue, Names, Number, Points, Text, Vector, check_fields
+from .rules import field as _f
+
 SCENE_DIR = pathlib.Path(__file__).resolve().parent / "scenes"
+
+#: bounds on the work a scene can ask for (the message names the limit)
+MAX_STEPS = 10_000_000          # duration / dt
+MAX_ELASTIC_STEPS = 1_000_000_000  # duration / dt x substeps x stiff_substeps
+MAX_FRAMES = 100_000            # results frames (each holds every vertex)
+
+_ANGLE = Number(-180.0, 180.0, unit="deg")
+_SECONDS = Number(0.0, 3600.0, unit="s")
+_POSITIVE_PA = Number(0.0, 1e9, lo_open=True, unit="Pa")
+
+
+def _count(lo, hi):
+    return Number(lo, hi, integer=True)
 
 
 @dataclasses.dataclass(frozen=True)
 class AnatomySettings:
-    source: str = "phantom"  # phantom | single_muscle
-    slice_step: int = 5
-    fat_rays: int = 12
-    muscles: object = "all"  # "all", "none" or a list of names
-    fat: bool = True
-    fat_inner: str = "shared"  # shared | bone (every inner fat vertex rides on a bone)
-    merge_distance: float = 0.006
-    joint_release: float = 0.03  # m: bone-shared vertices this close to the hinge's level do not ride
-    muscle_ends: str = "pin"  # pin (end polygon's centroid pinned to the bone) | rigid (it rides)
+    source: str = _f("phantom", Choice("phantom", "single_muscle"))
+    slice_step: int = _f(5, _count(1, 50))
+    fat_rays: int = _f(12, _count(3, 64))
+    muscles: object = _f("all", Names(("all", "none")))  # "all", "none" or a list of names
+    fat: bool = _f(True, Flag())
+    # shared | bone (every inner fat vertex rides on a bone)
+    fat_inner: str = _f("shared", Choice("shared", "bone"))
+    merge_distance: float = _f(0.006, Number(0.0, 0.05, unit="m"))
+    # m: bone-shared vertices this close to the hinge's level do not ride
+    joint_release: float = _f(0.03, Number(0.0, 0.5, unit="m"))
+    # pin (end polygon's centroid pinned to the bone) | rigid (it rides)
+    muscle_ends: str = _f("pin", Choice("pin", "rigid"))
 
 
 @dataclasses.dataclass(frozen=True)
 class MaterialSettings:
-    preset: str = "physical"  # physical | paper
-    active_modulus_pa: object = "calibrate"  # a number, or "calibrate"
-    passive_modulus_pa: float = 3e4
-    fat_modulus_pa: float = 1e4
-    muscle_density: float = 1060.0
-    fat_density: float = 920.0
-    damping: float = 10.0  # 1/s, mass-proportional
-    muscle_volume_ratio: float = 2.0  # volume term of muscle cells, relative to their shape stiffness; 0: none
-    paper_muscle_k: float = 1e6
-    paper_fat_k: float = 5e5
-    paper_node_mass: float = 1.0
+    preset: str = _f("physical", Choice("physical", "paper"))
+    active_modulus_pa: object = _f("calibrate", Choice("calibrate") | _POSITIVE_PA)
+    passive_modulus_pa: float = _f(3e4, _POSITIVE_PA)
+    fat_modulus_pa: float = _f(1e4, _POSITIVE_PA)
+    muscle_density: float = _f(1060.0, Number(100.0, 20000.0, unit="kg/m^3"))
+    fat_density: float = _f(920.0, Number(100.0, 20000.0, unit="kg/m^3"))
+    damping: float = _f(10.0, Number(0.0, 1e4, unit="1/s"))  # mass-proportional
+    # volume term of muscle cells, relative to their shape stiffness; 0: none
+    muscle_volume_ratio: float = _f(2.0, Number(0.0, 100.0))
+    paper_muscle_k: float = _f(1e6, Number(0.0, 1e12, lo_open=True, unit="N/m"))
+    paper_fat_k: float = _f(5e5, Number(0.0, 1e12, lo_open=True, unit="N/m"))
+    paper_node_mass: float = _f(1.0, Number(0.0, 1e3, lo_open=True, unit="kg"))
 
 
 @dataclasses.dataclass(frozen=True)
 class BodySettings:
-    mass_kg: float = 75.0
-    knee_range_deg: tuple = (-5.0, 135.0)
-    knee_damping: float = 0.0
-    initial_knee_deg: float = 0.0
-    drive: str = "dynamic"  # dynamic | kinematic
-    drive_deg: tuple = ((0.0, 0.0), (1.0, 90.0))  # kinematic: (t s, angle deg) points
-    gravity: bool = True
-    wrap_radius: float = 0.045  # m, condyle wrapping cylinder on the hinge axis; 0 = none
-    wrap_half_length: float = 0.05  # m, along the axis
-    wrap_frequency: float = 2000.0  # rad/s: contact stiffness m w^2 per vertex (capped at 1/dt)
+    mass_kg: float = _f(75.0, Number(20.0, 300.0, unit="kg"))
+    knee_range_deg: tuple = _f((-5.0, 135.0), Vector(_ANGLE, 2, increasing=True))
+    knee_damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))
+    initial_knee_deg: float = _f(0.0, _ANGLE)  # inside knee_range_deg
+    drive: str = _f("dynamic", Choice("dynamic", "kinematic"))
+    # kinematic: (t s, angle deg) points, angles inside knee_range_deg
+    drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
+    gravity: bool = _f(True, Flag())
+    # m, condyle wrapping cylinder on the hinge axis; 0 = none
+    wrap_radius: float = _f(0.045, Number(0.0, 0.2, unit="m"))
+    wrap_half_length: float = _f(0.05, Number(0.0, 0.5, lo_open=True, unit="m"))  # along the axis
+    # rad/s: contact stiffness m w^2 per vertex (capped at 1/dt)
+    wrap_frequency: float = _f(2000.0, Number(0.0, 1e6, lo_open=True, unit="rad/s"))
 
 
 @dataclasses.dataclass(frozen=True)
 class ActivationSettings:
-    muscles: object = "contractile"  # "contractile", "none" or a list of names
-    start: float = 0.0
-    ramp: float = 0.05
-    hold: float = math.inf
-    release: float = 0.05
-    c: float = 0.998
-    period: float = 0.001
-    floor: float = 0.6
+    # "contractile", "none" or a list of names
+    muscles: object = _f("contractile", Names(("contractile", "none")))
+    start: float = _f(0.0, _SECONDS)
+    ramp: float = _f(0.05, _SECONDS)
+    hold: float = _f(math.inf, Number(0.0, 3600.0, unit="s", inf_ok=True))
+    release: float = _f(0.05, _SECONDS)
+    c: float = _f(0.998, Number(0.0, 1.0, lo_open=True))
+    period: float = _f(0.001, Number(1e-6, 10.0, unit="s"))
+    floor: float = _f(0.6, Number(0.0, 1.0, lo_open=True))
 
 
 @dataclasses.dataclass(frozen=True)
 class SimulationSettings:
-    solver: str = "hybrid"  # hybrid | pure
-    integrator: str = "symplectic"
-    dt: float = 1e-3
-    duration: float = 1.0
-    substeps: int = 1
-    stiff_substeps: int = 1  # > 1: symplectic only; the stiff cells are subcycled (multirate)
-    implicit_iterations: int = 10
-    implicit_tol: float = 1e-9
-    rotation_iterations: int = 2
-    backend: str = "auto"  # force evaluation: auto (numba where installed) | numpy | numba
-    allow_inverted: bool = False  # True: a cell turned inside out does not stop the run
-    check_dt: bool = True  # refuse an explicit step past the predicted limit at build time
+    solver: str = _f("hybrid", Choice("hybrid", "pure"))
+    integrator: str = _f("symplectic", Choice(*INTEGRATORS))
+    dt: float = _f(1e-3, Number(1e-7, 0.1, unit="s"))
+    duration: float = _f(1.0, Number(0.0, 3600.0, lo_open=True, unit="s"))
+    substeps: int = _f(1, _count(1, 1000))
+    # > 1: symplectic only; the stiff cells are subcycled (multirate)
+    stiff_substeps: int = _f(1, _count(1, 1000))
+    implicit_iterations: int = _f(10, _count(1, 1000))
+    implicit_tol: float = _f(1e-9, Number(0.0, 1.0, lo_open=True, hi_open=True))
+    rotation_iterations: int = _f(2, _count(1, 20))
+    # force evaluation: auto (numba where installed) | numpy | numba
+    backend: str = _f("auto", Choice("auto", "numpy", "numba"))
+    # True: a cell turned inside out does not stop the run
+    allow_inverted: bool = _f(False, Flag())
+    # refuse an explicit step past the predicted limit at build time
+    check_dt: bool = _f(True, Flag())
 
 
 @dataclasses.dataclass(frozen=True)
 class OutputSettings:
-    frame_every: int = 10
+    frame_every: int = _f(10, _count(1, 1_000_000))
 
 
 SECTIONS = {"anatomy": AnatomySettings, "materials": MaterialSettings, "body": BodySettings,
             "activation": ActivationSettings, "simulation": SimulationSettings,
             "output": OutputSettings}
+#: the scene file's top-level keys other than sections
+TOP_LEVEL = {"name": Text(100, min_len=1), "description": Text(2000)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -144,8 +179,9 @@ class Scene:
     simulation: SimulationSettings = SimulationSettings()
     output: OutputSettings = OutputSettings()
 
-    def with_overrides(self, **sim) -> "Scene":
-        """A copy with ``simulation`` settings replaced (None values ignored).
+    def with_overrides(self, source: str = "command line", **sim) -> "Scene":
+        """A copy with ``simulation`` settings replaced (None values ignored),
+        checked by the same rules as the file (messages name ``source``).
 
         Naming an integrator other than ``symplectic`` without a
         ``stiff_substeps`` resets that to 1 (only the symplectic step is multirate).
@@ -153,119 +189,102 @@ class Scene:
         sim = {k: v for k, v in sim.items() if v is not None}
         if sim.get("integrator", "symplectic") != "symplectic":
             sim.setdefault("stiff_substeps", 1)
-        return dataclasses.replace(self, simulation=_section(
-            "simulation", {**dataclasses.asdict(self.simulation), **sim}, self.name))
+        section = check_fields(SimulationSettings, sim, f"{source}: [simulation]")
+        scene = dataclasses.replace(self, simulation=dataclasses.replace(self.simulation, **{
+            k: getattr(section, k) for k in sim}))
+        check_scene(scene, source)
+        return scene
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
-
-def _reject_unknown(given, known, what: str, where: str = "") -> None:
-    """A clear error naming the keys of ``given`` not in ``known``."""
-    unknown = set(given) - set(known)
-    if unknown:
-        raise ValueError(f"{what} {sorted(unknown)}{where}; known: {', '.join(known)}")
-
-
-def _section(name: str, data: dict, source: str):
-    cls = SECTIONS[name]
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    _reject_unknown(data, sorted(fields), f"{source}: unknown key(s)", f" in [{name}]")
-    out = {}
-    for key, value in data.items():
-        default = fields[key].default
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise ValueError(f"{source}: [{name}] {key} must be true or false")
-        if isinstance(default, (int, float)) and not isinstance(default, bool):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{source}: [{name}] {key} must be a number, got {value!r}")
-            if isinstance(default, int) and not float(value).is_integer():
-                raise ValueError(f"{source}: [{name}] {key} must be an integer, got {value!r}")
-            value = type(default)(value)
-        if isinstance(default, tuple):
-            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
-        out[key] = value
-    obj = cls(**out)
-    _check_section(name, obj, source)
-    return obj
+    def to_json(self) -> str:
+        """Strict JSON (no NaN or Infinity tokens): an infinite value, as in
+        ``[activation] hold = inf``, is written as the string ``"inf"``,
+        which the rules read back as infinity."""
+        return strict_json(self.to_dict())
 
 
-def _check_section(name, obj, source):
-    def bad(msg):
-        raise ValueError(f"{source}: [{name}] {msg}")
+def strict_json(obj, non_finite="string", **kw) -> str:
+    """``json.dumps`` that never writes the NaN/Infinity tokens strict readers reject.
 
-    if name == "anatomy":
-        if obj.source not in ("phantom", "single_muscle"):
-            bad(f"source must be 'phantom' or 'single_muscle', got {obj.source!r}")
-        if obj.fat_inner not in ("shared", "bone"):
-            bad("fat_inner must be 'shared' or 'bone'")
-        if obj.muscle_ends not in ("pin", "rigid"):
-            bad("muscle_ends must be 'pin' or 'rigid'")
-        if not (obj.muscles in ("all", "none") or isinstance(obj.muscles, (list, tuple))):
-            bad("muscles must be 'all', 'none' or a list of muscle names")
-    elif name == "materials":
-        if obj.preset not in ("physical", "paper"):
-            bad(f"preset must be 'physical' or 'paper', got {obj.preset!r}")
-        if obj.active_modulus_pa != "calibrate" and not (
-                isinstance(obj.active_modulus_pa, (int, float)) and obj.active_modulus_pa > 0):
-            bad("active_modulus_pa must be a positive number or 'calibrate'")
-        for k in ("passive_modulus_pa", "fat_modulus_pa", "muscle_density", "fat_density",
-                  "paper_muscle_k", "paper_fat_k", "paper_node_mass"):
-            if not getattr(obj, k) > 0:
-                bad(f"{k} must be positive")
-        if not obj.damping >= 0:
-            bad("damping must be >= 0 (1/s)")
-        if not obj.muscle_volume_ratio >= 0:
-            bad("muscle_volume_ratio must be >= 0")
-    elif name == "body":
-        lo, hi = obj.knee_range_deg
-        if not lo < hi:
-            bad("knee_range_deg must be [low, high] with low < high")
-        if obj.drive not in ("dynamic", "kinematic"):
-            bad("drive must be 'dynamic' or 'kinematic'")
-        if not obj.mass_kg > 0:
-            bad("mass_kg must be positive")
-        ts = [p[0] for p in obj.drive_deg]
-        if len(ts) < 1 or any(b <= a for a, b in zip(ts, ts[1:])):
-            bad("drive_deg must be (time, angle) points with increasing times")
-    elif name == "activation":
-        if not (obj.muscles in ("contractile", "none") or isinstance(obj.muscles, (list, tuple))):
-            bad("muscles must be 'contractile', 'none' or a list of muscle names")
-    elif name == "simulation":
-        from .elastic import INTEGRATORS
-        if obj.solver not in ("hybrid", "pure"):
-            bad(f"solver must be 'hybrid' or 'pure', got {obj.solver!r}")
-        if obj.integrator not in INTEGRATORS:
-            bad(f"integrator must be one of {', '.join(INTEGRATORS)}, got {obj.integrator!r}")
-        if not obj.dt > 0:
-            bad("dt must be positive (s)")
-        if not obj.duration > 0:
-            bad("duration must be positive (s)")
-        if obj.substeps < 1:
-            bad("substeps must be >= 1")
-        if obj.backend not in ("auto", "numpy", "numba"):
-            bad(f"backend must be 'auto', 'numpy' or 'numba', got {obj.backend!r}")
-        if obj.stiff_substeps < 1:
-            bad("stiff_substeps must be >= 1")
-        if obj.stiff_substeps > 1 and obj.integrator != "symplectic":
-            bad(f"stiff_substeps > 1 (multirate) needs integrator = 'symplectic', not "
-                f"{obj.integrator!r}; set stiff_substeps = 1 or use substeps")
-    elif name == "output":
-        if obj.frame_every < 1:
-            bad("frame_every must be >= 1")
+    Non-finite floats become ``"inf"``, ``"-inf"``, ``"nan"`` (``non_finite =
+    "string"``) or ``null`` (``"null"``); numpy scalars and arrays become numbers
+    and lists.
+    """
+    import json
+
+    import numpy as np
+
+    def clean(o):
+        if isinstance(o, dict):
+            return {str(k): clean(v) for k, v in o.items()}
+        if isinstance(o, (list, tuple)):
+            return [clean(v) for v in o]
+        if isinstance(o, np.ndarray):
+            return clean(o.tolist())
+        if isinstance(o, np.generic):
+            return clean(o.item())
+        if isinstance(o, float) and not math.isfinite(o):
+            return None if non_finite == "null" else ("nan" if math.isnan(o) else
+                                                      ("inf" if o > 0 else "-inf"))
+        if o is None or isinstance(o, (bool, int, float, str)):
+            return o
+        return str(o)
+
+    return json.dumps(clean(obj), allow_nan=False, **kw)
+
+
+def check_scene(scene: Scene, source: str) -> None:
+    """Checks across keys (each value has passed its own rule already)."""
+    def bad(section, key, msg):
+        raise InvalidValue(f"[{section}] {key}", f"{source}: [{section}] {key} {msg}")
+
+    b, s = scene.body, scene.simulation
+    lo, hi = b.knee_range_deg
+    if not lo <= b.initial_knee_deg <= hi:
+        bad("body", "initial_knee_deg", f"= {b.initial_knee_deg:g} is outside knee_range_deg "
+            f"[{lo:g}, {hi:g}]; move it inside the range")
+    if b.drive == "kinematic":
+        out = [q for _, q in b.drive_deg if not lo <= q <= hi]
+        if out:
+            bad("body", "drive_deg", f"has angles {out} outside knee_range_deg [{lo:g}, {hi:g}]")
+    if s.stiff_substeps > 1 and s.integrator != "symplectic":
+        bad("simulation", "stiff_substeps",
+            f"> 1 (multirate) needs integrator = 'symplectic', not {s.integrator!r}; set "
+            f"stiff_substeps = 1 or use substeps")
+    if s.duration < s.dt:
+        bad("simulation", "duration", f"= {s.duration:g} s is shorter than one step "
+            f"(dt = {s.dt:g} s)")
+    steps = s.duration / s.dt
+    if steps > MAX_STEPS:
+        bad("simulation", "duration", f"/ dt = {steps:.3g} steps is more than the limit of "
+            f"{MAX_STEPS:,}; shorten the run or take a larger dt")
+    if steps * s.substeps * s.stiff_substeps > MAX_ELASTIC_STEPS:
+        bad("simulation", "substeps", f"x stiff_substeps x duration / dt = "
+            f"{steps * s.substeps * s.stiff_substeps:.3g} elastic steps is more than the limit "
+            f"of {MAX_ELASTIC_STEPS:,}")
+    frames = steps / scene.output.frame_every
+    if frames > MAX_FRAMES:
+        bad("output", "frame_every", f"= {scene.output.frame_every} gives {frames:.3g} frames, "
+            f"more than the limit of {MAX_FRAMES:,}; raise frame_every")
 
 
 def parse_scene(data: dict, source: str = "scene") -> Scene:
+    """A :class:`Scene` from decoded TOML; every key checked (:mod:`hybrid.rules`)."""
     data = dict(data)
-    name = data.pop("name", pathlib.Path(source).stem)
-    description = data.pop("description", "")
-    _reject_unknown(data, list(SECTIONS), f"{source}: unknown section(s)")
-    parts = {}
-    for sec, value in data.items():
-        if not isinstance(value, dict):
-            raise ValueError(f"{source}: [{sec}] must be a table")
-        parts[sec] = _section(sec, value, source)
-    return Scene(name=name, description=description, **parts)
+    top = {k: TOP_LEVEL[k].check(data.pop(k), f"{source}: {k}") for k in list(data)
+           if k in TOP_LEVEL}
+    unknown = sorted(set(data) - set(SECTIONS), key=str)
+    if unknown:
+        raise InvalidValue(unknown[0], f"{source}: unknown section(s) {unknown}; known: "
+                                       f"{', '.join(list(SECTIONS) + list(TOP_LEVEL))}")
+    parts = {sec: check_fields(SECTIONS[sec], value, f"{source}: [{sec}]")
+             for sec, value in data.items()}
+    scene = Scene(name=top.get("name", pathlib.Path(source).stem),
+                  description=top.get("description", ""), **parts)
+    check_scene(scene, source)
+    return scene
 
 
 def list_scenes() -> dict[str, str]:

@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .assembly import SceneModel, check_time_step
-from .elastic import DivergenceCheck, make_control, make_integrator, make_state
+from .elastic import DivergenceCheck, DivergenceError, make_control, make_integrator, make_state
 from .elastic.geometry import cross_rows
 from .elastic.partition import stiff_cells
 
@@ -257,7 +257,23 @@ class SimulatorBase(abc.ABC):
             rot, origin, _, _ = self.body_poses()
             out["body_rot"] = rot
             out["body_pos"] = origin
+        self._check_finite(out)
         return out
+
+    def _check_finite(self, frame: dict) -> None:
+        """The typed error, naming the quantities, if any value of ``frame`` is
+        not finite: no NaN is ever stored or drawn."""
+        bad = []
+        for key, value in frame.items():
+            items = value.items() if isinstance(value, dict) else ((None, value),)
+            for sub, v in items:
+                if not np.isfinite(v).all():
+                    bad.append(key if sub is None else f"{key}/{sub}")
+        if bad:
+            raise DivergenceError(
+                "non-finite", self.steps, self.time, f"the frame's {', '.join(bad)} "
+                f"{'is' if len(bad) == 1 else 'are'} not finite",
+                hint="Check the scene's values; a smaller dt or more substeps if it ran for a while")
 
     @abc.abstractmethod
     def step(self) -> None:

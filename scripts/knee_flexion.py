@@ -5,7 +5,9 @@ results and a video, print the summary (a thin wrapper over the library).
 """
 
 import argparse
+import sys
 
+from hybrid.interrupt import exit_status
 from hybrid.run import format_summary, run_scene
 from hybrid.scene import load_scene
 
@@ -20,6 +22,10 @@ def main(argv=None) -> int:
     scene = load_scene(args.scene).with_overrides(duration=args.duration)
     summary = run_scene(scene, out=args.out, video=args.video)
     print(format_summary(summary))
+    if summary["error"]:
+        print(summary["error"], file=sys.stderr)
+    if summary["stopped_by"]:
+        return exit_status(summary["stopped_by"])
     return 1 if summary["error"] else 0
 
 

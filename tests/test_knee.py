@@ -153,10 +153,10 @@ def test_kinematic_drive_follows_its_profile():
 
 @pytest.mark.parametrize("data, message", [
     ({"simulation": {"integrator": "rk4"}}, "integrator must be one of"),
-    ({"simulation": {"dtt": 0.1}}, r"unknown key\(s\) \['dtt'\]"),
+    ({"simulation": {"dtt": 0.1}}, r"\[simulation\]: unknown keys \['dtt'\]"),
     ({"simulation": {"integrator": "implicit", "stiff_substeps": 4}},
      "stiff_substeps > 1 \\(multirate\\) needs integrator = 'symplectic'"),
-    ({"simulation": {"backend": "cuda"}}, "backend must be 'auto', 'numpy' or 'numba'"),
+    ({"simulation": {"backend": "cuda"}}, "backend must be one of 'auto', 'numpy', 'numba'"),
     ({"bogus": {}}, r"unknown section\(s\) \['bogus'\]"),
     ({"anatomy": {"muscles": ["biceps_femoris_long", "nope"]}}, r"unknown muscle\(s\) \['nope'\]"),
     ({"activation": {"muscles": ["gracilis"]}, "anatomy": {"muscles": ["semitendinosus"]}},

@@ -34,7 +34,7 @@ def test_build_writes_meshes_and_overlay(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["build", "missing.h5"], "--tissues"),
     (["build", "missing.h5", "--tissues", "missing.json"], "does not exist"),
-    (["build", "--slice-step", "0"], "slice_step"),
+    (["build", "--slice-step", "0"], "--slice-step"),
 ])
 def test_build_bad_input_is_one_line(args, message):
     res = run("-m", "hybrid", *args, check=False)

@@ -30,9 +30,11 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from ..rules import Maybe, Number, rules_of
+from ..rules import field as _f
 from .mesh import Mesh
 from .polygon import PolygonError, polygon, ring
-from .table import TissueTable
+from .table import MAX_RAYS, TissueTable
 from .tissue import (
     FAT_FREE, FAT_SHARED_BONE, FAT_SHARED_MUSCLE, MUSCLE_END, MUSCLE_SHARED_BONE,
     MUSCLE_SHARED_FAT, MUSCLE_SHARED_MUSCLE, SKIN, TissueModel,
@@ -56,20 +58,14 @@ class BuildSettings:
         merge_distance: vertices of different tissues closer than this merge, m.
     """
 
-    slice_step: int = 5
-    fat_rays: int | None = None
-    muscle_order: int | None = None
-    merge_distance: float = 0.006
+    slice_step: int = _f(5, Number(1, 50, integer=True))
+    fat_rays: int | None = _f(None, Maybe(Number(3, MAX_RAYS, integer=True)))
+    muscle_order: int | None = _f(None, Maybe(Number(3, 8, integer=True)))
+    merge_distance: float = _f(0.006, Number(0.0, 0.05, unit="m"))
 
     def __post_init__(self):
-        if not isinstance(self.slice_step, (int, np.integer)) or self.slice_step < 1:
-            raise ValueError(f"slice_step must be a positive integer, got {self.slice_step!r}")
-        if self.fat_rays is not None and self.fat_rays < 3:
-            raise ValueError("fat_rays must be >= 3")
-        if self.muscle_order is not None and not 3 <= self.muscle_order <= 8:
-            raise ValueError("muscle_order must be between 3 and 8")
-        if not self.merge_distance >= 0:
-            raise ValueError("merge_distance must be >= 0 (m)")
+        for name, rule in rules_of(BuildSettings).items():
+            object.__setattr__(self, name, rule.check(getattr(self, name), name))
 
 
 def _order_from_shape(mask: np.ndarray) -> int:
@@ -140,7 +136,8 @@ def build_tissues(volume: LabelVolume, table: TissueTable,
         sampled = [k for k in ks if k in present[m.name]]
         if len(sampled) < 2:
             raise ValueError(f"muscle {m.name!r} appears in fewer than 2 of the sampled slices "
-                             f"(every {settings.slice_step}th); use a smaller slice step")
+                             f"(every {settings.slice_step}th); use a smaller slice_step "
+                             f"(--slice-step)")
     orders = {}
     # per-slice vertex records: (tissue index, role, j, x, y); role: 0 polygon,
     # 1 fat inner, 2 fat outer (skin)

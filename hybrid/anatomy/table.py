@@ -23,18 +23,31 @@ import dataclasses
 import json
 import pathlib
 
+from ..rules import Choice, Flag, InvalidValue, Maybe, Number, Text, Vector, check_fields, show
+from ..rules import field as _f
+
 KINDS = ("bone", "muscle", "fat")
+#: most rays of one polygon (bone order, fat ring): each costs a ray cast per slice
+MAX_RAYS = 64
+#: most tissues in one table
+MAX_TISSUES = 256
+_NAME = Text(100, min_len=1)
 
 
 @dataclasses.dataclass(frozen=True)
 class Tissue:
-    label: int
-    name: str
-    kind: str
-    order: int | None = None
-    origin: str | None = None
-    insertion: str | None = None
-    contractile: bool = False
+    label: int = _f(None, Number(1, 2**31 - 1, integer=True))
+    name: str = _f(None, _NAME)
+    kind: str = _f(None, Choice(*KINDS))
+    order: int | None = _f(None, Maybe(Number(3, MAX_RAYS, integer=True)))
+    origin: str | None = _f(None, Maybe(_NAME))
+    insertion: str | None = _f(None, Maybe(_NAME))
+    contractile: bool = _f(False, Flag())
+
+
+#: the table's own keys besides ``tissues``
+GEOMETRY = {"spacing_m": Vector(Number(1e-5, 1.0, unit="m"), 3),
+            "origin_m": Vector(Number(-100.0, 100.0, unit="m"), 3)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,34 +103,28 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
     """Validate a decoded JSON table. ValueError names the entry and the fix."""
     if not isinstance(data, dict) or not isinstance(data.get("tissues"), list):
         raise ValueError(f"{source}: expected an object with a list 'tissues'")
-    extra = set(data) - {"tissues", "spacing_m", "origin_m"}
+    extra = sorted(set(data) - {"tissues", *GEOMETRY})
     if extra:
-        raise ValueError(f"{source}: unknown keys {sorted(extra)}; allowed: tissues, spacing_m, "
-                         f"origin_m")
-    allowed = {f.name for f in dataclasses.fields(Tissue)}
+        raise ValueError(f"{source}: unknown keys {extra}; allowed: tissues, "
+                         f"{', '.join(GEOMETRY)}")
+    if not 1 <= len(data["tissues"]) <= MAX_TISSUES:
+        raise ValueError(f"{source}: 'tissues' must list 1 to {MAX_TISSUES} tissues, got "
+                         f"{len(data['tissues'])}")
+    geometry = {k: GEOMETRY[k].check(data[k], f"{source}: {k}") for k in GEOMETRY if k in data}
     tissues, labels, names = [], set(), set()
     for i, row in enumerate(data["tissues"]):
         where = f"{source}, entry {i}"
         if not isinstance(row, dict):
-            raise ValueError(f"{where}: expected an object")
-        unknown = set(row) - allowed
-        if unknown:
-            raise ValueError(f"{where}: unknown keys {sorted(unknown)}; allowed: {sorted(allowed)}")
+            raise ValueError(f"{where}: expected an object, got {show(row)}")
         for key in ("label", "name", "kind"):
             if key not in row:
-                raise ValueError(f"{where}: missing '{key}'")
-        t = Tissue(**row)
+                raise InvalidValue(key, f"{where}: missing '{key}'")
+        t = check_fields(Tissue, row, where)
         where = f"{source}, tissue {t.name!r}"
-        if not isinstance(t.label, int) or t.label <= 0:
-            raise ValueError(f"{where}: label must be a positive integer (0 is background)")
-        if t.kind not in KINDS:
-            raise ValueError(f"{where}: kind must be one of {KINDS}, got {t.kind!r}")
         if t.label in labels:
             raise ValueError(f"{where}: label {t.label} is used twice")
         if t.name in names:
             raise ValueError(f"{where}: name is used twice")
-        if t.order is not None and (not isinstance(t.order, int) or t.order < 3):
-            raise ValueError(f"{where}: order must be an integer >= 3")
         if t.kind == "muscle":
             if t.order is not None and t.order > 8:
                 raise ValueError(f"{where}: muscle polygons are 3- to 8-gons, got {t.order}")
@@ -126,7 +133,7 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
         labels.add(t.label)
         names.add(t.name)
         tissues.append(t)
-    table = TissueTable(tuple(tissues), data.get("spacing_m"), data.get("origin_m"))
+    table = TissueTable(tuple(tissues), geometry.get("spacing_m"), geometry.get("origin_m"))
     bones = {b.name for b in table.bones}
     for m in table.muscles:
         for end in (m.origin, m.insertion):

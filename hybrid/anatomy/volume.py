@@ -26,6 +26,10 @@ import numpy as np
 
 from .table import TissueTable
 
+#: bounds on a label volume (each axis; all voxels), so one file cannot make a
+#: build run for minutes or fill the memory
+MAX_AXIS = 4096
+MAX_VOXELS = 200_000_000
 AXES = "labels[k, i, j]: k -> +z (superior), i -> +y (anterior), j -> +x (lateral, right limb)"
 
 
@@ -41,6 +45,12 @@ class LabelVolume:
                              f"{self.labels.shape}")
         if not np.issubdtype(self.labels.dtype, np.integer):
             raise ValueError(f"labels must be integers, got {self.labels.dtype}")
+        if min(self.labels.shape) < 1 or max(self.labels.shape) > MAX_AXIS \
+                or self.labels.size > MAX_VOXELS:
+            raise ValueError(f"a label volume must have 1 to {MAX_AXIS} voxels along each axis "
+                             f"and at most {MAX_VOXELS:,} in all, got shape {self.labels.shape}")
+        if self.labels.min() < 0:
+            raise ValueError(f"labels must be >= 0 (0 is background), found {self.labels.min()}")
         sp = np.asarray(self.spacing, float)
         if sp.shape != (3,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0):
             raise ValueError(f"spacing must be 3 positive numbers in metres (slice, row, col), "
@@ -82,21 +92,38 @@ def load_volume(path, spacing=None, origin=None) -> LabelVolume:
     if path.suffix in (".h5", ".hdf5"):
         try:
             with h5py.File(path, "r") as f:
-                if "labels" not in f:
+                if not isinstance(f.get("labels"), h5py.Dataset):
                     raise ValueError(f"{path}: no dataset 'labels'")
-                labels = f["labels"][()]
+                d = f["labels"]
+                if d.ndim != 3 or d.size > MAX_VOXELS:
+                    raise ValueError(f"{path}: 'labels' must be 3-D with at most "
+                                     f"{MAX_VOXELS:,} voxels, got shape {d.shape}")
+                labels = d[()]
                 spacing = f.attrs.get("spacing_m") if spacing is None else spacing
                 origin = f.attrs.get("origin_m", (0.0, 0.0, 0.0)) if origin is None else origin
         except OSError as e:
             raise ValueError(f"{path} is not a readable HDF5 file: {e}") from None
     elif path.suffix == ".npy":
-        labels = np.load(path, allow_pickle=False)
+        try:
+            labels = np.load(path, allow_pickle=False, mmap_mode="r")
+        except (ValueError, OSError, EOFError) as e:
+            raise ValueError(f"{path} is not a readable .npy array: {e}") from None
+        if labels.ndim != 3 or labels.size > MAX_VOXELS:
+            raise ValueError(f"{path}: labels must be 3-D with at most {MAX_VOXELS:,} voxels, "
+                             f"got shape {labels.shape}")
+        labels = np.array(labels)
         origin = (0.0, 0.0, 0.0) if origin is None else origin
     else:
         raise ValueError(f"{path}: unsupported format; use .h5 or .npy")
     if spacing is None:
         raise ValueError(f"{path}: spacing is missing; give spacing_m (slice, row, col) in "
                          f"metres in the file's attributes or the tissue table")
+    try:
+        spacing = np.asarray(spacing, float)
+        origin = np.asarray(origin, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: spacing_m and origin_m must be 3 numbers each (m), got "
+                         f"{spacing!r} and {origin!r}") from None
     return LabelVolume(np.asarray(labels), spacing, origin)
 
 

@@ -51,7 +51,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .contact import CylinderContact
-from .diagnostics import DivergenceCheck, check_step, stiffness_matrix
+from .diagnostics import DivergenceCheck, DivergenceError, check_step, stiffness_matrix
 from .forces import ForceEvaluator
 from .model import CellModel
 from .partition import stiff_cells, submodel
@@ -163,7 +163,10 @@ class Integrator(abc.ABC):
         as they are), so that compiled kernels are loaded now rather than in the
         first real step (numba: ~0.3 s from its cache, seconds to compile)."""
         if self.backend == "numba":
-            self.step(state.copy(), control)
+            try:
+                self.step(state.copy(), control)
+            except DivergenceError:
+                pass  # the kernels are loaded; the run's own first step reports it, typed
 
 
 class _Explicit(Integrator):

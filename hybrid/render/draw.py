@@ -10,11 +10,12 @@ import pathlib
 
 import numpy as np
 
+from ..outputs import AtomicFile, check_paths
 from ..results import open_results
 from . import colormap as cmap
 from .stage import Stage
 from .topology import Topology, from_results, from_scene_model
-from .video import VideoSink, write_sheet
+from .video import VideoSink, video_settings, write_sheet
 
 
 def _label(kind: str, t: float) -> str:
@@ -37,6 +38,9 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
     out = pathlib.Path(out)
     if out.suffix.lower() not in (".mp4", ".png"):
         raise ValueError(f"output must be .mp4 or .png, got {out.name!r}")
+    video_settings(out, width=width, height=height, fps=fps, camera=camera,
+                   colormap=colormap)
+    check_paths({"results file": path}, {"--out": out})
     with open_results(path) as f:
         topo = from_results(f)
         n = f["time"].shape[0]
@@ -58,8 +62,10 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
             try:
                 for k in frames:
                     sink.add(image(k))
-            finally:
-                sink.close()
+            except BaseException:
+                sink.abort()
+                raise
+            sink.close()
         finally:
             stage.close()
     return out
@@ -112,9 +118,9 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                 parts.append(trimesh.Trimesh((v - topo.body_origin[bi]) @ r.T + p, fc,
                                              vertex_colors=[235, 228, 210, 255], process=False))
             mesh = trimesh.util.concatenate(parts)
-            p = out_dir / f"frame_{k:05d}.{fmt}"
-            mesh.export(p)
-            written.append(p)
+            with AtomicFile(out_dir / f"frame_{k:05d}.{fmt}") as file:
+                mesh.export(file.tmp, file_type=fmt)
+            written.append(file.path)
     return written
 
 
@@ -123,6 +129,8 @@ class LiveVideo:
 
     def __init__(self, sim, path, camera: str = "side", colormap: str = "none",
                  width: int = 640, height: int = 480, fps: int = 30):
+        video_settings(path, width=width, height=height, fps=fps, camera=camera,
+                       colormap=colormap)
         self.topo: Topology = from_scene_model(sim.sm)
         self.stage = Stage(self.topo, width, height, colormap)
         self.stage.set_camera(camera)  # validates the name now, not at the first frame
@@ -136,5 +144,13 @@ class LiveVideo:
                                   _label(self.colormap, fr["time"])))
 
     def close(self) -> None:
-        self.sink.close()
+        """Finish the video and put it under its name."""
+        try:
+            self.sink.close()
+        finally:
+            self.stage.close()
+
+    def abort(self) -> None:
+        """Drop the unfinished video (a previous file of that name stays)."""
+        self.sink.abort()
         self.stage.close()

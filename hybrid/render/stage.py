@@ -92,8 +92,10 @@ class Stage:
         self.topo = topo
         self.colormap = colormap
         self.width, self.height = int(width), int(height)
-        if self.width < 16 or self.height < 16:
-            raise ValueError("width and height must be at least 16 pixels")
+        from .video import MAX_SIDE
+        if not (16 <= self.width <= MAX_SIDE and 16 <= self.height <= MAX_SIDE):
+            raise ValueError(f"width and height must be 16 to {MAX_SIDE} pixels, got "
+                             f"{self.width} x {self.height}")
         spec = mujoco.MjSpec()
         spec.visual.global_.offwidth = max(self.width, 640)
         spec.visual.global_.offheight = max(self.height, 480)
@@ -177,7 +179,11 @@ class Stage:
         self._mocap = {name: self.model.body(f"bone_{name}").mocapid[0] for name in topo.bones}
         self._bone_rest = {name: np.asarray(v, float).mean(axis=0)
                            for name, (v, _, _) in topo.bones.items()}
-        self.renderer = mujoco.Renderer(self.model, self.height, self.width)
+        try:
+            self.renderer = mujoco.Renderer(self.model, self.height, self.width)
+        except (mujoco.FatalError, ValueError, RuntimeError) as e:
+            raise ValueError(f"could not make a {self.width} x {self.height} off-screen image "
+                             f"({e}); try a smaller --width/--height") from None
         self.scene_option = mujoco.MjvOption()
         self.scene_option.flags[mujoco.mjtVisFlag.mjVIS_LIGHT] = False
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)

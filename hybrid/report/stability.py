@@ -31,6 +31,8 @@ from .runs import RunSpec, build_scene, measure
 STIFFNESS = (1e2, 1e4, 1e6, 1e8, 1e10)
 STEPS = (1e-5, 1e-4, 1e-3, 1e-2, 1e-1)
 INTEGRATORS = ("paper", "symplectic", "implicit")
+#: most steps per map cell (the map has ~100 cells per scene)
+MAX_STEPS = 100_000
 
 
 KINEMATIC = {"single_muscle": (("drive", "kinematic"), ("drive_deg", ((0.0, 0.0), (1.0, 30.0))))}
@@ -53,6 +55,10 @@ def predicted_limit(scene: str, integrator: str, k: float) -> float:
 def run_map(scenes=("single_muscle", "knee_flexion"), out_dir="out/stability",
             stiffness=STIFFNESS, steps_dt=STEPS, steps: int = 100,
             executor: cf.Executor | None = None) -> list[dict]:
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        # zero steps would mark every cell stable without running it
+        raise ValueError(f"steps per stability-map cell must be an integer from 1 to "
+                         f"{MAX_STEPS}, got {steps!r}")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     own = executor is None

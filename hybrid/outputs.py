@@ -1,0 +1,80 @@
+"""The user's files: outputs never half-written, inputs never overwritten.
+
+Every file a command writes (results, videos, image sheets, mesh files) is
+written under a temporary name beside its target (``.NAME.PID.partial``) and
+renamed over the target only when it is finished: a crash never leaves a
+half file under the final name and never destroys a previous good one. A run
+stopped on purpose (a divergence, Ctrl-C, SIGTERM) finishes its files first:
+they are valid and say so (``complete = false`` and the reason in a results
+file); a process killed outright (SIGKILL) can leave only the ``.partial``
+file behind.
+
+:func:`check_paths` refuses, before anything is written, an output that is
+one of the inputs, two outputs that are the same path, and an output that is
+an existing directory.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+
+def _same(a: pathlib.Path, b: pathlib.Path) -> bool:
+    if a.exists() and b.exists():
+        return os.path.samefile(a, b)
+    return a.resolve() == b.resolve()
+
+
+def check_paths(inputs: dict, outputs: dict) -> None:
+    """Refuse unsafe outputs. ``inputs``/``outputs``: label (``"--out"``) -> path or None."""
+    ins = {k: pathlib.Path(v) for k, v in inputs.items() if v is not None}
+    outs = {k: pathlib.Path(v) for k, v in outputs.items() if v is not None}
+    for k, p in outs.items():
+        if p.is_dir():
+            raise ValueError(f"{k} {p} is an existing directory; give a file name")
+        for ki, pi in ins.items():
+            if _same(p, pi):
+                raise ValueError(f"{k} {p} is the {ki} being read; writing it would destroy "
+                                 f"the input: choose another output name")
+    keys = list(outs)
+    for i, a in enumerate(keys):
+        for b in keys[i + 1:]:
+            if _same(outs[a], outs[b]):
+                raise ValueError(f"{a} and {b} are the same file {outs[a]}; give each its own")
+
+
+class AtomicFile:
+    """A target path and the temporary path it is written under.
+
+    ``tmp`` is where the writer writes; :meth:`commit` renames it over
+    ``path`` (atomic on one file system), :meth:`discard` removes it.
+    """
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        if self.path.is_dir():
+            raise ValueError(f"{self.path} is an existing directory; give a file name")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self.done = False
+
+    def commit(self) -> pathlib.Path:
+        if not self.done:
+            os.replace(self.tmp, self.path)
+            self.done = True
+        return self.path
+
+    def discard(self) -> None:
+        if not self.done:
+            self.tmp.unlink(missing_ok=True)
+            self.done = True
+
+    def __enter__(self) -> "AtomicFile":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
