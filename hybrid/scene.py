@@ -307,8 +307,10 @@ def load_scene(name_or_path) -> Scene:
         p = shipped
     if not p.exists():
         raise ValueError(f"scene file {p} does not exist")
+    if not p.is_file():
+        raise ValueError(f"scene file {p} is not a file")
     try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"scene file {p} is not valid TOML: {e}") from None
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"scene file {p} is not valid TOML text: {e}") from None
     return parse_scene(data, str(p))

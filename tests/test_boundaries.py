@@ -245,6 +245,32 @@ def test_bad_options_are_one_line(capsys, tmp_path, args, message):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("args, message", [
+    (["simulate", "{bin}.toml"], "is not valid TOML text"),
+    (["simulate", "{dir}.toml"], "is not a file"),
+    (["build", "{run}", "--tissues", "{run}"], "is not valid JSON text"),
+    (["build", "{run}", "--tissues", "{dir}.toml"], "is a directory"),
+    (["render", "{run}", "--out", "{run}", "--mesh-sequence"], "is a file; a mesh sequence"),
+    (["render", "{run}", "--out", "{tmp}/x.png", "--frames", "-1"], "outside the run"),
+    (["render", "{run}", "--out", "{tmp}/v.mp4", "--width", "33"], "--width must be even"),
+])
+def test_odd_files_are_one_line(capsys, tmp_path, args, message):
+    """Files of the wrong kind where a file is expected: one line, nothing written."""
+    run = tmp_path / "r.h5"
+    assert cli(capsys, "simulate", "single_muscle", "--duration", "0.01", "--out", run,
+               "--quiet")[0] == 0
+    (tmp_path / "bin.toml").write_bytes(run.read_bytes()[:4096])
+    (tmp_path / "dir.toml").mkdir()
+    before = sorted(tmp_path.iterdir())
+    sub = {"{bin}": str(tmp_path / "bin"), "{dir}": str(tmp_path / "dir"), "{run}": str(run),
+           "{tmp}": str(tmp_path)}
+    for k, v in sub.items():
+        args = [a.replace(k, v) for a in args]
+    rc, out, err = cli(capsys, *args)
+    assert rc == 2 and len(err) == 1 and message in err[0], err
+    assert sorted(tmp_path.iterdir()) == before
+
+
 def test_stability_map_refuses_zero_steps(tmp_path):
     from hybrid.report.stability import run_map
     with pytest.raises(ValueError, match="from 1 to"):

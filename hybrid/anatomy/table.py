@@ -150,9 +150,11 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
 def load_table(path) -> TissueTable:
     path = pathlib.Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"tissue table {path} does not exist") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"tissue table {path} is not valid JSON: {e}") from None
+    except IsADirectoryError:
+        raise ValueError(f"tissue table {path} is a directory; give the JSON file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"tissue table {path} is not valid JSON text: {e}") from None
     return parse_table(data, str(path))

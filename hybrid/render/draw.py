@@ -79,6 +79,8 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
     if fmt not in ("ply", "glb"):
         raise ValueError(f"mesh sequence format must be ply or glb, got {fmt!r}")
     out_dir = pathlib.Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ValueError(f"--out {out_dir} is a file; a mesh sequence goes into a directory")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     with open_results(path) as f:
