@@ -17,7 +17,7 @@ import numpy as np
 from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
 from .anatomy import tissue as T
 from .elastic import CellModel, max_frequency
-from .muscles import Activation, Contraction, MuscleSet
+from .muscles import Activation, Contraction, Excitations, MuscleSet
 from .scene import Scene
 from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
 from .skeleton.inertia import split_mass
@@ -237,12 +237,55 @@ def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,
     return out
 
 
+def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
+    """Per-muscle excitation curves from a ``.sto``/``.mot``/``.csv`` file.
+
+    A column names a muscle by its name in the tissue table or its OpenSim
+    name (``bflh_r``), optionally as OpenSim's state label
+    ``/forceset/NAME/activation`` or ``/forceset/NAME/excitation``; every
+    column must name one of the scene's muscles, each muscle at most once.
+    The muscles named become the active ones.
+    """
+    from .formats.storage import read_table
+    where = f"scene {scene.name!r}: [activation] excitations {path}"
+    if scene.activation.muscles != "contractile":
+        raise ValueError(f"scene {scene.name!r}: give either [activation] muscles or "
+                         f"excitations (the file names the active muscles)")
+    try:
+        time, cols, _ = read_table(path)
+    except ValueError as e:
+        raise ValueError(f"{where}: {e}") from None
+    by_name = {t.name: t.name for t in table.muscles}
+    by_name.update({t.opensim: t.name for t in table.muscles if t.opensim})
+    names, values = [], []
+    for label, v in cols.items():
+        key = label
+        parts = label.strip("/").split("/")
+        if len(parts) == 3 and parts[0] == "forceset" and parts[2] in ("activation",
+                                                                       "excitation"):
+            key = parts[1]
+        if key not in by_name or by_name[key] not in chosen:
+            raise ValueError(f"{where}: column {label!r} names no muscle of the scene; "
+                             f"muscles: {', '.join(chosen)}")
+        if by_name[key] in names:
+            raise ValueError(f"{where}: muscle {by_name[key]!r} has two columns")
+        names.append(by_name[key])
+        values.append(v)
+    if not names:
+        raise ValueError(f"{where}: no muscle columns")
+    return Excitations(time, np.stack(values, axis=1), names, where)
+
+
 def assemble(scene: Scene) -> SceneModel:
     """Build the :class:`SceneModel` of a scene (see the module docstring)."""
     tm, landmarks, hinge_key = _tissues(scene)
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
-    if act.muscles == "contractile":
+    excitations = None
+    if act.excitations:
+        excitations = load_excitations(act.excitations, tm.table, chosen, scene)
+        active = excitations.names
+    elif act.muscles == "contractile":
         active = [m.name for m in tm.table.muscles if m.contractile and m.name in chosen]
     else:
         active = _choose(act.muscles, "contractile", chosen, scene,
@@ -349,7 +392,7 @@ def assemble(scene: Scene) -> SceneModel:
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
                         distal, point, axis,
                         Activation(act.start, act.ramp, act.hold, act.release),
-                        Contraction(act.c, act.period, act.floor))
+                        Contraction(act.c, act.period, act.floor), excitations)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),

@@ -121,6 +121,10 @@ def _cmd_simulate(args) -> int:
     scene = load_scene(args.scene).with_overrides(
         solver=args.solver, integrator=args.integrator, dt=args.dt, duration=args.duration,
         substeps=args.substeps, stiff_substeps=args.stiff_substeps, backend=args.backend)
+    if args.excitations:
+        check_paths({"--excitations": args.excitations}, {"--out": args.out,
+                                                          "--video": args.video})
+        scene = scene.with_excitations(args.excitations)
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
                         colormap=args.colormap,
                         width=args.width, height=args.height, fps=args.fps,
@@ -141,6 +145,14 @@ def _cmd_simulate(args) -> int:
     if summary["error"]:
         print(f"hybrid simulate: {summary['error']}", file=sys.stderr)
         return 1
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from .export import export_opensim
+    paths = export_opensim(args.results, args.opensim)
+    for p in paths:
+        print(f"wrote {p}")
     return 0
 
 
@@ -203,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--backend", choices=("auto", "numpy", "numba"),
                     help="force evaluation: numba kernels or the numpy reference")
     sm.add_argument("--duration", type=sim["duration"], help="simulated time, s")
+    sm.add_argument("--excitations", help="per-muscle excitations (.sto, .mot or .csv; columns "
+                    "by muscle or OpenSim name) instead of the scene's schedule")
     sm.add_argument("--out", help="results file (.h5)")
     sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
     sm.add_argument("--camera", default="side", choices=("side", "knee"))
@@ -230,6 +244,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
     rd.set_defaults(func=_cmd_render)
+    ex = sub.add_parser("export", help="a results file in OpenSim's formats",
+                        description="Write a results file's joint angles (.mot, degrees) and "
+                        "each muscle's excitation, activation, force, fibre length and moment "
+                        "arm (.sto, OpenSim's names where they exist) into a directory.")
+    ex.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
+    ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
+    ex.set_defaults(func=_cmd_export)
     rp = sub.add_parser("report", help="error against run time; stability map",
                         description="error-vs-runtime: sweep solvers, integrators and time steps "
                         "against a converged reference (CSV, log-log plot, markdown table). "

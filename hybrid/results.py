@@ -14,7 +14,8 @@ attributes are strict JSON (no NaN/Infinity tokens; an infinite scene value
 is the string ``"inf"``). Attributes ``stiff_substeps`` and ``backend``
 record the multirate setting and the force backend used.
 
-Schema ``hybrid-results`` version 1 (F frames, SI units):
+Schema ``hybrid-results`` version 2 (F frames, SI units; version 1 files,
+without the excitation, activation and fibre-length series, are still read):
 
 =================================  ==========================================
 attributes                         ``schema``, ``schema_version``, ``scene``,
@@ -32,6 +33,12 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/muscles/<name>/knee_torque``    (F,) N m
 ``/muscles/<name>/moment_arm``     (F,) m (torque / tension)
 ``/muscles/<name>/volume``         (F,) m^3
+``/muscles/<name>/excitation``     (F,) 0..1 (also ``activation``: the same
+                                   in the eq. 4 model)
+``/muscles/<name>/fibre_length``   (F,) m, path through the centroids of
+                                   the cells' cross-sections; attributes
+                                   ``rest_length`` (m), ``opensim_name``
+``/joints/knee`` attributes        ``opensim_name`` (the OpenSim coordinate)
 ``/tissue/vert_pos``               (F, nvert, 3) m, float32
 ``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
 static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
@@ -59,8 +66,12 @@ from .outputs import AtomicFile
 from .scene import strict_json
 
 SCHEMA = "hybrid-results"
-SCHEMA_VERSION = 1
-MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm")
+SCHEMA_VERSION = 2
+#: versions this hybrid reads (version 1 lacks the excitation, activation and
+#: fibre length series and the OpenSim names)
+READS = (1, 2)
+MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
+                 "excitation", "activation", "fibre_length")
 
 
 class ResultsWriter:
@@ -125,9 +136,16 @@ class ResultsWriter:
         series("time")
         for q in ("angle", "velocity", "tissue_torque"):
             series(f"joints/knee/{q}")
-        for m in sm.muscles.names:
+        knee = next((d.joint for d in sm.body_defs if d.joint is not None
+                     and d.joint.name == "knee"), None)
+        f["joints/knee"].attrs["opensim_name"] = (knee.opensim if knee is not None
+                                                  and knee.opensim else "knee")
+        opensim = {t.name: t.opensim for t in sm.tissue.table.muscles}
+        for i, m in enumerate(sm.muscles.names):
             for q in MUSCLE_FIELDS + ("volume",):
                 series(f"muscles/{m}/{q}")
+            f[f"muscles/{m}"].attrs.update(opensim_name=opensim.get(m) or "",
+                                           rest_length=float(sm.muscles.rest_length[i]))
         series("tissue/vert_pos", (nv, 3), "f4")
         series("bodies/pos", (nb, 3))
         series("bodies/rot", (nb, 3, 3))
@@ -216,7 +234,7 @@ def _append(dset, start: int, data: np.ndarray) -> None:
     dset.id.write(h5s.create_simple(data.shape), fspace, data)
 
 
-def open_results(path) -> h5py.File:
+def open_file(path) -> h5py.File:
     """Open a results file for reading, checking that it is one of ours."""
     p = pathlib.Path(path)
     if not p.exists():
@@ -229,8 +247,139 @@ def open_results(path) -> h5py.File:
         f.close()
         raise ValueError(f"{p} is not a hybrid results file (no schema '{SCHEMA}')")
     v = int(f.attrs.get("schema_version", -1))
-    if v != SCHEMA_VERSION:
+    if v not in READS:
         f.close()
         raise ValueError(f"{p} has results schema version {v}; this hybrid {__version__} reads "
-                         f"version {SCHEMA_VERSION}: simulate the scene again")
+                         f"versions {', '.join(map(str, READS))}: simulate the scene again")
     return f
+
+
+class Table:
+    """Named columns of equal length over one index (``time``, s): a small
+    labelled array for notebooks. ``table["name"]`` is a numpy array;
+    ``table.units`` names each column's unit; ``to_pandas()`` gives a
+    ``pandas.DataFrame`` indexed by time where pandas is installed."""
+
+    def __init__(self, index: np.ndarray, columns: dict, units: dict):
+        self.index = index
+        self.columns = columns
+        self.units = units
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(self.columns)}") from None
+
+    def __iter__(self):
+        return iter(self.columns)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def keys(self):
+        return self.columns.keys()
+
+    def to_pandas(self):
+        import pandas as pd
+        return pd.DataFrame(self.columns, index=pd.Index(self.index, name="time_s"))
+
+    def __repr__(self) -> str:
+        cols = ", ".join(f"{k} [{self.units.get(k, '')}]" for k in self.columns)
+        return f"Table({len(self)} rows over time: {cols})"
+
+
+#: unit of each stored series (results files are SI)
+UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "tension": "N",
+         "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
+         "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
+         "fibre_length": "m"}
+
+
+class Run:
+    """A results file as labelled arrays (see :func:`open_results`).
+
+    Attributes:
+        path, scene (the scene as a dict), complete, error, attrs (all file
+        attributes), time ``(F,)`` s;
+        joints: joint name -> :class:`Table` (``angle``, ``velocity``,
+            ``tissue_torque``; also ``angle_deg``);
+        muscles: quantity (``tension``, ``knee_torque``, ``moment_arm``,
+            ``volume``, ...) -> :class:`Table` with a column per muscle;
+        muscle_names, active_muscles.
+
+    The per-frame vertex positions and body poses stay on disk:
+    :meth:`positions` and :meth:`body_poses` read one frame.
+    """
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        with open_file(self.path) as f:
+            self.attrs = {k: (v.item() if isinstance(v, np.generic) else v)
+                          for k, v in f.attrs.items()}
+            self.scene = json.loads(self.attrs["scene_json"])
+            self.complete = bool(self.attrs["complete"])
+            self.error = str(self.attrs["error"])
+            self.time = f["time"][()]
+            self.joints = {}
+            for name, g in f["joints"].items():
+                cols = {q: g[q][()] for q in g}
+                cols["angle_deg"] = np.degrees(cols["angle"])
+                self.joints[name] = Table(self.time, cols, {**UNITS, "angle_deg": "deg"})
+            self.muscle_names = json.loads(f["tissue"].attrs["muscle_names"])
+            self.active_muscles = json.loads(f["tissue"].attrs["active_muscles"])
+            self.muscles = {}
+            for q in MUSCLE_FIELDS + ("volume",):
+                if self.muscle_names and f"muscles/{self.muscle_names[0]}/{q}" not in f:
+                    continue  # a version 1 file
+                cols = {m: f[f"muscles/{m}/{q}"][()] for m in self.muscle_names}
+                self.muscles[q] = Table(self.time, cols, {m: UNITS[q] for m in cols})
+            #: name -> OpenSim name ("" where none), and rest fibre length (m)
+            self.opensim_names = {m: str(f[f"muscles/{m}"].attrs.get("opensim_name", ""))
+                                  for m in self.muscle_names}
+            self.rest_length = {m: float(f[f"muscles/{m}"].attrs.get("rest_length", np.nan))
+                                for m in self.muscle_names}
+            self.joint_opensim_names = {j: str(f[f"joints/{j}"].attrs.get("opensim_name", j))
+                                        for j in self.joints}
+            self.nframe = len(self.time)
+
+    def muscle(self, name: str) -> Table:
+        """One muscle's quantities as a :class:`Table`."""
+        if name not in self.muscle_names:
+            raise KeyError(f"no muscle {name!r}; muscles: {', '.join(self.muscle_names)}")
+        cols = {q: t[name] for q, t in self.muscles.items()}
+        return Table(self.time, cols, {q: UNITS[q] for q in cols})
+
+    def _frame(self, k: int) -> int:
+        if not -self.nframe <= k < self.nframe:
+            raise IndexError(f"frame {k} outside the run, which has frames 0..{self.nframe - 1}")
+        return k % self.nframe
+
+    def positions(self, k: int) -> np.ndarray:
+        """``(nvert, 3)`` tissue vertex positions of frame ``k``, m."""
+        with open_file(self.path) as f:
+            return f["tissue/vert_pos"][self._frame(k)].astype(float)
+
+    def body_poses(self, k: int) -> dict:
+        """Body name -> ``(origin (3,), rotation (3, 3))`` at frame ``k``."""
+        with open_file(self.path) as f:
+            k = self._frame(k)
+            names = [n.decode() for n in f["bodies/names"][()]]
+            pos, rot = f["bodies/pos"][k], f["bodies/rot"][k]
+        return {n: (pos[i], rot[i]) for i, n in enumerate(names)}
+
+    def __repr__(self) -> str:
+        state = "complete" if self.complete else f"incomplete: {self.error}"
+        return (f"Run({str(self.path)!r}: scene {self.attrs['scene']!r}, {self.nframe} frames "
+                f"over {self.time[-1] if self.nframe else 0:.3f} s, joints "
+                f"{list(self.joints)}, {len(self.muscle_names)} muscles; {state})")
+
+
+def open_results(path) -> Run:
+    """A results file as labelled numpy arrays, for notebooks::
+
+        run = open_results("out/knee_flexion.h5")
+        plt.plot(run.time, run.joints["knee"]["angle_deg"])
+        run.muscles["tension"].to_pandas().plot()   # where pandas is installed
+    """
+    return Run(path)

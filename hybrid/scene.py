@@ -134,6 +134,9 @@ class ActivationSettings:
     c: float = _f(0.998, Number(0.0, 1.0, lo_open=True))
     period: float = _f(0.001, Number(1e-6, 10.0, unit="s"))
     floor: float = _f(0.6, Number(0.0, 1.0, lo_open=True))
+    # a .sto/.mot/.csv of per-muscle excitations in [0, 1] (columns by muscle or
+    # OpenSim name), relative to the scene file; replaces the schedule above
+    excitations: str = _f("", Text(1000))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,6 +197,11 @@ class Scene:
             k: getattr(section, k) for k in sim}))
         check_scene(scene, source)
         return scene
+
+    def with_excitations(self, path) -> "Scene":
+        """A copy whose active muscles follow the excitation file ``path``."""
+        return dataclasses.replace(self, activation=dataclasses.replace(
+            self.activation, excitations=str(pathlib.Path(path).resolve())))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -313,4 +321,8 @@ def load_scene(name_or_path) -> Scene:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"scene file {p} is not valid TOML text: {e}") from None
-    return parse_scene(data, str(p))
+    scene = parse_scene(data, str(p))
+    ex = scene.activation.excitations
+    if ex and not pathlib.Path(ex).is_absolute():  # relative to the scene file
+        scene = scene.with_excitations(p.parent / ex)
+    return scene

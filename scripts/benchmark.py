@@ -214,7 +214,7 @@ def bench_render(nframes: int = 60) -> dict:
     import tempfile
     from hybrid.render.stage import Stage
     from hybrid.render.topology import from_results
-    from hybrid.results import open_results
+    from hybrid.results import open_file
     from hybrid.run import run_scene
     from hybrid.scene import load_scene
     out = {}
@@ -222,7 +222,7 @@ def bench_render(nframes: int = 60) -> dict:
         path = f"{d}/r.h5"
         run_scene(load_scene("knee_flexion").with_overrides(duration=0.3), out=path,
                   progress=False)
-        with open_results(path) as f:
+        with open_file(path) as f:
             topo = from_results(f)
             frames = [(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
                        f["bodies/rot"][k]) for k in range(f["time"].shape[0])]

@@ -11,7 +11,7 @@ from hybrid.assembly import assemble
 from hybrid.coupling import HybridSimulator
 from hybrid.muscles import Activation, Contraction
 from hybrid.pure import PureSimulator
-from hybrid.results import ResultsWriter, open_results
+from hybrid.results import ResultsWriter, open_file
 from hybrid.scene import load_scene, parse_scene
 from hybrid.simulation import rotation_about
 from hybrid.skeleton import segment
@@ -234,7 +234,7 @@ def test_results_file_streams_and_survives_an_error(tmp_path):
         sim.step()
         w.append(sim.frame())
     w.close(0.1, sim.steps, error="stopped on purpose")
-    with open_results(tmp_path / "r.h5") as f:
+    with open_file(tmp_path / "r.h5") as f:
         assert f["time"].shape == (3,) and f["tissue/vert_pos"].shape[0] == 3
         assert not f.attrs["complete"] and "purpose" in f.attrs["error"]
         assert f["muscles/muscle/tension"].shape == (3,)

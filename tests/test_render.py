@@ -13,7 +13,7 @@ from hybrid.render import render_results
 from hybrid.render.colormap import area_change, deformation_degree, quad_areas
 from hybrid.render.stage import Stage
 from hybrid.render.topology import from_results
-from hybrid.results import open_results
+from hybrid.results import open_file
 from hybrid.run import run_scene
 from hybrid.scene import load_scene
 
@@ -37,7 +37,7 @@ def saturated(img, colour):
 
 
 def stage_for(path, colormap):
-    f = open_results(path)
+    f = open_file(path)
     topo = from_results(f)
     return f, topo, Stage(topo, 320, 240, colormap)
 

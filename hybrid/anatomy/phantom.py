@@ -209,13 +209,31 @@ def _star_region(region: np.ndarray) -> np.ndarray:
     return cut
 
 
+#: the phantom's muscles in OpenSim's Rajagopal 2016 model (MyoLeg uses the
+#: same names); muscles that Rajagopal splits into several (adductor magnus,
+#: the glutei, iliopsoas) or lacks (pectineus) have none
+OPENSIM_NAMES = {
+    "biceps_femoris_long": "bflh_r", "biceps_femoris_short": "bfsh_r",
+    "semimembranosus": "semimem_r", "semitendinosus": "semiten_r",
+    "rectus_femoris": "recfem_r", "vastus_lateralis": "vaslat_r",
+    "vastus_medialis": "vasmed_r", "vastus_intermedius": "vasint_r", "sartorius": "sart_r",
+    "gracilis": "grac_r", "adductor_longus": "addlong_r", "adductor_brevis": "addbrev_r",
+    "tensor_fasciae_latae": "tfl_r", "gastrocnemius_medial": "gasmed_r",
+    "gastrocnemius_lateral": "gaslat_r", "soleus": "soleus_r", "tibialis_anterior": "tibant_r",
+    "extensor_digitorum_longus": "edl_r", "peroneus_longus": "perlong_r",
+    "peroneus_brevis": "perbrev_r", "tibialis_posterior": "tibpost_r",
+    "flexor_digitorum_longus": "fdl_r",
+}
+
+
 def phantom_table() -> TissueTable:
     rows = [Tissue(FAT_LABEL, "fat", "fat", order=FAT_RAYS)]
     for i, name in enumerate(BONES):
         rows.append(Tissue(10 + i, name, "bone", order=BONE_ORDER))
     for i, (name, origin, insertion, contractile, order, _) in enumerate(MUSCLES):
         rows.append(Tissue(20 + i, name, "muscle", order=order, origin=origin,
-                           insertion=insertion, contractile=contractile))
+                           insertion=insertion, contractile=contractile,
+                           opensim=OPENSIM_NAMES.get(name)))
     return TissueTable(tuple(rows))
 
 

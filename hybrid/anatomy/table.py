@@ -14,7 +14,9 @@ from the region's shape), any for bones (default 12), the fat ring's ray count
 (default 12). Muscles name their ``origin`` and ``insertion`` bones; the
 muscle's upper (proximal, larger z) end rides on the origin bone and its lower
 end on the insertion bone. ``contractile`` marks muscles that contract in the
-knee-flexion experiment.
+knee-flexion experiment. ``opensim`` (optional) is the muscle's name in
+OpenSim's Rajagopal 2016 model, used in exported ``.sto`` files and accepted
+in excitation inputs.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ class Tissue:
     origin: str | None = _f(None, Maybe(_NAME))
     insertion: str | None = _f(None, Maybe(_NAME))
     contractile: bool = _f(False, Flag())
+    # the muscle's name in OpenSim's Rajagopal 2016 model (and MyoLeg), for
+    # exported files and excitation inputs; None: no counterpart
+    opensim: str | None = _f(None, Maybe(_NAME))
 
 
 #: the table's own keys besides ``tissues``

@@ -1,6 +1,6 @@
 """Muscles and their contraction on the elastic layer (paper section 3.2)."""
 
-from .activation import Activation, Contraction
+from .activation import Activation, Contraction, Excitations
 from .muscles import MuscleSet
 
-__all__ = ["Activation", "Contraction", "MuscleSet"]
+__all__ = ["Activation", "Contraction", "Excitations", "MuscleSet"]

@@ -8,12 +8,23 @@ of the activation level, never below ``floor * L0``. On release the rest
 length returns to ``L0`` in step with the falling activation:
 ``L = L0 * (1 - (1 - f_rel) * a(t))``, ``f_rel`` the factor at release.
 Everything is closed-form in ``t``, so any time step sees the same schedule.
+
+Per-muscle curves (:class:`Excitations`, from a scene's excitation file, an
+OpenSim ``.sto`` or a CSV) generalise the schedule: each muscle's level
+``a_m(t)`` is piecewise linear through the file's rows, ``A_m(t)`` its exact
+integral, and its rest-length factor ``1 - (1 - f_c(A_m)) a_m / max a_m``
+(``f_c(A) = max(floor, c ** (A / period))``, the maximum over the time so
+far): shortening at the schedule's rate while the level holds, returning to
+``L0`` in step with a falling level. This eq. (4) model has no activation
+dynamics: the activation is the excitation.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+
+import numpy as np
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,3 +95,68 @@ class Contraction:
             return self._active(act.integral(t))
         f_rel = self._active(act.integral(act.release_start))
         return 1.0 - (1.0 - f_rel) * act.level(t)
+
+    def factors(self, ex: "Excitations", t: float) -> np.ndarray:
+        """``(nmuscle,)`` rest-length factors of per-muscle curves at time ``t``."""
+        level, integral, peak = ex.evaluate(t)
+        fc = np.maximum(self.floor, self.c ** (integral / self.period))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(peak > 0, level / np.where(peak > 0, peak, 1.0), 0.0)
+        return 1.0 - (1.0 - fc) * share
+
+
+#: bounds on an excitation table
+MAX_ROWS = 1_000_000
+
+
+class Excitations:
+    """Per-muscle excitation curves in [0, 1], piecewise linear in time.
+
+    Args:
+        times: ``(K,)`` strictly increasing, s (before the first row every
+            level is 0; after the last, the last row's values hold).
+        values: ``(K, M)`` levels in [0, 1].
+        names: ``(M,)`` muscle names.
+        source: where they came from, for messages.
+    """
+
+    def __init__(self, times, values, names, source: str = "excitations"):
+        t = np.asarray(times, float)
+        v = np.asarray(values, float).reshape(len(t), -1)
+        if not 1 <= len(t) <= MAX_ROWS:
+            raise ValueError(f"{source}: needs 1 to {MAX_ROWS:,} rows, got {len(t)}")
+        if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
+            raise ValueError(f"{source}: times must be finite and strictly increasing")
+        bad = ~(np.isfinite(v) & (v >= 0) & (v <= 1))
+        if bad.any():
+            k, m = np.argwhere(bad)[0]
+            raise ValueError(f"{source}: {names[m]!r} at t = {t[k]:g} s is {v[k, m]!r}; "
+                             f"excitations are in [0, 1]")
+        if v.shape[1] != len(names):
+            raise ValueError(f"{source}: {v.shape[1]} columns for {len(names)} names")
+        self.times, self.values, self.names = t, v, list(names)
+        # exact integral and running maximum at the knots
+        dt = np.diff(t)[:, None]
+        self._cum = np.concatenate([np.zeros((1, v.shape[1])),
+                                    np.cumsum(0.5 * (v[1:] + v[:-1]) * dt, axis=0)])
+        self._peak = np.maximum.accumulate(v, axis=0)
+
+    def subset(self, names) -> "Excitations":
+        idx = [self.names.index(n) for n in names]
+        return Excitations(self.times, self.values[:, idx], names)
+
+    def evaluate(self, t: float):
+        """``(level, integral, running max)`` at ``t``, each ``(M,)``."""
+        tt, v = self.times, self.values
+        if t < tt[0]:
+            z = np.zeros(v.shape[1])
+            return z, z, z
+        if t == tt[0]:
+            return v[0].copy(), np.zeros(v.shape[1]), v[0].copy()
+        if t >= tt[-1]:
+            return v[-1].copy(), self._cum[-1] + v[-1] * (t - tt[-1]), self._peak[-1].copy()
+        k = int(np.searchsorted(tt, t, side="right")) - 1
+        w = (t - tt[k]) / (tt[k + 1] - tt[k])
+        level = v[k] + w * (v[k + 1] - v[k])
+        integral = self._cum[k] + 0.5 * (v[k] + level) * (t - tt[k])
+        return level, integral, np.maximum(self._peak[k], level)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.geometry import cross_rows
-from .activation import Activation, Contraction
+from .activation import Activation, Contraction, Excitations
 
 
 def _surface_triangles(model: CellModel, cell_muscle: np.ndarray):
@@ -65,12 +65,17 @@ class MuscleSet:
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
                  distal, hinge_point, hinge_axis, activation: Activation,
-                 contraction: Contraction):
+                 contraction: Contraction, excitations: Excitations | None = None):
         self.model = model
         self.names = list(names)
         self.nmuscle = len(self.names)
         self.activation = activation
         self.contraction = contraction
+        #: per-muscle curves of the active muscles (in ``active`` order), or None
+        self.excitations = excitations
+        if excitations is not None and list(excitations.names) != list(active):
+            raise ValueError("the excitation curves must be those of the active muscles, "
+                             "in order")
         self.hinge_point = np.asarray(hinge_point, float)
         self.hinge_axis = np.asarray(hinge_axis, float) / np.linalg.norm(hinge_axis)
         cell_muscle = np.asarray(cell_muscle, np.int64)
@@ -83,6 +88,10 @@ class MuscleSet:
         act_cells = np.flatnonzero(np.isin(cell_muscle, self.active))
         self._scaler = CellScaler(model, act_cells, cell_axis[act_cells]) if len(act_cells) \
             else None
+        # each scaled cell's position in ``active`` (per-muscle factors -> cells)
+        rank = np.full(self.nmuscle, -1, np.int64)
+        rank[self.active] = np.arange(len(self.active))
+        self._act_cell_rank = rank[cell_muscle[act_cells]]
         #: muscle cells (muscle order), for volumes
         self.cell_muscle = cell_muscle
         self._vol_tri, self._vol_owner = _surface_triangles(model, cell_muscle)
@@ -122,16 +131,43 @@ class MuscleSet:
             w[i, :len(v)] = 1.0 / len(v)
         self._pad, self._w = pad, w
         self._slot_cellpos = np.searchsorted(cells, model.slot_cell[slots])
+        # each muscle cell's two cross-sections (bottom and top polygon), for
+        # the path length through their centroids
+        mcells = np.flatnonzero(cell_muscle >= 0)
+        half = model.cell_nvert[mcells] // 2
+        hmax = int(half.max()) if len(mcells) else 1
+        ring = np.zeros((2, len(mcells), hmax), np.int64)
+        rw = np.zeros((len(mcells), hmax))
+        for i, c in enumerate(mcells):  # build time only
+            v, n = model.cell_vertices(c), half[i]
+            ring[0, i, :n], ring[1, i, :n] = v[:n], v[n:2 * n]
+            rw[i, :n] = 1.0 / n
+        self._ring, self._ring_w, self._ring_owner = ring, rw, cell_muscle[mcells]
+        self.rest_length = self.path_lengths(model.vert_rest)
 
     # ------------------------------------------------------------------
-    def factor(self, t: float) -> float:
-        """Rest-length factor of the active muscles at time ``t``."""
+    def factor(self, t: float):
+        """Rest-length factor of the active muscles at time ``t``: one number
+        for the schedule, ``(nactive,)`` for per-muscle excitation curves."""
+        if self.excitations is not None:
+            return self.contraction.factors(self.excitations, t)
         return self.contraction.factor(self.activation, t)
 
     def apply_contraction(self, control: Control, t: float) -> None:
         """Set the active muscles' rest shapes for time ``t`` (eq. 4)."""
         if self._scaler is not None:
-            self._scaler.apply(control, self.factor(t))
+            f = self.factor(t)
+            self._scaler.apply(control, f if np.isscalar(f) else f[self._act_cell_rank])
+
+    def levels(self, t: float) -> np.ndarray:
+        """``(nmuscle,)`` excitation of every muscle at ``t`` (0 for passive
+        ones); in the eq. (4) model it is also the activation."""
+        out = np.zeros(self.nmuscle)
+        if self.excitations is not None:
+            out[self.active] = self.excitations.evaluate(t)[0]
+        else:
+            out[self.active] = self.activation.level(t)
+        return out
 
     def slot_forces(self, state: State, control: Control) -> np.ndarray:
         """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
@@ -174,6 +210,14 @@ class MuscleSet:
             arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
         return {"tension": tension, "tension_origin": t_end[:, 0],
                 "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm}
+
+    def path_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nmuscle,)`` length of each muscle's path through the centroids of
+        its cells' cross-sections (belly end to belly end), m: the fibre
+        length the exports report (pennation ignored)."""
+        c = np.einsum("cv,kcvj->kcj", self._ring_w, np.take(vert_pos, self._ring, axis=0))
+        seg = np.linalg.norm(c[1] - c[0], axis=1)
+        return np.bincount(self._ring_owner, weights=seg, minlength=self.nmuscle)
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""

@@ -11,7 +11,7 @@ import pathlib
 import numpy as np
 
 from ..outputs import AtomicFile, check_paths
-from ..results import open_results
+from ..results import open_file
 from . import colormap as cmap
 from .stage import Stage
 from .topology import Topology, from_results, from_scene_model
@@ -41,7 +41,7 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
     video_settings(out, width=width, height=height, fps=fps, camera=camera,
                    colormap=colormap)
     check_paths({"results file": path}, {"--out": out})
-    with open_results(path) as f:
+    with open_file(path) as f:
         topo = from_results(f)
         n = f["time"].shape[0]
         if n == 0:
@@ -83,7 +83,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
         raise ValueError(f"--out {out_dir} is a file; a mesh sequence goes into a directory")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    with open_results(path) as f:
+    with open_file(path) as f:
         topo = from_results(f)
         n = f["time"].shape[0]
         frames = _check_frames(range(n) if frames is None else frames, n)

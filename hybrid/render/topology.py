@@ -52,7 +52,7 @@ class Topology:
 
 
 def from_results(f) -> Topology:
-    """Topology of an open results file (:func:`hybrid.results.open_results`)."""
+    """Topology of an open results file (:func:`hybrid.results.open_file`)."""
     t = f["tissue"]
     names = json.loads(t.attrs["muscle_names"])
     tissue_names = [n.decode() for n in t["tissue_names"][()]]

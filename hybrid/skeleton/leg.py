@@ -4,7 +4,10 @@ Bodies: ``hip_bone`` (fixed to the world), ``femur`` (hip hinge), ``tibia``
 (knee hinge; carries the fibula's mesh), ``patella`` (welded to the tibia: the
 patellar ligament is taken as inextensible), ``foot`` (ankle hinge). Hinge axes
 are medial-lateral (x). Positive knee angle = flexion (the foot moves
-posteriorly), so the knee axis is -x.
+posteriorly), so the knee axis is -x; positive hip angle = flexion, positive
+ankle angle = dorsiflexion: OpenSim's signs for ``hip_flexion_r``,
+``knee_angle_r`` and ``ankle_angle_r`` (Rajagopal 2016), the names the
+exported files use.
 
 Inertia: de Leva (1996) male segments between the phantom's joint centres:
 thigh (hip-knee) on the femur, shank (knee-ankle) on the tibia, foot
@@ -68,13 +71,14 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, knee_range=KNEE
     bodies = [
         BodyDef("hip_bone", None, tuple(hip), meshes("hip_bone"), None),
         BodyDef("femur", "hip_bone", tuple(hip), meshes("femur"), bone[0],
-                JointDef("hip", x, HIP_RANGE_DEG)),
+                JointDef("hip", x, HIP_RANGE_DEG, opensim="hip_flexion_r")),
         BodyDef("tibia", "femur", tuple(knee), meshes("tibia"), bone[1],
-                JointDef("knee", (-1.0, 0.0, 0.0), tuple(knee_range), knee_damping)),
+                JointDef("knee", (-1.0, 0.0, 0.0), tuple(knee_range), knee_damping,
+                         opensim="knee_angle_r")),
         BodyDef("patella", "femur", tuple(knee), meshes("patella"),
                 SegmentInertia(1e-4, knee + [0, 0.04, 0.03], 1e-9 * np.eye(3))),
         BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
-                JointDef("ankle", x, ANKLE_RANGE_DEG)),
+                JointDef("ankle", x, ANKLE_RANGE_DEG, opensim="ankle_angle_r")),
     ]
     info = {"segments": dict(zip(("thigh", "shank", "foot"), segs)),
             "bones": dict(zip(("thigh", "shank", "foot"), bone)),

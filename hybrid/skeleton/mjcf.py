@@ -44,12 +44,15 @@ class JointDef:
         axis: ``(3,)`` world axis (positive rotation = positive angle).
         range_deg: ``(lo, hi)`` limits, degrees.
         damping: viscous joint damping, N m s/rad.
+        opensim: the coordinate's name in OpenSim's models (Rajagopal 2016),
+            for exported files; None: ``name``.
     """
 
     name: str
     axis: tuple
     range_deg: tuple
     damping: float = 0.0
+    opensim: str | None = None
 
 
 @dataclasses.dataclass(frozen=True)
