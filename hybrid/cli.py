@@ -23,6 +23,7 @@ import pathlib
 import sys
 
 from .interrupt import Interrupted, StopSignals, exit_status
+from .progress import setup_cli_logging
 from .rules import Number, Rule, rules_of
 
 
@@ -85,7 +86,7 @@ def _cmd_build(args) -> int:
         check_paths({"label volume": vol_path, "tissue table": tab_path}, {})
         if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
             raise CliError(f"--out {args.out} is a file; give a directory for the meshes")
-    tm = build_tissues(volume, table, settings)
+    tm = build_tissues(volume, table, settings, progress=not args.quiet)
     if args.json:
         from .scene import strict_json
         print(strict_json(tm.counts(), non_finite="null"))
@@ -161,33 +162,37 @@ def _cmd_render(args) -> int:
     if args.mesh_sequence:
         from .render import export_mesh_sequence
         paths = export_mesh_sequence(args.results, out, args.colormap, args.mesh_format,
-                                     args.frames)
+                                     args.frames, progress=not args.quiet)
         print(f"wrote {len(paths)} meshes to {out}")
+        return 0
+    if out.lower().endswith(".glb"):
+        from .render import export_animation
+        print(f"wrote {export_animation(args.results, out, args.frames)}")
         return 0
     from .render import render_results
     path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,
-                          frames=args.frames, width=args.width, height=args.height, fps=args.fps)
+                          frames=args.frames, width=args.width, height=args.height, fps=args.fps,
+                          progress=not args.quiet)
     print(f"wrote {path}")
     return 0
 
 
 def _cmd_report(args) -> int:
-    if args.which == "error-vs-runtime":
-        from .report.error_runtime import run_sweep
-        from .scene import strict_json
-        summary = run_sweep(args.scenes or ("single_muscle", "knee_flexion"), args.out,
-                            quick=args.quick, progress=None if args.quiet else _progress)
-        print(strict_json(summary, non_finite="null", indent=1))
-    else:
-        from .report.stability import run_map
-        run_map(args.scenes or ("single_muscle", "knee_flexion"), args.out, steps=args.steps)
-        print(open(f"{args.out}/stability.md").read())
+    from .report.cluster import executor
+    scenes = args.scenes or ("single_muscle", "knee_flexion")
+    with executor(args.scheduler) as ex:
+        if args.which == "error-vs-runtime":
+            from .report.error_runtime import run_sweep
+            from .scene import strict_json
+            summary = run_sweep(scenes, args.out, executor=ex, quick=args.quick,
+                                progress=not args.quiet)
+            print(strict_json(summary, non_finite="null", indent=1))
+        else:
+            from .report.stability import run_map
+            run_map(scenes, args.out, steps=args.steps, executor=ex, progress=not args.quiet)
+            print(open(f"{args.out}/stability.md").read())
     print(f"wrote {args.out}")
     return 0
-
-
-def _progress(line: str) -> None:
-    print(line, file=sys.stderr)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -225,15 +230,17 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
     sm.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
     sm.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
-    sm.add_argument("--quiet", action="store_true", help="no progress line")
+    sm.add_argument("--quiet", action="store_true", help="no progress bar")
     sm.add_argument("--json", action="store_true", help="print the summary as JSON")
     sm.set_defaults(func=_cmd_simulate)
     rd = sub.add_parser("render", help="draw a results file",
                         description="Draw a results file again: a video (.mp4, every frame or "
-                        "--frames) or a sheet of stills (.png, --frames, default 100 200 300), or "
-                        "with --mesh-sequence one mesh file per frame into the directory --out.")
+                        "--frames), a sheet of stills (.png, --frames, default 100 200 300), an "
+                        "animated glTF scene for Blender (.glb: skin and muscles as morph "
+                        "targets, bones as moving nodes), or with --mesh-sequence one mesh file "
+                        "per frame into the directory --out.")
     rd.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
-    rd.add_argument("--out", required=True, help="FILE.mp4, FILE.png, or a directory")
+    rd.add_argument("--out", required=True, help="FILE.mp4, FILE.png, FILE.glb, or a directory")
     rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
     rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
     rd.add_argument("--camera", default="side", choices=("side", "knee"))
@@ -243,6 +250,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--mesh-sequence", action="store_true",
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
+    rd.add_argument("--quiet", action="store_true", help="no progress bar")
     rd.set_defaults(func=_cmd_render)
     ex = sub.add_parser("export", help="a results file in OpenSim's formats",
                         description="Write a results file's joint angles (.mot, degrees) and "
@@ -262,7 +270,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
     rp.add_argument("--steps", type=_option(Number(1, 100_000, integer=True)), default=100,
                     help="steps per stability-map cell (1-100000)")
-    rp.add_argument("--quiet", action="store_true")
+    rp.add_argument("--scheduler", metavar="ADDRESS",
+                    help="run on a Dask cluster (e.g. tcp://host:8786; needs the 'cluster' "
+                    "extra) instead of a local process pool")
+    rp.add_argument("--quiet", action="store_true", help="no progress bar; only warnings")
     rp.set_defaults(func=_cmd_report)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
                        description="Build tissue cells from a label volume (the shipped phantom "
@@ -280,6 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="directory for the meshes and the slice overlay image")
     b.add_argument("--format", choices=("ply", "obj", "glb"), default="ply")
     b.add_argument("--json", action="store_true", help="print the counts as JSON")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=_cmd_build)
     return p
 
@@ -296,6 +308,7 @@ def main(argv=None) -> int:
             except SystemExit as e:  # --help, or a usage error already printed
                 return e.code if isinstance(e.code, int) else 2
             command = args.command
+            setup_cli_logging(quiet=getattr(args, "quiet", False))
             return args.func(args)
         except (CliError, ValueError, KeyError, OSError) as e:
             msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)

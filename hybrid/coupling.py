@@ -16,7 +16,6 @@ this order (see :mod:`hybrid.simulation` for the splitting and its accuracy):
 
 from __future__ import annotations
 
-import sys
 
 import mujoco
 import numpy as np
@@ -24,6 +23,7 @@ import numpy as np
 from .assembly import SceneModel
 from .skeleton import build_spec, reduced
 from .elastic.geometry import cross_rows
+from .progress import log
 from .simulation import SimulatorBase
 
 
@@ -130,7 +130,7 @@ def _on_mujoco_warning(message: str) -> None:
     if "QACC" in message:
         _MUJOCO_SAID[:] = [message.strip()]
     else:
-        print(f"MuJoCo warning: {message.strip()}", file=sys.stderr)
+        log.warning("MuJoCo: %s", message.strip())
 
 
 def _route_mujoco_warnings() -> None:

@@ -1,4 +1,4 @@
-"""Running a scene: the loop, progress, results file, optional live video.
+"""Running a scene: the loop, progress bar, results file, optional live video.
 
 ``run_scene(scene, out=..., video=...)`` builds the simulator the scene names,
 steps it to the scene's duration, writes a frame every ``frame_every`` steps,
@@ -9,45 +9,13 @@ for.
 from __future__ import annotations
 
 import contextlib
-import sys
 import time
 
 import numpy as np
 
 from .elastic import DivergenceError
+from .progress import bar
 from .simulation import make_simulator
-
-
-class Progress:
-    """Simulated time, steps per second and time left, at most twice a second."""
-
-    def __init__(self, total_steps: int, dt: float, stream=sys.stderr, enabled: bool = True):
-        self.total = total_steps
-        self.dt = dt
-        self.stream = stream
-        self.enabled = enabled
-        self.t0 = time.perf_counter()
-        self.last = 0.0
-        self.tty = enabled and hasattr(stream, "isatty") and stream.isatty()
-
-    def update(self, step: int, force: bool = False) -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if not force and now - self.last < (0.5 if self.tty else 5.0):
-            return
-        self.last = now
-        el = now - self.t0
-        rate = step / el if el > 0 else 0.0
-        left = (self.total - step) / rate if rate > 0 else float("nan")
-        msg = (f"t = {step * self.dt:.3f} / {self.total * self.dt:.3f} s  "
-               f"{rate:,.0f} steps/s  {left:.1f} s left")
-        self.stream.write(("\r" + msg) if self.tty else msg + "\n")
-        self.stream.flush()
-
-    def done(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
 
 
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
@@ -94,7 +62,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
             from .render import LiveVideo
             live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
                              height=height, fps=fps)
-        prog = Progress(nstep, sc.dt, enabled=progress)
+        prog = bar(nstep, scene.name, "step", enabled=progress)
         t0 = time.perf_counter()
         with (signals if handle_signals else contextlib.nullcontext()), signals.deferred():
             try:
@@ -116,11 +84,11 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
                                  f"t = {sim.time:.6g} s")
                         break
                     sim.step()
-                    prog.update(i + 1)
+                    prog.update()
             except DivergenceError as e:
                 error = str(e)
             wall = time.perf_counter() - t0
-            prog.done()
+            prog.close()
             if writer is not None:
                 writer.close(wall, sim.steps, error)
             if live is not None:

@@ -30,6 +30,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from ..progress import each
 from ..rules import Maybe, Number, rules_of
 from ..rules import field as _f
 from .mesh import Mesh
@@ -119,8 +120,9 @@ def _check_contiguous(volume: LabelVolume, table: TissueTable) -> dict:
 
 
 def build_tissues(volume: LabelVolume, table: TissueTable,
-                  settings: BuildSettings = BuildSettings()) -> TissueModel:
-    """Polygonize, make cells, merge shared vertices, classify. See the module doc."""
+                  settings: BuildSettings = BuildSettings(), progress: bool = False) -> TissueModel:
+    """Polygonize, make cells, merge shared vertices, classify. See the module doc.
+    ``progress``: a bar over the sampled slices on a terminal."""
     check_against_table(volume, table)
     present = _check_contiguous(volume, table)
     ks = np.arange(0, volume.nslice, settings.slice_step)
@@ -143,7 +145,7 @@ def build_tissues(volume: LabelVolume, table: TissueTable,
     # 1 fat inner, 2 fat outer (skin)
     slices = []
     px = volume.spacing[[2, 1]]
-    for k in ks:
+    for k in each(ks, "slices", "slice", progress):
         sl = volume.labels[k]
         z = float(volume.slice_z(k))
         recs = []

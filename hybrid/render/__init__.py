@@ -5,8 +5,8 @@ Imported only when something is drawn (``hybrid.run`` imports it only for
 """
 
 from .colormap import AREA_SCALE, COLORMAPS, DEFORMATION_SCALE
-from .draw import LiveVideo, export_mesh_sequence, render_results
+from .draw import LiveVideo, export_animation, export_mesh_sequence, render_results
 from .stage import CAMERAS, Stage
 
-__all__ = ["AREA_SCALE", "CAMERAS", "COLORMAPS", "DEFORMATION_SCALE", "LiveVideo", "Stage",
+__all__ = ["AREA_SCALE", "CAMERAS", "COLORMAPS", "DEFORMATION_SCALE", "LiveVideo", "Stage", "export_animation",
            "export_mesh_sequence", "render_results"]

@@ -11,6 +11,7 @@ import pathlib
 import numpy as np
 
 from ..outputs import AtomicFile, check_paths
+from ..progress import each
 from ..results import open_file
 from . import colormap as cmap
 from .stage import Stage
@@ -32,7 +33,8 @@ def _check_frames(frames, n: int) -> list[int]:
 
 
 def render_results(path, out, camera: str = "side", colormap: str = "none", frames=None,
-                   width: int = 640, height: int = 480, fps: int = 30) -> pathlib.Path:
+                   width: int = 640, height: int = 480, fps: int = 30,
+                   progress: bool = False) -> pathlib.Path:
     """Draw a results file into ``out``: ``.mp4`` (every frame, or ``frames``) or
     ``.png`` (a sheet of ``frames``, default 100 200 300 as in the paper)."""
     out = pathlib.Path(out)
@@ -60,7 +62,7 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
                 return write_sheet(out, [image(k) for k in frames])
             sink = VideoSink(out, width, height, fps)
             try:
-                for k in frames:
+                for k in each(frames, out.name, "frame", progress):
                     sink.add(image(k))
             except BaseException:
                 sink.abort()
@@ -72,7 +74,7 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
 
 
 def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply",
-                         frames=None) -> list[pathlib.Path]:
+                         frames=None, progress: bool = False) -> list[pathlib.Path]:
     """One mesh file per frame (skin with the colour map as vertex colours,
     muscles, bones posed) through trimesh, for Blender or MeshLab."""
     import trimesh
@@ -89,7 +91,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
         frames = _check_frames(range(n) if frames is None else frames, n)
         quads = topo.skin_quads()
         rest_area = cmap.quad_areas(topo.vert_rest, quads)
-        for k in frames:
+        for k in each(frames, "meshes", "frame", progress):
             x = f["tissue/vert_pos"][k].astype(float)
             parts = []
             if len(quads):
@@ -124,6 +126,57 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                 mesh.export(file.tmp, file_type=fmt)
             written.append(file.path)
     return written
+
+
+def _compact(faces: np.ndarray):
+    """``(used vertex ids, faces renumbered into them)``."""
+    used, inv = np.unique(faces, return_inverse=True)
+    return used, inv.reshape(faces.shape)
+
+
+def export_animation(path, out, frames=None) -> pathlib.Path:
+    """One animated ``.glb`` of a run (glTF 2.0, :mod:`hybrid.formats.gltf`):
+    the skin (one triangle pair per fat cell) and every muscle as meshes
+    whose frames are morph targets, the bones as nodes moving with their
+    bodies. Blender imports it as one animated scene; ``frames`` (default
+    all) picks results frames. Colour maps are not animated (glTF's morph
+    targets move vertices, not colours)."""
+    from ..formats.gltf import MorphMesh, RigidMesh, write_animated_glb
+    out = pathlib.Path(out)
+    if out.suffix.lower() != ".glb":
+        raise ValueError(f"an animation is written as .glb, got {out.name!r}")
+    check_paths({"results file": path}, {"--out": out})
+    with open_file(path) as f:
+        topo = from_results(f)
+        n = f["time"].shape[0]
+        if n == 0:
+            raise ValueError(f"{path} holds no frames")
+        frames = _check_frames(range(n) if frames is None else frames, n)
+        if len(set(frames)) != len(frames) or frames != sorted(frames):
+            raise ValueError("animation frames must be increasing, each once")
+        times = f["time"][frames]
+        x = f["tissue/vert_pos"][frames].astype(float)  # (F, nvert, 3)
+        body_pos, body_rot = f["bodies/pos"][frames], f["bodies/rot"][frames]
+    morphs = []
+    quads = topo.skin_quads()
+    if len(quads):
+        tri = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+        used, faces = _compact(tri)
+        morphs.append(MorphMesh("skin", x[:, used], faces, (0.96, 0.82, 0.62, 0.35)))
+    for name in topo.muscle_names:
+        faces, rings = topo.muscle_surface(name)
+        pts = np.concatenate([x, x[:, rings[0]].mean(1, keepdims=True),
+                              x[:, rings[-1]].mean(1, keepdims=True)], axis=1)
+        used, faces = _compact(faces)
+        rgba = (0.8, 0.1, 0.1, 1.0) if name in topo.active else (0.7, 0.47, 0.43, 1.0)
+        morphs.append(MorphMesh(name, pts[:, used], faces, rgba))
+    rigids = []
+    for bone, (v, fc, body) in topo.bones.items():
+        bi = topo.body_names.index(body)
+        r = body_rot[:, bi]
+        t = body_pos[:, bi] - r @ topo.body_origin[bi]
+        rigids.append(RigidMesh(f"bone_{bone}", np.asarray(v, float), fc, t, r))
+    return write_animated_glb(out, times, morphs, rigids, name=pathlib.Path(path).stem)
 
 
 class LiveVideo:

@@ -188,8 +188,14 @@ class Stage:
         self.scene_option.flags[mujoco.mjtVisFlag.mjVIS_LIGHT] = False
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = bool(shadows)
         self.camera = mujoco.MjvCamera()
-        x = np.concatenate([x0] + [np.asarray(v) for v, _, _ in topo.bones.values()])
-        self._extent = (x.min(axis=0), x.max(axis=0))
+        # bone boxes (8 corners each, reference pose) and the framed points, which
+        # follow the limb: updated with every frame
+        self._bone_corners = {}
+        for name, (v, _, _) in topo.bones.items():
+            lo, hi = np.min(v, axis=0), np.max(v, axis=0)
+            self._bone_corners[name] = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
+                                                 for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+        self._frame_points(x0, {name: c for name, c in self._bone_corners.items()})
         self.values = None
         #: seconds spent updating and uploading meshes (for the benchmark)
         self.mesh_seconds = 0.0
@@ -200,18 +206,40 @@ class Stage:
             self.renderer.close()
             self.renderer = None
 
+    #: the knee camera frames what lies within this distance of the hinge, m
+    KNEE_RADIUS = 0.2
+
+    def _frame_points(self, vert_pos: np.ndarray, bone_corners: dict) -> None:
+        """The current points each camera keeps in view: everything (side);
+        what lies near the hinge (knee)."""
+        pts = np.concatenate([vert_pos] + list(bone_corners.values()))
+        near = pts[np.linalg.norm(pts - self.topo.hinge_point, axis=1) < self.KNEE_RADIUS]
+        self._framed = {"side": pts, "knee": near if len(near) >= 4 else pts}
+
     def set_camera(self, name: str) -> None:
+        """Aim camera ``name`` (its azimuth and elevation fixed) at the current
+        frame's points and back off until their bounding box fills the image
+        with a 10 % margin: the camera follows the moving limb."""
         if name not in CAMERAS:
             raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERAS)}")
         az, el = CAMERAS[name]
-        lo, hi = self._extent
-        if name == "side":
-            self.camera.lookat[:] = 0.5 * (lo + hi) + [0.0, -0.05 * (hi[2] - lo[2]), 0.0]
-            self.camera.distance = 1.5 * (hi[2] - lo[2])
-        else:
-            self.camera.lookat[:] = self.topo.hinge_point + [0.0, -0.04, 0.0]
-            self.camera.distance = 0.6 * (hi[2] - lo[2]) ** 0.5 * 0.8
-        self.camera.distance = max(self.camera.distance, 0.2)
+        pts = self._framed[name]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        centre = 0.5 * (lo + hi)
+        a, e = np.radians(az), np.radians(el)
+        fwd = np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        right = np.cross(fwd, [0.0, 0.0, 1.0])
+        right /= np.linalg.norm(right)
+        up = np.cross(right, fwd)
+        corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
+                            for i in (0, 1) for j in (0, 1) for k in (0, 1)]) - centre
+        half_w = np.abs(corners @ right).max()
+        half_h = np.abs(corners @ up).max()
+        depth = np.abs(corners @ fwd).max()
+        tan = np.tan(np.radians(self.model.vis.global_.fovy) / 2)
+        aspect = self.width / self.height
+        self.camera.lookat[:] = centre
+        self.camera.distance = max(1.1 * max(half_h, half_w / aspect) / tan + depth, 0.2)
         self.camera.azimuth = az
         self.camera.elevation = el
 
@@ -258,6 +286,12 @@ class Stage:
             mujoco.mju_mat2Quat(q, np.ascontiguousarray(body_rot[b]).ravel())
             self.data.mocap_quat[mid] = q
         mujoco.mj_kinematics(self.model, self.data)
+        corners = {}
+        for bone, c in self._bone_corners.items():
+            b = names.index(self._bone_body[bone])
+            corners[bone] = (c - self._origin_of(self._bone_body[bone])) @ body_rot[b].T \
+                + body_pos[b]
+        self._frame_points(vert_pos, corners)
         for mesh in self._muscles:
             pts = np.concatenate([vert_pos[mesh.src], vert_pos[mesh.rings[0]].mean(0, keepdims=True),
                                   vert_pos[mesh.rings[1]].mean(0, keepdims=True)])

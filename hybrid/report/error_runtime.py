@@ -13,8 +13,9 @@ RMS), and wall time per simulated second.
 
 Runs are independent and go through a ``concurrent.futures.Executor``: a
 process pool by default; pass any executor with ``submit`` (e.g.
-``dask.distributed.Client().get_executor()`` or Ray's) to run a large sweep
-on a cluster unchanged.
+``dask.distributed.Client().get_executor()``; ``hybrid report
+--scheduler ADDRESS``, :mod:`hybrid.report.cluster`) to run a large sweep on
+a cluster unchanged.
 
 Outputs, in the directory you name: ``runs.csv`` (one row per run),
 ``error_vs_runtime.png`` (log-log, one line per solver and integrator; needs
@@ -30,6 +31,7 @@ import pathlib
 
 import numpy as np
 
+from ..progress import bar, log
 from .runs import RunSpec, errors_against, measure, variant
 
 COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "stiff_substeps",
@@ -92,8 +94,12 @@ def _row(run: dict, ref: dict) -> dict:
 
 
 def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_runtime",
-              executor: cf.Executor | None = None, quick: bool = False, progress=print) -> dict:
-    """Run the sweep, write the CSV, plot and table; return the summary."""
+              executor: cf.Executor | None = None, quick: bool = False,
+              progress: bool = True) -> dict:
+    """Run the sweep, write the CSV, plot and table; return the summary.
+
+    ``progress``: a bar on a terminal; each finished run is also logged
+    (``logging``, INFO)."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     own = executor is None
@@ -105,12 +111,13 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
             ref_spec, ref2_spec, specs = plan(scene, quick)
             futures = {executor.submit(measure, s): s for s in [ref_spec, ref2_spec] + specs}
             results = {}
-            for fut in cf.as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if progress:
-                    r = results[futures[fut]]
-                    progress(f"  {scene}: {futures[fut].label()} dt={futures[fut].dt:.3g} "
-                             f"{r['status']} ({r['wall_s']:.1f} s)")
+            with bar(len(futures), scene, "run", enabled=progress) as pb:
+                for fut in cf.as_completed(futures):
+                    spec = futures[fut]
+                    r = results[spec] = fut.result()
+                    log.info("%s: %s dt=%.3g %s (%.1f s)", scene, spec.label(), spec.dt,
+                             r["status"], r["wall_s"])
+                    pb.update()
             ref = results[ref_spec]
             if ref["status"] != "ok":
                 raise RuntimeError(f"the reference run of {scene} failed: {ref['error']}")

@@ -26,6 +26,7 @@ import pathlib
 
 import numpy as np
 
+from ..progress import bar
 from .runs import RunSpec, build_scene, measure
 
 STIFFNESS = (1e2, 1e4, 1e6, 1e8, 1e10)
@@ -54,7 +55,7 @@ def predicted_limit(scene: str, integrator: str, k: float) -> float:
 
 def run_map(scenes=("single_muscle", "knee_flexion"), out_dir="out/stability",
             stiffness=STIFFNESS, steps_dt=STEPS, steps: int = 100,
-            executor: cf.Executor | None = None) -> list[dict]:
+            executor: cf.Executor | None = None, progress: bool = True) -> list[dict]:
     if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
         # zero steps would mark every cell stable without running it
         raise ValueError(f"steps per stability-map cell must be an integer from 1 to "
@@ -75,13 +76,16 @@ def run_map(scenes=("single_muscle", "knee_flexion"), out_dir="out/stability",
                         jobs[executor.submit(measure, spec)] = (scene, integ, k, dt)
         limits = {(s, i, k): predicted_limit(s, i, k) for s in scenes for i in INTEGRATORS
                   for k in stiffness}
+        pb = bar(len(jobs), "stability map", "run", enabled=progress)
         for fut in cf.as_completed(jobs):
             scene, integ, k, dt = jobs[fut]
             r = fut.result()
+            pb.update()
             status = {"ok": "stable", "diverged": "diverged"}.get(r["status"], "error")
             rows.append({"scene": scene, "integrator": integ, "stiffness": k, "dt": dt,
                          "status": status, "predicted_limit_s": limits[(scene, integ, k)],
                          "error": r["error"].split(". ")[0][:160]})
+        pb.close()
     finally:
         if own:
             executor.shutdown()

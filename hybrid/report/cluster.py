@@ -1,0 +1,43 @@
+"""Where a report's runs run: a local process pool, or a Dask cluster.
+
+Every report takes any :class:`concurrent.futures.Executor`
+(``executor=``); :func:`executor` makes the one a command line asks for.
+With ``scheduler`` (a Dask scheduler address such as
+``tcp://10.0.0.5:8786``, or a ``dask.distributed.Client``), runs go to that
+cluster through ``Client.get_executor()``; its workers need this package
+installed (``pip install -e '.[cluster]'`` on each). Results do not depend
+on where a run ran: each run is deterministic and carries its own inputs.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import os
+
+
+@contextlib.contextmanager
+def executor(scheduler=None, workers: int | None = None, timeout: float = 30.0):
+    """A context manager yielding an executor: a process pool of ``workers``
+    (default: the cores) without ``scheduler``, else the Dask cluster's
+    (``timeout``: seconds to wait for the scheduler)."""
+    if scheduler is None:
+        with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
+            yield pool
+        return
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ValueError("--scheduler needs dask.distributed: pip install -e '.[cluster]'") \
+            from None
+    if isinstance(scheduler, Client):
+        yield scheduler.get_executor()
+        return
+    try:
+        client = Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError) as e:
+        raise ValueError(f"could not reach the Dask scheduler at {scheduler!r}: {e}") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()

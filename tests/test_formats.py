@@ -1,0 +1,298 @@
+"""The field's formats and tools: OpenSim files, animated glTF, Dask sweeps,
+labelled results, progress and logs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+
+import numpy as np
+import pytest
+
+from hybrid.cli import main
+from hybrid.export import export_opensim
+from hybrid.formats.storage import read_table, write_storage
+from hybrid.results import open_results
+from hybrid.run import run_scene
+from hybrid.scene import load_scene
+
+
+@pytest.fixture(scope="module")
+def knee_run(tmp_path_factory):
+    """A short knee_flexion run (the hamstrings, 28 muscles, fat)."""
+    path = tmp_path_factory.mktemp("knee") / "knee.h5"
+    run_scene(load_scene("knee_flexion").with_overrides(duration=0.2), out=path,
+              progress=False)
+    return path
+
+
+# -- labelled results ----------------------------------------------------------
+def test_open_results_gives_labelled_arrays(knee_run):
+    run = open_results(knee_run)
+    assert run.complete and run.nframe == 41 and run.time[-1] == pytest.approx(0.2)
+    knee = run.joints["knee"]
+    assert np.allclose(knee["angle_deg"], np.degrees(knee["angle"]))
+    assert knee.units["angle_deg"] == "deg" and len(knee) == run.nframe
+    tension = run.muscles["tension"]
+    assert set(tension) == set(run.muscle_names) and len(run.muscle_names) == 28
+    st = run.muscle("semitendinosus")
+    assert st["tension"][-1] > 10 and st["excitation"][-1] == 1.0
+    assert run.muscles["excitation"]["gracilis"].max() == 0.0  # passive
+    assert run.positions(-1).shape == run.positions(0).shape
+    assert set(run.body_poses(0)) >= {"femur", "tibia"}
+    with pytest.raises(KeyError, match="no muscle 'nope'"):
+        run.muscle("nope")
+    with pytest.raises(IndexError, match="outside the run"):
+        run.positions(run.nframe)
+
+
+def test_fibre_length_shortens_while_contracting(knee_run):
+    run = open_results(knee_run)
+    L = run.muscles["fibre_length"]["semitendinosus"]
+    assert L[0] == pytest.approx(run.rest_length["semitendinosus"], rel=1e-3)
+    assert L[-1] < 0.97 * L[0]
+
+
+# -- OpenSim files -------------------------------------------------------------
+def _load_with_opensim_or_parser(path):
+    """Labels and data through the opensim package where it installs, else our parser."""
+    try:
+        import opensim
+    except ImportError:
+        t, cols, header = read_table(path)
+        return list(cols), np.column_stack(list(cols.values())), t, header
+    table = opensim.TimeSeriesTable(str(path))
+    labels = list(table.getColumnLabels())
+    data = table.getMatrix().to_numpy()
+    t = np.array(table.getIndependentColumn())
+    header = {k: table.getTableMetaDataAsString(k) for k in table.getTableMetaDataKeys()}
+    return labels, data, t, header
+
+
+def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path):
+    paths = export_opensim(knee_run, tmp_path)
+    names = sorted(p.name for p in paths)
+    assert names == ["knee.mot", "knee_MuscleAnalysis_FiberLength.sto",
+                     "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto",
+                     "knee_MuscleAnalysis_TendonForce.sto", "knee_controls.sto", "knee_states.sto"]
+    run = open_results(knee_run)
+    labels, data, t, header = _load_with_opensim_or_parser(tmp_path / "knee.mot")
+    assert labels == ["knee_angle_r"] and header["inDegrees"] == "yes"
+    assert np.allclose(t, run.time)
+    assert np.allclose(data[:, 0], run.joints["knee"]["angle_deg"], atol=1e-6)
+    labels, data, _, _ = _load_with_opensim_or_parser(tmp_path / "knee_controls.sto")
+    assert "semiten_r" in labels and "bflh_r" in labels and "pectineus" in labels
+    assert np.allclose(data[:, labels.index("semiten_r")],
+                       run.muscles["excitation"]["semitendinosus"])
+    labels, data, _, _ = _load_with_opensim_or_parser(tmp_path / "knee_states.sto")
+    assert "/forceset/semimem_r/activation" in labels
+    nfl = data[:, labels.index("/forceset/semimem_r/normalized_fiber_length")]
+    assert nfl[0] == pytest.approx(1.0, abs=1e-3) and nfl[-1] < 1.0
+    labels, data, _, _ = _load_with_opensim_or_parser(
+        tmp_path / "knee_MuscleAnalysis_TendonForce.sto")
+    assert np.allclose(data[:, labels.index("bfsh_r")],
+                       run.muscles["tension"]["biceps_femoris_short"], rtol=1e-8, atol=1e-6)
+
+
+def test_cli_export_and_refusals(knee_run, tmp_path, capsys):
+    assert main(["export", str(knee_run), "--opensim", str(tmp_path / "osim")]) == 0
+    assert len(list((tmp_path / "osim").iterdir())) == 6
+    (tmp_path / "file").write_text("x")
+    assert main(["export", str(knee_run), "--opensim", str(tmp_path / "file")]) == 2
+    assert "is a file; give a directory" in capsys.readouterr().err
+
+
+def test_storage_round_trip_and_bad_tables(tmp_path):
+    t = np.linspace(0, 1, 11)
+    write_storage(tmp_path / "a.sto", t, {"x": t ** 2, "/forceset/m/activation": 1 - t})
+    t2, cols, header = read_table(tmp_path / "a.sto")
+    assert np.allclose(t2, t) and np.allclose(cols["x"], t ** 2) and header["version"] == "1"
+    with pytest.raises(ValueError, match="non-finite"):
+        write_storage(tmp_path / "b.sto", t, {"x": t / 0})
+    (tmp_path / "c.sto").write_text("name\nendheader\ntime\tx\n0\t1\n0.1\tnan\n")
+    with pytest.raises(ValueError, match="data row 2: x is not finite"):
+        read_table(tmp_path / "c.sto")
+    (tmp_path / "d.sto").write_text("time\tx\n0\t1\n")
+    with pytest.raises(ValueError, match="no 'endheader'"):
+        read_table(tmp_path / "d.sto")
+    (tmp_path / "e.csv").write_text("t,x\n0,1\n")
+    with pytest.raises(ValueError, match="first column must be 'time'"):
+        read_table(tmp_path / "e.csv")
+
+
+# -- excitations from a file -----------------------------------------------------
+def test_excitations_from_sto_drive_the_named_muscles(tmp_path):
+    """An OpenSim controls file, columns by OpenSim and by our names: only those
+    muscles contract, each at its own level; the results record the levels."""
+    t = np.array([0.0, 0.02, 0.1])
+    write_storage(tmp_path / "u.sto", t, {"semiten_r": [0.0, 1.0, 1.0],
+                                          "/forceset/biceps_femoris_long/excitation":
+                                          [0.0, 0.5, 0.5]}, name="controls")
+    out = tmp_path / "r.h5"
+    rc = main(["simulate", "knee_flexion", "--excitations", str(tmp_path / "u.sto"),
+               "--duration", "0.3", "--out", str(out), "--quiet"])
+    assert rc == 0
+    run = open_results(out)
+    assert run.active_muscles == ["semitendinosus", "biceps_femoris_long"]
+    ex = run.muscles["excitation"]
+    k = np.searchsorted(run.time, 0.01)  # on the ramp from 0 (t = 0) to 1 (t = 0.02 s)
+    assert ex["semitendinosus"][k] == pytest.approx(run.time[k] / 0.02, rel=1e-9)
+    assert ex["biceps_femoris_long"][-1] == 0.5 and ex["semimembranosus"].max() == 0.0
+    tension = run.muscles["tension"]
+    assert tension["semitendinosus"][-1] > 20 and tension["biceps_femoris_long"][-1] > 20
+    assert run.joints["knee"]["angle_deg"][-1] > 3.0
+
+
+def test_excitations_equal_to_the_schedule_contract_the_same(tmp_path):
+    """A file holding the schedule's own ramp-and-hold gives the schedule's rest
+    lengths (the general rule reduces to eq. 4's rate while the level rises)."""
+    sc = load_scene("single_muscle")
+    act = sc.activation
+    (tmp_path / "u.csv").write_text(f"time,muscle\n0,0\n{act.ramp},1\n10,1\n")
+    from hybrid.assembly import assemble
+    a = assemble(sc).muscles
+    b = assemble(sc.with_excitations(tmp_path / "u.csv")).muscles
+    for t in (0.0, 0.01, act.ramp, 0.2, 0.5):
+        assert b.factor(t)[0] == pytest.approx(a.factor(t), rel=1e-12)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("time,nope\n0,1\n", "column 'nope' names no muscle"),
+    ("time,muscle\n0,1.5\n", "excitations are in [0, 1]"),
+    ("time,muscle\n0,0.1\n0,0.2\n", "strictly increasing"),
+    ("time,muscle,muscle\n0,1,1\n", "repeated column labels"),
+])
+def test_bad_excitation_files_are_one_line(tmp_path, capsys, text, message):
+    (tmp_path / "u.csv").write_text(text)
+    rc = main(["simulate", "single_muscle", "--excitations", str(tmp_path / "u.csv"),
+               "--duration", "0.01", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[0], err
+
+
+def test_scene_file_names_its_excitations_relative_to_itself(tmp_path):
+    (tmp_path / "u.csv").write_text("time,muscle\n0,1\n")
+    (tmp_path / "s.toml").write_text('[anatomy]\nsource = "single_muscle"\nfat = false\n'
+                                     '[activation]\nexcitations = "u.csv"\n')
+    sc = load_scene(tmp_path / "s.toml")
+    assert sc.activation.excitations == str((tmp_path / "u.csv").resolve())
+
+
+# -- animated glTF -------------------------------------------------------------
+def test_glb_animation_reads_back_with_frames_and_motion(knee_run, tmp_path):
+    pygltflib = pytest.importorskip("pygltflib")
+    out = tmp_path / "run.glb"
+    assert main(["render", str(knee_run), "--out", str(out), "--frames", "0", "20", "40"]) == 0
+    g = pygltflib.GLTF2().load(str(out))
+    run = open_results(knee_run)
+    blob = g.binary_blob()
+
+    def read(acc_id, comps):
+        acc = g.accessors[acc_id]
+        view = g.bufferViews[acc.bufferView]
+        a = np.frombuffer(blob, np.float32, acc.count * comps, view.byteOffset)
+        return a.reshape(acc.count, comps) if comps > 1 else a
+    anim = g.animations[0]
+    assert all(g.accessors[s.input].count == 3 for s in anim.samplers)
+    assert np.allclose(read(anim.samplers[0].input, 1), run.time[[0, 20, 40]])
+    names = [m.name for m in g.meshes]
+    assert "skin" in names and "semitendinosus" in names and "bone_tibia" in names
+    # the semitendinosus' last morph target is its motion from frame 0 to 40
+    prim = g.meshes[names.index("semitendinosus")].primitives[0]
+    assert len(prim.targets) == 3
+    base = read(prim.attributes.POSITION, 3)
+    moved = base + read(prim.targets[2]["POSITION"], 3)
+    x0, x40 = run.positions(0), run.positions(40)
+    # each glTF vertex is a tissue vertex (or a cap centre): its motion is the run's
+    d = np.linalg.norm(moved - base, axis=1)
+    assert d.max() > 0.005
+    i = np.argmin(np.linalg.norm(x0[:, None] - base[None, :5], axis=2), axis=0)
+    assert np.allclose(moved[:5], x40[i], atol=1e-5)
+    # the tibia's node moves with the knee
+    tib = next(i for i, n in enumerate(g.nodes) if n.name == "bone_tibia")
+    rot = [c for c in anim.channels if c.target.node == tib and c.target.path == "rotation"]
+    q = read(anim.samplers[rot[0].sampler].output, 4)
+    assert not np.allclose(q[0], q[-1], atol=1e-3)
+    import trimesh
+    assert len(trimesh.load(out).geometry) == len(g.meshes)
+
+
+# -- Dask cluster ----------------------------------------------------------------
+def test_quick_sweep_on_a_dask_cluster_equals_the_process_pool(tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    from hybrid.report.cluster import executor
+    from hybrid.report.error_runtime import run_sweep
+
+    def rows(path):
+        out = list(csv.DictReader(open(path)))
+        for r in out:
+            r.pop("wall_per_sim_s")  # timings differ; everything else must not
+        return out
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        assert len(client.scheduler_info()["workers"]) == 2
+        with executor(client) as ex:
+            run_sweep(("single_muscle",), tmp_path / "dask", executor=ex, quick=True,
+                      progress=False)
+    with executor() as ex:
+        run_sweep(("single_muscle",), tmp_path / "pool", executor=ex, quick=True,
+                  progress=False)
+    a, b = rows(tmp_path / "dask" / "runs.csv"), rows(tmp_path / "pool" / "runs.csv")
+    assert len(a) == 16 and a == b
+
+
+def test_unreachable_scheduler_is_a_clear_error():
+    pytest.importorskip("dask.distributed")
+    from hybrid.report.cluster import executor
+    with pytest.raises(ValueError, match="could not reach the Dask scheduler at 'tcp://127.0.0.1:9'"):
+        with executor("tcp://127.0.0.1:9", timeout=2):
+            pass
+
+
+# -- progress and logs --------------------------------------------------------------
+def test_no_progress_bar_off_a_terminal_and_logs_on_stderr(tmp_path, capsys):
+    rc = main(["report", "error-vs-runtime", "--quick", "--scenes", "single_muscle", "--out",
+               str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert rc == 0
+    json.loads(out[:out.rindex("}") + 1])
+    lines = err.strip().splitlines()
+    assert len(lines) == 18 and all(ln.startswith("hybrid: single_muscle: ") for ln in lines)
+    assert "\r" not in err  # no bar: stderr is not a terminal here
+    rc = main(["report", "error-vs-runtime", "--quick", "--scenes", "single_muscle", "--out",
+               str(tmp_path), "--quiet"])
+    assert rc == 0 and capsys.readouterr().err == ""
+    logging.getLogger("hybrid").handlers.clear()
+
+
+def test_progress_bar_shows_on_a_terminal(tmp_path):
+    """Under a pseudo-terminal (100 columns) the bar is drawn: tqdm's carriage
+    returns and the step count."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import subprocess
+    import sys
+    import termios
+    master, slave = pty.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 30, 100, 0, 0))
+    proc = subprocess.Popen([sys.executable, "-m", "hybrid", "simulate", "single_muscle",
+                             "--duration", "0.2"], stdout=subprocess.DEVNULL, stderr=slave,
+                            stdin=subprocess.DEVNULL)
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=120)
+    os.close(master)
+    text = b"".join(chunks).decode(errors="replace")
+    assert proc.returncode == 0 and "\r" in text and "/200 [" in text and "step/s" in text
