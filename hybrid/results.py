@@ -82,7 +82,9 @@ class ResultsWriter:
         self.file = AtomicFile(self.path)
         sm = sim.sm
         self.sim = sim
-        self.f = h5py.File(self.file.tmp, "w")
+        # no chunk cache: every series is written in whole blocks of chunks, and
+        # HDF5's default 1 MiB cache per dataset (~250 of them) only held memory
+        self.f = h5py.File(self.file.tmp, "w", rdcc_nbytes=0)
         try:
             self._start(sm)
         except BaseException:

@@ -6,7 +6,7 @@ the wall time, or the reason the run could not be made: ``refused`` (the
 scene's validation said no, e.g. an explicit step past its limit) or
 ``diverged`` (the typed divergence error while running). Runs are plain
 functions of picklable arguments, so any ``concurrent.futures.Executor`` (a
-process pool, dask.distributed's, Ray's) can run them.
+process pool, or dask.distributed's: :mod:`hybrid.report.cluster`) can run them.
 """
 
 from __future__ import annotations
