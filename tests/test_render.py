@@ -157,3 +157,40 @@ def test_cli_bad_input_one_line(args, message, tmp_path):
     assert res.returncode == 2
     assert message in res.stderr and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def _flexed(topo, f, angle):
+    """Frame 0 with everything below the hinge turned by ``angle`` (rad) about
+    the knee axis (-x), tissue and bones alike."""
+    from hybrid.simulation import rotation_about
+    x = f["tissue/vert_pos"][0].astype(float)
+    pos, rot = f["bodies/pos"][0].copy(), f["bodies/rot"][0].copy()
+    r = rotation_about(np.array([-1.0, 0.0, 0.0]), angle)
+    p = topo.hinge_point
+    below = x[:, 2] < p[2]
+    x[below] = (x[below] - p) @ r.T + p
+    for i, name in enumerate(topo.body_names):
+        if name in ("tibia", "foot"):
+            pos[i] = r @ (pos[i] - p) + p
+            rot[i] = r @ rot[i]
+    return x, pos, rot
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 90.0])
+def test_side_camera_follows_the_limb(knee_run, angle_deg):
+    """The whole limb fills the image (its extent >= 70 % of the width or the
+    height) and touches no border, straight and bent 90 degrees."""
+    f, topo, st = stage_for(knee_run, "none")
+    try:
+        st.update(*_flexed(topo, f, np.radians(angle_deg)))
+        img = st.render("side").astype(int)
+        # the sky is light and grey-blue; tissue and bone are darker or coloured
+        limb = (img.min(axis=2) < 170) | (img.max(axis=2) - img.min(axis=2) > 45)
+        rows, cols = np.flatnonzero(limb.any(axis=1)), np.flatnonzero(limb.any(axis=0))
+        h, w = limb.shape
+        span = max((rows[-1] - rows[0] + 1) / h, (cols[-1] - cols[0] + 1) / w)
+        assert span > 0.7, span
+        assert rows[0] > 0 and cols[0] > 0 and rows[-1] < h - 1 and cols[-1] < w - 1
+    finally:
+        st.close()
+        f.close()
