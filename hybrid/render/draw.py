@@ -6,6 +6,7 @@ read one frame at a time, so memory stays flat.
 
 from __future__ import annotations
 
+import contextlib
 import pathlib
 
 import numpy as np
@@ -22,6 +23,16 @@ from .video import VideoSink, video_settings, write_sheet
 def _label(kind: str, t: float) -> str:
     name = {"none": "", "area": "skin area change", "deformation": "fat deformation degree"}[kind]
     return f"t = {t:.3f} s  {name}".strip()
+
+
+@contextlib.contextmanager
+def _open_run(path):
+    """``(file, topology, frame count)`` of a results file that holds frames."""
+    with open_file(path) as f:
+        n = f["time"].shape[0]
+        if n == 0:
+            raise ValueError(f"{path} holds no frames")
+        yield f, from_results(f), n
 
 
 def _check_frames(frames, n: int) -> list[int]:
@@ -43,11 +54,7 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
     video_settings(out, width=width, height=height, fps=fps, camera=camera,
                    colormap=colormap)
     check_paths({"results file": path}, {"--out": out})
-    with open_file(path) as f:
-        topo = from_results(f)
-        n = f["time"].shape[0]
-        if n == 0:
-            raise ValueError(f"{path} holds no frames")
+    with _open_run(path) as (f, topo, n):
         if frames is None:
             frames = range(n) if out.suffix.lower() == ".mp4" else [100, 200, 300]
         frames = _check_frames(frames, n)
@@ -85,9 +92,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
         raise ValueError(f"--out {out_dir} is a file; a mesh sequence goes into a directory")
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    with open_file(path) as f:
-        topo = from_results(f)
-        n = f["time"].shape[0]
+    with _open_run(path) as (f, topo, n):
         frames = _check_frames(range(n) if frames is None else frames, n)
         quads = topo.skin_quads()
         rest_area = cmap.quad_areas(topo.vert_rest, quads)
@@ -146,11 +151,7 @@ def export_animation(path, out, frames=None) -> pathlib.Path:
     if out.suffix.lower() != ".glb":
         raise ValueError(f"an animation is written as .glb, got {out.name!r}")
     check_paths({"results file": path}, {"--out": out})
-    with open_file(path) as f:
-        topo = from_results(f)
-        n = f["time"].shape[0]
-        if n == 0:
-            raise ValueError(f"{path} holds no frames")
+    with _open_run(path) as (f, topo, n):
         frames = _check_frames(range(n) if frames is None else frames, n)
         if len(set(frames)) != len(frames) or frames != sorted(frames):
             raise ValueError("animation frames must be increasing, each once")
