@@ -1,0 +1,120 @@
+"""Hill-type muscle: the curves and the activation dynamics (one source each).
+
+The curves are De Groote et al. 2016 (Ann. Biomed. Eng. 44:2922) as OpenSim's
+``DeGrooteFregly2016Muscle`` implements them, so that our forces and
+OpenSim's agree to round-off (tested against the ``opensim`` package):
+
+* active force-length ``f_L(l)``, ``l`` the fibre length over the optimal
+  fibre length: a sum of three Gaussian-like terms, 1 at ``l = 1``;
+* passive force-length ``f_PE(l) = (exp(k (l - 1) / e0) - o) / (exp(k) - o)``,
+  ``k = 4``, ``e0 = 0.6`` (the strain at which the passive force is ``F0``),
+  ``o`` the offset that makes it 0 at ``l = 0.2``;
+* force-velocity ``f_V(v) = d1 asinh(d2 v + d3) + d4``, ``v`` the fibre
+  velocity over ``v_max`` (10 optimal lengths per second by default;
+  negative: shortening): 0 at ``v = -1``, 1 at ``v = 0``, ~1.8 when
+  lengthening fast. ``d1``, ``d4`` follow from those two conditions.
+
+The fibre force is ``F0 (a f_L(l) f_V(v) + f_PE(l))`` along the fibre.
+Pennation is ignored (the cells' long axis is the fibre direction).
+
+Activation dynamics: Thelen 2003 (after Zajac 1989), ``da/dt = (u - a) /
+tau(a, u)`` with ``tau = tau_act (0.5 + 1.5 a)`` when ``u > a`` and
+``tau_deact / (0.5 + 1.5 a)`` otherwise (10 ms and 40 ms by default).
+:meth:`ActivationDynamics.step` advances it exactly for an excitation held
+over the step: the falling branch in closed form, the rising one through
+the Lambert W function, so any step size gives the same curve (no explicit
+Euler error, no step limit).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from scipy.special import lambertw
+
+#: De Groote 2016 active force-length constants (b1i, b2i, b3i, b4i), i = 1..3,
+#: with OpenSim's digits
+B = np.array([[0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
+              [0.433004984392647, 0.716775413397760, -0.029947116970696, 0.200356847296188],
+              [0.1, 1.0, 0.5 * np.sqrt(0.5), 0.0]])
+#: force-velocity shape constants (d2, d3); d1 and d4 normalise the curve
+D2, D3 = -8.149, -0.374
+D1 = -1.0 / (np.arcsinh(-D2 + D3) - np.arcsinh(D3))
+D4 = 1.0 - D1 * np.arcsinh(D3)
+#: passive force-length: exponential shape, strain at F0, fibre length where it is 0
+K_PE, E0, L_MIN = 4.0, 0.6, 0.2
+_OFFSET = np.exp(K_PE * (L_MIN - 1.0) / E0)
+
+
+def active_force_length(l):
+    """``f_L``: active force multiplier at normalised fibre length ``l``."""
+    l = np.asarray(l, float)[..., None]
+    num = l - B[:, 1]
+    den = B[:, 2] + B[:, 3] * l
+    return np.sum(B[:, 0] * np.exp(-0.5 * num * num / (den * den)), axis=-1)
+
+
+def passive_force_length(l):
+    """``f_PE``: passive force multiplier at normalised fibre length ``l`` (0 below 0.2)."""
+    l = np.maximum(np.asarray(l, float), L_MIN)
+    return (np.exp(K_PE * (l - 1.0) / E0) - _OFFSET) / (np.exp(K_PE) - _OFFSET)
+
+
+def force_velocity(v):
+    """``f_V``: force multiplier at normalised fibre velocity ``v`` (shortening < 0)."""
+    return D1 * np.arcsinh(D2 * np.asarray(v, float) + D3) + D4
+
+
+def force_velocity_inverse(f):
+    """The normalised velocity at which ``f_V`` equals ``f``."""
+    return (np.sinh((np.asarray(f, float) - D4) / D1) - D3) / D2
+
+
+@dataclasses.dataclass(frozen=True)
+class ActivationDynamics:
+    """Thelen 2003 first-order activation dynamics (see the module docstring).
+
+    Attributes:
+        tau_act, tau_deact: time constants, s.
+        a_min: the floor of activation (OpenSim's minimum, keeps ``f_V`` away
+            from a zero force; 0 allowed).
+    """
+
+    tau_act: float = 0.010
+    tau_deact: float = 0.040
+    a_min: float = 0.0
+
+    def __post_init__(self):
+        if not (self.tau_act > 0 and self.tau_deact > 0 and 0 <= self.a_min < 1):
+            raise ValueError("activation time constants must be positive and a_min in [0, 1)")
+
+    def rate(self, a, u):
+        """``da/dt`` at activation ``a`` and excitation ``u`` (arrays)."""
+        a, u = np.asarray(a, float), np.asarray(u, float)
+        c = 0.5 + 1.5 * a
+        return np.where(u > a, (u - a) / (self.tau_act * c), (u - a) * c / self.tau_deact)
+
+    def step(self, a, u, h: float):
+        """Activation after ``h`` seconds from ``a`` with the excitation ``u``
+        held (arrays of one shape; ``u`` is clipped to ``[a_min, 1]``). Exact."""
+        a = np.asarray(a, float)
+        u = np.clip(np.asarray(u, float), self.a_min, 1.0)
+        out = u.copy()
+        c = 0.5 + 1.5 * u
+        up, down = u > a, u < a
+        if np.any(down):
+            # ln((0.5 + 1.5 a) / (a - u)) / c grows by h / tau_deact
+            a0, u0, c0 = a[down], u[down], c[down]
+            k = (0.5 + 1.5 * a0) / (a0 - u0) * np.exp(c0 * h / self.tau_deact)
+            out[down] = (0.5 + k * u0) / (k - 1.5)
+        if np.any(up):
+            # with w = u - a: c ln w - 1.5 w falls by h / tau_act, so
+            # w1 = -(c / 1.5) W(-(1.5 / c) exp(r / c)), r = c ln w0 - 1.5 w0 - h / tau_act
+            a0, u0, c0 = a[up], u[up], c[up]
+            w0 = u0 - a0
+            r = c0 * np.log(w0) - 1.5 * w0 - h / self.tau_act
+            z = -(1.5 / c0) * np.exp(r / c0)
+            w1 = -(c0 / 1.5) * lambertw(z, 0).real
+            out[up] = u0 - w1
+        return out
