@@ -66,6 +66,9 @@ class SceneModel:
         body_origin: ``(nbody, 3)`` body frame origins at the reference pose, m.
         vert_body: ``(nvert,)`` body index of each riding (kinematic) vertex, -1 free.
         vert_local: ``(nvert, 3)`` riding vertices in their body's frame, m.
+        vert_frame_body: ``(nvert,)`` the body whose rigid motion a vertex's
+            tissue damping is relative to (riding: its body; free: its
+            segment's, thigh / shank / foot by height).
         hinge: the hinge.
         muscles: the muscles (may be empty).
         pins: pinned muscle ends (:mod:`hybrid.muscles.pins`) or None.
@@ -83,6 +86,7 @@ class SceneModel:
     body_origin: np.ndarray
     vert_body: np.ndarray
     vert_local: np.ndarray
+    vert_frame_body: np.ndarray
     hinge: Hinge
     muscles: MuscleSet
     pins: object
@@ -315,8 +319,9 @@ def assemble(scene: Scene) -> SceneModel:
     free = cm.free_vert
     fz = cm.vert_rest[free, 2]
     if scene.anatomy.source == "phantom":
-        from .skeleton import segment_of
+        from .skeleton import SEGMENT_BODY, segment_of
         seg = segment_of(fz, landmarks)
+        frame_body_name = np.array(SEGMENT_BODY)[segment_of(cm.vert_rest[:, 2], landmarks)]
         soft_mass = np.array([cm.vert_mass[free][seg == s].sum() for s in range(3)])
         soft_com = np.array([cm.vert_mass[free][seg == s] @ cm.vert_rest[free][seg == s]
                              / max(soft_mass[s], 1e-12) for s in range(3)])
@@ -332,6 +337,7 @@ def assemble(scene: Scene) -> SceneModel:
         from .anatomy.synthetic import LOWER_LENGTH, LOWER_MASS
         hp = np.asarray(landmarks["hinge"], float)
         lower = free[fz < hp[2]]
+        frame_body_name = np.where(cm.vert_rest[:, 2] < hp[2], "lower", "upper")
         seg = SegmentInertia(LOWER_MASS, hp - [0, 0, LOWER_LENGTH / 2],
                              np.diag([1, 1, 0.05]) * LOWER_MASS * LOWER_LENGTH**2 / 12)
         sm = cm.vert_mass[lower].sum()
@@ -352,6 +358,10 @@ def assemble(scene: Scene) -> SceneModel:
                          np.int64)
     vert_local = np.where(vert_body[:, None] >= 0,
                           cm.vert_rest - body_origin[np.maximum(vert_body, 0)], 0.0)
+    # the body whose rigid motion each vertex's damping is relative to: its own
+    # for riding vertices, its segment's for free ones
+    vert_frame_body = np.where(vert_body >= 0, vert_body,
+                               np.array([bidx[n] for n in frame_body_name], np.int64))
 
     # the hinge: its body and everything below it in the tree
     joint_body = next(d for d in body_defs if d.joint is not None and d.joint.name == hinge_joint)
@@ -403,6 +413,7 @@ def assemble(scene: Scene) -> SceneModel:
     return SceneModel(scene=scene, tissue=tm_ride, cell=cm, vert_index=vert_index,
                       cell_index=cell_index, body_names=body_names, body_defs=body_defs,
                       body_origin=body_origin, vert_body=vert_body, vert_local=vert_local,
+                      vert_frame_body=vert_frame_body,
                       hinge=hinge, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
 
 

@@ -99,6 +99,9 @@ class MaterialSettings:
     muscle_density: float = _f(1060.0, Number(100.0, 20000.0, unit="kg/m^3"))
     fat_density: float = _f(920.0, Number(100.0, 20000.0, unit="kg/m^3"))
     damping: float = _f(10.0, Number(0.0, 1e4, unit="1/s"))  # mass-proportional
+    # what the damping acts on: velocity relative to each vertex's bone (its
+    # segment's for free tissue), or the absolute velocity ("world": a drag)
+    damping_relative_to: str = _f("bone", Choice("bone", "world"))
     # volume term of muscle cells, relative to their shape stiffness; 0: none
     muscle_volume_ratio: float = _f(2.0, Number(0.0, 100.0))
     paper_muscle_k: float = _f(1e6, Number(0.0, 1e12, lo_open=True, unit="N/m"))

@@ -13,7 +13,9 @@ step, in one fixed order:
    rigidly with its bone (positions and velocities);
 2. the active muscles' rest shapes are set for the step's start time (eq. 4);
 3. the elastic layer advances ``dt`` in ``substeps`` substeps, the riding
-   vertices moving on with their bone's velocity (with ``stiff_substeps > 1``
+   vertices moving on with their bone's velocity, the tissue damping acting on
+   each vertex's velocity relative to the rigid motion of its bone (its
+   segment's for a free vertex), so a limb moving rigidly loses nothing to it (with ``stiff_substeps > 1``
    each substep is multirate: the stiff cells are subcycled, see
    :class:`hybrid.elastic.integrators.MultirateSymplectic`);
 4. the reaction of the cells on the riding vertices (mean over substeps) is
@@ -105,6 +107,7 @@ class SimulatorBase(abc.ABC):
                 sim.backend)
             settings["contact"] = self.wrapping
         self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
+        self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
         if sim.check_dt:
             check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
@@ -182,6 +185,10 @@ class SimulatorBase(abc.ABC):
         kin = self.sm.cell.kin_vert
         st.vert_pos[kin] = p
         st.vert_vel[kin] = v
+        if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
+            b = self.sm.vert_frame_body
+            rot, origin, omega, vel = poses
+            ctrl.damping_vel = vel[b] + cross_rows(omega[b], st.vert_pos - origin[b])
         pins, wrap = self.sm.pins, self.wrapping
         # the loads on the attached points (riding vertices, then pins), summed
         # over the substeps

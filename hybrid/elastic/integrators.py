@@ -5,8 +5,9 @@
 ``mj_step`` on ``mjData``). All three share:
 
 * forces: eq. (3) restoring forces + gravity ``m g`` + ``control.vert_force``;
-* optional mass-proportional damping ``-alpha m v`` (``damping = alpha`` in
-  1/s, default 0: none);
+* optional mass-proportional damping ``-alpha m (v - control.damping_vel)``
+  (``damping = alpha`` in 1/s, default 0: none; ``damping_vel`` None: the
+  absolute velocity);
 * kinematic vertices set to ``control.kin_pos``/``kin_vel`` at the end of the
   step;
 * ``state.vert_force``/``kin_force`` from the force
@@ -112,6 +113,12 @@ class Integrator(abc.ABC):
         self._last_cov = res.cell_cov
         return res
 
+    def _damping_accel(self, state: State, control: Control) -> np.ndarray:
+        """``-alpha (v - damping_vel)``, ``(nvert, 3)``."""
+        if control.damping_vel is None:
+            return -self.damping * state.vert_vel
+        return -self.damping * (state.vert_vel - control.damping_vel)
+
     def _external_accel(self, control: Control) -> np.ndarray:
         """``(nvert, 3)`` gravity plus external force over mass (0 on kinematic)."""
         return self._gravity + control.vert_force * self._inv_mass
@@ -185,7 +192,7 @@ class _Explicit(Integrator):
         if self.contact is not None:
             self._contact_accel(state, old, acc)
         if self.damping:
-            acc -= self.damping * state.vert_vel
+            acc += self._damping_accel(state, control)
         if self.use_new_velocity:
             state.vert_vel += h * acc
             state.vert_pos += h * state.vert_vel
@@ -257,6 +264,8 @@ class ProjectiveImplicit(Integrator):
         if self.contact is not None:  # explicit: at the start positions
             self._contact_accel(state, old, acc)
         rhs0 = self._mf * (x0 * (1.0 / h**2 + self.damping / h) + v0 / h + acc[f])
+        if self.damping and control.damping_vel is not None:  # -alpha m (v - v_ref)
+            rhs0 += self._mf * (self.damping * control.damping_vel[f])
         if m.nkin:
             rhs0 -= self._a_fk @ control.kin_pos
         if self.anchors is not None:
@@ -409,6 +418,7 @@ class MultirateSymplectic(SymplecticEuler):
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
+            no_damping_vel=np.zeros((m.nvert, 3)),
             tri_local=tri_local, tri_adr=tri_adr,
             cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
             slow_cells=self.slow.cells, fast_cells=self.fast.cells, fast_verts=self.fast.verts,
@@ -441,6 +451,8 @@ class MultirateSymplectic(SymplecticEuler):
         multirate_step(
             state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force, k["inv_mass"],
             self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
+            k["no_damping_vel"] if control.damping_vel is None else
+            np.ascontiguousarray(control.damping_vel, dtype=float),
             self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
             m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
             k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
@@ -501,7 +513,7 @@ class MultirateSymplectic(SymplecticEuler):
             cv = self._slow_cand_verts
             acc[cv] += fc_slow * self._inv_mass[cv]
         if self.damping:
-            acc -= self.damping * state.vert_vel
+            acc += self._damping_accel(state, control)
         state.vert_vel += h * acc
         self._cov[:, :, slow.cells] = res.cell_cov
         state.cell_rot[:, :, slow.cells] = res.cell_rot

@@ -304,7 +304,8 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
             force[verts[s], 2] += f2 / n
 
 
-def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping, h,
+def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping,
+                    damping_vel, h,
                     substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
                     tri_local, tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
                     drift_verts, kin, kin_row, kin_end, kin_vel,
@@ -314,7 +315,8 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     """One step of :class:`~hybrid.elastic.integrators.MultirateSymplectic`, in place on
     the whole model's ``pos``/``vel (nvert, 3)``, ``rot``/``cov (3, 3, ncell)``.
 
-    ``force`` gets the step's cell and anchor force per vertex (soft part at the
+    ``damping_vel (nvert, 3)``: the velocity the damping acts against (zeros:
+    absolute damping). ``force`` gets the step's cell and anchor force per vertex (soft part at the
     start, stiff part averaged over the substeps); the external acceleration is
     ``gravity (nvert, 3)`` (0 on kinematic vertices) plus ``ext_force * inv_mass``.
     ``kin (nk,)`` are the stiff part's kinematic vertices, ``kin_row`` their rows
@@ -339,7 +341,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     for v in range(nv):
         for j in range(3):
             vel[v, j] += h * ((force[v, j] + ext_force[v, j]) * inv_mass[v] + gravity[v, j]
-                              - damping * vel[v, j])
+                              - damping * (vel[v, j] - damping_vel[v, j]))
     for c in range(sc_verts.shape[0]):
         v = sc_verts[c]
         for j in range(3):

@@ -80,6 +80,10 @@ class Control:
         anchor_vel: ``(nanchor, 3)`` their velocity over the step, m/s (None:
             fixed targets). An integrator whose forces act at the step's end
             (or within it) moves the targets on with it.
+        damping_vel: ``(nvert, 3)`` the velocity field the damping acts
+            against, m/s: ``-alpha m (v - damping_vel)`` (None: 0, damping on
+            the absolute velocity). The simulators set it to the rigid motion of
+            each vertex's bone, so a limb moving rigidly loses no energy to it.
         rest_version: bump it (or call :meth:`rest_changed`) after changing
             ``slot_rest`` in place; the integrators reload rest shapes only
             when it changed. :class:`~hybrid.elastic.restshape.CellScaler`
@@ -92,6 +96,7 @@ class Control:
     vert_force: np.ndarray
     anchor_target: np.ndarray = None
     anchor_vel: np.ndarray = None
+    damping_vel: np.ndarray = None
     rest_version: int = 0
 
     def rest_changed(self) -> None:

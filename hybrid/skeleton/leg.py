@@ -37,6 +37,10 @@ BONE_BODY = {"hip_bone": "hip_bone", "femur": "femur", "patella": "patella",
              "tibia": "tibia", "fibula": "tibia", "foot": "foot"}
 
 
+#: the body of each segment of :func:`segment_of` (thigh, shank, foot)
+SEGMENT_BODY = ("femur", "tibia", "foot")
+
+
 def segment_of(z: np.ndarray, landmarks=LANDMARKS) -> np.ndarray:
     """``(n,)`` 0 thigh, 1 shank, 2 foot for heights ``z`` (m)."""
     return np.where(z < landmarks["ankle"][2], 2, np.where(z < landmarks["knee"][2], 1, 0))
