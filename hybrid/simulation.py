@@ -44,7 +44,7 @@ import scipy.sparse as sp
 
 from .assembly import SceneModel, check_time_step
 from .elastic import DivergenceCheck, DivergenceError, make_control, make_integrator, make_state
-from .elastic.geometry import cross_rows
+from .elastic.geometry import cross_rows, rigid_velocities
 from .elastic.partition import stiff_cells
 
 
@@ -108,6 +108,10 @@ class SimulatorBase(abc.ABC):
             settings["contact"] = self.wrapping
         self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
+        self._rigid_jit = None  # the compiled reference field, with the numba backend
+        if self.integrator.backend == "numba":
+            from .elastic.kernels import rigid_velocities as jit
+            self._rigid_jit = jit
         if sim.check_dt:
             check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
@@ -186,9 +190,14 @@ class SimulatorBase(abc.ABC):
         st.vert_pos[kin] = p
         st.vert_vel[kin] = v
         if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
+            _, origin, omega, vel = poses
             b = self.sm.vert_frame_body
-            rot, origin, omega, vel = poses
-            ctrl.damping_vel = vel[b] + cross_rows(omega[b], st.vert_pos - origin[b])
+            if self._rigid_jit is not None:
+                if ctrl.damping_vel is None:
+                    ctrl.damping_vel = np.empty_like(st.vert_pos)
+                self._rigid_jit(st.vert_pos, b, vel, omega, origin, ctrl.damping_vel)
+            else:
+                ctrl.damping_vel = rigid_velocities(st.vert_pos, b, vel, omega, origin)
         pins, wrap = self.sm.pins, self.wrapping
         # the loads on the attached points (riding vertices, then pins), summed
         # over the substeps

@@ -32,6 +32,13 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
+def rigid_velocities(pos, body, vel, omega, origin) -> np.ndarray:
+    """``(n, 3)`` velocity at ``pos (n, 3)`` of the rigid motion of each point's
+    body: ``vel[b] + omega[b] x (pos - origin[b])``, ``b = body (n,)``
+    (the numpy reference of :func:`hybrid.elastic.kernels.rigid_velocities`)."""
+    return vel[body] + cross_rows(omega[body], pos - origin[body])
+
+
 def cell_kind(nvert: int) -> str:
     """Name of the cell kind with ``nvert`` vertices; ValueError if none."""
     if nvert == 4:

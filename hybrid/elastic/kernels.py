@@ -278,6 +278,19 @@ def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
             out[i, 2] = 0.0
 
 
+def _rigid_velocities(pos, body, vel, omega, origin, out):
+    """``out[v] = vel[b] + omega[b] x (pos[v] - origin[b])``, ``b = body[v]``
+    (:func:`hybrid.elastic.geometry.rigid_velocities` compiled)."""
+    for v in range(pos.shape[0]):
+        b = body[v]
+        r0 = pos[v, 0] - origin[b, 0]
+        r1 = pos[v, 1] - origin[b, 1]
+        r2 = pos[v, 2] - origin[b, 2]
+        out[v, 0] = vel[b, 0] + omega[b, 1] * r2 - omega[b, 2] * r1
+        out[v, 1] = vel[b, 1] + omega[b, 2] * r0 - omega[b, 0] * r2
+        out[v, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
+
+
 def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
     """Springs of the anchors ``ids`` (rows of ``target``/``tvel``, groups in CSR
     ``adr``/``verts``): ``-k (mean(x_group) - (target + t tvel))`` into ``out
@@ -440,5 +453,7 @@ if _AVAILABLE:
     _anchor_forces = numba.njit(**_options)(_anchor_forces)
     multirate_step = numba.njit(**_options)(_multirate_step)
     worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
+    rigid_velocities = numba.njit(**_options)(_rigid_velocities)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
+    rigid_velocities = None

@@ -80,17 +80,19 @@ def measure(spec: RunSpec) -> dict:
     every = max(1, int(round(spec.sample_dt / spec.dt)))
     times, angles, tensions, skins = [], [], [], []
     t0 = time.perf_counter()
-    try:
-        for i in range(nsteps):
-            sim.step()
-            if (i + 1) % every == 0:
-                fr = sim.frame(with_positions=False)
-                times.append(sim.time)
-                angles.append(sim.angle)
-                tensions.append(fr["muscle"]["tension"])
-                skins.append(sim.state.vert_pos[skin].copy())
-    except DivergenceError as e:
-        out.update(status="diverged", error=str(e))
+    # a run that diverges is a result here, not a warning on stderr
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        try:
+            for i in range(nsteps):
+                sim.step()
+                if (i + 1) % every == 0:
+                    fr = sim.frame(with_positions=False)
+                    times.append(sim.time)
+                    angles.append(sim.angle)
+                    tensions.append(fr["muscle"]["tension"])
+                    skins.append(sim.state.vert_pos[skin].copy())
+        except DivergenceError as e:
+            out.update(status="diverged", error=str(e))
     out["wall_s"] = time.perf_counter() - t0
     out["simulated_s"] = sim.time
     out["time"] = np.array(times)

@@ -1,0 +1,171 @@
+"""Isometric torque-angle curve: the knee held at fixed angles, muscles fully active.
+
+For each angle (0-120 degrees in 15-degree steps by default) the scene's knee
+is driven kinematically from 0 to the angle along a smooth ramp (0.8
+``settle``, 0.6 s by default) and held;
+the scene's contracting muscles switch on at ``settle`` (their schedule's
+ramp, then held) and the run goes on for ``hold`` seconds. Each muscle's
+force (the mean of its origin and insertion tension), its knee torque and
+their ratio (the effective moment arm) are averaged over the last
+``average`` seconds.
+
+Outputs in the directory you name: ``isometric.csv`` (columns ``angle_deg,
+muscle, force_n, moment_arm_cm, torque_nm``: a row per angle and active
+muscle, and one with ``muscle = total``: the sum of their forces and torques),
+``isometric.png`` (needs matplotlib, the ``report`` extra) with the band of
+maximal isometric knee flexion of healthy men (0.85-1.6 N m per kg body mass,
+Sarabon 2021, REFERENCE_DATA) and ``isometric.md``.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import dataclasses
+import os
+import pathlib
+
+import numpy as np
+
+from ..progress import bar, log
+
+ANGLES_DEG = tuple(range(0, 121, 15))
+#: maximal isometric knee flexion, N m per kg body mass (REFERENCE_DATA)
+LITERATURE_NM_PER_KG = (0.85, 1.6)
+
+
+def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
+    """The scene with its knee driven to ``angle_deg`` over ``settle`` s and held,
+    its contracting muscles activated at ``settle``."""
+    from ..scene import load_scene
+    sc = load_scene(scene)
+    lo, hi = sc.body.knee_range_deg
+    if not lo <= angle_deg <= hi:
+        raise ValueError(f"angle {angle_deg:g} deg is outside {scene}'s knee range "
+                         f"[{lo:g}, {hi:g}]")
+    # a smooth ramp (smoothstep through 9 points over 0.8 settle): no sudden stop
+    s = np.linspace(0.0, 1.0, 9)
+    ramp = tuple((float(0.8 * settle * x), float(angle_deg * x * x * (3 - 2 * x))) for x in s)
+    body = dataclasses.replace(sc.body, drive="kinematic", initial_knee_deg=0.0,
+                               drive_deg=ramp + ((settle + hold + 1.0, float(angle_deg)),))
+    act = dataclasses.replace(sc.activation, start=settle)
+    return dataclasses.replace(sc, body=body, activation=act).with_overrides(
+        duration=settle + hold, source=f"isometric {scene}")
+
+
+def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float = 0.7,
+                 average: float = 0.1) -> list[dict]:
+    """Rows (one per active muscle, then ``total``) of one held angle."""
+    from ..simulation import make_simulator
+    sim = make_simulator(hold_scene(scene, angle_deg, settle, hold))
+    m = sim.sm.muscles
+    nstep = int(round((settle + hold) / sim.dt))
+    every = max(1, int(round(0.005 / sim.dt)))
+    force, torque, tissue = [], [], []
+    for i in range(nstep):
+        sim.step()
+        if sim.time > settle + hold - average - 1e-12 and (i + 1) % every == 0:
+            meas = sim.frame(with_positions=False)["muscle"]
+            force.append(meas["tension"][m.active])
+            torque.append(meas["knee_torque"][m.active])
+            tissue.append(sim.last_tissue_torque)
+    f, t = np.mean(force, axis=0), np.mean(torque, axis=0)
+    rows = []
+    for name, fi, ti in zip([m.names[i] for i in m.active], f, t):
+        rows.append({"angle_deg": float(angle_deg), "muscle": name, "force_n": float(fi),
+                     "moment_arm_cm": float(100 * ti / fi) if fi > 0 else 0.0,
+                     "torque_nm": float(ti)})
+    ft, tt = float(f.sum()), float(t.sum())
+    rows.append({"angle_deg": float(angle_deg), "muscle": "total", "force_n": ft,
+                 "moment_arm_cm": 100 * tt / ft if ft > 0 else 0.0, "torque_nm": tt,
+                 "tissue_torque_nm": float(np.mean(tissue))})
+    return rows
+
+
+def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=ANGLES_DEG,
+                  executor: cf.Executor | None = None, progress: bool = True) -> list[dict]:
+    """Hold every angle (through ``executor``, a process pool by default); write
+    the CSV, plot and table; return the rows."""
+    out = pathlib.Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; give a directory")
+    angles = [float(a) for a in angles]
+    for a in angles:  # refuse a bad angle before any run starts
+        hold_scene(scene, a, 0.6, 0.7)
+    out.mkdir(parents=True, exist_ok=True)
+    own = executor is None
+    if own:
+        executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
+    rows = []
+    try:
+        jobs = {executor.submit(measure_hold, scene, a): a for a in angles}
+        with bar(len(jobs), "isometric", "angle", enabled=progress) as pb:
+            for fut in cf.as_completed(jobs):
+                r = fut.result()
+                log.info("isometric %s at %g deg: total %.1f N m", scene, jobs[fut],
+                         r[-1]["torque_nm"])
+                rows += r
+                pb.update()
+    finally:
+        if own:
+            executor.shutdown()
+    rows.sort(key=lambda r: (r["angle_deg"], r["muscle"] == "total", r["muscle"]))
+    from ..outputs import AtomicFile
+    with AtomicFile(out / "isometric.csv") as f:
+        with open(f.tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, ["angle_deg", "muscle", "force_n", "moment_arm_cm",
+                                    "torque_nm"], extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+    from ..scene import load_scene
+    mass = load_scene(scene).body.mass_kg
+    _markdown(out / "isometric.md", rows, mass)
+    try:
+        _plot(out / "isometric.png", rows, mass)
+    except ImportError:
+        log.warning("matplotlib not installed (pip install -e '.[report]'): no isometric.png")
+    return rows
+
+
+def _markdown(path, rows, mass: float) -> None:
+    from ..outputs import AtomicFile
+    muscles = list(dict.fromkeys(r["muscle"] for r in rows if r["muscle"] != "total"))
+    lo, hi = (mass * x for x in LITERATURE_NM_PER_KG)
+    lines = ["| angle (deg) | " + " | ".join(f"{m} N m (cm)" for m in muscles)
+             + " | total N m | all tissue N m |",
+             "|---" * (len(muscles) + 3) + "|"]
+    for a in sorted({r["angle_deg"] for r in rows}):
+        at = {r["muscle"]: r for r in rows if r["angle_deg"] == a}
+        cells = [f"{at[m]['torque_nm']:.1f} ({at[m]['moment_arm_cm']:.1f})" for m in muscles]
+        lines.append(f"| {a:g} | " + " | ".join(cells)
+                     + f" | {at['total']['torque_nm']:.1f} | {at['total']['tissue_torque_nm']:.1f} |")
+    lines.append("")
+    lines.append(f"Maximal isometric knee flexion of healthy men: {lo:.0f}-{hi:.0f} N m at "
+                 f"{mass:g} kg (0.85-1.6 N m/kg, Sarabon 2021).")
+    with AtomicFile(path) as f:
+        pathlib.Path(f.tmp).write_text("\n".join(lines) + "\n")
+
+
+def _plot(path, rows, mass: float) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..outputs import AtomicFile
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    lo, hi = (mass * x for x in LITERATURE_NM_PER_KG)
+    ax.axhspan(lo, hi, color="0.85", label=f"healthy men, maximal ({mass:g} kg)")
+    for m in dict.fromkeys(r["muscle"] for r in rows):
+        pts = sorted((r["angle_deg"], r["torque_nm"]) for r in rows if r["muscle"] == m)
+        x, y = zip(*pts)
+        ax.plot(x, y, "k-o" if m == "total" else "-o", lw=2 if m == "total" else 1, ms=3,
+                label=m)
+    ax.set_xlabel("knee flexion angle (deg)")
+    ax.set_ylabel("knee flexion torque (N m)")
+    ax.set_title("isometric torque, contracting muscles fully active")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with AtomicFile(path) as f:
+        fig.savefig(f.tmp, dpi=110, format="png")
+    plt.close(fig)
