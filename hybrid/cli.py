@@ -181,7 +181,13 @@ def _cmd_report(args) -> int:
     from .report.cluster import executor
     scenes = args.scenes or ("single_muscle", "knee_flexion")
     with executor(args.scheduler) as ex:
-        if args.which == "error-vs-runtime":
+        if args.which == "isometric":
+            from .report.isometric import run_isometric
+            rows = run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+                                 executor=ex, progress=not args.quiet)
+            print(open(f"{args.out}/isometric.md").read())
+            del rows
+        elif args.which == "error-vs-runtime":
             from .report.error_runtime import run_sweep
             from .scene import strict_json
             summary = run_sweep(scenes, args.out, executor=ex, quick=args.quick,
@@ -259,12 +265,14 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
     ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
     ex.set_defaults(func=_cmd_export)
-    rp = sub.add_parser("report", help="error against run time; stability map",
+    rp = sub.add_parser("report", help="error against run time; stability map; isometric torque",
                         description="error-vs-runtime: sweep solvers, integrators and time steps "
                         "against a converged reference (CSV, log-log plot, markdown table). "
-                        "stability: stiffness x dt x integrator map (CSV, picture, table). Runs "
-                        "go through a process pool.")
-    rp.add_argument("which", choices=("error-vs-runtime", "stability"))
+                        "stability: stiffness x dt x integrator map (CSV, picture, table). "
+                        "isometric: the knee held at 0-120 deg in 15 deg steps with the "
+                        "contracting muscles fully active (isometric.csv, plot, table; --scenes "
+                        "takes one scene). Runs go through a process pool or --scheduler.")
+    rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric"))
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")

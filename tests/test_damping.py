@@ -112,3 +112,16 @@ def test_world_damping_is_the_old_absolute_drag():
         a.step()
         b.step()
     assert a.control.damping_vel is not None and b.control.damping_vel is None
+
+
+def test_compiled_reference_field_equals_numpy():
+    kernels = pytest.importorskip("hybrid.elastic.kernels")
+    if kernels.rigid_velocities is None:
+        pytest.skip("numba not installed")
+    from hybrid.elastic.geometry import rigid_velocities
+    rng = np.random.default_rng(3)
+    pos, body = rng.normal(size=(400, 3)), rng.integers(0, 5, 400)
+    vel, omega, origin = (rng.normal(size=(5, 3)) for _ in range(3))
+    out = np.empty((400, 3))
+    kernels.rigid_velocities(pos, body, vel, omega, origin, out)
+    assert np.allclose(out, rigid_velocities(pos, body, vel, omega, origin), atol=1e-14)

@@ -296,3 +296,27 @@ def test_progress_bar_shows_on_a_terminal(tmp_path):
     os.close(master)
     text = b"".join(chunks).decode(errors="replace")
     assert proc.returncode == 0 and "\r" in text and "/200 [" in text and "step/s" in text
+
+
+# -- isometric report ------------------------------------------------------------
+def test_isometric_report_rows_and_refusals(tmp_path):
+    from hybrid.report.cluster import executor
+    from hybrid.report.isometric import run_isometric
+    with pytest.raises(ValueError, match="outside knee_flexion's knee range"):
+        run_isometric("knee_flexion", tmp_path / "bad", angles=(0, 150), progress=False)
+    assert not (tmp_path / "bad").exists()
+    with executor() as ex:
+        rows = run_isometric("knee_flexion", tmp_path, angles=(0, 45), executor=ex,
+                             progress=False)
+    table = list(csv.DictReader(open(tmp_path / "isometric.csv")))
+    assert list(table[0]) == ["angle_deg", "muscle", "force_n", "moment_arm_cm", "torque_nm"]
+    assert len(table) == 10  # 2 angles x (4 hamstrings + total)
+    for a in (0.0, 45.0):
+        at = [r for r in rows if r["angle_deg"] == a]
+        total = at[-1]
+        assert total["muscle"] == "total"
+        assert total["torque_nm"] == pytest.approx(sum(r["torque_nm"] for r in at[:-1]))
+        assert total["force_n"] > 500 and total["torque_nm"] > 10  # flexing, hamstrings on
+        for r in at[:-1]:
+            assert r["moment_arm_cm"] == pytest.approx(100 * r["torque_nm"] / r["force_n"])
+    assert "| 45 |" in (tmp_path / "isometric.md").read_text()

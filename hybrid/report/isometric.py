@@ -2,12 +2,13 @@
 
 For each angle (0-120 degrees in 15-degree steps by default) the scene's knee
 is driven kinematically from 0 to the angle along a smooth ramp (0.8
-``settle``, 0.6 s by default) and held;
-the scene's contracting muscles switch on at ``settle`` (their schedule's
-ramp, then held) and the run goes on for ``hold`` seconds. Each muscle's
-force (the mean of its origin and insertion tension), its knee torque and
-their ratio (the effective moment arm) are averaged over the last
-``average`` seconds.
+``settle``, 0.6 s by default) and held, the scene's contracting muscles
+active from the start (their schedule's ramp, then held), for ``settle +
+hold`` seconds (1.3 s). Each muscle's force (the mean of its origin and
+insertion tension), its knee torque and their ratio (the effective moment
+arm; not the excursion moment arm, see issue "Muscles that behave like
+muscle") are averaged over the last ``average`` seconds (0.1 s). The
+markdown table adds the torque of all tissue on the shank.
 
 Outputs in the directory you name: ``isometric.csv`` (columns ``angle_deg,
 muscle, force_n, moment_arm_cm, torque_nm``: a row per angle and active
@@ -36,7 +37,8 @@ LITERATURE_NM_PER_KG = (0.85, 1.6)
 
 def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
     """The scene with its knee driven to ``angle_deg`` over ``settle`` s and held,
-    its contracting muscles activated at ``settle``."""
+    its contracting muscles active from the start (inactive, today's stiff
+    contracting muscles buckle when the knee is bent into them)."""
     from ..scene import load_scene
     sc = load_scene(scene)
     lo, hi = sc.body.knee_range_deg
@@ -48,7 +50,7 @@ def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
     ramp = tuple((float(0.8 * settle * x), float(angle_deg * x * x * (3 - 2 * x))) for x in s)
     body = dataclasses.replace(sc.body, drive="kinematic", initial_knee_deg=0.0,
                                drive_deg=ramp + ((settle + hold + 1.0, float(angle_deg)),))
-    act = dataclasses.replace(sc.activation, start=settle)
+    act = dataclasses.replace(sc.activation, start=0.0)
     return dataclasses.replace(sc, body=body, activation=act).with_overrides(
         duration=settle + hold, source=f"isometric {scene}")
 
