@@ -177,8 +177,8 @@ def _materials(tm, scene, cells, chosen, active):
     # a prism's end face holds n/2 vertices: k = 2 E A / ((n/2) h) with A = V / h
     k = 4.0 * modulus * vol / (n * h**2)
     rho = np.where(kinds == "fat", mat.fat_density, mat.muscle_density)
-    kvol = np.where(kinds == "muscle", mat.muscle_volume_ratio * k / _grad_norm2(tm, cells),
-                    0.0)
+    ratio = np.where(kinds == "muscle", mat.muscle_volume_ratio, mat.fat_volume_ratio)
+    kvol = np.where(ratio > 0, ratio * k / _grad_norm2(tm, cells), 0.0)
     return k, rho, kvol, info
 
 

@@ -104,6 +104,10 @@ class MaterialSettings:
     damping_relative_to: str = _f("bone", Choice("bone", "world"))
     # volume term of muscle cells, relative to their shape stiffness; 0: none
     muscle_volume_ratio: float = _f(2.0, Number(0.0, 100.0))
+    # the same volume term for fat cells; 0: none. 10 keeps the knee's fat from
+    # inverting (posterior fat J ~0.85) at ~11 % of a step; with the implicit
+    # integrator the term is explicit: a large ratio needs a smaller dt
+    fat_volume_ratio: float = _f(0.0, Number(0.0, 100.0))
     paper_muscle_k: float = _f(1e6, Number(0.0, 1e12, lo_open=True, unit="N/m"))
     paper_fat_k: float = _f(5e5, Number(0.0, 1e12, lo_open=True, unit="N/m"))
     paper_node_mass: float = _f(1.0, Number(0.0, 1e3, lo_open=True, unit="kg"))

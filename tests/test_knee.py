@@ -325,3 +325,28 @@ def test_multirate_knee_at_2_ms_runs_the_whole_scene():
     for _ in range(750):  # 1.5 s
         sim.step()
     assert 80 < np.degrees(sim.angle) < 110
+
+
+def test_fat_volume_term_keeps_the_fat_from_inverting():
+    """Flexing to the end stop (0.5 s), the fat with no volume term has cells
+    turned inside out (J <= 0); with fat_volume_ratio = 10 none, and the
+    smallest fat volume ratio stays positive."""
+    import dataclasses
+    sc = load_scene("knee_flexion")
+    worst = {}
+    for ratio in (0.0, 10.0):
+        s = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                                  fat_volume_ratio=ratio))
+        sim = HybridSimulator.from_scene(s.with_overrides(duration=0.5))
+        cm = sim.sm.cell
+        fat = np.flatnonzero(sim.sm.cell_kind == "fat")
+        assert (cm.cell_kvol[fat] > 0).all() == (ratio > 0)
+        v0 = cm.volumes(cm.vert_rest)[fat]
+        jmin = np.inf
+        for i in range(500):
+            sim.step()
+            if i % 10 == 9:
+                jmin = min(jmin, (cm.volumes(sim.state.vert_pos)[fat] / v0).min())
+        assert np.degrees(sim.angle) > 110
+        worst[ratio] = jmin
+    assert worst[0.0] < 0.0 < worst[10.0]
