@@ -18,6 +18,7 @@ from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
 from .anatomy import tissue as T
 from .elastic import CellModel, max_frequency
 from .muscles import Activation, Contraction, Excitations, MuscleSet
+from .muscles.hill import ActivationDynamics
 from .scene import Scene
 from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
 from .skeleton.inertia import split_mass
@@ -241,6 +242,37 @@ def _release_near_joint(tm: TissueModel, vert_bone: np.ndarray, z_joint: float,
     return out
 
 
+def _muscle_of(table, chosen, scene: Scene, where: str):
+    """A function: a label (our name, OpenSim's, or ``/forceset/NAME/excitation``
+    or ``.../activation``) -> the scene's muscle, or a clear error."""
+    by_name = {t.name: t.name for t in table.muscles}
+    by_name.update({t.opensim: t.name for t in table.muscles if t.opensim})
+
+    def muscle(label: str) -> str:
+        key = label
+        parts = label.strip("/").split("/")
+        if len(parts) == 3 and parts[0] == "forceset" and parts[2] in ("activation",
+                                                                       "excitation"):
+            key = parts[1]
+        if key not in by_name or by_name[key] not in chosen:
+            raise ValueError(f"{where} {label!r} names no muscle of the scene; "
+                             f"muscles: {', '.join(chosen)}")
+        return by_name[key]
+    return muscle
+
+
+def inline_excitations(table, chosen, scene: Scene) -> Excitations:
+    """The scene's ``[excitations]`` curves, by the scene's muscle names."""
+    muscle = _muscle_of(table, chosen, scene, f"scene {scene.name!r}: [excitations]")
+    curves = {}
+    for label, curve in scene.excitations:
+        name = muscle(label)
+        if name in curves:
+            raise ValueError(f"scene {scene.name!r}: [excitations] names {name!r} twice")
+        curves[name] = curve
+    return Excitations.from_curves(curves, f"scene {scene.name!r}: [excitations]")
+
+
 def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
     """Per-muscle excitation curves from a ``.sto``/``.mot``/``.csv`` file.
 
@@ -259,21 +291,13 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
         time, cols, _ = read_table(path)
     except ValueError as e:
         raise ValueError(f"{where}: {e}") from None
-    by_name = {t.name: t.name for t in table.muscles}
-    by_name.update({t.opensim: t.name for t in table.muscles if t.opensim})
+    muscle = _muscle_of(table, chosen, scene, f"{where}: column")
     names, values = [], []
     for label, v in cols.items():
-        key = label
-        parts = label.strip("/").split("/")
-        if len(parts) == 3 and parts[0] == "forceset" and parts[2] in ("activation",
-                                                                       "excitation"):
-            key = parts[1]
-        if key not in by_name or by_name[key] not in chosen:
-            raise ValueError(f"{where}: column {label!r} names no muscle of the scene; "
-                             f"muscles: {', '.join(chosen)}")
-        if by_name[key] in names:
-            raise ValueError(f"{where}: muscle {by_name[key]!r} has two columns")
-        names.append(by_name[key])
+        name = muscle(label)
+        if name in names:
+            raise ValueError(f"{where}: muscle {name!r} has two columns")
+        names.append(name)
         values.append(v)
     if not names:
         raise ValueError(f"{where}: no muscle columns")
@@ -286,8 +310,9 @@ def assemble(scene: Scene) -> SceneModel:
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
     excitations = None
-    if act.excitations:
-        excitations = load_excitations(act.excitations, tm.table, chosen, scene)
+    if act.excitations or scene.excitations:
+        excitations = (load_excitations(act.excitations, tm.table, chosen, scene)
+                       if act.excitations else inline_excitations(tm.table, chosen, scene))
         active = excitations.names
     elif act.muscles == "contractile":
         active = [m.name for m in tm.table.muscles if m.contractile and m.name in chosen]
@@ -402,7 +427,8 @@ def assemble(scene: Scene) -> SceneModel:
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
                         distal, point, axis,
                         Activation(act.start, act.ramp, act.hold, act.release),
-                        Contraction(act.c, act.period, act.floor), excitations)
+                        Contraction(act.c, act.period, act.floor), excitations,
+                        ActivationDynamics(act.tau_act, act.tau_deact))
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),

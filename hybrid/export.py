@@ -17,8 +17,9 @@ name otherwise):
                                               muscle's joint torque / its force)
 ============================================  ===================================
 
-``NAME`` is the results file's stem. In the eq. (4) muscle model the
-activation is the excitation (no activation dynamics). Load them with
+``NAME`` is the results file's stem. Muscles driven by excitations have
+their activation from the activation dynamics; under the ``[activation]``
+schedule the two are the same. Load them with
 ``opensim.TimeSeriesTable(path)`` or open them in the OpenSim GUI
 (File > Load Motion for the ``.mot``, on a Rajagopal 2016 model).
 """

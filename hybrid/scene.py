@@ -144,6 +144,9 @@ class ActivationSettings:
     # a .sto/.mot/.csv of per-muscle excitations in [0, 1] (columns by muscle or
     # OpenSim name), relative to the scene file; replaces the schedule above
     excitations: str = _f("", Text(1000))
+    # activation dynamics of excitation inputs (file or [excitations]), s
+    tau_act: float = _f(0.010, Number(1e-4, 1.0, unit="s"))
+    tau_deact: float = _f(0.040, Number(1e-4, 1.0, unit="s"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,6 +179,9 @@ SECTIONS = {"anatomy": AnatomySettings, "materials": MaterialSettings, "body": B
             "output": OutputSettings}
 #: the scene file's top-level keys other than sections
 TOP_LEVEL = {"name": Text(100, min_len=1), "description": Text(2000)}
+#: ``[excitations]``: muscle name (ours or OpenSim's) -> ``[[t s, u], ...]``, u in [0, 1]
+EXCITATION_CURVE = Points(_SECONDS, Number(0.0, 1.0))
+MAX_EXCITED = 200
 
 
 @dataclasses.dataclass(frozen=True)
@@ -188,6 +194,9 @@ class Scene:
     activation: ActivationSettings = ActivationSettings()
     simulation: SimulationSettings = SimulationSettings()
     output: OutputSettings = OutputSettings()
+    #: ``((muscle, ((t, u), ...)), ...)``: per-muscle excitation curves
+    #: (``[excitations]``), driving those muscles through activation dynamics
+    excitations: tuple = ()
 
     def with_overrides(self, source: str = "command line", **sim) -> "Scene":
         """A copy with ``simulation`` settings replaced (None values ignored),
@@ -256,6 +265,19 @@ def check_scene(scene: Scene, source: str) -> None:
         raise InvalidValue(f"[{section}] {key}", f"{source}: [{section}] {key} {msg}")
 
     b, s = scene.body, scene.simulation
+    if scene.excitations:
+        if scene.activation.excitations:
+            raise InvalidValue("[excitations]", f"{source}: [excitations] and [activation] "
+                               f"excitations are both given; keep one")
+        if scene.activation.muscles != "contractile":
+            bad("activation", "muscles", "and [excitations] are both given: the "
+                "excitations name the active muscles")
+        from .anatomy import source_muscles
+        known = source_muscles(scene.anatomy.source)
+        unknown = [m for m, _ in scene.excitations if m not in known]
+        if unknown:
+            bad("excitations", unknown[0], f"names no muscle of the {scene.anatomy.source} "
+                f"anatomy; muscles (or their OpenSim names): {', '.join(sorted(known))}")
     lo, hi = b.knee_range_deg
     if not lo <= b.initial_knee_deg <= hi:
         bad("body", "initial_knee_deg", f"= {b.initial_knee_deg:g} is outside knee_range_deg "
@@ -290,6 +312,7 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     data = dict(data)
     top = {k: TOP_LEVEL[k].check(data.pop(k), f"{source}: {k}") for k in list(data)
            if k in TOP_LEVEL}
+    curves = _excitation_curves(data.pop("excitations", {}), source)
     unknown = sorted(set(data) - set(SECTIONS), key=str)
     if unknown:
         raise InvalidValue(unknown[0], f"{source}: unknown section(s) {unknown}; known: "
@@ -297,9 +320,21 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     parts = {sec: check_fields(SECTIONS[sec], value, f"{source}: [{sec}]")
              for sec, value in data.items()}
     scene = Scene(name=top.get("name", pathlib.Path(source).stem),
-                  description=top.get("description", ""), **parts)
+                  description=top.get("description", ""), excitations=curves, **parts)
     check_scene(scene, source)
     return scene
+
+
+def _excitation_curves(data, source: str) -> tuple:
+    """``[excitations]`` checked: a table of muscle name -> curve."""
+    where = f"{source}: [excitations]"
+    if not isinstance(data, dict):
+        raise InvalidValue("[excitations]", f"{where} must be a table of muscle = "
+                                            f"[[t, u], ...] curves")
+    if len(data) > MAX_EXCITED:
+        raise InvalidValue("[excitations]", f"{where}: at most {MAX_EXCITED} muscles")
+    return tuple((name, EXCITATION_CURVE.check(curve, f"{where} {name}"))
+                 for name, curve in data.items())
 
 
 def list_scenes() -> dict[str, str]:

@@ -265,8 +265,8 @@ class SimulatorBase(abc.ABC):
             self.sm.hinge.distal[pins.body])
         meas = m.measure(self.state, self.control, (self.distal_rotation(),
                                                      self.hinge_point_world()), pin)
-        level = m.levels(self.time)
-        meas.update(excitation=level, activation=level,
+        excitation, activation = m.levels(self.time)
+        meas.update(excitation=excitation, activation=activation,
                     fibre_length=m.path_lengths(self.state.vert_pos))
         out = {"time": self.time, "angle": self.angle, "velocity": self.velocity,
                "tissue_torque": self.last_tissue_torque,

@@ -144,17 +144,61 @@ def test_excitations_from_sto_drive_the_named_muscles(tmp_path):
     assert run.joints["knee"]["angle_deg"][-1] > 3.0
 
 
-def test_excitations_equal_to_the_schedule_contract_the_same(tmp_path):
-    """A file holding the schedule's own ramp-and-hold gives the schedule's rest
-    lengths (the general rule reduces to eq. 4's rate while the level rises)."""
-    sc = load_scene("single_muscle")
-    act = sc.activation
-    (tmp_path / "u.csv").write_text(f"time,muscle\n0,0\n{act.ramp},1\n10,1\n")
+def test_fast_activation_dynamics_reproduce_the_schedule(tmp_path):
+    """A file holding the schedule's own ramp-and-hold: as the time constants
+    (and the step, 0.01 ms: a held excitation lags by half a step) shrink, the
+    rest lengths converge to the schedule's (eq. 4's rate), about tenfold per
+    tenfold in the time constants."""
     from hybrid.assembly import assemble
-    a = assemble(sc).muscles
-    b = assemble(sc.with_excitations(tmp_path / "u.csv")).muscles
-    for t in (0.0, 0.01, act.ramp, 0.2, 0.5):
-        assert b.factor(t)[0] == pytest.approx(a.factor(t), rel=1e-12)
+    from hybrid.muscles.hill import ActivationDynamics
+    sc = load_scene("single_muscle")
+    (tmp_path / "u.csv").write_text(f"time,muscle\n0,0\n{sc.activation.ramp},1\n10,1\n")
+    worst = []
+    for tau in (1e-4, 1e-5):
+        a = assemble(sc).muscles
+        b = assemble(sc.with_excitations(tmp_path / "u.csv")).muscles
+        b.dynamics = ActivationDynamics(tau, tau)
+        # called as the simulators do: once per step, in order
+        worst.append(max(abs(b.factor(t)[0] / a.factor(t) - 1) for t in np.arange(0, 0.3, 1e-5)))
+    assert worst[0] < 5e-4 and worst[1] < 0.2 * worst[0]
+
+
+def test_recorded_activation_is_the_exact_dynamics_of_the_excitation(tmp_path):
+    from hybrid.muscles.hill import ActivationDynamics
+    (tmp_path / "s.toml").write_text(
+        'name = "e"\n[anatomy]\nsource = "single_muscle"\nfat = false\n'
+        '[simulation]\nsubsteps = 4\nduration = 0.2\n[output]\nframe_every = 1\n'
+        '[excitations]\nmuscle = [[0.0, 0.0], [0.02, 1.0], [0.1, 1.0], [0.12, 0.2]]\n')
+    assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(tmp_path / "r.h5"),
+                 "--quiet"]) == 0
+    run = open_results(tmp_path / "r.h5")
+    u, a = run.muscles["excitation"]["muscle"], run.muscles["activation"]["muscle"]
+    dyn, want = ActivationDynamics(), [0.0]
+    for k in range(1, run.nframe):  # each step's mean excitation held over it
+        want.append(dyn.step(np.array([want[-1]]), np.array([0.5 * (u[k - 1] + u[k])]),
+                             1e-3)[0])
+    assert np.allclose(a, want, atol=1e-12)
+    assert a.max() > 0.9 and a[np.searchsorted(run.time, 0.02)] < 0.8  # it lags
+    assert a[-1] > 0.2 and a[-1] < a[np.searchsorted(run.time, 0.1)]  # falling, slower
+
+
+@pytest.mark.parametrize("body, message", [
+    ("[excitations]\nnope = [[0, 1]]\n", "[excitations] nope names no muscle"),
+    ("[excitations]\nsemiten_r = [[0, 1.5]]\n", "[excitations] semiten_r must be"),
+    ("[excitations]\nsemiten_r = 1\n", "[excitations] semiten_r must be"),
+    ("[activation]\nmuscles = ['gracilis']\n[excitations]\nsemiten_r = [[0, 1]]\n",
+     "[activation] muscles and [excitations] are both given"),
+    ("[activation]\nexcitations = 'u.csv'\n[excitations]\nsemiten_r = [[0, 1]]\n",
+     "[excitations] and [activation] excitations are both given"),
+    ("[excitations]\nsemiten_r = [[0, 1]]\nsemitendinosus = [[0, 1]]\n",
+     "names 'semitendinosus' twice"),
+    ("[activation]\ntau_act = 0\n", "[activation] tau_act must be a number in [0.0001, 1]"),
+])
+def test_inline_excitations_are_checked_when_read(tmp_path, capsys, body, message):
+    (tmp_path / "s.toml").write_text('name = "e"\n' + body)
+    rc = main(["simulate", str(tmp_path / "s.toml"), "--duration", "0.001", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and message in err[0], err
 
 
 @pytest.mark.parametrize("text, message", [

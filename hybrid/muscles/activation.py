@@ -9,14 +9,15 @@ length returns to ``L0`` in step with the falling activation:
 ``L = L0 * (1 - (1 - f_rel) * a(t))``, ``f_rel`` the factor at release.
 Everything is closed-form in ``t``, so any time step sees the same schedule.
 
-Per-muscle curves (:class:`Excitations`, from a scene's excitation file, an
-OpenSim ``.sto`` or a CSV) generalise the schedule: each muscle's level
-``a_m(t)`` is piecewise linear through the file's rows, ``A_m(t)`` its exact
-integral, and its rest-length factor ``1 - (1 - f_c(A_m)) a_m / max a_m``
-(``f_c(A) = max(floor, c ** (A / period))``, the maximum over the time so
-far): shortening at the schedule's rate while the level holds, returning to
-``L0`` in step with a falling level. This eq. (4) model has no activation
-dynamics: the activation is the excitation.
+Per-muscle excitations (:class:`Excitations`: a scene's ``[excitations]``
+curves, an OpenSim ``.sto`` or a CSV) go through first-order activation
+dynamics (:class:`hybrid.muscles.hill.ActivationDynamics`, exact per step);
+each muscle's activation ``a_m``, its integral ``A_m`` and its maximum so far
+set its rest-length factor ``1 - (1 - f_c(A_m)) a_m / max a_m``
+(``f_c(A) = max(floor, c ** (A / period))``): shortening at the schedule's
+rate while the activation holds, returning to ``L0`` in step with a falling
+one (:meth:`Contraction.factors`). The ``[activation]`` schedule is an
+activation already (the paper's model) and skips the dynamics.
 """
 
 from __future__ import annotations
@@ -96,12 +97,14 @@ class Contraction:
         f_rel = self._active(act.integral(act.release_start))
         return 1.0 - (1.0 - f_rel) * act.level(t)
 
-    def factors(self, ex: "Excitations", t: float) -> np.ndarray:
-        """``(nmuscle,)`` rest-length factors of per-muscle curves at time ``t``."""
-        level, integral, peak = ex.evaluate(t)
-        fc = np.maximum(self.floor, self.c ** (integral / self.period))
+    def factors(self, level, integral, peak) -> np.ndarray:
+        """Rest-length factors of muscles whose activation is ``level`` now, its
+        time integral ``integral`` (s) and its maximum so far ``peak``
+        (arrays): ``1 - (1 - f_c(A)) a / max a``."""
+        fc = np.maximum(self.floor, self.c ** (np.asarray(integral) / self.period))
+        peak = np.asarray(peak, float)
         with np.errstate(divide="ignore", invalid="ignore"):
-            share = np.where(peak > 0, level / np.where(peak > 0, peak, 1.0), 0.0)
+            share = np.where(peak > 0, np.asarray(level) / np.where(peak > 0, peak, 1.0), 0.0)
         return 1.0 - (1.0 - fc) * share
 
 
@@ -113,8 +116,8 @@ class Excitations:
     """Per-muscle excitation curves in [0, 1], piecewise linear in time.
 
     Args:
-        times: ``(K,)`` strictly increasing, s (before the first row every
-            level is 0; after the last, the last row's values hold).
+        times: ``(K,)`` strictly increasing, s (before the first row the first
+            row's values hold, after the last the last row's).
         values: ``(K, M)`` levels in [0, 1].
         names: ``(M,)`` muscle names.
         source: where they came from, for messages.
@@ -135,28 +138,23 @@ class Excitations:
         if v.shape[1] != len(names):
             raise ValueError(f"{source}: {v.shape[1]} columns for {len(names)} names")
         self.times, self.values, self.names = t, v, list(names)
-        # exact integral and running maximum at the knots
-        dt = np.diff(t)[:, None]
-        self._cum = np.concatenate([np.zeros((1, v.shape[1])),
-                                    np.cumsum(0.5 * (v[1:] + v[:-1]) * dt, axis=0)])
-        self._peak = np.maximum.accumulate(v, axis=0)
 
-    def subset(self, names) -> "Excitations":
-        idx = [self.names.index(n) for n in names]
-        return Excitations(self.times, self.values[:, idx], names)
+    @classmethod
+    def from_curves(cls, curves: dict, source: str = "excitations") -> "Excitations":
+        """From ``{name: ((t, u), ...)}``, each curve with its own times (merged
+        onto their union: exact, the curves being piecewise linear)."""
+        times = np.unique(np.concatenate([np.asarray(c, float)[:, 0] for c in curves.values()]))
+        values = np.stack([np.interp(times, *np.asarray(c, float).T) for c in curves.values()],
+                          axis=1)
+        return cls(times, values, list(curves), source)
 
-    def evaluate(self, t: float):
-        """``(level, integral, running max)`` at ``t``, each ``(M,)``."""
+    def at(self, t: float) -> np.ndarray:
+        """``(M,)`` excitations at time ``t``."""
         tt, v = self.times, self.values
-        if t < tt[0]:
-            z = np.zeros(v.shape[1])
-            return z, z, z
-        if t == tt[0]:
-            return v[0].copy(), np.zeros(v.shape[1]), v[0].copy()
+        if t <= tt[0]:
+            return v[0].copy()
         if t >= tt[-1]:
-            return v[-1].copy(), self._cum[-1] + v[-1] * (t - tt[-1]), self._peak[-1].copy()
+            return v[-1].copy()
         k = int(np.searchsorted(tt, t, side="right")) - 1
         w = (t - tt[k]) / (tt[k + 1] - tt[k])
-        level = v[k] + w * (v[k + 1] - v[k])
-        integral = self._cum[k] + 0.5 * (v[k] + level) * (t - tt[k])
-        return level, integral, np.maximum(self._peak[k], level)
+        return v[k] + w * (v[k + 1] - v[k])

@@ -22,6 +22,7 @@ import numpy as np
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction, Excitations
+from .hill import ActivationDynamics
 
 
 def _surface_triangles(model: CellModel, cell_muscle: np.ndarray):
@@ -65,17 +66,27 @@ class MuscleSet:
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
                  distal, hinge_point, hinge_axis, activation: Activation,
-                 contraction: Contraction, excitations: Excitations | None = None):
+                 contraction: Contraction, excitations: Excitations | None = None,
+                 dynamics: ActivationDynamics | None = None):
         self.model = model
         self.names = list(names)
         self.nmuscle = len(self.names)
         self.activation = activation
         self.contraction = contraction
-        #: per-muscle curves of the active muscles (in ``active`` order), or None
+        #: per-muscle excitations of the active muscles (in ``active`` order), or
+        #: None (the ``activation`` schedule drives them directly)
         self.excitations = excitations
         if excitations is not None and list(excitations.names) != list(active):
             raise ValueError("the excitation curves must be those of the active muscles, "
                              "in order")
+        self.dynamics = dynamics or ActivationDynamics()
+        # the excited muscles' state: activation, its time integral (s), its
+        # maximum so far, and the time they are advanced to
+        na = len(active)
+        self._act = np.full(na, self.dynamics.a_min)
+        self._act_integral = np.zeros(na)
+        self._act_peak = self._act.copy()
+        self._act_time = 0.0
         self.hinge_point = np.asarray(hinge_point, float)
         self.hinge_axis = np.asarray(hinge_axis, float) / np.linalg.norm(hinge_axis)
         cell_muscle = np.asarray(cell_muscle, np.int64)
@@ -146,11 +157,26 @@ class MuscleSet:
         self.rest_length = self.path_lengths(model.vert_rest)
 
     # ------------------------------------------------------------------
+    def _advance(self, t: float) -> None:
+        """Activation dynamics of the excited muscles up to time ``t``: exact
+        for the interval's mean excitation held over it (second order in the
+        step for a varying one), the integral by the trapezoid rule.
+        Idempotent in ``t``."""
+        h = t - self._act_time
+        if self.excitations is None or h <= 0:
+            return
+        u = 0.5 * (self.excitations.at(self._act_time) + self.excitations.at(t))
+        a1 = self.dynamics.step(self._act, u, h)
+        self._act_integral += 0.5 * (self._act + a1) * h
+        self._act_peak = np.maximum(self._act_peak, a1)
+        self._act, self._act_time = a1, t
+
     def factor(self, t: float):
         """Rest-length factor of the active muscles at time ``t``: one number
-        for the schedule, ``(nactive,)`` for per-muscle excitation curves."""
+        for the schedule, ``(nactive,)`` for muscles driven by excitations."""
         if self.excitations is not None:
-            return self.contraction.factors(self.excitations, t)
+            self._advance(t)
+            return self.contraction.factors(self._act, self._act_integral, self._act_peak)
         return self.contraction.factor(self.activation, t)
 
     def apply_contraction(self, control: Control, t: float) -> None:
@@ -159,15 +185,17 @@ class MuscleSet:
             f = self.factor(t)
             self._scaler.apply(control, f if np.isscalar(f) else f[self._act_cell_rank])
 
-    def levels(self, t: float) -> np.ndarray:
-        """``(nmuscle,)`` excitation of every muscle at ``t`` (0 for passive
-        ones); in the eq. (4) model it is also the activation."""
-        out = np.zeros(self.nmuscle)
+    def levels(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(excitation, activation)``, each ``(nmuscle,)``, at ``t`` (0 for
+        passive muscles; the schedule's level is both)."""
+        u, a = np.zeros(self.nmuscle), np.zeros(self.nmuscle)
         if self.excitations is not None:
-            out[self.active] = self.excitations.evaluate(t)[0]
+            self._advance(t)
+            u[self.active] = self.excitations.at(t)
+            a[self.active] = self._act
         else:
-            out[self.active] = self.activation.level(t)
-        return out
+            u[self.active] = a[self.active] = self.activation.level(t)
+        return u, a
 
     def slot_forces(self, state: State, control: Control) -> np.ndarray:
         """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
