@@ -26,12 +26,12 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
-import os
 import pathlib
 
 import numpy as np
 
 from ..progress import bar, log
+from .cluster import given_or_pool
 from .runs import RunSpec, errors_against, measure, variant
 
 COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "stiff_substeps",
@@ -102,14 +102,11 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
     (``logging``, INFO)."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    own = executor is None
-    if own:
-        executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
     rows, summary = [], {}
-    try:
+    with given_or_pool(executor) as ex:
         for scene in scenes:
             ref_spec, ref2_spec, specs = plan(scene, quick)
-            futures = {executor.submit(measure, s): s for s in [ref_spec, ref2_spec] + specs}
+            futures = {ex.submit(measure, s): s for s in [ref_spec, ref2_spec] + specs}
             results = {}
             with bar(len(futures), scene, "run", enabled=progress) as pb:
                 for fut in cf.as_completed(futures):
@@ -130,9 +127,6 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
                               "reference_check_2dt": evidence,
                               "best_within_0.5_deg": best,
                               "paper_scheme": _paper_extrapolation(scene, scene_rows, best)}
-    finally:
-        if own:
-            executor.shutdown()
     _write_csv(out / "runs.csv", rows)
     _write_markdown(out / "error_vs_runtime.md", rows, summary)
     try:

@@ -23,12 +23,12 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import dataclasses
-import os
 import pathlib
 
 import numpy as np
 
 from ..progress import bar, log
+from .cluster import given_or_pool
 
 ANGLES_DEG = tuple(range(0, 121, 15))
 #: maximal isometric knee flexion, N m per kg body mass (REFERENCE_DATA)
@@ -95,12 +95,9 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
     for a in angles:  # refuse a bad angle before any run starts
         hold_scene(scene, a, 0.6, 0.7)
     out.mkdir(parents=True, exist_ok=True)
-    own = executor is None
-    if own:
-        executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
     rows = []
-    try:
-        jobs = {executor.submit(measure_hold, scene, a): a for a in angles}
+    with given_or_pool(executor) as ex:
+        jobs = {ex.submit(measure_hold, scene, a): a for a in angles}
         with bar(len(jobs), "isometric", "angle", enabled=progress) as pb:
             for fut in cf.as_completed(jobs):
                 r = fut.result()
@@ -108,9 +105,6 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
                          r[-1]["torque_nm"])
                 rows += r
                 pb.update()
-    finally:
-        if own:
-            executor.shutdown()
     rows.sort(key=lambda r: (r["angle_deg"], r["muscle"] == "total", r["muscle"]))
     from ..outputs import AtomicFile
     with AtomicFile(out / "isometric.csv") as f:

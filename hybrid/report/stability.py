@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
-import os
 import pathlib
 
 import numpy as np
 
 from ..progress import bar
+from .cluster import given_or_pool
 from .runs import RunSpec, build_scene, measure
 
 STIFFNESS = (1e2, 1e4, 1e6, 1e8, 1e10)
@@ -62,33 +62,26 @@ def run_map(scenes=("single_muscle", "knee_flexion"), out_dir="out/stability",
                          f"{MAX_STEPS}, got {steps!r}")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    own = executor is None
-    if own:
-        executor = cf.ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
     rows = []
-    try:
+    with given_or_pool(executor) as ex:
         jobs = {}
         for scene in scenes:
             for integ in INTEGRATORS:
                 for k in stiffness:
                     for dt in steps_dt:
                         spec = cell_spec(scene, integ, k, dt, steps)
-                        jobs[executor.submit(measure, spec)] = (scene, integ, k, dt)
+                        jobs[ex.submit(measure, spec)] = (scene, integ, k, dt)
         limits = {(s, i, k): predicted_limit(s, i, k) for s in scenes for i in INTEGRATORS
                   for k in stiffness}
-        pb = bar(len(jobs), "stability map", "run", enabled=progress)
-        for fut in cf.as_completed(jobs):
-            scene, integ, k, dt = jobs[fut]
-            r = fut.result()
-            pb.update()
-            status = {"ok": "stable", "diverged": "diverged"}.get(r["status"], "error")
-            rows.append({"scene": scene, "integrator": integ, "stiffness": k, "dt": dt,
-                         "status": status, "predicted_limit_s": limits[(scene, integ, k)],
-                         "error": r["error"].split(". ")[0][:160]})
-        pb.close()
-    finally:
-        if own:
-            executor.shutdown()
+        with bar(len(jobs), "stability map", "run", enabled=progress) as pb:
+            for fut in cf.as_completed(jobs):
+                scene, integ, k, dt = jobs[fut]
+                r = fut.result()
+                pb.update()
+                status = {"ok": "stable", "diverged": "diverged"}.get(r["status"], "error")
+                rows.append({"scene": scene, "integrator": integ, "stiffness": k, "dt": dt,
+                             "status": status, "predicted_limit_s": limits[(scene, integ, k)],
+                             "error": r["error"].split(". ")[0][:160]})
     rows.sort(key=lambda r: (r["scene"], INTEGRATORS.index(r["integrator"]), r["stiffness"],
                              r["dt"]))
     with open(out / "stability.csv", "w", newline="") as f:
