@@ -15,7 +15,7 @@ import numpy as np
 
 from .elastic import DivergenceError
 from .progress import bar
-from .simulation import make_simulator
+from .solvers import make_simulator
 
 
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,

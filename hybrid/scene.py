@@ -55,6 +55,7 @@ import pathlib
 import tomllib
 
 from .elastic.integrators import INTEGRATORS
+from .solvers import SOLVERS
 from .rules import Choice, Flag, InvalidValue, Names, Number, Points, Text, Vector, check_fields
 from .rules import field as _f
 
@@ -151,7 +152,7 @@ class ActivationSettings:
 
 @dataclasses.dataclass(frozen=True)
 class SimulationSettings:
-    solver: str = _f("hybrid", Choice("hybrid", "pure"))
+    solver: str = _f("hybrid", Choice(*SOLVERS))
     integrator: str = _f("symplectic", Choice(*INTEGRATORS))
     dt: float = _f(1e-3, Number(1e-7, 0.1, unit="s"))
     duration: float = _f(1.0, Number(0.0, 3600.0, lo_open=True, unit="s"))

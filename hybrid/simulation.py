@@ -3,8 +3,8 @@
 ``Simulator`` is what tests, benchmarks and sweeps use: build one from a scene
 (``HybridSimulator.from_scene`` — MuJoCo bones — or
 ``PureSimulator.from_scene`` — the project's own hinge), call ``step()``, read
-``time``, ``angle``, ``velocity`` and ``frame()``. :func:`make_simulator`
-picks one by the scene's ``solver``.
+``time``, ``angle``, ``velocity`` and ``frame()``.
+:func:`hybrid.solvers.make_simulator` picks one by the scene's ``solver``.
 
 The shared part, :class:`SimulatorBase`, owns the elastic side of every
 step, in one fixed order:
@@ -297,12 +297,3 @@ class SimulatorBase(abc.ABC):
     @abc.abstractmethod
     def step(self) -> None:
         """Advance the whole scene by ``dt``, in the module docstring's order."""
-
-
-def make_simulator(scene):
-    """The simulator the scene's ``[simulation] solver`` names."""
-    if scene.simulation.solver == "pure":
-        from .pure import PureSimulator
-        return PureSimulator.from_scene(scene)
-    from .coupling import HybridSimulator
-    return HybridSimulator.from_scene(scene)

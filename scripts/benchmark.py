@@ -119,7 +119,7 @@ def _largest_stable(scene_name: str, integrator: str, settings, duration: float)
     first) that builds and runs ``duration``, with its real-time factor."""
     from hybrid.elastic import DivergenceError
     from hybrid.scene import load_scene
-    from hybrid.simulation import make_simulator
+    from hybrid.solvers import make_simulator
     for dt, sub, stiff in settings:
         sc = load_scene(scene_name).with_overrides(integrator=integrator, dt=dt, substeps=sub,
                                                    stiff_substeps=stiff, duration=duration)

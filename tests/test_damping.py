@@ -9,7 +9,7 @@ import pytest
 from hybrid.elastic import kinetic_energy, make_control, make_integrator, make_state
 from hybrid.elastic.geometry import cross_rows
 from hybrid.scene import load_scene
-from hybrid.simulation import make_simulator
+from hybrid.solvers import make_simulator
 
 from conftest import column_model
 

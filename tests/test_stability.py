@@ -71,7 +71,7 @@ def extreme(**activation):
     {"ramp": 0.0, "c": 0.99, "floor": 0.5},  # both, ten times the paper's rate
 ])
 def test_extreme_contractions_run_or_stop_clearly(activation):
-    from hybrid.simulation import make_simulator
+    from hybrid.solvers import make_simulator
     sim = make_simulator(extreme(**activation).with_overrides(duration=0.3))
     try:
         for _ in range(300):
@@ -82,7 +82,7 @@ def test_extreme_contractions_run_or_stop_clearly(activation):
 
 
 def test_knee_driven_into_its_limit_at_high_speed():
-    from hybrid.simulation import make_simulator
+    from hybrid.solvers import make_simulator
     sc = extreme(ramp=0.0, c=0.99)
     sc = dataclasses.replace(sc, body=dataclasses.replace(sc.body, knee_range_deg=(-5.0, 20.0)))
     sim = make_simulator(sc.with_overrides(duration=0.3))

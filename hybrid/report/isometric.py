@@ -58,7 +58,7 @@ def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
 def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float = 0.7,
                  average: float = 0.1) -> list[dict]:
     """Rows (one per active muscle, then ``total``) of one held angle."""
-    from ..simulation import make_simulator
+    from ..solvers import make_simulator
     sim = make_simulator(hold_scene(scene, angle_deg, settle, hold))
     m = sim.sm.muscles
     nstep = int(round((settle + hold) / sim.dt))

@@ -68,7 +68,7 @@ def build_scene(spec: RunSpec):
 def measure(spec: RunSpec) -> dict:
     """Simulate ``spec``; samples every ``sample_dt`` (s). Never raises for a
     run that fails: the result says ``status`` and ``error``."""
-    from ..simulation import make_simulator
+    from ..solvers import make_simulator
     out = {"spec": spec, "status": "ok", "error": "", "wall_s": 0.0}
     try:
         sim = make_simulator(build_scene(spec))
