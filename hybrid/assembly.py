@@ -325,14 +325,15 @@ def assemble(scene: Scene) -> SceneModel:
         vert_bone = _fat_on_bones(tm, vert_bone)
     vert_bone = _release_near_joint(tm, vert_bone, landmarks[hinge_key][2],
                                     scene.anatomy.joint_release)
-    pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name)
+    pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name, end)
     if scene.anatomy.muscle_ends == "pin":
         for name in chosen:
             t = tm.table.get(name)
             mc = tm.tissue_cells(name)
             lo, hi = tm.cell_verts[mc[0]], tm.cell_verts[mc[-1]]
-            for face, bone in ((lo[:len(lo) // 2], t.insertion), (hi[len(hi) // 2:], t.origin)):
-                pin_faces.append((name, face, bone))
+            for face, bone, end in ((lo[:len(lo) // 2], t.insertion, 1),
+                                    (hi[len(hi) // 2:], t.origin, 0)):
+                pin_faces.append((name, face, bone, end))
                 vert_bone = vert_bone.copy()
                 vert_bone[face] = -1
     tm_ride = dataclasses.replace(tm, vert_bone=vert_bone)
@@ -408,17 +409,18 @@ def assemble(scene: Scene) -> SceneModel:
         from .muscles.pins import Pins
         inv = np.full(tm.nvert, -1, np.int64)
         inv[vert_index] = np.arange(len(vert_index))
-        faces = [inv[f] for _, f, _ in pin_faces]
-        pbody = np.array([bidx[body_of_bone[b]] for _, _, b in pin_faces], np.int64)
+        faces = [inv[f] for _, f, _, _ in pin_faces]
+        pbody = np.array([bidx[body_of_bone[b]] for _, _, b, _ in pin_faces], np.int64)
         centre = np.array([cm.vert_rest[f].mean(axis=0) for f in faces])
         # k_pin = n k / 2 with k the end cell's: per vertex, half the cell's stiffness
         kpin = []
-        for (name, _, _), f in zip(pin_faces, faces):
+        for (name, _, _, _), f in zip(pin_faces, faces):
             own = np.flatnonzero(np.isin(cm.slot_vert, f)
                                  & (cell_muscle_of(cm, tm, cell_index, name)[cm.slot_cell]))
             kpin.append(0.5 * len(f) * cm.slot_k[own].max())
         pins = Pins(faces, pbody, centre - body_origin[pbody], np.array(kpin),
-                    np.array([chosen.index(n) for n, _, _ in pin_faces]), cm.nvert)
+                    np.array([chosen.index(n) for n, _, _, _ in pin_faces]), cm.nvert,
+                    end=np.array([e for _, _, _, e in pin_faces]))
 
     # muscles
     cell_tissue_names = [tm.table.tissues[i].name for i in tm.cell_tissue[cell_index]]

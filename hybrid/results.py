@@ -33,8 +33,14 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/muscles/<name>/knee_torque``    (F,) N m
 ``/muscles/<name>/moment_arm``     (F,) m (torque / tension)
 ``/muscles/<name>/volume``         (F,) m^3
-``/muscles/<name>/excitation``     (F,) 0..1 (also ``activation``: the same
-                                   in the eq. 4 model)
+``/muscles/<name>/force_at_origin`` (F,) N, what the pinned origin passes
+                                   to its bone (also ``force_at_insertion``;
+                                   0 where the ends are not pinned)
+``/muscles/<name>/insertion_arm``  (F,) m, the insertion force's line-of-action
+                                   moment arm about the hinge
+``/muscles/<name>/excitation``     (F,) 0..1; ``activation``: the activation
+                                   dynamics' output (the schedule's level
+                                   where no excitation drives the muscle)
 ``/muscles/<name>/fibre_length``   (F,) m, path through the centroids of
                                    the cells' cross-sections; attributes
                                    ``rest_length`` (m), ``opensim_name``
@@ -71,6 +77,7 @@ SCHEMA_VERSION = 2
 #: fibre length series and the OpenSim names)
 READS = (1, 2)
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
+                 "force_at_origin", "force_at_insertion", "insertion_arm",
                  "excitation", "activation", "fibre_length")
 
 
@@ -295,7 +302,8 @@ class Table:
 UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "tension": "N",
          "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
-         "fibre_length": "m"}
+         "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",
+         "insertion_arm": "m"}
 
 
 class Run:

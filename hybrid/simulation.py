@@ -262,7 +262,7 @@ class SimulatorBase(abc.ABC):
         pins = self.sm.pins
         pin = None if pins is None or self.last_pin_force is None else (
             self.last_pin_force, self.last_pin_point, pins.muscle,
-            self.sm.hinge.distal[pins.body])
+            self.sm.hinge.distal[pins.body], pins.end)
         meas = m.measure(self.state, self.control, (self.distal_rotation(),
                                                      self.hinge_point_world()), pin)
         excitation, activation = m.levels(self.time)

@@ -350,3 +350,33 @@ def test_fat_volume_term_keeps_the_fat_from_inverting():
         assert np.degrees(sim.angle) > 110
         worst[ratio] = jmin
     assert worst[0.0] < 0.0 < worst[10.0]
+
+
+def test_attachment_forces_and_the_insertion_line_of_action():
+    """The pins' forces on the bones per muscle end, and the insertion force's
+    moment arm about the knee axis, recomputed here from the pins' loads;
+    zero where the ends are not pinned."""
+    from hybrid.elastic.geometry import cross_rows
+    from hybrid.report.isometric import hold_scene
+    sim = HybridSimulator.from_scene(hold_scene("knee_flexion", 30.0, 0.2, 0.1))
+    for _ in range(300):
+        sim.step()
+    fr = sim.frame(with_positions=False)["muscle"]
+    pins, m = sim.sm.pins, sim.sm.muscles
+    f, p = sim.last_pin_force, sim.last_pin_point
+    axis = sim.distal_rotation() @ sim.sm.hinge.axis
+    for i in m.active:
+        (o,) = np.flatnonzero((pins.muscle == i) & (pins.end == pins.ORIGIN))
+        (n,) = np.flatnonzero((pins.muscle == i) & (pins.end == pins.INSERTION))
+        assert fr["force_at_origin"][i] == pytest.approx(np.linalg.norm(f[o]), rel=1e-12)
+        assert fr["force_at_insertion"][i] == pytest.approx(np.linalg.norm(f[n]), rel=1e-12)
+        moment = cross_rows(p[n:n + 1] - sim.hinge_point_world(), f[n:n + 1])[0] @ axis
+        assert fr["insertion_arm"][i] * fr["force_at_insertion"][i] == pytest.approx(moment,
+                                                                                     rel=1e-9)
+        assert fr["force_at_origin"][i] > 50 and 0.01 < fr["insertion_arm"][i] < 0.08
+    rigid = replace(load_scene("single_muscle").with_overrides(duration=0.01), "anatomy",
+                    muscle_ends="rigid")
+    sim = HybridSimulator.from_scene(rigid)
+    sim.step()
+    fr = sim.frame(with_positions=False)["muscle"]
+    assert not fr["force_at_origin"].any() and not fr["insertion_arm"].any()

@@ -215,7 +215,17 @@ class MuscleSet:
             distal_pose: ``(R (3, 3), p (3,))`` the current rotation of the
                 distal bodies and the hinge point, to place the hinge axis.
             pins: optional ``(force on bone (npin, 3), point (npin, 3), muscle
-                (npin,), distal (npin,) bool)`` of pinned ends.
+                (npin,), distal (npin,) bool, end (npin,) 0 origin / 1 insertion)``
+                of pinned ends.
+
+        Returns per muscle (``(nmuscle,)`` each): ``tension`` (N, the mean of
+        ``tension_origin`` and ``tension_insertion``, the end cells' pull on
+        their end polygons), ``knee_torque`` (N m), ``moment_arm`` (m, torque
+        over tension), and from the pins, where the ends are pinned (else
+        0): ``force_at_origin`` / ``force_at_insertion`` (N, the force the
+        attachment passes to its bone) and ``insertion_arm`` (m, the
+        insertion force's line-of-action moment arm about the hinge axis,
+        flexion positive).
         """
         f = self.slot_forces(state, control)
         fe = f[self._pos_end]
@@ -230,14 +240,27 @@ class MuscleSet:
         tau = cross_rows(p, f[self._pos_torque]) @ axis
         torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
                              minlength=self.nmuscle)
+        n = self.nmuscle
+        at_origin, at_insertion, ins_arm = np.zeros(n), np.zeros(n), np.zeros(n)
         if pins is not None:
-            pf, pp, pm, pd = pins
+            pf, pp, pm, pd, pe = pins
             tp = cross_rows(pp[pd] - point, pf[pd]) @ axis
-            torque = torque + np.bincount(pm[pd], weights=tp, minlength=self.nmuscle)
+            torque = torque + np.bincount(pm[pd], weights=tp, minlength=n)
+            fmag = np.linalg.norm(pf, axis=1)
+            org, ins = pe == 0, pe == 1
+            at_origin = np.bincount(pm[org], weights=fmag[org], minlength=n)
+            at_insertion = np.bincount(pm[ins], weights=fmag[ins], minlength=n)
+            ti = np.bincount(pm[ins], weights=cross_rows(pp[ins] - point, pf[ins]) @ axis,
+                             minlength=n)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ins_arm = np.where(at_insertion > 0, ti / np.where(at_insertion > 0,
+                                                                   at_insertion, 1.0), 0.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
         return {"tension": tension, "tension_origin": t_end[:, 0],
-                "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm}
+                "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm,
+                "force_at_origin": at_origin, "force_at_insertion": at_insertion,
+                "insertion_arm": ins_arm}
 
     def path_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` length of each muscle's path through the centroids of

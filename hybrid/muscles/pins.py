@@ -31,13 +31,18 @@ class Pins:
         stiffness: ``(npin,)`` N/m.
         muscle: ``(npin,)`` muscle index of each pin.
         nvert: vertex count of the cell model.
+        end: ``(npin,)`` which end each pin is: 0 origin, 1 insertion.
     """
 
-    def __init__(self, faces, body, local, stiffness, muscle, nvert: int):
+    ORIGIN, INSERTION = 0, 1
+
+    def __init__(self, faces, body, local, stiffness, muscle, nvert: int, end=None):
         self.anchors = Anchors(faces, stiffness, nvert)
         self.npin = self.anchors.n
         self.body = np.asarray(body, np.int64)
         self.local = np.asarray(local, float).reshape(-1, 3)
         self.k = self.anchors.k
         self.muscle = np.asarray(muscle, np.int64)
+        self.end = (np.zeros(self.npin, np.int8) if end is None
+                    else np.asarray(end, np.int8).reshape(self.npin))
         self.mean = self.anchors.mean
