@@ -363,4 +363,8 @@ def test_isometric_report_rows_and_refusals(tmp_path):
         assert total["force_n"] > 500 and total["torque_nm"] > 10  # flexing, hamstrings on
         for r in at[:-1]:
             assert r["moment_arm_cm"] == pytest.approx(100 * r["torque_nm"] / r["force_n"])
-    assert "| 45 |" in (tmp_path / "isometric.md").read_text()
+    md = (tmp_path / "isometric.md").read_text()
+    assert "| 45 |" in md and "Force balance" in md
+    for r in rows:  # the pinned ends pass force to their bones
+        if r["muscle"] != "total":
+            assert r["origin_n"] > 0 and r["insertion_n"] > 0

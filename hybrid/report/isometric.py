@@ -13,9 +13,11 @@ markdown table adds the torque of all tissue on the shank.
 Outputs in the directory you name: ``isometric.csv`` (columns ``angle_deg,
 muscle, force_n, moment_arm_cm, torque_nm``: a row per angle and active
 muscle, and one with ``muscle = total``: the sum of their forces and torques),
+``isometric.md`` (the torques, and a force-balance table: what each pinned
+origin and insertion passes to its bone, the insertion's line-of-action arm),
 ``isometric.png`` (needs matplotlib, the ``report`` extra) with the band of
 maximal isometric knee flexion of healthy men (0.85-1.6 N m per kg body mass,
-Sarabon 2021, REFERENCE_DATA) and ``isometric.md``.
+Sarabon 2021, REFERENCE_DATA).
 """
 
 from __future__ import annotations
@@ -63,20 +65,26 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
     m = sim.sm.muscles
     nstep = int(round((settle + hold) / sim.dt))
     every = max(1, int(round(0.005 / sim.dt)))
-    force, torque, tissue = [], [], []
+    keys = ("tension", "knee_torque", "force_at_origin", "force_at_insertion", "insertion_arm")
+    samples, tissue = {k: [] for k in keys}, []
     for i in range(nstep):
         sim.step()
         if sim.time > settle + hold - average - 1e-12 and (i + 1) % every == 0:
             meas = sim.frame(with_positions=False)["muscle"]
-            force.append(meas["tension"][m.active])
-            torque.append(meas["knee_torque"][m.active])
+            for k in keys:
+                samples[k].append(meas[k][m.active])
             tissue.append(sim.last_tissue_torque)
-    f, t = np.mean(force, axis=0), np.mean(torque, axis=0)
+    mean = {k: np.mean(v, axis=0) for k, v in samples.items()}
+    f, t = mean["tension"], mean["knee_torque"]
     rows = []
-    for name, fi, ti in zip([m.names[i] for i in m.active], f, t):
+    for j, name in enumerate([m.names[i] for i in m.active]):
+        fi, ti = f[j], t[j]
         rows.append({"angle_deg": float(angle_deg), "muscle": name, "force_n": float(fi),
                      "moment_arm_cm": float(100 * ti / fi) if fi > 0 else 0.0,
-                     "torque_nm": float(ti)})
+                     "torque_nm": float(ti),
+                     "origin_n": float(mean["force_at_origin"][j]),
+                     "insertion_n": float(mean["force_at_insertion"][j]),
+                     "insertion_arm_cm": float(100 * mean["insertion_arm"][j])})
     ft, tt = float(f.sum()), float(t.sum())
     rows.append({"angle_deg": float(angle_deg), "muscle": "total", "force_n": ft,
                  "moment_arm_cm": 100 * tt / ft if ft > 0 else 0.0, "torque_nm": tt,
@@ -138,6 +146,16 @@ def _markdown(path, rows, mass: float) -> None:
     lines.append("")
     lines.append(f"Maximal isometric knee flexion of healthy men: {lo:.0f}-{hi:.0f} N m at "
                  f"{mass:g} kg (0.85-1.6 N m/kg, Sarabon 2021).")
+    lines += ["", "Force balance: what each muscle's pinned origin and insertion pass to "
+              "their bones (N), and the insertion force's line-of-action moment arm (cm).", "",
+              "| angle (deg) | " + " | ".join(f"{m} origin / insertion N (arm cm)"
+                                             for m in muscles) + " |",
+              "|---" * (len(muscles) + 1) + "|"]
+    for a in sorted({r["angle_deg"] for r in rows}):
+        at = {r["muscle"]: r for r in rows if r["angle_deg"] == a}
+        lines.append(f"| {a:g} | " + " | ".join(
+            f"{at[m]['origin_n']:.0f} / {at[m]['insertion_n']:.0f} "
+            f"({at[m]['insertion_arm_cm']:.1f})" for m in muscles) + " |")
     with AtomicFile(path) as f:
         pathlib.Path(f.tmp).write_text("\n".join(lines) + "\n")
 
