@@ -111,12 +111,9 @@ def _cmd_simulate(args) -> int:
     from .outputs import check_paths
     from .run import format_summary, run_scene
     from .scene import load_scene, strict_json
-    if args.video:
-        from .render.video import video_settings
-        if not args.video.endswith(".mp4"):
-            raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
-        video_settings(args.video, width=args.width, height=args.height, fps=args.fps,
-                       camera=args.camera, colormap=args.colormap)
+    if args.video and not args.video.endswith(".mp4"):
+        raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
+    # (run_scene checks the video settings before it builds or writes anything)
     check_paths({"scene file": _scene_input(args.scene)}, {"--out": args.out,
                                                           "--video": args.video})
     scene = load_scene(args.scene).with_overrides(
@@ -183,10 +180,9 @@ def _cmd_report(args) -> int:
     with executor(args.scheduler) as ex:
         if args.which == "isometric":
             from .report.isometric import run_isometric
-            rows = run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
-                                 executor=ex, progress=not args.quiet)
+            run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+                          executor=ex, progress=not args.quiet)
             print(open(f"{args.out}/isometric.md").read())
-            del rows
         elif args.which == "error-vs-runtime":
             from .report.error_runtime import run_sweep
             from .scene import strict_json

@@ -17,6 +17,7 @@ rays, slices, steps, image sizes): the limit is in the message.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import math
 
@@ -42,14 +43,16 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
-class Rule:
+class Rule(abc.ABC):
     """Base: ``rule(value)`` -> normalised value, or ValueError with ``describe()``."""
 
-    def describe(self) -> str:  # pragma: no cover - every rule overrides it
-        raise NotImplementedError
+    @abc.abstractmethod
+    def describe(self) -> str:
+        """What the value must be, as the message says it (``"a number in [0, 1]"``)."""
 
-    def __call__(self, value):  # pragma: no cover
-        raise NotImplementedError
+    @abc.abstractmethod
+    def __call__(self, value):
+        """The value normalised, or ValueError/TypeError."""
 
     def __or__(self, other: "Rule") -> "Either":
         return Either(self, other)

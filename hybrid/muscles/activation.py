@@ -28,6 +28,13 @@ import math
 import numpy as np
 
 
+def ratio_or_zero(num, den) -> np.ndarray:
+    """``num / den`` elementwise, 0 where ``den`` is not positive."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    ok = den > 0
+    return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class Activation:
     """Activation level 0..1: 0 until ``start``, a linear ``ramp`` up to 1, ``hold``
@@ -102,10 +109,7 @@ class Contraction:
         time integral ``integral`` (s) and its maximum so far ``peak``
         (arrays): ``1 - (1 - f_c(A)) a / max a``."""
         fc = np.maximum(self.floor, self.c ** (np.asarray(integral) / self.period))
-        peak = np.asarray(peak, float)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            share = np.where(peak > 0, np.asarray(level) / np.where(peak > 0, peak, 1.0), 0.0)
-        return 1.0 - (1.0 - fc) * share
+        return 1.0 - (1.0 - fc) * ratio_or_zero(level, peak)
 
 
 #: bounds on an excitation table

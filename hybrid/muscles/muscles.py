@@ -21,7 +21,7 @@ import numpy as np
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.geometry import cross_rows
-from .activation import Activation, Contraction, Excitations
+from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .hill import ActivationDynamics
 
 
@@ -252,11 +252,8 @@ class MuscleSet:
             at_insertion = np.bincount(pm[ins], weights=fmag[ins], minlength=n)
             ti = np.bincount(pm[ins], weights=cross_rows(pp[ins] - point, pf[ins]) @ axis,
                              minlength=n)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ins_arm = np.where(at_insertion > 0, ti / np.where(at_insertion > 0,
-                                                                   at_insertion, 1.0), 0.0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            arm = np.where(tension > 0, torque / np.where(tension > 0, tension, 1.0), 0.0)
+            ins_arm = ratio_or_zero(ti, at_insertion)
+        arm = ratio_or_zero(torque, tension)
         return {"tension": tension, "tension_origin": t_end[:, 0],
                 "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm,
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,

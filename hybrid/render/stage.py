@@ -41,6 +41,12 @@ def _muscle_rgba(i: int, active: bool) -> list:
     return [r, g, b, 1.0]
 
 
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """``(8, 3)`` corners of the axis-aligned box ``[lo, hi]``."""
+    pick = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)])
+    return np.where(pick, hi, lo)
+
+
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     m = np.zeros(9)
     mujoco.mju_quat2Mat(m, q)
@@ -192,10 +198,8 @@ class Stage:
         # follow the limb: updated with every frame
         self._bone_corners = {}
         for name, (v, _, _) in topo.bones.items():
-            lo, hi = np.min(v, axis=0), np.max(v, axis=0)
-            self._bone_corners[name] = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
-                                                 for i in (0, 1) for j in (0, 1) for k in (0, 1)])
-        self._frame_points(x0, {name: c for name, c in self._bone_corners.items()})
+            self._bone_corners[name] = _box_corners(np.min(v, axis=0), np.max(v, axis=0))
+        self._frame_points(x0, self._bone_corners)
         self.values = None
         #: seconds spent updating and uploading meshes (for the benchmark)
         self.mesh_seconds = 0.0
@@ -231,8 +235,7 @@ class Stage:
         right = np.cross(fwd, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
         up = np.cross(right, fwd)
-        corners = np.array([[(lo, hi)[i][0], (lo, hi)[j][1], (lo, hi)[k][2]]
-                            for i in (0, 1) for j in (0, 1) for k in (0, 1)]) - centre
+        corners = _box_corners(lo, hi) - centre
         half_w = np.abs(corners @ right).max()
         half_h = np.abs(corners @ up).max()
         depth = np.abs(corners @ fwd).max()

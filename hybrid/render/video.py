@@ -83,32 +83,31 @@ class VideoSink:
             self._proc.stdin.write(image.tobytes())
         except BrokenPipeError:
             raise OSError(f"the video encoder stopped while writing {self.path}: "
-                          f"{self._stderr()}") from None
+                          f"{self._last_line(self._proc)}") from None
         self.frames += 1
 
-    def _stderr(self) -> str:
-        self._proc.wait()
-        msg = self._proc.stderr.read().decode(errors="replace").strip()
-        return msg.splitlines()[-1] if msg else f"exit status {self._proc.returncode}"
+    @staticmethod
+    def _last_line(proc) -> str:
+        """The encoder's last error line (it has exited or is waited for)."""
+        proc.wait()
+        msg = proc.stderr.read().decode(errors="replace").strip()
+        return msg.splitlines()[-1] if msg else f"exit status {proc.returncode}"
 
     def close(self) -> pathlib.Path:
         """Finish the video and put it under its name."""
-        if self._proc is not None:
-            proc, self._proc = self._proc, None
-            try:
-                proc.stdin.close()
-            except BrokenPipeError:
-                pass
-            self._proc = proc
-            if proc.wait() != 0:
-                msg = self._stderr()
-                self._proc = None
-                self.file.discard()
-                raise OSError(f"the video encoder failed on {self.path}: {msg}")
-            proc.stderr.close()
-            self._proc = None
-            self.file.commit()
-        return self.path
+        proc, self._proc = self._proc, None
+        if proc is None:
+            return self.path
+        try:
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass
+        if proc.wait() != 0:
+            msg = self._last_line(proc)
+            self.file.discard()
+            raise OSError(f"the video encoder failed on {self.path}: {msg}")
+        proc.stderr.close()
+        return self.file.commit()
 
     def abort(self) -> None:
         """Stop the encoder and drop the temporary file."""
