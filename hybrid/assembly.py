@@ -18,15 +18,13 @@ from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
 from .anatomy import tissue as T
 from .elastic import CellModel, max_frequency
 from .muscles import Activation, Contraction, Excitations, MuscleSet
+from .muscles.fibres import HillParameters
 from .muscles.hill import ActivationDynamics
 from .scene import Scene
 from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
 from .skeleton.inertia import split_mass
 
-#: maximum isometric forces (N), PCSA (Ward 2009) x 61 N/cm^2 (REFERENCE_DATA)
-MAX_ISOMETRIC_FORCE = {"biceps_femoris_long": 690.0, "biceps_femoris_short": 310.0,
-                       "semimembranosus": 1120.0, "semitendinosus": 290.0}
-SPECIFIC_TENSION = 61e4  # N/m^2, for muscles without a tabulated force
+SPECIFIC_TENSION = 61e4  # N/m^2 (Arnold 2010), F0 = PCSA x this where no F0 is tabulated
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
@@ -160,14 +158,17 @@ def _materials(tm, scene, cells, chosen, active):
     h = _cell_heights(tm, cells)
     is_active = np.isin(names, active)
     e_active = mat.active_modulus_pa
-    if e_active == "calibrate" and len(active):
+    if mat.muscle_model == "hill":  # the fibre force is not in the cells
+        e_active = mat.passive_modulus_pa
+    elif e_active == "calibrate" and len(active):
         f = scene.activation.floor
         total_f, total_a = 0.0, 0.0
         for m in active:
             sel = names == m
             area = vol[sel].sum() / h[sel].sum()  # mean cross-section, m^2
             total_a += area
-            total_f += MAX_ISOMETRIC_FORCE.get(m, SPECIFIC_TENSION * area)
+            t = tm.table.get(m)  # eq. (4) is calibrated on PCSA x specific tension
+            total_f += SPECIFIC_TENSION * (t.pcsa if t.pcsa else area)
         e_active = total_f / (total_a * (1.0 - f)) if f < 1 else mat.passive_modulus_pa
         info["max_isometric_force_n"] = total_f
     elif e_active == "calibrate":
@@ -181,6 +182,27 @@ def _materials(tm, scene, cells, chosen, active):
     ratio = np.where(kinds == "muscle", mat.muscle_volume_ratio, mat.fat_volume_ratio)
     kvol = np.where(ratio > 0, ratio * k / _grad_norm2(tm, cells), 0.0)
     return k, rho, kvol, info
+
+
+def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length):
+    """:class:`~hybrid.muscles.fibres.HillParameters` of the scene's muscles: the
+    active ones get F0 (the table's, else its PCSA, else its mean cross-section,
+    times :data:`SPECIFIC_TENSION`) and the optimal fibre length (the table's,
+    else the belly's rest length); the passive ones none (F0 = 0)."""
+    n = len(chosen)
+    f0, l_opt = np.zeros(n), np.array(rest_length, float)
+    cells = np.arange(cm.ncell)
+    for i, name in enumerate(chosen):
+        if name not in active:
+            continue
+        t = tm.table.get(name)
+        mine = cells[cell_muscle_of(cm, tm, cell_index, name)]
+        area = cm.cell_volume[mine].sum() / max(rest_length[i], 1e-9)
+        f0[i] = t.max_isometric_force or SPECIFIC_TENSION * (t.pcsa or area)
+        if t.optimal_fibre_length:
+            l_opt[i] = t.optimal_fibre_length
+    return HillParameters(f0=f0, l_opt=l_opt, l_rest=np.array(rest_length, float),
+                          norm_rest=np.ones(n))
 
 
 def cell_muscle_of(cm, tm, cell_index, name) -> np.ndarray:
@@ -326,7 +348,10 @@ def assemble(scene: Scene) -> SceneModel:
     vert_bone = _release_near_joint(tm, vert_bone, landmarks[hinge_key][2],
                                     scene.anatomy.joint_release)
     pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name, end)
-    if scene.anatomy.muscle_ends == "pin":
+    ends = scene.anatomy.muscle_ends
+    if ends == "auto":
+        ends = "rigid" if scene.materials.muscle_model == "hill" else "pin"
+    if ends == "pin":
         for name in chosen:
             t = tm.table.get(name)
             mc = tm.tissue_cells(name)
@@ -426,11 +451,22 @@ def assemble(scene: Scene) -> SceneModel:
     cell_tissue_names = [tm.table.tissues[i].name for i in tm.cell_tissue[cell_index]]
     cell_muscle = np.array([chosen.index(n) if n in chosen else -1 for n in cell_tissue_names],
                            np.int64)
+    schedule = Activation(act.start, act.ramp, act.hold, act.release)
+    hill = None
+    if scene.materials.muscle_model == "hill":
+        from .muscles.fibres import FibrePaths
+        rest = FibrePaths(cm, cell_muscle, len(chosen)).lengths(cm.vert_rest)
+        hill = hill_parameters(tm, chosen, active, cm, cell_index, rest)
+        if excitations is None and len(active):  # the schedule is every active muscle's
+            times, level = schedule.points()
+            excitations = Excitations(times, np.tile(level[:, None], (1, len(active))),
+                                      list(active), f"scene {scene.name!r}: [activation]")
+        info["max_isometric_force_n"] = float(hill.f0.sum())
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
-                        distal, point, axis,
-                        Activation(act.start, act.ramp, act.hold, act.release),
+                        distal, point, axis, schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
-                        ActivationDynamics(act.tau_act, act.tau_deact))
+                        ActivationDynamics(act.tau_act, act.tau_deact), hill,
+                        scene.simulation.backend)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),

@@ -14,8 +14,9 @@ attributes are strict JSON (no NaN/Infinity tokens; an infinite scene value
 is the string ``"inf"``). Attributes ``stiff_substeps`` and ``backend``
 record the multirate setting and the force backend used.
 
-Schema ``hybrid-results`` version 2 (F frames, SI units; version 1 files,
-without the excitation, activation and fibre-length series, are still read):
+Schema ``hybrid-results`` version 3 (F frames, SI units; version 1 files,
+without the excitation, activation and fibre-length series, and version 2
+files, without the normalised fibre length and velocity, are still read):
 
 =================================  ==========================================
 attributes                         ``schema``, ``schema_version``, ``scene``,
@@ -44,6 +45,11 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/muscles/<name>/fibre_length``   (F,) m, path through the centroids of
                                    the cells' cross-sections; attributes
                                    ``rest_length`` (m), ``opensim_name``
+``/muscles/<name>/fibre_length_norm`` (F,) the Hill model's normalised fibre
+                                   length (``paper`` model: length / rest
+                                   length); ``fibre_velocity_norm``: its rate in
+                                   maximum shortening velocities (0 for
+                                   ``paper``)
 ``/joints/knee`` attributes        ``opensim_name`` (the OpenSim coordinate)
 ``/tissue/vert_pos``               (F, nvert, 3) m, float32
 ``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
@@ -72,13 +78,15 @@ from .outputs import AtomicFile
 from .scene import strict_json
 
 SCHEMA = "hybrid-results"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: versions this hybrid reads (version 1 lacks the excitation, activation and
-#: fibre length series and the OpenSim names)
-READS = (1, 2)
+#: fibre length series and the OpenSim names; version 2 the normalised fibre
+#: length and velocity)
+READS = (1, 2, 3)
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
                  "force_at_origin", "force_at_insertion", "insertion_arm",
-                 "excitation", "activation", "fibre_length")
+                 "excitation", "activation", "fibre_length", "fibre_length_norm",
+                 "fibre_velocity_norm")
 
 
 class ResultsWriter:
@@ -303,7 +311,7 @@ UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "tension":
          "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
          "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",
-         "insertion_arm": "m"}
+         "insertion_arm": "m", "fibre_length_norm": "1", "fibre_velocity_norm": "1"}
 
 
 class Run:
@@ -341,7 +349,7 @@ class Run:
             self.muscles = {}
             for q in MUSCLE_FIELDS + ("volume",):
                 if self.muscle_names and f"muscles/{self.muscle_names[0]}/{q}" not in f:
-                    continue  # a version 1 file
+                    continue  # an older file
                 cols = {m: f[f"muscles/{m}/{q}"][()] for m in self.muscle_names}
                 self.muscles[q] = Table(self.time, cols, {m: UNITS[q] for m in cols})
             #: name -> OpenSim name ("" where none), and rest fibre length (m)

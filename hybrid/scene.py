@@ -87,13 +87,19 @@ class AnatomySettings:
     merge_distance: float = _f(0.006, Number(0.0, 0.05, unit="m"))
     # m: bone-shared vertices this close to the hinge's level do not ride
     joint_release: float = _f(0.03, Number(0.0, 0.5, unit="m"))
-    # pin (end polygon's centroid pinned to the bone) | rigid (it rides)
-    muscle_ends: str = _f("pin", Choice("pin", "rigid"))
+    # pin (end polygon's centroid pinned to the bone by a spring as stiff as the
+    # end cell) | rigid (the end polygon rides on the bone) | auto: rigid for the
+    # hill muscle model (a pin as soft as a passive cell would stretch under F0),
+    # pin for the paper's
+    muscle_ends: str = _f("auto", Choice("auto", "pin", "rigid"))
 
 
 @dataclasses.dataclass(frozen=True)
 class MaterialSettings:
     preset: str = _f("physical", Choice("physical", "paper"))
+    # hill: Hill-type fibre force on passive cells (hybrid.muscles.fibres);
+    # paper: eq. (4), the contracting cells' rest shapes shrink
+    muscle_model: str = _f("hill", Choice("hill", "paper"))
     active_modulus_pa: object = _f("calibrate", Choice("calibrate") | _POSITIVE_PA)
     passive_modulus_pa: float = _f(3e4, _POSITIVE_PA)
     fat_modulus_pa: float = _f(1e4, _POSITIVE_PA)
@@ -103,6 +109,10 @@ class MaterialSettings:
     # what the damping acts on: velocity relative to each vertex's bone (its
     # segment's for free tissue), or the absolute velocity ("world": a drag)
     damping_relative_to: str = _f("bone", Choice("bone", "world"))
+    # the cells whose volume a constraint keeps (projected after every step,
+    # :class:`hybrid.elastic.volume.VolumeConstraint`): none, muscle, fat or all
+    volume_constraint: str = _f("all", Choice("none", "muscle", "fat", "all"))
+    volume_iterations: int = _f(2, _count(1, 50))  # Gauss-Seidel sweeps per step
     # volume term of muscle cells, relative to their shape stiffness; 0: none
     muscle_volume_ratio: float = _f(2.0, Number(0.0, 100.0))
     # the same volume term for fat cells; 0: none. 10 keeps the knee's fat from

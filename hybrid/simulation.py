@@ -43,7 +43,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .assembly import SceneModel, check_time_step
-from .elastic import DivergenceCheck, DivergenceError, make_control, make_integrator, make_state
+from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
+                      make_integrator, make_state)
 from .elastic.geometry import cross_rows, rigid_velocities
 from .elastic.partition import stiff_cells
 
@@ -90,6 +91,7 @@ class SimulatorBase(abc.ABC):
             settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
         if sm.pins is not None:
             settings["anchors"] = sm.pins.anchors
+        settings["volume"] = self._volume_constraint(sm)
         # the contact's stiffness is capped at what the step moving each vertex holds
         contact_cap = np.full(sm.cell.nvert, 1.0 / h)
         if sim.stiff_substeps > 1:
@@ -141,6 +143,17 @@ class SimulatorBase(abc.ABC):
         self._att_sum = sp.csr_matrix(
             (np.ones(len(self._att_body)), (self._att_body, np.arange(len(self._att_body)))),
             shape=(len(sm.body_names), len(self._att_body)))
+
+    @staticmethod
+    def _volume_constraint(sm: SceneModel):
+        """The scene's :class:`~hybrid.elastic.volume.VolumeConstraint`, or None."""
+        mat, sim = sm.scene.materials, sm.scene.simulation
+        kinds = {"none": (), "muscle": ("muscle",), "fat": ("fat",),
+                 "all": ("muscle", "fat")}[mat.volume_constraint]
+        cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
+        if not cells.size:
+            return None
+        return VolumeConstraint(sm.cell, cells, mat.volume_iterations, sim.backend)
 
     @classmethod
     def from_scene(cls, scene):
@@ -209,15 +222,23 @@ class SimulatorBase(abc.ABC):
         if wrap is not None:
             wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
+        muscles = self.sm.muscles
         # rest shapes for the step, once, at its start time (they change by a
         # factor c^(dt/1 ms) per step: the substeps share them)
-        self.sm.muscles.apply_contraction(ctrl, self.time)
+        muscles.apply_contraction(ctrl, self.time)
         for s in range(self.substeps):
             if pins is not None:  # the targets at the substep's start, moving on
                 ctrl.anchor_target = pp + (s * h) * pv
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             ctrl.kin_vel[:] = v
+            if muscles.hill is not None:  # the fibre force at the substep's start
+                # (activation: the step's, advanced once per step as it is recorded)
+                ctrl.vert_force = muscles.fibre_forces(st, self.time)
+                # its stiff parts implicit, at the step's end before the volume projection
+                ctrl.after_step = self._fibre_implicit
             self.integrator.step(st, ctrl)
+            if muscles.hill is not None:  # the integrators leave kinematic vertices' out
+                load[:nkin] += (ctrl.vert_force + self._fibre_extra)[kin]
             load[:nkin] += st.kin_force
             if pins is not None:
                 load[nkin:] += st.anchor_force
@@ -236,6 +257,11 @@ class SimulatorBase(abc.ABC):
             fb[self._wrap_body] += fw.sum(axis=0)
             mb[self._wrap_body] += cross_rows(st.vert_pos[wrap.verts[on]], fw).sum(axis=0)
         return fb, mb
+
+    def _fibre_implicit(self, state) -> None:
+        """``control.after_step`` of the Hill model: the fibre force's implicit
+        correction; its forces kept for the bones' loads."""
+        self._fibre_extra = self.sm.muscles.fibre_implicit(state, self.integrator.dt)
 
     def tissue_hinge_torque(self, force_b, moment_b, axis_world) -> float:
         """Moment about the hinge axis of the tissue loads on the distal bodies, N m
@@ -266,8 +292,13 @@ class SimulatorBase(abc.ABC):
         meas = m.measure(self.state, self.control, (self.distal_rotation(),
                                                      self.hinge_point_world()), pin)
         excitation, activation = m.levels(self.time)
-        meas.update(excitation=excitation, activation=activation,
-                    fibre_length=m.path_lengths(self.state.vert_pos))
+        length = m.path_lengths(self.state.vert_pos)
+        if m.hill is not None:
+            norm_length, norm_velocity = m.last_norm_length, m.last_norm_velocity
+        else:
+            norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
+        meas.update(excitation=excitation, activation=activation, fibre_length=length,
+                    fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity)
         out = {"time": self.time, "angle": self.angle, "velocity": self.velocity,
                "tissue_torque": self.last_tissue_torque,
                "muscle": meas, "muscle_volume": m.volumes(self.state.vert_pos)}

@@ -140,7 +140,8 @@ def test_excitations_from_sto_drive_the_named_muscles(tmp_path):
     assert ex["semitendinosus"][k] == pytest.approx(run.time[k] / 0.02, rel=1e-9)
     assert ex["biceps_femoris_long"][-1] == 0.5 and ex["semimembranosus"].max() == 0.0
     tension = run.muscles["tension"]
-    assert tension["semitendinosus"][-1] > 20 and tension["biceps_femoris_long"][-1] > 20
+    assert tension["semitendinosus"].max() > 100 and tension["biceps_femoris_long"].max() > 100
+    assert tension["semimembranosus"].max() == 0.0  # not excited: no fibre force
     assert run.joints["knee"]["angle_deg"][-1] > 3.0
 
 
@@ -151,7 +152,10 @@ def test_fast_activation_dynamics_reproduce_the_schedule(tmp_path):
     tenfold in the time constants."""
     from hybrid.assembly import assemble
     from hybrid.muscles.hill import ActivationDynamics
-    sc = load_scene("single_muscle")
+    import dataclasses
+    sc = load_scene("single_muscle")  # eq. (4)'s rest lengths: the paper's model
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                               muscle_model="paper"))
     (tmp_path / "u.csv").write_text(f"time,muscle\n0,0\n{sc.activation.ramp},1\n10,1\n")
     worst = []
     for tau in (1e-4, 1e-5):
@@ -353,7 +357,8 @@ def test_isometric_report_rows_and_refusals(tmp_path):
         rows = run_isometric("knee_flexion", tmp_path, angles=(0, 45), executor=ex,
                              progress=False)
     table = list(csv.DictReader(open(tmp_path / "isometric.csv")))
-    assert list(table[0]) == ["angle_deg", "muscle", "force_n", "moment_arm_cm", "torque_nm"]
+    assert list(table[0]) == ["angle_deg", "muscle", "force_n", "moment_arm_cm", "torque_nm",
+                              "excursion_arm_cm"]
     assert len(table) == 10  # 2 angles x (4 hamstrings + total)
     for a in (0.0, 45.0):
         at = [r for r in rows if r["angle_deg"] == a]
@@ -364,7 +369,8 @@ def test_isometric_report_rows_and_refusals(tmp_path):
         for r in at[:-1]:
             assert r["moment_arm_cm"] == pytest.approx(100 * r["torque_nm"] / r["force_n"])
     md = (tmp_path / "isometric.md").read_text()
-    assert "| 45 |" in md and "Force balance" in md
-    for r in rows:  # the pinned ends pass force to their bones
+    assert "| 45 |" in md and "Force balance" in md and "Excursion moment arm" in md
+    for r in rows:  # the ends pass force to their bones; the paths shorten as the knee flexes
         if r["muscle"] != "total":
             assert r["origin_n"] > 0 and r["insertion_n"] > 0
+            assert 0.5 < r["excursion_arm_cm"] < 8.0

@@ -89,6 +89,9 @@ def test_riding_vertices_stay_on_their_bones(cls):
     for _ in range(200):
         sim.step()
     assert sim.angle > 0.1
+    if cls is HybridSimulator:  # mj_step2 integrated after the poses were read
+        import mujoco
+        mujoco.mj_kinematics(sim.model, sim.data)
     sm = sim.sm
     kin = sm.cell.kin_vert
     body = sm.vert_body[kin]
@@ -174,7 +177,7 @@ def test_unknown_scene_name():
 
 def test_explicit_step_past_the_limit_is_refused_at_build():
     with pytest.raises(ValueError, match="past what the symplectic integrator can hold"):
-        assemble_check(scene("knee_flexion", substeps=1, stiff_substeps=1))
+        assemble_check(scene("knee_flexion_paper_model", substeps=1, stiff_substeps=1))
     with pytest.raises(ValueError, match="forward Euler is unstable"):
         assemble_check(replace(scene("paper_parameters", integrator="paper"), "materials",
                                damping=0.0))
@@ -182,21 +185,21 @@ def test_explicit_step_past_the_limit_is_refused_at_build():
 
 def test_multirate_step_past_either_part_is_refused_at_build():
     with pytest.raises(ValueError, match=r"stiff part \(154 cells, 2 stiff substeps\)"):
-        HybridSimulator.from_scene(scene("knee_flexion", stiff_substeps=2))
+        HybridSimulator.from_scene(scene("knee_flexion_paper_model", stiff_substeps=2))
     # a longer step moves more cells into the stiff part (those past it on their own)
-    sim = HybridSimulator.from_scene(scene("knee_flexion", dt=0.004, stiff_substeps=40))
+    sim = HybridSimulator.from_scene(scene("knee_flexion_paper_model", dt=0.004, stiff_substeps=40))
     w_soft, w_stiff = sim.integrator.frequencies()
     assert sim.integrator.stiff.sum() > 154 and w_soft * 0.004 < 2 and w_stiff * 1e-4 < 2
 
 
 def test_multirate_knee_follows_the_uniformly_substepped_knee():
-    """Subcycling only the 58 hamstring cells (the default scene) against
+    """Subcycling only the 58 hamstring cells (the paper-model scene) against
     subcycling all cells: both are first-order schemes at dt = 1 ms, the
     multirate one adds only the O(dt) error of holding the soft forces over a
     step; over the first 0.3 s (0 to ~50 deg) they agree within 0.5 deg."""
     steps = 300
-    a = HybridSimulator.from_scene(scene("knee_flexion"))
-    b = HybridSimulator.from_scene(scene("knee_flexion", substeps=6, stiff_substeps=1))
+    a = HybridSimulator.from_scene(scene("knee_flexion_paper_model"))
+    b = HybridSimulator.from_scene(scene("knee_flexion_paper_model", substeps=6, stiff_substeps=1))
     assert a.integrator.stiff.sum() == 154  # the 58 hamstring cells and their ring
     for _ in range(steps):
         a.step()
@@ -292,7 +295,7 @@ def test_runs_are_deterministic_bit_for_bit(tmp_path):
 def test_multirate_knee_is_deterministic_bit_for_bit():
     runs = []
     for _ in range(2):
-        sim = HybridSimulator.from_scene(scene("knee_flexion"))
+        sim = HybridSimulator.from_scene(scene("knee_flexion_paper_model"))
         for _ in range(50):
             sim.step()
         runs.append((sim.state.vert_pos.copy(), sim.angle, sim.state.anchor_force.copy()))
@@ -301,9 +304,11 @@ def test_multirate_knee_is_deterministic_bit_for_bit():
 
 
 def test_default_scene_flexes_past_90_degrees_within_a_second_and_holds():
-    """The paper's experiment, as shipped (multirate symplectic, dt 1 ms): the
-    knee passes 90 deg at ~0.39 s, overshoots to ~125 deg (inside the 135 deg
-    limit) and settles to ~87-100 deg."""
+    """The paper's experiment, as shipped (Hill-type hamstrings, symplectic,
+    dt 1 ms): the knee passes 90 deg at ~0.2 s, swings on to the 135 deg
+    end stop (its soft limit holds it) and settles to ~85 deg, where the
+    hamstrings, shortened past their force-length range, hold it against
+    gravity."""
     sim = HybridSimulator.from_scene(scene("knee_flexion"))
     crossed, peak = None, 0.0
     for _ in range(1200):
@@ -321,7 +326,7 @@ def test_multirate_knee_at_2_ms_runs_the_whole_scene():
     """Regression: with a stiff-cell threshold of 2 an adductor cell sat at 1.97
     of its limit in the soft part and the run diverged at 0.47 s (large
     flexion); the threshold's margin (1.5) moves it to the stiff part."""
-    sim = HybridSimulator.from_scene(scene("knee_flexion", dt=2e-3, stiff_substeps=12))
+    sim = HybridSimulator.from_scene(scene("knee_flexion_paper_model", dt=2e-3, stiff_substeps=12))
     for _ in range(750):  # 1.5 s
         sim.step()
     assert 80 < np.degrees(sim.angle) < 110
@@ -332,7 +337,7 @@ def test_fat_volume_term_keeps_the_fat_from_inverting():
     turned inside out (J <= 0); with fat_volume_ratio = 10 none, and the
     smallest fat volume ratio stays positive."""
     import dataclasses
-    sc = load_scene("knee_flexion")
+    sc = load_scene("knee_flexion_paper_model")
     worst = {}
     for ratio in (0.0, 10.0):
         s = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
@@ -358,7 +363,7 @@ def test_attachment_forces_and_the_insertion_line_of_action():
     zero where the ends are not pinned."""
     from hybrid.elastic.geometry import cross_rows
     from hybrid.report.isometric import hold_scene
-    sim = HybridSimulator.from_scene(hold_scene("knee_flexion", 30.0, 0.2, 0.1))
+    sim = HybridSimulator.from_scene(hold_scene("knee_flexion_paper_model", 30.0, 0.2, 0.1))
     for _ in range(300):
         sim.step()
     fr = sim.frame(with_positions=False)["muscle"]
@@ -374,8 +379,8 @@ def test_attachment_forces_and_the_insertion_line_of_action():
         assert fr["insertion_arm"][i] * fr["force_at_insertion"][i] == pytest.approx(moment,
                                                                                      rel=1e-9)
         assert fr["force_at_origin"][i] > 50 and 0.01 < fr["insertion_arm"][i] < 0.08
-    rigid = replace(load_scene("single_muscle").with_overrides(duration=0.01), "anatomy",
-                    muscle_ends="rigid")
+    rigid = replace(replace(load_scene("single_muscle").with_overrides(duration=0.01), "anatomy",
+                            muscle_ends="rigid"), "materials", muscle_model="paper")
     sim = HybridSimulator.from_scene(rigid)
     sim.step()
     fr = sim.frame(with_positions=False)["muscle"]

@@ -131,7 +131,7 @@ def test_cli_end_to_end(tmp_path):
     res = hybrid_cli("render", str(tmp_path / "r.h5"), "--out", str(tmp_path / "seq"),
                      "--mesh-sequence", "--frames", "0", "1")
     assert res.returncode == 0 and len(list((tmp_path / "seq").glob("*.ply"))) == 2
-    assert hybrid_cli("scenes").stdout.count("\n") == 4
+    assert hybrid_cli("scenes").stdout.count("\n") == 5
 
 
 def fake_results(path, version):

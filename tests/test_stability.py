@@ -183,7 +183,7 @@ def test_multirate_knee_at_rest_undamped_keeps_its_energy():
     from hybrid.coupling import HybridSimulator
     from hybrid.elastic import kinetic_energy
     from hybrid.scene import load_scene
-    sc = load_scene("knee_flexion")
+    sc = load_scene("knee_flexion_paper_model")
     sc = dataclasses.replace(
         sc, materials=dataclasses.replace(sc.materials, damping=0.0),
         activation=dataclasses.replace(sc.activation, start=1e3),  # stiff, not contracting

@@ -225,6 +225,19 @@ OPENSIM_NAMES = {
     "flexor_digitorum_longus": "fdl_r",
 }
 
+#: architecture where the literature lists it (REFERENCE_DATA.md): F0 of
+#: Rajagopal 2016 (N), optimal fibre length (m) and PCSA (m^2) of Ward 2009
+ARCHITECTURE = {
+    "biceps_femoris_long": dict(max_isometric_force=1313.0, optimal_fibre_length=0.0976,
+                                pcsa=11.3e-4),
+    "biceps_femoris_short": dict(max_isometric_force=557.0, optimal_fibre_length=0.1103,
+                                 pcsa=5.1e-4),
+    "semimembranosus": dict(max_isometric_force=2201.0, optimal_fibre_length=0.0690,
+                            pcsa=18.4e-4),
+    "semitendinosus": dict(max_isometric_force=591.0, optimal_fibre_length=0.1930,
+                           pcsa=4.8e-4),
+}
+
 
 def phantom_table() -> TissueTable:
     rows = [Tissue(FAT_LABEL, "fat", "fat", order=FAT_RAYS)]
@@ -233,7 +246,7 @@ def phantom_table() -> TissueTable:
     for i, (name, origin, insertion, contractile, order, _) in enumerate(MUSCLES):
         rows.append(Tissue(20 + i, name, "muscle", order=order, origin=origin,
                            insertion=insertion, contractile=contractile,
-                           opensim=OPENSIM_NAMES.get(name)))
+                           opensim=OPENSIM_NAMES.get(name), **ARCHITECTURE.get(name, {})))
     return TissueTable(tuple(rows))
 
 

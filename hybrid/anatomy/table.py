@@ -16,7 +16,11 @@ muscle's upper (proximal, larger z) end rides on the origin bone and its lower
 end on the insertion bone. ``contractile`` marks muscles that contract in the
 knee-flexion experiment. ``opensim`` (optional) is the muscle's name in
 OpenSim's Rajagopal 2016 model, used in exported ``.sto`` files and accepted
-in excitation inputs.
+in excitation inputs. Muscle architecture (optional, SI): ``max_isometric_force``
+(N, F0 of the Hill-type model), ``optimal_fibre_length`` (m) and ``pcsa`` (m^2,
+physiological cross-section); a muscle without them gets F0 = specific
+tension x its mean cross-section and its belly length at rest as the optimal
+fibre length (:mod:`hybrid.muscles.fibres`).
 """
 
 from __future__ import annotations
@@ -48,6 +52,10 @@ class Tissue:
     # the muscle's name in OpenSim's Rajagopal 2016 model (and MyoLeg), for
     # exported files and excitation inputs; None: no counterpart
     opensim: str | None = _f(None, Maybe(_NAME))
+    max_isometric_force: float | None = _f(None, Maybe(Number(0.0, 1e5, lo_open=True, unit="N")))
+    optimal_fibre_length: float | None = _f(
+        None, Maybe(Number(0.005, 1.0, unit="m")))
+    pcsa: float | None = _f(None, Maybe(Number(0.0, 0.1, lo_open=True, unit="m^2")))
 
 
 #: the table's own keys besides ``tissues``

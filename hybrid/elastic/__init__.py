@@ -27,11 +27,11 @@ from .partition import SubModel, cell_frequencies, stiff_cells, submodel
 from .restshape import CellScaler, axial_scale
 from .rotation import polar_rotation_svd, refine_rotations, rotation_residual
 from .state import Control, State, make_control, make_state
-from .volume import VolumeTerm
+from .volume import VolumeConstraint, VolumeTerm, colour_cells
 
 __all__ = [
     "Anchors", "CylinderContact", "MultirateSymplectic", "SubModel", "cell_frequencies",
-    "stiff_cells", "submodel", "VolumeTerm", "CellForces", "ForceEvaluator", "elastic_energy", "slot_deviation", "CellModel", "CellModelBuilder", "CellScaler", "Control",
+    "stiff_cells", "submodel", "VolumeConstraint", "VolumeTerm", "colour_cells", "CellForces", "ForceEvaluator", "elastic_energy", "slot_deviation", "CellModel", "CellModelBuilder", "CellScaler", "Control",
     "DivergenceCheck", "DivergenceError", "INTEGRATORS", "Integrator", "State",
     "angular_momentum", "axial_scale", "gravity_energy", "kinetic_energy",
     "linear_momentum", "make_control", "make_integrator", "make_state",

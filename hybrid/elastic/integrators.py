@@ -22,6 +22,12 @@
   vertices) and ``forces(vert_pos)`` (:mod:`hybrid.elastic.contact`),
   evaluated at the step's start positions; its reaction is
   ``state.contact_force``;
+* ``control.after_step`` (if set) at the end of every step, then the optional
+  ``volume``: a :class:`~hybrid.elastic.volume.VolumeConstraint`
+  projected at the end of every step (kinematic vertices already at
+  ``control.kin_pos``), with the velocity correction ``v += dx / h``; its
+  force ``m dx / h^2`` (free vertices) and reaction (kinematic ones) are
+  added to ``state.vert_force``/``kin_force``;
 * the per-step :class:`~hybrid.elastic.diagnostics.DivergenceCheck`.
 
 Schemes (``h = dt``, ``f`` the total force, ``m`` the lumped mass):
@@ -76,6 +82,7 @@ class Integrator(abc.ABC):
         check: divergence-check settings; ``None`` disables the check.
         anchors: :class:`~hybrid.elastic.anchors.Anchors` or None.
         contact: a penalty obstacle (see the module docstring) or None.
+        volume: a :class:`~hybrid.elastic.volume.VolumeConstraint` or None.
         backend: force evaluation backend, ``"auto"``, ``"numpy"`` or ``"numba"``
             (:mod:`hybrid.elastic.kernels`).
     """
@@ -84,7 +91,7 @@ class Integrator(abc.ABC):
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
-                 anchors=None, contact=None, backend: str = "auto"):
+                 anchors=None, contact=None, backend: str = "auto", volume=None):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         if not (np.isfinite(damping) and damping >= 0):
@@ -98,6 +105,7 @@ class Integrator(abc.ABC):
         self.check = check
         self.anchors = anchors
         self.contact = contact
+        self.volume = volume
         free = ~model.vert_kinematic
         # per-vertex 1/m, zero on kinematic vertices (they are overwritten anyway)
         self._inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)[:, None]
@@ -148,6 +156,10 @@ class Integrator(abc.ABC):
         m = self.model
         state.vert_pos[m.kin_vert] = control.kin_pos
         state.vert_vel[m.kin_vert] = control.kin_vel
+        if control.after_step is not None:
+            control.after_step(state)
+        if self.volume is not None:
+            force = self._project(state, force)
         state.vert_force = force
         state.kin_force = force[m.kin_vert]
         state.step += 1
@@ -156,6 +168,14 @@ class Integrator(abc.ABC):
                                        or not np.isfinite(state.vert_pos.sum())):
             check_step(m, self.check, state, old_pos, self._last_cov, self.name, self.dt,
                        self._remedy, self.backend)
+
+    def _project(self, state: State, force: np.ndarray) -> np.ndarray:
+        """The volume projection with its velocity correction; returns ``force``
+        plus the constraint's forces (``m dx / h^2``; the reaction on kinematic
+        vertices)."""
+        impulse = self.volume.project(state.vert_pos)
+        state.vert_vel += impulse * (self._inv_mass / self.dt)
+        return force + impulse * (1.0 / self.dt**2)
 
     @abc.abstractmethod
     def step(self, state: State, control: Control) -> None:
@@ -229,9 +249,9 @@ class ProjectiveImplicit(Integrator):
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
                  max_iterations: int = 10, tol: float = 1e-9, anchors=None, contact=None,
-                 backend: str = "auto"):
+                 backend: str = "auto", volume=None):
         super().__init__(model, dt, damping, rotation_iterations, check, anchors, contact,
-                         backend)
+                         backend, volume)
         if int(max_iterations) < 1:
             raise ValueError("max_iterations must be >= 1")
         if not tol >= 0:
@@ -335,9 +355,9 @@ class MultirateSymplectic(SymplecticEuler):
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
                  anchors=None, contact=None, backend: str = "auto", stiff_substeps: int = 2,
-                 stiff=None):
+                 stiff=None, volume=None):
         super().__init__(model, dt, damping, rotation_iterations, check, anchors, contact,
-                         backend)
+                         backend, volume)
         if int(stiff_substeps) < 1:
             raise ValueError("stiff_substeps must be >= 1")
         self.stiff_substeps = int(stiff_substeps)
@@ -597,7 +617,7 @@ def make_integrator(name: str, model: CellModel, dt: float, **settings) -> Integ
     """Integrator by name: ``paper``, ``symplectic`` or ``implicit``.
 
     ``settings`` are passed on (``damping``, ``rotation_iterations``, ``check``,
-    ``anchors``, ``contact``, ``backend``; for ``implicit`` also ``max_iterations`` and
+    ``anchors``, ``contact``, ``backend``, ``volume``; for ``implicit`` also ``max_iterations`` and
     ``tol``; for ``symplectic`` also ``stiff_substeps`` and ``stiff``, which
     make it :class:`MultirateSymplectic` when ``stiff_substeps > 1``).
     """

@@ -446,6 +446,77 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
     return worst
 
 
+def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
+                     v0, iterations, grad, impulse):
+    """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
+    cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
+    orders them by colour, so this is its numpy sweep to round-off). Each
+    cell: ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``x_i += w_i g_i dl``
+    (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
+    ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
+    ones, the reaction on kinematic ones). ``grad``: ``(max cell size, 3)``
+    scratch."""
+    for _ in range(iterations):
+        for j in range(cells.shape[0]):
+            c = cells[j]
+            s0 = cell_adr[c]
+            n = cell_nvert[c]
+            cx = 0.0
+            cy = 0.0
+            cz = 0.0
+            for i in range(n):
+                v = slot_vert[s0 + i]
+                cx += pos[v, 0]
+                cy += pos[v, 1]
+                cz += pos[v, 2]
+                grad[i, 0] = 0.0
+                grad[i, 1] = 0.0
+                grad[i, 2] = 0.0
+            cx /= n
+            cy /= n
+            cz /= n
+            six = 0.0
+            for t in range(tri_adr[c], tri_adr[c + 1]):
+                i0 = tri_local[t, 0]
+                i1 = tri_local[t, 1]
+                i2 = tri_local[t, 2]
+                va = slot_vert[s0 + i0]
+                vb = slot_vert[s0 + i1]
+                vc = slot_vert[s0 + i2]
+                ax, ay, az = pos[va, 0] - cx, pos[va, 1] - cy, pos[va, 2] - cz
+                bx, by, bz = pos[vb, 0] - cx, pos[vb, 1] - cy, pos[vb, 2] - cz
+                qx, qy, qz = pos[vc, 0] - cx, pos[vc, 1] - cy, pos[vc, 2] - cz
+                gx = by * qz - bz * qy
+                gy = bz * qx - bx * qz
+                gz = bx * qy - by * qx
+                grad[i0, 0] += gx
+                grad[i0, 1] += gy
+                grad[i0, 2] += gz
+                grad[i1, 0] += qy * az - qz * ay
+                grad[i1, 1] += qz * ax - qx * az
+                grad[i1, 2] += qx * ay - qy * ax
+                grad[i2, 0] += ay * bz - az * by
+                grad[i2, 1] += az * bx - ax * bz
+                grad[i2, 2] += ax * by - ay * bx
+                six += ax * gx + ay * gy + az * gz
+            denom = 0.0
+            for i in range(n):
+                w = inv_mass[slot_vert[s0 + i]]
+                denom += w * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
+                              + grad[i, 2] * grad[i, 2])
+            if not denom > 0.0:
+                continue
+            # g = grad / 6, so dl = -C / (sum w |grad|^2 / 36) and g dl = grad * 6 * (-C) / denom
+            dl6 = -6.0 * (six / 6.0 - v0[j]) / denom
+            for i in range(n):
+                v = slot_vert[s0 + i]
+                w = inv_mass[v]
+                for d in range(3):
+                    gd = grad[i, d] * dl6
+                    pos[v, d] += w * gd
+                    impulse[v, d] += gd
+
+
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
     _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
@@ -454,6 +525,7 @@ if _AVAILABLE:
     multirate_step = numba.njit(**_options)(_multirate_step)
     worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
     rigid_velocities = numba.njit(**_options)(_rigid_velocities)
+    project_volumes = numba.njit(**_options)(_project_volumes)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
-    rigid_velocities = None
+    rigid_velocities = project_volumes = None

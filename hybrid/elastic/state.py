@@ -84,6 +84,10 @@ class Control:
             against, m/s: ``-alpha m (v - damping_vel)`` (None: 0, damping on
             the absolute velocity). The simulators set it to the rigid motion of
             each vertex's bone, so a limb moving rigidly loses no energy to it.
+        after_step: ``callable(state)`` or None: run at the end of every step,
+            after the kinematic vertices are set and before the volume
+            projection (an implicit external force's velocity correction:
+            :meth:`hybrid.muscles.MuscleSet.fibre_implicit`).
         rest_version: bump it (or call :meth:`rest_changed`) after changing
             ``slot_rest`` in place; the integrators reload rest shapes only
             when it changed. :class:`~hybrid.elastic.restshape.CellScaler`
@@ -97,6 +101,7 @@ class Control:
     anchor_target: np.ndarray = None
     anchor_vel: np.ndarray = None
     damping_vel: np.ndarray = None
+    after_step: object = None
     rest_version: int = 0
 
     def rest_changed(self) -> None:

@@ -1,4 +1,18 @@
-"""Volume preservation: an optional per-cell volume term.
+"""Volume preservation: a per-cell constraint, or a per-cell volume term.
+
+Two ways to keep a cell's volume ``V`` (the divergence-theorem volume over
+its boundary triangles) at its rest volume ``V0``:
+
+* :class:`VolumeConstraint` (the default of the physical scenes): after every
+  step, the positions are projected onto ``V_c(x) = V0_c`` for each
+  constrained cell (position-based dynamics: Mueller et al. 2007, Macklin et
+  al. 2016 with zero compliance), mass-weighted so that momentum is kept,
+  with the velocity correction ``v += dx / h``. Kinematic (bone-riding)
+  vertices do not move; the constraint's reaction on them is a force the
+  bone receives. Costs no step size: it is a projection, not a stiffness.
+* :class:`VolumeTerm` (the older option): a soft penalty, below.
+
+The penalty, :class:`VolumeTerm`:
 
 Shape matching alone (eq. 3) does not keep volume: a contracting muscle held
 at both ends gets the wider rest shape of eq. (4) without getting shorter, and
@@ -16,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from .kernels import local_triangles, resolve_backend
 from .model import CellModel
 
 
@@ -87,3 +102,139 @@ class VolumeTerm:
         grad = np.zeros((len(uniq), 3))
         np.add.at(grad, inv, g)
         return uniq % (vert_pos.shape[0] + 1), grad, self.cells[uniq // (vert_pos.shape[0] + 1)]
+
+
+def colour_cells(model: CellModel, cells: np.ndarray) -> np.ndarray:
+    """``(len(cells),)`` colour of each cell such that no two cells of a colour
+    share a free vertex (greedy, in cell order: deterministic). Cells of one
+    colour can be projected at the same time and give what a sequential sweep
+    gives."""
+    colour = np.zeros(len(cells), np.int64)
+    used = [set() for _ in range(model.nvert)]  # colours taken at each free vertex
+    free = ~model.vert_kinematic
+    for j, c in enumerate(cells):  # once, when the constraint is built
+        verts = model.slot_vert[model.cell_adr[c]:model.cell_adr[c] + model.cell_nvert[c]]
+        verts = verts[free[verts]]
+        taken = set().union(*(used[v] for v in verts)) if len(verts) else set()
+        k = 0
+        while k in taken:
+            k += 1
+        colour[j] = k
+        for v in verts:
+            used[v].add(k)
+    return colour
+
+
+class VolumeConstraint:
+    """Hard volume constraints on some cells, projected after each step.
+
+    One sweep visits the cells colour by colour (:func:`colour_cells`; the
+    cells of a colour share no free vertex), and for each cell moves its free
+    vertices by ``w_i g_i dl``, ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``g_i =
+    dV/dx_i``, ``w_i = 1 / m_i`` (Gauss-Seidel; ``iterations`` sweeps per
+    step). A cell's moves sum to zero momentum and zero angular momentum with
+    the reaction on its kinematic vertices (``sum_i g_i = 0`` and ``sum_i x_i
+    x g_i = 0``: volume is invariant under translation and rotation).
+
+    Args:
+        model: the cell model.
+        cells: the constrained cells (ids).
+        iterations: sweeps per projection (>= 1). Two keep every cell of the
+            knee within a fraction of a percent (tests/test_volume.py).
+        backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
+            ``"numba"`` (one compiled sweep in the same order).
+    """
+
+    def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto"):
+        cells = np.asarray(cells, np.int64)
+        if int(iterations) < 1:
+            raise ValueError(f"volume iterations must be >= 1, got {iterations!r}")
+        if cells.size and (cells.min() < 0 or cells.max() >= model.ncell):
+            raise ValueError(f"constrained cell ids must be in [0, {model.ncell})")
+        self.model = model
+        self.iterations = int(iterations)
+        self.backend = resolve_backend(backend)
+        colour = colour_cells(model, cells)
+        order = np.lexsort((cells, colour))
+        self.cells = cells[order]
+        self.colour = colour[order]
+        self.v0 = np.ascontiguousarray(model.cell_volume[self.cells])
+        free = ~model.vert_kinematic
+        self.inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)
+        self._tri_local, self._tri_adr = local_triangles(model)
+        self._grad = np.zeros((int(model.cell_nvert.max()) if model.ncell else 1, 3))
+        self._colours = [self._colour_arrays(self.cells[self.colour == k], np.flatnonzero(
+            self.colour == k)) for k in range(int(self.colour.max()) + 1 if cells.size else 0)]
+
+    @property
+    def ncolour(self) -> int:
+        return len(self._colours)
+
+    def _colour_arrays(self, cells, rows):
+        """The static gathers of one colour's cells for the numpy sweep."""
+        m = self.model
+        nv = m.cell_nvert[cells]
+        slots = np.concatenate([np.arange(m.cell_adr[c], m.cell_adr[c] + n)
+                                for c, n in zip(cells, nv)])
+        owner = np.repeat(np.arange(len(cells)), nv)
+        tri = np.concatenate([m.cell_adr[c] + self._tri_local[self._tri_adr[c]:self._tri_adr[c + 1]]
+                              for c in cells])
+        tri_owner = np.concatenate([np.full(self._tri_adr[c + 1] - self._tri_adr[c], j)
+                                    for j, c in enumerate(cells)])
+        # corner -> slot, as a slot-position index into ``slots``
+        pos_of = np.full(m.slot_vert.shape[0], -1)
+        pos_of[slots] = np.arange(len(slots))
+        corner = pos_of[tri]
+        gather = sp.csr_matrix((np.ones(corner.size), (corner.T.ravel(), np.arange(corner.size))),
+                               shape=(len(slots), corner.size))
+        verts = m.slot_vert[slots]
+        w = self.inv_mass[verts]
+        return dict(verts=verts, owner=owner, n=nv.astype(float), corner=corner,
+                    tri_owner=tri_owner, gather=gather, w=w[:, None], v0=self.v0[rows],
+                    moved=np.flatnonzero(w > 0))
+
+    def project(self, vert_pos: np.ndarray) -> np.ndarray:
+        """Project ``vert_pos (nvert, 3)`` in place; returns ``(nvert, 3)`` the sum of
+        ``g_i dl`` per vertex, kg m (``m dx`` on free vertices; on kinematic ones
+        the reaction: divided by ``h^2`` it is the force the bone receives)."""
+        impulse = np.zeros_like(vert_pos)
+        if not len(self.cells):
+            return impulse
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            if self.backend == "numba":
+                from .kernels import project_volumes
+                m = self.model
+                project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
+                                m.cell_nvert, self._tri_local, self._tri_adr, self.v0,
+                                self.iterations, self._grad, impulse)
+            else:
+                for _ in range(self.iterations):
+                    for arrays in self._colours:
+                        self._sweep_colour(vert_pos, impulse, **arrays)
+        return impulse
+
+    @staticmethod
+    def _sweep_colour(pos, impulse, verts, owner, n, corner, tri_owner, gather, w, v0, moved):
+        x = pos[verts]
+        ncell = len(v0)
+        centre = np.stack([np.bincount(owner, x[:, d], ncell) for d in range(3)], axis=1) / n[:, None]
+        loc = x - centre[owner]
+        a, b, c = (loc[corner[:, i]] for i in range(3))
+        bc = np.cross(b, c)
+        six = np.bincount(tri_owner, np.einsum("ij,ij->i", a, bc), ncell)
+        grad = gather @ np.concatenate([bc, np.cross(c, a), np.cross(a, b)])
+        denom = np.bincount(owner, w[:, 0] * np.einsum("ij,ij->i", grad, grad), ncell)
+        dl6 = np.where(denom > 0, -6.0 * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
+        gd = grad * dl6[owner][:, None]
+        pos[verts[moved]] += (w * gd)[moved]  # free vertices: one cell each in a colour
+        for d in range(3):
+            impulse[:, d] += np.bincount(verts, gd[:, d], len(pos))
+
+    def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(len(cells),)`` the constrained cells' volumes at ``vert_pos``, m^3 (in
+        :attr:`cells` order)."""
+        m = self.model
+        tri = m.tri_vert
+        six = np.einsum("ij,ij->i", vert_pos[tri[:, 0]],
+                        np.cross(vert_pos[tri[:, 1]], vert_pos[tri[:, 2]]))
+        return (np.bincount(m.tri_cell, six, m.ncell) / 6.0)[self.cells]

@@ -68,6 +68,19 @@ class Activation:
             return 0.0
         return 1.0 - (t - self.release_start) / self.release
 
+    def points(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times s, levels)``: the schedule as the corners of a piecewise-linear
+        curve (a ramp of 0 s becomes 1 ns, so times strictly increase)."""
+        tiny = 1e-9
+        t = [self.start, self.start + max(self.ramp, tiny)]
+        v = [0.0, 1.0]
+        if math.isfinite(self.hold):
+            t += [t[-1] + self.hold, t[-1] + self.hold + max(self.release, tiny)]
+            v += [1.0, 0.0]
+        t, v = np.array(t), np.array(v)
+        keep = np.concatenate([[True], np.diff(t) > 0])  # hold = 0: one corner
+        return t[keep], v[keep]
+
     def integral(self, t: float) -> float:
         """``A(t) = int_0^t level``, s (up to the release start)."""
         t = min(t, self.release_start)

@@ -66,6 +66,12 @@ def force_velocity(v):
     return D1 * np.arcsinh(D2 * np.asarray(v, float) + D3) + D4
 
 
+def force_velocity_slope(v):
+    """``df_V/dv`` at normalised fibre velocity ``v`` (> 0 everywhere)."""
+    x = D2 * np.asarray(v, float) + D3
+    return D1 * D2 / np.sqrt(x * x + 1.0)
+
+
 def force_velocity_inverse(f):
     """The normalised velocity at which ``f_V`` equals ``f``."""
     return (np.sinh((np.asarray(f, float) - D4) / D1) - D3) / D2

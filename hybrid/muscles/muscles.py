@@ -1,6 +1,14 @@
-"""Muscles on the elastic layer: contraction (eq. 4), tension, joint torque.
+"""Muscles on the elastic layer: contraction, tension, joint torque.
 
-* Contraction: every cell of an active muscle gets its rest shape scaled along
+Two muscle models (``[materials] muscle_model``):
+
+* ``hill`` (the default): a Hill-type fibre force along each active muscle's
+  centroid path, on soft passive cells (:mod:`hybrid.muscles.fibres`),
+  driven by excitations through activation dynamics (:mod:`.hill`). The
+  muscle's tension is its fibre force.
+* ``paper``: eq. (4), below.
+
+* Contraction (``paper``): every cell of an active muscle gets its rest shape scaled along
   the muscle's long axis (origin-insertion line) by the schedule's factor and
   across it by ``sqrt(1 / factor)`` (:class:`hybrid.elastic.CellScaler`).
 * Tension (paper section 3.2): the resultant of the forces of the muscle's
@@ -18,10 +26,12 @@ or vertices per step).
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
+from .fibres import FibrePaths, HillParameters
 from .hill import ActivationDynamics
 
 
@@ -62,13 +72,22 @@ class MuscleSet:
         distal: ``(nbody,)`` bool, bodies moved by the hinge.
         hinge_point, hinge_axis: ``(3,)`` the hinge line (world, reference pose).
         activation, contraction: the schedule of the active muscles.
+        excitations: per-muscle excitations of the active muscles (their
+            activation follows ``dynamics``), or None.
+        hill: the Hill-type parameters (``(nmuscle,)`` arrays): the ``hill``
+            model; None: eq. (4). The Hill model needs ``excitations``.
+        backend: the fibre force's implicit step: numba kernel or numpy.
     """
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
                  distal, hinge_point, hinge_axis, activation: Activation,
                  contraction: Contraction, excitations: Excitations | None = None,
-                 dynamics: ActivationDynamics | None = None):
+                 dynamics: ActivationDynamics | None = None,
+                 hill: HillParameters | None = None, backend: str = "auto"):
         self.model = model
+        self.hill = hill
+        if hill is not None and excitations is None and len(active):
+            raise ValueError("the Hill-type model needs the active muscles' excitations")
         self.names = list(names)
         self.nmuscle = len(self.names)
         self.activation = activation
@@ -97,8 +116,8 @@ class MuscleSet:
                              f"{', '.join(self.names) or 'no muscles'}")
         self.active = np.array([idx[a] for a in active], np.int64)
         act_cells = np.flatnonzero(np.isin(cell_muscle, self.active))
-        self._scaler = CellScaler(model, act_cells, cell_axis[act_cells]) if len(act_cells) \
-            else None
+        self._scaler = CellScaler(model, act_cells, cell_axis[act_cells]) \
+            if len(act_cells) and hill is None else None
         # each scaled cell's position in ``active`` (per-muscle factors -> cells)
         rank = np.full(self.nmuscle, -1, np.int64)
         rank[self.active] = np.arange(len(self.active))
@@ -113,6 +132,8 @@ class MuscleSet:
         distal = np.asarray(distal, bool)
         on_distal = riding & distal[np.maximum(vb[model.slot_vert], 0)]
         self._torque_slots = np.flatnonzero((slot_muscle >= 0) & on_distal)
+        # proximal slots: muscle slots on vertices riding on the other bodies
+        self._proximal_slots = np.flatnonzero((slot_muscle >= 0) & riding & ~on_distal)
         # end slots: top polygon of each muscle's last cell (origin), bottom of its first
         end_slots, end_owner = [], []
         for m in range(self.nmuscle):
@@ -126,8 +147,9 @@ class MuscleSet:
             end_owner += [np.full(n_lo, 2 * m + 1), np.full(n_hi, 2 * m)]  # even: origin
         self._end_slots = np.concatenate(end_slots) if end_slots else np.zeros(0, np.int64)
         self._end_owner = np.concatenate(end_owner) if end_owner else np.zeros(0, np.int64)
-        slots = np.union1d(self._torque_slots, self._end_slots)
+        slots = np.union1d(np.union1d(self._torque_slots, self._proximal_slots), self._end_slots)
         self._slots = slots
+        self._pos_proximal = np.searchsorted(slots, self._proximal_slots)
         self._pos_torque = np.searchsorted(slots, self._torque_slots)
         self._pos_end = np.searchsorted(slots, self._end_slots)
         # cells involved, as padded vertex lists for their centroids
@@ -142,18 +164,24 @@ class MuscleSet:
             w[i, :len(v)] = 1.0 / len(v)
         self._pad, self._w = pad, w
         self._slot_cellpos = np.searchsorted(cells, model.slot_cell[slots])
-        # each muscle cell's two cross-sections (bottom and top polygon), for
-        # the path length through their centroids
-        mcells = np.flatnonzero(cell_muscle >= 0)
-        half = model.cell_nvert[mcells] // 2
-        hmax = int(half.max()) if len(mcells) else 1
-        ring = np.zeros((2, len(mcells), hmax), np.int64)
-        rw = np.zeros((len(mcells), hmax))
-        for i, c in enumerate(mcells):  # build time only
-            v, n = model.cell_vertices(c), half[i]
-            ring[0, i, :n], ring[1, i, :n] = v[:n], v[n:2 * n]
-            rw[i, :n] = 1.0 / n
-        self._ring, self._ring_w, self._ring_owner = ring, rw, cell_muscle[mcells]
+        #: each muscle's path through its cells' cross-section centroids
+        solved = np.flatnonzero(hill.f0 > 0) if hill is not None else ()
+        self.fibres = FibrePaths(model, cell_muscle, self.nmuscle, solved, backend)
+        ring = self.fibres.ring.tocoo()
+        on = (vb[ring.col] >= 0) & distal[np.maximum(vb[ring.col], 0)]
+        #: ``(nnode, nvert)``: the node weights of vertices riding on distal bodies
+        self._ring_distal = sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
+                                          shape=ring.shape)
+        prox = (vb[ring.col] >= 0) & ~on
+        self._ring_proximal_share = np.bincount(ring.row[prox], ring.data[prox], ring.shape[0])
+        self._step = None  # the fibre step's start
+        self._rate_ref = None  # the length rates the last fibre step left
+        #: per muscle, at the last fibre step: tension (N), normalised fibre
+        #: length and velocity; and the fibre force on each path node (N)
+        self.last_tension = np.zeros(self.nmuscle)
+        self.last_norm_length = np.ones(self.nmuscle)
+        self.last_norm_velocity = np.zeros(self.nmuscle)
+        self._node_force = np.zeros((self.fibres.ring.shape[0], 3))
         self.rest_length = self.path_lengths(model.vert_rest)
 
     # ------------------------------------------------------------------
@@ -197,6 +225,38 @@ class MuscleSet:
             u[self.active] = a[self.active] = self.activation.level(t)
         return u, a
 
+    # -- the Hill-type fibre force (``hill`` model) ---------------------------
+    def fibre_forces(self, state: State, t: float) -> np.ndarray:
+        """``(nvert, 3)`` the fibre forces for a step from ``state`` at time ``t``
+        (tension at the start length and rate); call :meth:`fibre_implicit`
+        after the step."""
+        _, a = self.levels(t)
+        length, rate, path = self.fibres.geometry(state.vert_pos, state.vert_vel)
+        tension, damping, stiffness = self.hill.tension(a, length, rate)
+        self._step = (path, tension, damping, stiffness)
+        self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
+        self._node_force = self.fibres.node_forces(tension, path)
+        return self.fibres.vertex_forces(self._node_force)
+
+    def fibre_implicit(self, state: State, h: float) -> np.ndarray:
+        """The fibre force's stiff parts over the step just taken, backward
+        Euler (:meth:`FibrePaths.implicit_step`, in place on ``state``). Returns
+        ``(nvert, 3)`` their forces (those on kinematic vertices load the bones).
+
+        The force-velocity damping is relative to the length rate this step
+        left the last time (before the volume projection), not to the rate at
+        the step's start (after it): a muscle held isometric against its own
+        volume is shortened a little by every step and lengthened back by the
+        projection, and measured against the start rate that pair looked like
+        a shortening that cut the force by up to 90 % (the biceps femoris'
+        short head at 0 deg). The force itself uses ``f_V`` at the start rate."""
+        path, tension, damping, stiffness = self._step
+        extra, dt, self._rate_ref = self.fibres.implicit_step(
+            path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref)
+        self.last_tension = tension + dt
+        self._node_force = self._node_force + extra
+        return self.fibres.vertex_forces(extra)
+
     def slot_forces(self, state: State, control: Control) -> np.ndarray:
         """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
         m = self.model
@@ -218,21 +278,18 @@ class MuscleSet:
                 (npin,), distal (npin,) bool, end (npin,) 0 origin / 1 insertion)``
                 of pinned ends.
 
-        Returns per muscle (``(nmuscle,)`` each): ``tension`` (N, the mean of
-        ``tension_origin`` and ``tension_insertion``, the end cells' pull on
-        their end polygons), ``knee_torque`` (N m), ``moment_arm`` (m, torque
-        over tension), and from the pins, where the ends are pinned (else
-        0): ``force_at_origin`` / ``force_at_insertion`` (N, the force the
-        attachment passes to its bone) and ``insertion_arm`` (m, the
-        insertion force's line-of-action moment arm about the hinge axis,
-        flexion positive).
+        Returns per muscle (``(nmuscle,)`` each): ``tension`` (N: with the
+        ``paper`` model the mean of ``tension_origin`` and
+        ``tension_insertion``, the end cells' pull on their end polygons; with
+        ``hill`` the fibre force, which is both), ``knee_torque`` (N m),
+        ``moment_arm`` (m, torque over tension), ``force_at_origin`` /
+        ``force_at_insertion`` (N, the force the muscle passes to its bones:
+        through the pins where its ends are pinned; else, its fibre force and
+        its cells' forces on the vertices riding on bodies proximal / distal
+        to the hinge) and ``insertion_arm`` (m, the insertion force's
+        line-of-action moment arm about the hinge axis, flexion positive).
         """
         f = self.slot_forces(state, control)
-        fe = f[self._pos_end]
-        ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)
-                         for j in range(3)], axis=1)
-        t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
-        tension = t_end.mean(axis=1)
         rot, point = distal_pose
         axis = rot @ self.hinge_axis
         ts = self._torque_slots
@@ -240,8 +297,36 @@ class MuscleSet:
         tau = cross_rows(p, f[self._pos_torque]) @ axis
         torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
                              minlength=self.nmuscle)
+        if self.hill is None:
+            fe = f[self._pos_end]
+            ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)
+                             for j in range(3)], axis=1)
+            t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
+            tension = t_end.mean(axis=1)
         n = self.nmuscle
         at_origin, at_insertion, ins_arm = np.zeros(n), np.zeros(n), np.zeros(n)
+        if self.hill is not None:  # the fibre force, the same through every cross-section
+            tension = self.last_tension
+            t_end = np.stack([tension, tension], axis=1)
+            # fibre forces on vertices riding on distal bodies: per node,
+            # sum_v w_v (x_v - p) x F_node
+            rd = self._ring_distal
+            share = np.asarray(rd.sum(axis=1)).ravel()
+            arm = rd @ state.vert_pos - share[:, None] * point
+            nm = self.fibres.node_muscle
+            torque = torque + np.bincount(nm, cross_rows(arm, self._node_force) @ axis, n)
+            # the loads on the bones, distal and proximal: fibre and cells
+            side = []
+            for node_share, pos in ((share, self._pos_torque), (self._ring_proximal_share,
+                                                                self._pos_proximal)):
+                fn = self._node_force * node_share[:, None]
+                fs = f[pos]
+                owner = self.cell_muscle[self.model.slot_cell[self._slots[pos]]]
+                side.append(np.linalg.norm(np.stack(
+                    [np.bincount(nm, fn[:, j], n) + np.bincount(owner, fs[:, j], n)
+                     for j in range(3)], axis=1), axis=1))
+            at_insertion, at_origin = side
+            ins_arm = ratio_or_zero(torque, at_insertion)
         if pins is not None:
             pf, pp, pm, pd, pe = pins
             tp = cross_rows(pp[pd] - point, pf[pd]) @ axis
@@ -263,9 +348,7 @@ class MuscleSet:
         """``(nmuscle,)`` length of each muscle's path through the centroids of
         its cells' cross-sections (belly end to belly end), m: the fibre
         length the exports report (pennation ignored)."""
-        c = np.einsum("cv,kcvj->kcj", self._ring_w, np.take(vert_pos, self._ring, axis=0))
-        seg = np.linalg.norm(c[1] - c[0], axis=1)
-        return np.bincount(self._ring_owner, weights=seg, minlength=self.nmuscle)
+        return self.fibres.lengths(vert_pos)
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""

@@ -5,8 +5,10 @@ small dt; its difference to the same solver at twice that dt is reported as
 the evidence of convergence), then a sweep over solver (hybrid, pure) x
 integrator (paper, symplectic, implicit with several iteration counts) x dt
 (a factor of 2 apart, from small to the largest that runs), and on the
-knee the multirate symplectic step (the stiff cells subcycled, the substep
-kept at 1/6 ms: ``stiff_substeps = 6 dt / 1 ms``). Every run is
+paper-model knee (``knee_flexion_paper_model``, whose contracting cells
+are stiff) the multirate symplectic step (the stiff cells subcycled, the
+substep kept at 1/6 ms: ``stiff_substeps = 6 dt / 1 ms``). The default
+``knee_flexion`` (Hill-type muscles on soft cells) needs no multirate step. Every run is
 measured against the reference at the same report times: knee angle (max and
 RMS, degrees), skin vertex positions (RMS, mm), muscle tension (relative
 RMS), and wall time per simulated second.
@@ -44,12 +46,17 @@ PLANS = {
     "single_muscle": (0.3, 1 / 128000, [1 / 64000, 1 / 32000, 1 / 16000, 1 / 8000, 1 / 4000,
                                           1 / 2000, 1 / 1000],
                       [1 / 4000, 1 / 2000, 1 / 1000, 1 / 500, 1 / 250, 1 / 125]),
-    "knee_flexion": (0.3, 1 / 80000, [1 / 40000, 1 / 20000, 1 / 10000, 1 / 5000, 1 / 2500],
+    "knee_flexion": (0.3, 1 / 80000, [1 / 40000, 1 / 20000, 1 / 10000, 1 / 5000, 1 / 2500,
+                                      1 / 1000],
                      [1 / 4000, 1 / 2000, 1 / 1000, 1 / 500]),
+    "knee_flexion_paper_model": (0.3, 1 / 80000, [1 / 40000, 1 / 20000, 1 / 10000, 1 / 5000,
+                                                  1 / 2500], [1 / 4000, 1 / 2000, 1 / 1000,
+                                                              1 / 500]),
 }
 QUICK = {"single_muscle": (0.05, 1 / 16000, [1 / 8000, 1 / 4000], [1 / 2000, 1 / 1000])}
 #: per scene: multirate symplectic (dt s, stiff substeps), the stiff substep 1/6 ms
-MULTIRATE = {"knee_flexion": [(1 / 250, 24), (1 / 500, 12), (1 / 1000, 6), (1 / 2000, 3)]}
+MULTIRATE = {"knee_flexion_paper_model": [(1 / 250, 24), (1 / 500, 12), (1 / 1000, 6),
+                                          (1 / 2000, 3)]}
 
 
 def plan(scene: str, quick: bool = False) -> tuple[RunSpec, RunSpec, list[RunSpec]]:

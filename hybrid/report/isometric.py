@@ -4,17 +4,20 @@ For each angle (0-120 degrees in 15-degree steps by default) the scene's knee
 is driven kinematically from 0 to the angle along a smooth ramp (0.8
 ``settle``, 0.6 s by default) and held, the scene's contracting muscles
 active from the start (their schedule's ramp, then held), for ``settle +
-hold`` seconds (1.3 s). Each muscle's force (the mean of its origin and
-insertion tension), its knee torque and their ratio (the effective moment
-arm; not the excursion moment arm, see issue "Muscles that behave like
-muscle") are averaged over the last ``average`` seconds (0.1 s). The
-markdown table adds the torque of all tissue on the shank.
+hold`` seconds (1.3 s). Each muscle's force (its fibre force with the Hill
+model; the mean of its origin and insertion tension with the paper's), its
+knee torque, their ratio (the effective moment arm) and its path length are
+averaged over the last ``average`` seconds (0.1 s); the excursion moment arm
+``-dL/dtheta`` comes from the path lengths of neighbouring angles (central
+differences; one-sided at the ends). The markdown table adds the torque of
+all tissue on the shank.
 
 Outputs in the directory you name: ``isometric.csv`` (columns ``angle_deg,
-muscle, force_n, moment_arm_cm, torque_nm``: a row per angle and active
-muscle, and one with ``muscle = total``: the sum of their forces and torques),
-``isometric.md`` (the torques, and a force-balance table: what each pinned
-origin and insertion passes to its bone, the insertion's line-of-action arm),
+muscle, force_n, moment_arm_cm, torque_nm, excursion_arm_cm``: a row per
+angle and active muscle, and one with ``muscle = total``: the sum of their
+forces and torques), ``isometric.md`` (the torques, a force-balance table:
+what each muscle's origin and insertion pass to its bones, the insertion's
+line-of-action arm; and the excursion moment arms),
 ``isometric.png`` (needs matplotlib, the ``report`` extra) with the band of
 maximal isometric knee flexion of healthy men (0.85-1.6 N m per kg body mass,
 Sarabon 2021, REFERENCE_DATA).
@@ -65,7 +68,8 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
     m = sim.sm.muscles
     nstep = int(round((settle + hold) / sim.dt))
     every = max(1, int(round(0.005 / sim.dt)))
-    keys = ("tension", "knee_torque", "force_at_origin", "force_at_insertion", "insertion_arm")
+    keys = ("tension", "knee_torque", "force_at_origin", "force_at_insertion", "insertion_arm",
+            "fibre_length")
     samples, tissue = {k: [] for k in keys}, []
     for i in range(nstep):
         sim.step()
@@ -84,7 +88,8 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
                      "torque_nm": float(ti),
                      "origin_n": float(mean["force_at_origin"][j]),
                      "insertion_n": float(mean["force_at_insertion"][j]),
-                     "insertion_arm_cm": float(100 * mean["insertion_arm"][j])})
+                     "insertion_arm_cm": float(100 * mean["insertion_arm"][j]),
+                     "fibre_length_m": float(mean["fibre_length"][j])})
     ft, tt = float(f.sum()), float(t.sum())
     rows.append({"angle_deg": float(angle_deg), "muscle": "total", "force_n": ft,
                  "moment_arm_cm": 100 * tt / ft if ft > 0 else 0.0, "torque_nm": tt,
@@ -114,11 +119,12 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
                 rows += r
                 pb.update()
     rows.sort(key=lambda r: (r["angle_deg"], r["muscle"] == "total", r["muscle"]))
+    _excursion_arms(rows)
     from ..outputs import AtomicFile
     with AtomicFile(out / "isometric.csv") as f:
         with open(f.tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, ["angle_deg", "muscle", "force_n", "moment_arm_cm",
-                                    "torque_nm"], extrasaction="ignore")
+                                    "torque_nm", "excursion_arm_cm"], extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
     from ..scene import load_scene
@@ -129,6 +135,20 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
     except ImportError:
         log.warning("matplotlib not installed (pip install -e '.[report]'): no isometric.png")
     return rows
+
+
+def _excursion_arms(rows) -> None:
+    """``excursion_arm_cm = -dL/dtheta`` per muscle row (cm; 0 for a single
+    angle), from the held angles' path lengths; ``total`` rows get none."""
+    for m in {r["muscle"] for r in rows if r["muscle"] != "total"}:
+        mine = sorted((r for r in rows if r["muscle"] == m), key=lambda r: r["angle_deg"])
+        th = np.radians([r["angle_deg"] for r in mine])
+        length = np.array([r["fibre_length_m"] for r in mine])
+        arm = -np.gradient(length, th) if len(mine) > 1 else np.zeros(len(mine))
+        for r, a in zip(mine, arm):
+            r["excursion_arm_cm"] = float(100 * a)
+    for r in rows:
+        r.setdefault("excursion_arm_cm", "")
 
 
 def _markdown(path, rows, mass: float) -> None:
@@ -146,7 +166,7 @@ def _markdown(path, rows, mass: float) -> None:
     lines.append("")
     lines.append(f"Maximal isometric knee flexion of healthy men: {lo:.0f}-{hi:.0f} N m at "
                  f"{mass:g} kg (0.85-1.6 N m/kg, Sarabon 2021).")
-    lines += ["", "Force balance: what each muscle's pinned origin and insertion pass to "
+    lines += ["", "Force balance: what each muscle's origin and insertion pass to "
               "their bones (N), and the insertion force's line-of-action moment arm (cm).", "",
               "| angle (deg) | " + " | ".join(f"{m} origin / insertion N (arm cm)"
                                              for m in muscles) + " |",
@@ -156,6 +176,12 @@ def _markdown(path, rows, mass: float) -> None:
         lines.append(f"| {a:g} | " + " | ".join(
             f"{at[m]['origin_n']:.0f} / {at[m]['insertion_n']:.0f} "
             f"({at[m]['insertion_arm_cm']:.1f})" for m in muscles) + " |")
+    lines += ["", "Excursion moment arm -dL/dtheta of each muscle's path, active, cm.", "",
+              "| angle (deg) | " + " | ".join(muscles) + " |", "|---" * (len(muscles) + 1) + "|"]
+    for a in sorted({r["angle_deg"] for r in rows}):
+        at = {r["muscle"]: r for r in rows if r["angle_deg"] == a}
+        lines.append(f"| {a:g} | " + " | ".join(f"{at[m]['excursion_arm_cm']:.1f}"
+                                                 for m in muscles) + " |")
     with AtomicFile(path) as f:
         pathlib.Path(f.tmp).write_text("\n".join(lines) + "\n")
 

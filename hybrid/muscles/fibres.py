@@ -1,0 +1,432 @@
+"""Hill-type fibre force on the cells: the muscle's path, its length, its tension.
+
+How the force lives in the cells (the design, issue 10). Each muscle is a
+chain of prism cells between slices; its *path* runs through the centroids
+of their cross-sections (each cell's bottom and top polygon), from belly end
+to belly end, and its length ``L`` is the fibre length (pennation ignored:
+the path is the fibre direction; rigid tendon: the fibres take every change
+of the belly's length). The muscle's fibre force acts as a tension ``T``
+along that path: the vertex forces are ``-T dL/dx``, so
+
+* they do work ``-T dL`` exactly (a contractile element, not a stiffness):
+  no transverse or shear stiffness comes with activation, so the cells stay
+  as soft as passive muscle (30 kPa) and the time step is set by them;
+* the tension is the same through every cross-section and reaches the two
+  end polygons whole (``+T u`` on the insertion end towards the origin, the
+  opposite on the origin end); where the path bends it pushes sideways on the
+  belly (its curvature), and where the belly wraps the condyles it presses on
+  them;
+* the cells carry the passive tissue and, with the volume constraint
+  (:class:`hybrid.elastic.volume.VolumeConstraint`), a shortening muscle
+  bulges at constant volume.
+
+``T = F0 (a f_L(l) f_V(v) + f_PE(l))`` (De Groote 2016, :mod:`.hill`) with
+``l = l_rest + (L - L_rest) / L_opt`` (``l_rest = 1``: the standing pose is
+the optimal fibre length), ``v = dL/dt / (10 L_opt / s)``. F0 and ``L_opt``
+come from the tissue table (Rajagopal 2016 forces and Ward 2009 fibre
+lengths for the hamstrings); a muscle without them gets F0 = 61 N/cm^2 x its
+mean cross-section and its belly length as ``L_opt``.
+
+Force-velocity is a damper of rate ``c = dT/d(dL/dt)`` on the muscle's length
+(``F0 / v_max`` times the slope: ~1000 N s/m for the semimembranosus), far
+too stiff for an explicit step of a few hundred grams of belly. It is taken
+semi-implicitly, per muscle: the step's forces use ``T`` at the step's start,
+then :meth:`FibrePaths.implicit_velocity` solves the backward-Euler
+equations of the muscles' length rates along ``g = dL/dx`` with the step's
+masses (one small linear system: muscles sharing vertices are coupled) and
+corrects the velocities (and positions) along ``g``: stable for any damping,
+exact for the muscles' length modes alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..elastic import CellModel
+from ..elastic.kernels import resolve_backend
+from .hill import active_force_length, force_velocity, force_velocity_slope, \
+    passive_force_length
+
+#: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
+V_MAX = 10.0
+#: a segment's regularising length over its rest length (:class:`FibrePaths`)
+SEGMENT_EPS = 0.2
+
+
+def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr,
+                     ring_vert, ring_w, move_w, g, u, soft, rate_ref, tension, damping, stiffness,
+                     h, vert_pos, vert_vel, extra_f, extra_t, rate_out):
+    """:meth:`FibrePaths.implicit_step` compiled: the same equations, muscle by
+    muscle in ``order``; CSR layouts: a muscle's nodes ``nodes[node_adr[j]:
+    node_adr[j+1]]``, its segments' local node numbers ``seg_la/lb[seg_adr[j]:
+    ...]`` (with ``u``/``soft`` rows in the same layout), a node's vertices
+    ``ring_vert[ring_adr[n]:ring_adr[n+1]]`` with weights ``ring_w`` (``move_w``:
+    the velocity share of each, 0 on kinematic vertices)."""
+    for j in range(order.shape[0]):
+        m = order[j]
+        n0, n1 = node_adr[j], node_adr[j + 1]
+        k = n1 - n0
+        nd = 3 * k
+        kg = np.zeros((nd, nd))
+        t = tension[m]
+        for s in range(seg_adr[j], seg_adr[j + 1]):
+            a, b = seg_la[s], seg_lb[s]
+            c_l = t / soft[s]
+            for p in range(3):
+                for q in range(3):
+                    e = c_l * ((1.0 if p == q else 0.0) - u[s, p] * u[s, q])
+                    kg[3 * a + p, 3 * a + q] += e
+                    kg[3 * b + p, 3 * b + q] += e
+                    kg[3 * a + p, 3 * b + q] -= e
+                    kg[3 * b + p, 3 * a + q] -= e
+        gv = np.empty(nd)
+        vp = np.zeros(nd)
+        g_v0 = rate_ref[m]
+        for i in range(k):
+            nn = nodes[n0 + i]
+            for p in range(3):
+                gv[3 * i + p] = g[nn, p]
+            for r in range(ring_adr[nn], ring_adr[nn + 1]):
+                v = ring_vert[r]
+                for p in range(3):
+                    vp[3 * i + p] += ring_w[r] * vert_vel[v, p]
+        c = damping[m]
+        kl = max(stiffness[m], 0.0)
+        rank1 = h * h * kl + h * c
+        a_mat = np.empty((nd, nd))
+        rhs = np.empty(nd)
+        for p in range(nd):
+            acc = h * c * g_v0 * gv[p]
+            for q in range(nd):
+                e = h * h * kg[p, q] + rank1 * gv[p] * gv[q]
+                a_mat[p, q] = e
+                acc -= e * vp[q]
+            rhs[p] = acc
+        for i in range(k):
+            if node_mass[nodes[n0 + i]] <= 0.0:  # held by bones
+                for p in range(3):
+                    r = 3 * i + p
+                    for q in range(nd):
+                        a_mat[r, q] = 0.0
+                        a_mat[q, r] = 0.0
+                    a_mat[r, r] = 1.0
+                    rhs[r] = 0.0
+            else:
+                for p in range(3):
+                    a_mat[3 * i + p, 3 * i + p] += node_mass[nodes[n0 + i]]
+        if not (np.isfinite(a_mat).all() and np.isfinite(rhs).all()):
+            continue  # blown up: the step's divergence check names it
+        d = np.linalg.solve(a_mat, rhs)
+        g_v1 = 0.0
+        for p in range(nd):
+            g_v1 += gv[p] * (vp[p] + d[p])
+        dt = h * kl * g_v1 + c * (g_v1 - g_v0)
+        extra_t[m] = dt
+        rate_out[m] = g_v1
+        for i in range(k):
+            nn = nodes[n0 + i]
+            for p in range(3):
+                f = 0.0
+                for q in range(nd):
+                    f += kg[3 * i + p, q] * (vp[q] + d[q])
+                extra_f[nn, p] = -(h * f + dt * gv[3 * i + p])
+            for r in range(ring_adr[nn], ring_adr[nn + 1]):
+                v = ring_vert[r]
+                w = move_w[r]
+                if w != 0.0:
+                    for p in range(3):
+                        dv = w * d[3 * i + p]
+                        vert_vel[v, p] += dv
+                        vert_pos[v, p] += h * dv
+
+
+try:  # pragma: no cover - exercised by whichever is installed
+    import numba as _numba
+    implicit_kernel = _numba.njit(cache=True, nogil=True, error_model="numpy")(_implicit_kernel)
+except ImportError:  # pragma: no cover
+    implicit_kernel = None
+
+
+def _own_vertices(node_verts, node_muscle, solved):
+    """Node polygons without the vertices another solved muscle's polygons
+    hold too (a merged vertex goes to the lowest-numbered muscle), so that no
+    vertex takes two muscles' fibre forces: their implicit steps are then
+    independent (two muscles pulling on shared vertices, solved one by one,
+    ring at high tension). A polygon that would lose every vertex keeps its
+    own."""
+    owner = {}
+    for verts, m in zip(node_verts, node_muscle):
+        if m in solved:
+            for v in verts.tolist():
+                owner[v] = min(owner.get(v, m), m)
+    out = []
+    for verts, m in zip(node_verts, node_muscle):
+        mine = np.array([v for v in verts.tolist() if owner.get(v, m) == m], np.int64) \
+            if m in solved else verts
+        out.append(mine if len(mine) else verts)
+    return out
+
+
+class FibrePaths:
+    """Every muscle's path through its cells' cross-section centroids.
+
+    The path's *nodes* are the cross-sections (polygons) of the muscle's cells
+    (a polygon two cells share is one node); each cell is a *segment* from its
+    bottom node to its top node. Node positions are the polygons' centroids
+    (``ring @ vert_pos``).
+
+    Args:
+        model: the cell model (cells of a muscle are prisms: their first half
+            of vertices the bottom polygon, the second the top).
+        cell_muscle: ``(ncell,)`` muscle of every cell, -1 for none.
+        nmuscle: number of muscles.
+        solved: the muscles whose fibre force :meth:`implicit_step` treats
+            (those with a Hill-type force).
+    """
+
+    def __init__(self, model: CellModel, cell_muscle: np.ndarray, nmuscle: int, solved=(),
+                 backend: str = "auto"):
+        self.nmuscle = nmuscle
+        self.backend = resolve_backend(backend)
+        node_of, node_verts, node_muscle, seg = {}, [], [], []
+        for c in np.flatnonzero(cell_muscle >= 0):  # build time only
+            v = model.cell_vertices(c)
+            n = len(v) // 2
+            ends = []
+            for verts in (v[:n], v[n:2 * n]):
+                key = (int(cell_muscle[c]), frozenset(verts.tolist()))
+                if key not in node_of:
+                    node_of[key] = len(node_verts)
+                    node_verts.append(np.asarray(verts))
+                    node_muscle.append(cell_muscle[c])
+                ends.append(node_of[key])
+            seg.append(ends)
+        nnode = len(node_verts)
+        node_verts = _own_vertices(node_verts, np.asarray(node_muscle), set(np.asarray(solved).tolist()))
+        rows = np.repeat(np.arange(nnode), [len(v) for v in node_verts])
+        cols = np.concatenate(node_verts) if nnode else np.zeros(0, np.int64)
+        vals = np.repeat([1.0 / len(v) for v in node_verts], [len(v) for v in node_verts])
+        #: ``(nnode, nvert)``: node positions (polygon centroids) from vertices
+        self.ring = sp.csr_matrix((vals, (rows, cols)), shape=(nnode, model.nvert))
+        self._spread = self.ring.T.tocsr()  # node forces -> vertex forces
+        self.node_muscle = np.asarray(node_muscle, np.int64)
+        free = ~model.vert_kinematic[cols]
+        # a node (centroid) takes an impulse J as J / n on each free vertex: its
+        # velocity changes by J sum_free 1 / (n^2 m_v), so its mass is the inverse
+        # of that sum (n m for a polygon of n free vertices of mass m; 0: riding
+        # on a bone)
+        inv = np.bincount(rows[free], vals[free] ** 2 / model.vert_mass[cols[free]], nnode)
+        #: effective mass of each node, kg (0: held by bones)
+        self.node_mass = np.where(inv > 0, 1.0 / np.where(inv > 0, inv, 1.0), 0.0)
+        #: ``(nvert, nnode)``: a node's velocity change to its free vertices
+        self._move = sp.csr_matrix(
+            (self.node_mass[rows[free]] * vals[free] / model.vert_mass[cols[free]],
+             (cols[free], rows[free])), shape=(model.nvert, nnode))
+        seg = np.asarray(seg, np.int64).reshape(-1, 2)
+        self.seg_a, self.seg_b = seg[:, 0], seg[:, 1]
+        self.seg_muscle = self.node_muscle[self.seg_a] if len(seg) else np.zeros(0, np.int64)
+        rest = self.ring @ model.vert_rest
+        #: each segment's regularising length, m: the force acts through
+        #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
+        #: direction and a bounded stiffness ``T / eps``
+        self.seg_eps = SEGMENT_EPS * np.linalg.norm(rest[self.seg_b] - rest[self.seg_a], axis=1)
+        self._batch(np.asarray(solved, np.int64))
+
+    def _batch(self, solved):
+        """Per solved muscle: its nodes, its segments in local node numbers, and
+        which nodes are held (bone-riding)."""
+        self.solved = solved
+        self._muscle = []
+        for m in solved:  # build time only
+            nodes = np.flatnonzero(self.node_muscle == m)
+            local = np.full(len(self.node_muscle), -1)
+            local[nodes] = np.arange(len(nodes))
+            segs = np.flatnonzero(self.seg_muscle == m)
+            mass = self.node_mass[nodes]
+            self._muscle.append(dict(nodes=nodes, segs=segs, la=local[self.seg_a[segs]],
+                                     lb=local[self.seg_b[segs]], held=np.repeat(mass <= 0, 3),
+                                     ring=self.ring[nodes], move=self._move[:, nodes].tocsr(),
+                                     mass=np.repeat(np.where(mass > 0, mass, 1.0), 3)))
+        mus = self._muscle
+        ring = self.ring.tocsr()
+        move = self._move.T.tocsr()  # (nnode, nvert), the same pattern as ring
+        move_w = np.zeros(ring.nnz)
+        for n in range(ring.shape[0]):  # build time only: align move's entries to ring's
+            cols = ring.indices[ring.indptr[n]:ring.indptr[n + 1]]
+            row = dict(zip(move.indices[move.indptr[n]:move.indptr[n + 1]],
+                           move.data[move.indptr[n]:move.indptr[n + 1]]))
+            move_w[ring.indptr[n]:ring.indptr[n + 1]] = [row.get(c, 0.0) for c in cols]
+        cat = (lambda key, dtype: np.concatenate([x[key] for x in mus]).astype(dtype)
+               if mus else np.zeros(0, dtype))
+        self._kernel = dict(
+            order=np.asarray(solved, np.int64),
+            node_adr=np.concatenate([[0], np.cumsum([len(x["nodes"]) for x in mus])]).astype(np.int64),
+            nodes=cat("nodes", np.int64),
+            seg_adr=np.concatenate([[0], np.cumsum([len(x["segs"]) for x in mus])]).astype(np.int64),
+            segs=cat("segs", np.int64), seg_la=cat("la", np.int64), seg_lb=cat("lb", np.int64),
+            ring_adr=ring.indptr.astype(np.int64), ring_vert=ring.indices.astype(np.int64),
+            ring_w=ring.data.astype(float), move_w=move_w)
+
+    def geometry(self, vert_pos: np.ndarray, vert_vel: np.ndarray):
+        """``(L (nmuscle,) m, rate (nmuscle,) m/s, path)``: the path lengths, the
+        rates of their regularised lengths ``sum sqrt(l^2 + eps^2)`` (the force's
+        potential, whose gradient per node is ``g``), and the path's state for
+        the force (``g``, segment directions and regularised lengths, node
+        velocities)."""
+        p = self.ring @ vert_pos
+        vel = self.ring @ vert_vel
+        seg = p[self.seg_b] - p[self.seg_a]
+        sq = np.einsum("ij,ij->i", seg, seg)
+        length = np.sqrt(sq)
+        soft = np.sqrt(sq + self.seg_eps**2)  # the force's regularised length
+        u = seg / soft[:, None]  # |u| < 1
+        g = np.zeros_like(p)
+        np.add.at(g, self.seg_b, u)
+        np.subtract.at(g, self.seg_a, u)
+        rate = np.bincount(self.node_muscle, np.einsum("ij,ij->i", g, vel), self.nmuscle)
+        path = dict(g=g, u=u, length=soft, vel=vel, pos=p)
+        return np.bincount(self.seg_muscle, length, self.nmuscle), rate, path
+
+    def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nmuscle,)`` path lengths, m."""
+        p = self.ring @ vert_pos
+        d = p[self.seg_b] - p[self.seg_a]
+        return np.bincount(self.seg_muscle, np.sqrt(np.einsum("ij,ij->i", d, d)), self.nmuscle)
+
+    def node_forces(self, tension: np.ndarray, path) -> np.ndarray:
+        """``(nnode, 3)`` forces ``-T dL/dP`` of the tensions ``(nmuscle,)`` N."""
+        return -tension[self.node_muscle][:, None] * path["g"]
+
+    def vertex_forces(self, node_force: np.ndarray) -> np.ndarray:
+        """``(nvert, 3)``: each node's force shared by its polygon's vertices."""
+        return self._spread @ node_force
+
+    def implicit_step(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
+                      rate_ref=None):
+        """Backward Euler of the fibre force's stiff parts, after a step that
+        applied ``-T g`` explicitly; in place on ``vert_pos``/``vert_vel``.
+
+        Per solved muscle, on its nodes (of effective mass ``M``, each moving
+        its polygon's free vertices): the path's geometric stiffness ``K = T
+        sum_seg (I - u u^T) / l`` (a taut path resists bending: 1-cm segments
+        of 10 g ring at ~5,000 rad/s under 1 kN), the force-velocity damping
+        ``c g g^T`` (N s/m, ``damping``) and the force-length stiffness ``k g
+        g^T`` (N/m, ``stiffness``, >= 0):
+        ``(M + h c g g^T + h^2 (K + k g g^T)) v1 = M v' + h c g r0``, ``v'`` the
+        nodes' velocities after the explicit step, ``r0 = rate_ref`` the length
+        rate the damping is relative to (``(nmuscle,)``; default the rate at
+        the step's start; the simulators pass the last step's ``g . v1``, see
+        :meth:`hybrid.muscles.MuscleSet.fibre_implicit`), bone-riding nodes
+        held. One small dense solve per muscle, in turn,
+        each from the velocities the previous ones left (block Gauss-Seidel; a
+        loop over the few active muscles, not over cells). Muscles that share
+        polygon vertices are coupled through them, and one sweep is not their
+        joint solve: past ~1 ms steps two such muscles ring (solved from the
+        same velocities, or with shared masses, sooner). Each node's ``v1 -
+        v'`` goes to its free vertices (positions ``h`` times it). Returns ``(extra
+        node forces (nnode, 3) N, extra tension (nmuscle,) N)``: what the
+        implicit terms add to ``-T g``."""
+        extra_t = np.zeros(self.nmuscle)
+        extra_f = np.zeros_like(path["g"])
+        rate1 = np.zeros(self.nmuscle)
+        if rate_ref is None:
+            rate_ref = np.bincount(self.node_muscle, np.einsum("ij,ij->i", path["g"], path["vel"]),
+                                   self.nmuscle)
+        if not (np.isfinite(path["g"]).all() and np.isfinite(tension).all()
+                and np.isfinite(vert_vel).all()):
+            return extra_f, extra_t, rate1  # blown up: the step's divergence check names it
+        if self.backend == "numba":
+            kk = self._kernel
+            implicit_kernel(kk["order"], kk["node_adr"], kk["nodes"], kk["seg_adr"], kk["seg_la"],
+                            kk["seg_lb"], self.node_mass, kk["ring_adr"], kk["ring_vert"],
+                            kk["ring_w"], kk["move_w"], path["g"],
+                            np.ascontiguousarray(path["u"][kk["segs"]]),
+                            np.ascontiguousarray(path["length"][kk["segs"]]),
+                            np.asarray(rate_ref, float),
+                            np.asarray(tension, float), np.asarray(damping, float),
+                            np.asarray(stiffness, float), float(h), vert_pos, vert_vel,
+                            extra_f, extra_t, rate1)
+            return extra_f, extra_t, rate1
+        with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is skipped below
+            self._implicit_numpy(path, tension, damping, stiffness, h, vert_pos, vert_vel,
+                                 rate_ref, extra_f, extra_t, rate1)
+        return extra_f, extra_t, rate1
+
+    def _implicit_numpy(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
+                        rate_ref, extra_f, extra_t, rate1):
+        """:meth:`implicit_step`'s numpy reference, into the last three arrays."""
+        for m, ix in zip(self.solved, self._muscle):
+            nodes, segs = ix["nodes"], ix["segs"]
+            k = len(nodes)
+            u = path["u"][segs]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                t_over_l = tension[m] / path["length"][segs]
+            blk = t_over_l[:, None, None] * (np.eye(3) - u[:, :, None] * u[:, None, :])
+            kg = np.zeros((k, k, 3, 3))
+            np.add.at(kg, (ix["la"], ix["la"]), blk)
+            np.add.at(kg, (ix["lb"], ix["lb"]), blk)
+            np.subtract.at(kg, (ix["la"], ix["lb"]), blk)
+            np.subtract.at(kg, (ix["lb"], ix["la"]), blk)
+            kg = kg.transpose(0, 2, 1, 3).reshape(3 * k, 3 * k)
+            g = path["g"][nodes].ravel()
+            c, kl = damping[m], max(stiffness[m], 0.0)
+            stiff = (h * h) * kg + (h * h * kl + h * c) * np.outer(g, g)
+            vp = (ix["ring"] @ vert_vel).ravel()
+            g_v0 = rate_ref[m]
+            # the correction d = v1 - v': (M + stiff) d = -stiff v' + h c g (g . v0)
+            rhs = h * c * g_v0 * g - stiff @ vp
+            held = ix["held"]
+            a = np.where(held[:, None] | held[None, :], 0.0, stiff)
+            a[np.diag_indices(3 * k)] += ix["mass"]
+            rhs = np.where(held, 0.0, rhs)
+            if not (np.isfinite(a).all() and np.isfinite(rhs).all()):
+                continue  # blown up: the step's divergence check names it
+            d = np.linalg.solve(a, rhs)
+            v1 = vp + d
+            g_v1 = g @ v1
+            dt = h * kl * g_v1 + c * (g_v1 - g_v0)
+            extra_t[m] = dt
+            rate1[m] = g_v1
+            extra_f[nodes] = -(h * (kg @ v1) + dt * g).reshape(k, 3)
+            dv = ix["move"] @ d.reshape(k, 3)
+            vert_vel += dv
+            vert_pos += h * dv
+
+
+@dataclasses.dataclass(frozen=True)
+class HillParameters:
+    """Per muscle (``(nmuscle,)`` arrays; muscles with ``f0 = 0`` produce none):
+    ``f0`` N, ``l_opt`` m (optimal fibre length), ``l_rest`` m (the path's
+    length at rest), ``norm_rest`` (normalised fibre length at rest)."""
+
+    f0: np.ndarray
+    l_opt: np.ndarray
+    l_rest: np.ndarray
+    norm_rest: np.ndarray
+
+    def normalised(self, length: np.ndarray, rate: np.ndarray):
+        """``(l, v)``: normalised fibre length and velocity (``v_max`` units)."""
+        lo = np.where(self.l_opt > 0, self.l_opt, 1.0)
+        return self.norm_rest + (length - self.l_rest) / lo, rate / (V_MAX * lo)
+
+    def tension(self, activation: np.ndarray, length: np.ndarray, rate: np.ndarray):
+        """``(T, c, k)``, each ``(nmuscle,)``: the fibre force ``F0 (a f_L f_V + f_PE)``
+        (N), its slope in the length rate (N s/m: the force-velocity damping; 0
+        where ``f_V`` is clipped at 0, past the maximum shortening velocity) and
+        in the length (N/m, from ``f_L`` and ``f_PE``)."""
+        l, v = self.normalised(length, rate)
+        fl, fv = active_force_length(l), force_velocity(v)
+        shortening_limit = fv <= 0.0
+        fv = np.maximum(fv, 0.0)
+        t = self.f0 * (activation * fl * fv + passive_force_length(l))
+        lo = np.where(self.l_opt > 0, self.l_opt, 1.0)
+        c = np.where(shortening_limit, 0.0,
+                     self.f0 * activation * fl * force_velocity_slope(v) / (V_MAX * lo))
+        e = 1e-6  # the curves' slopes by central differences (smooth closed forms)
+        dfl = (active_force_length(l + e) - active_force_length(l - e)) / (2 * e)
+        dfp = (passive_force_length(l + e) - passive_force_length(l - e)) / (2 * e)
+        k = self.f0 * (activation * dfl * fv + dfp) / lo
+        return t, c, k

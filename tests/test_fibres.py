@@ -1,0 +1,205 @@
+"""Hill-type muscle on the cells: the fibre force along the path, its implicit
+parts, the volume constraint, and what reaches the bones."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import column_model
+from hybrid.elastic import VolumeConstraint, make_control, make_integrator, make_state
+from hybrid.elastic.kernels import available
+from hybrid.muscles.fibres import V_MAX, FibrePaths, HillParameters
+from hybrid.muscles.hill import (active_force_length, force_velocity_inverse,
+                                 passive_force_length)
+
+BACKENDS = ["numpy"] + (["numba"] if available() else [])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_volume_projection_restores_volumes_and_keeps_momentum(backend):
+    m = column_model(ncell=6, n_gon=6)
+    rng = np.random.default_rng(1)
+    pos = m.vert_rest + rng.normal(0, 1e-3, m.vert_rest.shape)
+    pos[m.kin_vert] = m.vert_rest[m.kin_vert]
+    vc = VolumeConstraint(m, np.arange(m.ncell), iterations=3, backend=backend)
+    assert vc.ncolour >= 2  # neighbours share vertices: not all in one colour
+    before = np.abs(vc.volumes(pos) / vc.v0 - 1).max()
+    p = pos.copy()
+    impulse = vc.project(p)
+    assert before > 0.05 and np.abs(vc.volumes(p) / vc.v0 - 1).max() < 1e-5
+    np.testing.assert_array_equal(p[m.kin_vert], pos[m.kin_vert])  # bones do not move
+    # free vertices moved by impulse / m; the kinematic ones take the reaction
+    free = m.free_vert
+    np.testing.assert_allclose(impulse[free] / m.vert_mass[free, None], p[free] - pos[free],
+                               rtol=1e-9, atol=1e-15)
+    assert np.abs(impulse.sum(axis=0)).max() < 1e-12 * np.abs(impulse).max()
+
+
+def test_volume_projection_backends_agree():
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    m = column_model(ncell=5, n_gon=5)
+    pos = m.vert_rest + np.random.default_rng(2).normal(0, 1e-3, m.vert_rest.shape)
+    out = []
+    for b in BACKENDS:
+        p = pos.copy()
+        out.append((p, VolumeConstraint(m, np.arange(m.ncell), 2, b).project(p)))
+    np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-18)
+
+
+def test_fibre_force_is_minus_tension_times_the_path_gradient():
+    """``-T dL/dx`` with L the regularised centroid path, checked against
+    central differences; it sums to zero over the muscle (an internal force
+    but for what the ends pass on)."""
+    m = column_model(ncell=4, n_gon=4, fixed_bottom=False)
+    pos = m.vert_rest + np.random.default_rng(3).normal(0, 2e-3, m.vert_rest.shape)
+    fib = FibrePaths(m, np.zeros(m.ncell, np.int64), 1)
+
+    def soft_length(x):
+        p = fib.ring @ x
+        d = p[fib.seg_b] - p[fib.seg_a]
+        return np.sqrt((d * d).sum(axis=1) + fib.seg_eps**2).sum()
+
+    _, _, path = fib.geometry(pos, np.zeros_like(pos))
+    f = fib.vertex_forces(fib.node_forces(np.array([3.0]), path))
+    e = 1e-7
+    num = np.zeros_like(pos)
+    for v in range(m.nvert):  # a test, not a time step
+        for j in range(3):
+            a, b = pos.copy(), pos.copy()
+            a[v, j] += e
+            b[v, j] -= e
+            num[v, j] = -3.0 * (soft_length(a) - soft_length(b)) / (2 * e)
+    np.testing.assert_allclose(f, num, atol=1e-6 * np.abs(num).max())
+    assert np.abs(f.sum(axis=0)).max() < 1e-12
+
+
+def _shorten_against_load(backend, load_frac=0.8, f0=100.0, l_opt=0.2, dt=1e-4, steps=600):
+    """One prism cell (the muscle) on a fixed base, fully active, its top ring
+    pulled away by a constant load: returns (times, lengths, rates, model)."""
+    m = column_model(ncell=1, n_gon=4, k=1.0, cell_mass=0.01, height=0.05)
+    fib = FibrePaths(m, np.zeros(1, np.int64), 1, solved=[0], backend=backend)
+    rest = fib.lengths(m.vert_rest)
+    hill = HillParameters(np.array([f0]), np.array([l_opt]), rest, np.ones(1))
+    integ = make_integrator("symplectic", m, dt, backend=backend)
+    state = make_state(m)
+    ctrl = make_control(m, state)
+    top = np.flatnonzero(m.vert_rest[:, 2] > 0.04)
+    load = np.zeros((m.nvert, 3))
+    load[top, 2] = load_frac * f0 / len(top)
+    out = []
+    for i in range(steps):
+        length, rate, path = fib.geometry(state.vert_pos, state.vert_vel)
+        tension, c, k = hill.tension(np.ones(1), length, rate)
+        ctrl.vert_force = fib.vertex_forces(fib.node_forces(tension, path)) + load
+        integ.step(state, ctrl)
+        fib.implicit_step(path, tension, c, k, dt, state.vert_pos, state.vert_vel)
+        out.append((state.time, length[0], rate[0]))
+    return np.array(out), hill, state
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_shortening_against_a_constant_load_reaches_the_force_velocity_speed(backend):
+    """Fully active, f_L ~ 1 (the fibres are long against the shortening),
+    the load 0.8 F0: the muscle shortens at the speed where
+    F0 (f_V(v) f_L + f_PE) = load, within 10 %; the force-velocity damping
+    (~1,000 N s/m on 12 g) is implicit, so 0.1 ms steps hold it."""
+    out, hill, _ = _shorten_against_load(backend)
+    t, length, rate = out.T
+    late = t > t[-1] - 0.02
+    v = np.mean(np.gradient(length, t)[late])
+    l_norm, _ = hill.normalised(length[late].mean(), 0.0)
+    want_fv = (0.8 - passive_force_length(l_norm)) / active_force_length(l_norm)
+    want = force_velocity_inverse(want_fv) * V_MAX * hill.l_opt[0]
+    assert v < 0 and abs(v / want - 1) < 0.10
+
+
+def test_fibre_implicit_step_backends_agree():
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    a = _shorten_against_load("numpy", steps=200)
+    b = _shorten_against_load("numba", steps=200)
+    np.testing.assert_allclose(a[2].vert_pos, b[2].vert_pos, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-9, atol=1e-12)
+
+
+def test_isometric_force_reaches_both_bones_and_follows_force_length():
+    """Knee held at 0 and 30 deg, hamstrings fully active: each muscle's force
+    on its insertion bones equals its origin's within 5 % and its fibre force
+    within 10 % (it flows through its own cells; the neighbours' merged
+    vertices do not short-circuit it), and the fibre force is F0 (f_L + f_PE)
+    at the normalised length recomputed here from the vertex positions."""
+    from hybrid.report.isometric import hold_scene
+    from hybrid.solvers import make_simulator
+    for angle in (0.0, 30.0):
+        sim = make_simulator(hold_scene("knee_flexion", angle, 0.3, 0.25))
+        for _ in range(550):
+            sim.step()
+        fr = sim.frame(with_positions=False)["muscle"]
+        m = sim.sm.muscles
+        fib = m.fibres
+        p = fib.ring @ sim.state.vert_pos
+        seg = np.linalg.norm(p[fib.seg_b] - p[fib.seg_a], axis=1)
+        length = np.bincount(fib.seg_muscle, seg, m.nmuscle)
+        for i in m.active:
+            f = fr["tension"][i]
+            assert abs(fr["force_at_insertion"][i] / fr["force_at_origin"][i] - 1) < 0.05
+            assert abs(fr["force_at_insertion"][i] / f - 1) < 0.10
+            h = m.hill
+            ln = 1.0 + (length[i] - h.l_rest[i]) / h.l_opt[i]
+            want = h.f0[i] * (active_force_length(ln) + passive_force_length(ln))
+            assert f == pytest.approx(want, rel=0.05)
+        assert fr["tension"][m.active].sum() > 3000  # ~4,600 N of F0 at these lengths
+
+
+def test_knee_keeps_muscle_and_fat_volumes():
+    """Flexing to the end stop (0.4 s): every muscle's volume within 1 % of
+    its rest volume, every fat cell within 5 % (the volume constraint); the
+    muscle cells themselves stray further where the knee crushes them (the
+    weak point, see the README)."""
+    from hybrid.coupling import HybridSimulator
+    from hybrid.scene import load_scene
+    sim = HybridSimulator.from_scene(load_scene("knee_flexion").with_overrides(duration=0.4))
+    cm, m = sim.sm.cell, sim.sm.muscles
+    fat = np.flatnonzero(sim.sm.cell_kind == "fat")
+    v0, mv0 = cm.volumes(cm.vert_rest), m.volumes(cm.vert_rest)
+    worst_muscle = worst_fat = 0.0
+    for i in range(400):
+        sim.step()
+        if i % 10 == 9:
+            worst_muscle = max(worst_muscle, np.abs(m.volumes(sim.state.vert_pos) / mv0 - 1).max())
+            worst_fat = max(worst_fat, np.abs(cm.volumes(sim.state.vert_pos)[fat] / v0[fat]
+                                              - 1).max())
+    assert np.degrees(sim.angle) > 100
+    assert worst_muscle < 0.01 and worst_fat < 0.05
+
+
+def test_without_the_constraint_the_volumes_drift():
+    """The same run with ``volume_constraint = "none"``: the test above can fail."""
+    from hybrid.coupling import HybridSimulator
+    from hybrid.scene import load_scene
+    sc = load_scene("knee_flexion").with_overrides(duration=0.3)
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                               volume_constraint="none"))
+    sim = HybridSimulator.from_scene(sc)
+    assert sim.integrator.volume is None
+    cm = sim.sm.cell
+    fat = np.flatnonzero(sim.sm.cell_kind == "fat")
+    v0 = cm.volumes(cm.vert_rest)[fat]
+    for _ in range(300):
+        sim.step()
+    assert np.abs(cm.volumes(sim.state.vert_pos)[fat] / v0 - 1).max() > 0.05
+
+
+def test_hill_parameters_come_from_the_table():
+    from hybrid.assembly import assemble
+    from hybrid.scene import load_scene
+    sm = assemble(load_scene("knee_flexion"))
+    m = sm.muscles
+    f0 = dict(zip(m.names, m.hill.f0))
+    assert f0["semimembranosus"] == 2201.0 and f0["biceps_femoris_long"] == 1313.0
+    assert f0["vastus_lateralis"] == 0.0  # not active: no fibre force
+    assert m.hill.l_opt[m.names.index("semitendinosus")] == 0.193
+    assert sm.pins is None  # rigid ends with the Hill model ("auto")
