@@ -25,12 +25,19 @@ Material presets:
   1120 + 290 = 2410 N; other muscles: 61 N/cm^2 x their cross-section): about
   3.2 MPa on the phantom. The modulus used is in the results file.
 
-  Muscle cells also keep their volume: each stores ``kappa / 2 (V - V0)^2``
-  (:mod:`hybrid.elastic.volume`) with ``kappa = r k / sum_i |dV/dx_i|^2``,
-  ``r = muscle_volume_ratio`` (default 2): the volume mode is then r times as
-  stiff as the cell's shape stiffness whatever the cell's proportions (a
-  stiffness from a bulk modulus would make thin cells arbitrarily stiff and
-  the explicit step arbitrarily small).
+  Muscle and fat cells keep their volume by a constraint projected after
+  every step (``volume_constraint = "all"``, :class:`hybrid.elastic.volume.
+  VolumeConstraint`). The older soft alternative is a penalty ``kappa / 2
+  (V - V0)^2`` per cell with ``kappa = r k / sum_i |dV/dx_i|^2``, ``r =
+  muscle_volume_ratio`` / ``fat_volume_ratio`` (default 0: none): the volume
+  mode is then r times as stiff as the cell's shape stiffness whatever the
+  cell's proportions (a stiffness from a bulk modulus would make thin cells
+  arbitrarily stiff and the explicit step arbitrarily small).
+
+  Muscle model (``muscle_model``): ``hill`` (default), a Hill-type fibre
+  force along each contracting muscle's path on cells as soft as passive
+  muscle (:mod:`hybrid.muscles.fibres`); ``paper``, eq. (4) with the
+  contracting cells' modulus below.
 
   A stiff muscle on 25 mm cells has fast elastic modes: the explicit
   integrators' step limit is a CFL bound, ``dt < ~h / sqrt(E / rho)``, about
@@ -112,9 +119,12 @@ class MaterialSettings:
     # the cells whose volume a constraint keeps (projected after every step,
     # :class:`hybrid.elastic.volume.VolumeConstraint`): none, muscle, fat or all
     volume_constraint: str = _f("all", Choice("none", "muscle", "fat", "all"))
-    volume_iterations: int = _f(2, _count(1, 50))  # Gauss-Seidel sweeps per step
-    # volume term of muscle cells, relative to their shape stiffness; 0: none
-    muscle_volume_ratio: float = _f(2.0, Number(0.0, 100.0))
+    # Gauss-Seidel sweeps per step: 4 keep every cell of the knee within 3 % (2: 13 %)
+    volume_iterations: int = _f(4, _count(1, 50))
+    # soft volume term (a penalty) of muscle cells, relative to their shape
+    # stiffness; 0: none (the default: the constraint above keeps the volume;
+    # the paper-model scene uses 2)
+    muscle_volume_ratio: float = _f(0.0, Number(0.0, 100.0))
     # the same volume term for fat cells; 0: none. 10 keeps the knee's fat from
     # inverting (posterior fat J ~0.85) at ~11 % of a step; with the implicit
     # integrator the term is explicit: a large ratio needs a smaller dt

@@ -171,13 +171,18 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     from hybrid.run import run_scene
     from hybrid.scene import load_scene
     out = {}
+    import dataclasses
     sc = load_scene("knee_flexion").with_overrides(duration=duration)
-    variants = {"default": {}, "numpy_backend": {"backend": "numpy"},
-                "uniform_6_substeps": {"substeps": 6, "stiff_substeps": 1}}
+    two = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                                volume_iterations=2))
+    paper = load_scene("knee_flexion_paper_model").with_overrides(duration=duration)
+    variants = {"default": sc, "numpy_backend": sc.with_overrides(backend="numpy"),
+                "volume_iterations_2": two, "paper_model_multirate": paper}
     with tempfile.TemporaryDirectory() as d:
         run_scene(sc.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
-        for key, over in variants.items():
-            walls = _knee_runs(sc.with_overrides(**over), repeat if key == "default" else 1, d)
+        run_scene(paper.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
+        for key, scv in variants.items():
+            walls = _knee_runs(scv, repeat if key == "default" else 1, d)
             out[key] = {"wall_per_sim_s_best": min(walls),
                         "wall_per_sim_s_median": float(np.median(walls)), "runs": walls}
         # memory: the main job alone in a fresh process, a short and a long run
@@ -194,15 +199,15 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     full = load_scene("knee_flexion").simulation.duration
     out["largest_stable"] = {
         "symplectic": _largest_stable("knee_flexion", "symplectic",
-                                      [(1e-3, n, 1) for n in (1, 2, 4, 6)], full),
-        "symplectic multirate": _largest_stable(
-            "knee_flexion", "symplectic",
-            [(4e-3, 1, 24), (2e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 4), (1e-3, 1, 5),
-             (1e-3, 1, 6)], full),
+                                      [(2e-3, 1, 1), (1.5e-3, 1, 1), (1.25e-3, 1, 1),
+                                       (1e-3, 1, 1), (1e-3, 2, 1)], full),
         "implicit": _largest_stable("knee_flexion", "implicit",
-                                    [(4e-3, 1, 1), (2e-3, 1, 1), (1e-3, 1, 1), (1e-3, 2, 1),
-                                     (1e-3, 4, 1)], full),
-        "paper": _largest_stable("knee_flexion", "paper", [(1e-3, 6, 1)], full),
+                                    [(4e-3, 1, 1), (2e-3, 1, 1), (1e-3, 1, 1), (1e-3, 2, 1)],
+                                    full),
+        "paper": _largest_stable("knee_flexion", "paper", [(1e-3, 1, 1), (1e-3, 4, 1)], full),
+        "paper-model multirate": _largest_stable(
+            "knee_flexion_paper_model", "symplectic",
+            [(4e-3, 1, 24), (2e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 6)], full),
     }
     out["largest_stable_duration_s"] = full
     return out
@@ -275,7 +280,7 @@ def main(argv=None) -> int:
               f"{d['substeps']} substep, {d['stiff_substeps']} stiff substeps, numba), results "
               f"file written: {d['wall_per_sim_s_best']:.3f} s wall per simulated s (best of "
               f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
-        for key in ("numpy_backend", "uniform_6_substeps"):
+        for key in ("numpy_backend", "volume_iterations_2", "paper_model_multirate"):
             print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
         print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg "
               f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "

@@ -156,24 +156,24 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
 
 def test_knee_keeps_muscle_and_fat_volumes():
     """Flexing to the end stop (0.4 s): every muscle's volume within 1 % of
-    its rest volume, every fat cell within 5 % (the volume constraint); the
-    muscle cells themselves stray further where the knee crushes them (the
-    weak point, see the README)."""
+    its rest volume, every muscle cell within 3 %, every fat cell within 5 %
+    (the volume constraint, 4 sweeps a step)."""
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
     sim = HybridSimulator.from_scene(load_scene("knee_flexion").with_overrides(duration=0.4))
     cm, m = sim.sm.cell, sim.sm.muscles
-    fat = np.flatnonzero(sim.sm.cell_kind == "fat")
+    fat = sim.sm.cell_kind == "fat"
     v0, mv0 = cm.volumes(cm.vert_rest), m.volumes(cm.vert_rest)
-    worst_muscle = worst_fat = 0.0
+    worst_muscle = worst_cell = worst_fat = 0.0
     for i in range(400):
         sim.step()
-        if i % 10 == 9:
+        if i % 5 == 4:
             worst_muscle = max(worst_muscle, np.abs(m.volumes(sim.state.vert_pos) / mv0 - 1).max())
-            worst_fat = max(worst_fat, np.abs(cm.volumes(sim.state.vert_pos)[fat] / v0[fat]
-                                              - 1).max())
+            j = np.abs(cm.volumes(sim.state.vert_pos) / v0 - 1)
+            worst_cell = max(worst_cell, j[~fat].max())
+            worst_fat = max(worst_fat, j[fat].max())
     assert np.degrees(sim.angle) > 100
-    assert worst_muscle < 0.01 and worst_fat < 0.05
+    assert worst_muscle < 0.01 and worst_cell < 0.03 and worst_fat < 0.05
 
 
 def test_without_the_constraint_the_volumes_drift():

@@ -84,3 +84,15 @@ def test_activation_is_vectorized_and_clips_excitation():
     assert a[1] == 0.5 and 0.2 < a[0] < 1.0 and 0.01 <= a[2] < 0.9
     with pytest.raises(ValueError, match="time constants"):
         ActivationDynamics(tau_act=0.0)
+
+
+def test_curve_slopes_are_the_curves_derivatives():
+    from hybrid.muscles.hill import (active_force_length_slope, force_velocity_slope,
+                                     passive_force_length_slope)
+    e = 1e-6
+    for f, df, lo, hi in ((active_force_length, active_force_length_slope, 0.1, 1.9),
+                          (passive_force_length, passive_force_length_slope, 0.25, 1.9),
+                          (force_velocity, force_velocity_slope, -0.95, 0.95)):
+        x = np.linspace(lo, hi, 101)
+        np.testing.assert_allclose(df(x), (f(x + e) - f(x - e)) / (2 * e), atol=1e-7)
+    assert passive_force_length_slope(0.1) == 0.0  # held at 0 below l = 0.2

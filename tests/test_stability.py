@@ -162,7 +162,9 @@ def test_very_long_run_does_not_gain_energy():
 def test_error_sweep_plans_the_multirate_step_on_the_knee():
     from hybrid.report.error_runtime import plan
     from hybrid.report.runs import build_scene, variant
-    _, _, runs = plan("knee_flexion")
+    _, _, hill = plan("knee_flexion")  # soft cells: nothing to subcycle
+    assert not [r for r in hill if r.stiff_substeps > 1]
+    _, _, runs = plan("knee_flexion_paper_model")
     mr = [r for r in runs if r.stiff_substeps > 1]
     assert {r.solver for r in mr} == {"hybrid", "pure"}
     for r in mr:  # the stiff substep stays 1/6 ms

@@ -60,6 +60,7 @@ import scipy.sparse.linalg as spla
 from .contact import CylinderContact
 from .diagnostics import DivergenceCheck, DivergenceError, check_step, stiffness_matrix
 from .forces import ForceEvaluator
+from .kernels import resolve_backend
 from .model import CellModel
 from .partition import stiff_cells, submodel
 from .state import Control, State
@@ -610,6 +611,23 @@ class MultirateSymplectic(SymplecticEuler):
                 vf[kin] = kin_vel
         return fsum, asum, csum, r.cell_cov
 
+class CompiledSymplectic(MultirateSymplectic):
+    """:class:`SymplecticEuler` with the numba backend: the whole step (forces,
+    contact, damping, the update) in one compiled call, the multirate kernel
+    with no stiff part (which is exactly symplectic Euler). It checks and
+    reports its step as the uniform scheme does."""
+
+    frequencies = None  # the build check treats it as the uniform step
+    _remedy = None
+
+    def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
+                 rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
+                 anchors=None, contact=None, backend: str = "numba", volume=None):
+        super().__init__(model, dt, damping, rotation_iterations, check, anchors, contact,
+                         "numba", stiff_substeps=1, stiff=np.zeros(model.ncell, bool),
+                         volume=volume)
+
+
 _REGISTRY = {"paper": PaperEuler, "symplectic": SymplecticEuler, "implicit": ProjectiveImplicit}
 
 
@@ -633,6 +651,8 @@ def make_integrator(name: str, model: CellModel, dt: float, **settings) -> Integ
         settings.pop("stiff", None)
         if settings.pop("stiff_substeps", 1) != 1:
             raise ValueError(f"stiff_substeps > 1 needs the symplectic integrator, not {name!r}")
+        if name == "symplectic" and resolve_backend(settings.get("backend", "auto")) == "numba":
+            return CompiledSymplectic(model, dt, **settings)
         return cls(model, dt, **settings)
     except TypeError as e:
         raise ValueError(f"bad setting for the {name} integrator: {e}") from None

@@ -454,8 +454,8 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     cell: ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``x_i += w_i g_i dl``
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
-    ones, the reaction on kinematic ones). ``grad``: ``(max cell size, 3)``
-    scratch."""
+    ones, the reaction on kinematic ones). ``grad``: ``(max cell size, 7)``
+    scratch (the gradient, the cell's centred positions, 1 / m)."""
     for _ in range(iterations):
         for j in range(cells.shape[0]):
             c = cells[j]
@@ -464,28 +464,33 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             cx = 0.0
             cy = 0.0
             cz = 0.0
-            for i in range(n):
+            for i in range(n):  # gather the cell's vertices once
                 v = slot_vert[s0 + i]
-                cx += pos[v, 0]
-                cy += pos[v, 1]
-                cz += pos[v, 2]
+                grad[i, 3] = pos[v, 0]
+                grad[i, 4] = pos[v, 1]
+                grad[i, 5] = pos[v, 2]
+                grad[i, 6] = inv_mass[v]
+                cx += grad[i, 3]
+                cy += grad[i, 4]
+                cz += grad[i, 5]
                 grad[i, 0] = 0.0
                 grad[i, 1] = 0.0
                 grad[i, 2] = 0.0
             cx /= n
             cy /= n
             cz /= n
+            for i in range(n):
+                grad[i, 3] -= cx
+                grad[i, 4] -= cy
+                grad[i, 5] -= cz
             six = 0.0
             for t in range(tri_adr[c], tri_adr[c + 1]):
                 i0 = tri_local[t, 0]
                 i1 = tri_local[t, 1]
                 i2 = tri_local[t, 2]
-                va = slot_vert[s0 + i0]
-                vb = slot_vert[s0 + i1]
-                vc = slot_vert[s0 + i2]
-                ax, ay, az = pos[va, 0] - cx, pos[va, 1] - cy, pos[va, 2] - cz
-                bx, by, bz = pos[vb, 0] - cx, pos[vb, 1] - cy, pos[vb, 2] - cz
-                qx, qy, qz = pos[vc, 0] - cx, pos[vc, 1] - cy, pos[vc, 2] - cz
+                ax, ay, az = grad[i0, 3], grad[i0, 4], grad[i0, 5]
+                bx, by, bz = grad[i1, 3], grad[i1, 4], grad[i1, 5]
+                qx, qy, qz = grad[i2, 3], grad[i2, 4], grad[i2, 5]
                 gx = by * qz - bz * qy
                 gy = bz * qx - bx * qz
                 gz = bx * qy - by * qx
@@ -501,21 +506,19 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                 six += ax * gx + ay * gy + az * gz
             denom = 0.0
             for i in range(n):
-                w = inv_mass[slot_vert[s0 + i]]
-                denom += w * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
-                              + grad[i, 2] * grad[i, 2])
+                denom += grad[i, 6] * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
+                                       + grad[i, 2] * grad[i, 2])
             if not denom > 0.0:
                 continue
             # g = grad / 6, so dl = -C / (sum w |grad|^2 / 36) and g dl = grad * 6 * (-C) / denom
             dl6 = -6.0 * (six / 6.0 - v0[j]) / denom
             for i in range(n):
                 v = slot_vert[s0 + i]
-                w = inv_mass[v]
+                w = grad[i, 6]
                 for d in range(3):
                     gd = grad[i, d] * dl6
                     pos[v, d] += w * gd
                     impulse[v, d] += gd
-
 
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")

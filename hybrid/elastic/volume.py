@@ -139,8 +139,9 @@ class VolumeConstraint:
     Args:
         model: the cell model.
         cells: the constrained cells (ids).
-        iterations: sweeps per projection (>= 1). Two keep every cell of the
-            knee within a fraction of a percent (tests/test_volume.py).
+        iterations: sweeps per projection (>= 1). On the knee scene 2 keep
+            every muscle within 0.2 % and every cell within 13 %; 4 (the
+            scenes' default) every cell within 2.4 % (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
     """
@@ -162,7 +163,7 @@ class VolumeConstraint:
         free = ~model.vert_kinematic
         self.inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)
         self._tri_local, self._tri_adr = local_triangles(model)
-        self._grad = np.zeros((int(model.cell_nvert.max()) if model.ncell else 1, 3))
+        self._grad = np.zeros((int(model.cell_nvert.max()) if model.ncell else 1, 7))
         self._colours = [self._colour_arrays(self.cells[self.colour == k], np.flatnonzero(
             self.colour == k)) for k in range(int(self.colour.max()) + 1 if cells.size else 0)]
 

@@ -47,8 +47,8 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel
 from ..elastic.kernels import resolve_backend
-from .hill import active_force_length, force_velocity, force_velocity_slope, \
-    passive_force_length
+from .hill import (active_force_length, active_force_length_slope, force_velocity,
+                   force_velocity_slope, passive_force_length, passive_force_length_slope)
 
 #: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
 V_MAX = 10.0
@@ -228,6 +228,12 @@ class FibrePaths:
         seg = np.asarray(seg, np.int64).reshape(-1, 2)
         self.seg_a, self.seg_b = seg[:, 0], seg[:, 1]
         self.seg_muscle = self.node_muscle[self.seg_a] if len(seg) else np.zeros(0, np.int64)
+        nseg = len(self.seg_a)
+        #: ``(nnode, nseg)``: +1 at each segment's top node, -1 at its bottom
+        self._incidence = sp.csr_matrix(
+            (np.concatenate([np.ones(nseg), -np.ones(nseg)]),
+             (np.concatenate([self.seg_b, self.seg_a]), np.tile(np.arange(nseg), 2))),
+            shape=(nnode, nseg))
         rest = self.ring @ model.vert_rest
         #: each segment's regularising length, m: the force acts through
         #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
@@ -283,9 +289,7 @@ class FibrePaths:
         length = np.sqrt(sq)
         soft = np.sqrt(sq + self.seg_eps**2)  # the force's regularised length
         u = seg / soft[:, None]  # |u| < 1
-        g = np.zeros_like(p)
-        np.add.at(g, self.seg_b, u)
-        np.subtract.at(g, self.seg_a, u)
+        g = self._incidence @ u
         rate = np.bincount(self.node_muscle, np.einsum("ij,ij->i", g, vel), self.nmuscle)
         path = dict(g=g, u=u, length=soft, vel=vel, pos=p)
         return np.bincount(self.seg_muscle, length, self.nmuscle), rate, path
@@ -425,8 +429,6 @@ class HillParameters:
         lo = np.where(self.l_opt > 0, self.l_opt, 1.0)
         c = np.where(shortening_limit, 0.0,
                      self.f0 * activation * fl * force_velocity_slope(v) / (V_MAX * lo))
-        e = 1e-6  # the curves' slopes by central differences (smooth closed forms)
-        dfl = (active_force_length(l + e) - active_force_length(l - e)) / (2 * e)
-        dfp = (passive_force_length(l + e) - passive_force_length(l - e)) / (2 * e)
-        k = self.f0 * (activation * dfl * fv + dfp) / lo
+        k = self.f0 * (activation * active_force_length_slope(l) * fv
+                       + passive_force_length_slope(l)) / lo
         return t, c, k

@@ -55,10 +55,26 @@ def active_force_length(l):
     return np.sum(B[:, 0] * np.exp(-0.5 * num * num / (den * den)), axis=-1)
 
 
+def active_force_length_slope(l):
+    """``df_L/dl`` (closed form)."""
+    l = np.asarray(l, float)[..., None]
+    den = B[:, 2] + B[:, 3] * l
+    x = (l - B[:, 1]) / den
+    dx = (B[:, 2] + B[:, 3] * B[:, 1]) / (den * den)
+    return np.sum(-B[:, 0] * np.exp(-0.5 * x * x) * x * dx, axis=-1)
+
+
 def passive_force_length(l):
     """``f_PE``: passive force multiplier at normalised fibre length ``l`` (0 below 0.2)."""
     l = np.maximum(np.asarray(l, float), L_MIN)
     return (np.exp(K_PE * (l - 1.0) / E0) - _OFFSET) / (np.exp(K_PE) - _OFFSET)
+
+
+def passive_force_length_slope(l):
+    """``df_PE/dl`` (0 below 0.2, where ``f_PE`` is held at 0)."""
+    l = np.asarray(l, float)
+    e = np.exp(K_PE * (np.maximum(l, L_MIN) - 1.0) / E0) * (K_PE / E0) / (np.exp(K_PE) - _OFFSET)
+    return np.where(l > L_MIN, e, 0.0)
 
 
 def force_velocity(v):
