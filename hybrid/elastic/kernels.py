@@ -60,6 +60,62 @@ def resolve_backend(name: str) -> str:
     return name
 
 
+def _gather_centred(pos, slot_vert, s0, n, loc):
+    """``loc[:n]``: the positions of slots ``s0:s0+n`` about their centroid (the
+    centred positions give the same volume and a better-conditioned one)."""
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(n):
+        v = slot_vert[s0 + i]
+        loc[i, 0] = pos[v, 0]
+        loc[i, 1] = pos[v, 1]
+        loc[i, 2] = pos[v, 2]
+        cx += loc[i, 0]
+        cy += loc[i, 1]
+        cz += loc[i, 2]
+    cx /= n
+    cy /= n
+    cz /= n
+    for i in range(n):
+        loc[i, 0] -= cx
+        loc[i, 1] -= cy
+        loc[i, 2] -= cz
+
+
+def _volume_gradient(loc, tri_local, t0, t1, grad):
+    """Six times the volume of a cell whose boundary triangles are rows
+    ``t0:t1`` of ``tri_local`` (corners in the cell's own numbering), at the
+    positions ``loc (n, 3)``; ``grad (n, 3)`` is set to six times ``dV/dx_i``
+    (each triangle gives each corner the cross product of the other two)."""
+    for i in range(loc.shape[0]):
+        grad[i, 0] = 0.0
+        grad[i, 1] = 0.0
+        grad[i, 2] = 0.0
+    six = 0.0
+    for t in range(t0, t1):
+        i0 = tri_local[t, 0]
+        i1 = tri_local[t, 1]
+        i2 = tri_local[t, 2]
+        ax, ay, az = loc[i0, 0], loc[i0, 1], loc[i0, 2]
+        bx, by, bz = loc[i1, 0], loc[i1, 1], loc[i1, 2]
+        qx, qy, qz = loc[i2, 0], loc[i2, 1], loc[i2, 2]
+        gx = by * qz - bz * qy
+        gy = bz * qx - bx * qz
+        gz = bx * qy - by * qx
+        grad[i0, 0] += gx
+        grad[i0, 1] += gy
+        grad[i0, 2] += gz
+        grad[i1, 0] += qy * az - qz * ay
+        grad[i1, 1] += qz * ax - qx * az
+        grad[i1, 2] += qx * ay - qy * ax
+        grad[i2, 0] += ay * bz - az * by
+        grad[i2, 1] += az * bx - ax * bz
+        grad[i2, 2] += ax * by - ay * bx
+        six += ax * gx + ay * gy + az * gz
+    return six
+
+
 def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot, iterations,
                  tri_local, tri_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
     """Forces of the cells ``cells`` (ids), added to ``force (nvert, 3)``; their
@@ -83,31 +139,15 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
         if loc.shape[0] < n:
             loc = np.empty((n, 3))
             grad = np.empty((n, 3))
-        cx = 0.0
-        cy = 0.0
-        cz = 0.0
-        for i in range(n):
-            v = slot_vert[s0 + i]
-            loc[i, 0] = pos[v, 0]
-            loc[i, 1] = pos[v, 1]
-            loc[i, 2] = pos[v, 2]
-            cx += loc[i, 0]
-            cy += loc[i, 1]
-            cz += loc[i, 2]
-        cx /= n
-        cy /= n
-        cz /= n
+        _gather_centred(pos, slot_vert, s0, n, loc)
         for i in range(3):
             for j in range(3):
                 a[i, j] = 0.0
                 q[i, j] = rot[i, j, c]
         for i in range(n):
-            rx = loc[i, 0] - cx
-            ry = loc[i, 1] - cy
-            rz = loc[i, 2] - cz
-            loc[i, 0] = rx
-            loc[i, 1] = ry
-            loc[i, 2] = rz
+            rx = loc[i, 0]
+            ry = loc[i, 1]
+            rz = loc[i, 2]
             for j in range(3):
                 w = slot_rest[s0 + i, j]
                 a[0, j] += rx * w
@@ -188,31 +228,7 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
         kv = cell_kvol[c]
         coef = 0.0
         if kv > 0.0:
-            for i in range(n):
-                grad[i, 0] = 0.0
-                grad[i, 1] = 0.0
-                grad[i, 2] = 0.0
-            six = 0.0
-            for t in range(tri_adr[c], tri_adr[c + 1]):
-                i0 = tri_local[t, 0]
-                i1 = tri_local[t, 1]
-                i2 = tri_local[t, 2]
-                ax, ay, az = loc[i0, 0], loc[i0, 1], loc[i0, 2]
-                bx, by, bz = loc[i1, 0], loc[i1, 1], loc[i1, 2]
-                qx, qy, qz = loc[i2, 0], loc[i2, 1], loc[i2, 2]
-                gx = by * qz - bz * qy
-                gy = bz * qx - bx * qz
-                gz = bx * qy - by * qx
-                grad[i0, 0] += gx
-                grad[i0, 1] += gy
-                grad[i0, 2] += gz
-                grad[i1, 0] += qy * az - qz * ay
-                grad[i1, 1] += qz * ax - qx * az
-                grad[i1, 2] += qx * ay - qy * ax
-                grad[i2, 0] += ay * bz - az * by
-                grad[i2, 1] += az * bx - ax * bz
-                grad[i2, 2] += ax * by - ay * bx
-                six += ax * gx + ay * gy + az * gz
+            six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)
             coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
         k = cell_k[c]
         for i in range(n):
@@ -447,81 +463,50 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
 
 
 def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
-                     v0, iterations, grad, impulse):
+                     v0, iterations, impulse):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
     cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
     orders them by colour, so this is its numpy sweep to round-off). Each
     cell: ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``x_i += w_i g_i dl``
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
-    ones, the reaction on kinematic ones). ``grad``: ``(max cell size, 7)``
-    scratch (the gradient, the cell's centred positions, 1 / m)."""
+    ones, the reaction on kinematic ones)."""
+    nmax = 1
+    for j in range(cells.shape[0]):
+        nmax = max(nmax, cell_nvert[cells[j]])
+    loc = np.empty((nmax, 3))  # the cell's vertices about its centroid
+    grad = np.empty((nmax, 3))  # six times dV/dx_i
+    w = np.empty(nmax)
     for _ in range(iterations):
         for j in range(cells.shape[0]):
             c = cells[j]
             s0 = cell_adr[c]
             n = cell_nvert[c]
-            cx = 0.0
-            cy = 0.0
-            cz = 0.0
-            for i in range(n):  # gather the cell's vertices once
-                v = slot_vert[s0 + i]
-                grad[i, 3] = pos[v, 0]
-                grad[i, 4] = pos[v, 1]
-                grad[i, 5] = pos[v, 2]
-                grad[i, 6] = inv_mass[v]
-                cx += grad[i, 3]
-                cy += grad[i, 4]
-                cz += grad[i, 5]
-                grad[i, 0] = 0.0
-                grad[i, 1] = 0.0
-                grad[i, 2] = 0.0
-            cx /= n
-            cy /= n
-            cz /= n
+            _gather_centred(pos, slot_vert, s0, n, loc)
             for i in range(n):
-                grad[i, 3] -= cx
-                grad[i, 4] -= cy
-                grad[i, 5] -= cz
-            six = 0.0
-            for t in range(tri_adr[c], tri_adr[c + 1]):
-                i0 = tri_local[t, 0]
-                i1 = tri_local[t, 1]
-                i2 = tri_local[t, 2]
-                ax, ay, az = grad[i0, 3], grad[i0, 4], grad[i0, 5]
-                bx, by, bz = grad[i1, 3], grad[i1, 4], grad[i1, 5]
-                qx, qy, qz = grad[i2, 3], grad[i2, 4], grad[i2, 5]
-                gx = by * qz - bz * qy
-                gy = bz * qx - bx * qz
-                gz = bx * qy - by * qx
-                grad[i0, 0] += gx
-                grad[i0, 1] += gy
-                grad[i0, 2] += gz
-                grad[i1, 0] += qy * az - qz * ay
-                grad[i1, 1] += qz * ax - qx * az
-                grad[i1, 2] += qx * ay - qy * ax
-                grad[i2, 0] += ay * bz - az * by
-                grad[i2, 1] += az * bx - ax * bz
-                grad[i2, 2] += ax * by - ay * bx
-                six += ax * gx + ay * gy + az * gz
+                w[i] = inv_mass[slot_vert[s0 + i]]
+            six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)
             denom = 0.0
             for i in range(n):
-                denom += grad[i, 6] * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
-                                       + grad[i, 2] * grad[i, 2])
+                denom += w[i] * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
+                                 + grad[i, 2] * grad[i, 2])
             if not denom > 0.0:
                 continue
             # g = grad / 6, so dl = -C / (sum w |grad|^2 / 36) and g dl = grad * 6 * (-C) / denom
             dl6 = -6.0 * (six / 6.0 - v0[j]) / denom
             for i in range(n):
                 v = slot_vert[s0 + i]
-                w = grad[i, 6]
                 for d in range(3):
                     gd = grad[i, d] * dl6
-                    pos[v, d] += w * gd
+                    pos[v, d] += w[i] * gd
                     impulse[v, d] += gd
 
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
+    # before its callers (numba's cache does not see a change to a callee: edit
+    # a caller too, or clear hybrid/elastic/__pycache__, when changing it)
+    _volume_gradient = numba.njit(**_options)(_volume_gradient)
+    _gather_centred = numba.njit(**_options)(_gather_centred)
     _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
     _cylinder_forces_jit = cylinder_forces = numba.njit(**_options)(_cylinder_forces)
     _anchor_forces = numba.njit(**_options)(_anchor_forces)

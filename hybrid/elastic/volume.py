@@ -163,7 +163,6 @@ class VolumeConstraint:
         free = ~model.vert_kinematic
         self.inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)
         self._tri_local, self._tri_adr = local_triangles(model)
-        self._grad = np.zeros((int(model.cell_nvert.max()) if model.ncell else 1, 7))
         self._colours = [self._colour_arrays(self.cells[self.colour == k], np.flatnonzero(
             self.colour == k)) for k in range(int(self.colour.max()) + 1 if cells.size else 0)]
 
@@ -207,7 +206,7 @@ class VolumeConstraint:
                 m = self.model
                 project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
                                 m.cell_nvert, self._tri_local, self._tri_adr, self.v0,
-                                self.iterations, self._grad, impulse)
+                                self.iterations, impulse)
             else:
                 for _ in range(self.iterations):
                     for arrays in self._colours:
