@@ -282,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("build", help="build the tissue model from a label volume",
                        description="Build tissue cells from a label volume (the shipped phantom "
                        "when LABELS is left out); print the counts beside the paper's Table 1.")
-    b.add_argument("labels", nargs="?", help="label volume (.h5 or .npy)")
+    b.add_argument("labels", nargs="?", help="label volume (.h5, .nii, .nii.gz or .npy)")
     b.add_argument("--tissues", help="tissue table (JSON)")
     b.add_argument("--slice-step", type=build["slice_step"], default=5,
                    help="use every K-th slice (default 5)")

@@ -39,6 +39,9 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    0 where the ends are not pinned)
 ``/muscles/<name>/insertion_arm``  (F,) m, the insertion force's line-of-action
                                    moment arm about the hinge
+``/muscles/<name>/excursion_arm``  (F,) m, ``-dL/dtheta`` of the path when the
+                                   distal bones turn with their riding
+                                   vertices (version 3)
 ``/muscles/<name>/excitation``     (F,) 0..1; ``activation``: the activation
                                    dynamics' output (the schedule's level
                                    where no excitation drives the muscle)
@@ -86,7 +89,7 @@ READS = (1, 2, 3)
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
                  "force_at_origin", "force_at_insertion", "insertion_arm",
                  "excitation", "activation", "fibre_length", "fibre_length_norm",
-                 "fibre_velocity_norm")
+                 "fibre_velocity_norm", "excursion_arm")
 
 
 class ResultsWriter:
@@ -311,7 +314,8 @@ UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "tension":
          "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
          "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",
-         "insertion_arm": "m", "fibre_length_norm": "1", "fibre_velocity_norm": "1"}
+         "insertion_arm": "m", "fibre_length_norm": "1", "fibre_velocity_norm": "1",
+         "excursion_arm": "m"}
 
 
 class Run:

@@ -248,3 +248,118 @@ def test_npy_volume_with_geometry_from_the_table(tmp_path):
     v2 = load_volume(tmp_path / "labels.npy", spacing=t2.spacing, origin=t2.origin)
     tm = build_tissues(v2, t2, BuildSettings(slice_step=3))
     assert tm.ncell > 0
+
+
+# -- NIfTI label maps ----------------------------------------------------------
+def _nifti(tmp_path, data, affine, units="mm", name="seg.nii.gz"):
+    import nibabel as nib
+    img = nib.Nifti1Image(data, affine)
+    if units:
+        img.header.set_xyzt_units(units)
+    path = tmp_path / name
+    nib.save(img, str(path))
+    return path
+
+
+def test_nifti_label_map_is_read_in_ras_and_si(tmp_path):
+    """A label map written the way a segmentation tool writes it (LPS-flipped
+    axes, voxel order x-y-z swapped, mm): read into labels[k, i, j] with
+    slices along +z, rows +y, columns +x, metres; the same voxel lands at the
+    same world point."""
+    from hybrid.anatomy.volume import load_volume
+    rng = np.random.default_rng(5)
+    ras = rng.integers(0, 4, size=(7, 5, 3)).astype(np.uint8)  # (x, y, z) in RAS
+    sp = np.array([1.0, 2.0, 5.0])  # mm along x, y, z
+    org = np.array([-10.0, 20.0, 300.0])
+    # the same grid stored as (z, y, x) with x and y flipped (LPS-like)
+    stored = np.ascontiguousarray(np.transpose(ras[::-1, ::-1, :], (2, 1, 0)))
+    aff = np.zeros((4, 4))
+    aff[0, 2] = -sp[0]
+    aff[1, 1] = -sp[1]
+    aff[2, 0] = sp[2]
+    aff[3, 3] = 1
+    aff[:3, 3] = org + [sp[0] * (ras.shape[0] - 1), sp[1] * (ras.shape[1] - 1), 0.0]
+    vol = load_volume(_nifti(tmp_path, stored, aff))
+    assert vol.labels.shape == (3, 5, 7)  # (z, y, x)
+    np.testing.assert_array_equal(vol.labels, np.transpose(ras, (2, 1, 0)))
+    np.testing.assert_allclose(vol.spacing, [5e-3, 2e-3, 1e-3])
+    np.testing.assert_allclose(vol.origin, org * 1e-3, atol=1e-12)
+    # round trip through the writer
+    from hybrid.formats.nifti import write_nifti_labels
+    write_nifti_labels(tmp_path / "back.nii", vol.labels, vol.spacing, vol.origin)
+    back = load_volume(tmp_path / "back.nii")
+    np.testing.assert_array_equal(back.labels, vol.labels)
+    np.testing.assert_allclose(back.origin, vol.origin, atol=1e-9)
+
+
+def test_nifti_phantom_builds_the_same_tissues(tmp_path):
+    """The shipped phantom exported to NIfTI and read back builds the same cells."""
+    from hybrid.anatomy.volume import load_volume
+    from hybrid.formats.nifti import write_nifti_labels
+    vol, tab = phantom_paths()
+    v = load_volume(vol)
+    write_nifti_labels(tmp_path / "p.nii.gz", v.labels, v.spacing, v.origin)
+    w = load_volume(tmp_path / "p.nii.gz")
+    np.testing.assert_array_equal(w.labels, v.labels)
+    np.testing.assert_allclose(w.spacing, v.spacing, rtol=1e-6)
+    a = build_tissues(v, load_table(tab), BuildSettings(slice_step=10))
+    b = build_tissues(w, load_table(tab), BuildSettings(slice_step=10))
+    assert a.ncell == b.ncell and np.allclose(a.vert_pos, b.vert_pos, atol=1e-6)
+
+
+@pytest.mark.parametrize("case, message", [
+    ("oblique", "oblique to the RAS axes"),
+    ("no_units", "states no spatial unit"),
+    ("intensities", "holds whole numbers"),
+    ("four_d", "must be 3-D"),
+    ("garbage", "not a readable NIfTI image"),
+])
+def test_nifti_refusals_name_the_fix(tmp_path, case, message):
+    from hybrid.anatomy.volume import load_volume
+    data = np.zeros((4, 4, 4), np.uint8)
+    data[1:3, 1:3, 1:3] = 1
+    aff = np.diag([1.0, 1.0, 2.0, 1.0])
+    if case == "oblique":
+        c, s = np.cos(0.3), np.sin(0.3)
+        aff[:2, :2] = [[c, -s], [s, c]]
+        path = _nifti(tmp_path, data, aff)
+    elif case == "no_units":
+        path = _nifti(tmp_path, data, aff, units=None)
+    elif case == "intensities":
+        path = _nifti(tmp_path, data.astype(np.float32) * 0.5, aff)
+    elif case == "four_d":
+        path = _nifti(tmp_path, np.zeros((4, 4, 4, 2), np.uint8), aff)
+    else:
+        path = tmp_path / "bad.nii"
+        path.write_bytes(b"not a nifti file")
+    with pytest.raises(ValueError, match=message):
+        load_volume(path)
+
+
+def test_nifti_without_units_takes_the_tables_spacing(tmp_path):
+    from hybrid.anatomy.volume import load_volume
+    data = np.zeros((4, 4, 4), np.uint8)
+    data[1:3, 1:3, 1:3] = 1
+    path = _nifti(tmp_path, data, np.diag([1.0, 1.0, 2.0, 1.0]), units=None)
+    vol = load_volume(path, spacing=(5e-3, 1e-3, 1e-3))
+    np.testing.assert_allclose(vol.spacing, [5e-3, 1e-3, 1e-3])
+
+
+def test_nifti_through_the_build_command(tmp_path, capsys):
+    """``hybrid build seg.nii.gz --tissues table.json``: builds; a label the
+    table lacks is refused with one line naming it."""
+    from hybrid.anatomy.volume import load_volume
+    from hybrid.cli import main
+    from hybrid.formats.nifti import write_nifti_labels
+    vol, tab = phantom_paths()
+    v = load_volume(vol)
+    write_nifti_labels(tmp_path / "p.nii.gz", v.labels, v.spacing, v.origin)
+    assert main(["build", str(tmp_path / "p.nii.gz"), "--tissues", str(tab), "--slice-step",
+                 "10", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["muscle_cells"] > 100
+    labels = v.labels.copy()
+    labels[0, 0, 0] = 99
+    write_nifti_labels(tmp_path / "q.nii.gz", labels, v.spacing, v.origin)
+    assert main(["build", str(tmp_path / "q.nii.gz"), "--tissues", str(tab)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "labels [99] are in the volume but not in the tissue table" in err[0]

@@ -203,3 +203,31 @@ def test_hill_parameters_come_from_the_table():
     assert f0["vastus_lateralis"] == 0.0  # not active: no fibre force
     assert m.hill.l_opt[m.names.index("semitendinosus")] == 0.193
     assert sm.pins is None  # rigid ends with the Hill model ("auto")
+
+
+def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
+    """The recorded excursion moment arm against central differences: turn the
+    distal bones' riding vertices by +-dtheta about the knee axis (the free
+    vertices held) and measure the path lengths."""
+    from hybrid.report.isometric import hold_scene
+    from hybrid.simulation import rotation_about
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(hold_scene("knee_flexion", 30.0, 0.2, 0.05))
+    for _ in range(250):
+        sim.step()
+    fr = sim.frame(with_positions=False)["muscle"]
+    sm, m = sim.sm, sim.sm.muscles
+    x = sim.state.vert_pos
+    riding = np.flatnonzero(sm.vert_body >= 0)
+    distal = riding[sm.hinge.distal[sm.vert_body[riding]]]
+    p = sim.hinge_point_world()
+    axis = sim.distal_rotation() @ sm.hinge.axis
+    e = 1e-6
+    lengths = []
+    for sign in (1, -1):
+        y = x.copy()
+        y[distal] = p + (x[distal] - p) @ rotation_about(axis, sign * e).T
+        lengths.append(m.path_lengths(y))
+    want = -(lengths[0] - lengths[1]) / (2 * e)
+    np.testing.assert_allclose(fr["excursion_arm"], want, atol=1e-6)
+    assert (fr["excursion_arm"][m.active] > 0.02).all()  # hamstrings: 2-6 cm

@@ -12,8 +12,9 @@ column index grows along +x (lateral for the right limb), row index along +y
 ``origin + (j * spacing[2], i * spacing[1], k * spacing[0])``.
 
 Files: HDF5 with a dataset ``labels`` and attributes ``spacing_m``,
-``origin_m``; or ``.npy`` with the geometry given by the caller (or in the
-tissue table JSON as ``spacing_m`` / ``origin_m``).
+``origin_m``; NIfTI (``.nii``, ``.nii.gz``: the geometry from its affine,
+:mod:`hybrid.formats.nifti`); or ``.npy`` with the geometry given by the
+caller (or in the tissue table JSON as ``spacing_m`` / ``origin_m``).
 """
 
 from __future__ import annotations
@@ -82,14 +83,21 @@ class LabelVolume:
 
 
 def load_volume(path, spacing=None, origin=None) -> LabelVolume:
-    """Read a label volume from ``.h5``/``.hdf5`` or ``.npy``.
+    """Read a label volume from ``.h5``/``.hdf5``, ``.nii``/``.nii.gz`` or ``.npy``.
 
     ``spacing``/``origin`` (m) override or, for ``.npy``, supply the geometry.
     """
+    from ..formats.nifti import is_nifti, read_nifti_labels
     path = pathlib.Path(path)
     if not path.exists():
         raise ValueError(f"label volume {path} does not exist")
-    if path.suffix in (".h5", ".hdf5"):
+    if path.is_dir():
+        raise ValueError(f"label volume {path} is a directory; give the file")
+    if is_nifti(path):
+        labels, nspacing, norigin = read_nifti_labels(path, spacing, MAX_VOXELS)
+        spacing = nspacing
+        origin = norigin if origin is None else origin
+    elif path.suffix in (".h5", ".hdf5"):
         try:
             with h5py.File(path, "r") as f:
                 if not isinstance(f.get("labels"), h5py.Dataset):
@@ -114,7 +122,7 @@ def load_volume(path, spacing=None, origin=None) -> LabelVolume:
         labels = np.array(labels)
         origin = (0.0, 0.0, 0.0) if origin is None else origin
     else:
-        raise ValueError(f"{path}: unsupported format; use .h5 or .npy")
+        raise ValueError(f"{path}: unsupported format; use .h5, .nii, .nii.gz or .npy")
     if spacing is None:
         raise ValueError(f"{path}: spacing is missing; give spacing_m (slice, row, col) in "
                          f"metres in the file's attributes or the tissue table")

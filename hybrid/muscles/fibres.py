@@ -294,6 +294,15 @@ class FibrePaths:
         path = dict(g=g, u=u, length=soft, vel=vel, pos=p)
         return np.bincount(self.seg_muscle, length, self.nmuscle), rate, path
 
+    def gradient(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nnode, 3)`` the exact ``dL/dP`` per node (unit segment directions,
+        no regularisation): for moment arms."""
+        p = self.ring @ vert_pos
+        seg = p[self.seg_b] - p[self.seg_a]
+        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+        u = seg / np.where(length > 0, length, 1.0)[:, None]
+        return self._incidence @ u
+
     def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` path lengths, m."""
         p = self.ring @ vert_pos

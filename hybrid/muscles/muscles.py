@@ -286,8 +286,11 @@ class MuscleSet:
         ``force_at_insertion`` (N, the force the muscle passes to its bones:
         through the pins where its ends are pinned; else, its fibre force and
         its cells' forces on the vertices riding on bodies proximal / distal
-        to the hinge) and ``insertion_arm`` (m, the insertion force's
-        line-of-action moment arm about the hinge axis, flexion positive).
+        to the hinge), ``insertion_arm`` (m, the insertion force's
+        line-of-action moment arm about the hinge axis, flexion positive) and
+        ``excursion_arm`` (m, ``-dL/dtheta`` of the path through the
+        cross-section centroids when the distal bones turn and carry their
+        riding vertices, the free ones held: the path's own moment arm).
         """
         f = self.slot_forces(state, control)
         rot, point = distal_pose
@@ -305,16 +308,21 @@ class MuscleSet:
             tension = t_end.mean(axis=1)
         n = self.nmuscle
         at_origin, at_insertion, ins_arm = np.zeros(n), np.zeros(n), np.zeros(n)
+        # the excursion moment arm -dL/dtheta: the path's change when the distal
+        # bones turn by dtheta and carry their riding vertices (the rest held),
+        # sum over those vertices of ((x - p) x -dL/dx) . axis
+        rd = self._ring_distal
+        nm = self.fibres.node_muscle
+        share = np.asarray(rd.sum(axis=1)).ravel()
+        arm_pt = rd @ state.vert_pos - share[:, None] * point
+        excursion = np.bincount(nm, cross_rows(arm_pt, -self.fibres.gradient(state.vert_pos))
+                                @ axis, n)
         if self.hill is not None:  # the fibre force, the same through every cross-section
             tension = self.last_tension
             t_end = np.stack([tension, tension], axis=1)
             # fibre forces on vertices riding on distal bodies: per node,
             # sum_v w_v (x_v - p) x F_node
-            rd = self._ring_distal
-            share = np.asarray(rd.sum(axis=1)).ravel()
-            arm = rd @ state.vert_pos - share[:, None] * point
-            nm = self.fibres.node_muscle
-            torque = torque + np.bincount(nm, cross_rows(arm, self._node_force) @ axis, n)
+            torque = torque + np.bincount(nm, cross_rows(arm_pt, self._node_force) @ axis, n)
             # the loads on the bones, distal and proximal: fibre and cells
             side = []
             for node_share, pos in ((share, self._pos_torque), (self._ring_proximal_share,
@@ -342,7 +350,7 @@ class MuscleSet:
         return {"tension": tension, "tension_origin": t_end[:, 0],
                 "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm,
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,
-                "insertion_arm": ins_arm}
+                "insertion_arm": ins_arm, "excursion_arm": excursion}
 
     def path_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` length of each muscle's path through the centroids of
