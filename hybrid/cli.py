@@ -178,7 +178,11 @@ def _cmd_report(args) -> int:
     from .report.cluster import executor
     scenes = args.scenes or ("single_muscle", "knee_flexion")
     with executor(args.scheduler) as ex:
-        if args.which == "isometric":
+        if args.which == "moment-arms":
+            from .report.moment_arms import run_moment_arms
+            run_moment_arms(args.scenes[0] if args.scenes else "knee_flexion", args.out)
+            print(open(f"{args.out}/moment_arms.md").read())
+        elif args.which == "isometric":
             from .report.isometric import run_isometric
             run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
                           executor=ex, progress=not args.quiet)
@@ -261,14 +265,19 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
     ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
     ex.set_defaults(func=_cmd_export)
-    rp = sub.add_parser("report", help="error against run time; stability map; isometric torque",
+    rp = sub.add_parser("report", help="error against run time; stability map; isometric torque; "
+                        "moment arms against MyoLeg",
                         description="error-vs-runtime: sweep solvers, integrators and time steps "
                         "against a converged reference (CSV, log-log plot, markdown table). "
                         "stability: stiffness x dt x integrator map (CSV, picture, table). "
                         "isometric: the knee held at 0-120 deg in 15 deg steps with the "
                         "contracting muscles fully active (isometric.csv, plot, table; --scenes "
-                        "takes one scene). Runs go through a process pool or --scheduler.")
-    rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric"))
+                        "takes one scene). moment-arms: the knee swept passively, every "
+                        "knee-crossing muscle's excursion moment arm beside MyoLeg's (needs the "
+                        "'myoleg' extra; moment_arms.csv, plot, table; --scenes takes one "
+                        "scene). Runs go through a process pool or --scheduler.")
+    rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",
+                                      "moment-arms"))
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")

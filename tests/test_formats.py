@@ -374,3 +374,44 @@ def test_isometric_report_rows_and_refusals(tmp_path):
         if r["muscle"] != "total":
             assert r["origin_n"] > 0 and r["insertion_n"] > 0
             assert 0.5 < r["excursion_arm_cm"] < 8.0
+
+
+# -- moment arms against MyoLeg ------------------------------------------------
+def test_myoleg_knee_coordinates_satisfy_its_own_constraints():
+    """Our pose of MyoLeg's coupled knee is one MuJoCo's equality constraints
+    accept (their residual is 0), and its hamstrings and vasti have the
+    published signs and sizes."""
+    pytest.importorskip("myo_sim")
+    import mujoco
+    from hybrid.report.moment_arms import _set_coupled, myoleg_model, myoleg_moment_arms
+    model, data = myoleg_model()
+    _set_coupled(model, data, "knee_angle_r", np.radians(60.0))
+    mujoco.mj_forward(model, data)
+    right = [e for e in range(model.neq) if model.eq_obj2id[e] == model.joint("knee_angle_r").id]
+    assert len(right) == 7
+    rows = [i for i in range(data.nefc) if data.efc_type[i] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+            and data.efc_id[i] in right]
+    assert len(rows) == 7 and np.abs(data.efc_pos[rows]).max() < 1e-12
+    arms = myoleg_moment_arms(["semiten_r_tendon", "bflh_r_tendon", "vaslat_r_tendon"],
+                              [0.0, 45.0, 90.0])
+    assert all(0.02 < a < 0.07 for a in arms["semiten_r_tendon"])  # a flexor, 2-7 cm
+    assert all(0.02 < a < 0.05 for a in arms["bflh_r_tendon"])
+    assert all(-0.05 < a < -0.015 for a in arms["vaslat_r_tendon"])  # an extensor
+
+
+def test_moment_arm_report_rows(tmp_path):
+    pytest.importorskip("myo_sim")
+    from hybrid.report.moment_arms import run_moment_arms, worst_differences
+    rows = run_moment_arms("knee_flexion", tmp_path, angles=(0, 30, 60, 90))
+    table = list(csv.DictReader(open(tmp_path / "moment_arms.csv")))
+    assert list(table[0]) == ["joint", "angle_deg", "muscle", "hybrid_cm", "myoleg_cm"]
+    muscles = {r["muscle"] for r in rows}
+    assert {"semitendinosus", "biceps_femoris_long", "gastrocnemius_medial",
+            "vastus_lateralis"} <= muscles and "soleus" not in muscles  # knee-crossing only
+    ham = [r for r in rows if r["muscle"] == "semimembranosus"]
+    assert len(ham) == 4 and all(r["hybrid_cm"] > 0.5 for r in ham)  # flexes, as in MyoLeg
+    assert "worst diff" in (tmp_path / "moment_arms.md").read_text()
+    assert worst_differences(rows)["vastus_lateralis"] > 1.0  # the phantom's vasti do not
+    # cross the knee (its patella is welded to the femur): issue 11's real leg fixes that
+    with pytest.raises(ValueError, match="angles must lie in"):
+        run_moment_arms("knee_flexion", tmp_path / "bad", angles=(0, 150))

@@ -22,15 +22,19 @@ def load_phantom(settings: BuildSettings = BuildSettings()) -> TissueModel:
 __all__ = ["BuildSettings", "LabelVolume", "PAPER_COUNTS", "PolygonError", "Tissue",
            "TissueModel", "TissueTable", "build_tissues", "load_phantom", "load_table",
            "load_volume", "make_phantom", "parse_table", "phantom_paths", "source_muscles",
-           "stack_mesh"]
+           "source_table", "stack_mesh"]
+
+
+def source_table(source: str) -> TissueTable:
+    """The tissue table of a scene's anatomy source (nothing built)."""
+    if source == "phantom":
+        return load_table(phantom_paths()[1])
+    from .synthetic import single_muscle_volume
+    return single_muscle_volume()[1]
 
 
 def source_muscles(source: str) -> set:
     """The muscle names (and OpenSim names) of a scene's anatomy source,
     from its tissue table alone (nothing built)."""
-    if source == "phantom":
-        table = load_table(phantom_paths()[1])
-    else:
-        from .synthetic import single_muscle_volume
-        table = single_muscle_volume()[1]
+    table = source_table(source)
     return {t.name for t in table.muscles} | {t.opensim for t in table.muscles if t.opensim}
