@@ -393,7 +393,7 @@ def test_myoleg_knee_coordinates_satisfy_its_own_constraints():
             and data.efc_id[i] in right]
     assert len(rows) == 7 and np.abs(data.efc_pos[rows]).max() < 1e-12
     arms = myoleg_moment_arms(["semiten_r_tendon", "bflh_r_tendon", "vaslat_r_tendon"],
-                              [0.0, 45.0, 90.0])
+                              [0.0, 45.0, 90.0], "knee_angle_r")
     assert all(0.02 < a < 0.07 for a in arms["semiten_r_tendon"])  # a flexor, 2-7 cm
     assert all(0.02 < a < 0.05 for a in arms["bflh_r_tendon"])
     assert all(-0.05 < a < -0.015 for a in arms["vaslat_r_tendon"])  # an extensor
@@ -405,6 +405,7 @@ def test_moment_arm_report_rows(tmp_path):
     rows = run_moment_arms("knee_flexion", tmp_path, angles=(0, 30, 60, 90))
     table = list(csv.DictReader(open(tmp_path / "moment_arms.csv")))
     assert list(table[0]) == ["joint", "angle_deg", "muscle", "hybrid_cm", "myoleg_cm"]
+    assert {r["joint"] for r in table} == {"knee"}
     muscles = {r["muscle"] for r in rows}
     assert {"semitendinosus", "biceps_femoris_long", "gastrocnemius_medial",
             "vastus_lateralis"} <= muscles and "soleus" not in muscles  # knee-crossing only

@@ -78,9 +78,9 @@ def _set_coupled(model, data, joint: str, angle: float) -> None:
             data.qpos[dep] = model.qpos0[dep] + sum(c[k] * x**k for k in range(5))
 
 
-def myoleg_moment_arms(tendons, angles_deg, joint: str = "knee_angle_r",
-                       step: float = 1e-4) -> dict:
-    """``{tendon: (len(angles),) m}``: ``-dL/dtheta`` of MyoLeg's tendons."""
+def myoleg_moment_arms(tendons, angles_deg, joint: str, step: float = 1e-4) -> dict:
+    """``{tendon: (len(angles),) m}``: ``-dL/dtheta`` of MyoLeg's tendons about
+    its coordinate ``joint`` (e.g. ``knee_angle_r``)."""
     import mujoco
     model, data = myoleg_model()
     ids = {t: model.tendon(t).id for t in tendons}
@@ -113,11 +113,16 @@ def sweep_scene(scene: str, max_deg: float, ramp_s: float = 1.2):
         duration=ramp_s + 0.05, source=f"moment-arm sweep {scene}")
 
 
-def hybrid_moment_arms(scene: str, angles_deg) -> tuple[list, dict]:
-    """``(muscle names, {muscle: (len(angles),) m})`` from a passive sweep."""
+def hybrid_moment_arms(scene: str, angles_deg) -> tuple[object, list, dict]:
+    """``(the swept joint's JointDef, muscle names, {muscle: (len(angles),) m})``
+    from a passive sweep."""
     from ..solvers import make_simulator
     sim = make_simulator(sweep_scene(scene, max(angles_deg)))
     m = sim.sm.muscles
+    joint = next(d.joint for d in sim.sm.body_defs
+                 if d.joint is not None and sim.sm.hinge.distal[sim.sm.body_names.index(d.name)]
+                 and d.parent is not None
+                 and not sim.sm.hinge.distal[sim.sm.body_names.index(d.parent)])
     nstep = int(round(sim.sm.scene.simulation.duration / sim.dt))
     theta, arms = [], []
     for _ in range(nstep):
@@ -126,8 +131,8 @@ def hybrid_moment_arms(scene: str, angles_deg) -> tuple[list, dict]:
         arms.append(sim.frame(with_positions=False)["muscle"]["excursion_arm"])
     theta, arms = np.array(theta), np.array(arms)
     order = np.argsort(theta, kind="stable")
-    return m.names, {n: np.interp(angles_deg, theta[order], arms[order, i])
-                     for i, n in enumerate(m.names)}
+    return joint, m.names, {n: np.interp(angles_deg, theta[order], arms[order, i])
+                            for i, n in enumerate(m.names)}
 
 
 def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
@@ -145,16 +150,18 @@ def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
         raise ValueError(f"angles must lie in [{max(lo, 0.0):g}, {hi:g}] deg ({scene}'s knee "
                          f"range)")
     table = {t.name: t for t in source_table(load_scene(scene).anatomy.source).muscles}
-    names, ours = hybrid_moment_arms(scene, angles)
+    joint, names, ours = hybrid_moment_arms(scene, angles)
+    if not joint.opensim:
+        raise ValueError(f"{scene}'s {joint.name} joint names no OpenSim/MyoLeg coordinate")
     pairs = [(n, table[n].opensim) for n in names if n in table and table[n].opensim]
-    theirs = myoleg_moment_arms([f"{o}_tendon" for _, o in pairs], angles)
+    theirs = myoleg_moment_arms([f"{o}_tendon" for _, o in pairs], angles, joint.opensim)
     rows = []
     for n, o in pairs:
         h, y = ours[n], theirs[f"{o}_tendon"]
         if np.abs(y).max() < CROSSES_M:  # it does not cross the knee in MyoLeg
             continue
         for a, hv, yv in zip(angles, h, y):
-            rows.append({"joint": "knee", "angle_deg": a, "muscle": n,
+            rows.append({"joint": joint.name, "angle_deg": a, "muscle": n,
                          "hybrid_cm": float(100 * hv), "myoleg_cm": float(100 * yv)})
     out.mkdir(parents=True, exist_ok=True)
     with AtomicFile(out / "moment_arms.csv") as f:
