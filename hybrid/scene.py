@@ -119,8 +119,9 @@ class MaterialSettings:
     # the cells whose volume a constraint keeps (projected after every step,
     # :class:`hybrid.elastic.volume.VolumeConstraint`): none, muscle, fat or all
     volume_constraint: str = _f("all", Choice("none", "muscle", "fat", "all"))
-    # Gauss-Seidel sweeps per step: 4 keep every cell of the knee within 3 % (2: 13 %)
-    volume_iterations: int = _f(4, _count(1, 50))
+    # Gauss-Seidel sweeps per step: 5 keep every muscle cell of the knee within
+    # 1.2 % (4: 3.6 %, 2: 13 %)
+    volume_iterations: int = _f(5, _count(1, 50))
     # soft volume term (a penalty) of muscle cells, relative to their shape
     # stiffness; 0: none (the default: the constraint above keeps the volume;
     # the paper-model scene uses 2)

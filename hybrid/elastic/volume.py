@@ -139,9 +139,10 @@ class VolumeConstraint:
     Args:
         model: the cell model.
         cells: the constrained cells (ids).
-        iterations: sweeps per projection (>= 1). On the knee scene 2 keep
-            every muscle within 0.2 % and every cell within 13 %; 4 (the
-            scenes' default) every cell within 2.4 % (tests/test_fibres.py).
+        iterations: sweeps per projection (>= 1). On the knee scene (1.5 s,
+            every step) 2 keep every muscle within 0.34 %, every muscle cell
+            within 13 % and every fat cell within 5.3 %; 4: 0.07 / 3.6 / 0.7 %;
+            5 (the scenes' default): 0.03 / 1.2 / 0.5 % (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
     """
