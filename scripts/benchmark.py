@@ -140,12 +140,17 @@ def _peak_rss_of_run(duration: float, out: str) -> dict:
     """Peak resident memory (MB) of a fresh process that runs the default knee
     scene for ``duration`` s with its results file, and the run's knee angles."""
     import subprocess
+    # the peak of this process's own memory: VmHWM (Linux; per address space, so
+    # reset by exec). ru_maxrss is not: it keeps the forking parent's size, and
+    # read in a child of the benchmark it reported ~100 MB that were the parent's
     code = ("import json, resource; from hybrid.run import run_scene; "
             "from hybrid.scene import load_scene; "
             f"s = run_scene(load_scene('knee_flexion').with_overrides(duration={duration!r}), "
             f"out={out!r}, progress=False); "
-            "print(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF)"
-            ".ru_maxrss / 1024, 'peak_knee_deg': s['peak_knee_deg'], "
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
+            "mb = int(hwm[0].split()[1]) / 1024 if hwm else "
+            "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024; "
+            "print(json.dumps({'peak_rss_mb': mb, 'peak_knee_deg': s['peak_knee_deg'], "
             "'final_knee_deg': s['final_knee_deg']}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
