@@ -11,16 +11,21 @@ step, in one fixed order:
 
 1. the bone poses at ``t`` (from the subclass) move every riding vertex
    rigidly with its bone (positions and velocities);
-2. the active muscles' rest shapes are set for the step's start time (eq. 4);
+2. the ``paper`` muscle model: the active muscles' rest shapes are set for
+   the step's start time (eq. 4);
 3. the elastic layer advances ``dt`` in ``substeps`` substeps, the riding
    vertices moving on with their bone's velocity, the tissue damping acting on
    each vertex's velocity relative to the rigid motion of its bone (its
-   segment's for a free vertex), so a limb moving rigidly loses nothing to it (with ``stiff_substeps > 1``
-   each substep is multirate: the stiff cells are subcycled, see
-   :class:`hybrid.elastic.integrators.MultirateSymplectic`);
-4. the reaction of the cells on the riding vertices (mean over substeps) is
-   returned as forces at points, for the subclass to apply to the bones before
-   it advances them.
+   segment's for a free vertex), so a limb moving rigidly loses nothing to it
+   (with ``stiff_substeps > 1`` each substep is multirate: the stiff cells are
+   subcycled, see :class:`hybrid.elastic.integrators.MultirateSymplectic`).
+   With the ``hill`` model each substep takes the fibre forces of its start
+   as external forces, and at its end (``control.after_step``) their stiff
+   parts implicitly (:meth:`hybrid.muscles.MuscleSet.fibre_implicit`); then
+   the volume constraint is projected (the integrator's ``volume``);
+4. the reaction of the cells on the riding vertices (mean over substeps; with
+   the ``hill`` model plus the fibre forces on them) is returned as forces
+   at points, for the subclass to apply to the bones before it advances them.
 
 A wrapping cylinder on the proximal bone (:mod:`hybrid.skeleton.wrap`) pushes
 free vertices out of the condyles in step 3 (the integrator's ``contact``,
