@@ -308,6 +308,10 @@ def check_scene(scene: Scene, source: str) -> None:
         out = [q for _, q in b.drive_deg if not lo <= q <= hi]
         if out:
             bad("body", "drive_deg", f"has angles {out} outside knee_range_deg [{lo:g}, {hi:g}]")
+    if scene.materials.muscle_model == "hill" and scene.anatomy.muscle_ends == "pin":
+        bad("anatomy", "muscle_ends", "= 'pin' needs muscle_model = 'paper': a pin as stiff "
+            "as a passive end cell would stretch under the Hill model's F0; use 'rigid' or "
+            "'auto'")
     if s.stiff_substeps > 1 and s.integrator != "symplectic":
         bad("simulation", "stiff_substeps",
             f"> 1 (multirate) needs integrator = 'symplectic', not {s.integrator!r}; set "

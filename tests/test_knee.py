@@ -164,6 +164,9 @@ def test_kinematic_drive_follows_its_profile():
     ({"anatomy": {"muscles": ["biceps_femoris_long", "nope"]}}, r"unknown muscle\(s\) \['nope'\]"),
     ({"activation": {"muscles": ["gracilis"]}, "anatomy": {"muscles": ["semitendinosus"]}},
      "not in the scene's muscles"),
+    ({"anatomy": {"muscle_ends": "pin"}}, r"\[anatomy\] muscle_ends = 'pin' needs muscle_model"),
+    ({"materials": {"volume_constraint": "bones"}}, "volume_constraint must be one of"),
+    ({"materials": {"volume_iterations": 0}}, "volume_iterations must be"),
 ])
 def test_bad_scene_files_are_clear(data, message):
     with pytest.raises(ValueError, match=message):
