@@ -10,11 +10,19 @@ name otherwise):
 ``NAME_controls.sto``                         each muscle's excitation (0..1)
 ``NAME_states.sto``                           ``/forceset/M/activation`` and
                                               ``/forceset/M/normalized_fiber_length``
-``NAME_MuscleAnalysis_TendonForce.sto``       force, N (mean of origin and insertion)
+                                              (the Hill model's; older files: length
+                                              over rest length)
+``NAME_MuscleAnalysis_TendonForce.sto``       force, N (the fibre force: rigid tendon;
+                                              ``paper`` model: mean of origin and
+                                              insertion)
 ``NAME_MuscleAnalysis_FiberLength.sto``       fibre length, m (path through the
                                               cells' cross-section centroids)
-``NAME_MuscleAnalysis_MomentArm_COORD.sto``   moment arm about each joint, m (the
-                                              muscle's joint torque / its force)
+``NAME_MuscleAnalysis_NormFiberVelocity.sto`` fibre velocity in maximum shortening
+                                              velocities (schema 3 files)
+``NAME_MuscleAnalysis_MomentArm_COORD.sto``   moment arm about each joint, m: the
+                                              excursion arm ``-dL/dq`` (what OpenSim
+                                              reports; older files: joint torque /
+                                              force)
 ============================================  ===================================
 
 ``NAME`` is the results file's stem. Muscles driven by excitations have
@@ -64,19 +72,24 @@ def export_opensim(results, out_dir) -> list[pathlib.Path]:
     files[f"{stem}_controls.sto"] = ("controls", False, {
         labels[m]: run.muscles["excitation"][m] for m in names})
     states = {}
+    norm = run.muscles.get("fibre_length_norm")
     for m in names:
         states[f"/forceset/{labels[m]}/activation"] = run.muscles["activation"][m]
         states[f"/forceset/{labels[m]}/normalized_fiber_length"] = (
-            run.muscles["fibre_length"][m] / run.rest_length[m])
+            norm[m] if norm is not None else run.muscles["fibre_length"][m] / run.rest_length[m])
     files[f"{stem}_states.sto"] = ("states", False, states)
     files[f"{stem}_MuscleAnalysis_TendonForce.sto"] = ("TendonForce", False, {
         labels[m]: run.muscles["tension"][m] for m in names})
     files[f"{stem}_MuscleAnalysis_FiberLength.sto"] = ("FiberLength", False, {
         labels[m]: run.muscles["fibre_length"][m] for m in names})
+    if "fibre_velocity_norm" in run.muscles:
+        files[f"{stem}_MuscleAnalysis_NormFiberVelocity.sto"] = ("NormFiberVelocity", False, {
+            labels[m]: run.muscles["fibre_velocity_norm"][m] for m in names})
+    arm = run.muscles.get("excursion_arm", run.muscles["moment_arm"])
     for j in run.joints:  # one joint today (the knee)
         coord = run.joint_opensim_names[j]
         files[f"{stem}_MuscleAnalysis_MomentArm_{coord}.sto"] = (f"MomentArm_{coord}", False, {
-            labels[m]: run.muscles["moment_arm"][m] for m in names})
+            labels[m]: arm[m] for m in names})
     check_paths({"results file": run.path}, {f"--opensim {k}": out / k for k in files})
     written = []
     for fname, (title, degrees, cols) in files.items():

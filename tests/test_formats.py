@@ -75,6 +75,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     names = sorted(p.name for p in paths)
     assert names == ["knee.mot", "knee_MuscleAnalysis_FiberLength.sto",
                      "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto",
+                     "knee_MuscleAnalysis_NormFiberVelocity.sto",
                      "knee_MuscleAnalysis_TendonForce.sto", "knee_controls.sto", "knee_states.sto"]
     run = open_results(knee_run)
     labels, data, t, header = _load_with_opensim_or_parser(tmp_path / "knee.mot")
@@ -89,6 +90,11 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     assert "/forceset/semimem_r/activation" in labels
     nfl = data[:, labels.index("/forceset/semimem_r/normalized_fiber_length")]
     assert nfl[0] == pytest.approx(1.0, abs=1e-3) and nfl[-1] < 1.0
+    assert np.allclose(nfl, run.muscles["fibre_length_norm"]["semimembranosus"], atol=1e-6)
+    labels, data, _, _ = _load_with_opensim_or_parser(
+        tmp_path / "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto")  # the excursion arm
+    assert np.allclose(data[:, labels.index("semiten_r")],
+                       run.muscles["excursion_arm"]["semitendinosus"], atol=1e-9)
     labels, data, _, _ = _load_with_opensim_or_parser(
         tmp_path / "knee_MuscleAnalysis_TendonForce.sto")
     assert np.allclose(data[:, labels.index("bfsh_r")],
@@ -97,7 +103,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
 
 def test_cli_export_and_refusals(knee_run, tmp_path, capsys):
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "osim")]) == 0
-    assert len(list((tmp_path / "osim").iterdir())) == 6
+    assert len(list((tmp_path / "osim").iterdir())) == 7
     (tmp_path / "file").write_text("x")
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "file")]) == 2
     assert "is a file; give a directory" in capsys.readouterr().err
