@@ -27,15 +27,20 @@ come from the tissue table (Rajagopal 2016 forces and Ward 2009 fibre
 lengths for the hamstrings); a muscle without them gets F0 = 61 N/cm^2 x its
 mean cross-section and its belly length as ``L_opt``.
 
-Force-velocity is a damper of rate ``c = dT/d(dL/dt)`` on the muscle's length
-(``F0 / v_max`` times the slope: ~1000 N s/m for the semimembranosus), far
-too stiff for an explicit step of a few hundred grams of belly. It is taken
-semi-implicitly, per muscle: the step's forces use ``T`` at the step's start,
-then :meth:`FibrePaths.implicit_velocity` solves the backward-Euler
-equations of the muscles' length rates along ``g = dL/dx`` with the step's
-masses (one small linear system: muscles sharing vertices are coupled) and
-corrects the velocities (and positions) along ``g``: stable for any damping,
-exact for the muscles' length modes alone.
+What is stiff in it is taken implicitly, per muscle
+(:meth:`FibrePaths.implicit_step`): the taut path's geometric stiffness
+``T (I - u u^T) / l`` (1-cm segments of 10 g ring at ~5,000 rad/s under
+1 kN), the force-velocity damping ``c = dT/d(dL/dt)`` (``F0 f_V' / v_max``:
+up to ~7,800 N s/m for the semimembranosus) and the force-length stiffness.
+The step's forces use ``T`` at its start; after the explicit step a small
+dense backward-Euler solve on the muscle's nodes corrects the velocities
+(and positions): stable for any tension and damping. Two details, each from
+a failure: a segment acts through ``sqrt(l^2 + eps^2)`` (``eps = 0.2`` of its
+rest length), so a cell crushed to no length keeps a smooth direction and a
+bounded stiffness; and a vertex that several contracting muscles' polygons
+share belongs to one of them (:func:`_own_vertices`), because muscles
+solved one after the other while pulling on the same vertices rang at high
+tension.
 """
 
 from __future__ import annotations
