@@ -41,7 +41,10 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    moment arm about the hinge
 ``/muscles/<name>/excursion_arm``  (F,) m, ``-dL/dtheta`` of the path when the
                                    distal bones turn with their riding
-                                   vertices (version 3)
+                                   vertices (version 3; with pinned ends,
+                                   the ``paper`` model's, the pinned end
+                                   polygons do not ride and it misses them:
+                                   read ``insertion_arm`` there)
 ``/muscles/<name>/excitation``     (F,) 0..1; ``activation``: the activation
                                    dynamics' output (the schedule's level
                                    where no excitation drives the muscle)
