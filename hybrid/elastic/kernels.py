@@ -463,14 +463,15 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
 
 
 def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
-                     v0, iterations, impulse):
+                     v0, tol, iterations, impulse):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
     cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
     orders them by colour, so this is its numpy sweep to round-off). Each
     cell: ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``x_i += w_i g_i dl``
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
-    ones, the reaction on kinematic ones)."""
+    ones, the reaction on kinematic ones). A cell within ``tol`` of its volume
+    (relative) is left as it is."""
     nmax = 1
     for j in range(cells.shape[0]):
         nmax = max(nmax, cell_nvert[cells[j]])
@@ -483,6 +484,15 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             s0 = cell_adr[c]
             n = cell_nvert[c]
             _gather_centred(pos, slot_vert, s0, n, loc)
+            # the volume alone first: a cell already within tol needs no update
+            six = 0.0
+            for t in range(tri_adr[c], tri_adr[c + 1]):
+                a0, a1, a2 = tri_local[t, 0], tri_local[t, 1], tri_local[t, 2]
+                six += (loc[a0, 0] * (loc[a1, 1] * loc[a2, 2] - loc[a1, 2] * loc[a2, 1])
+                        + loc[a0, 1] * (loc[a1, 2] * loc[a2, 0] - loc[a1, 0] * loc[a2, 2])
+                        + loc[a0, 2] * (loc[a1, 0] * loc[a2, 1] - loc[a1, 1] * loc[a2, 0]))
+            if abs(six / 6.0 - v0[j]) <= tol * v0[j]:
+                continue
             for i in range(n):
                 w[i] = inv_mass[slot_vert[s0 + i]]
             six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)

@@ -139,6 +139,8 @@ class VolumeConstraint:
     Args:
         model: the cell model.
         cells: the constrained cells (ids).
+        tol: a cell within this relative error of its rest volume is left as it
+            is (its volume computed, its gradient not): 1e-4 by default (0.01 %).
         iterations: sweeps per projection (>= 1). On the knee scene (1.5 s,
             every step) 2 keep every muscle within 0.34 %, every muscle cell
             within 13 % and every fat cell within 5.3 %; 4: 0.07 / 3.6 / 0.7 %;
@@ -147,7 +149,8 @@ class VolumeConstraint:
             ``"numba"`` (one compiled sweep in the same order).
     """
 
-    def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto"):
+    def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto",
+                 tol: float = 1e-4):
         cells = np.asarray(cells, np.int64)
         if int(iterations) < 1:
             raise ValueError(f"volume iterations must be >= 1, got {iterations!r}")
@@ -155,6 +158,10 @@ class VolumeConstraint:
             raise ValueError(f"constrained cell ids must be in [0, {model.ncell})")
         self.model = model
         self.iterations = int(iterations)
+        if not 0 <= tol < 1:
+            raise ValueError(f"volume tolerance must be in [0, 1), got {tol!r}")
+        #: a cell within this relative error of its volume is not updated
+        self.tol = float(tol)
         self.backend = resolve_backend(backend)
         colour = colour_cells(model, cells)
         order = np.lexsort((cells, colour))
@@ -207,15 +214,15 @@ class VolumeConstraint:
                 m = self.model
                 project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
                                 m.cell_nvert, self._tri_local, self._tri_adr, self.v0,
-                                self.iterations, impulse)
+                                self.tol, self.iterations, impulse)
             else:
                 for _ in range(self.iterations):
                     for arrays in self._colours:
-                        self._sweep_colour(vert_pos, impulse, **arrays)
+                        self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
         return impulse
 
     @staticmethod
-    def _sweep_colour(pos, impulse, verts, owner, n, corner, tri_owner, gather, w, v0, moved):
+    def _sweep_colour(pos, impulse, tol, verts, owner, n, corner, tri_owner, gather, w, v0, moved):
         x = pos[verts]
         ncell = len(v0)
         centre = np.stack([np.bincount(owner, x[:, d], ncell) for d in range(3)], axis=1) / n[:, None]
@@ -225,7 +232,9 @@ class VolumeConstraint:
         six = np.bincount(tri_owner, np.einsum("ij,ij->i", a, bc), ncell)
         grad = gather @ np.concatenate([bc, np.cross(c, a), np.cross(a, b)])
         denom = np.bincount(owner, w[:, 0] * np.einsum("ij,ij->i", grad, grad), ncell)
-        dl6 = np.where(denom > 0, -6.0 * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
+        off = np.abs(six / 6.0 - v0) > tol * v0
+        dl6 = np.where((denom > 0) & off,
+                       -6.0 * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
         gd = grad * dl6[owner][:, None]
         pos[verts[moved]] += (w * gd)[moved]  # free vertices: one cell each in a colour
         for d in range(3):
