@@ -122,6 +122,10 @@ class MaterialSettings:
     # Gauss-Seidel sweeps per step: 5 keep every muscle cell of the knee within
     # 1.2 % (4: 3.6 %, 2: 13 %)
     volume_iterations: int = _f(5, _count(1, 50))
+    # a cell within this relative volume error is not updated (0: every cell;
+    # 1e-4 saves ~10 % of the knee's step, but runs that differ by round-off,
+    # hybrid and pure, then differ by ~that)
+    volume_tolerance: float = _f(0.0, Number(0.0, 0.01))
     # soft volume term (a penalty) of muscle cells, relative to their shape
     # stiffness; 0: none (the default: the constraint above keeps the volume;
     # the paper-model scene uses 2)

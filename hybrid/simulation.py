@@ -158,7 +158,8 @@ class SimulatorBase(abc.ABC):
         cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
         if not cells.size:
             return None
-        return VolumeConstraint(sm.cell, cells, mat.volume_iterations, sim.backend)
+        return VolumeConstraint(sm.cell, cells, mat.volume_iterations, sim.backend,
+                                mat.volume_tolerance)
 
     @classmethod
     def from_scene(cls, scene):

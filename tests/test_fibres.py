@@ -28,6 +28,11 @@ def test_volume_projection_restores_volumes_and_keeps_momentum(backend):
     p = pos.copy()
     impulse = vc.project(p)
     assert before > 0.05 and np.abs(vc.volumes(p) / vc.v0 - 1).max() < 1e-5
+    # with the default tolerance a cell within 0.01 % is left: every cell ends inside it
+    q = pos.copy()
+    loose = VolumeConstraint(m, np.arange(m.ncell), iterations=3, backend=backend, tol=1e-4)
+    loose.project(q)
+    assert np.abs(loose.volumes(q) / loose.v0 - 1).max() < loose.tol
     np.testing.assert_array_equal(p[m.kin_vert], pos[m.kin_vert])  # bones do not move
     # free vertices moved by impulse / m; the kinematic ones take the reaction
     free = m.free_vert

@@ -140,7 +140,10 @@ class VolumeConstraint:
         model: the cell model.
         cells: the constrained cells (ids).
         tol: a cell within this relative error of its rest volume is left as it
-            is (its volume computed, its gradient not): 1e-4 by default (0.01 %).
+            is (its volume computed, its gradient not). 0 by default: 1e-4
+            saves ~10 % of the knee's step with the same worst errors, but the
+            skip is a yes/no decision, so two runs that differ by round-off
+            (the coupled and the pure solver) then differ by up to ~tol.
         iterations: sweeps per projection (>= 1). On the knee scene (1.5 s,
             every step) 2 keep every muscle within 0.34 %, every muscle cell
             within 13 % and every fat cell within 5.3 %; 4: 0.07 / 3.6 / 0.7 %;
@@ -150,7 +153,7 @@ class VolumeConstraint:
     """
 
     def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto",
-                 tol: float = 1e-4):
+                 tol: float = 0.0):
         cells = np.asarray(cells, np.int64)
         if int(iterations) < 1:
             raise ValueError(f"volume iterations must be >= 1, got {iterations!r}")
