@@ -181,7 +181,10 @@ class FibrePaths:
     The path's *nodes* are the cross-sections (polygons) of the muscle's cells
     (a polygon two cells share is one node); each cell is a *segment* from its
     bottom node to its top node. Node positions are the polygons' centroids
-    (``ring @ vert_pos``).
+    (``ring @ vert_pos``), over the vertices the polygon owns
+    (:func:`_own_vertices`: for a solved muscle, not those another solved
+    muscle's polygons hold too); lengths, rates and moment arms all use this
+    one path.
 
     Args:
         model: the cell model (cells of a muscle are prisms: their first half
