@@ -484,15 +484,15 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             s0 = cell_adr[c]
             n = cell_nvert[c]
             _gather_centred(pos, slot_vert, s0, n, loc)
-            # the volume alone first: a cell already within tol needs no update
-            six = 0.0
-            for t in range(tri_adr[c], tri_adr[c + 1]):
-                a0, a1, a2 = tri_local[t, 0], tri_local[t, 1], tri_local[t, 2]
-                six += (loc[a0, 0] * (loc[a1, 1] * loc[a2, 2] - loc[a1, 2] * loc[a2, 1])
-                        + loc[a0, 1] * (loc[a1, 2] * loc[a2, 0] - loc[a1, 0] * loc[a2, 2])
-                        + loc[a0, 2] * (loc[a1, 0] * loc[a2, 1] - loc[a1, 1] * loc[a2, 0]))
-            if abs(six / 6.0 - v0[j]) <= tol * v0[j]:
-                continue
+            if tol > 0.0:  # the volume alone first: a cell within tol needs no update
+                six = 0.0
+                for t in range(tri_adr[c], tri_adr[c + 1]):
+                    a0, a1, a2 = tri_local[t, 0], tri_local[t, 1], tri_local[t, 2]
+                    six += (loc[a0, 0] * (loc[a1, 1] * loc[a2, 2] - loc[a1, 2] * loc[a2, 1])
+                            + loc[a0, 1] * (loc[a1, 2] * loc[a2, 0] - loc[a1, 0] * loc[a2, 2])
+                            + loc[a0, 2] * (loc[a1, 0] * loc[a2, 1] - loc[a1, 1] * loc[a2, 0]))
+                if abs(six / 6.0 - v0[j]) <= tol * v0[j]:
+                    continue
             for i in range(n):
                 w[i] = inv_mass[slot_vert[s0 + i]]
             six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)
