@@ -187,10 +187,12 @@ def _materials(tm, scene, cells, chosen, active):
 def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length):
     """:class:`~hybrid.muscles.fibres.HillParameters` of the scene's muscles: the
     active ones get F0 (the table's, else its PCSA, else its mean cross-section,
-    times :data:`SPECIFIC_TENSION`) and the optimal fibre length (the table's,
-    else the belly's rest length); the passive ones none (F0 = 0)."""
+    times :data:`SPECIFIC_TENSION`), the optimal fibre length (the table's,
+    else the belly's rest length) and the normalised length at rest (the
+    table's, else 1); the passive ones none (F0 = 0)."""
     n = len(chosen)
     f0, l_opt = np.zeros(n), np.array(rest_length, float)
+    norm_rest = np.ones(n)
     cells = np.arange(cm.ncell)
     for i, name in enumerate(chosen):
         if name not in active:
@@ -201,8 +203,10 @@ def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length
         f0[i] = t.max_isometric_force or SPECIFIC_TENSION * (t.pcsa or area)
         if t.optimal_fibre_length:
             l_opt[i] = t.optimal_fibre_length
+        if t.rest_fibre_length_norm:
+            norm_rest[i] = t.rest_fibre_length_norm
     return HillParameters(f0=f0, l_opt=l_opt, l_rest=np.array(rest_length, float),
-                          norm_rest=np.ones(n))
+                          norm_rest=norm_rest)
 
 
 def cell_muscle_of(cm, tm, cell_index, name) -> np.ndarray:

@@ -236,3 +236,31 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     want = -(lengths[0] - lengths[1]) / (2 * e)
     np.testing.assert_allclose(fr["excursion_arm"], want, atol=1e-6)
     assert (fr["excursion_arm"][m.active] > 0.02).all()  # hamstrings: 2-6 cm
+
+
+def test_rest_fibre_length_from_the_table(tmp_path):
+    """``rest_fibre_length_norm`` sets the operating point at the volume's pose
+    (the phantom leaves it at 1); a bad value is refused naming the key."""
+    import json
+    from hybrid.anatomy import parse_table
+    from hybrid.anatomy.phantom import phantom_paths
+    from hybrid.assembly import hill_parameters
+    data = json.loads(phantom_paths()[1].read_text())
+    row = next(r for r in data["tissues"] if r["name"] == "biceps_femoris_short")
+    row["rest_fibre_length_norm"] = 1.2
+    table = parse_table(data)
+    assert table.get("biceps_femoris_short").rest_fibre_length_norm == 1.2
+    row["rest_fibre_length_norm"] = 3.0
+    with pytest.raises(ValueError, match="rest_fibre_length_norm"):
+        parse_table(data)
+    from hybrid.scene import load_scene
+    from hybrid.assembly import assemble
+    sm = assemble(load_scene("knee_flexion"))
+    m = sm.muscles
+    assert (m.hill.norm_rest == 1.0).all()
+    tm = dataclasses.replace(sm.tissue, table=table)
+    h = hill_parameters(tm, m.names, [m.names[i] for i in m.active], sm.cell, sm.cell_index,
+                        m.hill.l_rest)
+    assert h.norm_rest[m.names.index("biceps_femoris_short")] == 1.2
+    l, _ = h.normalised(m.hill.l_rest, np.zeros(m.nmuscle))
+    assert l[m.names.index("biceps_femoris_short")] == pytest.approx(1.2)

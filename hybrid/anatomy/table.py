@@ -17,10 +17,11 @@ end on the insertion bone. ``contractile`` marks muscles that contract in the
 knee-flexion experiment. ``opensim`` (optional) is the muscle's name in
 OpenSim's Rajagopal 2016 model, used in exported ``.sto`` files and accepted
 in excitation inputs. Muscle architecture (optional, SI): ``max_isometric_force``
-(N, F0 of the Hill-type model), ``optimal_fibre_length`` (m) and ``pcsa`` (m^2,
-physiological cross-section); a muscle without them gets F0 = specific
-tension x its mean cross-section and its belly length at rest as the optimal
-fibre length (:mod:`hybrid.muscles.fibres`).
+(N, F0 of the Hill-type model), ``optimal_fibre_length`` (m), ``pcsa`` (m^2,
+physiological cross-section) and ``rest_fibre_length_norm`` (the fibre
+length at the volume's pose over the optimal one); a muscle without them
+gets F0 = specific tension x its mean cross-section, its belly length at
+rest as the optimal fibre length, and 1 (:mod:`hybrid.muscles.fibres`).
 """
 
 from __future__ import annotations
@@ -56,6 +57,9 @@ class Tissue:
     optimal_fibre_length: float | None = _f(
         None, Maybe(Number(0.005, 1.0, unit="m")))
     pcsa: float | None = _f(None, Maybe(Number(0.0, 0.1, lo_open=True, unit="m^2")))
+    # the normalised fibre length at the volume's pose (the Hill model's
+    # operating point there); None: 1 (the pose is the optimal length)
+    rest_fibre_length_norm: float | None = _f(None, Maybe(Number(0.3, 1.8)))
 
 
 #: the table's own keys besides ``tissues``
