@@ -109,7 +109,7 @@ class Integrator(abc.ABC):
         self.volume = volume
         free = ~model.vert_kinematic
         # per-vertex 1/m, zero on kinematic vertices (they are overwritten anyway)
-        self._inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)[:, None]
+        self._inv_mass = model.vert_inv_mass[:, None]
         self._gravity = np.ascontiguousarray(free[:, None] * model.gravity[None, :])
         self._eval = ForceEvaluator(model, backend)
         self.backend = self._eval.backend

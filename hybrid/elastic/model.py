@@ -149,6 +149,13 @@ class CellModel:
         return _frozen(np.where(self.vert_kinematic, 0.0, 1.0 / self.vert_size**2))
 
     @cached_property
+    def vert_inv_mass(self) -> np.ndarray:
+        """``(nvert,)`` ``1 / m`` on free vertices, 0 on kinematic ones (they are
+        moved by their bones, not by forces), 1/kg."""
+        free = ~self.vert_kinematic
+        return _frozen(np.where(free, 1.0 / np.where(free, self.vert_mass, 1.0), 0.0))
+
+    @cached_property
     def vert_cell0(self) -> np.ndarray:
         """``(nvert,)`` the first cell using each vertex, -1 if none."""
         first = np.full(self.nvert, -1, np.int64)

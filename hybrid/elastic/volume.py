@@ -171,8 +171,7 @@ class VolumeConstraint:
         self.cells = cells[order]
         self.colour = colour[order]
         self.v0 = np.ascontiguousarray(model.cell_volume[self.cells])
-        free = ~model.vert_kinematic
-        self.inv_mass = np.where(free, 1.0 / np.where(free, model.vert_mass, 1.0), 0.0)
+        self.inv_mass = model.vert_inv_mass
         self._tri_local, self._tri_adr = local_triangles(model)
         self._colours = [self._colour_arrays(self.cells[self.colour == k], np.flatnonzero(
             self.colour == k)) for k in range(int(self.colour.max()) + 1 if cells.size else 0)]
@@ -246,8 +245,4 @@ class VolumeConstraint:
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(len(cells),)`` the constrained cells' volumes at ``vert_pos``, m^3 (in
         :attr:`cells` order)."""
-        m = self.model
-        tri = m.tri_vert
-        six = np.einsum("ij,ij->i", vert_pos[tri[:, 0]],
-                        np.cross(vert_pos[tri[:, 1]], vert_pos[tri[:, 2]]))
-        return (np.bincount(m.tri_cell, six, m.ncell) / 6.0)[self.cells]
+        return self.model.volumes(vert_pos)[self.cells]

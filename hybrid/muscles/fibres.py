@@ -227,13 +227,15 @@ class FibrePaths:
         # velocity changes by J sum_free 1 / (n^2 m_v), so its mass is the inverse
         # of that sum (n m for a polygon of n free vertices of mass m; 0: riding
         # on a bone)
-        inv = np.bincount(rows[free], vals[free] ** 2 / model.vert_mass[cols[free]], nnode)
+        inv_m = model.vert_inv_mass[cols]  # 0 on bone-riding vertices
+        inv = np.bincount(rows, vals**2 * inv_m, nnode)
         #: effective mass of each node, kg (0: held by bones)
         self.node_mass = np.where(inv > 0, 1.0 / np.where(inv > 0, inv, 1.0), 0.0)
+        # each ring entry's share of its node's velocity change (0 on riding vertices)
+        move_w = self.node_mass[rows] * vals * inv_m
         #: ``(nvert, nnode)``: a node's velocity change to its free vertices
-        self._move = sp.csr_matrix(
-            (self.node_mass[rows[free]] * vals[free] / model.vert_mass[cols[free]],
-             (cols[free], rows[free])), shape=(model.nvert, nnode))
+        self._move = sp.csr_matrix((move_w[free], (cols[free], rows[free])),
+                                   shape=(model.nvert, nnode))
         seg = np.asarray(seg, np.int64).reshape(-1, 2)
         self.seg_a, self.seg_b = seg[:, 0], seg[:, 1]
         self.seg_muscle = self.node_muscle[self.seg_a] if len(seg) else np.zeros(0, np.int64)
@@ -248,9 +250,9 @@ class FibrePaths:
         #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
         #: direction and a bounded stiffness ``T / eps``
         self.seg_eps = SEGMENT_EPS * np.linalg.norm(rest[self.seg_b] - rest[self.seg_a], axis=1)
-        self._batch(np.asarray(solved, np.int64))
+        self._batch(np.asarray(solved, np.int64), rows, cols, move_w)
 
-    def _batch(self, solved):
+    def _batch(self, solved, rows, cols, move_w):
         """Per solved muscle: its nodes, its segments in local node numbers, and
         which nodes are held (bone-riding)."""
         self.solved = solved
@@ -266,14 +268,11 @@ class FibrePaths:
                                      ring=self.ring[nodes], move=self._move[:, nodes].tocsr(),
                                      mass=np.repeat(np.where(mass > 0, mass, 1.0), 3)))
         mus = self._muscle
+        # the kernel walks the ring matrix's CSR entries: each entry's move weight
         ring = self.ring.tocsr()
-        move = self._move.T.tocsr()  # (nnode, nvert), the same pattern as ring
-        move_w = np.zeros(ring.nnz)
-        for n in range(ring.shape[0]):  # build time only: align move's entries to ring's
-            cols = ring.indices[ring.indptr[n]:ring.indptr[n + 1]]
-            row = dict(zip(move.indices[move.indptr[n]:move.indptr[n + 1]],
-                           move.data[move.indptr[n]:move.indptr[n + 1]]))
-            move_w[ring.indptr[n]:ring.indptr[n + 1]] = [row.get(c, 0.0) for c in cols]
+        entry = sp.csr_matrix((np.arange(1, len(rows) + 1, dtype=float), (rows, cols)),
+                              shape=ring.shape)  # same pattern: the source order of each entry
+        move_w = move_w[entry.data.astype(np.int64) - 1]
         cat = (lambda key, dtype: np.concatenate([x[key] for x in mus]).astype(dtype)
                if mus else np.zeros(0, dtype))
         self._kernel = dict(
@@ -285,37 +284,39 @@ class FibrePaths:
             ring_adr=ring.indptr.astype(np.int64), ring_vert=ring.indices.astype(np.int64),
             ring_w=ring.data.astype(float), move_w=move_w)
 
+    def _segments(self, vert_pos):
+        """``(node positions (nnode, 3), segment vectors (nseg, 3))``."""
+        p = self.ring @ vert_pos
+        return p, p[self.seg_b] - p[self.seg_a]
+
     def geometry(self, vert_pos: np.ndarray, vert_vel: np.ndarray):
         """``(L (nmuscle,) m, rate (nmuscle,) m/s, path)``: the path lengths, the
         rates of their regularised lengths ``sum sqrt(l^2 + eps^2)`` (the force's
         potential, whose gradient per node is ``g``), and the path's state for
         the force (``g``, segment directions and regularised lengths, node
         velocities)."""
-        p = self.ring @ vert_pos
+        _, seg = self._segments(vert_pos)
         vel = self.ring @ vert_vel
-        seg = p[self.seg_b] - p[self.seg_a]
         sq = np.einsum("ij,ij->i", seg, seg)
         length = np.sqrt(sq)
         soft = np.sqrt(sq + self.seg_eps**2)  # the force's regularised length
         u = seg / soft[:, None]  # |u| < 1
         g = self._incidence @ u
         rate = np.bincount(self.node_muscle, np.einsum("ij,ij->i", g, vel), self.nmuscle)
-        path = dict(g=g, u=u, length=soft, vel=vel, pos=p)
+        path = dict(g=g, u=u, length=soft, vel=vel)
         return np.bincount(self.seg_muscle, length, self.nmuscle), rate, path
 
     def gradient(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nnode, 3)`` the exact ``dL/dP`` per node (unit segment directions,
         no regularisation): for moment arms."""
-        p = self.ring @ vert_pos
-        seg = p[self.seg_b] - p[self.seg_a]
+        _, seg = self._segments(vert_pos)
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         u = seg / np.where(length > 0, length, 1.0)[:, None]
         return self._incidence @ u
 
     def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` path lengths, m."""
-        p = self.ring @ vert_pos
-        d = p[self.seg_b] - p[self.seg_a]
+        _, d = self._segments(vert_pos)
         return np.bincount(self.seg_muscle, np.sqrt(np.einsum("ij,ij->i", d, d)), self.nmuscle)
 
     def node_forces(self, tension: np.ndarray, path) -> np.ndarray:
@@ -342,15 +343,13 @@ class FibrePaths:
         rate the damping is relative to (``(nmuscle,)``; default the rate at
         the step's start; the simulators pass the last step's ``g . v1``, see
         :meth:`hybrid.muscles.MuscleSet.fibre_implicit`), bone-riding nodes
-        held. One small dense solve per muscle, in turn,
-        each from the velocities the previous ones left (block Gauss-Seidel; a
-        loop over the few active muscles, not over cells). Muscles that share
-        polygon vertices are coupled through them, and one sweep is not their
-        joint solve: past ~1 ms steps two such muscles ring (solved from the
-        same velocities, or with shared masses, sooner). Each node's ``v1 -
-        v'`` goes to its free vertices (positions ``h`` times it). Returns ``(extra
-        node forces (nnode, 3) N, extra tension (nmuscle,) N)``: what the
-        implicit terms add to ``-T g``."""
+        held. One small dense solve per muscle, in turn (a loop over the few
+        active muscles, not over cells); the muscles' polygons share no vertex
+        (:func:`_own_vertices`), so the solves are independent but for the
+        cells between them. Each node's ``v1 - v'`` goes to its free vertices
+        (positions ``h`` times it). Returns ``(extra node forces (nnode, 3) N,
+        extra tension (nmuscle,) N, the rates g . v1 (nmuscle,) m/s)``: what the
+        implicit terms add to ``-T g``, and the reference for the next step."""
         extra_t = np.zeros(self.nmuscle)
         extra_f = np.zeros_like(path["g"])
         rate1 = np.zeros(self.nmuscle)

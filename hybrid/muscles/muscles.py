@@ -172,6 +172,8 @@ class MuscleSet:
         #: ``(nnode, nvert)``: the node weights of vertices riding on distal bodies
         self._ring_distal = sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
                                           shape=ring.shape)
+        #: each node's weight on vertices riding on distal / on proximal bodies
+        self._ring_distal_share = np.bincount(ring.row[on], ring.data[on], ring.shape[0])
         prox = (vb[ring.col] >= 0) & ~on
         self._ring_proximal_share = np.bincount(ring.row[prox], ring.data[prox], ring.shape[0])
         self._step = None  # the fibre step's start
@@ -311,10 +313,9 @@ class MuscleSet:
         # the excursion moment arm -dL/dtheta: the path's change when the distal
         # bones turn by dtheta and carry their riding vertices (the rest held),
         # sum over those vertices of ((x - p) x -dL/dx) . axis
-        rd = self._ring_distal
         nm = self.fibres.node_muscle
-        share = np.asarray(rd.sum(axis=1)).ravel()
-        arm_pt = rd @ state.vert_pos - share[:, None] * point
+        share = self._ring_distal_share
+        arm_pt = self._ring_distal @ state.vert_pos - share[:, None] * point
         excursion = np.bincount(nm, cross_rows(arm_pt, -self.fibres.gradient(state.vert_pos))
                                 @ axis, n)
         if self.hill is not None:  # the fibre force, the same through every cross-section

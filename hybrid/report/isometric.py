@@ -34,6 +34,7 @@ import numpy as np
 
 from ..progress import bar, log
 from .cluster import given_or_pool
+from .runs import smooth_drive
 
 ANGLES_DEG = tuple(range(0, 121, 15))
 #: maximal isometric knee flexion, N m per kg body mass (REFERENCE_DATA)
@@ -50,11 +51,7 @@ def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
     if not lo <= angle_deg <= hi:
         raise ValueError(f"angle {angle_deg:g} deg is outside {scene}'s knee range "
                          f"[{lo:g}, {hi:g}]")
-    # a smooth ramp (smoothstep through 9 points over 0.8 settle): no sudden stop
-    s = np.linspace(0.0, 1.0, 9)
-    ramp = tuple((float(0.8 * settle * x), float(angle_deg * x * x * (3 - 2 * x))) for x in s)
-    body = dataclasses.replace(sc.body, drive="kinematic", initial_knee_deg=0.0,
-                               drive_deg=ramp + ((settle + hold + 1.0, float(angle_deg)),))
+    body = smooth_drive(sc.body, angle_deg, 0.8 * settle, settle + hold + 1.0)
     act = dataclasses.replace(sc.activation, start=0.0)
     return dataclasses.replace(sc, body=body, activation=act).with_overrides(
         duration=settle + hold, source=f"isometric {scene}")

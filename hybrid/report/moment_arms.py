@@ -32,6 +32,7 @@ import pathlib
 import numpy as np
 
 from ..progress import log
+from .runs import smooth_drive
 
 ANGLES_DEG = tuple(range(0, 121, 15))
 #: a moment arm smaller than this everywhere: the muscle does not cross the joint, m
@@ -104,10 +105,7 @@ def sweep_scene(scene: str, max_deg: float, ramp_s: float = 1.2):
     """The scene with its knee driven passively from 0 to ``max_deg``."""
     from ..scene import load_scene
     sc = load_scene(scene)
-    s = np.linspace(0.0, 1.0, 9)
-    ramp = tuple((float(ramp_s * x), float(max_deg * x * x * (3 - 2 * x))) for x in s)
-    body = dataclasses.replace(sc.body, drive="kinematic", initial_knee_deg=0.0,
-                               drive_deg=ramp + ((ramp_s + 1.0, float(max_deg)),))
+    body = smooth_drive(sc.body, max_deg, ramp_s, ramp_s + 1.0)
     act = dataclasses.replace(sc.activation, muscles="none")
     return dataclasses.replace(sc, body=body, activation=act, excitations=()).with_overrides(
         duration=ramp_s + 0.05, source=f"moment-arm sweep {scene}")

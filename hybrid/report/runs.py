@@ -53,6 +53,16 @@ def variant(integrator: str, iterations=None, stiff_substeps=1) -> str:
     return integrator
 
 
+def smooth_drive(body, angle_deg: float, ramp_s: float, hold_until: float):
+    """``body`` (BodySettings) driven kinematically from 0 to ``angle_deg`` along
+    a smoothstep through 9 points over ``ramp_s`` s (no sudden start or stop),
+    then held to ``hold_until`` s."""
+    x = np.linspace(0.0, 1.0, 9)
+    ramp = tuple((float(ramp_s * t), float(angle_deg * t * t * (3 - 2 * t))) for t in x)
+    return dataclasses.replace(body, drive="kinematic", initial_knee_deg=0.0,
+                               drive_deg=ramp + ((float(hold_until), float(angle_deg)),))
+
+
 def build_scene(spec: RunSpec):
     sc = load_scene(spec.scene)
     sim = dataclasses.replace(sc.simulation, solver=spec.solver, integrator=spec.integrator,
