@@ -34,8 +34,13 @@ What is stiff in it is taken implicitly, per muscle
 1 kN), the force-velocity damping ``c = dT/d(dL/dt)`` (``F0 f_V' / v_max``:
 up to ~7,800 N s/m for the semimembranosus) and the force-length stiffness.
 The step's forces use ``T`` at its start; after the explicit step a small
-dense backward-Euler solve on the muscle's nodes corrects the velocities
-(and positions): stable for any tension and damping. Two details, each from
+dense solve on the muscle's nodes corrects the velocities (and positions):
+the trapezoidal (theta = 1/2) rule by default, stable for any tension and
+damping. Backward Euler (theta = 1) is stable too, but takes the stiff
+parts at the step's end: the force a full step ahead of the positions it
+moves, an error of first order in the step (0.71 deg on the knee at 1 ms
+against 0.25 ms); the trapezoid centres them and is second order (0.23 deg),
+all three parts (geometric, f_V, f_L) contributing about alike. Two details, each from
 a failure: a segment acts through ``sqrt(l^2 + eps^2)`` (``eps = 0.2`` of its
 rest length), so a cell crushed to no length keeps a smooth direction and a
 bounded stiffness; and a vertex that several contracting muscles' polygons
@@ -58,6 +63,8 @@ from .hill import (active_force_length, active_force_length_slope, force_velocit
 
 #: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
 V_MAX = 10.0
+#: the implicit fibre step's theta (:meth:`FibrePaths.implicit_step`): the trapezoid
+THETA = 0.5
 #: a segment's regularising length over its rest length (:class:`FibrePaths`)
 SEGMENT_EPS = 0.2
 
@@ -328,9 +335,10 @@ class FibrePaths:
         return self._spread @ node_force
 
     def implicit_step(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                      rate_ref=None):
-        """Backward Euler of the fibre force's stiff parts, after a step that
-        applied ``-T g`` explicitly; in place on ``vert_pos``/``vert_vel``.
+                      rate_ref=None, theta: float = THETA):
+        """The fibre force's stiff parts implicitly (the theta rule: 1/2 the
+        trapezoid, 1 backward Euler), after a step that applied ``-T g``
+        explicitly; in place on ``vert_pos``/``vert_vel``.
 
         Per solved muscle, on its nodes (of effective mass ``M``, each moving
         its polygon's free vertices): the path's geometric stiffness ``K = T
@@ -338,7 +346,8 @@ class FibrePaths:
         of 10 g ring at ~5,000 rad/s under 1 kN), the force-velocity damping
         ``c g g^T`` (N s/m, ``damping``) and the force-length stiffness ``k g
         g^T`` (N/m, ``stiffness``, >= 0):
-        ``(M + h c g g^T + h^2 (K + k g g^T)) v1 = M v' + h c g r0``, ``v'`` the
+        ``(M + theta (h c g g^T + h^2 (K + k g g^T))) v1 = M v' + theta h c g r0``
+        (what follows writes ``K``, ``c``, ``k`` for theta times them), ``v'`` the
         nodes' velocities after the explicit step, ``r0 = rate_ref`` the length
         rate the damping is relative to (``(nmuscle,)``; default the rate at
         the step's start; the simulators pass the last step's ``g . v1``, see
@@ -350,6 +359,11 @@ class FibrePaths:
         (positions ``h`` times it). Returns ``(extra node forces (nnode, 3) N,
         extra tension (nmuscle,) N, the rates g . v1 (nmuscle,) m/s)``: what the
         implicit terms add to ``-T g``, and the reference for the next step."""
+        if not 0.5 <= theta <= 1.0:
+            raise ValueError(f"theta = {theta} is not in [0.5, 1] (0.5: the trapezoid, "
+                             "1: backward Euler)")
+        tension, damping, stiffness = (theta * np.asarray(x, float)
+                                       for x in (tension, damping, stiffness))
         extra_t = np.zeros(self.nmuscle)
         extra_f = np.zeros_like(path["g"])
         rate1 = np.zeros(self.nmuscle)

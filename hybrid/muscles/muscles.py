@@ -241,8 +241,8 @@ class MuscleSet:
         return self.fibres.vertex_forces(self._node_force)
 
     def fibre_implicit(self, state: State, h: float) -> np.ndarray:
-        """The fibre force's stiff parts over the step just taken, backward
-        Euler (:meth:`FibrePaths.implicit_step`, in place on ``state``). Returns
+        """The fibre force's stiff parts over the step just taken, implicit
+        (the trapezoid, :meth:`FibrePaths.implicit_step`, in place on ``state``). Returns
         ``(nvert, 3)`` their forces (those on kinematic vertices load the bones).
 
         The force-velocity damping is relative to the length rate this step
