@@ -126,6 +126,18 @@ class MaterialSettings:
     # 1e-4 saves ~10 % of the knee's step, but runs that differ by round-off,
     # hybrid and pure, then differ by ~that)
     volume_tolerance: float = _f(0.0, Number(0.0, 0.01))
+    # tissue against tissue (hybrid.elastic.contact.TissueContact): the skin's
+    # vertices kept contact_distance off the skin where they were apart at rest
+    # (farther than contact_exclude): the back of the thigh on the calf;
+    # projected with the volume constraint's sweeps
+    tissue_contact: bool = _f(True, Flag())
+    contact_distance: float = _f(0.003, Number(0.0, 0.05, unit="m"))
+    contact_exclude: float = _f(0.04, Number(0.0, 0.5, unit="m"))
+    # rad/s: a pair in contact acts as a spring of this frequency on its
+    # effective mass (XPBD compliance, implicit: any value is stable)
+    contact_frequency: float = _f(2000.0, Number(0.0, 1e7, lo_open=True, unit="rad/s"))
+    # m: how far below a surface a vertex is still pushed back out
+    contact_depth: float = _f(0.01, Number(0.0, 0.1, lo_open=True, unit="m"))
     # soft volume term (a penalty) of muscle cells, relative to their shape
     # stiffness; 0: none (the default: the constraint above keeps the volume;
     # the paper-model scene uses 2)

@@ -31,7 +31,10 @@ A wrapping cylinder on the proximal bone (:mod:`hybrid.skeleton.wrap`) pushes
 free vertices out of the condyles in step 3 (the integrator's ``contact``,
 its stiffness capped per vertex at what the step that moves the vertex
 holds); its reaction goes to the proximal bone, which is fixed in the shipped
-scenes.
+scenes. Tissue against tissue (:class:`hybrid.elastic.contact.TissueContact`:
+the skin's vertices kept off the skin where they were apart at rest) is a
+position constraint swept with the volume constraint in step 3; its reaction
+on riding vertices goes to their bones with the cells'.
 
 This is a first-order (Lie) splitting: the bones see the tissue forces of the
 start of the step and the tissue sees the bones moving with their velocity
@@ -47,9 +50,11 @@ import abc
 import numpy as np
 import scipy.sparse as sp
 
+from .anatomy.surface import SKIN_QUAD
 from .assembly import SceneModel, check_time_step
 from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
                       make_integrator, make_state)
+from .elastic.contact import TissueContact
 from .elastic.geometry import cross_rows, rigid_velocities
 from .elastic.partition import stiff_cells
 
@@ -96,7 +101,9 @@ class SimulatorBase(abc.ABC):
             settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
         if sm.pins is not None:
             settings["anchors"] = sm.pins.anchors
-        settings["volume"] = self._volume_constraint(sm)
+        #: tissue against tissue (swept with the volume constraint), or None
+        self.tissue_contact = self._tissue_contact(sm)
+        settings["volume"] = self._volume_constraint(sm, self.tissue_contact)
         # the contact's stiffness is capped at what the step moving each vertex holds
         contact_cap = np.full(sm.cell.nvert, 1.0 / h)
         if sim.stiff_substeps > 1:
@@ -150,16 +157,37 @@ class SimulatorBase(abc.ABC):
             shape=(len(sm.body_names), len(self._att_body)))
 
     @staticmethod
-    def _volume_constraint(sm: SceneModel):
-        """The scene's :class:`~hybrid.elastic.volume.VolumeConstraint`, or None."""
+    def _volume_constraint(sm: SceneModel, contact=None):
+        """The scene's :class:`~hybrid.elastic.volume.VolumeConstraint` (with the
+        tissue contact's sweeps, if any), or None."""
         mat, sim = sm.scene.materials, sm.scene.simulation
         kinds = {"none": (), "muscle": ("muscle",), "fat": ("fat",),
                  "all": ("muscle", "fat")}[mat.volume_constraint]
         cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
-        if not cells.size:
+        if not cells.size and contact is None:
             return None
         return VolumeConstraint(sm.cell, cells, mat.volume_iterations, sim.backend,
-                                mat.volume_tolerance)
+                                mat.volume_tolerance, contact)
+
+    @staticmethod
+    def _tissue_contact(sm: SceneModel):
+        """The scene's :class:`~hybrid.elastic.contact.TissueContact` (the skin's
+        vertices against the skin), or None.
+
+        The skin only: with the muscles' sides as obstacles too, the calf's
+        skin pressed onto the hamstrings' and gastrocnemius' bellies crushed
+        between the bones behind the flexed knee, and the knee scene diverged
+        at 0.41 s (125 degrees)."""
+        mat = sm.scene.materials
+        fat = np.flatnonzero(sm.cell_kind == "fat")
+        if not mat.tissue_contact or not fat.size:
+            return None
+        cm, sim = sm.cell, sm.scene.simulation
+        quads = np.array([cm.cell_vertices(c)[SKIN_QUAD] for c in fat], np.int64)
+        tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+        return TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
+                             mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
+                             sim.dt / sim.substeps, backend=sim.backend)
 
     @classmethod
     def from_scene(cls, scene):

@@ -67,3 +67,288 @@ class CylinderContact:
             raise ValueError("a contact candidate is not in the sub-model")
         return CylinderContact(self.point, self.axis, self.radius, self.half_length, verts,
                                self.k[keep], self.backend)
+
+
+# -- tissue against tissue ----------------------------------------------------
+def closest_on_triangles(p, a, b, c) -> np.ndarray:
+    """``(..., 3)`` the point of each triangle ``(a, b, c)`` nearest to ``p``
+    (arrays broadcasting to ``(..., 3)``; Ericson, *Real-Time Collision
+    Detection* 5.1.5, region by region, vectorized)."""
+    p, a, b, c = np.broadcast_arrays(*(np.asarray(x, float) for x in (p, a, b, c)))
+    ab, ac, ap = b - a, c - a, p - a
+    dot = lambda x, y: np.einsum("...i,...i->...", x, y)  # noqa: E731
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        den = va + vb + vc
+        v, w = vb / den, vc / den
+    face = a + v[..., None] * ab + w[..., None] * ac
+    conds = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
+             (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+             (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
+    picks = [a, b, c, a + t_ab[..., None] * ab, a + t_ac[..., None] * ac,
+             b + t_bc[..., None] * (c - b)]
+    out = face
+    for cond, pick in zip(conds[::-1], picks[::-1]):  # the first true condition wins
+        out = np.where(cond[..., None], pick, out)
+    return out
+
+
+def solid_angles(points, tri_pos) -> np.ndarray:
+    """``(n, m)`` the solid angle of each triangle (``tri_pos (m, 3, 3)``,
+    outward-oriented) seen from each point, over ``4 pi`` (van Oosterom-Strackee)."""
+    p = np.asarray(points, float)[:, None, None, :]
+    r = np.asarray(tri_pos, float)[None] - p  # (n, m, 3, 3)
+    ln = np.linalg.norm(r, axis=-1)
+    a, b, c = r[:, :, 0], r[:, :, 1], r[:, :, 2]
+    det = np.einsum("nmi,nmi->nm", a, np.cross(b, c))
+    la, lb, lc = ln[..., 0], ln[..., 1], ln[..., 2]
+    den = (la * lb * lc + np.einsum("nmi,nmi->nm", a, b) * lc
+           + np.einsum("nmi,nmi->nm", b, c) * la + np.einsum("nmi,nmi->nm", c, a) * lb)
+    return np.arctan2(det, den) / (2 * np.pi)
+
+
+def winding_numbers(points, tri_pos) -> np.ndarray:
+    """``(n,)`` generalized winding number of each point about a closed,
+    outward-oriented triangle surface (``tri_pos (m, 3, 3)``): ~1 inside, ~0
+    outside (Jacobson et al. 2013)."""
+    return solid_angles(points, tri_pos).sum(axis=1)
+
+
+class TissueContact:
+    """Contact between parts of the body that were apart at rest, as
+    position constraints projected with the volume constraint.
+
+    Candidate vertices (the skin's) are kept outside a set of surface
+    triangles (the skin's and the muscles' sides), one-sided: a candidate
+    whose projection falls inside a triangle's face at a signed distance
+    ``s`` along its outward normal with ``-depth < s < distance`` violates
+    ``C = s - distance >= 0``. Each sweep (:meth:`sweep`, called by
+    :class:`hybrid.elastic.volume.VolumeConstraint` between its own sweeps, so
+    incompressible tissue and contact are resolved together) moves every
+    violating pair apart, mass-weighted (``dl = -C / (w_p + sum_i b_i^2
+    w_i)``: the candidate by ``w_p n dl``, corner ``i`` by ``-w_i b_i n dl``,
+    ``b`` the projection's barycentric weights, ``w`` inverse masses, 0 on
+    bone-riding vertices), Jacobi-style: all pairs from the sweep's start
+    positions, each pair's ``dl`` divided by the most pairs any of its free
+    vertices is in (so a vertex in several does not overshoot), so the numpy
+    and numba backends agree to round-off. Each pair's impulses (``n dl`` and
+    ``-b_i n dl``) sum to zero; the integrator turns them into the velocity
+    correction (an inelastic contact: the approach velocity is removed) and,
+    on bone-riding corners, into loads on the bones. No friction.
+
+    Which pairs may touch: those farther than ``exclude`` apart at rest
+    (point-triangle distance). What is close at rest (a triangle's own and
+    neighbouring vertices, the skin over the muscle beneath it) is held
+    together by the cells and the volume constraint; contact is for what
+    meets only as the body moves: the back of the thigh against the calf,
+    the calf's skin against the hamstrings' bellies.
+
+    The sweeps run XPBD with a compliance: a pair acts as a spring of
+    ``frequency`` on its effective mass along the normal, taken implicitly
+    (``alpha = 1 / (w h)^2`` per unit inverse mass), so any stiffness is
+    stable; a hard constraint (infinite frequency) fought the incompressible
+    tissue squeezed behind the knee and the velocity correction turned the
+    fight into a blow-up.
+
+    Broad and near phase each step (:meth:`begin`): the candidates hashed
+    into a uniform grid (cells of ``exclude``, at least the reach), each
+    triangle's box grown by the reach looked up, and the pairs kept whose
+    candidate is within ``-depth < s < distance + SLACK`` with its projection
+    inside the face (numba, :func:`hybrid.elastic.kernels.near_contacts`; the
+    numpy reference tests every pair). The rest-time exclusion is a sorted key
+    list found once with scipy's k-d tree.
+
+    Args:
+        vert_rest: ``(nvert, 3)`` rest positions, m.
+        verts: ``(ncand,)`` candidate vertex ids.
+        tris: ``(ntri, 3)`` outward triangles (vertex ids).
+        distance: contact distance, m (candidates are kept this far out).
+        exclude: m. depth: m, how deep below a surface a candidate is still
+            pushed back out (less than the tissue behind it).
+        frequency: rad/s, the contact's stiffness (above). dt: the step, s.
+    """
+
+    #: m, how much closer than ``distance`` a pair may come during a step's sweeps
+    SLACK = 0.002
+    #: how far outside a face (barycentric) a pair is kept for the sweeps
+    BARY_TOL = 0.05
+
+    def __init__(self, vert_rest, verts, tris, distance: float = 0.003, exclude: float = 0.04,
+                 depth: float = 0.01, frequency: float = 2000.0, dt: float = 1e-3,
+                 backend: str = "auto"):
+        from .kernels import resolve_backend
+        self.backend = resolve_backend(backend)
+        self.verts = np.ascontiguousarray(verts, np.int64)
+        self.tris = np.ascontiguousarray(tris, np.int64).reshape(-1, 3)
+        if not (distance >= 0 and exclude >= 0 and depth > 0 and frequency > 0 and dt > 0):
+            raise ValueError("contact: distance and exclude must be >= 0; depth, frequency "
+                             "and dt > 0")
+        self.distance, self.depth, self.exclude = float(distance), float(depth), float(exclude)
+        #: XPBD compliance per unit inverse mass, ``1 / (w h)^2``
+        self.compliance = 1.0 / (float(frequency) * float(dt)) ** 2
+        #: the broad phase's grid cell, m
+        self.cell = max(self.exclude, self.distance + self.SLACK, self.depth, 1e-3)
+        self._excluded = self._rest_pairs(np.asarray(vert_rest, float))
+        self.active_v = self.active_t = np.zeros(0, np.int64)  # this step's near pairs
+        #: after the last sweep: pairs closer than ``distance``, the deepest
+        #: ``-s`` among them (m; -inf: none)
+        self.touching, self.deepest = 0, -np.inf
+
+    def _near_pairs(self, pos, reach: float):
+        """``(cand, tri)`` index pairs whose centroid distance is below the
+        triangle's radius plus ``reach``."""
+        from scipy.spatial import cKDTree
+        corners = pos[self.tris]
+        cen = corners.mean(axis=1)
+        rad = np.linalg.norm(corners - cen[:, None], axis=2).max(axis=1)
+        lists = cKDTree(cen).query_ball_point(pos[self.verts], rad.max() + reach)
+        cand = np.repeat(np.arange(len(self.verts)), [len(x) for x in lists])
+        tri = np.fromiter((t for x in lists for t in x), np.int64, len(cand))
+        keep = np.linalg.norm(pos[self.verts[cand]] - cen[tri], axis=1) < rad[tri] + reach
+        return cand[keep], tri[keep]
+
+    def _rest_pairs(self, rest) -> np.ndarray:
+        """Sorted keys ``cand * ntri + tri`` of the pairs within ``exclude`` at rest."""
+        cand, tri = self._near_pairs(rest, self.exclude)
+        q = closest_on_triangles(rest[self.verts[cand]],
+                                 *(rest[self.tris[tri, i]] for i in range(3)))
+        close = np.linalg.norm(rest[self.verts[cand]] - q, axis=1) < self.exclude
+        own = (self.tris[tri] == self.verts[cand][:, None]).any(axis=1)
+        return np.sort(cand[close | own] * len(self.tris) + tri[close | own])
+
+    def near_pairs(self, vert_pos: np.ndarray):
+        """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth < s <
+        distance + SLACK``, projection inside the face), not excluded, sorted."""
+        pos = np.ascontiguousarray(vert_pos, float)
+        if self.backend == "numba":
+            from .kernels import near_contacts
+            return near_contacts(pos, self.verts, self.tris, self.distance + self.SLACK,
+                                 self.depth, self._excluded, self.cell, self.BARY_TOL)
+        # the reference: every candidate against every triangle
+        nc, nt = len(self.verts), len(self.tris)
+        cand = np.repeat(np.arange(nc), nt)
+        tri = np.tile(np.arange(nt), nc)
+        s, bary, _ = _pair_geometry(pos, self.verts[cand], self.tris[tri])
+        near = ((s < self.distance + self.SLACK) & (s > -self.depth)
+                & (bary[:, 1:].min(axis=1) >= -self.BARY_TOL)
+                & (1.0 - bary[:, 1] - bary[:, 2] >= -self.BARY_TOL))
+        key = cand[near] * nt + tri[near]
+        if len(self._excluded):
+            i = np.minimum(np.searchsorted(self._excluded, key), len(self._excluded) - 1)
+            key = key[self._excluded[i] != key]
+        key = np.sort(key)
+        return key // nt, key % nt
+
+    def penetration(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(ncand,)`` how deep each candidate lies inside another part of the
+        surface, m (0: none). Of the triangles it may touch (those this contact
+        does not exclude), a candidate is inside when (a) their winding number
+        about it exceeds 3/4 (on its own stretch of a surface it sees about
+        half of the rest; surrounded, pushed through another part, about 1)
+        and (b) it lies behind the nearest of them (by its outward normal);
+        the depth is its distance to that one. (a) alone flags the apex of a
+        fold (the crease behind a flexed knee sees the fold's sides all round
+        it, in front of them), (b) alone every vertex of a convex limb (behind
+        the faces round the other side). For checks and reports (numpy)."""
+        pos = np.asarray(vert_pos, float)
+        nc, nt = len(self.verts), len(self.tris)
+        key = np.arange(nc)[:, None] * nt + np.arange(nt)[None, :]
+        i = np.minimum(np.searchsorted(self._excluded, key), max(len(self._excluded) - 1, 0))
+        free = self._excluded[i] != key if len(self._excluded) else np.ones(key.shape, bool)
+        a, b, c = (pos[self.tris[:, k]][None] for k in range(3))
+        p = pos[self.verts][:, None]
+        q = closest_on_triangles(p, a, b, c)  # (ncand, ntri, 3)
+        dist = np.where(free, np.linalg.norm(p - q, axis=2), np.inf)
+        near = dist.argmin(axis=1)
+        t = self.tris[near]
+        n = np.cross(pos[t[:, 1]] - pos[t[:, 0]], pos[t[:, 2]] - pos[t[:, 0]])
+        with np.errstate(invalid="ignore", divide="ignore"):
+            n /= np.linalg.norm(n, axis=1)[:, None]
+        side = np.einsum("ij,ij->i", pos[self.verts] - q[np.arange(nc), near], n)
+        wind = np.where(free, solid_angles(pos[self.verts], pos[self.tris]), 0.0).sum(axis=1)
+        inside = np.isfinite(dist.min(axis=1)) & (side < 0) & (wind > 0.75)
+        return np.where(inside, -side, 0.0)
+
+    def begin(self, vert_pos: np.ndarray) -> None:
+        """Before a step's sweeps: the pairs near contact (:meth:`near_pairs`)."""
+        cand, tri = self.near_pairs(vert_pos)
+        self.active_v = np.ascontiguousarray(self.verts[cand])
+        self.active_t = np.ascontiguousarray(tri)
+        self._count = np.zeros(len(vert_pos), np.int64)
+        self._scratch = np.zeros((len(self.active_v), 8))  # column 7: the multipliers
+
+    def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
+        """One Jacobi pass over the near pairs, in place on ``vert_pos``;
+        ``impulse`` (``(nvert, 3)``, kg m) gets each move's ``n dl`` terms."""
+        stat = np.array([0.0, -np.inf])
+        if self.backend == "numba":
+            from .kernels import project_contacts
+            project_contacts(vert_pos, inv_mass, self.active_v, self.active_t, self.tris,
+                             self.distance, self.depth, self.compliance, self._count,
+                             self._scratch, impulse, stat)
+        else:
+            lam = self._scratch[:, 7].copy()
+            _project_contacts_numpy(vert_pos, inv_mass, self.active_v, self.tris[self.active_t],
+                                    self.distance, self.depth, self.compliance, lam, impulse, stat)
+            self._scratch[:, 7] = lam
+        self.touching, self.deepest = int(stat[0]), float(stat[1])
+
+
+def _pair_geometry(pos, pair_v, corners):
+    """Per pair: the signed distance ``s`` of the vertex along its triangle's unit
+    normal ``n``, its projection's barycentric weights ``(npair, 3)`` and ``n``."""
+    p, a, b, c = pos[pair_v], pos[corners[:, 0]], pos[corners[:, 1]], pos[corners[:, 2]]
+    e1, e2 = b - a, c - a
+    n = np.cross(e1, e2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / np.linalg.norm(n, axis=1)[:, None]
+        r = p - a
+        s = np.einsum("ij,ij->i", r, n)
+        q = r - s[:, None] * n
+        d00, d01, d11 = (np.einsum("ij,ij->i", x, y) for x, y in ((e1, e1), (e1, e2), (e2, e2)))
+        d20, d21 = np.einsum("ij,ij->i", q, e1), np.einsum("ij,ij->i", q, e2)
+        den = d00 * d11 - d01 * d01
+        wb = (d11 * d20 - d01 * d21) / den
+        wc = (d00 * d21 - d01 * d20) / den
+    return s, np.stack([1.0 - wb - wc, wb, wc], axis=1), n
+
+
+def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, compliance, lam,
+                            impulse, stat):
+    """:meth:`TissueContact.sweep`'s numpy reference (of
+    :func:`hybrid.elastic.kernels.project_contacts`); ``lam (npair,)`` the
+    multipliers so far this step, updated."""
+    if not len(pair_v):
+        return
+    s, bary, n = _pair_geometry(pos, pair_v, corners)
+    ends = np.concatenate([pair_v[:, None], corners], axis=1)  # (npair, 4)
+    coef = np.concatenate([np.ones((len(s), 1)), -bary], axis=1)  # dC/dx_i = coef_i n
+    w = inv_mass[ends]
+    denom = np.einsum("ij,ij->i", coef * coef, w)
+    on = ((s < distance) & (s > -depth) & (bary >= 0).all(axis=1) & (denom > 0)
+          & np.isfinite(s))
+    if not on.any():
+        return
+    ends, coef, w = ends[on], coef[on], w[on]
+    free = w > 0
+    count = np.bincount(ends[free], minlength=len(pos))
+    most = np.where(free, count[ends], 0).max(axis=1)
+    alpha = compliance * denom[on]
+    dl = (-(s[on] - distance) - alpha * lam[on]) / (denom[on] + alpha) / most
+    lam[on] += dl
+    push = (coef * dl[:, None])[:, :, None] * n[on][:, None, :]  # (non, 4, 3): g_i dl
+    ends, w, push = ends.ravel(), w.ravel(), push.reshape(-1, 3)
+    for d in range(3):
+        pos[:, d] += np.bincount(ends, push[:, d] * w, len(pos))
+        impulse[:, d] += np.bincount(ends, push[:, d], len(pos))
+    stat[0] = on.sum()
+    stat[1] = float((-s[on]).max())

@@ -511,6 +511,181 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                     pos[v, d] += w[i] * gd
                     impulse[v, d] += gd
 
+
+def _near_contacts(pos, verts, tris, reach_out, reach_in, excluded, cell, bary_tol):
+    """:class:`hybrid.elastic.contact.TissueContact`'s broad and near phase in one
+    pass: the candidates ``verts`` hashed into a uniform grid of ``cell`` m
+    (a table twice their count, collisions told apart by the stored cell),
+    each triangle's box grown by the reach looked up, and the pairs kept whose
+    vertex lies ``-reach_in < s < reach_out`` off the triangle with its
+    projection inside (barycentric >= ``-bary_tol``) and whose key ``cand *
+    ntri + tri`` is not in the sorted ``excluded``. Returns the pairs'
+    ``(cand, tri)`` sorted by key (the numpy reference finds the same)."""
+    nv = verts.shape[0]
+    ntri = tris.shape[0]
+    size = 1
+    while size < 2 * nv:
+        size *= 2
+    cx = np.empty(nv, np.int64)
+    cy = np.empty(nv, np.int64)
+    cz = np.empty(nv, np.int64)
+    slot = np.empty(nv, np.int64)
+    head = np.zeros(size + 1, np.int64)
+    for i in range(nv):
+        v = verts[i]
+        cx[i] = int(np.floor(pos[v, 0] / cell))
+        cy[i] = int(np.floor(pos[v, 1] / cell))
+        cz[i] = int(np.floor(pos[v, 2] / cell))
+        slot[i] = ((cx[i] * 73856093) ^ (cy[i] * 19349663) ^ (cz[i] * 83492791)) & (size - 1)
+        head[slot[i] + 1] += 1
+    for k in range(size):
+        head[k + 1] += head[k]
+    fill = head[:size].copy()
+    order = np.empty(nv, np.int64)
+    for i in range(nv):
+        order[fill[slot[i]]] = i
+        fill[slot[i]] += 1
+    reach = max(reach_out, reach_in)
+    keys = []
+    for t in range(ntri):
+        ia, ib, ic = tris[t, 0], tris[t, 1], tris[t, 2]
+        bx0 = min(pos[ia, 0], min(pos[ib, 0], pos[ic, 0])) - reach
+        by0 = min(pos[ia, 1], min(pos[ib, 1], pos[ic, 1])) - reach
+        bz0 = min(pos[ia, 2], min(pos[ib, 2], pos[ic, 2])) - reach
+        bx1 = max(pos[ia, 0], max(pos[ib, 0], pos[ic, 0])) + reach
+        by1 = max(pos[ia, 1], max(pos[ib, 1], pos[ic, 1])) + reach
+        bz1 = max(pos[ia, 2], max(pos[ib, 2], pos[ic, 2])) + reach
+        e1x, e1y, e1z = pos[ib, 0] - pos[ia, 0], pos[ib, 1] - pos[ia, 1], pos[ib, 2] - pos[ia, 2]
+        e2x, e2y, e2z = pos[ic, 0] - pos[ia, 0], pos[ic, 1] - pos[ia, 1], pos[ic, 2] - pos[ia, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if not nn > 0.0:
+            continue
+        nx /= nn
+        ny /= nn
+        nz /= nn
+        d00 = e1x * e1x + e1y * e1y + e1z * e1z
+        d01 = e1x * e2x + e1y * e2y + e1z * e2z
+        d11 = e2x * e2x + e2y * e2y + e2z * e2z
+        den = d00 * d11 - d01 * d01
+        for gx in range(int(np.floor(bx0 / cell)), int(np.floor(bx1 / cell)) + 1):
+            for gy in range(int(np.floor(by0 / cell)), int(np.floor(by1 / cell)) + 1):
+                for gz in range(int(np.floor(bz0 / cell)), int(np.floor(bz1 / cell)) + 1):
+                    h = ((gx * 73856093) ^ (gy * 19349663) ^ (gz * 83492791)) & (size - 1)
+                    for j in range(head[h], head[h + 1]):
+                        i = order[j]
+                        if cx[i] != gx or cy[i] != gy or cz[i] != gz:
+                            continue
+                        v = verts[i]
+                        if not (bx0 <= pos[v, 0] <= bx1 and by0 <= pos[v, 1] <= by1
+                                and bz0 <= pos[v, 2] <= bz1):
+                            continue
+                        rx = pos[v, 0] - pos[ia, 0]
+                        ry = pos[v, 1] - pos[ia, 1]
+                        rz = pos[v, 2] - pos[ia, 2]
+                        s = rx * nx + ry * ny + rz * nz
+                        if not (s < reach_out and s > -reach_in):
+                            continue
+                        qx, qy, qz = rx - s * nx, ry - s * ny, rz - s * nz
+                        d20 = qx * e1x + qy * e1y + qz * e1z
+                        d21 = qx * e2x + qy * e2y + qz * e2z
+                        wb = (d11 * d20 - d01 * d21) / den
+                        wc = (d00 * d21 - d01 * d20) / den
+                        if not (wb >= -bary_tol and wc >= -bary_tol and 1.0 - wb - wc >= -bary_tol):
+                            continue
+                        key = i * ntri + t
+                        if excluded.shape[0]:
+                            e = np.searchsorted(excluded, key)
+                            if e < excluded.shape[0] and excluded[e] == key:
+                                continue
+                        keys.append(key)
+    out = np.empty(len(keys), np.int64)
+    for k in range(len(keys)):
+        out[k] = keys[k]
+    out.sort()
+    return out // ntri, out % ntri
+
+
+def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, compliance, count,
+                      scratch, impulse, stat):
+    """One Jacobi sweep of :class:`hybrid.elastic.contact.TissueContact`'s
+    constraints over the pairs ``(pair_v, tris[pair_t])`` (the same formulas and
+    order of sums as its numpy reference): each violating pair's ``dl`` from
+    the sweep's start positions, divided by the most pairs one of its free
+    vertices is in, then applied; XPBD with ``compliance`` (``1 / (k h^2)``, per
+    unit inverse mass), the pairs' multipliers accumulated in ``scratch[:, 7]``
+    (zero at a step's first sweep). ``count (nvert,)`` zero on entry and exit,
+    ``scratch (npair, 8)``; ``stat`` = (pairs violating, deepest ``-s``)."""
+    npair = pair_v.shape[0]
+    for i in range(npair):
+        scratch[i, 0] = 0.0  # dl (0: not violating)
+        v = pair_v[i]
+        ia, ib, ic = tris[pair_t[i], 0], tris[pair_t[i], 1], tris[pair_t[i], 2]
+        e1x, e1y, e1z = pos[ib, 0] - pos[ia, 0], pos[ib, 1] - pos[ia, 1], pos[ib, 2] - pos[ia, 2]
+        e2x, e2y, e2z = pos[ic, 0] - pos[ia, 0], pos[ic, 1] - pos[ia, 1], pos[ic, 2] - pos[ia, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+        nx /= nn
+        ny /= nn
+        nz /= nn
+        rx, ry, rz = pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1], pos[v, 2] - pos[ia, 2]
+        s = rx * nx + ry * ny + rz * nz
+        if not (s < distance and s > -depth):
+            continue
+        qx, qy, qz = rx - s * nx, ry - s * ny, rz - s * nz
+        d00 = e1x * e1x + e1y * e1y + e1z * e1z
+        d01 = e1x * e2x + e1y * e2y + e1z * e2z
+        d11 = e2x * e2x + e2y * e2y + e2z * e2z
+        d20 = qx * e1x + qy * e1y + qz * e1z
+        d21 = qx * e2x + qy * e2y + qz * e2z
+        den = d00 * d11 - d01 * d01
+        wb = (d11 * d20 - d01 * d21) / den
+        wc = (d00 * d21 - d01 * d20) / den
+        wa = 1.0 - wb - wc
+        if not (wa >= 0.0 and wb >= 0.0 and wc >= 0.0):
+            continue
+        denom = (inv_mass[v] + wa * wa * inv_mass[ia] + wb * wb * inv_mass[ib]
+                 + wc * wc * inv_mass[ic])
+        if not denom > 0.0:
+            continue
+        alpha = compliance * denom  # k per pair: m_eff (w h)^2 ... see TissueContact
+        scratch[i, 0] = (-(s - distance) - alpha * scratch[i, 7]) / (denom + alpha)
+        scratch[i, 1], scratch[i, 2], scratch[i, 3] = nx, ny, nz
+        scratch[i, 4], scratch[i, 5], scratch[i, 6] = wa, wb, wc
+        for u in (v, ia, ib, ic):
+            if inv_mass[u] > 0.0:
+                count[u] += 1
+        stat[0] += 1.0
+        if -s > stat[1]:
+            stat[1] = -s
+    for i in range(npair):
+        if scratch[i, 0] == 0.0:
+            continue
+        v = pair_v[i]
+        ends = (v, tris[pair_t[i], 0], tris[pair_t[i], 1], tris[pair_t[i], 2])
+        most = 0
+        for u in ends:
+            if inv_mass[u] > 0.0 and count[u] > most:
+                most = count[u]
+        dl = scratch[i, 0] / most
+        scratch[i, 7] += dl
+        for k in range(4):
+            u = ends[k]
+            g = dl if k == 0 else -scratch[i, 3 + k] * dl
+            for d in range(3):
+                gd = g * scratch[i, 1 + d]
+                pos[u, d] += inv_mass[u] * gd
+                impulse[u, d] += gd
+    for i in range(npair):
+        if scratch[i, 0] != 0.0:
+            count[pair_v[i]] = 0
+            for k in range(3):
+                count[tris[pair_t[i], k]] = 0
+
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
     # before its callers (numba's cache does not see a change to a callee: edit
@@ -524,6 +699,8 @@ if _AVAILABLE:
     worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
     rigid_velocities = numba.njit(**_options)(_rigid_velocities)
     project_volumes = numba.njit(**_options)(_project_volumes)
+    project_contacts = numba.njit(**_options)(_project_contacts)
+    near_contacts = numba.njit(**_options)(_near_contacts)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
-    rigid_velocities = project_volumes = None
+    rigid_velocities = project_volumes = project_contacts = near_contacts = None

@@ -150,10 +150,14 @@ class VolumeConstraint:
             5 (the scenes' default): 0.03 / 1.2 / 0.5 % (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
+        contact: a :class:`~hybrid.elastic.contact.TissueContact` whose sweeps
+            alternate with the cells' (or None).
     """
 
     def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto",
-                 tol: float = 0.0):
+                 tol: float = 0.0, contact=None):
+        #: a :class:`~hybrid.elastic.contact.TissueContact` swept with the cells, or None
+        self.contact = contact
         cells = np.asarray(cells, np.int64)
         if int(iterations) < 1:
             raise ValueError(f"volume iterations must be >= 1, got {iterations!r}")
@@ -206,22 +210,37 @@ class VolumeConstraint:
     def project(self, vert_pos: np.ndarray) -> np.ndarray:
         """Project ``vert_pos (nvert, 3)`` in place; returns ``(nvert, 3)`` the sum of
         ``g_i dl`` per vertex, kg m (``m dx`` on free vertices; on kinematic ones
-        the reaction: divided by ``h^2`` it is the force the bone receives)."""
+        the reaction: divided by ``h^2`` it is the force the bone receives).
+        With a :attr:`contact`, each sweep over the cells is followed by one
+        over the contact pairs."""
         impulse = np.zeros_like(vert_pos)
-        if not len(self.cells):
+        contact = self.contact
+        if not len(self.cells) and contact is None:
             return impulse
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            if self.backend == "numba":
-                from .kernels import project_volumes
-                m = self.model
-                project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
-                                m.cell_nvert, self._tri_local, self._tri_adr, self.v0,
-                                self.tol, self.iterations, impulse)
-            else:
-                for _ in range(self.iterations):
+            if contact is not None:
+                contact.begin(vert_pos)
+            if self.backend == "numba" and contact is None:  # all sweeps in one call
+                self._sweep_numba(vert_pos, impulse, self.iterations)
+                return impulse
+            for _ in range(self.iterations):
+                if self.backend == "numba":
+                    self._sweep_numba(vert_pos, impulse, 1)
+                else:
                     for arrays in self._colours:
                         self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
+                if contact is not None:
+                    contact.sweep(vert_pos, self.inv_mass, impulse)
         return impulse
+
+    def _sweep_numba(self, vert_pos, impulse, iterations: int) -> None:
+        if not len(self.cells):
+            return
+        from .kernels import project_volumes
+        m = self.model
+        project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
+                        m.cell_nvert, self._tri_local, self._tri_adr, self.v0, self.tol,
+                        iterations, impulse)
 
     @staticmethod
     def _sweep_colour(pos, impulse, tol, verts, owner, n, corner, tri_owner, gather, w, v0, moved):

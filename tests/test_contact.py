@@ -1,0 +1,179 @@
+"""Tissue against tissue (:class:`hybrid.elastic.contact.TissueContact`): the
+geometry helpers, both backends, a pressed patch, the knee in deep flexion."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hybrid.elastic.contact import TissueContact, closest_on_triangles, winding_numbers
+from hybrid.elastic.kernels import available
+
+BACKENDS = ["numpy"] + (["numba"] if available() else [])
+
+
+def _sheet(n: int, z: float, spacing: float = 0.01, flip: bool = False):
+    """An ``n x n`` grid of vertices at height ``z`` and its triangles (normal +z,
+    or -z with ``flip``)."""
+    x, y = np.meshgrid(np.arange(n) * spacing, np.arange(n) * spacing, indexing="ij")
+    pos = np.stack([x.ravel(), y.ravel(), np.full(n * n, z)], axis=1)
+    tris = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            a, b, c, d = i * n + j, (i + 1) * n + j, (i + 1) * n + j + 1, i * n + j + 1
+            tris += [(a, b, c), (a, c, d)]
+    tris = np.array(tris, np.int64)
+    return pos, tris[:, ::-1] if flip else tris
+
+
+def _two_sheets(gap: float, n: int = 6):
+    """A lower sheet facing up and an upper one facing down, ``gap`` apart at rest
+    (their rest is far apart, so they may touch), the upper one offset by half a
+    cell so its vertices project inside the lower sheet's faces."""
+    lo, tlo = _sheet(n, 0.0)
+    hi, thi = _sheet(n, 0.0, flip=True)
+    hi = hi + [0.003, 0.004, 0.0]
+    rest = np.concatenate([lo, hi + [0, 0, 0.5]])  # apart at rest
+    pos = np.concatenate([lo, hi + [0, 0, gap]])
+    tris = np.concatenate([tlo, thi + n * n])
+    return rest, pos, tris
+
+
+def test_closest_points_and_winding_numbers():
+    a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0.0, 1, 0])
+    pts = np.array([[0.2, 0.2, 1.0], [-1.0, -1.0, 0.0], [2.0, 0.0, 0.0], [0.6, 0.6, 0.0],
+                    [-0.5, 0.5, 0.3]])
+    want = np.array([[0.2, 0.2, 0], [0, 0, 0], [1, 0, 0], [0.5, 0.5, 0], [0, 0.5, 0]])
+    np.testing.assert_allclose(closest_on_triangles(pts, a, b, c), want, atol=1e-12)
+    # a unit cube's 12 outward triangles
+    v = np.array([[x, y, z] for x in (0, 1) for y in (0, 1) for z in (0, 1)], float)
+    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    w = winding_numbers(np.array([[0.5, 0.5, 0.5], [1.5, 0.5, 0.5], [0.1, 0.9, 0.2]]), v[f])
+    np.testing.assert_allclose(w, [1, 0, 1], atol=1e-9)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_contact_pushes_apart_with_zero_net_impulse(backend):
+    rest, pos, tris = _two_sheets(gap=0.001)
+    n = len(pos)
+    inv_mass = np.full(n, 1 / 0.004)
+    c = TissueContact(rest, np.arange(n), tris, distance=0.003, exclude=0.02, depth=0.01,
+                      frequency=1e6, dt=1e-3, backend=backend)
+    p = pos.copy()
+    impulse = np.zeros_like(p)
+    c.begin(p)
+    assert len(c.active_v) > 0
+    for _ in range(20):
+        c.sweep(p, inv_mass, impulse)
+    np.testing.assert_allclose(impulse.sum(axis=0), 0.0, atol=1e-15)  # between tissues
+    np.testing.assert_allclose(impulse * inv_mass[:, None], p - pos, atol=1e-15)
+    gap = p[36:, 2].mean() - p[:36, 2].mean()
+    assert gap > 0.0028  # pushed out to about the contact distance (from 1 mm)
+
+
+def test_contact_backends_agree():
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    rest, pos, tris = _two_sheets(gap=0.0015)
+    rng = np.random.default_rng(3)
+    pos = pos + rng.normal(0, 3e-4, pos.shape)
+    out = []
+    for backend in BACKENDS:
+        c = TissueContact(rest, np.arange(len(pos)), tris, exclude=0.02, backend=backend)
+        p, impulse = pos.copy(), np.zeros_like(pos)
+        cand, tri = c.near_pairs(p)
+        c.begin(p)
+        for _ in range(5):
+            c.sweep(p, np.full(len(p), 250.0), impulse)
+        out.append((cand, tri, p, impulse))
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
+    np.testing.assert_allclose(out[0][2], out[1][2], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(out[0][3], out[1][3], rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_pressed_patch_stops_at_the_contact_distance(backend):
+    """The upper sheet falls at 0.5 m/s under gravity onto the lower one, which
+    is held (zero inverse mass); the projection with its velocity correction
+    stops it at the contact distance (less the compliance's sag, g / w^2 =
+    2.5 micrometres at 2,000 rad/s) and leaves it at rest. (Its last row and
+    column hang past the lower sheet's edge and fall on.)"""
+    rest, pos, tris = _two_sheets(gap=0.02)
+    n = len(pos)
+    upper = np.arange(36, n)
+    inv_mass = np.zeros(n)
+    inv_mass[upper] = 1 / 0.004
+    dt, g = 1e-3, 9.81
+    c = TissueContact(rest, upper, tris[:50], distance=0.003, exclude=0.02, depth=0.01,
+                      frequency=2000.0, dt=dt, backend=backend)
+    vel = np.zeros_like(pos)
+    vel[upper, 2] = -0.5
+    p = pos.copy()
+    for _ in range(400):
+        vel[upper, 2] -= g * dt
+        p[upper] += dt * vel[upper]
+        impulse = np.zeros_like(p)
+        c.begin(p)
+        for _ in range(5):
+            c.sweep(p, inv_mass, impulse)
+        vel += impulse * inv_mass[:, None] / dt
+    over = upper[(p[upper, 0] < 0.05) & (p[upper, 1] < 0.05)]
+    assert len(over) == 25
+    gap = p[over, 2]
+    assert np.all(np.abs(gap - (0.003 - g / 2000.0**2)) < 1e-6), (gap.min(), gap.max())
+    assert np.abs(vel[over, 2]).max() < 1e-3
+
+
+def test_pairs_close_at_rest_never_touch():
+    """A sheet's own neighbours lie in its plane (s = 0 < distance): excluded."""
+    pos, tris = _sheet(6, 0.0)
+    c = TissueContact(pos, np.arange(len(pos)), tris, exclude=0.02)
+    cand, _ = c.near_pairs(pos + np.random.default_rng(0).normal(0, 1e-4, pos.shape))
+    assert len(cand) == 0
+
+
+def test_bad_contact_settings_are_refused():
+    pos, tris = _sheet(3, 0.0)
+    with pytest.raises(ValueError, match="depth"):
+        TissueContact(pos, np.arange(9), tris, depth=0.0)
+
+
+def _held(angle: float, contact: bool):
+    from hybrid.report.runs import smooth_drive
+    from hybrid.scene import load_scene
+    sc = load_scene("knee_flexion")
+    body = smooth_drive(sc.body, angle, 0.5, 2.0)
+    act = dataclasses.replace(sc.activation, muscles="none")
+    mat = dataclasses.replace(sc.materials, tissue_contact=contact)
+    return dataclasses.replace(sc, body=body, activation=act, excitations=(),
+                               materials=mat).with_overrides(duration=0.7)
+
+
+def test_deep_flexion_contact_keeps_skin_off_skin():
+    """Driven to 125 deg and held: with contact, no cell inverts, every fat cell
+    keeps J in [0.85, 1.2], and far fewer skin vertices lie more than 1 mm below
+    another part of the skin than without (measured: 4 against 23; the worst
+    stays ~28 mm, vertices that slipped past an edge of the 25 x 33 mm skin
+    triangles into the crease; see the README)."""
+    from hybrid.simulation import SimulatorBase
+    from hybrid.solvers import make_simulator
+    deep = {}
+    for contact in (False, True):
+        sim = make_simulator(_held(125.0, contact))
+        for _ in range(700):
+            sim.step()
+        assert abs(np.degrees(sim.angle) - 125.0) < 0.1
+        pos = sim.state.vert_pos
+        j = sim.sm.cell.volumes(pos) / sim.sm.cell.cell_volume
+        fat = sim.sm.cell_kind == "fat"
+        if contact:
+            assert j.min() > 0 and 0.85 <= j[fat].min() and j[fat].max() <= 1.2
+            probe = sim.tissue_contact
+        else:
+            on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True)
+            probe = SimulatorBase._tissue_contact(
+                dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
+        deep[contact] = int((probe.penetration(pos) > 1e-3).sum())
+    assert deep[False] >= 10 and deep[True] <= deep[False] // 3, deep
