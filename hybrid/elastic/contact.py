@@ -159,13 +159,16 @@ class TissueContact:
     tissue squeezed behind the knee and the velocity correction turned the
     fight into a blow-up.
 
-    Broad and near phase each step (:meth:`begin`): the candidates hashed
-    into a uniform grid (cells of ``exclude``, at least the reach), each
-    triangle's box grown by the reach looked up, and the pairs kept whose
-    candidate is within ``-depth < s < distance + SLACK`` with its projection
+    Broad and near phase (:meth:`near_pairs`): the candidates hashed into a
+    uniform grid (cells of ``exclude``, at least the reach), each triangle's
+    box grown by the reach looked up, and the pairs kept whose candidate is
+    within ``-depth - slack < s < distance + slack`` with its projection
     inside the face (numba, :func:`hybrid.elastic.kernels.near_contacts`; the
-    numpy reference tests every pair). The rest-time exclusion is a sorted key
-    list found once with scipy's k-d tree.
+    numpy reference tests every pair). :meth:`begin` keeps such a list with a
+    slack of :attr:`MARGIN` over the steps until some surface vertex has
+    moved half of it (every few steps while the shank swings, never while it
+    rests); the sweeps test every pair of it. The rest-time exclusion is a
+    sorted key list found once with scipy's k-d tree.
 
     Args:
         vert_rest: ``(nvert, 3)`` rest positions, m.
@@ -181,6 +184,8 @@ class TissueContact:
     SLACK = 0.002
     #: how far outside a face (barycentric) a pair is kept for the sweeps
     BARY_TOL = 0.05
+    #: m, the slack of the pair list kept over steps (:meth:`begin`)
+    MARGIN = 0.01
 
     def __init__(self, vert_rest, verts, tris, distance: float = 0.003, exclude: float = 0.04,
                  depth: float = 0.01, frequency: float = 2000.0, dt: float = 1e-3,
@@ -198,7 +203,14 @@ class TissueContact:
         #: the broad phase's grid cell, m
         self.cell = max(self.exclude, self.distance + self.SLACK, self.depth, 1e-3)
         self._excluded = self._rest_pairs(np.asarray(vert_rest, float))
-        self.active_v = self.active_t = np.zeros(0, np.int64)  # this step's near pairs
+        # the same per candidate (CSR rows of sorted triangle ids) for the kernel
+        nt = len(self.tris)
+        self._excl_tri = np.ascontiguousarray(self._excluded % nt)
+        self._excl_adr = np.searchsorted(self._excluded, np.arange(len(self.verts) + 1) * nt)
+        self._involved = np.unique(np.concatenate([self.verts, self.tris.ravel()]))
+        self._ref = None  # the surface's positions when the pair list was made
+        self.rebuilds = 0  # pair lists made so far
+        self.active_v = self.active_t = np.zeros(0, np.int64)  # the pairs the sweeps look at
         #: after the last sweep: pairs closer than ``distance``, the deepest
         #: ``-s`` among them (m; -inf: none)
         self.touching, self.deepest = 0, -np.inf
@@ -225,20 +237,23 @@ class TissueContact:
         own = (self.tris[tri] == self.verts[cand][:, None]).any(axis=1)
         return np.sort(cand[close | own] * len(self.tris) + tri[close | own])
 
-    def near_pairs(self, vert_pos: np.ndarray):
-        """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth < s <
-        distance + SLACK``, projection inside the face), not excluded, sorted."""
+    def near_pairs(self, vert_pos: np.ndarray, slack: float | None = None):
+        """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth -
+        slack < s < distance + slack``, projection inside the face), not
+        excluded, sorted (``slack`` default :attr:`SLACK`)."""
         pos = np.ascontiguousarray(vert_pos, float)
+        slack = self.SLACK if slack is None else float(slack)
         if self.backend == "numba":
             from .kernels import near_contacts
-            return near_contacts(pos, self.verts, self.tris, self.distance + self.SLACK,
-                                 self.depth, self._excluded, self.cell, self.BARY_TOL)
+            return near_contacts(pos, self.verts, self.tris, self.distance + slack,
+                                 self.depth + slack, self._excl_adr, self._excl_tri, self.cell,
+                                 self.BARY_TOL)
         # the reference: every candidate against every triangle
         nc, nt = len(self.verts), len(self.tris)
         cand = np.repeat(np.arange(nc), nt)
         tri = np.tile(np.arange(nt), nc)
         s, bary, _ = _pair_geometry(pos, self.verts[cand], self.tris[tri])
-        near = ((s < self.distance + self.SLACK) & (s > -self.depth)
+        near = ((s < self.distance + slack) & (s > -self.depth - slack)
                 & (bary[:, 1:].min(axis=1) >= -self.BARY_TOL)
                 & (1.0 - bary[:, 1] - bary[:, 2] >= -self.BARY_TOL))
         key = cand[near] * nt + tri[near]
@@ -279,12 +294,25 @@ class TissueContact:
         return np.where(inside, -side, 0.0)
 
     def begin(self, vert_pos: np.ndarray) -> None:
-        """Before a step's sweeps: the pairs near contact (:meth:`near_pairs`)."""
-        cand, tri = self.near_pairs(vert_pos)
+        """Before a step's sweeps: the pairs the sweeps look at, :meth:`near_pairs`
+        with a slack of :attr:`MARGIN`, kept over the steps until a surface
+        vertex has moved half of it (then a pair found anew cannot have come
+        from farther than the slack)."""
+        pos = np.ascontiguousarray(vert_pos, float)
+        if self._ref is not None:
+            moved = pos[self._involved] - self._ref
+            if np.einsum("ij,ij->i", moved, moved).max() < (0.5 * self.MARGIN) ** 2:
+                return self._fresh_multipliers()
+        cand, tri = self.near_pairs(pos, self.MARGIN)
         self.active_v = np.ascontiguousarray(self.verts[cand])
         self.active_t = np.ascontiguousarray(tri)
-        self._count = np.zeros(len(vert_pos), np.int64)
+        self._ref = pos[self._involved].copy()
+        self.rebuilds += 1
+        self._count = np.zeros(len(pos), np.int64)
         self._scratch = np.zeros((len(self.active_v), 8))  # column 7: the multipliers
+
+    def _fresh_multipliers(self) -> None:
+        self._scratch[:, 7] = 0.0
 
     def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
         """One Jacobi pass over the near pairs, in place on ``vert_pos``;

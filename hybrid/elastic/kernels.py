@@ -512,39 +512,47 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                     impulse[v, d] += gd
 
 
-def _near_contacts(pos, verts, tris, reach_out, reach_in, excluded, cell, bary_tol):
+def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, cell, bary_tol):
     """:class:`hybrid.elastic.contact.TissueContact`'s broad and near phase in one
     pass: the candidates ``verts`` hashed into a uniform grid of ``cell`` m
-    (a table twice their count, collisions told apart by the stored cell),
-    each triangle's box grown by the reach looked up, and the pairs kept whose
+    (a table twice their count; each entry keeps its cell's packed key and its
+    position, in table order, so a lookup reads one run of memory), each
+    triangle's box grown by the reach looked up, and the pairs kept whose
     vertex lies ``-reach_in < s < reach_out`` off the triangle with its
-    projection inside (barycentric >= ``-bary_tol``) and whose key ``cand *
-    ntri + tri`` is not in the sorted ``excluded``. Returns the pairs'
-    ``(cand, tri)`` sorted by key (the numpy reference finds the same)."""
+    projection inside (barycentric >= ``-bary_tol``) and whose triangle is not
+    among the candidate's excluded ones (``excl_tri[excl_adr[i]:excl_adr[i +
+    1]]``, sorted). Returns the pairs' ``(cand, tri)`` sorted (the numpy
+    reference finds the same)."""
     nv = verts.shape[0]
     ntri = tris.shape[0]
     size = 1
     while size < 2 * nv:
         size *= 2
-    cx = np.empty(nv, np.int64)
-    cy = np.empty(nv, np.int64)
-    cz = np.empty(nv, np.int64)
+    off = 1 << 20  # cell coordinates made positive, 21 bits each in the packed key
+    key = np.empty(nv, np.int64)
     slot = np.empty(nv, np.int64)
     head = np.zeros(size + 1, np.int64)
     for i in range(nv):
         v = verts[i]
-        cx[i] = int(np.floor(pos[v, 0] / cell))
-        cy[i] = int(np.floor(pos[v, 1] / cell))
-        cz[i] = int(np.floor(pos[v, 2] / cell))
-        slot[i] = ((cx[i] * 73856093) ^ (cy[i] * 19349663) ^ (cz[i] * 83492791)) & (size - 1)
+        gx = int(np.floor(pos[v, 0] / cell))
+        gy = int(np.floor(pos[v, 1] / cell))
+        gz = int(np.floor(pos[v, 2] / cell))
+        key[i] = ((gx + off) << 42) | ((gy + off) << 21) | (gz + off)
+        slot[i] = ((gx * 73856093) ^ (gy * 19349663) ^ (gz * 83492791)) & (size - 1)
         head[slot[i] + 1] += 1
     for k in range(size):
         head[k + 1] += head[k]
     fill = head[:size].copy()
-    order = np.empty(nv, np.int64)
+    e_cand = np.empty(nv, np.int64)  # table order: candidate, packed cell, position
+    e_key = np.empty(nv, np.int64)
+    e_pos = np.empty((nv, 3))
     for i in range(nv):
-        order[fill[slot[i]]] = i
+        j = fill[slot[i]]
         fill[slot[i]] += 1
+        e_cand[j] = i
+        e_key[j] = key[i]
+        for d in range(3):
+            e_pos[j, d] = pos[verts[i], d]
     reach = max(reach_out, reach_in)
     keys = []
     for t in range(ntri):
@@ -574,17 +582,16 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excluded, cell, bary_t
             for gy in range(int(np.floor(by0 / cell)), int(np.floor(by1 / cell)) + 1):
                 for gz in range(int(np.floor(bz0 / cell)), int(np.floor(bz1 / cell)) + 1):
                     h = ((gx * 73856093) ^ (gy * 19349663) ^ (gz * 83492791)) & (size - 1)
+                    want = ((gx + off) << 42) | ((gy + off) << 21) | (gz + off)
                     for j in range(head[h], head[h + 1]):
-                        i = order[j]
-                        if cx[i] != gx or cy[i] != gy or cz[i] != gz:
+                        if e_key[j] != want:
                             continue
-                        v = verts[i]
-                        if not (bx0 <= pos[v, 0] <= bx1 and by0 <= pos[v, 1] <= by1
-                                and bz0 <= pos[v, 2] <= bz1):
+                        px, py, pz = e_pos[j, 0], e_pos[j, 1], e_pos[j, 2]
+                        if not (bx0 <= px <= bx1 and by0 <= py <= by1 and bz0 <= pz <= bz1):
                             continue
-                        rx = pos[v, 0] - pos[ia, 0]
-                        ry = pos[v, 1] - pos[ia, 1]
-                        rz = pos[v, 2] - pos[ia, 2]
+                        rx = px - pos[ia, 0]
+                        ry = py - pos[ia, 1]
+                        rz = pz - pos[ia, 2]
                         s = rx * nx + ry * ny + rz * nz
                         if not (s < reach_out and s > -reach_in):
                             continue
@@ -595,12 +602,17 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excluded, cell, bary_t
                         wc = (d00 * d21 - d01 * d20) / den
                         if not (wb >= -bary_tol and wc >= -bary_tol and 1.0 - wb - wc >= -bary_tol):
                             continue
-                        key = i * ntri + t
-                        if excluded.shape[0]:
-                            e = np.searchsorted(excluded, key)
-                            if e < excluded.shape[0] and excluded[e] == key:
-                                continue
-                        keys.append(key)
+                        i = e_cand[j]
+                        lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
+                        while lo_e < hi_e:  # binary search of the candidate's row
+                            mid = (lo_e + hi_e) // 2
+                            if excl_tri[mid] < t:
+                                lo_e = mid + 1
+                            else:
+                                hi_e = mid
+                        if lo_e < excl_adr[i + 1] and excl_tri[lo_e] == t:
+                            continue
+                        keys.append(i * ntri + t)
     out = np.empty(len(keys), np.int64)
     for k in range(len(keys)):
         out[k] = keys[k]
