@@ -129,8 +129,9 @@ class MaterialSettings:
     # tissue against tissue (hybrid.elastic.contact.TissueContact): the skin's
     # vertices kept contact_distance off the skin where they were apart at rest
     # (farther than contact_exclude): the back of the thigh on the calf;
-    # projected with the volume constraint's sweeps
-    tissue_contact: bool = _f(True, Flag())
+    # projected with the volume constraint's sweeps. Off by default: on the
+    # phantom's 25 x 33 mm skin quads it leaves folds at the crease (README)
+    tissue_contact: bool = _f(False, Flag())
     contact_distance: float = _f(0.003, Number(0.0, 0.05, unit="m"))
     contact_exclude: float = _f(0.04, Number(0.0, 0.5, unit="m"))
     # rad/s: a pair in contact acts as a spring of this frequency on its

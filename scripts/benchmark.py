@@ -181,11 +181,19 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     two = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
                                                                 volume_iterations=2))
     paper = load_scene("knee_flexion_paper_model").with_overrides(duration=duration)
+    # what the fat's volume and the tissue contact cost (issue 13): the muscles'
+    # volume alone, and the default plus the contact
+    muscle_only = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, volume_constraint="muscle"))
+    contact = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                                    tissue_contact=True))
     variants = {"default": sc, "numpy_backend": sc.with_overrides(backend="numpy"),
-                "volume_iterations_2": two, "paper_model_multirate": paper}
+                "volume_iterations_2": two, "paper_model_multirate": paper,
+                "fat_volume_off": muscle_only, "tissue_contact": contact}
     with tempfile.TemporaryDirectory() as d:
         run_scene(sc.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         run_scene(paper.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
+        run_scene(contact.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         for key, scv in variants.items():
             walls = _knee_runs(scv, repeat if key == "default" else 1, d)
             out[key] = {"wall_per_sim_s_best": min(walls),
@@ -285,8 +293,12 @@ def main(argv=None) -> int:
               f"{d['substeps']} substep, {d['stiff_substeps']} stiff substeps, numba), results "
               f"file written: {d['wall_per_sim_s_best']:.3f} s wall per simulated s (best of "
               f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
-        for key in ("numpy_backend", "volume_iterations_2", "paper_model_multirate"):
+        for key in ("numpy_backend", "volume_iterations_2", "paper_model_multirate",
+                    "fat_volume_off", "tissue_contact"):
             print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
+        base, full = (knee[k]["wall_per_sim_s_best"] for k in ("fat_volume_off", "tissue_contact"))
+        print(f"  the fat's volume and the tissue contact together: {1 - base / full:.0%} of "
+              f"a step with both")
         print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg "
               f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "
               f"{d['peak_rss_short_mb']:.0f} MB for a {d['duration'] / 2:g} s run, "

@@ -189,8 +189,7 @@ def test_without_the_constraint_the_volumes_drift():
     sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
                                                                volume_constraint="none"))
     sim = HybridSimulator.from_scene(sc)
-    # the projection is there for the tissue contact alone: it keeps no cell's volume
-    assert sim.integrator.volume.cells.size == 0 and sim.integrator.volume.contact is not None
+    assert sim.integrator.volume is None
     cm = sim.sm.cell
     fat = np.flatnonzero(sim.sm.cell_kind == "fat")
     v0 = cm.volumes(cm.vert_rest)[fat]
