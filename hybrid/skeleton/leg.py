@@ -1,8 +1,10 @@
 """The lower-limb skeleton of the phantom: bodies, joints, inertia.
 
 Bodies: ``hip_bone`` (fixed to the world), ``femur`` (hip hinge), ``tibia``
-(knee hinge; carries the fibula's mesh), ``patella`` (welded to the tibia: the
-patellar ligament is taken as inextensible), ``foot`` (ankle hinge). Hinge axes
+(knee hinge; carries the fibula's mesh), ``patella`` (welded to the femur, so
+the quadriceps do not cross the knee; welded to the tibia instead, the
+passive quadriceps' cells stretched round the front of the knee and the knee
+scene diverged at 0.41 s, 101 degrees), ``foot`` (ankle hinge). Hinge axes
 are medial-lateral (x). Positive knee angle = flexion (the foot moves
 posteriorly), so the knee axis is -x; positive hip angle = flexion, positive
 ankle angle = dorsiflexion: OpenSim's signs for ``hip_flexion_r``,
