@@ -512,6 +512,41 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                     impulse[v, d] += gd
 
 
+def _triangle_frame(pos, ia, ib, ic):
+    """Triangle ``(ia, ib, ic)`` for point projections: its edges ``e1 = b - a``,
+    ``e2 = c - a``, unit normal ``n`` (``nn``: the normal's length before, 0
+    for a degenerate one) and the Gram terms ``d00, d01, d11, den`` of the
+    barycentric solve, as one tuple."""
+    e1x, e1y, e1z = pos[ib, 0] - pos[ia, 0], pos[ib, 1] - pos[ia, 1], pos[ib, 2] - pos[ia, 2]
+    e2x, e2y, e2z = pos[ic, 0] - pos[ia, 0], pos[ic, 1] - pos[ia, 1], pos[ic, 2] - pos[ia, 2]
+    nx = e1y * e2z - e1z * e2y
+    ny = e1z * e2x - e1x * e2z
+    nz = e1x * e2y - e1y * e2x
+    nn = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn > 0.0:
+        nx /= nn
+        ny /= nn
+        nz /= nn
+    d00 = e1x * e1x + e1y * e1y + e1z * e1z
+    d01 = e1x * e2x + e1y * e2y + e1z * e2z
+    d11 = e2x * e2x + e2y * e2y + e2z * e2z
+    return (e1x, e1y, e1z, e2x, e2y, e2z, nx, ny, nz, nn, d00, d01, d11, d00 * d11 - d01 * d01)
+
+
+def _on_triangle(rx, ry, rz, f):
+    """``(s, wa, wb, wc)``: the signed distance along the unit normal of a point
+    at ``r`` from the triangle's first corner and its projection's barycentric
+    weights (``f``: :func:`_triangle_frame`)."""
+    e1x, e1y, e1z, e2x, e2y, e2z, nx, ny, nz, _, d00, d01, d11, den = f
+    s = rx * nx + ry * ny + rz * nz
+    qx, qy, qz = rx - s * nx, ry - s * ny, rz - s * nz
+    d20 = qx * e1x + qy * e1y + qz * e1z
+    d21 = qx * e2x + qy * e2y + qz * e2z
+    wb = (d11 * d20 - d01 * d21) / den
+    wc = (d00 * d21 - d01 * d20) / den
+    return s, 1.0 - wb - wc, wb, wc
+
+
 def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, cell, bary_tol):
     """:class:`hybrid.elastic.contact.TissueContact`'s broad and near phase in one
     pass: the candidates ``verts`` hashed into a uniform grid of ``cell`` m
@@ -563,21 +598,9 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ce
         bx1 = max(pos[ia, 0], max(pos[ib, 0], pos[ic, 0])) + reach
         by1 = max(pos[ia, 1], max(pos[ib, 1], pos[ic, 1])) + reach
         bz1 = max(pos[ia, 2], max(pos[ib, 2], pos[ic, 2])) + reach
-        e1x, e1y, e1z = pos[ib, 0] - pos[ia, 0], pos[ib, 1] - pos[ia, 1], pos[ib, 2] - pos[ia, 2]
-        e2x, e2y, e2z = pos[ic, 0] - pos[ia, 0], pos[ic, 1] - pos[ia, 1], pos[ic, 2] - pos[ia, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-        if not nn > 0.0:
+        frame = _triangle_frame(pos, ia, ib, ic)
+        if not frame[9] > 0.0:
             continue
-        nx /= nn
-        ny /= nn
-        nz /= nn
-        d00 = e1x * e1x + e1y * e1y + e1z * e1z
-        d01 = e1x * e2x + e1y * e2y + e1z * e2z
-        d11 = e2x * e2x + e2y * e2y + e2z * e2z
-        den = d00 * d11 - d01 * d01
         for gx in range(int(np.floor(bx0 / cell)), int(np.floor(bx1 / cell)) + 1):
             for gy in range(int(np.floor(by0 / cell)), int(np.floor(by1 / cell)) + 1):
                 for gz in range(int(np.floor(bz0 / cell)), int(np.floor(bz1 / cell)) + 1):
@@ -589,18 +612,10 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ce
                         px, py, pz = e_pos[j, 0], e_pos[j, 1], e_pos[j, 2]
                         if not (bx0 <= px <= bx1 and by0 <= py <= by1 and bz0 <= pz <= bz1):
                             continue
-                        rx = px - pos[ia, 0]
-                        ry = py - pos[ia, 1]
-                        rz = pz - pos[ia, 2]
-                        s = rx * nx + ry * ny + rz * nz
-                        if not (s < reach_out and s > -reach_in):
-                            continue
-                        qx, qy, qz = rx - s * nx, ry - s * ny, rz - s * nz
-                        d20 = qx * e1x + qy * e1y + qz * e1z
-                        d21 = qx * e2x + qy * e2y + qz * e2z
-                        wb = (d11 * d20 - d01 * d21) / den
-                        wc = (d00 * d21 - d01 * d20) / den
-                        if not (wb >= -bary_tol and wc >= -bary_tol and 1.0 - wb - wc >= -bary_tol):
+                        s, wa, wb, wc = _on_triangle(px - pos[ia, 0], py - pos[ia, 1],
+                                                     pz - pos[ia, 2], frame)
+                        if not (s < reach_out and s > -reach_in and wa >= -bary_tol
+                                and wb >= -bary_tol and wc >= -bary_tol):
                             continue
                         i = e_cand[j]
                         lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
@@ -635,31 +650,13 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, comp
         scratch[i, 0] = 0.0  # dl (0: not violating)
         v = pair_v[i]
         ia, ib, ic = tris[pair_t[i], 0], tris[pair_t[i], 1], tris[pair_t[i], 2]
-        e1x, e1y, e1z = pos[ib, 0] - pos[ia, 0], pos[ib, 1] - pos[ia, 1], pos[ib, 2] - pos[ia, 2]
-        e2x, e2y, e2z = pos[ic, 0] - pos[ia, 0], pos[ic, 1] - pos[ia, 1], pos[ic, 2] - pos[ia, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
-        nn = np.sqrt(nx * nx + ny * ny + nz * nz)
-        nx /= nn
-        ny /= nn
-        nz /= nn
-        rx, ry, rz = pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1], pos[v, 2] - pos[ia, 2]
-        s = rx * nx + ry * ny + rz * nz
-        if not (s < distance and s > -depth):
+        frame = _triangle_frame(pos, ia, ib, ic)
+        s, wa, wb, wc = _on_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
+                                     pos[v, 2] - pos[ia, 2], frame)
+        if not (frame[9] > 0.0 and s < distance and s > -depth and wa >= 0.0 and wb >= 0.0
+                and wc >= 0.0):
             continue
-        qx, qy, qz = rx - s * nx, ry - s * ny, rz - s * nz
-        d00 = e1x * e1x + e1y * e1y + e1z * e1z
-        d01 = e1x * e2x + e1y * e2y + e1z * e2z
-        d11 = e2x * e2x + e2y * e2y + e2z * e2z
-        d20 = qx * e1x + qy * e1y + qz * e1z
-        d21 = qx * e2x + qy * e2y + qz * e2z
-        den = d00 * d11 - d01 * d01
-        wb = (d11 * d20 - d01 * d21) / den
-        wc = (d00 * d21 - d01 * d20) / den
-        wa = 1.0 - wb - wc
-        if not (wa >= 0.0 and wb >= 0.0 and wc >= 0.0):
-            continue
+        nx, ny, nz = frame[6], frame[7], frame[8]
         denom = (inv_mass[v] + wa * wa * inv_mass[ia] + wb * wb * inv_mass[ib]
                  + wc * wc * inv_mass[ic])
         if not denom > 0.0:
@@ -704,6 +701,8 @@ if _AVAILABLE:
     # a caller too, or clear hybrid/elastic/__pycache__, when changing it)
     _volume_gradient = numba.njit(**_options)(_volume_gradient)
     _gather_centred = numba.njit(**_options)(_gather_centred)
+    _triangle_frame = numba.njit(**_options)(_triangle_frame)
+    _on_triangle = numba.njit(**_options)(_on_triangle)
     _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
     _cylinder_forces_jit = cylinder_forces = numba.njit(**_options)(_cylinder_forces)
     _anchor_forces = numba.njit(**_options)(_anchor_forces)
