@@ -120,7 +120,7 @@ class MaterialSettings:
     # :class:`hybrid.elastic.volume.VolumeConstraint`): none, muscle, fat or all
     volume_constraint: str = _f("all", Choice("none", "muscle", "fat", "all"))
     # Gauss-Seidel sweeps per step: 5 keep every muscle cell of the knee within
-    # 1.2 % (4: 3.6 %, 2: 13 %)
+    # 2.1 % (4: 3.8 %, 2: 17 %)
     volume_iterations: int = _f(5, _count(1, 50))
     # a cell within this relative volume error is not updated (0: every cell;
     # 1e-4 saves ~10 % of the knee's step, but runs that differ by round-off,

@@ -145,9 +145,9 @@ class VolumeConstraint:
             skip is a yes/no decision, so two runs that differ by round-off
             (the coupled and the pure solver) then differ by up to ~tol.
         iterations: sweeps per projection (>= 1). On the knee scene (1.5 s,
-            every step) 2 keep every muscle within 0.34 %, every muscle cell
-            within 13 % and every fat cell within 5.3 %; 4: 0.07 / 3.6 / 0.7 %;
-            5 (the scenes' default): 0.03 / 1.2 / 0.5 % (tests/test_fibres.py).
+            every step) 2 keep every muscle within 0.42 %, every muscle cell
+            within 17 % and every fat cell within 5.3 %; 4: 0.11 / 3.8 / 1.0 %;
+            5 (the scenes' default): 0.04 / 2.1 / 0.5 % (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
         contact: a :class:`~hybrid.elastic.contact.TissueContact` whose sweeps
