@@ -119,9 +119,13 @@ class MaterialSettings:
     # the cells whose volume a constraint keeps (projected after every step,
     # :class:`hybrid.elastic.volume.VolumeConstraint`): none, muscle, fat or all
     volume_constraint: str = _f("all", Choice("none", "muscle", "fat", "all"))
-    # Gauss-Seidel sweeps per step: 5 keep every muscle cell of the knee within
-    # 2.1 % (4: 3.8 %, 2: 17 %)
+    # Gauss-Seidel sweeps per step over the muscle cells: 5 keep every muscle
+    # cell of the knee within 1.9 % (all cells at 4: 3.8 %, 2: 17 %)
     volume_iterations: int = _f(5, _count(1, 50))
+    # the same over the fat cells (the first sweeps take every cell, the last
+    # only the muscles'): 3 keep every fat cell within 2 % and save ~10 % of a
+    # step against 5 (0.5 %)
+    fat_volume_iterations: int = _f(3, _count(1, 50))
     # a cell within this relative volume error is not updated (0: every cell;
     # 1e-4 saves ~10 % of the knee's step, but runs that differ by round-off,
     # hybrid and pure, then differ by ~that)

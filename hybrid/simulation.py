@@ -166,8 +166,10 @@ class SimulatorBase(abc.ABC):
         cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
         if not cells.size and contact is None:
             return None
-        return VolumeConstraint(sm.cell, cells, mat.volume_iterations, sim.backend,
-                                mat.volume_tolerance, contact)
+        sweeps = np.where(sm.cell_kind[cells] == "fat", mat.fat_volume_iterations,
+                          mat.volume_iterations) if cells.size else mat.volume_iterations
+        return VolumeConstraint(sm.cell, cells, sweeps, sim.backend, mat.volume_tolerance,
+                                contact)
 
     @staticmethod
     def _tissue_contact(sm: SceneModel):

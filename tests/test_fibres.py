@@ -54,6 +54,34 @@ def test_volume_projection_backends_agree():
     np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-18)
 
 
+def test_per_cell_sweep_counts():
+    """A count per cell: the uniform array is the scalar, bit for bit; mixed
+    counts (the knee's 5 for muscle, 3 for fat cells) give the same on both
+    backends, and the cells swept most end nearest their volume."""
+    m = column_model(ncell=6, n_gon=5)
+    pos = m.vert_rest + np.random.default_rng(4).normal(0, 2e-3, m.vert_rest.shape)
+    pos[m.kin_vert] = m.vert_rest[m.kin_vert]
+    cells = np.arange(m.ncell)
+    for b in BACKENDS:
+        p, q = pos.copy(), pos.copy()
+        VolumeConstraint(m, cells, 3, b).project(p)
+        VolumeConstraint(m, cells, np.full(m.ncell, 3), b).project(q)
+        np.testing.assert_array_equal(p, q)
+    mixed = np.array([6, 1, 6, 1, 6, 1])
+    out = []
+    for b in BACKENDS:
+        p = pos.copy()
+        vc = VolumeConstraint(m, cells, mixed, b)
+        assert vc.iterations == 6
+        out.append((p, vc.project(p)))
+    for p, _ in out[1:]:
+        np.testing.assert_allclose(p, out[0][0], rtol=0, atol=1e-15)
+    err = np.abs(m.volumes(out[0][0]) / m.cell_volume - 1)
+    assert err[mixed == 6].max() < 1e-4 < err[mixed == 1].max()
+    with pytest.raises(ValueError, match="one per cell"):
+        VolumeConstraint(m, cells, np.ones(3, int))
+
+
 def test_fibre_force_is_minus_tension_times_the_path_gradient():
     """``-T dL/dx`` with L the regularised centroid path, checked against
     central differences; it sums to zero over the muscle (an internal force

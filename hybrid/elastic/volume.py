@@ -144,27 +144,40 @@ class VolumeConstraint:
             saves ~10 % of the knee's step with the same worst errors, but the
             skip is a yes/no decision, so two runs that differ by round-off
             (the coupled and the pure solver) then differ by up to ~tol.
-        iterations: sweeps per projection (>= 1). On the knee scene (1.5 s,
-            every step) 2 keep every muscle within 0.42 %, every muscle cell
-            within 17 % and every fat cell within 5.3 %; 4: 0.11 / 3.8 / 1.0 %;
-            5 (the scenes' default): 0.04 / 2.1 / 0.5 % (tests/test_fibres.py).
+        iterations: sweeps per projection (>= 1), one number or one per cell
+            (in ``cells`` order): sweep ``k`` visits the cells whose count
+            exceeds ``k`` (so the first sweeps take them all, the last only
+            those that need more). On the knee scene (1.5 s, every step,
+            every cell swept alike) 2 keep every muscle within 0.42 %, every
+            muscle cell within 17 % and every fat cell within 5.3 %; 4: 0.11 /
+            3.8 / 1.0 %; 5: 0.04 / 2.1 / 0.5 %; the scenes' default, 5 for
+            muscle and 3 for fat cells: 0.04 / 1.9 / 2.0 % at ~10 % less a
+            step (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
         contact: a :class:`~hybrid.elastic.contact.TissueContact` whose sweeps
             alternate with the cells' (or None).
     """
 
-    def __init__(self, model: CellModel, cells, iterations: int = 2, backend: str = "auto",
+    def __init__(self, model: CellModel, cells, iterations=2, backend: str = "auto",
                  tol: float = 0.0, contact=None):
         #: a :class:`~hybrid.elastic.contact.TissueContact` swept with the cells, or None
         self.contact = contact
         cells = np.asarray(cells, np.int64)
-        if int(iterations) < 1:
-            raise ValueError(f"volume iterations must be >= 1, got {iterations!r}")
+        counts = np.asarray(iterations)
+        scalar = counts.ndim == 0
+        if scalar:
+            counts = np.full(cells.shape, counts)
+        if (counts.shape != cells.shape or counts.dtype.kind not in "iu"
+                or (counts.size and counts.min() < 1) or (scalar and int(iterations) < 1)):
+            raise ValueError(f"volume iterations must be integers >= 1, one or one per cell; "
+                             f"got {iterations!r}")
         if cells.size and (cells.min() < 0 or cells.max() >= model.ncell):
             raise ValueError(f"constrained cell ids must be in [0, {model.ncell})")
         self.model = model
-        self.iterations = int(iterations)
+        #: sweeps per projection (the most any cell takes; with no cells, the
+        #: contact's alone)
+        self.iterations = int(counts.max()) if counts.size else (int(iterations) if scalar else 1)
         if not 0 <= tol < 1:
             raise ValueError(f"volume tolerance must be in [0, 1), got {tol!r}")
         #: a cell within this relative error of its volume is not updated
@@ -174,15 +187,29 @@ class VolumeConstraint:
         order = np.lexsort((cells, colour))
         self.cells = cells[order]
         self.colour = colour[order]
+        #: sweeps each cell takes (in :attr:`cells` order)
+        self.counts = counts[order]
         self.v0 = np.ascontiguousarray(model.cell_volume[self.cells])
         self.inv_mass = model.vert_inv_mass
         self._tri_local, self._tri_adr = local_triangles(model)
-        self._colours = [self._colour_arrays(self.cells[self.colour == k], np.flatnonzero(
-            self.colour == k)) for k in range(int(self.colour.max()) + 1 if cells.size else 0)]
+        # stages: runs of sweeps over the same cells (those with count > k), each
+        # with its cells and rest volumes (numba) and its colours' gathers (numpy)
+        self._stages = []
+        for k in range(self.iterations if cells.size else 0):
+            rows = np.flatnonzero(self.counts > k)
+            if self._stages and np.array_equal(self._stages[-1]["rows"], rows):
+                self._stages[-1]["sweeps"] += 1
+                continue
+            col = self.colour[rows]
+            self._stages.append(dict(
+                rows=rows, sweeps=1, cells=np.ascontiguousarray(self.cells[rows]),
+                v0=np.ascontiguousarray(self.v0[rows]),
+                colours=[self._colour_arrays(self.cells[rows[col == c]], rows[col == c])
+                         for c in np.unique(col)]))
 
     @property
     def ncolour(self) -> int:
-        return len(self._colours)
+        return int(self.colour.max()) + 1 if self.cells.size else 0
 
     def _colour_arrays(self, cells, rows):
         """The static gathers of one colour's cells for the numpy sweep."""
@@ -217,30 +244,34 @@ class VolumeConstraint:
         contact = self.contact
         if not len(self.cells) and contact is None:
             return impulse
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            if contact is not None:
-                contact.begin(vert_pos)
-            if self.backend == "numba" and contact is None:  # all sweeps in one call
-                self._sweep_numba(vert_pos, impulse, self.iterations)
-                return impulse
+        if contact is not None:
+            contact.begin(vert_pos)
+        if not len(self.cells):  # the contact's sweeps alone
             for _ in range(self.iterations):
-                if self.backend == "numba":
-                    self._sweep_numba(vert_pos, impulse, 1)
-                else:
-                    for arrays in self._colours:
+                contact.sweep(vert_pos, self.inv_mass, impulse)
+            return impulse
+        if self.backend == "numba":
+            for st in self._stages:  # each stage's sweeps in one call without a contact
+                for _ in range(1 if contact is None else st["sweeps"]):
+                    self._sweep_numba(vert_pos, impulse, st, 1 if contact else st["sweeps"])
+                    if contact is not None:
+                        contact.sweep(vert_pos, self.inv_mass, impulse)
+            return impulse
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            for st in self._stages:
+                for _ in range(st["sweeps"]):
+                    for arrays in st["colours"]:
                         self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
-                if contact is not None:
-                    contact.sweep(vert_pos, self.inv_mass, impulse)
+                    if contact is not None:
+                        contact.sweep(vert_pos, self.inv_mass, impulse)
         return impulse
 
-    def _sweep_numba(self, vert_pos, impulse, iterations: int) -> None:
-        if not len(self.cells):
-            return
+    def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
         from .kernels import project_volumes
         m = self.model
-        project_volumes(vert_pos, self.inv_mass, self.cells, m.slot_vert, m.cell_adr,
-                        m.cell_nvert, self._tri_local, self._tri_adr, self.v0, self.tol,
-                        iterations, impulse)
+        project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
+                        m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
+                        sweeps, impulse)
 
     @staticmethod
     def _sweep_colour(pos, impulse, tol, verts, owner, n, corner, tri_owner, gather, w, v0, moved):
