@@ -178,8 +178,8 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     out = {}
     import dataclasses
     sc = load_scene("knee_flexion").with_overrides(duration=duration)
-    two = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
-                                                                volume_iterations=2))
+    two = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, volume_iterations=2, fat_volume_iterations=2))  # every cell twice
     paper = load_scene("knee_flexion_paper_model").with_overrides(duration=duration)
     # what the fat's volume and the tissue contact cost (issue 13): the muscles'
     # volume alone, and the default plus the contact
