@@ -6,7 +6,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from hybrid.elastic.contact import TissueContact, closest_on_triangles, winding_numbers
+from hybrid.elastic.contact import TissueContact
+from hybrid.elastic.geometry import closest_on_triangles, winding_numbers
 from hybrid.elastic.kernels import available
 
 BACKENDS = ["numpy"] + (["numba"] if available() else [])

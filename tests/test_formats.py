@@ -389,9 +389,10 @@ def test_myoleg_knee_coordinates_satisfy_its_own_constraints():
     published signs and sizes."""
     pytest.importorskip("myo_sim")
     import mujoco
-    from hybrid.report.moment_arms import _set_coupled, myoleg_model, myoleg_moment_arms
+    from hybrid.anatomy.myoleg import myoleg_model, set_coupled
+    from hybrid.report.moment_arms import myoleg_moment_arms
     model, data = myoleg_model()
-    _set_coupled(model, data, "knee_angle_r", np.radians(60.0))
+    set_coupled(model, data, "knee_angle_r", np.radians(60.0))
     mujoco.mj_forward(model, data)
     right = [e for e in range(model.neq) if model.eq_obj2id[e] == model.joint("knee_angle_r").id]
     assert len(right) == 7

@@ -13,6 +13,10 @@ A cell is a list of vertex indices. Two kinds exist, told apart by the count:
 Volumes come from the divergence theorem over the cell's boundary, with every
 face split into triangles (caps fanned from vertex 0, side quads split along
 ``b_i - t_{i+1}``), so non-planar faces are handled consistently.
+
+Points and triangle surfaces (the tissue contact, the anatomy's slicing and
+checks): the nearest point of a triangle, solid angles and generalized
+winding numbers.
 """
 
 from __future__ import annotations
@@ -111,3 +115,56 @@ def signed_volumes(
         six_v = (a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2])
                  + a[2] * (b[0] * c[1] - b[1] * c[0]))
     return np.bincount(tri_cell, weights=six_v, minlength=ncell) / 6.0
+
+
+def closest_on_triangles(p, a, b, c) -> np.ndarray:
+    """``(..., 3)`` the point of each triangle ``(a, b, c)`` nearest to ``p``
+    (arrays broadcasting to ``(..., 3)``; Ericson, *Real-Time Collision
+    Detection* 5.1.5, region by region, vectorized)."""
+    p, a, b, c = np.broadcast_arrays(*(np.asarray(x, float) for x in (p, a, b, c)))
+    ab, ac, ap = b - a, c - a, p - a
+    dot = lambda x, y: np.einsum("...i,...i->...", x, y)  # noqa: E731
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t_ab = d1 / (d1 - d3)
+        t_ac = d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        den = va + vb + vc
+        v, w = vb / den, vc / den
+    face = a + v[..., None] * ab + w[..., None] * ac
+    conds = [(d1 <= 0) & (d2 <= 0), (d3 >= 0) & (d4 <= d3), (d6 >= 0) & (d5 <= d6),
+             (vc <= 0) & (d1 >= 0) & (d3 <= 0), (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+             (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)]
+    picks = [a, b, c, a + t_ab[..., None] * ab, a + t_ac[..., None] * ac,
+             b + t_bc[..., None] * (c - b)]
+    out = face
+    for cond, pick in zip(conds[::-1], picks[::-1]):  # the first true condition wins
+        out = np.where(cond[..., None], pick, out)
+    return out
+
+
+def solid_angles(points, tri_pos) -> np.ndarray:
+    """``(n, m)`` the solid angle of each triangle (``tri_pos (m, 3, 3)``,
+    outward-oriented) seen from each point, over ``4 pi`` (van Oosterom-Strackee)."""
+    p = np.asarray(points, float)[:, None, None, :]
+    r = np.asarray(tri_pos, float)[None] - p  # (n, m, 3, 3)
+    ln = np.linalg.norm(r, axis=-1)
+    a, b, c = r[:, :, 0], r[:, :, 1], r[:, :, 2]
+    det = np.einsum("nmi,nmi->nm", a, np.cross(b, c))
+    la, lb, lc = ln[..., 0], ln[..., 1], ln[..., 2]
+    den = (la * lb * lc + np.einsum("nmi,nmi->nm", a, b) * lc
+           + np.einsum("nmi,nmi->nm", b, c) * la + np.einsum("nmi,nmi->nm", c, a) * lb)
+    return np.arctan2(det, den) / (2 * np.pi)
+
+
+def winding_numbers(points, tri_pos) -> np.ndarray:
+    """``(n,)`` generalized winding number of each point about a closed,
+    outward-oriented triangle surface (``tri_pos (m, 3, 3)``): ~1 inside, ~0
+    outside (Jacobson et al. 2013)."""
+    return solid_angles(points, tri_pos).sum(axis=1)

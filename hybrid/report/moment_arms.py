@@ -31,52 +31,13 @@ import pathlib
 
 import numpy as np
 
+from ..anatomy.myoleg import myoleg_model, set_coupled
 from ..progress import log
 from .runs import smooth_drive
 
 ANGLES_DEG = tuple(range(0, 121, 15))
 #: a moment arm smaller than this everywhere: the muscle does not cross the joint, m
 CROSSES_M = 1e-3
-
-
-def myoleg_model():
-    """``(MjModel, MjData)`` of myo-sim's MyoLeg, or a clear error."""
-    try:
-        import myo_sim
-    except ImportError:
-        raise ValueError("the MyoLeg comparison needs myo-sim: pip install -e '.[myoleg]' "
-                         "(or pip install myo-sim)") from None
-    import logging
-    import warnings
-
-    def quiet(record):  # myo-sim's own compile warns about a spec prefix (also via MuJoCo)
-        return "empty prefix" not in record.getMessage()
-
-    logger = logging.getLogger("hybrid")
-    logger.addFilter(quiet)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return myo_sim.load("myolegs")
-    finally:
-        logger.removeFilter(quiet)
-
-
-def _set_coupled(model, data, joint: str, angle: float) -> None:
-    """``qpos`` with ``joint`` at ``angle`` (rad), every joint-equality that
-    follows it set by its polynomial (MuJoCo's ``y - y0 = sum_k c_k (x -
-    x0)^k``), everything else at ``qpos0``."""
-    import mujoco
-    data.qpos[:] = model.qpos0
-    j = model.joint(joint).id
-    adr = model.jnt_qposadr[j]
-    data.qpos[adr] = angle
-    x = angle - model.qpos0[adr]
-    for e in range(model.neq):
-        if model.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT and model.eq_obj2id[e] == j:
-            dep = model.jnt_qposadr[model.eq_obj1id[e]]
-            c = model.eq_data[e, :5]
-            data.qpos[dep] = model.qpos0[dep] + sum(c[k] * x**k for k in range(5))
 
 
 def myoleg_moment_arms(tendons, angles_deg, joint: str, step: float = 1e-4) -> dict:
@@ -88,7 +49,7 @@ def myoleg_moment_arms(tendons, angles_deg, joint: str, step: float = 1e-4) -> d
     out = {t: np.zeros(len(angles_deg)) for t in tendons}
 
     def lengths(angle):
-        _set_coupled(model, data, joint, angle)
+        set_coupled(model, data, joint, angle)
         mujoco.mj_kinematics(model, data)
         mujoco.mj_comPos(model, data)
         mujoco.mj_tendon(model, data)

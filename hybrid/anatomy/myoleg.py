@@ -1,0 +1,253 @@
+"""MyoLeg (``myo-sim``) as a source of anatomy: its right leg's bones and
+muscle paths at the standing pose, in the phantom's frame, and the bones
+sliced into label images the way the phantom is.
+
+MyoLeg is MyoSuite's MuJoCo conversion of Rajagopal et al. 2016 (myo-sim,
+Apache-2.0; REFERENCE_DATA.md). Its frame is z up with the right leg on -x
+and the toes towards -y; the phantom's (:mod:`hybrid.anatomy.phantom`) is z
+up, x lateral, y anterior, the knee at ``LANDMARKS["knee"]``. :func:`to_phantom`
+turns one into the other: a half turn about z (x and y change sign; a proper
+rotation, so meshes keep their orientation) and the shift that puts
+MyoLeg's knee (the ``tibia_r`` body's origin, where its knee coordinate
+turns) on the phantom's.
+
+What is here is the first part of building the phantom from MyoLeg (issue
+11): the bones (:func:`bone_meshes`, :func:`slice_bones`) and the muscles'
+paths (:func:`muscle_paths`: each MyoLeg tendon's sites at the standing
+pose). Growing the 28 muscles' bellies around those paths, the fat and the
+skin, and the skeleton's frames and joints from MyoLeg are not done yet;
+the shipped phantom is still the drawn one. ``myo-sim`` is the ``myoleg``
+extra (the test extra installs it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: the phantom's bones and the MyoLeg geoms they are made of (its right leg)
+BONE_GEOMS = {"hip_bone": ("pelvis_r",), "femur": ("femur_r",), "patella": ("patella_r",),
+              "tibia": ("tibia_r",), "fibula": ("fibula_r",),
+              "foot": ("talus_r", "foot_r", "bofoot_r")}
+#: MyoLeg's body whose origin is its knee, and its knee coordinate
+KNEE_BODY, KNEE_JOINT = "tibia_r", "knee_angle_r"
+#: the half turn about z from MyoLeg's frame to the phantom's
+ROTATION = np.diag([-1.0, -1.0, 1.0])
+
+
+def myoleg_model():
+    """``(MjModel, MjData)`` of myo-sim's MyoLeg, or a clear error."""
+    try:
+        import myo_sim
+    except ImportError:
+        raise ValueError("MyoLeg needs myo-sim: pip install -e '.[myoleg]' "
+                         "(or pip install myo-sim)") from None
+    import logging
+    import warnings
+
+    def quiet(record):  # myo-sim's own compile warns about a spec prefix (also via MuJoCo)
+        return "empty prefix" not in record.getMessage()
+
+    logger = logging.getLogger("hybrid")
+    logger.addFilter(quiet)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return myo_sim.load("myolegs")
+    finally:
+        logger.removeFilter(quiet)
+
+
+def set_coupled(model, data, joint: str, angle: float) -> None:
+    """``qpos`` with ``joint`` at ``angle`` (rad), every joint-equality that
+    follows it set by its polynomial (MuJoCo's ``y - y0 = sum_k c_k (x -
+    x0)^k``), everything else at ``qpos0``."""
+    import mujoco
+    data.qpos[:] = model.qpos0
+    j = model.joint(joint).id
+    adr = model.jnt_qposadr[j]
+    data.qpos[adr] = angle
+    x = angle - model.qpos0[adr]
+    for e in range(model.neq):
+        if model.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT and model.eq_obj2id[e] == j:
+            dep = model.jnt_qposadr[model.eq_obj1id[e]]
+            c = model.eq_data[e, :5]
+            data.qpos[dep] = model.qpos0[dep] + sum(c[k] * x**k for k in range(5))
+
+
+def standing(model=None, data=None):
+    """``(model, data)`` posed at the standing pose (every coordinate at
+    ``qpos0``, the knee's coupled ones consistent), kinematics done."""
+    import mujoco
+    if model is None:
+        model, data = myoleg_model()
+    set_coupled(model, data, KNEE_JOINT, 0.0)
+    mujoco.mj_kinematics(model, data)
+    return model, data
+
+
+def to_phantom(points, model, data, knee=None) -> np.ndarray:
+    """``(n, 3)`` MyoLeg world points (m) in the phantom's frame (module docstring)."""
+    if knee is None:
+        from .phantom import LANDMARKS
+        knee = LANDMARKS["knee"]
+    origin = data.body(KNEE_BODY).xpos
+    return (np.asarray(points, float) - origin) @ ROTATION.T + np.asarray(knee, float)
+
+
+def bone_meshes(model=None, data=None) -> dict:
+    """``{bone: (vertices (n, 3) m, faces (f, 3), part (f,))}``: the phantom's
+    bones from MyoLeg's meshes at the standing pose, in the phantom's frame (a
+    bone made of several geoms, the foot, lists them one after the other;
+    ``part`` numbers each face's geom: they overlap, so their insides are
+    found one by one)."""
+    model, data = standing(model, data)
+    out = {}
+    for bone, geoms in BONE_GEOMS.items():
+        verts, faces, parts, base = [], [], [], 0
+        for k, name in enumerate(geoms):
+            g = model.geom(name).id
+            mesh = model.geom_dataid[g]
+            v0, nv = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+            f0, nf = model.mesh_faceadr[mesh], model.mesh_facenum[mesh]
+            local = model.mesh_vert[v0:v0 + nv].astype(float)
+            world = local @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+            verts.append(to_phantom(world, model, data))
+            faces.append(model.mesh_face[f0:f0 + nf].astype(np.int64) + base)
+            parts.append(np.full(nf, k))
+            base += nv
+        out[bone] = (np.concatenate(verts), np.concatenate(faces), np.concatenate(parts))
+    return out
+
+
+def muscle_paths(model=None, data=None) -> dict:
+    """``{MyoLeg muscle: (npoint, 3) m}``: each right-leg muscle's tendon
+    path at the standing pose, its sites in order, in the phantom's frame
+    (wrapping geometry is not followed: the straight segments between sites)."""
+    import mujoco
+    model, data = standing(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_tendon(model, data)
+    out = {}
+    for a in range(model.nu):
+        name = model.actuator(a).name
+        if not name.endswith("_r"):
+            continue
+        t = model.actuator_trnid[a, 0]
+        sites = []
+        for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t]):
+            if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE:
+                sites.append(data.site_xpos[model.wrap_objid[w]])
+        out[name] = to_phantom(np.array(sites), model, data)
+    return out
+
+
+def section_segments(verts: np.ndarray, faces: np.ndarray, z: float) -> np.ndarray:
+    """``(k, 2, 2)`` the segments (x, y) where the plane at height ``z`` cuts the
+    triangles ``faces`` of ``verts`` (a closed mesh cuts into closed loops)."""
+    tri = verts[faces]  # (f, 3, 3)
+    above = tri[:, :, 2] > z
+    n_above = above.sum(axis=1)
+    cut = (n_above == 1) | (n_above == 2)
+    tri, above = tri[cut], above[cut]
+    # each cut triangle has one vertex alone on its side: the two edges from it cross
+    lone = np.where(above.sum(axis=1) == 1, np.argmax(above, axis=1), np.argmin(above, axis=1))
+    rows = np.arange(len(tri))
+    a = tri[rows, lone]
+    ends = []
+    for k in (1, 2):
+        b = tri[rows, (lone + k) % 3]
+        t = (z - a[:, 2]) / (b[:, 2] - a[:, 2])
+        ends.append(a[:, :2] + t[:, None] * (b[:, :2] - a[:, :2]))
+    return np.stack(ends, axis=1)
+
+
+def rasterize(segments: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(inside (len(ys), len(xs)) bool, odd (len(ys),) bool)``: the pixel
+    centres ``(xs[j], ys[i])`` inside the loops ``segments`` (``(k, 2, 2)``, x
+    and y, m) by the even-odd rule, and the rows crossed an odd number of
+    times (a loop left open by a hole in the mesh: those rows' fill is not to
+    be trusted)."""
+    xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+    inside = np.zeros((len(ys), len(xs)), bool)
+    if not len(segments):
+        return inside, np.zeros(len(ys), bool)
+    (xa, ya), (xb, yb) = segments[:, 0].T, segments[:, 1].T
+    # a segment crosses a row when the row lies in [min y, max y) (half-open: a
+    # vertex on the row counts once)
+    lo, hi = np.minimum(ya, yb), np.maximum(ya, yb)
+    cross = (ys[:, None] >= lo[None]) & (ys[:, None] < hi[None])  # (ny, k)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        xc = xa[None] + (ys[:, None] - ya[None]) * (xb - xa)[None] / (yb - ya)[None]
+    left = np.where(cross, xc, np.inf)  # (ny, k)
+    count = (left[:, None, :] < xs[None, :, None]).sum(axis=2)  # crossings left of each centre
+    inside[:] = count % 2 == 1
+    return inside, cross.sum(axis=1) % 2 == 1
+
+
+def phantom_grid() -> np.ndarray:
+    """The phantom's pixel centres along x (and y), m: ``-HALF .. HALF`` every ``PIXEL``."""
+    from .phantom import HALF, PIXEL
+    return -HALF + PIXEL * np.arange(int(round(2 * HALF / PIXEL)) + 1)
+
+
+def slice_bones(z_values, meshes: dict | None = None, xs=None, ys=None) -> dict:
+    """``{bone: (nz, len(ys), len(xs)) bool}``: the bones' cross-sections at the
+    heights ``z_values`` (m) at the pixel centres ``xs`` x ``ys`` (m; the
+    phantom's grid by default, :func:`phantom_grid`).
+
+    Even-odd scanlines of each slice's section loops, geom by geom (a bone's
+    geoms may overlap); where a hole in the mesh leaves a loop open (MyoLeg's
+    pelvis and tibia are not closed), the rows it leaves with an odd crossing
+    count are decided pixel by pixel by the mesh's generalized winding number
+    instead (inside above 1/2)."""
+    from ..elastic.geometry import winding_numbers
+    xs = phantom_grid() if xs is None else np.asarray(xs, float)
+    ys = phantom_grid() if ys is None else np.asarray(ys, float)
+    meshes = bone_meshes() if meshes is None else meshes
+    out = {}
+    for bone, (v, f, part) in meshes.items():
+        images = np.zeros((len(z_values), len(ys), len(xs)), bool)
+        for k in np.unique(part):
+            fk = f[part == k]
+            tri = v[fk]
+            for i, z in enumerate(z_values):
+                seg = section_segments(v, fk, float(z))
+                img, odd = rasterize(seg, xs, ys)
+                if odd.any():
+                    cols = np.flatnonzero((xs >= seg[..., 0].min()) & (xs <= seg[..., 0].max()))
+                    rows = np.flatnonzero(odd)
+                    img[rows] = False
+                    rr, cc = np.meshgrid(rows, cols, indexing="ij")
+                    pts = np.stack([xs[cc.ravel()], ys[rr.ravel()], np.full(rr.size, float(z))],
+                                   axis=1)
+                    img[rr.ravel(), cc.ravel()] = winding_numbers(pts, tri) > 0.5
+                images[i] |= img
+        out[bone] = images
+    return out
+
+
+def bone_overlap(volume, table, meshes: dict | None = None) -> dict:
+    """How a label volume's bones compare with MyoLeg's, on the volume's own
+    grid: ``{bone: {"volume_cm3": (the volume's, MyoLeg's), "dice": overlap,
+    "z_m": ((lowest, highest slice), the same for MyoLeg)}}`` for each of the
+    table's bones that MyoLeg has (:data:`BONE_GEOMS`)."""
+    nz, ny, nx = volume.labels.shape
+    zs = volume.origin[2] + volume.spacing[0] * np.arange(nz)
+    ys = volume.origin[1] + volume.spacing[1] * np.arange(ny)
+    xs = volume.origin[0] + volume.spacing[2] * np.arange(nx)
+    meshes = bone_meshes() if meshes is None else meshes
+    names = [b.name for b in table.bones if b.name in BONE_GEOMS]
+    sliced = slice_bones(zs, {n: meshes[n] for n in names}, xs, ys)
+    voxel = float(np.prod(volume.spacing)) * 1e6
+    out = {}
+    for b in table.bones:
+        if b.name not in sliced:
+            continue
+        ours, theirs = volume.labels == b.label, sliced[b.name]
+        span = [(float(zs[m.any(axis=(1, 2))].min()), float(zs[m.any(axis=(1, 2))].max()))
+                if m.any() else None for m in (ours, theirs)]
+        total = ours.sum() + theirs.sum()
+        out[b.name] = {"volume_cm3": (float(ours.sum() * voxel), float(theirs.sum() * voxel)),
+                       "dice": float(2 * (ours & theirs).sum() / total) if total else 0.0,
+                       "z_m": tuple(span)}
+    return out

@@ -1,0 +1,106 @@
+"""MyoLeg as an anatomy source (hybrid.anatomy.myoleg): the frame, the bones
+sliced on the phantom's grid, the muscles' paths."""
+
+import numpy as np
+import pytest
+
+from hybrid.anatomy import myoleg as M
+
+pytest.importorskip("myo_sim")
+
+
+@pytest.fixture(scope="module")
+def posed():
+    return M.standing()
+
+
+@pytest.fixture(scope="module")
+def meshes(posed):
+    return M.bone_meshes(*posed)
+
+
+def test_the_frame_puts_the_knee_on_the_phantoms(posed):
+    from hybrid.anatomy.phantom import LANDMARKS
+    model, data = posed
+    knee = M.to_phantom(data.body("tibia_r").xpos[None], model, data)[0]
+    np.testing.assert_allclose(knee, LANDMARKS["knee"], atol=1e-12)
+    hip = M.to_phantom(data.body("femur_r").xpos[None], model, data)[0]
+    ankle = M.to_phantom(data.body("talus_r").xpos[None], model, data)[0]
+    assert 0.35 < hip[2] - knee[2] < 0.45 and 0.35 < knee[2] - ankle[2] < 0.45
+    # MyoLeg's knee axis, turned, is the phantom's (-x: flexion moves the foot back)
+    axis = data.xaxis[model.joint("knee_angle_r").id] @ M.ROTATION.T
+    assert axis[0] < -0.99
+
+
+def test_the_toes_point_forward_and_the_fibula_lies_lateral(meshes):
+    foot, fibula, tibia = meshes["foot"][0], meshes["fibula"][0], meshes["tibia"][0]
+    assert foot[:, 1].max() > 0.15 > -foot[:, 1].min()  # y anterior
+    assert fibula[:, 0].mean() > tibia[:, 0].mean()  # x lateral
+
+
+def test_a_box_slices_to_its_area_closed_or_open():
+    """A 40.5 x 30.5 mm box (its sides between pixel centres): each slice holds
+    41 x 31 pixels; with one face missing (an open mesh) the rows left with an
+    odd crossing count are decided by the winding number, the same pixels."""
+    import trimesh
+    box = trimesh.creation.box(extents=(0.0405, 0.0305, 0.05))
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    z = np.array([-0.02, 0.0, 0.013])
+    grid = -0.05 + 0.001 * np.arange(101)
+    closed = M.slice_bones(z, {"box": (v, f, np.zeros(len(f), int))}, grid, grid)["box"]
+    assert np.all(closed.sum(axis=(1, 2)) == 41 * 31)
+    side = np.flatnonzero(np.abs(box.face_normals[:, 0] - 1) < 1e-9)  # the +x face's two triangles
+    keep = np.setdiff1d(np.arange(len(f)), side)
+    seg = M.section_segments(v, f[keep], 0.0)
+    _, odd = M.rasterize(seg, grid, grid)
+    assert odd.any()
+    opened = M.slice_bones(z, {"box": (v, f[keep], np.zeros(len(keep), int))}, grid,
+                           grid)["box"]
+    np.testing.assert_array_equal(opened, closed)
+
+
+def test_closed_bones_keep_their_volume(meshes):
+    """Every 5 mm, 1 mm pixels: the closed meshes' voxel volumes match their
+    own within 1 % for the long bones (femur 349 cm^3, fibula 56) and 2 % for
+    the patella (28 cm^3, 45 mm tall: nine slices, a midpoint rule's error)."""
+    import trimesh
+    z = np.arange(0.0, 1.1, 0.005) + 0.0025
+    picked = {b: meshes[b] for b in ("femur", "patella", "fibula")}
+    for bone, img in M.slice_bones(z, picked).items():
+        v, f, _ = meshes[bone]
+        mesh = trimesh.Trimesh(v, f, process=False)
+        assert mesh.is_watertight
+        tol = 0.02 if bone == "patella" else 0.01
+        assert abs(img.sum() * 1e-9 * 5 / mesh.volume - 1) < tol, bone
+
+
+def test_muscle_paths(posed):
+    paths = M.muscle_paths(*posed)
+    assert len(paths) == 40  # MyoLeg's right leg
+    sm = paths["semimem_r"]
+    assert sm[0, 2] > 0.52 > sm[-1, 2]  # from the pelvis across the knee to the tibia
+    gas = paths["gasmed_r"]
+    assert gas[0, 2] > 0.52 > gas[-1, 2] and gas[-1, 2] < 0.15  # femur to the heel
+
+
+def test_bone_overlap_of_myolegs_own_slices_is_whole(meshes):
+    """A label volume painted from MyoLeg's own slices (2 mm pixels, the knee
+    region) overlaps MyoLeg's bones whole: Dice and volume to 0.5 % (MyoLeg's
+    tibia and fibula meshes touch, and a voxel in both is painted once); the
+    drawn phantom does not (its tibia is ~2.6 times MyoLeg's: README)."""
+    from hybrid.anatomy.phantom import phantom_table
+    from hybrid.anatomy.volume import LabelVolume
+    table = phantom_table()
+    grid = -0.125 + 0.002 * np.arange(126)
+    zs = 0.40 + 0.005 * np.arange(40)
+    names = [b.name for b in table.bones if b.name in M.BONE_GEOMS]
+    sliced = M.slice_bones(zs, {n: meshes[n] for n in names}, grid, grid)
+    labels = np.zeros((len(zs), len(grid), len(grid)), np.uint8)
+    for b in table.bones:
+        if b.name in sliced:
+            labels[sliced[b.name] & (labels == 0)] = b.label
+    vol = LabelVolume(labels, np.array([0.005, 0.002, 0.002]), np.array([-0.125, -0.125, 0.40]))
+    got = M.bone_overlap(vol, table, meshes)
+    for bone in ("femur", "tibia", "fibula"):
+        ours, theirs = got[bone]["volume_cm3"]
+        assert got[bone]["dice"] > 0.995 and abs(ours / theirs - 1) < 0.005, bone
