@@ -124,7 +124,7 @@ class MaterialSettings:
     volume_iterations: int = _f(5, _count(1, 50))
     # the same over the fat cells (the first sweeps take every cell, the last
     # only the muscles'): 3 keep every fat cell within 2 % and save ~10 % of a
-    # step against 5 (0.5 %); with tissue_contact on, the fat takes every sweep
+    # step against 5 (0.5 %); the tissue contact is swept with the fat
     fat_volume_iterations: int = _f(3, _count(1, 50))
     # a cell within this relative volume error is not updated (0: every cell;
     # 1e-4 saves ~10 % of the knee's step, but runs that differ by round-off,

@@ -166,13 +166,8 @@ class SimulatorBase(abc.ABC):
         cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
         if not cells.size and contact is None:
             return None
-        # the contact moves the skin's vertices in every sweep: the fat cells then
-        # take every sweep too (swept 3 times, the contact's last moves left
-        # them to J = 0.855 at 125 degrees held, against 0.979)
-        fat = max(mat.fat_volume_iterations, mat.volume_iterations) if contact is not None \
-            else mat.fat_volume_iterations
-        sweeps = np.where(sm.cell_kind[cells] == "fat", fat, mat.volume_iterations) \
-            if cells.size else mat.volume_iterations
+        sweeps = np.where(sm.cell_kind[cells] == "fat", mat.fat_volume_iterations,
+                          mat.volume_iterations) if cells.size else mat.volume_iterations
         return VolumeConstraint(sm.cell, cells, sweeps, sim.backend, mat.volume_tolerance,
                                 contact)
 

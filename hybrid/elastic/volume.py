@@ -238,8 +238,8 @@ class VolumeConstraint:
         """Project ``vert_pos (nvert, 3)`` in place; returns ``(nvert, 3)`` the sum of
         ``g_i dl`` per vertex, kg m (``m dx`` on free vertices; on kinematic ones
         the reaction: divided by ``h^2`` it is the force the bone receives).
-        With a :attr:`contact`, each sweep over the cells is followed by one
-        over the contact pairs."""
+        With a :attr:`contact`, each sweep over cells that hold its vertices is
+        followed by one over the contact pairs."""
         impulse = np.zeros_like(vert_pos)
         contact = self.contact
         if not len(self.cells) and contact is None:
@@ -250,21 +250,33 @@ class VolumeConstraint:
             for _ in range(self.iterations):
                 contact.sweep(vert_pos, self.inv_mass, impulse)
             return impulse
-        if self.backend == "numba":
-            for st in self._stages:  # each stage's sweeps in one call without a contact
-                for _ in range(1 if contact is None else st["sweeps"]):
-                    self._sweep_numba(vert_pos, impulse, st, 1 if contact else st["sweeps"])
-                    if contact is not None:
-                        contact.sweep(vert_pos, self.inv_mass, impulse)
-            return impulse
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            for st in self._stages:
-                for _ in range(st["sweeps"]):
-                    for arrays in st["colours"]:
-                        self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
-                    if contact is not None:
-                        contact.sweep(vert_pos, self.inv_mass, impulse)
+        for st in self._stages:
+            # the contact is swept with the cells its vertices belong to
+            touch = contact is not None and self._touches(st, contact)
+            if self.backend == "numba" and not touch:  # the stage's sweeps in one call
+                self._sweep_numba(vert_pos, impulse, st, st["sweeps"])
+                continue
+            for _ in range(st["sweeps"]):
+                if self.backend == "numba":
+                    self._sweep_numba(vert_pos, impulse, st, 1)
+                else:
+                    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                        for arrays in st["colours"]:
+                            self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
+                if touch:
+                    contact.sweep(vert_pos, self.inv_mass, impulse)
         return impulse
+
+    def _touches(self, stage: dict, contact) -> bool:
+        """Whether some of the stage's cells hold a vertex of the contact (cached)."""
+        if "touches" not in stage:
+            m = self.model
+            own = np.zeros(m.nvert, bool)
+            own[contact.verts] = True
+            slots = np.concatenate([np.arange(m.cell_adr[c], m.cell_adr[c] + m.cell_nvert[c])
+                                    for c in stage["cells"]])
+            stage["touches"] = bool(own[m.slot_vert[slots]].any())
+        return stage["touches"]
 
     def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
         from .kernels import project_volumes
