@@ -155,8 +155,8 @@ def _held(angle: float, contact: bool):
 def test_deep_flexion_contact_keeps_skin_off_skin():
     """Driven to 125 deg and held: with contact, no cell inverts, every fat cell
     keeps J in [0.85, 1.2], and far fewer skin vertices lie more than 1 mm below
-    another part of the skin than without (measured: 2 against 32, the
-    deepest 11 mm against 39: the crease's apex row sinking into the fold;
+    another part of the skin than without (measured: 4 against 32, the
+    deepest 23 mm against 39: the crease's apex row sinking into the fold;
     see the README)."""
     from hybrid.simulation import SimulatorBase
     from hybrid.solvers import make_simulator
