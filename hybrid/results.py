@@ -14,9 +14,10 @@ attributes are strict JSON (no NaN/Infinity tokens; an infinite scene value
 is the string ``"inf"``). Attributes ``stiff_substeps`` and ``backend``
 record the multirate setting and the force backend used.
 
-Schema ``hybrid-results`` version 3 (F frames, SI units; version 1 files,
-without the excitation, activation and fibre-length series, and version 2
-files, without the normalised fibre length and velocity, are still read):
+Schema ``hybrid-results`` version 4 (F frames, SI units; version 1 files,
+without the excitation, activation and fibre-length series, version 2
+files, without the normalised fibre length and velocity, and version 3
+files, without the hinge torque's parts, are still read):
 
 =================================  ==========================================
 attributes                         ``schema``, ``schema_version``, ``scene``,
@@ -28,10 +29,18 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/joints/knee/angle``             (F,) rad (flexion positive)
 ``/joints/knee/velocity``          (F,) rad/s
 ``/joints/knee/tissue_torque``     (F,) N m, all tissue forces on the distal
-                                   bones about the hinge axis
+                                   bones about the hinge axis (the last step's:
+                                   what MuJoCo received)
+``/joints/knee/fat_torque``        (F,) N m, the fat cells' part of it
+                                   (version 4; also ``constraint_torque``, the
+                                   projected constraints', and
+                                   ``unattributed_torque``: what the muscles'
+                                   ``knee_torque``, these two leave of it, 0 to
+                                   round-off with one substep and no stiff ones)
 ``/muscles/<name>/tension``        (F,) N (also ``tension_origin``,
                                    ``tension_insertion``)
-``/muscles/<name>/knee_torque``    (F,) N m
+``/muscles/<name>/knee_torque``    (F,) N m, its cells' and fibre force's
+                                   part of ``tissue_torque``
 ``/muscles/<name>/moment_arm``     (F,) m (torque / tension)
 ``/muscles/<name>/volume``         (F,) m^3
 ``/muscles/<name>/force_at_origin`` (F,) N, what the pinned origin passes
@@ -84,11 +93,14 @@ from .outputs import AtomicFile
 from .scene import strict_json
 
 SCHEMA = "hybrid-results"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: versions this hybrid reads (version 1 lacks the excitation, activation and
 #: fibre length series and the OpenSim names; version 2 the normalised fibre
-#: length and velocity)
-READS = (1, 2, 3)
+#: length and velocity; version 3 the hinge torque's parts)
+READS = (1, 2, 3, 4)
+#: the hinge's series, in a frame's keys
+JOINT_FIELDS = ("angle", "velocity", "tissue_torque", "fat_torque", "constraint_torque",
+                "unattributed_torque")
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
                  "force_at_origin", "force_at_insertion", "insertion_arm",
                  "excitation", "activation", "fibre_length", "fibre_length_norm",
@@ -157,7 +169,7 @@ class ResultsWriter:
                                                   dtype=dtype, chunks=(max(1, 64 if not shape
                                                                            else 1),) + shape)
         series("time")
-        for q in ("angle", "velocity", "tissue_torque"):
+        for q in JOINT_FIELDS:
             series(f"joints/knee/{q}")
         knee = next((d.joint for d in sm.body_defs if d.joint is not None
                      and d.joint.name == "knee"), None)
@@ -190,7 +202,7 @@ class ResultsWriter:
         for name, key in self.ARRAYS.items():
             self._arrays[name].append(np.array(fr[key], dtype=self._dtypes[name]))
         meas = fr["muscle"]
-        row = np.concatenate([[fr["time"], fr["angle"], fr["velocity"], fr["tissue_torque"]]]
+        row = np.concatenate([[fr["time"]], [fr[q] for q in JOINT_FIELDS]]
                              + [meas[q] for q in MUSCLE_FIELDS] + [fr["muscle_volume"]])
         self._rows.append(row)
         self.nframe = n + 1
@@ -198,7 +210,7 @@ class ResultsWriter:
             self._write_rows()
 
     def _scalar_names(self) -> list[str]:
-        names = ["time", "joints/knee/angle", "joints/knee/velocity", "joints/knee/tissue_torque"]
+        names = ["time"] + [f"joints/knee/{q}" for q in JOINT_FIELDS]
         muscles = self.sim.sm.muscles.names
         for q in MUSCLE_FIELDS + ("volume",):
             names += [f"muscles/{m}/{q}" for m in muscles]
@@ -313,7 +325,8 @@ class Table:
 
 
 #: unit of each stored series (results files are SI)
-UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "tension": "N",
+UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "fat_torque": "N m",
+         "constraint_torque": "N m", "unattributed_torque": "N m", "tension": "N",
          "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
          "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",

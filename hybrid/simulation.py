@@ -55,6 +55,7 @@ from .assembly import SceneModel, check_time_step
 from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
                       make_integrator, make_state)
 from .elastic.contact import TissueContact
+from .elastic.forces import SlotForces
 from .elastic.geometry import cross_rows, rigid_velocities
 from .elastic.partition import stiff_cells
 
@@ -152,6 +153,17 @@ class SimulatorBase(abc.ABC):
             self._att_body = np.concatenate([self._kin_body, sm.pins.body])
             self._att_local = np.concatenate([self._kin_local, sm.pins.local])
         self._att_load = np.zeros((len(self._att_body), 3))
+        # the last step's loads on the distal bones, kept to split its hinge
+        # torque by tissue (:meth:`torque_parts`): where they acted (the start
+        # of its last substep) and the projected constraints' share
+        cm = sm.cell
+        self._load_pos = self.state.vert_pos.copy()
+        self._constraint_load = np.zeros((cm.nkin, 3))
+        vb = sm.vert_body
+        on_distal = (vb >= 0) & sm.hinge.distal[np.maximum(vb, 0)]
+        self._kin_distal = np.flatnonzero(on_distal[cm.kin_vert])
+        fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
+        self._fat_slot_forces = SlotForces(cm, fat_slots)
         self._att_sum = sp.csr_matrix(
             (np.ones(len(self._att_body)), (self._att_body, np.arange(len(self._att_body)))),
             shape=(len(sm.body_names), len(self._att_body)))
@@ -252,6 +264,7 @@ class SimulatorBase(abc.ABC):
         # over the substeps
         load = self._att_load
         load[:] = 0.0
+        constraint = np.zeros((nkin, 3))
         if pins is not None:
             pp, pv = x[nkin:], xv[nkin:]
             ctrl.anchor_vel = pv
@@ -266,6 +279,7 @@ class SimulatorBase(abc.ABC):
             if pins is not None:  # the targets at the substep's start, moving on
                 ctrl.anchor_target = pp + (s * h) * pv
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
+            self._load_pos[:] = st.vert_pos
             ctrl.kin_vel[:] = v
             if muscles.hill is not None:  # the fibre force at the substep's start
                 # (activation: the step's, advanced once per step as it is recorded)
@@ -276,11 +290,14 @@ class SimulatorBase(abc.ABC):
             if muscles.hill is not None:  # the integrators leave kinematic vertices' out
                 load[:nkin] += (ctrl.vert_force + self._fibre_extra)[kin]
             load[:nkin] += st.kin_force
+            if st.constraint_force is not None:
+                constraint += st.constraint_force
             if pins is not None:
                 load[nkin:] += st.anchor_force
             if wrap is not None:
                 wrap_reaction += st.contact_force
         load /= self.substeps
+        self._constraint_load = constraint / self.substeps
         if pins is not None:
             self.last_pin_force = load[nkin:].copy()
             self.last_pin_point = pp
@@ -326,7 +343,8 @@ class SimulatorBase(abc.ABC):
             self.last_pin_force, self.last_pin_point, pins.muscle,
             self.sm.hinge.distal[pins.body], pins.end)
         meas = m.measure(self.state, self.control, (self.distal_rotation(),
-                                                     self.hinge_point_world()), pin)
+                                                     self.hinge_point_world()), pin,
+                         load_pos=self._load_pos)
         excitation, activation = m.levels(self.time)
         length = m.path_lengths(self.state.vert_pos)
         if m.hill is not None:
@@ -335,8 +353,12 @@ class SimulatorBase(abc.ABC):
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
         meas.update(excitation=excitation, activation=activation, fibre_length=length,
                     fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity)
+        fat, constraint = self.torque_parts()
         out = {"time": self.time, "angle": self.angle, "velocity": self.velocity,
-               "tissue_torque": self.last_tissue_torque,
+               "tissue_torque": self.last_tissue_torque, "fat_torque": fat,
+               "constraint_torque": constraint,
+               "unattributed_torque": (self.last_tissue_torque - float(meas["knee_torque"].sum())
+                                       - fat - constraint),
                "muscle": meas, "muscle_volume": m.volumes(self.state.vert_pos)}
         if with_positions:
             out["vert_pos"] = self.state.vert_pos
@@ -345,6 +367,26 @@ class SimulatorBase(abc.ABC):
             out["body_pos"] = origin
         self._check_finite(out)
         return out
+
+    def torque_parts(self) -> tuple[float, float]:
+        """``(fat, constraints)``: the parts of the last step's hinge torque
+        (N m) that the fat cells and the projected constraints (volume, tissue
+        contact) put on the distal bones; the muscles' own (their cells and
+        fibre force) are each muscle's ``knee_torque``. With one substep and
+        no stiff substeps (the Hill knee) the muscles' and these sum to
+        ``tissue_torque`` to round-off; otherwise the loads are means over
+        substeps that these, taken at the last one, approximate, and the
+        frame's ``unattributed_torque`` says by how much (also any soft volume
+        penalty's share, ``*_volume_ratio > 0``, which is not split)."""
+        p, a = self.hinge_point_world(), self.sm.hinge.axis
+        x = self._load_pos
+        fs = self._fat_slot_forces
+        f = fs(x, self.state.cell_rot, self.control.slot_rest)
+        fat = float(np.sum(cross_rows(x[self.sm.cell.slot_vert[fs.slots]] - p, f) @ a))
+        kd = self._kin_distal
+        cons = float(np.sum(cross_rows(x[self.sm.cell.kin_vert[kd]] - p,
+                                       self._constraint_load[kd]) @ a))
+        return fat, cons
 
     def _check_finite(self, frame: dict) -> None:
         """The typed error, naming the quantities, if any value of ``frame`` is

@@ -41,6 +41,11 @@ def test_open_results_gives_labelled_arrays(knee_run):
     assert run.muscles["excitation"]["gracilis"].max() == 0.0  # passive
     assert run.positions(-1).shape == run.positions(0).shape
     assert set(run.body_poses(0)) >= {"femur", "tibia"}
+    # schema 4: the hinge torque's parts, in the file, summing to it
+    parts = (sum(run.muscles["knee_torque"][m] for m in run.muscle_names) + knee["fat_torque"]
+             + knee["constraint_torque"])
+    np.testing.assert_allclose(parts, knee["tissue_torque"], rtol=0, atol=1e-9)
+    assert np.abs(knee["unattributed_torque"]).max() < 1e-9 and knee.units["fat_torque"] == "N m"
     with pytest.raises(KeyError, match="no muscle 'nope'"):
         run.muscle("nope")
     with pytest.raises(IndexError, match="outside the run"):

@@ -73,6 +73,27 @@ def test_reported_knee_torque_is_what_mujoco_received():
     assert abs(sim.knee_qfrc) > 0.1
 
 
+def test_muscle_fat_and_constraint_torques_sum_to_what_mujoco_received():
+    """Each muscle's knee_torque (its cells' forces and its fibre force on the
+    distal bones' riding vertices), the fat's and the projected constraints'
+    sum to the hinge torque MuJoCo received, to round-off, through the
+    flexion (0.35 s, frames every 10 ms); each part is there (not one
+    carrying all); and the results file keeps them (schema 4)."""
+    from hybrid.coupling import HybridSimulator as H
+    sim = H.from_scene(scene("knee_flexion").with_overrides(duration=0.35))
+    seen = []
+    for i in range(350):
+        sim.step()
+        if i % 10 == 9:
+            fr = sim.frame(with_positions=False)
+            parts = fr["muscle"]["knee_torque"].sum() + fr["fat_torque"] + fr["constraint_torque"]
+            assert parts == pytest.approx(fr["tissue_torque"], rel=1e-9, abs=1e-9)
+            assert fr["tissue_torque"] == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
+            seen.append((abs(fr["muscle"]["knee_torque"]).max(), abs(fr["fat_torque"]),
+                         abs(fr["constraint_torque"])))
+    assert (np.array(seen).max(axis=0) > 0.5).all()  # N m: every part acts at some time
+
+
 def test_at_rest_without_activation_or_gravity_nothing_moves():
     sc = replace(replace(scene("knee_flexion"), "activation", muscles="none"), "body",
                  gravity=False)

@@ -214,3 +214,36 @@ def slot_deviation(model: CellModel, vert_pos: np.ndarray, slot_rest: np.ndarray
     rel = xs - cen[model.slot_cell]
     q = np.transpose(cell_rot, (2, 0, 1))[model.slot_cell]
     return np.einsum("sij,sj->si", q, slot_rest) - rel
+
+
+class SlotForces:
+    """Eq. (3)'s force on the vertices of some slots, ``k (Q R0_i - r_i)`` (no
+    volume term), for measurements: only those slots' cells are visited, their
+    centroids from padded vertex lists built once.
+
+    Args:
+        model: the cell model. slots: the slot ids (any order; the output's).
+    """
+
+    def __init__(self, model: CellModel, slots):
+        self.model = model
+        self.slots = np.asarray(slots, np.int64)
+        cells = np.unique(model.slot_cell[self.slots])
+        nmax = int(model.cell_nvert[cells].max()) if len(cells) else 1
+        self._pad = np.zeros((len(cells), nmax), np.int64)
+        self._w = np.zeros((len(cells), nmax))
+        for i, c in enumerate(cells):  # build time only
+            v = model.cell_vertices(c)
+            self._pad[i, :len(v)] = v
+            self._w[i, :len(v)] = 1.0 / len(v)
+        self._cellpos = np.searchsorted(cells, model.slot_cell[self.slots])
+
+    def __call__(self, vert_pos: np.ndarray, cell_rot: np.ndarray,
+                 slot_rest: np.ndarray) -> np.ndarray:
+        """``(len(slots), 3)`` N at ``vert_pos`` with the rotations ``(3, 3, ncell)``."""
+        m, s = self.model, self.slots
+        cen = np.einsum("cv,cvj->cj", self._w, np.take(vert_pos, self._pad, axis=0))
+        rel = np.take(vert_pos, m.slot_vert[s], axis=0) - cen[self._cellpos]
+        q = cell_rot[:, :, m.slot_cell[s]]  # (3, 3, n)
+        goal = np.einsum("ijn,nj->ni", q, slot_rest[s])
+        return m.slot_k[s, None] * (goal - rel)

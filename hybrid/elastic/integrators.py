@@ -176,6 +176,7 @@ class Integrator(abc.ABC):
         vertices)."""
         impulse = self.volume.project(state.vert_pos)
         state.vert_vel += impulse * (self._inv_mass / self.dt)
+        state.constraint_force = impulse[self.model.kin_vert] * (1.0 / self.dt**2)
         return force + impulse * (1.0 / self.dt**2)
 
     @abc.abstractmethod

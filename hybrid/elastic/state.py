@@ -37,6 +37,9 @@ class State:
             target over the last step, N (see :mod:`hybrid.elastic.anchors`).
         contact_force: ``(ncand, 3)`` force of the tissue on the integrator's
             contact obstacle over the last step, per candidate vertex, N.
+        constraint_force: ``(nkin, 3)`` the part of ``kin_force`` that the
+            projected constraints (volume, tissue contact) put on each
+            kinematic vertex over the last step, N (None: no projection).
     """
 
     time: float
@@ -48,6 +51,7 @@ class State:
     kin_force: np.ndarray
     anchor_force: np.ndarray = None
     contact_force: np.ndarray = None
+    constraint_force: np.ndarray = None
 
     def rotations(self) -> np.ndarray:
         """``(ncell, 3, 3)`` the cell rotations, one matrix per cell (a view)."""

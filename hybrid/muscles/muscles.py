@@ -29,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..elastic import CellModel, CellScaler, Control, State
+from ..elastic.forces import SlotForces
 from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .fibres import FibrePaths, HillParameters
@@ -152,18 +153,7 @@ class MuscleSet:
         self._pos_proximal = np.searchsorted(slots, self._proximal_slots)
         self._pos_torque = np.searchsorted(slots, self._torque_slots)
         self._pos_end = np.searchsorted(slots, self._end_slots)
-        # cells involved, as padded vertex lists for their centroids
-        cells = np.unique(model.slot_cell[slots])
-        self._cells = cells
-        nmax = int(model.cell_nvert[cells].max()) if len(cells) else 1
-        pad = np.zeros((len(cells), nmax), np.int64)
-        w = np.zeros((len(cells), nmax))
-        for i, c in enumerate(cells):  # build time only
-            v = model.cell_vertices(c)
-            pad[i, :len(v)] = v
-            w[i, :len(v)] = 1.0 / len(v)
-        self._pad, self._w = pad, w
-        self._slot_cellpos = np.searchsorted(cells, model.slot_cell[slots])
+        self._slot_forces = SlotForces(model, slots)
         #: each muscle's path through its cells' cross-section centroids
         solved = np.flatnonzero(hill.f0 > 0) if hill is not None else ()
         self.fibres = FibrePaths(model, cell_muscle, self.nmuscle, solved, backend)
@@ -259,18 +249,14 @@ class MuscleSet:
         self._node_force = self._node_force + extra
         return self.fibres.vertex_forces(extra)
 
-    def slot_forces(self, state: State, control: Control) -> np.ndarray:
-        """``(nslot_involved, 3)`` forces of the involved muscle slots on their vertices, N."""
-        m = self.model
-        x = state.vert_pos
-        cen = np.einsum("cv,cvj->cj", self._w, np.take(x, self._pad, axis=0))
-        s = self._slots
-        rel = np.take(x, m.slot_vert[s], axis=0) - cen[self._slot_cellpos]
-        q = state.cell_rot[:, :, m.slot_cell[s]]  # (3, 3, n)
-        goal = np.einsum("ijn,nj->ni", q, control.slot_rest[s])
-        return m.slot_k[s, None] * (goal - rel)
+    def slot_forces(self, state: State, control: Control, vert_pos=None) -> np.ndarray:
+        """``(nslot_involved, 3)`` forces of the involved muscle slots on their
+        vertices, N (at ``vert_pos``, by default the state's)."""
+        x = state.vert_pos if vert_pos is None else vert_pos
+        return self._slot_forces(x, state.cell_rot, control.slot_rest)
 
-    def measure(self, state: State, control: Control, distal_pose, pins=None) -> dict:
+    def measure(self, state: State, control: Control, distal_pose, pins=None,
+                load_pos=None) -> dict:
         """Tensions (N), hinge torques (N m) and moment arms (m) of every muscle.
 
         Args:
@@ -279,6 +265,9 @@ class MuscleSet:
             pins: optional ``(force on bone (npin, 3), point (npin, 3), muscle
                 (npin,), distal (npin,) bool, end (npin,) 0 origin / 1 insertion)``
                 of pinned ends.
+            load_pos: ``(nvert, 3)`` where the last step's loads on the bones
+                acted (its start; the simulators pass it), for the torques and
+                the forces the bones receive; by default the state's positions.
 
         Returns per muscle (``(nmuscle,)`` each): ``tension`` (N: with the
         ``paper`` model the mean of ``tension_origin`` and
@@ -294,11 +283,12 @@ class MuscleSet:
         cross-section centroids when the distal bones turn and carry their
         riding vertices, the free ones held: the path's own moment arm).
         """
-        f = self.slot_forces(state, control)
+        x_load = state.vert_pos if load_pos is None else load_pos
+        f = self.slot_forces(state, control, x_load)
         rot, point = distal_pose
         axis = rot @ self.hinge_axis
         ts = self._torque_slots
-        p = state.vert_pos[self.model.slot_vert[ts]] - point
+        p = x_load[self.model.slot_vert[ts]] - point
         tau = cross_rows(p, f[self._pos_torque]) @ axis
         torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
                              minlength=self.nmuscle)
@@ -323,7 +313,9 @@ class MuscleSet:
             t_end = np.stack([tension, tension], axis=1)
             # fibre forces on vertices riding on distal bodies: per node,
             # sum_v w_v (x_v - p) x F_node
-            torque = torque + np.bincount(nm, cross_rows(arm_pt, self._node_force) @ axis, n)
+            arm_load = arm_pt if load_pos is None else (self._ring_distal @ x_load
+                                                        - share[:, None] * point)
+            torque = torque + np.bincount(nm, cross_rows(arm_load, self._node_force) @ axis, n)
             # the loads on the bones, distal and proximal: fibre and cells
             side = []
             for node_share, pos in ((share, self._pos_torque), (self._ring_proximal_share,
