@@ -104,3 +104,25 @@ def test_bone_overlap_of_myolegs_own_slices_is_whole(meshes):
     for bone in ("femur", "tibia", "fibula"):
         ours, theirs = got[bone]["volume_cm3"]
         assert got[bone]["dice"] > 0.995 and abs(ours / theirs - 1) < 0.005, bone
+
+
+def test_every_phantom_muscle_maps_to_myoleg_and_has_a_volume_target(posed):
+    """The 28 muscles' MyoLeg parts exist (the pectineus has none); the
+    architecture read from MuJoCo's actuators is Rajagopal's (REFERENCE_DATA:
+    semimembranosus F0 2250 N, biceps femoris long head 1329 N) and gives
+    V = F0 L_opt / 60 N/cm^2."""
+    from hybrid.anatomy.phantom import phantom_table
+    table = phantom_table()
+    parts = M.muscle_parts(table)
+    arch = M.architecture(posed[0])
+    assert len(parts) == 28 and parts["pectineus"] == ()
+    assert all(p in arch for ps in parts.values() for p in ps)
+    assert sum(len(p) for p in parts.values()) == 37  # of MyoLeg's 40 (not: ehl, fhl, piri)
+    f0, l0, lt = arch["semimem_r"]
+    assert abs(f0 - 2250) < 1 and 0.10 < l0 < 0.14 and lt > 0.2
+    assert abs(arch["bflh_r"][0] - 1329) < 1
+    v = M.volume_targets(table, posed[0])
+    assert "pectineus" not in v and len(v) == 27
+    assert v["semimembranosus"] == pytest.approx(f0 * l0 / 6e5)
+    assert v["gluteus_maximus"] == pytest.approx(sum(arch[p][0] * arch[p][1] for p in
+                                                     ("glmax1_r", "glmax2_r", "glmax3_r")) / 6e5)

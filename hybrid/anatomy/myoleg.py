@@ -28,6 +28,18 @@ import numpy as np
 BONE_GEOMS = {"hip_bone": ("pelvis_r",), "femur": ("femur_r",), "patella": ("patella_r",),
               "tibia": ("tibia_r",), "fibula": ("fibula_r",),
               "foot": ("talus_r", "foot_r", "bofoot_r")}
+#: the phantom's muscles made of several MyoLeg muscles (Rajagopal splits them);
+#: the others are one each, the tissue table's ``opensim`` names
+#: (:data:`hybrid.anatomy.phantom.OPENSIM_NAMES`); the pectineus is not in MyoLeg
+SPLIT_MUSCLES = {"adductor_magnus": ("addmagDist_r", "addmagIsch_r", "addmagMid_r",
+                                     "addmagProx_r"),
+                 "gluteus_maximus": ("glmax1_r", "glmax2_r", "glmax3_r"),
+                 "gluteus_medius": ("glmed1_r", "glmed2_r", "glmed3_r"),
+                 "gluteus_minimus": ("glmin1_r", "glmin2_r", "glmin3_r"),
+                 "iliopsoas": ("iliacus_r", "psoas_r"),
+                 "pectineus": ()}
+#: specific tension, Pa (60 N/cm^2: Arnold 2010, Rajagopal 2016; REFERENCE_DATA.md)
+SPECIFIC_TENSION = 6e5
 #: MyoLeg's body whose origin is its knee, and its knee coordinate
 KNEE_BODY, KNEE_JOINT = "tibia_r", "knee_angle_r"
 #: the half turn about z from MyoLeg's frame to the phantom's
@@ -251,3 +263,36 @@ def bone_overlap(volume, table, meshes: dict | None = None) -> dict:
                        "dice": float(2 * (ours & theirs).sum() / total) if total else 0.0,
                        "z_m": tuple(span)}
     return out
+
+
+def muscle_parts(table) -> dict:
+    """``{muscle: (MyoLeg muscles...)}`` for every muscle of a tissue table:
+    :data:`SPLIT_MUSCLES`, else its ``opensim`` name, else none."""
+    return {t.name: SPLIT_MUSCLES.get(t.name, (t.opensim,) if t.opensim else ())
+            for t in table.muscles}
+
+
+def architecture(model=None) -> dict:
+    """``{MyoLeg muscle: (F0 N, optimal fibre length m, tendon slack length m)}``
+    of its right leg, from MuJoCo's muscle actuators (``gainprm[2]``; the
+    lengths from its ``lengthrange`` over its operating ``range``, as MuJoCo
+    computes them)."""
+    if model is None:
+        model, _ = myoleg_model()
+    out = {}
+    for a in range(model.nu):
+        name = model.actuator(a).name
+        if name.endswith("_r"):
+            g, lr = model.actuator_gainprm[a], model.actuator_lengthrange[a]
+            l0 = (lr[1] - lr[0]) / (g[1] - g[0])
+            out[name] = (float(g[2]), float(l0), float(lr[0] - g[0] * l0))
+    return out
+
+
+def volume_targets(table, model=None, sigma: float = SPECIFIC_TENSION) -> dict:
+    """``{muscle: m^3}``: each of the table's muscles' volume from MyoLeg's
+    architecture, ``V = sum over its parts of F0 L_opt / sigma`` (PCSA times
+    optimal fibre length); muscles MyoLeg lacks are left out."""
+    arch = architecture(model)
+    return {m: sum(arch[p][0] * arch[p][1] for p in parts) / sigma
+            for m, parts in muscle_parts(table).items() if parts}
