@@ -100,6 +100,9 @@ def _tissues(scene: Scene) -> tuple[TissueModel, dict, str]:
     if a.source == "phantom":
         from .anatomy.phantom import LANDMARKS
         return load_phantom(settings), LANDMARKS, "knee"
+    if a.source == "myoleg":
+        from .anatomy.myoleg import LANDMARKS
+        return load_phantom(settings, "myoleg"), LANDMARKS, "knee"
     from .anatomy.synthetic import LANDMARKS, single_muscle_volume
     vol, table = single_muscle_volume()
     return build_tissues(vol, table, settings), LANDMARKS, "hinge"
@@ -373,7 +376,7 @@ def assemble(scene: Scene) -> SceneModel:
     bone_names = [b.name for b in tm.table.bones]
     free = cm.free_vert
     fz = cm.vert_rest[free, 2]
-    if scene.anatomy.source == "phantom":
+    if scene.anatomy.source in ("phantom", "myoleg"):  # a leg
         from .skeleton import SEGMENT_BODY, segment_of
         seg = segment_of(fz, landmarks)
         frame_body_name = np.array(SEGMENT_BODY)[segment_of(cm.vert_rest[:, 2], landmarks)]

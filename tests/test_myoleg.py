@@ -126,3 +126,49 @@ def test_every_phantom_muscle_maps_to_myoleg_and_has_a_volume_target(posed):
     assert v["semimembranosus"] == pytest.approx(f0 * l0 / 6e5)
     assert v["gluteus_maximus"] == pytest.approx(sum(arch[p][0] * arch[p][1] for p in
                                                      ("glmax1_r", "glmax2_r", "glmax3_r")) / 6e5)
+
+
+def test_landmarks_are_myolegs(posed):
+    assert M.landmarks(*posed) == M.LANDMARKS
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    from hybrid.anatomy import load_table, load_volume
+    vol, tab = M.myoleg_phantom_paths()
+    return load_volume(vol), load_table(tab)
+
+
+def test_the_shipped_myoleg_phantom_is_what_the_generator_makes(shipped):
+    """Deterministic, and the committed files are its output (~45 s)."""
+    vol, table = M.make_myoleg_phantom()
+    np.testing.assert_array_equal(vol.labels, shipped[0].labels)
+    np.testing.assert_allclose(vol.origin, shipped[0].origin)
+    assert [t.name for t in table.tissues] == [t.name for t in shipped[1].tissues]
+
+
+def test_myoleg_phantom_muscles_are_sized_to_their_targets(shipped, posed):
+    """Every muscle MyoLeg has within 15 % of F0 L_opt / 60 N/cm^2 (issue 11's
+    bound), on MyoLeg's own long bones and patella (Dice > 0.95: pixels peeled
+    where a cross-section is not star-shaped, the femur's neck: 0.97); the
+    pelvis and the foot lose more to that (Dice 0.81 and 0.69)."""
+    vol, table = shipped
+    targets = M.volume_targets(table, posed[0])
+    voxel = float(np.prod(vol.spacing))
+    for t in table.muscles:
+        if t.name in targets:
+            got = (vol.labels == t.label).sum() * voxel
+            assert abs(got / targets[t.name] - 1) < 0.15, t.name
+    overlap = M.bone_overlap(vol, table)
+    assert all(overlap[b]["dice"] > 0.95 for b in ("femur", "tibia", "fibula", "patella"))
+    assert overlap["hip_bone"]["dice"] > 0.75 and overlap["foot"]["dice"] > 0.6
+
+
+def test_the_knee_scene_runs_on_it():
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(load_scene("knee_flexion_myoleg").with_overrides(duration=0.15))
+    for _ in range(150):
+        sim.step()
+    assert np.degrees(sim.angle) > 20  # the hamstrings flex it
+    assert sim.sm.muscles.nmuscle == 28

@@ -13,22 +13,31 @@ from .tissue import PAPER_COUNTS, TissueModel
 from .volume import LabelVolume, load_volume
 
 
-def load_phantom(settings: BuildSettings = BuildSettings()) -> TissueModel:
-    """Build the tissue model of the shipped phantom (generated on first use)."""
-    vol, tab = phantom_paths()
+def source_paths(source: str):
+    """``(label volume, tissue table)`` paths of a shipped anatomy source:
+    ``phantom`` (drawn) or ``myoleg`` (:mod:`hybrid.anatomy.myoleg`)."""
+    if source == "myoleg":
+        from .myoleg import myoleg_phantom_paths
+        return myoleg_phantom_paths()
+    return phantom_paths()
+
+
+def load_phantom(settings: BuildSettings = BuildSettings(), source: str = "phantom") -> TissueModel:
+    """Build the tissue model of a shipped phantom (generated on first use)."""
+    vol, tab = source_paths(source)
     return build_tissues(load_volume(vol), load_table(tab), settings)
 
 
 __all__ = ["BuildSettings", "LabelVolume", "PAPER_COUNTS", "PolygonError", "Tissue",
            "TissueModel", "TissueTable", "build_tissues", "load_phantom", "load_table",
            "load_volume", "make_phantom", "parse_table", "phantom_paths", "source_muscles",
-           "source_table", "stack_mesh"]
+           "source_paths", "source_table", "stack_mesh"]
 
 
 def source_table(source: str) -> TissueTable:
     """The tissue table of a scene's anatomy source (nothing built)."""
-    if source == "phantom":
-        return load_table(phantom_paths()[1])
+    if source in ("phantom", "myoleg"):
+        return load_table(source_paths(source)[1])
     from .synthetic import single_muscle_volume
     return single_muscle_volume()[1]
 

@@ -296,3 +296,179 @@ def volume_targets(table, model=None, sigma: float = SPECIFIC_TENSION) -> dict:
     arch = architecture(model)
     return {m: sum(arch[p][0] * arch[p][1] for p in parts) / sigma
             for m, parts in muscle_parts(table).items() if parts}
+
+
+def _centre_at(path: np.ndarray, z: float):
+    """``(x, y)`` where the polyline ``path`` crosses height ``z`` (its first
+    segment that spans it), or None."""
+    for a, b in zip(path[:-1], path[1:]):
+        lo, hi = min(a[2], b[2]), max(a[2], b[2])
+        if lo <= z <= hi and hi > lo:
+            t = (z - a[2]) / (b[2] - a[2])
+            return a[:2] + t * (b[:2] - a[:2])
+    return None
+
+
+def _buildable(region: np.ndarray, order: int) -> np.ndarray:
+    """The region as the tissue build will take it: the build's own clean-up
+    (:func:`hybrid.anatomy.build.clean_region`) and the drawn phantom's star
+    cut in turn until the clean-up changes nothing, then, while the build's
+    ray polygon of ``order`` rays would not be simple, one pixel peeled off
+    and again (a few times at most; what is peeled becomes another tissue's)."""
+    from scipy import ndimage
+
+    from .build import clean_region, region_centre
+    from .phantom import _star_shaped
+    from .polygon import polygon
+    for _peel in range(6):
+        for _ in range(10):
+            cut = _star_shaped(region, samples=64)  # finer than the drawn phantom's 24
+            cleaned = clean_region(cut)
+            if np.array_equal(cleaned, region):
+                break
+            region = cleaned
+        try:
+            polygon(region, region_centre(region), order)
+            return region
+        except ValueError:
+            thinner = ndimage.binary_erosion(region)
+            if thinner.sum() < 4:
+                return region
+            region = thinner
+    return region
+
+
+#: MyoLeg's joint centres and foot ends at the standing pose in the phantom's
+#: frame (m): the hip, knee and ankle are the femur's, tibia's and talus's body
+#: origins, the heel and toe its foot meshes' most posterior and anterior
+#: points (:func:`landmarks` recomputes them; a test keeps the two equal)
+LANDMARKS = {"hip": (0.0013, -0.0003, 0.9244), "knee": (0.0, 0.0, 0.52),
+             "ankle": (0.0, -0.0097, 0.12), "heel": (0.0016, -0.0682, 0.0844),
+             "toe": (-0.0067, 0.1973, 0.0732)}
+
+
+def landmarks(model=None, data=None) -> dict:
+    """:data:`LANDMARKS` from myo-sim's model (m, rounded to 0.1 mm)."""
+    model, data = standing(model, data)
+    pick = {"hip": "femur_r", "knee": KNEE_BODY, "ankle": "talus_r"}
+    out = {k: to_phantom(data.body(b).xpos[None], model, data)[0] for k, b in pick.items()}
+    foot = bone_meshes(model, data)["foot"][0]
+    out["heel"], out["toe"] = foot[foot[:, 1].argmin()], foot[foot[:, 1].argmax()]
+    return {k: tuple(float(x) for x in np.round(v, 4)) for k, v in out.items()}
+
+
+def myoleg_phantom_paths(directory=None):
+    """Paths of the MyoLeg-based label volume and table (``assets/`` by
+    default), generated on first use (needs myo-sim, ~45 s)."""
+    import pathlib
+    d = (pathlib.Path(directory) if directory
+         else pathlib.Path(__file__).resolve().parents[2] / "assets")
+    vol, tab = d / "myoleg_labels.h5", d / "myoleg_tissues.json"
+    if not (vol.exists() and tab.exists()):
+        d.mkdir(parents=True, exist_ok=True)
+        volume, table = make_myoleg_phantom()
+        volume.save(vol)
+        table.save(tab)
+    return vol, tab
+
+
+#: how far each painting moves a muscle's size towards its target (the exponent
+#: of target / volume; 1/2 would be the whole way for a lone muscle, but
+#: neighbours competing for pixels then overshoot each other)
+GAIN = 0.25
+#: the part of a muscle's ellipse (normalised radius) it keeps where its
+#: neighbours would take it whole (:func:`make_myoleg_phantom`)
+CORE = 0.3
+
+
+def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=None):
+    """``(LabelVolume, TissueTable)``: the drawn phantom's slices, tissues and
+    belly extents with MyoLeg's anatomy where it has one (an experiment on the
+    way to issue 11, not the shipped phantom):
+
+    * bones: MyoLeg's, sliced (:func:`slice_bones`);
+    * muscles: each belly over the z range of its drawn keyframes, its
+      cross-section the drawn ellipse's shape and taper, centred at each
+      height on MyoLeg's path (the mean of its parts' paths), and scaled,
+      over ``rounds`` paintings, to its volume target
+      (:func:`volume_targets`; the pectineus, which MyoLeg lacks, keeps its
+      drawn centre and size); each pixel to the muscle it is deepest in,
+      never to a bone, each region made star-shaped as the drawn phantom's;
+    * fat: ``fat_thickness`` round the convex hull of bone and muscle in each
+      slice; the skin its outer edge.
+
+    Deterministic. The drawn phantom's painting (:mod:`hybrid.anatomy.phantom`)
+    is reused; only the sources differ."""
+    from scipy import ndimage
+    from scipy.spatial import ConvexHull
+
+    from . import phantom as P
+    from .volume import LabelVolume
+    model, data = standing(model, *(() if model is None else (myoleg_model()[1],)))
+    table = P.phantom_table()
+    zs = np.round(np.arange(P.Z0, P.Z1 + P.DZ / 2, P.DZ), 6)
+    grid = phantom_grid()
+    yy, xx = np.meshgrid(grid, grid, indexing="ij")
+    bones = slice_bones(zs, bone_meshes(model, data), grid, grid)
+    paths = muscle_paths(model, data)
+    parts = muscle_parts(table)
+    targets = volume_targets(table, model)
+    voxel = float(P.DZ * P.PIXEL * P.PIXEL)
+    scale = {m[0]: 1.0 for m in P.MUSCLES}
+    orders = {t.label: t.order for t in table.tissues}
+    disk = np.hypot(*np.mgrid[-8:9, -8:9]) * P.PIXEL <= fat_thickness
+    for round_ in range(rounds):
+        labels = np.zeros((len(zs), len(grid), len(grid)), np.uint8)
+        for k, z in enumerate(zs):
+            sl = labels[k]
+            final = round_ == rounds - 1  # the earlier paintings only size the muscles
+            for t in table.bones:  # star-shaped too (the femur's neck and trochanter are not)
+                mask = bones[t.name][k] & (sl == 0)
+                if mask.any():
+                    sl[_buildable(mask, t.order) if final else mask] = t.label
+            best = np.full(sl.shape, 1.0)
+            owner = np.zeros(sl.shape, np.uint8)
+            depth = {}
+            for i, (name, *_, keys) in enumerate(P.MUSCLES):
+                e = P._interp(keys, z)
+                if e is None:
+                    continue
+                centres = [c for c in (_centre_at(paths[p], z) for p in parts[name])
+                           if c is not None]
+                if centres:
+                    e[:2] = np.mean(centres, axis=0)
+                f = P._taper(keys, z) * scale[name]
+                d = ((xx - e[0]) / (e[2] * f)) ** 2 + ((yy - e[1]) / (e[3] * f)) ** 2
+                win = d <= best
+                best[win] = d[win]
+                owner[win] = 20 + i
+                depth[20 + i] = d
+            owner[sl > 0] = 0
+            # a muscle its neighbours took whole keeps its core (where MyoLeg's
+            # paths meet, the triceps surae's at the heel): slices stay contiguous
+            for label, d in depth.items():
+                if not (owner == label).any():
+                    owner[(d <= CORE**2) & (sl == 0)] = label
+            for label in np.unique(owner[owner > 0]):
+                region = owner == label
+                sl[_buildable(region, orders[label]) if final else P._star_region(region)] = label
+            body = sl > 0
+            if final and body.sum() >= 3:  # the fat only once: it sizes no muscle
+                pts = np.column_stack([xx[body], yy[body]])
+                hull = pts[ConvexHull(pts).vertices]
+                seg = np.stack([hull, np.roll(hull, -1, axis=0)], axis=1)
+                inside, _ = rasterize(seg, grid, grid)
+                skin = ndimage.binary_dilation(inside | body, structure=disk)
+                sl[skin & (sl == 0)] = P.FAT_LABEL
+        if round_ == rounds - 1:
+            break
+        for t in table.muscles:
+            if t.name in targets:
+                have = (labels == t.label).sum() * voxel
+                if have > 0:
+                    scale[t.name] *= float((targets[t.name] / have) ** GAIN)
+    # from the first slice with tissue (MyoLeg's heel is above the drawn foot's sole)
+    k0 = int(np.flatnonzero(labels.any(axis=(1, 2)))[0])
+    volume = LabelVolume(labels[k0:], np.array([P.DZ, P.PIXEL, P.PIXEL]),
+                         np.array([grid[0], grid[0], zs[k0]]))
+    return volume, table
