@@ -360,16 +360,8 @@ def landmarks(model=None, data=None) -> dict:
 def myoleg_phantom_paths(directory=None):
     """Paths of the MyoLeg-based label volume and table (``assets/`` by
     default), generated on first use (needs myo-sim, ~45 s)."""
-    import pathlib
-    d = (pathlib.Path(directory) if directory
-         else pathlib.Path(__file__).resolve().parents[2] / "assets")
-    vol, tab = d / "myoleg_labels.h5", d / "myoleg_tissues.json"
-    if not (vol.exists() and tab.exists()):
-        d.mkdir(parents=True, exist_ok=True)
-        volume, table = make_myoleg_phantom()
-        volume.save(vol)
-        table.save(tab)
-    return vol, tab
+    from .phantom import shipped_paths
+    return shipped_paths("myoleg", make_myoleg_phantom, directory)
 
 
 #: how far each painting moves a muscle's size towards its target (the exponent
