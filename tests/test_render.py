@@ -131,7 +131,8 @@ def test_cli_end_to_end(tmp_path):
     res = hybrid_cli("render", str(tmp_path / "r.h5"), "--out", str(tmp_path / "seq"),
                      "--mesh-sequence", "--frames", "0", "1")
     assert res.returncode == 0 and len(list((tmp_path / "seq").glob("*.ply"))) == 2
-    assert hybrid_cli("scenes").stdout.count("\n") == 5
+    from hybrid.scene import list_scenes
+    assert hybrid_cli("scenes").stdout.count("\n") == len(list_scenes()) == 6
 
 
 def fake_results(path, version):
