@@ -101,16 +101,30 @@ def rotation_error(steps: int = 300) -> float:
 
 
 def bench_build() -> dict:
-    """Seconds to build the phantom's tissue model at paper scale and from all slices."""
-    from hybrid.anatomy import BuildSettings, build_tissues, load_table, load_volume, phantom_paths
-    vol_path, tab_path = phantom_paths()
-    volume, table = load_volume(vol_path), load_table(tab_path)
+    """Seconds to build the phantom's tissue model at paper scale and from all
+    slices; the MyoLeg-based phantom's build at paper scale and its generation
+    from myo-sim (where myo-sim is installed)."""
+    from hybrid.anatomy import BuildSettings, build_tissues, load_table, load_volume, source_paths
     out = {}
-    for key, step in (("paper_scale", 5), ("all_slices_5x", 1)):
+    for source, builds in (("phantom", (("paper_scale", 5), ("all_slices_5x", 1))),
+                           ("myoleg", (("myoleg_paper_scale", 5),))):
+        try:
+            vol_path, tab_path = source_paths(source)
+        except ValueError:  # myo-sim missing and the files not there
+            continue
+        volume, table = load_volume(vol_path), load_table(tab_path)
+        for key, step in builds:
+            t = time.perf_counter()
+            tm = build_tissues(volume, table, BuildSettings(slice_step=step))
+            out[f"{key}_s"] = time.perf_counter() - t
+            out[f"{key}_cells"] = tm.ncell
+    try:
+        from hybrid.anatomy.myoleg import make_myoleg_phantom
         t = time.perf_counter()
-        tm = build_tissues(volume, table, BuildSettings(slice_step=step))
-        out[f"{key}_s"] = time.perf_counter() - t
-        out[f"{key}_cells"] = tm.ncell
+        make_myoleg_phantom()
+        out["myoleg_generation_s"] = time.perf_counter() - t
+    except ValueError:
+        pass
     return out
 
 
@@ -316,6 +330,10 @@ def main(argv=None) -> int:
         print(f"tissue build from the phantom: paper scale (every 5th slice, "
               f"{build['paper_scale_cells']} cells) {build['paper_scale_s']:.2f} s; all slices "
               f"({build['all_slices_5x_cells']} cells) {build['all_slices_5x_s']:.2f} s")
+        if "myoleg_paper_scale_s" in build:
+            print(f"  the MyoLeg-based phantom: paper scale ({build['myoleg_paper_scale_cells']} "
+                  f"cells) {build['myoleg_paper_scale_s']:.2f} s; generated from myo-sim in "
+                  f"{build.get('myoleg_generation_s', float('nan')):.1f} s")
     if not do_elastic:
         return 0
     print("force ms: one evaluation of eq. 3 with one rotation pass (numpy | numba backend); "
