@@ -142,14 +142,11 @@ def test_bad_contact_settings_are_refused():
 
 
 def _held(angle: float, contact: bool):
-    from hybrid.report.runs import smooth_drive
-    from hybrid.scene import load_scene
-    sc = load_scene("knee_flexion")
-    body = smooth_drive(sc.body, angle, 0.5, 2.0)
-    act = dataclasses.replace(sc.activation, muscles="none")
+    """The knee driven passively to ``angle`` over 0.5 s and held (to 0.7 s)."""
+    from hybrid.report.moment_arms import sweep_scene
+    sc = sweep_scene("knee_flexion", angle, 0.5)
     mat = dataclasses.replace(sc.materials, tissue_contact=contact)
-    return dataclasses.replace(sc, body=body, activation=act, excitations=(),
-                               materials=mat).with_overrides(duration=0.7)
+    return dataclasses.replace(sc, materials=mat).with_overrides(duration=0.7)
 
 
 def test_deep_flexion_contact_keeps_skin_off_skin():

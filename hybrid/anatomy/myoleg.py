@@ -92,6 +92,8 @@ def standing(model=None, data=None):
     import mujoco
     if model is None:
         model, data = myoleg_model()
+    elif data is None:
+        data = mujoco.MjData(model)
     set_coupled(model, data, KNEE_JOINT, 0.0)
     mujoco.mj_kinematics(model, data)
     return model, data
@@ -373,7 +375,7 @@ GAIN = 0.25
 CORE = 0.3
 
 
-def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=None):
+def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=None, data=None):
     """``(LabelVolume, TissueTable)``: the drawn phantom's slices, tissues and
     belly extents with MyoLeg's anatomy where it has one (an experiment on the
     way to issue 11, not the shipped phantom):
@@ -396,7 +398,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
 
     from . import phantom as P
     from .volume import LabelVolume
-    model, data = standing(model, *(() if model is None else (myoleg_model()[1],)))
+    model, data = standing(model, data)
     table = P.phantom_table()
     zs = np.round(np.arange(P.Z0, P.Z1 + P.DZ / 2, P.DZ), 6)
     grid = phantom_grid()

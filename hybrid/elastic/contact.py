@@ -76,8 +76,8 @@ class TissueContact:
     """Contact between parts of the body that were apart at rest, as
     position constraints projected with the volume constraint.
 
-    Candidate vertices (the skin's) are kept outside a set of surface
-    triangles (the skin's and the muscles' sides), one-sided: a candidate
+    Candidate vertices are kept outside a set of surface triangles (the
+    simulators give the skin's vertices and triangles), one-sided: a candidate
     whose projection falls inside a triangle's face at a signed distance
     ``s`` along its outward normal with ``-depth < s < distance`` violates
     ``C = s - distance >= 0``. Each sweep (:meth:`sweep`, called by
@@ -98,8 +98,7 @@ class TissueContact:
     (point-triangle distance). What is close at rest (a triangle's own and
     neighbouring vertices, the skin over the muscle beneath it) is held
     together by the cells and the volume constraint; contact is for what
-    meets only as the body moves: the back of the thigh against the calf,
-    the calf's skin against the hamstrings' bellies.
+    meets only as the body moves: the back of the thigh against the calf.
 
     The sweeps run XPBD with a compliance: a pair acts as a spring of
     ``frequency`` on its effective mass along the normal, taken implicitly
@@ -164,27 +163,29 @@ class TissueContact:
         #: ``-s`` among them (m; -inf: none)
         self.touching, self.deepest = 0, -np.inf
 
-    def _near_pairs(self, pos, reach: float):
-        """``(cand, tri)`` index pairs whose centroid distance is below the
-        triangle's radius plus ``reach``."""
+    def _rest_pairs(self, rest) -> np.ndarray:
+        """Sorted keys ``cand * ntri + tri`` of the pairs within ``exclude`` at rest
+        (the candidates near each triangle's centroid found with a k-d tree,
+        then the point-triangle distance)."""
         from scipy.spatial import cKDTree
-        corners = pos[self.tris]
+        corners = rest[self.tris]
         cen = corners.mean(axis=1)
         rad = np.linalg.norm(corners - cen[:, None], axis=2).max(axis=1)
-        lists = cKDTree(cen).query_ball_point(pos[self.verts], rad.max() + reach)
+        lists = cKDTree(cen).query_ball_point(rest[self.verts], rad.max() + self.exclude)
         cand = np.repeat(np.arange(len(self.verts)), [len(x) for x in lists])
         tri = np.fromiter((t for x in lists for t in x), np.int64, len(cand))
-        keep = np.linalg.norm(pos[self.verts[cand]] - cen[tri], axis=1) < rad[tri] + reach
-        return cand[keep], tri[keep]
-
-    def _rest_pairs(self, rest) -> np.ndarray:
-        """Sorted keys ``cand * ntri + tri`` of the pairs within ``exclude`` at rest."""
-        cand, tri = self._near_pairs(rest, self.exclude)
         q = closest_on_triangles(rest[self.verts[cand]],
                                  *(rest[self.tris[tri, i]] for i in range(3)))
         close = np.linalg.norm(rest[self.verts[cand]] - q, axis=1) < self.exclude
         own = (self.tris[tri] == self.verts[cand][:, None]).any(axis=1)
         return np.sort(cand[close | own] * len(self.tris) + tri[close | own])
+
+    def _free(self, key: np.ndarray) -> np.ndarray:
+        """Which pair keys ``cand * ntri + tri`` are not excluded (any shape)."""
+        if not len(self._excluded):
+            return np.ones(np.shape(key), bool)
+        i = np.minimum(np.searchsorted(self._excluded, key), len(self._excluded) - 1)
+        return self._excluded[i] != key
 
     def near_pairs(self, vert_pos: np.ndarray, slack: float | None = None):
         """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth -
@@ -206,10 +207,7 @@ class TissueContact:
                 & (bary[:, 1:].min(axis=1) >= -self.BARY_TOL)
                 & (1.0 - bary[:, 1] - bary[:, 2] >= -self.BARY_TOL))
         key = cand[near] * nt + tri[near]
-        if len(self._excluded):
-            i = np.minimum(np.searchsorted(self._excluded, key), len(self._excluded) - 1)
-            key = key[self._excluded[i] != key]
-        key = np.sort(key)
+        key = np.sort(key[self._free(key)])
         return key // nt, key % nt
 
     def penetration(self, vert_pos: np.ndarray) -> np.ndarray:
@@ -225,9 +223,7 @@ class TissueContact:
         the faces round the other side). For checks and reports (numpy)."""
         pos = np.asarray(vert_pos, float)
         nc, nt = len(self.verts), len(self.tris)
-        key = np.arange(nc)[:, None] * nt + np.arange(nt)[None, :]
-        i = np.minimum(np.searchsorted(self._excluded, key), max(len(self._excluded) - 1, 0))
-        free = self._excluded[i] != key if len(self._excluded) else np.ones(key.shape, bool)
+        free = self._free(np.arange(nc)[:, None] * nt + np.arange(nt)[None, :])
         a, b, c = (pos[self.tris[:, k]][None] for k in range(3))
         p = pos[self.verts][:, None]
         q = closest_on_triangles(p, a, b, c)  # (ncand, ntri, 3)

@@ -271,11 +271,8 @@ class VolumeConstraint:
         """Whether some of the stage's cells hold a vertex of the contact (cached)."""
         if "touches" not in stage:
             m = self.model
-            own = np.zeros(m.nvert, bool)
-            own[contact.verts] = True
-            slots = np.concatenate([np.arange(m.cell_adr[c], m.cell_adr[c] + m.cell_nvert[c])
-                                    for c in stage["cells"]])
-            stage["touches"] = bool(own[m.slot_vert[slots]].any())
+            slots = np.isin(m.slot_cell, stage["cells"])
+            stage["touches"] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
         return stage["touches"]
 
     def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
