@@ -28,23 +28,52 @@ SPECIFIC_TENSION = 61e4  # N/m^2 (Arnold 2010), F0 = PCSA x this where no F0 is 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 
+class KinematicDrive:
+    """A prescribed hinge angle: piecewise linear through ``(t s, angle deg)`` points."""
+
+    def __init__(self, points_deg):
+        pts = np.asarray(points_deg, float).reshape(-1, 2)
+        self.t = pts[:, 0]
+        self.q = np.radians(pts[:, 1])
+
+    def angle(self, t: float) -> float:
+        return float(np.interp(t, self.t, self.q))
+
+    def velocity(self, t: float) -> float:
+        if len(self.t) < 2 or t < self.t[0] or t >= self.t[-1]:
+            return 0.0
+        i = int(np.searchsorted(self.t, t, side="right")) - 1
+        return float((self.q[i + 1] - self.q[i]) / (self.t[i + 1] - self.t[i]))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class Hinge:
-    """The one hinge a scene drives. World frame at the reference pose (q = 0).
+    """One moving hinge of a scene. World frame at the reference pose (q = 0).
 
     Attributes:
+        name: the joint's name. body: index of the body it moves (its child);
+            parent: of that body's parent.
         point: ``(3,)`` a point on the axis, m. axis: ``(3,)`` unit axis.
         range_rad: ``(2,)`` limits. damping: N m s/rad.
-        distal: ``(nbody,)`` bool, bodies the hinge moves.
+        initial: rad, the angle at t = 0 (the drive's, when driven).
+        drive: the prescribed angle (:class:`KinematicDrive`), or None (dynamic).
+        distal: ``(nbody,)`` bool, bodies the hinge moves (its body and below).
+        opensim: the OpenSim coordinate's name (exports).
         mass: kg, com: ``(3,)`` m, inertia_axis: kg m^2 about the axis — of
-            the distal bodies together.
+            the distal bodies together, at the reference pose.
     """
 
+    name: str
+    body: int
+    parent: int
     point: np.ndarray
     axis: np.ndarray
     range_rad: np.ndarray
     damping: float
+    initial: float
+    drive: KinematicDrive | None
     distal: np.ndarray
+    opensim: str
     mass: float
     com: np.ndarray
     inertia_axis: float
@@ -68,7 +97,8 @@ class SceneModel:
         vert_frame_body: ``(nvert,)`` the body whose rigid motion a vertex's
             tissue damping is relative to (riding: its body; free: its
             segment's, thigh / shank / foot by height).
-        hinge: the hinge.
+        hinges: the moving joints, parents first (``hinge``: the first, the
+            one that single-joint reports and a simulator's ``angle`` mean).
         muscles: the muscles (may be empty).
         pins: pinned muscle ends (:mod:`hybrid.muscles.pins`) or None.
         cell_kind: ``(ncell,)`` "muscle" or "fat".
@@ -86,26 +116,36 @@ class SceneModel:
     vert_body: np.ndarray
     vert_local: np.ndarray
     vert_frame_body: np.ndarray
-    hinge: Hinge
+    hinges: list
     muscles: MuscleSet
     pins: object
     cell_kind: np.ndarray
     info: dict
 
+    @property
+    def hinge(self) -> Hinge:
+        """The scene's first moving joint."""
+        return self.hinges[0]
 
-def _tissues(scene: Scene) -> tuple[TissueModel, dict, str]:
+    @property
+    def joint_names(self) -> list:
+        return [h.name for h in self.hinges]
+
+
+def _tissues(scene: Scene) -> tuple[TissueModel, dict, object]:
+    """``(tissue model, landmarks, joint name -> its landmark's key)``."""
     a = scene.anatomy
     settings = BuildSettings(slice_step=a.slice_step, fat_rays=a.fat_rays,
                              merge_distance=a.merge_distance)
     if a.source == "phantom":
         from .anatomy.phantom import LANDMARKS
-        return load_phantom(settings), LANDMARKS, "knee"
+        return load_phantom(settings), LANDMARKS, lambda joint: joint
     if a.source == "myoleg":
         from .anatomy.myoleg import LANDMARKS
-        return load_phantom(settings, "myoleg"), LANDMARKS, "knee"
+        return load_phantom(settings, "myoleg"), LANDMARKS, lambda joint: joint
     from .anatomy.synthetic import LANDMARKS, single_muscle_volume
     vol, table = single_muscle_volume()
-    return build_tissues(vol, table, settings), LANDMARKS, "hinge"
+    return build_tissues(vol, table, settings), LANDMARKS, lambda joint: "hinge"
 
 
 def _choose(selection, every_word: str, every: list, scene: Scene, what: str) -> list:
@@ -335,7 +375,8 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
 
 def assemble(scene: Scene) -> SceneModel:
     """Build the :class:`SceneModel` of a scene (see the module docstring)."""
-    tm, landmarks, hinge_key = _tissues(scene)
+    tm, landmarks, landmark_of = _tissues(scene)
+    joints = scene.moving_joints()
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
     excitations = None
@@ -352,8 +393,9 @@ def assemble(scene: Scene) -> SceneModel:
     vert_bone = tm.vert_bone
     if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:
         vert_bone = _fat_on_bones(tm, vert_bone)
-    vert_bone = _release_near_joint(tm, vert_bone, landmarks[hinge_key][2],
-                                    scene.anatomy.joint_release)
+    for name, _ in joints:
+        vert_bone = _release_near_joint(tm, vert_bone, landmarks[landmark_of(name)][2],
+                                        scene.anatomy.joint_release)
     pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name, end)
     ends = scene.anatomy.muscle_ends
     if ends == "auto":
@@ -384,13 +426,13 @@ def assemble(scene: Scene) -> SceneModel:
         soft_com = np.array([cm.vert_mass[free][seg == s] @ cm.vert_rest[free][seg == s]
                              / max(soft_mass[s], 1e-12) for s in range(3)])
         b = scene.body
-        body_defs, seg_info = leg_bodies(tm.bone_meshes, b.mass_kg, b.knee_range_deg,
-                                         b.knee_damping, soft_mass, soft_com, landmarks)
+        body_defs, seg_info = leg_bodies(tm.bone_meshes, b.mass_kg,
+                                         {n: (j.range_deg, j.damping) for n, j in joints},
+                                         soft_mass, soft_com, landmarks)
         body_of_bone = BONE_BODY
         info["segments_kg"] = {k2: v.mass for k2, v in seg_info["segments"].items()}
         info["bone_bodies_kg"] = {k2: v.mass for k2, v in seg_info["bones"].items()}
         info["soft_tissue_kg"] = dict(zip(("thigh", "shank", "foot"), soft_mass.tolist()))
-        hinge_joint = "knee"
     else:
         from .anatomy.synthetic import LOWER_LENGTH, LOWER_MASS
         hp = np.asarray(landmarks["hinge"], float)
@@ -401,13 +443,11 @@ def assemble(scene: Scene) -> SceneModel:
         sm = cm.vert_mass[lower].sum()
         sc = cm.vert_mass[lower] @ cm.vert_rest[lower] / max(sm, 1e-12)
         lower_body = split_mass(seg, sm, sc)
-        b = scene.body
+        (name, j), = joints  # the model has one hinge
         body_defs = [BodyDef("upper", None, tuple(hp), ("upper",), None),
                      BodyDef("lower", "upper", tuple(hp), ("lower",), lower_body,
-                             JointDef("knee", (-1.0, 0.0, 0.0), tuple(b.knee_range_deg),
-                                      b.knee_damping))]
+                             JointDef(name, (-1.0, 0.0, 0.0), tuple(j.range_deg), j.damping))]
         body_of_bone = {"upper": "upper", "lower": "lower"}
-        hinge_joint = "knee"
     body_names = [d.name for d in body_defs]
     body_origin = np.array([d.origin for d in body_defs], float)
     bidx = {n: i for i, n in enumerate(body_names)}
@@ -421,20 +461,7 @@ def assemble(scene: Scene) -> SceneModel:
     vert_frame_body = np.where(vert_body >= 0, vert_body,
                                np.array([bidx[n] for n in frame_body_name], np.int64))
 
-    # the hinge: its body and everything below it in the tree
-    joint_body = next(d for d in body_defs if d.joint is not None and d.joint.name == hinge_joint)
-    distal = np.zeros(len(body_defs), bool)
-    for i, d in enumerate(body_defs):
-        distal[i] = d.name == joint_body.name or (d.parent is not None and distal[bidx[d.parent]])
-    parts = [d.inertia for d, dd in zip(body_defs, distal) if dd and d.inertia is not None]
-    whole = combine(parts)
-    j = joint_body.joint
-    axis = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
-    point = np.asarray(joint_body.origin, float)
-    hinge = Hinge(point=point, axis=axis, range_rad=np.radians(j.range_deg), damping=j.damping,
-                  distal=distal, mass=whole.mass, com=whole.com,
-                  inertia_axis=whole.about_axis(point, axis))
-
+    hinges = _hinges(body_defs, dict(joints))
     # pins: tissue-model ids -> cell-model ids
     pins = None
     if pin_faces:
@@ -470,14 +497,16 @@ def assemble(scene: Scene) -> SceneModel:
                                       list(active), f"scene {scene.name!r}: [activation]")
         info["max_isometric_force_n"] = float(hill.f0.sum())
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
-                        distal, point, axis, schedule,
+                        hinges, _muscle_bodies(tm.table, chosen, body_of_bone, bidx), schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
                         scene.simulation.backend)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
-                hinge_inertia_kgm2=hinge.inertia_axis, distal_mass_kg=hinge.mass,
+                hinge_inertia_kgm2=hinges[0].inertia_axis, distal_mass_kg=hinges[0].mass,
+                joints={h.name: {"inertia_kgm2": h.inertia_axis, "distal_mass_kg": h.mass}
+                        for h in hinges},
                 max_frequency_rad_s=max_frequency(cm, cm.nvert < 20000,
                                                    None if pins is None else pins.anchors),
                 active_muscles=list(active))
@@ -485,7 +514,45 @@ def assemble(scene: Scene) -> SceneModel:
                       cell_index=cell_index, body_names=body_names, body_defs=body_defs,
                       body_origin=body_origin, vert_body=vert_body, vert_local=vert_local,
                       vert_frame_body=vert_frame_body,
-                      hinge=hinge, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
+                      hinges=hinges, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
+
+
+def _hinges(body_defs: list, settings: dict) -> list[Hinge]:
+    """The moving joints (``settings``: name -> :class:`~hybrid.scene.JointSettings`),
+    in the skeleton's order, each with the bodies below it."""
+    names = [d.name for d in body_defs]
+    out = []
+    for i, d in enumerate(body_defs):
+        if d.joint is None or d.joint.name not in settings:
+            continue
+        distal = np.zeros(len(body_defs), bool)
+        for k, e in enumerate(body_defs):
+            distal[k] = k == i or (e.parent is not None and distal[names.index(e.parent)])
+        whole = combine([e.inertia for e, dd in zip(body_defs, distal)
+                         if dd and e.inertia is not None])
+        j, js = d.joint, settings[d.joint.name]
+        axis = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
+        point = np.asarray(d.origin, float)
+        drive = KinematicDrive(js.drive_deg) if js.drive == "kinematic" else None
+        out.append(Hinge(name=j.name, body=i, parent=names.index(d.parent), point=point,
+                         axis=axis, range_rad=np.radians(j.range_deg), damping=j.damping,
+                         initial=drive.angle(0.0) if drive else float(np.radians(js.initial_deg)),
+                         drive=drive, distal=distal, opensim=j.opensim or j.name,
+                         mass=whole.mass, com=whole.com,
+                         inertia_axis=whole.about_axis(point, axis)))
+    return out
+
+
+def _muscle_bodies(table, chosen, body_of_bone: dict, bidx: dict) -> np.ndarray:
+    """``(nmuscle, 2)`` body index of each muscle's origin and insertion bone
+    (-1 where the table names none)."""
+    out = np.full((len(chosen), 2), -1, np.int64)
+    for i, name in enumerate(chosen):
+        t = table.get(name)
+        for k, bone in enumerate((t.origin, t.insertion)):
+            if bone and body_of_bone.get(bone) in bidx:
+                out[i, k] = bidx[body_of_bone[bone]]
+    return out
 
 
 def check_time_step(sm: SceneModel, integrator=None) -> None:

@@ -10,8 +10,11 @@ this order (see :mod:`hybrid.simulation` for the splitting and its accuracy):
    per body and apply them through ``mj_applyFT`` into ``qfrc_applied``,
    which is zeroed first;
 4. ``mj_step`` (split as ``mj_step1`` before step 1, so that the poses read
-   are those of time t, and ``mj_step2`` after step 3; or, for a kinematically
-   driven hinge, set the prescribed angle and velocity and ``mj_forward``).
+   are those of time t, and ``mj_step2`` after step 3; or, for kinematically
+   driven joints, set the prescribed angles and velocities and ``mj_forward``).
+
+The MuJoCo model keeps the scene's moving joints (``[joints]``) and welds the
+others at 0.
 """
 
 from __future__ import annotations
@@ -38,28 +41,33 @@ class HybridSimulator(SimulatorBase):
         gravity = sm.cell.gravity
         spec = build_spec(sm.body_defs, sm.tissue.bone_meshes, gravity=gravity,
                           timestep=self.dt)
-        self.spec = reduced(spec, ["knee"])
+        self.spec = reduced(spec, self.joint_names)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self._bodies = np.array([self.model.body(n).id for n in sm.body_names])
-        self._jnt = self.model.joint("knee")
-        self._qadr = int(self.model.jnt_qposadr[self._jnt.id])
-        self._dadr = int(self.model.jnt_dofadr[self._jnt.id])
-        q0 = self.drive.angle(0.0) if self.drive else np.radians(sm.scene.body.initial_knee_deg)
-        self.data.qpos[self._qadr] = q0
+        ids = [self.model.joint(n).id for n in self.joint_names]
+        self._qadr = np.array([self.model.jnt_qposadr[i] for i in ids], np.int64)
+        self._dadr = np.array([self.model.jnt_dofadr[i] for i in ids], np.int64)
+        self.data.qpos[self._qadr] = self.initial_angles()
         mujoco.mj_forward(self.model, self.data)
         self._vel6 = np.zeros(6)
-        #: generalized force the tissues applied to the knee in the last step, N m
-        self.knee_qfrc = 0.0
+        #: ``(njoint,)`` generalized force the tissues applied to each joint in the
+        #: last step (MuJoCo's ``qfrc_applied``), N m
+        self.joint_qfrc = np.zeros(len(ids))
         self._bad_qacc = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
 
     @property
-    def angle(self) -> float:
-        return float(self.data.qpos[self._qadr])
+    def angles(self) -> np.ndarray:
+        return self.data.qpos[self._qadr].copy()
 
     @property
-    def velocity(self) -> float:
-        return float(self.data.qvel[self._dadr])
+    def velocities(self) -> np.ndarray:
+        return self.data.qvel[self._dadr].copy()
+
+    @property
+    def knee_qfrc(self) -> float:
+        """The first joint's ``qfrc_applied`` in the last step, N m."""
+        return float(self.joint_qfrc[0])
 
     def body_poses(self):
         d = self.data
@@ -84,23 +92,21 @@ class HybridSimulator(SimulatorBase):
         d.qfrc_applied[:] = 0.0
         for i, bid in enumerate(self._bodies):  # a handful of bodies
             mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)
-        self.knee_qfrc = float(d.qfrc_applied[self._dadr])
+        self.joint_qfrc = d.qfrc_applied[self._dadr].copy()
 
     def step(self) -> None:
-        if self.drive is None:
+        if not self.kinematic:
             # positions and velocities of time t (mj_step would integrate before
             # its kinematics could be read back, leaving them one step stale)
             mujoco.mj_step1(self.model, self.data)
         force_b, moment_b = self.advance_tissue()  # steps 1-2
         self.apply_tissue_forces(force_b, moment_b)  # step 3
-        # the proximal side is fixed: the hinge axis stays where it is in the world
-        self.last_tissue_torque = self.tissue_hinge_torque(force_b, moment_b, self.sm.hinge.axis)
-        if self.drive is None:  # step 4: forces, constraint and Euler integration
+        self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
+        if not self.kinematic:  # step 4: forces, constraint and Euler integration
             mujoco.mj_step2(self.model, self.data)
         else:
             t = self.time + self.dt
-            self.data.qpos[self._qadr] = self.drive.angle(t)
-            self.data.qvel[self._dadr] = self.drive.velocity(t)
+            self.data.qpos[self._qadr], self.data.qvel[self._dadr] = self.drive_state(t)
             self.data.time = t
             mujoco.mj_forward(self.model, self.data)
         self.time += self.dt
@@ -108,14 +114,14 @@ class HybridSimulator(SimulatorBase):
         # MuJoCo resets an unstable state and only warns (as dm_control's
         # check_invalid_state does, turn that into the typed error)
         bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self._qadr]):
+        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self._qadr]).all():
             from .elastic import DivergenceError
             said = f" ({_MUJOCO_SAID.pop()})" if _MUJOCO_SAID else ""
             _MUJOCO_SAID.clear()
             raise DivergenceError(
                 "non-finite", self.steps, self.time,
-                f"MuJoCo found a non-finite or huge acceleration of the knee and reset its "
-                f"state{said}",
+                f"MuJoCo found a non-finite or huge acceleration of the joints "
+                f"({', '.join(self.joint_names)}) and reset their state{said}",
                 hint="The tissue's reaction on the bones is explicit (first-order splitting): "
                      "reduce dt, or make the tissue softer or the bones heavier")
 

@@ -85,9 +85,9 @@ def export_opensim(results, out_dir) -> list[pathlib.Path]:
     if "fibre_velocity_norm" in run.muscles:
         files[f"{stem}_MuscleAnalysis_NormFiberVelocity.sto"] = ("NormFiberVelocity", False, {
             labels[m]: run.muscles["fibre_velocity_norm"][m] for m in names})
-    arm = run.muscles.get("excursion_arm", run.muscles["moment_arm"])
-    for j in run.joints:  # one joint today (the knee)
+    for j in run.joints:  # MuscleAnalysis writes one moment-arm file per coordinate
         coord = run.joint_opensim_names[j]
+        arm = run.muscles.get(f"excursion_arm/{j}", run.muscles[f"moment_arm/{j}"])
         files[f"{stem}_MuscleAnalysis_MomentArm_{coord}.sto"] = (f"MomentArm_{coord}", False, {
             labels[m]: arm[m] for m in names})
     check_paths({"results file": run.path}, {f"--opensim {k}": out / k for k in files})

@@ -14,10 +14,13 @@ attributes are strict JSON (no NaN/Infinity tokens; an infinite scene value
 is the string ``"inf"``). Attributes ``stiff_substeps`` and ``backend``
 record the multirate setting and the force backend used.
 
-Schema ``hybrid-results`` version 4 (F frames, SI units; version 1 files,
-without the excitation, activation and fibre-length series, version 2
-files, without the normalised fibre length and velocity, and version 3
-files, without the hinge torque's parts, are still read):
+Schema ``hybrid-results`` version 5 (F frames, SI units; J the scene's
+moving joints, each a group ``/joints/<joint>``; version 1 files, without
+the excitation, activation and fibre-length series, version 2 files, without
+the normalised fibre length and velocity, version 3 files, without the hinge
+torque's parts, and version 4 files, the knee alone with each muscle's
+``knee_torque``, ``moment_arm``, ``insertion_arm`` and ``excursion_arm`` as
+one series, are still read, as joint ``knee``):
 
 =================================  ==========================================
 attributes                         ``schema``, ``schema_version``, ``scene``,
@@ -26,31 +29,31 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    ``wall_time_s``, ``steps``, ``version``,
                                    ``complete``, ``error``, ``info_json``
 ``/time``                          (F,) s
-``/joints/knee/angle``             (F,) rad (flexion positive)
-``/joints/knee/velocity``          (F,) rad/s
-``/joints/knee/tissue_torque``     (F,) N m, all tissue forces on the distal
-                                   bones about the hinge axis (the last step's:
-                                   what MuJoCo received)
-``/joints/knee/fat_torque``        (F,) N m, the fat cells' part of it
-                                   (version 4; also ``constraint_torque``, the
+``/joints/<joint>/angle``          (F,) rad (knee flexion positive)
+``/joints/<joint>/velocity``       (F,) rad/s
+``/joints/<joint>/tissue_torque``  (F,) N m, all tissue forces on the bodies
+                                   the joint moves, about its axis (the last
+                                   step's: what MuJoCo received)
+``/joints/<joint>/fat_torque``     (F,) N m, the fat cells' part of it
+                                   (also ``constraint_torque``, the
                                    projected constraints', and
                                    ``unattributed_torque``: what the muscles'
-                                   ``knee_torque``, these two leave of it, 0 to
+                                   ``torque``, these two leave of it, 0 to
                                    round-off with one substep and no stiff ones)
 ``/muscles/<name>/tension``        (F,) N (also ``tension_origin``,
                                    ``tension_insertion``)
-``/muscles/<name>/knee_torque``    (F,) N m, its cells' and fibre force's
-                                   part of ``tissue_torque``
-``/muscles/<name>/moment_arm``     (F,) m (torque / tension)
+``/muscles/<name>/torque/<joint>`` (F,) N m, its cells' and fibre force's
+                                   part of the joint's ``tissue_torque``
+``/muscles/<name>/moment_arm/<joint>`` (F,) m (torque / tension)
 ``/muscles/<name>/volume``         (F,) m^3
 ``/muscles/<name>/force_at_origin`` (F,) N, what the pinned origin passes
                                    to its bone (also ``force_at_insertion``;
                                    0 where the ends are not pinned)
-``/muscles/<name>/insertion_arm``  (F,) m, the insertion force's line-of-action
-                                   moment arm about the hinge
-``/muscles/<name>/excursion_arm``  (F,) m, ``-dL/dtheta`` of the path when the
-                                   distal bones turn with their riding
-                                   vertices (version 3; with pinned ends,
+``/muscles/<name>/insertion_arm/<joint>`` (F,) m, the insertion force's
+                                   line-of-action moment arm about the joint
+``/muscles/<name>/excursion_arm/<joint>`` (F,) m, ``-dL/dtheta`` of the path
+                                   when the bones the joint moves turn with
+                                   their riding vertices (with pinned ends,
                                    the ``paper`` model's, the pinned end
                                    polygons do not ride and it misses them:
                                    read ``insertion_arm`` there)
@@ -65,7 +68,9 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    length); ``fibre_velocity_norm``: its rate in
                                    maximum shortening velocities (0 for
                                    ``paper``)
-``/joints/knee`` attributes        ``opensim_name`` (the OpenSim coordinate)
+``/joints/<joint>`` attributes     ``opensim_name`` (the OpenSim coordinate),
+                                   ``point``, ``axis`` (its line at the
+                                   reference pose, m)
 ``/tissue/vert_pos``               (F, nvert, 3) m, float32
 ``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
 static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
@@ -93,18 +98,25 @@ from .outputs import AtomicFile
 from .scene import strict_json
 
 SCHEMA = "hybrid-results"
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 #: versions this hybrid reads (version 1 lacks the excitation, activation and
 #: fibre length series and the OpenSim names; version 2 the normalised fibre
-#: length and velocity; version 3 the hinge torque's parts)
-READS = (1, 2, 3, 4)
-#: the hinge's series, in a frame's keys
+#: length and velocity; version 3 the hinge torque's parts; version 4 has the
+#: knee alone, its per-muscle series flat)
+READS = (1, 2, 3, 4, 5)
+#: each joint's series, in a frame's ``joints[name]`` keys
 JOINT_FIELDS = ("angle", "velocity", "tissue_torque", "fat_torque", "constraint_torque",
                 "unattributed_torque")
-MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion", "knee_torque", "moment_arm",
-                 "force_at_origin", "force_at_insertion", "insertion_arm",
+#: per muscle, one series each
+MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion",
+                 "force_at_origin", "force_at_insertion",
                  "excitation", "activation", "fibre_length", "fibre_length_norm",
-                 "fibre_velocity_norm", "excursion_arm")
+                 "fibre_velocity_norm")
+#: per muscle, one series per joint (``/muscles/<name>/<quantity>/<joint>``)
+MUSCLE_JOINT_FIELDS = ("torque", "moment_arm", "insertion_arm", "excursion_arm")
+#: version <= 4 names of the per-joint series (the knee's)
+_FLAT_V4 = {"torque": "knee_torque", "moment_arm": "moment_arm",
+            "insertion_arm": "insertion_arm", "excursion_arm": "excursion_arm"}
 
 
 class ResultsWriter:
@@ -160,7 +172,7 @@ class ResultsWriter:
             g.attrs["body"] = BONE_BODY.get(name, name)
         f["bodies/names"] = np.array(sm.body_names, dtype="S")
         f["bodies/origin"] = sm.body_origin
-        f["bodies"].attrs["hinge_point"] = sm.hinge.point
+        f["bodies"].attrs["hinge_point"] = sm.hinge.point  # the first joint's (cameras)
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
 
@@ -169,16 +181,18 @@ class ResultsWriter:
                                                   dtype=dtype, chunks=(max(1, 64 if not shape
                                                                            else 1),) + shape)
         series("time")
-        for q in JOINT_FIELDS:
-            series(f"joints/knee/{q}")
-        knee = next((d.joint for d in sm.body_defs if d.joint is not None
-                     and d.joint.name == "knee"), None)
-        f["joints/knee"].attrs["opensim_name"] = (knee.opensim if knee is not None
-                                                  and knee.opensim else "knee")
+        for h in sm.hinges:
+            for q in JOINT_FIELDS:
+                series(f"joints/{h.name}/{q}")
+            f[f"joints/{h.name}"].attrs.update(opensim_name=h.opensim, point=h.point,
+                                               axis=h.axis)
         opensim = {t.name: t.opensim for t in sm.tissue.table.muscles}
         for i, m in enumerate(sm.muscles.names):
             for q in MUSCLE_FIELDS + ("volume",):
                 series(f"muscles/{m}/{q}")
+            for q in MUSCLE_JOINT_FIELDS:
+                for j in sm.joint_names:
+                    series(f"muscles/{m}/{q}/{j}")
             f[f"muscles/{m}"].attrs.update(opensim_name=opensim.get(m) or "",
                                            rest_length=float(sm.muscles.rest_length[i]))
         series("tissue/vert_pos", (nv, 3), "f4")
@@ -202,18 +216,25 @@ class ResultsWriter:
         for name, key in self.ARRAYS.items():
             self._arrays[name].append(np.array(fr[key], dtype=self._dtypes[name]))
         meas = fr["muscle"]
-        row = np.concatenate([[fr["time"]], [fr[q] for q in JOINT_FIELDS]]
-                             + [meas[q] for q in MUSCLE_FIELDS] + [fr["muscle_volume"]])
+        joints = fr["joints"]
+        row = np.concatenate([[fr["time"]]]
+                             + [[joints[j][q] for q in JOINT_FIELDS] for j in self._joints]
+                             + [meas[q] for q in MUSCLE_FIELDS] + [fr["muscle_volume"]]
+                             + [meas[q].T.ravel() for q in MUSCLE_JOINT_FIELDS])
         self._rows.append(row)
         self.nframe = n + 1
         if len(self._rows) >= self.BLOCK:
             self._write_rows()
 
     def _scalar_names(self) -> list[str]:
-        names = ["time"] + [f"joints/knee/{q}" for q in JOINT_FIELDS]
+        """The scalar series in a row's order (:meth:`append`)."""
+        self._joints = self.sim.sm.joint_names
+        names = ["time"] + [f"joints/{j}/{q}" for j in self._joints for q in JOINT_FIELDS]
         muscles = self.sim.sm.muscles.names
         for q in MUSCLE_FIELDS + ("volume",):
             names += [f"muscles/{m}/{q}" for m in muscles]
+        for q in MUSCLE_JOINT_FIELDS:  # (nmuscle, njoint) transposed: joint-major
+            names += [f"muscles/{m}/{q}/{j}" for j in self._joints for m in muscles]
         return names
 
     def _write_rows(self) -> None:
@@ -327,7 +348,7 @@ class Table:
 #: unit of each stored series (results files are SI)
 UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "fat_torque": "N m",
          "constraint_torque": "N m", "unattributed_torque": "N m", "tension": "N",
-         "tension_origin": "N", "tension_insertion": "N", "knee_torque": "N m",
+         "tension_origin": "N", "tension_insertion": "N", "torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
          "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",
          "insertion_arm": "m", "fibre_length_norm": "1", "fibre_velocity_norm": "1",
@@ -341,9 +362,10 @@ class Run:
         path, scene (the scene as a dict), complete, error, attrs (all file
         attributes), time ``(F,)`` s;
         joints: joint name -> :class:`Table` (``angle``, ``velocity``,
-            ``tissue_torque``; also ``angle_deg``);
-        muscles: quantity (``tension``, ``knee_torque``, ``moment_arm``,
-            ``volume``, ...) -> :class:`Table` with a column per muscle;
+            ``tissue_torque``, ...; also ``angle_deg``);
+        muscles: quantity (``tension``, ``volume``, ..., and per joint
+            ``torque/<joint>``, ``moment_arm/<joint>``, ``insertion_arm/<joint>``,
+            ``excursion_arm/<joint>``) -> :class:`Table` with a column per muscle;
         muscle_names, active_muscles.
 
     The per-frame vertex positions and body poses stay on disk:
@@ -361,17 +383,23 @@ class Run:
             self.time = f["time"][()]
             self.joints = {}
             for name, g in f["joints"].items():
-                cols = {q: g[q][()] for q in g}
+                cols = {q: g[q][()] for q in g if isinstance(g[q], h5py.Dataset)}
                 cols["angle_deg"] = np.degrees(cols["angle"])
                 self.joints[name] = Table(self.time, cols, {**UNITS, "angle_deg": "deg"})
             self.muscle_names = json.loads(f["tissue"].attrs["muscle_names"])
             self.active_muscles = json.loads(f["tissue"].attrs["active_muscles"])
             self.muscles = {}
-            for q in MUSCLE_FIELDS + ("volume",):
-                if self.muscle_names and f"muscles/{self.muscle_names[0]}/{q}" not in f:
+            version = int(self.attrs["schema_version"])
+            keys = {q: q for q in MUSCLE_FIELDS + ("volume",)}
+            for q in MUSCLE_JOINT_FIELDS:
+                for j in self.joints:  # version <= 4: the knee's, flat
+                    keys[f"{q}/{j}"] = _FLAT_V4[q] if version <= 4 else f"{q}/{j}"
+            for key, stored in keys.items():
+                if self.muscle_names and f"muscles/{self.muscle_names[0]}/{stored}" not in f:
                     continue  # an older file
-                cols = {m: f[f"muscles/{m}/{q}"][()] for m in self.muscle_names}
-                self.muscles[q] = Table(self.time, cols, {m: UNITS[q] for m in cols})
+                cols = {m: f[f"muscles/{m}/{stored}"][()] for m in self.muscle_names}
+                unit = UNITS[key.split("/")[0]]
+                self.muscles[key] = Table(self.time, cols, {m: unit for m in cols})
             #: name -> OpenSim name ("" where none), and rest fibre length (m)
             self.opensim_names = {m: str(f[f"muscles/{m}"].attrs.get("opensim_name", ""))
                                   for m in self.muscle_names}
@@ -386,7 +414,7 @@ class Run:
         if name not in self.muscle_names:
             raise KeyError(f"no muscle {name!r}; muscles: {', '.join(self.muscle_names)}")
         cols = {q: t[name] for q, t in self.muscles.items()}
-        return Table(self.time, cols, {q: UNITS[q] for q in cols})
+        return Table(self.time, cols, {q: UNITS[q.split("/")[0]] for q in cols})
 
     def _frame(self, k: int) -> int:
         if not -self.nframe <= k < self.nframe:

@@ -31,8 +31,9 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
     same way (``error``). Any other exception drops the unfinished files
     (:mod:`hybrid.outputs`) and propagates.
 
-    Returns a summary dict: final and peak knee angle (deg), peak tension per
-    muscle (N), wall time (s), real-time factor, frames, steps, error,
+    Returns a summary dict: per moving joint its final, lowest and highest
+    angle (deg: ``final_deg``, ``min_deg``, ``peak_deg``, joint name -> value),
+    peak tension per muscle (N), wall time (s), real-time factor, frames, steps, error,
     stopped_by (a signal name or "").
     """
     from .interrupt import StopSignals
@@ -50,7 +51,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
     live = None
     names = sim.sm.muscles.names
     peak = np.zeros(len(names))
-    peak_angle = sim.angle
+    peak_angle = low_angle = sim.angles
     error = stopped_by = ""
     frames = 0
     signals = StopSignals()
@@ -75,7 +76,8 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
                         if live is not None:
                             live.add(fr)
                         frames += 1
-                    peak_angle = max(peak_angle, sim.angle)
+                    q = sim.angles
+                    peak_angle, low_angle = np.maximum(peak_angle, q), np.minimum(low_angle, q)
                     if i == nstep:
                         break
                     if signals.pending:
@@ -101,8 +103,9 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
     return {
         "scene": scene.name, "solver": sim.solver, "integrator": sc.integrator, "dt": sc.dt,
         "stiff_substeps": sc.stiff_substeps, "backend": sim.integrator.backend,
-        "final_knee_deg": float(np.degrees(sim.angle)),
-        "peak_knee_deg": float(np.degrees(peak_angle)),
+        "final_deg": dict(zip(sim.joint_names, np.degrees(sim.angles).tolist())),
+        "min_deg": dict(zip(sim.joint_names, np.degrees(low_angle).tolist())),
+        "peak_deg": dict(zip(sim.joint_names, np.degrees(peak_angle).tolist())),
         "peak_tension_n": dict(zip(names, peak.tolist())),
         "wall_time_s": wall, "simulated_s": sim.time,
         "real_time_factor": sim.time / wall if wall > 0 else float("inf"),
@@ -116,7 +119,8 @@ def format_summary(s: dict) -> str:
              f"{s.get('backend', 'numpy')}): "
              f"{s['steps']} steps, {s['simulated_s']:.3f} s simulated in {s['wall_time_s']:.2f} s "
              f"wall (real-time factor {s['real_time_factor']:.2f})",
-             f"knee angle: final {s['final_knee_deg']:.1f} deg, peak {s['peak_knee_deg']:.1f} deg"]
+             ] + [f"{j} angle: final {s['final_deg'][j]:.1f} deg, range reached "
+                  f"{s['min_deg'][j]:.1f} to {s['peak_deg'][j]:.1f} deg" for j in s["final_deg"]]
     top = sorted(s["peak_tension_n"].items(), key=lambda kv: -kv[1])[:4]
     if top:
         lines.append("peak tensions: " + ", ".join(f"{n} {t:.0f} N" for n, t in top))

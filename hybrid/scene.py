@@ -63,7 +63,8 @@ import tomllib
 
 from .elastic.integrators import INTEGRATORS
 from .solvers import SOLVERS
-from .rules import Choice, Flag, InvalidValue, Names, Number, Points, Text, Vector, check_fields
+from .rules import (Choice, Flag, InvalidValue, Maybe, Names, Number, Points, Text, Vector,
+                    check_fields)
 from .rules import field as _f
 
 SCENE_DIR = pathlib.Path(__file__).resolve().parent / "scenes"
@@ -168,11 +169,34 @@ class BodySettings:
     # kinematic: (t s, angle deg) points, angles inside knee_range_deg
     drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
     gravity: bool = _f(True, Flag())
-    # m, condyle wrapping cylinder on the hinge axis; 0 = none
+    # the joint whose axis carries the condyle wrapping cylinder (on its parent bone)
+    wrap_joint: str = _f("knee", Text(100, min_len=1))
+    # m, condyle wrapping cylinder on the wrap joint's axis; 0 = none
     wrap_radius: float = _f(0.045, Number(0.0, 0.2, unit="m"))
     wrap_half_length: float = _f(0.05, Number(0.0, 0.5, lo_open=True, unit="m"))  # along the axis
     # rad/s: contact stiffness m w^2 per vertex (capped at 1/dt)
     wrap_frequency: float = _f(2000.0, Number(0.0, 1e6, lo_open=True, unit="rad/s"))
+
+
+@dataclasses.dataclass(frozen=True)
+class JointSettings:
+    """One moving joint, ``[joints.<name>]`` (``hip``, ``knee``, ``ankle`` on the
+    leg; the joints a scene does not name are welded at 0)."""
+
+    # deg; left out: the skeleton's (hybrid.skeleton.JOINT_RANGES_DEG)
+    range_deg: object = _f(None, Maybe(Vector(_ANGLE, 2, increasing=True)))
+    damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))
+    initial_deg: float = _f(0.0, _ANGLE)  # inside range_deg
+    # dynamic: the tissue's and gravity's torques move it; kinematic: it follows
+    # drive_deg, (t s, angle deg) points (every joint of a scene, or none)
+    drive: str = _f("dynamic", Choice("dynamic", "kinematic"))
+    drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
+
+
+#: the ``[body]`` keys of the one-joint form (the knee) that ``[joints]`` replaces
+BODY_JOINT_KEYS = {"knee_range_deg": "range_deg", "knee_damping": "damping",
+                   "initial_knee_deg": "initial_deg", "drive": "drive", "drive_deg": "drive_deg"}
+MAX_JOINTS = 8
 
 
 @dataclasses.dataclass(frozen=True)
@@ -242,6 +266,25 @@ class Scene:
     #: ``((muscle, ((t, u), ...)), ...)``: per-muscle excitation curves
     #: (``[excitations]``), driving those muscles through activation dynamics
     excitations: tuple = ()
+    #: ``((name, JointSettings), ...)``: the ``[joints]`` the scene moves; empty:
+    #: the knee alone, from ``[body]``'s ``knee_*`` and ``drive*`` keys
+    joints: tuple = ()
+
+    def moving_joints(self) -> tuple:
+        """``((name, JointSettings), ...)`` of every joint the scene moves, each
+        range filled in (the skeleton's default where the scene leaves it out),
+        in the skeleton's order (parents first)."""
+        from .skeleton import source_joints
+        known = source_joints(self.anatomy.source)
+        if self.joints:
+            given = dict(self.joints)
+        else:  # the one-joint form: the knee from [body]
+            b = self.body
+            given = {"knee": JointSettings(b.knee_range_deg, b.knee_damping, b.initial_knee_deg,
+                                           b.drive, b.drive_deg)}
+        return tuple((n, given[n] if given[n].range_deg is not None
+                      else dataclasses.replace(given[n], range_deg=tuple(known[n])))
+                     for n in known if n in given)
 
     def with_overrides(self, source: str = "command line", **sim) -> "Scene":
         """A copy with ``simulation`` settings replaced (None values ignored),
@@ -323,14 +366,34 @@ def check_scene(scene: Scene, source: str) -> None:
         if unknown:
             bad("excitations", unknown[0], f"names no muscle of the {scene.anatomy.source} "
                 f"anatomy; muscles (or their OpenSim names): {', '.join(sorted(known))}")
-    lo, hi = b.knee_range_deg
-    if not lo <= b.initial_knee_deg <= hi:
-        bad("body", "initial_knee_deg", f"= {b.initial_knee_deg:g} is outside knee_range_deg "
-            f"[{lo:g}, {hi:g}]; move it inside the range")
-    if b.drive == "kinematic":
-        out = [q for _, q in b.drive_deg if not lo <= q <= hi]
-        if out:
-            bad("body", "drive_deg", f"has angles {out} outside knee_range_deg [{lo:g}, {hi:g}]")
+    from .skeleton import source_joints
+    known = source_joints(scene.anatomy.source)
+    unknown = [n for n, _ in scene.joints if n not in known]
+    if unknown:
+        raise InvalidValue(f"[joints.{unknown[0]}]", f"{source}: [joints.{unknown[0]}] names no "
+                           f"joint of the {scene.anatomy.source} anatomy; its joints: "
+                           f"{', '.join(known)}")
+    if b.wrap_radius > 0 and b.wrap_joint not in known:
+        bad("body", "wrap_joint", f"= {b.wrap_joint!r} names no joint of the "
+            f"{scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
+    for name, j in scene.moving_joints():
+        # the one-joint form's keys are [body]'s
+        sec, key = ("joints." + name, lambda k: k) if scene.joints else (
+            "body", lambda k: next(b for b, v in BODY_JOINT_KEYS.items() if v == k))
+        lo, hi = j.range_deg
+        if not lo <= j.initial_deg <= hi:
+            bad(sec, key("initial_deg"), f"= {j.initial_deg:g} is outside {key('range_deg')} "
+                f"[{lo:g}, {hi:g}]; move it inside the range")
+        if j.drive == "kinematic":
+            out = [q for _, q in j.drive_deg if not lo <= q <= hi]
+            if out:
+                bad(sec, key("drive_deg"), f"has angles {out} outside {key('range_deg')} "
+                    f"[{lo:g}, {hi:g}]")
+    drives = {j.drive for _, j in scene.moving_joints()}
+    if len(drives) > 1:
+        raise InvalidValue("[joints]", f"{source}: [joints] mixes kinematic and dynamic drives; "
+                           f"drive every joint kinematically or none (a kinematic joint among "
+                           f"free ones is not supported)")
     if scene.materials.muscle_model == "hill" and scene.anatomy.muscle_ends == "pin":
         bad("anatomy", "muscle_ends", "= 'pin' needs muscle_model = 'paper': a pin as stiff "
             "as a passive end cell would stretch under the Hill model's F0; use 'rigid' or "
@@ -362,14 +425,22 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     top = {k: TOP_LEVEL[k].check(data.pop(k), f"{source}: {k}") for k in list(data)
            if k in TOP_LEVEL}
     curves = _excitation_curves(data.pop("excitations", {}), source)
+    joints = _joints(data.pop("joints", {}), source)
     unknown = sorted(set(data) - set(SECTIONS), key=str)
     if unknown:
         raise InvalidValue(unknown[0], f"{source}: unknown section(s) {unknown}; known: "
-                                       f"{', '.join(list(SECTIONS) + list(TOP_LEVEL))}")
+                                       f"{', '.join(list(SECTIONS) + ['joints', 'excitations'] + list(TOP_LEVEL))}")
+    body = data.get("body", {})
+    both = [k for k in BODY_JOINT_KEYS if joints and isinstance(body, dict) and k in body]
+    if both:
+        raise InvalidValue(f"[body] {both[0]}", f"{source}: [body] {both[0]} and [joints] are "
+                           f"both given; with [joints], give it as [joints.knee] "
+                           f"{BODY_JOINT_KEYS[both[0]]}")
     parts = {sec: check_fields(SECTIONS[sec], value, f"{source}: [{sec}]")
              for sec, value in data.items()}
     scene = Scene(name=top.get("name", pathlib.Path(source).stem),
-                  description=top.get("description", ""), excitations=curves, **parts)
+                  description=top.get("description", ""), excitations=curves, joints=joints,
+                  **parts)
     check_scene(scene, source)
     return scene
 
@@ -384,6 +455,17 @@ def _excitation_curves(data, source: str) -> tuple:
         raise InvalidValue("[excitations]", f"{where}: at most {MAX_EXCITED} muscles")
     return tuple((name, EXCITATION_CURVE.check(curve, f"{where} {name}"))
                  for name, curve in data.items())
+
+
+def _joints(data, source: str) -> tuple:
+    """``[joints]`` checked: a table of joint name -> ``[joints.<name>]`` table."""
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise InvalidValue("[joints]", f"{source}: [joints] must hold one [joints.<name>] table "
+                                       f"per moving joint (e.g. [joints.knee])")
+    if len(data) > MAX_JOINTS:
+        raise InvalidValue("[joints]", f"{source}: [joints]: at most {MAX_JOINTS} joints")
+    return tuple((name, check_fields(JointSettings, value, f"{source}: [joints.{name}]"))
+                 for name, value in data.items())
 
 
 def list_scenes() -> dict[str, str]:

@@ -2,8 +2,10 @@
 
 ``Simulator`` is what tests, benchmarks and sweeps use: build one from a scene
 (``HybridSimulator.from_scene`` — MuJoCo bones — or
-``PureSimulator.from_scene`` — the project's own hinge), call ``step()``, read
-``time``, ``angle``, ``velocity`` and ``frame()``.
+``PureSimulator.from_scene`` — the project's own chain of hinges), call
+``step()``, read ``time``, ``angles`` and ``velocities`` (one per moving
+joint, in ``joint_names`` order; ``angle`` and ``velocity`` are the first
+joint's) and ``frame()``.
 :func:`hybrid.solvers.make_simulator` picks one by the scene's ``solver``.
 
 The shared part, :class:`SimulatorBase`, owns the elastic side of every
@@ -27,11 +29,11 @@ step, in one fixed order:
    the ``hill`` model plus the fibre forces on them) is returned as forces
    at points, for the subclass to apply to the bones before it advances them.
 
-A wrapping cylinder on the proximal bone (:mod:`hybrid.skeleton.wrap`) pushes
-free vertices out of the condyles in step 3 (the integrator's ``contact``,
-its stiffness capped per vertex at what the step that moves the vertex
-holds); its reaction goes to the proximal bone, which is fixed in the shipped
-scenes. Tissue against tissue (:class:`hybrid.elastic.contact.TissueContact`:
+A wrapping cylinder on the proximal bone of the joint ``[body] wrap_joint``
+(:mod:`hybrid.skeleton.wrap`) pushes free vertices out of the condyles in
+step 3 (the integrator's ``contact``, its stiffness capped per vertex at what
+the step that moves the vertex holds); it moves with that bone, and its
+reaction goes to it. Tissue against tissue (:class:`hybrid.elastic.contact.TissueContact`:
 the skin's vertices kept off the skin where they were apart at rest) is a
 position constraint swept with the volume constraint in step 3; its reaction
 on riding vertices goes to their bones with the cells'.
@@ -51,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .anatomy.surface import SKIN_QUAD
-from .assembly import SceneModel, check_time_step
+from .assembly import KinematicDrive, SceneModel, check_time_step  # noqa: F401 (re-exported)
 from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
                       make_integrator, make_state)
 from .elastic.contact import TissueContact
@@ -64,24 +66,6 @@ def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """``(3, 3)`` rotation by ``angle`` (rad) about unit ``axis``."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
-
-
-class KinematicDrive:
-    """A prescribed hinge angle: piecewise linear through ``(t s, angle deg)`` points."""
-
-    def __init__(self, points_deg):
-        pts = np.asarray(points_deg, float).reshape(-1, 2)
-        self.t = pts[:, 0]
-        self.q = np.radians(pts[:, 1])
-
-    def angle(self, t: float) -> float:
-        return float(np.interp(t, self.t, self.q))
-
-    def velocity(self, t: float) -> float:
-        if len(self.t) < 2 or t < self.t[0] or t >= self.t[-1]:
-            return 0.0
-        i = int(np.searchsorted(self.t, t, side="right")) - 1
-        return float((self.q[i + 1] - self.q[i]) / (self.t[i + 1] - self.t[i]))
 
 
 class SimulatorBase(abc.ABC):
@@ -113,11 +97,19 @@ class SimulatorBase(abc.ABC):
             contact_cap[sm.cell.slot_vert[stiff[sm.cell.slot_cell]]] *= sim.stiff_substeps
         self.wrapping = None
         b = sm.scene.body
-        if b.wrap_radius > 0:
+        # the wrapping cylinder: on the wrap joint's axis, fixed on its parent body
+        wrap_at = next((k for k, d in enumerate(sm.body_defs) if d.joint is not None
+                        and d.joint.name == b.wrap_joint), None)
+        if b.wrap_radius > 0 and wrap_at is not None:
             from .skeleton.wrap import WrapCylinder, wrapping
+            d = sm.body_defs[wrap_at]
+            self._wrap_body = sm.body_names.index(d.parent)
+            self._wrap_local = (np.asarray(d.origin, float) - sm.body_origin[self._wrap_body],
+                                np.asarray(d.joint.axis, float) / np.linalg.norm(d.joint.axis))
+            self._wrap_moves = any(h.distal[self._wrap_body] for h in sm.hinges)
             self.wrapping = wrapping(
-                WrapCylinder(sm.hinge.point, sm.hinge.axis, b.wrap_radius, b.wrap_half_length,
-                             b.wrap_frequency),
+                WrapCylinder(np.asarray(d.origin, float), self._wrap_local[1], b.wrap_radius,
+                             b.wrap_half_length, b.wrap_frequency),
                 sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
                 sim.backend)
             settings["contact"] = self.wrapping
@@ -137,16 +129,15 @@ class SimulatorBase(abc.ABC):
         kin = sm.cell.kin_vert
         self._kin_body = sm.vert_body[kin]
         self._kin_local = sm.vert_local[kin]
-        self.drive = KinematicDrive(sm.scene.body.drive_deg) \
-            if sm.scene.body.drive == "kinematic" else None
+        #: the moving joints' names, and whether they follow kinematic drives
+        #: (every one or none: the scene's check)
+        self.joint_names = sm.joint_names
+        self.kinematic = sm.hinge.drive is not None
         self.last_pin_force = self.last_pin_point = None
-        # the wrapping cylinder sits on the hinge's parent body
-        joint_body = next(i for i, d in enumerate(sm.body_defs) if d.joint is not None
-                          and d.joint.name == "knee")
-        self._wrap_body = sm.body_names.index(sm.body_defs[joint_body].parent)
         self.time = 0.0
         self.steps = 0
-        self.last_tissue_torque = 0.0
+        #: ``(njoint,)`` the tissue's generalized force on each joint in the last step, N m
+        self.last_tissue_torques = np.zeros(len(sm.hinges))
         # points fixed on bodies: the riding vertices, then the pins
         self._att_body, self._att_local = self._kin_body, self._kin_local
         if sm.pins is not None:
@@ -160,8 +151,10 @@ class SimulatorBase(abc.ABC):
         self._load_pos = self.state.vert_pos.copy()
         self._constraint_load = np.zeros((cm.nkin, 3))
         vb = sm.vert_body
-        on_distal = (vb >= 0) & sm.hinge.distal[np.maximum(vb, 0)]
-        self._kin_distal = np.flatnonzero(on_distal[cm.kin_vert])
+        #: ``(njoint, nvert)`` vertices riding on the bodies each joint moves
+        self._vert_joint = np.array([(vb >= 0) & h.distal[np.maximum(vb, 0)]
+                                     for h in sm.hinges])
+        on_distal = self._vert_joint.any(axis=0)
         fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
         self._fat_slot_forces = SlotForces(cm, fat_slots)
         self._att_sum = sp.csr_matrix(
@@ -215,13 +208,53 @@ class SimulatorBase(abc.ABC):
 
     @property
     @abc.abstractmethod
-    def angle(self) -> float:
-        """Hinge angle, rad (flexion positive)."""
+    def angles(self) -> np.ndarray:
+        """``(njoint,)`` joint angles, rad (``joint_names`` order; knee flexion positive)."""
 
     @property
     @abc.abstractmethod
+    def velocities(self) -> np.ndarray:
+        """``(njoint,)`` joint angular velocities, rad/s."""
+
+    @property
+    def angle(self) -> float:
+        """The first moving joint's angle, rad."""
+        return float(self.angles[0])
+
+    @property
     def velocity(self) -> float:
-        """Hinge angular velocity, rad/s."""
+        """The first moving joint's angular velocity, rad/s."""
+        return float(self.velocities[0])
+
+    @property
+    def drive(self):
+        """The first joint's kinematic drive, or None."""
+        return self.sm.hinge.drive
+
+    @property
+    def last_tissue_torque(self) -> float:
+        """The tissue's torque on the first joint in the last step, N m."""
+        return float(self.last_tissue_torques[0])
+
+    def initial_angles(self) -> np.ndarray:
+        """``(njoint,)`` the joints' angles at t = 0, rad."""
+        return np.array([h.initial for h in self.sm.hinges])
+
+    def drive_state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(angles, velocities)`` the kinematic drives prescribe at ``t``."""
+        hs = self.sm.hinges
+        return (np.array([h.drive.angle(t) for h in hs]),
+                np.array([h.drive.velocity(t) for h in hs]))
+
+    def joint_frames(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(points (njoint, 3), axes (njoint, 3))``: each moving joint's axis
+        now (world): its body's origin (the joint centre), its axis turned
+        with the body."""
+        rot, origin, _, _ = self.body_poses() if poses is None else poses
+        hs = self.sm.hinges
+        b = [h.body for h in hs]
+        axes = np.einsum("nij,nj->ni", rot[b], np.array([h.axis for h in hs]))
+        return origin[b].copy(), axes
 
     # -- the shared elastic part of a step ---------------------------------
     def attached_points(self, body: np.ndarray, local: np.ndarray, poses=None):
@@ -241,7 +274,12 @@ class SimulatorBase(abc.ABC):
         """Steps 1-3. Returns ``(force (nbody, 3) N, moment (nbody, 3) N m)``: the
         resultant of the tissue's loads on each body (riding vertices, pins,
         wrapping), the moment about the world origin."""
-        poses = self.body_poses()
+        poses = self._poses = self.body_poses()
+        if self.wrapping is not None and self._wrap_moves:  # the cylinder moves with its bone
+            rot, origin, _, _ = poses
+            r = rot[self._wrap_body]
+            self.wrapping.place(origin[self._wrap_body] + r @ self._wrap_local[0],
+                                r @ self._wrap_local[1])
         # riding vertices and pin points: one set of points fixed on bodies
         x, xv = self.attached_points(self._att_body, self._att_local, poses)
         nkin = self.sm.cell.nkin
@@ -316,35 +354,36 @@ class SimulatorBase(abc.ABC):
         correction; its forces kept for the bones' loads."""
         self._fibre_extra = self.sm.muscles.fibre_implicit(state, self.integrator.dt)
 
-    def tissue_hinge_torque(self, force_b, moment_b, axis_world) -> float:
-        """Moment about the hinge axis of the tissue loads on the distal bodies, N m
-        (from :meth:`advance_tissue`'s per-body resultants)."""
-        d = self.sm.hinge.distal
-        p = self.hinge_point_world()
-        f, m = force_b[d].sum(axis=0).tolist(), moment_b[d].sum(axis=0).tolist()
-        # the moment about the pivot, m - p x f, along the axis (3-vectors: plain floats)
-        mp = (m[0] - (p[1] * f[2] - p[2] * f[1]), m[1] - (p[2] * f[0] - p[0] * f[2]),
-              m[2] - (p[0] * f[1] - p[1] * f[0]))
-        a = axis_world
-        return float(mp[0] * a[0] + mp[1] * a[1] + mp[2] * a[2])
-
-    def hinge_point_world(self) -> np.ndarray:
-        return self.sm.hinge.point  # proximal side is fixed in every scene
+    def tissue_joint_torques(self, force_b, moment_b) -> np.ndarray:
+        """``(njoint,)`` moment about each moving joint's axis of the tissue loads
+        on the bodies it moves, N m: the generalized forces (from
+        :meth:`advance_tissue`'s per-body resultants, at the poses it used)."""
+        points, axes = self.joint_frames(self._poses)
+        out = np.empty(len(points))
+        for j, h in enumerate(self.sm.hinges):  # a handful of joints
+            d = h.distal
+            f, m = force_b[d].sum(axis=0), moment_b[d].sum(axis=0)
+            out[j] = (m - np.cross(points[j], f)) @ axes[j]  # the moment about the pivot
+        return out
 
     def distal_rotation(self) -> np.ndarray:
-        return rotation_about(self.sm.hinge.axis, self.angle)
+        """The first joint's body's rotation (world)."""
+        return self.body_poses()[0][self.sm.hinge.body]
 
     # -- measurements -------------------------------------------------------
     def frame(self, with_positions: bool = True) -> dict:
-        """Everything a results frame holds, at the current time."""
+        """Everything a results frame holds, at the current time: ``joints``
+        (name -> ``angle``, ``velocity``, ``tissue_torque`` and its parts),
+        ``muscle`` (:meth:`hybrid.muscles.MuscleSet.measure` and the levels and
+        lengths), ``muscle_volume`` and, ``with_positions``, the vertices and
+        the body poses."""
         m = self.sm.muscles
         pins = self.sm.pins
+        poses = self.body_poses()
+        frames = self.joint_frames(poses)
         pin = None if pins is None or self.last_pin_force is None else (
-            self.last_pin_force, self.last_pin_point, pins.muscle,
-            self.sm.hinge.distal[pins.body], pins.end)
-        meas = m.measure(self.state, self.control, (self.distal_rotation(),
-                                                     self.hinge_point_world()), pin,
-                         load_pos=self._load_pos)
+            self.last_pin_force, self.last_pin_point, pins.muscle, pins.body, pins.end)
+        meas = m.measure(self.state, self.control, frames, pin, load_pos=self._load_pos)
         excitation, activation = m.levels(self.time)
         length = m.path_lengths(self.state.vert_pos)
         if m.hill is not None:
@@ -353,50 +392,66 @@ class SimulatorBase(abc.ABC):
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
         meas.update(excitation=excitation, activation=activation, fibre_length=length,
                     fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity)
-        fat, constraint = self.torque_parts()
-        out = {"time": self.time, "angle": self.angle, "velocity": self.velocity,
-               "tissue_torque": self.last_tissue_torque, "fat_torque": fat,
-               "constraint_torque": constraint,
-               "unattributed_torque": (self.last_tissue_torque - float(meas["knee_torque"].sum())
-                                       - fat - constraint),
-               "muscle": meas, "muscle_volume": m.volumes(self.state.vert_pos)}
+        fat, constraint = self.torque_parts(frames)
+        q, qd, tt = self.angles, self.velocities, self.last_tissue_torques
+        muscles_torque = meas["torque"].sum(axis=0)
+        joints = {name: {"angle": float(q[j]), "velocity": float(qd[j]),
+                         "tissue_torque": float(tt[j]), "fat_torque": float(fat[j]),
+                         "constraint_torque": float(constraint[j]),
+                         "unattributed_torque": float(tt[j] - muscles_torque[j] - fat[j]
+                                                      - constraint[j])}
+                  for j, name in enumerate(self.joint_names)}
+        out = {"time": self.time, "joints": joints, "muscle": meas,
+               "muscle_volume": m.volumes(self.state.vert_pos)}
         if with_positions:
             out["vert_pos"] = self.state.vert_pos
-            rot, origin, _, _ = self.body_poses()
+            rot, origin, _, _ = poses
             out["body_rot"] = rot
             out["body_pos"] = origin
         self._check_finite(out)
         return out
 
-    def torque_parts(self) -> tuple[float, float]:
-        """``(fat, constraints)``: the parts of the last step's hinge torque
-        (N m) that the fat cells and the projected constraints (volume, tissue
-        contact) put on the distal bones; the muscles' own (their cells and
-        fibre force) are each muscle's ``knee_torque``. With one substep and
-        no stiff substeps (the Hill knee) the muscles' and these sum to
-        ``tissue_torque`` to round-off; otherwise the loads are means over
-        substeps that these, taken at the last one, approximate, and the
-        frame's ``unattributed_torque`` says by how much (also any soft volume
-        penalty's share, ``*_volume_ratio > 0``, which is not split)."""
-        p, a = self.hinge_point_world(), self.sm.hinge.axis
+    def torque_parts(self, frames=None) -> tuple[np.ndarray, np.ndarray]:
+        """``(fat, constraints)``, each ``(njoint,)``: the parts of the last
+        step's joint torques (N m) that the fat cells and the projected
+        constraints (volume, tissue contact) put on the bodies each joint
+        moves; the muscles' own (their cells and fibre force) are each
+        muscle's ``torque``. With one substep and no stiff substeps (the Hill
+        knee) the muscles' and these sum to ``tissue_torque`` to round-off;
+        otherwise the loads are means over substeps that these, taken at the
+        last one, approximate, and the frame's ``unattributed_torque`` says by
+        how much (also any soft volume penalty's share, ``*_volume_ratio >
+        0``, which is not split)."""
+        points, axes = self.joint_frames() if frames is None else frames
         x = self._load_pos
+        cm = self.sm.cell
         fs = self._fat_slot_forces
         f = fs(x, self.state.cell_rot, self.control.slot_rest)
-        fat = float(np.sum(cross_rows(x[self.sm.cell.slot_vert[fs.slots]] - p, f) @ a))
-        kd = self._kin_distal
-        cons = float(np.sum(cross_rows(x[self.sm.cell.kin_vert[kd]] - p,
-                                       self._constraint_load[kd]) @ a))
+        fv = cm.slot_vert[fs.slots]
+        kin = cm.kin_vert
+        nj = len(points)
+        fat, cons = np.zeros(nj), np.zeros(nj)
+        for j in range(nj):  # a handful of joints
+            on = self._vert_joint[j][fv]
+            fat[j] = np.sum(cross_rows(x[fv[on]] - points[j], f[on]) @ axes[j])
+            kd = self._vert_joint[j][kin]
+            cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
+                             @ axes[j])
         return fat, cons
 
     def _check_finite(self, frame: dict) -> None:
         """The typed error, naming the quantities, if any value of ``frame`` is
         not finite: no NaN is ever stored or drawn."""
         bad = []
+
+        def walk(key, value):
+            if isinstance(value, dict):
+                for sub, v in value.items():
+                    walk(f"{key}/{sub}", v)
+            elif not np.isfinite(value).all():
+                bad.append(key)
         for key, value in frame.items():
-            items = value.items() if isinstance(value, dict) else ((None, value),)
-            for sub, v in items:
-                if not np.isfinite(v).all():
-                    bad.append(key if sub is None else f"{key}/{sub}")
+            walk(key, value)
         if bad:
             raise DivergenceError(
                 "non-finite", self.steps, self.time, f"the frame's {', '.join(bad)} "

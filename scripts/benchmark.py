@@ -164,8 +164,8 @@ def _peak_rss_of_run(duration: float, out: str) -> dict:
             "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')]; "
             "mb = int(hwm[0].split()[1]) / 1024 if hwm else "
             "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024; "
-            "print(json.dumps({'peak_rss_mb': mb, 'peak_knee_deg': s['peak_knee_deg'], "
-            "'final_knee_deg': s['final_knee_deg']}))")
+            "print(json.dumps({'peak_rss_mb': mb, 'peak_knee_deg': s['peak_deg']['knee'], "
+            "'final_knee_deg': s['final_deg']['knee']}))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])

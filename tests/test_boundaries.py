@@ -333,7 +333,7 @@ def test_a_non_finite_frame_is_never_stored(tmp_path, monkeypatch):
     def poisoned(self):
         step(self)
         if self.steps >= 7:
-            self.last_tissue_torque = math.nan
+            self.last_tissue_torques = np.array([math.nan])
     monkeypatch.setattr(coupling.HybridSimulator, "step", poisoned)
     out = tmp_path / "r.h5"
     s = run_scene(load_scene("single_muscle").with_overrides(duration=0.05), out=out,

@@ -253,8 +253,7 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     x = sim.state.vert_pos
     riding = np.flatnonzero(sm.vert_body >= 0)
     distal = riding[sm.hinge.distal[sm.vert_body[riding]]]
-    p = sim.hinge_point_world()
-    axis = sim.distal_rotation() @ sm.hinge.axis
+    (p,), (axis,) = sim.joint_frames()
     e = 1e-6
     lengths = []
     for sign in (1, -1):
@@ -262,8 +261,8 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
         y[distal] = p + (x[distal] - p) @ rotation_about(axis, sign * e).T
         lengths.append(m.path_lengths(y))
     want = -(lengths[0] - lengths[1]) / (2 * e)
-    np.testing.assert_allclose(fr["excursion_arm"], want, atol=1e-6)
-    assert (fr["excursion_arm"][m.active] > 0.02).all()  # hamstrings: 2-6 cm
+    np.testing.assert_allclose(fr["excursion_arm"][:, 0], want, atol=1e-6)
+    assert (fr["excursion_arm"][m.active, 0] > 0.02).all()  # hamstrings: 2-6 cm
 
 
 def test_rest_fibre_length_from_the_table(tmp_path):

@@ -41,8 +41,8 @@ def test_open_results_gives_labelled_arrays(knee_run):
     assert run.muscles["excitation"]["gracilis"].max() == 0.0  # passive
     assert run.positions(-1).shape == run.positions(0).shape
     assert set(run.body_poses(0)) >= {"femur", "tibia"}
-    # schema 4: the hinge torque's parts, in the file, summing to it
-    parts = (sum(run.muscles["knee_torque"][m] for m in run.muscle_names) + knee["fat_torque"]
+    # the hinge torque's parts, in the file, summing to it
+    parts = (sum(run.muscles["torque/knee"][m] for m in run.muscle_names) + knee["fat_torque"]
              + knee["constraint_torque"])
     np.testing.assert_allclose(parts, knee["tissue_torque"], rtol=0, atol=1e-9)
     assert np.abs(knee["unattributed_torque"]).max() < 1e-9 and knee.units["fat_torque"] == "N m"
@@ -99,7 +99,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     labels, data, _, _ = _load_with_opensim_or_parser(
         tmp_path / "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto")  # the excursion arm
     assert np.allclose(data[:, labels.index("semiten_r")],
-                       run.muscles["excursion_arm"]["semitendinosus"], atol=1e-9)
+                       run.muscles["excursion_arm/knee"]["semitendinosus"], atol=1e-9)
     labels, data, _, _ = _load_with_opensim_or_parser(
         tmp_path / "knee_MuscleAnalysis_TendonForce.sto")
     assert np.allclose(data[:, labels.index("bfsh_r")],

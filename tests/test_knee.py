@@ -74,11 +74,11 @@ def test_reported_knee_torque_is_what_mujoco_received():
 
 
 def test_muscle_fat_and_constraint_torques_sum_to_what_mujoco_received():
-    """Each muscle's knee_torque (its cells' forces and its fibre force on the
+    """Each muscle's knee torque (its cells' forces and its fibre force on the
     distal bones' riding vertices), the fat's and the projected constraints'
     sum to the hinge torque MuJoCo received, to round-off, through the
     flexion (0.35 s, frames every 10 ms); each part is there (not one
-    carrying all); and the results file keeps them (schema 4)."""
+    carrying all); and the results file keeps them (test_formats)."""
     from hybrid.coupling import HybridSimulator as H
     sim = H.from_scene(scene("knee_flexion").with_overrides(duration=0.35))
     seen = []
@@ -86,11 +86,13 @@ def test_muscle_fat_and_constraint_torques_sum_to_what_mujoco_received():
         sim.step()
         if i % 10 == 9:
             fr = sim.frame(with_positions=False)
-            parts = fr["muscle"]["knee_torque"].sum() + fr["fat_torque"] + fr["constraint_torque"]
-            assert parts == pytest.approx(fr["tissue_torque"], rel=1e-9, abs=1e-9)
-            assert fr["tissue_torque"] == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
-            seen.append((abs(fr["muscle"]["knee_torque"]).max(), abs(fr["fat_torque"]),
-                         abs(fr["constraint_torque"])))
+            knee = fr["joints"]["knee"]
+            torque = fr["muscle"]["torque"][:, 0]
+            parts = torque.sum() + knee["fat_torque"] + knee["constraint_torque"]
+            assert parts == pytest.approx(knee["tissue_torque"], rel=1e-9, abs=1e-9)
+            assert knee["tissue_torque"] == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
+            seen.append((abs(torque).max(), abs(knee["fat_torque"]),
+                         abs(knee["constraint_torque"])))
     assert (np.array(seen).max(axis=0) > 0.5).all()  # N m: every part acts at some time
 
 
@@ -399,10 +401,10 @@ def test_attachment_forces_and_the_insertion_line_of_action():
         (n,) = np.flatnonzero((pins.muscle == i) & (pins.end == pins.INSERTION))
         assert fr["force_at_origin"][i] == pytest.approx(np.linalg.norm(f[o]), rel=1e-12)
         assert fr["force_at_insertion"][i] == pytest.approx(np.linalg.norm(f[n]), rel=1e-12)
-        moment = cross_rows(p[n:n + 1] - sim.hinge_point_world(), f[n:n + 1])[0] @ axis
-        assert fr["insertion_arm"][i] * fr["force_at_insertion"][i] == pytest.approx(moment,
-                                                                                     rel=1e-9)
-        assert fr["force_at_origin"][i] > 50 and 0.01 < fr["insertion_arm"][i] < 0.08
+        moment = cross_rows(p[n:n + 1] - sim.sm.hinge.point, f[n:n + 1])[0] @ axis
+        arm = fr["insertion_arm"][i, 0]
+        assert arm * fr["force_at_insertion"][i] == pytest.approx(moment, rel=1e-9)
+        assert fr["force_at_origin"][i] > 50 and 0.01 < arm < 0.08
     rigid = replace(replace(load_scene("single_muscle").with_overrides(duration=0.01), "anatomy",
                             muscle_ends="rigid"), "materials", muscle_model="paper")
     sim = HybridSimulator.from_scene(rigid)

@@ -22,6 +22,11 @@ physiological cross-section) and ``rest_fibre_length_norm`` (the fibre
 length at the volume's pose over the optimal one); a muscle without them
 gets F0 = specific tension x its mean cross-section, its belly length at
 rest as the optimal fibre length, and 1 (:mod:`hybrid.muscles.fibres`).
+``tendon`` (optional) continues a muscle's path past its insertion end:
+``[[bone, [x, y, z]], ...]``, points fixed on bones (world coordinates at the
+volume's pose, m) through which its force reaches the last one's bone
+(:mod:`hybrid.muscles.tendons`); the belly's insertion end must then ride on
+a bone too (its ``insertion``).
 """
 
 from __future__ import annotations
@@ -30,7 +35,8 @@ import dataclasses
 import json
 import pathlib
 
-from ..rules import Choice, Flag, InvalidValue, Maybe, Number, Text, Vector, check_fields, show
+from ..rules import (Choice, Flag, InvalidValue, Maybe, Number, Rule, Text, Vector, check_fields,
+                     show)
 from ..rules import field as _f
 
 KINDS = ("bone", "muscle", "fat")
@@ -39,6 +45,29 @@ MAX_RAYS = 64
 #: most tissues in one table
 MAX_TISSUES = 256
 _NAME = Text(100, min_len=1)
+#: most points of one tendon path
+MAX_TENDON_POINTS = 16
+
+
+class TendonPath(Rule):
+    """A list of 1 to 16 ``[bone, [x, y, z]]`` points (m); a tuple of
+    ``(bone, (x, y, z))``."""
+
+    _point = Vector(Number(-100.0, 100.0, unit="m"), 3)
+
+    def describe(self) -> str:
+        return (f"a list of 1 to {MAX_TENDON_POINTS} [bone, [x, y, z]] points (bone a name, "
+                f"x, y, z in m)")
+
+    def __call__(self, value):
+        if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_TENDON_POINTS:
+            raise TypeError("")
+        out = []
+        for p in value:
+            if not isinstance(p, (list, tuple)) or len(p) != 2:
+                raise TypeError("")
+            out.append((_NAME(p[0]), self._point(p[1])))
+        return tuple(out)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +89,8 @@ class Tissue:
     # the normalised fibre length at the volume's pose (the Hill model's
     # operating point there); None: 1 (the pose is the optimal length)
     rest_fibre_length_norm: float | None = _f(None, Maybe(Number(0.3, 1.8)))
+    # the path past the insertion end: points on bones, to the attachment
+    tendon: tuple | None = _f(None, Maybe(TendonPath()))
 
 
 #: the table's own keys besides ``tissues``
@@ -153,7 +184,7 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
     table = TissueTable(tuple(tissues), geometry.get("spacing_m"), geometry.get("origin_m"))
     bones = {b.name for b in table.bones}
     for m in table.muscles:
-        for end in (m.origin, m.insertion):
+        for end in (m.origin, m.insertion) + tuple(b for b, _ in m.tendon or ()):
             if end not in bones:
                 raise ValueError(f"{source}, muscle {m.name!r}: bone {end!r} is not in the table "
                                  f"(bones: {', '.join(sorted(bones))})")

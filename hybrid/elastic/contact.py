@@ -20,7 +20,8 @@ from .geometry import closest_on_triangles, solid_angles
 
 
 class CylinderContact:
-    """Penalty contact of candidate vertices with a cylinder fixed in the world.
+    """Penalty contact of candidate vertices with a cylinder (placed in the
+    world; :meth:`place` moves it, and every :meth:`subset` with it).
 
     Args:
         point: ``(3,)`` a point on the axis, m. axis: ``(3,)`` its direction.
@@ -31,18 +32,33 @@ class CylinderContact:
     """
 
     def __init__(self, point, axis, radius: float, half_length: float, verts, k,
-                 backend: str = "auto"):
+                 backend: str = "auto", _frame=None):
         from .kernels import resolve_backend
         self.backend = resolve_backend(backend)
-        axis = np.asarray(axis, float)
-        self.axis = axis / np.linalg.norm(axis)
-        self.point = np.asarray(point, float)
+        #: ``(2, 3)`` the axis' point and unit direction, shared with the subsets
+        self._frame = _frame if _frame is not None else np.zeros((2, 3))
+        if _frame is None:
+            self.place(point, axis)
         self.radius = float(radius)
         self.half_length = float(half_length)
         self.verts = np.ascontiguousarray(verts, np.int64)
         self.k = np.ascontiguousarray(k, float)
         if self.k.shape != self.verts.shape:
             raise ValueError("contact: one stiffness per candidate vertex is needed")
+
+    @property
+    def point(self) -> np.ndarray:
+        return self._frame[0]
+
+    @property
+    def axis(self) -> np.ndarray:
+        return self._frame[1]
+
+    def place(self, point, axis) -> None:
+        """Put the cylinder's axis through ``point`` along ``axis`` (world)."""
+        axis = np.asarray(axis, float)
+        self._frame[0] = point
+        self._frame[1] = axis / np.linalg.norm(axis)
 
     def forces(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(ncand, 3)`` penalty forces on the candidate vertices at ``vert_pos``, N."""
@@ -68,7 +84,7 @@ class CylinderContact:
         if np.any(verts < 0):
             raise ValueError("a contact candidate is not in the sub-model")
         return CylinderContact(self.point, self.axis, self.radius, self.half_length, verts,
-                               self.k[keep], self.backend)
+                               self.k[keep], self.backend, _frame=self._frame)
 
 
 # -- tissue against tissue ----------------------------------------------------

@@ -15,9 +15,12 @@ Two muscle models (``[materials] muscle_model``):
   two end cells on their attachment vertices, ``|sum_s k (Q R0_s - r_s)|`` over
   the end polygon's slots, at the origin and at the insertion; the muscle's
   tension is their mean.
-* Joint torque: each muscle's contribution is the moment about the hinge axis
-  of the forces its cells exert on vertices riding on bodies distal to the
-  hinge; the effective moment arm is torque / tension.
+* Joint torque: each muscle's contribution to each moving joint is the
+  moment about that joint's axis of the forces its cells (and its fibre
+  force) exert on vertices riding on bodies distal to the joint; the
+  effective moment arm is torque / tension. A muscle's origin and insertion
+  sides are split at the first moving joint it crosses (the first of the
+  scene where it crosses none).
 
 All of it is vectorized over the slots involved (no loop over muscles, cells
 or vertices per step).
@@ -70,21 +73,25 @@ class MuscleSet:
         cell_axis: ``(ncell, 3)`` unit long axis per cell.
         active: names of the contracting muscles.
         vert_body: ``(nvert,)`` body index of riding vertices, -1 for free ones.
-        distal: ``(nbody,)`` bool, bodies moved by the hinge.
-        hinge_point, hinge_axis: ``(3,)`` the hinge line (world, reference pose).
+        hinges: the moving joints (:class:`hybrid.assembly.Hinge`: ``distal``,
+            bodies each moves; ``point``/``axis``, its line at the reference pose).
+        muscle_bodies: ``(nmuscle, 2)`` body of each muscle's origin and
+            insertion (-1: unknown), to split its two sides.
         activation, contraction: the schedule of the active muscles.
         excitations: per-muscle excitations of the active muscles (their
             activation follows ``dynamics``), or None.
         hill: the Hill-type parameters (``(nmuscle,)`` arrays): the ``hill``
             model; None: eq. (4). The Hill model needs ``excitations``.
+        tendons: the paths past some bellies (:class:`~hybrid.muscles.tendons.
+            Tendons`; their ``end_node`` numbers are this set's path nodes), or None.
         backend: the fibre force's implicit step: numba kernel or numpy.
     """
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
-                 distal, hinge_point, hinge_axis, activation: Activation,
+                 hinges, muscle_bodies, activation: Activation,
                  contraction: Contraction, excitations: Excitations | None = None,
                  dynamics: ActivationDynamics | None = None,
-                 hill: HillParameters | None = None, backend: str = "auto"):
+                 hill: HillParameters | None = None, backend: str = "auto", tendons=None):
         self.model = model
         self.hill = hill
         if hill is not None and excitations is None and len(active):
@@ -107,8 +114,9 @@ class MuscleSet:
         self._act_integral = np.zeros(na)
         self._act_peak = self._act.copy()
         self._act_time = 0.0
-        self.hinge_point = np.asarray(hinge_point, float)
-        self.hinge_axis = np.asarray(hinge_axis, float) / np.linalg.norm(hinge_axis)
+        #: ``(njoint, nbody)`` bodies each moving joint moves
+        self.joint_distal = np.array([h.distal for h in hinges], bool).reshape(len(hinges), -1)
+        self.joint_names = [h.name for h in hinges]
         cell_muscle = np.asarray(cell_muscle, np.int64)
         idx = {n: i for i, n in enumerate(self.names)}
         unknown = [a for a in active if a not in idx]
@@ -128,13 +136,24 @@ class MuscleSet:
         self._vol_tri, self._vol_owner = _surface_triangles(model, cell_muscle)
         slot_muscle = cell_muscle[model.slot_cell]
         vb = np.asarray(vert_body, np.int64)
-        riding = vb[model.slot_vert] >= 0
-        # torque slots: muscle slots on vertices riding on distal bodies
-        distal = np.asarray(distal, bool)
-        on_distal = riding & distal[np.maximum(vb[model.slot_vert], 0)]
-        self._torque_slots = np.flatnonzero((slot_muscle >= 0) & on_distal)
-        # proximal slots: muscle slots on vertices riding on the other bodies
-        self._proximal_slots = np.flatnonzero((slot_muscle >= 0) & riding & ~on_distal)
+        slot_body = vb[model.slot_vert]
+        riding = slot_body >= 0
+        # each muscle's insertion side: the bodies below the first moving joint
+        # it crosses (the scene's first where it crosses none)
+        jd = self.joint_distal
+        mb = np.asarray(muscle_bodies, np.int64).reshape(self.nmuscle, 2)
+        crossed = (mb >= 0).all(axis=1)[:, None] & (jd[:, np.maximum(mb[:, 0], 0)].T
+                                                     != jd[:, np.maximum(mb[:, 1], 0)].T)
+        split = np.where(crossed.any(axis=1), np.argmax(crossed, axis=1), 0)
+        #: ``(nmuscle, nbody)`` each muscle's insertion side
+        self._insertion_side = jd[split] if len(jd) else np.zeros((self.nmuscle, 0), bool)
+        mine = (slot_muscle >= 0) & riding
+        ins = np.zeros(len(slot_body), bool)
+        ins[mine] = self._insertion_side[slot_muscle[mine], slot_body[mine]]
+        # muscle slots on riding vertices, and which side of their muscle they load
+        self._riding_slots = np.flatnonzero(mine)
+        self._insertion_slots = np.flatnonzero(mine & ins)
+        self._origin_slots = np.flatnonzero(mine & ~ins)
         # end slots: top polygon of each muscle's last cell (origin), bottom of its first
         end_slots, end_owner = [], []
         for m in range(self.nmuscle):
@@ -148,24 +167,38 @@ class MuscleSet:
             end_owner += [np.full(n_lo, 2 * m + 1), np.full(n_hi, 2 * m)]  # even: origin
         self._end_slots = np.concatenate(end_slots) if end_slots else np.zeros(0, np.int64)
         self._end_owner = np.concatenate(end_owner) if end_owner else np.zeros(0, np.int64)
-        slots = np.union1d(np.union1d(self._torque_slots, self._proximal_slots), self._end_slots)
+        slots = np.union1d(self._riding_slots, self._end_slots)
         self._slots = slots
-        self._pos_proximal = np.searchsorted(slots, self._proximal_slots)
-        self._pos_torque = np.searchsorted(slots, self._torque_slots)
+        self._pos_riding = np.searchsorted(slots, self._riding_slots)
+        self._pos_origin = np.searchsorted(slots, self._origin_slots)
+        self._pos_insertion = np.searchsorted(slots, self._insertion_slots)
         self._pos_end = np.searchsorted(slots, self._end_slots)
+        #: ``(njoint, nriding)``: which riding muscle slots each joint moves
+        self._riding_joint = jd[:, slot_body[self._riding_slots]]
+        self._riding_owner = slot_muscle[self._riding_slots]
         self._slot_forces = SlotForces(model, slots)
         #: each muscle's path through its cells' cross-section centroids
         solved = np.flatnonzero(hill.f0 > 0) if hill is not None else ()
         self.fibres = FibrePaths(model, cell_muscle, self.nmuscle, solved, backend)
         ring = self.fibres.ring.tocoo()
-        on = (vb[ring.col] >= 0) & distal[np.maximum(vb[ring.col], 0)]
-        #: ``(nnode, nvert)``: the node weights of vertices riding on distal bodies
-        self._ring_distal = sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
-                                          shape=ring.shape)
-        #: each node's weight on vertices riding on distal / on proximal bodies
-        self._ring_distal_share = np.bincount(ring.row[on], ring.data[on], ring.shape[0])
-        prox = (vb[ring.col] >= 0) & ~on
-        self._ring_proximal_share = np.bincount(ring.row[prox], ring.data[prox], ring.shape[0])
+        rb = vb[ring.col]
+        node_muscle = self.fibres.node_muscle[ring.row]
+        #: per joint ``(nnode, nvert)``: the node weights of vertices riding on
+        #: the bodies it moves, and each node's total of them
+        self._ring_joint, self._ring_joint_share = [], []
+        for d in jd:
+            on = (rb >= 0) & d[np.maximum(rb, 0)]
+            self._ring_joint.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
+                                                  shape=ring.shape))
+            self._ring_joint_share.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
+        #: each node's weight on vertices riding on its muscle's insertion / origin side
+        on = (rb >= 0)
+        on_ins = on.copy()
+        on_ins[on] = self._insertion_side[node_muscle[on], rb[on]]
+        self._ring_insertion_share = np.bincount(ring.row[on_ins], ring.data[on_ins],
+                                                 ring.shape[0])
+        org = on & ~on_ins
+        self._ring_origin_share = np.bincount(ring.row[org], ring.data[org], ring.shape[0])
         self._step = None  # the fibre step's start
         self._rate_ref = None  # the length rates the last fibre step left
         #: per muscle, at the last fibre step: tension (N), normalised fibre
@@ -174,6 +207,14 @@ class MuscleSet:
         self.last_norm_length = np.ones(self.nmuscle)
         self.last_norm_velocity = np.zeros(self.nmuscle)
         self._node_force = np.zeros((self.fibres.ring.shape[0], 3))
+        #: the tendons past the bellies (or None), and their last loads: the
+        #: points' positions and the forces on them (the simulators pass them
+        #: to the bones)
+        self.tendons = tendons if tendons is not None and len(tendons) else None
+        npt = 0 if self.tendons is None else len(self.tendons.point_body)
+        self.last_tendon_points = np.zeros((npt, 3))
+        self.last_tendon_loads = np.zeros((npt, 3))
+        #: ``(nmuscle,)`` belly path lengths at rest, m
         self.rest_length = self.path_lengths(model.vert_rest)
 
     # ------------------------------------------------------------------
@@ -218,16 +259,30 @@ class MuscleSet:
         return u, a
 
     # -- the Hill-type fibre force (``hill`` model) ---------------------------
-    def fibre_forces(self, state: State, t: float) -> np.ndarray:
+    def fibre_forces(self, state: State, t: float, tendon_points=None) -> np.ndarray:
         """``(nvert, 3)`` the fibre forces for a step from ``state`` at time ``t``
-        (tension at the start length and rate); call :meth:`fibre_implicit`
-        after the step."""
+        (tension at the start length and rate; ``tendon_points``: the tendons'
+        points' positions and velocities then, ``(npoint, 3)`` each); call
+        :meth:`fibre_implicit` after the step. The forces on the tendons' points
+        are left in :attr:`last_tendon_loads`."""
         _, a = self.levels(t)
         length, rate, path = self.fibres.geometry(state.vert_pos, state.vert_vel)
+        td = self.tendons
+        if td is not None:  # a rigid tendon: the fibre follows the whole path
+            pts, pvel = tendon_points
+            ring = self.fibres.ring[td.end_node]
+            excess, t_rate, pull = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
+                                               pts, pvel)
+            length, rate = length + excess, rate + t_rate
         tension, damping, stiffness = self.hill.tension(a, length, rate)
         self._step = (path, tension, damping, stiffness)
         self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
         self._node_force = self.fibres.node_forces(tension, path)
+        if td is not None:
+            on_node, on_points = td.forces(tension, pull)
+            self._node_force[td.end_node] += on_node
+            self.last_tendon_points = pts
+            self.last_tendon_loads = on_points
         return self.fibres.vertex_forces(self._node_force)
 
     def fibre_implicit(self, state: State, h: float) -> np.ndarray:
@@ -255,101 +310,137 @@ class MuscleSet:
         x = state.vert_pos if vert_pos is None else vert_pos
         return self._slot_forces(x, state.cell_rot, control.slot_rest)
 
-    def measure(self, state: State, control: Control, distal_pose, pins=None,
-                load_pos=None) -> dict:
-        """Tensions (N), hinge torques (N m) and moment arms (m) of every muscle.
+    def measure(self, state: State, control: Control, joint_frames, pins=None,
+                load_pos=None, tendon_points=None) -> dict:
+        """Tensions (N), joint torques (N m) and moment arms (m) of every muscle.
 
         Args:
-            distal_pose: ``(R (3, 3), p (3,))`` the current rotation of the
-                distal bodies and the hinge point, to place the hinge axis.
+            joint_frames: ``(points (njoint, 3), axes (njoint, 3))``: every
+                moving joint's axis now (world).
             pins: optional ``(force on bone (npin, 3), point (npin, 3), muscle
-                (npin,), distal (npin,) bool, end (npin,) 0 origin / 1 insertion)``
+                (npin,), body (npin,), end (npin,) 0 origin / 1 insertion)``
                 of pinned ends.
             load_pos: ``(nvert, 3)`` where the last step's loads on the bones
                 acted (its start; the simulators pass it), for the torques and
                 the forces the bones receive; by default the state's positions.
+            tendon_points: ``(npoint, 3)`` the tendons' points now (for the
+                excursion arms; needed where there are tendons).
 
-        Returns per muscle (``(nmuscle,)`` each): ``tension`` (N: with the
-        ``paper`` model the mean of ``tension_origin`` and
-        ``tension_insertion``, the end cells' pull on their end polygons; with
-        ``hill`` the fibre force, which is both), ``knee_torque`` (N m),
-        ``moment_arm`` (m, torque over tension), ``force_at_origin`` /
-        ``force_at_insertion`` (N, the force the muscle passes to its bones:
-        through the pins where its ends are pinned; else, its fibre force and
-        its cells' forces on the vertices riding on bodies proximal / distal
-        to the hinge), ``insertion_arm`` (m, the insertion force's
-        line-of-action moment arm about the hinge axis, flexion positive) and
-        ``excursion_arm`` (m, ``-dL/dtheta`` of the path through the
-        cross-section centroids when the distal bones turn and carry their
-        riding vertices, the free ones held: the path's own moment arm).
+        Returns per muscle ``(nmuscle,)``: ``tension`` (N: with the ``paper``
+        model the mean of ``tension_origin`` and ``tension_insertion``, the
+        end cells' pull on their end polygons; with ``hill`` the fibre force,
+        which is both), ``force_at_origin`` / ``force_at_insertion`` (N, the
+        force the muscle passes to its bones: through the pins where its ends
+        are pinned; else, its fibre force and its cells' forces on the
+        vertices riding on its origin's and its insertion's side); and per
+        muscle and joint ``(nmuscle, njoint)``: ``torque`` (N m),
+        ``moment_arm`` (m, torque over tension), ``insertion_arm`` (m, the
+        insertion force's line-of-action moment arm, torque over the insertion
+        force) and ``excursion_arm`` (m, ``-dL/dtheta`` of the path through the
+        cross-section centroids when the bodies the joint moves turn and carry
+        their riding vertices, the free ones held: the path's own moment arm).
         """
         x_load = state.vert_pos if load_pos is None else load_pos
         f = self.slot_forces(state, control, x_load)
-        rot, point = distal_pose
-        axis = rot @ self.hinge_axis
-        ts = self._torque_slots
-        p = x_load[self.model.slot_vert[ts]] - point
-        tau = cross_rows(p, f[self._pos_torque]) @ axis
-        torque = np.bincount(self.cell_muscle[self.model.slot_cell[ts]], weights=tau,
-                             minlength=self.nmuscle)
+        points, axes = (np.asarray(a, float).reshape(-1, 3) for a in joint_frames)
+        n, nj = self.nmuscle, len(points)
+        xr = x_load[self.model.slot_vert[self._riding_slots]]
+        fr = f[self._pos_riding]
+        torque = np.zeros((n, nj))
+        excursion = np.zeros((n, nj))
+        nm = self.fibres.node_muscle
+        grad = self.fibres.gradient(state.vert_pos)
+        td = self.tendons
+        if td is not None:  # the tendons' unit pulls now, and their last loads
+            ring = self.fibres.ring[td.end_node]
+            node = ring @ state.vert_pos
+            _, _, (pull_node, pull_pts) = td.geometry(node, node, tendon_points, tendon_points)
+            grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
+        for j in range(nj):  # the moving joints (a handful)
+            w = self._riding_joint[j]
+            tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
+            torque[:, j] = np.bincount(self._riding_owner[w], weights=tau, minlength=n)
+            # the excursion moment arm -dL/dtheta: the path's change when the
+            # distal bones turn by dtheta and carry their riding vertices (the
+            # rest held), sum over those vertices of ((x - p) x -dL/dx) . axis
+            share = self._ring_joint_share[j][:, None] * points[j]
+            arm_pt = self._ring_joint[j] @ state.vert_pos - share
+            excursion[:, j] = np.bincount(nm, cross_rows(arm_pt, -grad) @ axes[j], n)
+            if self.hill is not None:  # fibre forces on the riding vertices it moves
+                arm_load = arm_pt if load_pos is None else self._ring_joint[j] @ x_load - share
+                torque[:, j] += np.bincount(nm, cross_rows(arm_load, self._node_force) @ axes[j],
+                                            n)
+            if td is not None:  # the tendons' points on the bodies it moves
+                moved = self.joint_distal[j]
+                excursion[:, j] += td.moments(pull_pts, tendon_points, points[j], axes[j], moved)
+                torque[:, j] += td.moments(self.last_tendon_loads, self.last_tendon_points,
+                                           points[j], axes[j], moved)
         if self.hill is None:
             fe = f[self._pos_end]
             ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)
                              for j in range(3)], axis=1)
             t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
             tension = t_end.mean(axis=1)
-        n = self.nmuscle
-        at_origin, at_insertion, ins_arm = np.zeros(n), np.zeros(n), np.zeros(n)
-        # the excursion moment arm -dL/dtheta: the path's change when the distal
-        # bones turn by dtheta and carry their riding vertices (the rest held),
-        # sum over those vertices of ((x - p) x -dL/dx) . axis
-        nm = self.fibres.node_muscle
-        share = self._ring_distal_share
-        arm_pt = self._ring_distal @ state.vert_pos - share[:, None] * point
-        excursion = np.bincount(nm, cross_rows(arm_pt, -self.fibres.gradient(state.vert_pos))
-                                @ axis, n)
+        at_origin, at_insertion = np.zeros(n), np.zeros(n)
+        ins_torque = np.zeros((n, nj))
         if self.hill is not None:  # the fibre force, the same through every cross-section
             tension = self.last_tension
             t_end = np.stack([tension, tension], axis=1)
-            # fibre forces on vertices riding on distal bodies: per node,
-            # sum_v w_v (x_v - p) x F_node
-            arm_load = arm_pt if load_pos is None else (self._ring_distal @ x_load
-                                                        - share[:, None] * point)
-            torque = torque + np.bincount(nm, cross_rows(arm_load, self._node_force) @ axis, n)
-            # the loads on the bones, distal and proximal: fibre and cells
+            # the loads on the bones, insertion and origin side: fibre and cells
             side = []
-            for node_share, pos in ((share, self._pos_torque), (self._ring_proximal_share,
-                                                                self._pos_proximal)):
+            if td is not None:  # the tendons' points' loads, by their muscle's side
+                tm = td.muscle[td.point_tendon]
+                t_ins = self._insertion_side[tm, td.point_body]
+            for k, (node_share, pos) in enumerate(((self._ring_insertion_share,
+                                                     self._pos_insertion),
+                                                    (self._ring_origin_share, self._pos_origin))):
                 fn = self._node_force * node_share[:, None]
                 fs = f[pos]
                 owner = self.cell_muscle[self.model.slot_cell[self._slots[pos]]]
-                side.append(np.linalg.norm(np.stack(
-                    [np.bincount(nm, fn[:, j], n) + np.bincount(owner, fs[:, j], n)
-                     for j in range(3)], axis=1), axis=1))
+                total = np.stack([np.bincount(nm, fn[:, j], n) + np.bincount(owner, fs[:, j], n)
+                                  for j in range(3)], axis=1)
+                if td is not None:
+                    on = t_ins if k == 0 else ~t_ins
+                    total += np.stack([np.bincount(tm[on], self.last_tendon_loads[on, j], n)
+                                       for j in range(3)], axis=1)
+                side.append(np.linalg.norm(total, axis=1))
             at_insertion, at_origin = side
-            ins_arm = ratio_or_zero(torque, at_insertion)
+            ins_torque = torque
         if pins is not None:
-            pf, pp, pm, pd, pe = pins
-            tp = cross_rows(pp[pd] - point, pf[pd]) @ axis
-            torque = torque + np.bincount(pm[pd], weights=tp, minlength=n)
+            pf, pp, pm, pb, pe = pins
+            for j in range(nj):
+                pd = self.joint_distal[j][pb]
+                tp = cross_rows(pp[pd] - points[j], pf[pd]) @ axes[j]
+                torque[:, j] += np.bincount(pm[pd], weights=tp, minlength=n)
+                ins = (pe == 1)
+                ins_torque[:, j] = np.bincount(
+                    pm[ins], weights=cross_rows(pp[ins] - points[j], pf[ins]) @ axes[j],
+                    minlength=n)
             fmag = np.linalg.norm(pf, axis=1)
             org, ins = pe == 0, pe == 1
             at_origin = np.bincount(pm[org], weights=fmag[org], minlength=n)
             at_insertion = np.bincount(pm[ins], weights=fmag[ins], minlength=n)
-            ti = np.bincount(pm[ins], weights=cross_rows(pp[ins] - point, pf[ins]) @ axis,
-                             minlength=n)
-            ins_arm = ratio_or_zero(ti, at_insertion)
-        arm = ratio_or_zero(torque, tension)
+        ins_arm = ratio_or_zero(ins_torque, at_insertion[:, None])
+        if self.hill is None and pins is None:
+            ins_arm = np.zeros((n, nj))
+        arm = ratio_or_zero(torque, tension[:, None])
         return {"tension": tension, "tension_origin": t_end[:, 0],
-                "tension_insertion": t_end[:, 1], "knee_torque": torque, "moment_arm": arm,
+                "tension_insertion": t_end[:, 1], "torque": torque, "moment_arm": arm,
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,
                 "insertion_arm": ins_arm, "excursion_arm": excursion}
 
-    def path_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
+    def path_lengths(self, vert_pos: np.ndarray, tendon_points=None) -> np.ndarray:
         """``(nmuscle,)`` length of each muscle's path through the centroids of
-        its cells' cross-sections (belly end to belly end), m: the fibre
-        length the exports report (pennation ignored)."""
-        return self.fibres.lengths(vert_pos)
+        its cells' cross-sections (belly end to belly end), m, plus, given the
+        tendons' points ``(npoint, 3)``, how far its tendon is longer than at
+        rest (a rigid tendon: the fibre length the exports report; pennation
+        ignored)."""
+        out = self.fibres.lengths(vert_pos)
+        td = self.tendons
+        if td is not None and tendon_points is not None:
+            node = self.fibres.ring[td.end_node] @ vert_pos
+            np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
+        return out
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""

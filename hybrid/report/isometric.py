@@ -65,18 +65,20 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
     m = sim.sm.muscles
     nstep = int(round((settle + hold) / sim.dt))
     every = max(1, int(round(0.005 / sim.dt)))
-    keys = ("tension", "knee_torque", "force_at_origin", "force_at_insertion", "insertion_arm",
+    keys = ("tension", "torque", "force_at_origin", "force_at_insertion", "insertion_arm",
             "fibre_length")
+    joint_wise = ("torque", "insertion_arm")  # the scene's (first) joint's
     samples, tissue = {k: [] for k in keys}, []
     for i in range(nstep):
         sim.step()
         if sim.time > settle + hold - average - 1e-12 and (i + 1) % every == 0:
             meas = sim.frame(with_positions=False)["muscle"]
             for k in keys:
-                samples[k].append(meas[k][m.active])
+                v = meas[k][:, 0] if k in joint_wise else meas[k]
+                samples[k].append(v[m.active])
             tissue.append(sim.last_tissue_torque)
     mean = {k: np.mean(v, axis=0) for k, v in samples.items()}
-    f, t = mean["tension"], mean["knee_torque"]
+    f, t = mean["tension"], mean["torque"]
     rows = []
     for j, name in enumerate([m.names[i] for i in m.active]):
         fi, ti = f[j], t[j]

@@ -78,16 +78,13 @@ def hybrid_moment_arms(scene: str, angles_deg) -> tuple[object, list, dict]:
     from ..solvers import make_simulator
     sim = make_simulator(sweep_scene(scene, max(angles_deg)))
     m = sim.sm.muscles
-    joint = next(d.joint for d in sim.sm.body_defs
-                 if d.joint is not None and sim.sm.hinge.distal[sim.sm.body_names.index(d.name)]
-                 and d.parent is not None
-                 and not sim.sm.hinge.distal[sim.sm.body_names.index(d.parent)])
+    joint = sim.sm.body_defs[sim.sm.hinge.body].joint  # the scene's (first) joint
     nstep = int(round(sim.sm.scene.simulation.duration / sim.dt))
     theta, arms = [], []
     for _ in range(nstep):
         sim.step()
         theta.append(np.degrees(sim.angle))
-        arms.append(sim.frame(with_positions=False)["muscle"]["excursion_arm"])
+        arms.append(sim.frame(with_positions=False)["muscle"]["excursion_arm"][:, 0])
     theta, arms = np.array(theta), np.array(arms)
     order = np.argsort(theta, kind="stable")
     return joint, m.names, {n: np.interp(angles_deg, theta[order], arms[order, i])

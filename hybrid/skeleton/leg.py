@@ -33,6 +33,16 @@ from .mjcf import BodyDef, JointDef
 KNEE_RANGE_DEG = (-5.0, 135.0)
 HIP_RANGE_DEG = (-30.0, 120.0)
 ANKLE_RANGE_DEG = (-50.0, 30.0)
+#: the leg's hinges and their default ranges, degrees (a scene's ``[joints]``
+#: names some of them and may narrow or widen the range)
+JOINT_RANGES_DEG = {"hip": HIP_RANGE_DEG, "knee": KNEE_RANGE_DEG, "ankle": ANKLE_RANGE_DEG}
+
+def source_joints(source: str) -> dict:
+    """Joint name -> default range (deg) of the skeleton an anatomy source
+    gets: the leg's three hinges; the single-muscle model's one hinge."""
+    return dict(JOINT_RANGES_DEG) if source in ("phantom", "myoleg") else {
+        "knee": KNEE_RANGE_DEG}
+
 
 #: which body each phantom bone's mesh and riding vertices belong to
 BONE_BODY = {"hip_bone": "hip_bone", "femur": "femur", "patella": "patella",
@@ -48,13 +58,15 @@ def segment_of(z: np.ndarray, landmarks=LANDMARKS) -> np.ndarray:
     return np.where(z < landmarks["ankle"][2], 2, np.where(z < landmarks["knee"][2], 1, 0))
 
 
-def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, knee_range=KNEE_RANGE_DEG,
-               knee_damping: float = 0.0, soft_mass=None, soft_com=None,
-               landmarks=LANDMARKS) -> tuple[list[BodyDef], dict]:
+def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, soft_mass=None,
+               soft_com=None, landmarks=LANDMARKS) -> tuple[list[BodyDef], dict]:
     """Body definitions of the leg.
 
     Args:
         bone_names: bone names present (meshes).
+        joints: joint name -> ``(range_deg, damping N m s/rad)`` for the joints
+            whose range or damping differ from the defaults
+            (:data:`JOINT_RANGES_DEG`, no damping).
         soft_mass: ``(3,)`` kg of free soft tissue in thigh, shank, foot.
         soft_com: ``(3, 3)`` their centres of mass, m.
 
@@ -73,18 +85,26 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, knee_range=KNEE
     def meshes(body):
         return tuple(sorted(n for n, b in BONE_BODY.items() if b == body and n in names))
 
+    given = dict(joints or {})
+    unknown = sorted(set(given) - set(JOINT_RANGES_DEG))
+    if unknown:
+        raise ValueError(f"unknown joint(s) {unknown}; the leg has {', '.join(JOINT_RANGES_DEG)}")
+
+    def joint(name, axis, opensim):
+        rng, damping = given.get(name, (JOINT_RANGES_DEG[name], 0.0))
+        return JointDef(name, axis, tuple(rng), float(damping), opensim=opensim)
+
     x = (1.0, 0.0, 0.0)
     bodies = [
         BodyDef("hip_bone", None, tuple(hip), meshes("hip_bone"), None),
         BodyDef("femur", "hip_bone", tuple(hip), meshes("femur"), bone[0],
-                JointDef("hip", x, HIP_RANGE_DEG, opensim="hip_flexion_r")),
+                joint("hip", x, "hip_flexion_r")),
         BodyDef("tibia", "femur", tuple(knee), meshes("tibia"), bone[1],
-                JointDef("knee", (-1.0, 0.0, 0.0), tuple(knee_range), knee_damping,
-                         opensim="knee_angle_r")),
+                joint("knee", (-1.0, 0.0, 0.0), "knee_angle_r")),
         BodyDef("patella", "femur", tuple(knee), meshes("patella"),
                 SegmentInertia(1e-4, knee + [0, 0.04, 0.03], 1e-9 * np.eye(3))),
         BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
-                JointDef("ankle", x, ANKLE_RANGE_DEG, opensim="ankle_angle_r")),
+                joint("ankle", x, "ankle_angle_r")),
     ]
     info = {"segments": dict(zip(("thigh", "shank", "foot"), segs)),
             "bones": dict(zip(("thigh", "shank", "foot"), bone)),
