@@ -25,7 +25,7 @@ from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg
 from .skeleton.inertia import split_mass
 
 SPECIFIC_TENSION = 61e4  # N/m^2 (Arnold 2010), F0 = PCSA x this where no F0 is tabulated
-GRAVITY = np.array([0.0, 0.0, -9.81])
+GRAVITY = 9.81  # m/s^2
 
 
 class KinematicDrive:
@@ -411,7 +411,8 @@ def assemble(scene: Scene) -> SceneModel:
                 vert_bone = vert_bone.copy()
                 vert_bone[face] = -1
     tm_ride = dataclasses.replace(tm, vert_bone=vert_bone)
-    gravity = GRAVITY if scene.body.gravity else np.zeros(3)
+    down = np.asarray(scene.body.gravity_direction, float)
+    gravity = GRAVITY * down / np.linalg.norm(down) if scene.body.gravity else np.zeros(3)
     cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells, kvol)
 
     # bodies and the soft tissue's share of the segment masses
@@ -496,11 +497,15 @@ def assemble(scene: Scene) -> SceneModel:
             excitations = Excitations(times, np.tile(level[:, None], (1, len(active))),
                                       list(active), f"scene {scene.name!r}: [activation]")
         info["max_isometric_force_n"] = float(hill.f0.sum())
+    tendons = [(i, [bidx[body_of_bone[b]] for b, _ in tm.table.get(n).tendon],
+                [p for _, p in tm.table.get(n).tendon])
+               for i, n in enumerate(chosen) if tm.table.get(n).tendon
+               and scene.materials.muscle_model == "hill"]  # the paper's muscles have none
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
                         hinges, _muscle_bodies(tm.table, chosen, body_of_bone, bidx), schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
-                        scene.simulation.backend)
+                        scene.simulation.backend, tendons)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
@@ -545,11 +550,12 @@ def _hinges(body_defs: list, settings: dict) -> list[Hinge]:
 
 def _muscle_bodies(table, chosen, body_of_bone: dict, bidx: dict) -> np.ndarray:
     """``(nmuscle, 2)`` body index of each muscle's origin and insertion bone
-    (-1 where the table names none)."""
+    (its tendon's last one where it has a tendon; -1 where the table names none)."""
     out = np.full((len(chosen), 2), -1, np.int64)
     for i, name in enumerate(chosen):
         t = table.get(name)
-        for k, bone in enumerate((t.origin, t.insertion)):
+        insertion = t.tendon[-1][0] if t.tendon else t.insertion
+        for k, bone in enumerate((t.origin, insertion)):
             if bone and body_of_bone.get(bone) in bidx:
                 out[i, k] = bidx[body_of_bone[bone]]
     return out

@@ -55,6 +55,7 @@ class HybridSimulator(SimulatorBase):
         #: last step (MuJoCo's ``qfrc_applied``), N m
         self.joint_qfrc = np.zeros(len(ids))
         self._bad_qacc = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        self.settle()
 
     @property
     def angles(self) -> np.ndarray:
@@ -63,6 +64,11 @@ class HybridSimulator(SimulatorBase):
     @property
     def velocities(self) -> np.ndarray:
         return self.data.qvel[self._dadr].copy()
+
+    def set_joint_state(self, angles, velocities) -> None:
+        self.data.qpos[self._qadr] = angles
+        self.data.qvel[self._dadr] = velocities
+        mujoco.mj_forward(self.model, self.data)
 
     @property
     def knee_qfrc(self) -> float:
@@ -95,18 +101,19 @@ class HybridSimulator(SimulatorBase):
         self.joint_qfrc = d.qfrc_applied[self._dadr].copy()
 
     def step(self) -> None:
-        if not self.kinematic:
+        prescribed = self.prescribed_state(self.time + self.dt)
+        if prescribed is None:
             # positions and velocities of time t (mj_step would integrate before
             # its kinematics could be read back, leaving them one step stale)
             mujoco.mj_step1(self.model, self.data)
         force_b, moment_b = self.advance_tissue()  # steps 1-2
         self.apply_tissue_forces(force_b, moment_b)  # step 3
         self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
-        if not self.kinematic:  # step 4: forces, constraint and Euler integration
+        if prescribed is None:  # step 4: forces, constraint and Euler integration
             mujoco.mj_step2(self.model, self.data)
         else:
             t = self.time + self.dt
-            self.data.qpos[self._qadr], self.data.qvel[self._dadr] = self.drive_state(t)
+            self.data.qpos[self._qadr], self.data.qvel[self._dadr] = prescribed
             self.data.time = t
             mujoco.mj_forward(self.model, self.data)
         self.time += self.dt

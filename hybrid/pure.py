@@ -78,6 +78,11 @@ class PureSimulator(SimulatorBase):
         #: ``diag(M(0)^-1)``: the limits' regularisation scale (MuJoCo's dof_invweight0)
         self._invweight0 = np.diag(np.linalg.inv(self.mass_matrix()))
         self.q, self.qd = q, qd
+        self.settle()
+
+    def set_joint_state(self, angles, velocities) -> None:
+        self.q = np.array(angles, float)
+        self.qd = np.array(velocities, float)
 
     @property
     def angles(self) -> np.ndarray:
@@ -209,7 +214,8 @@ class PureSimulator(SimulatorBase):
         force_b, moment_b = self.advance_tissue()
         self.last_tissue_torques = tau_tissue = self.tissue_joint_torques(force_b, moment_b)
         dt = self.dt
-        if not self.kinematic:
+        prescribed = self.prescribed_state(self.time + dt)
+        if prescribed is None:
             poses = self._poses
             m = self.mass_matrix(poses)
             tau = tau_tissue - self.bias(poses) - self._damping * self.qd
@@ -220,6 +226,6 @@ class PureSimulator(SimulatorBase):
             self.qd = self.qd + dt * qacc
             self.q = self.q + dt * self.qd
         else:
-            self.q, self.qd = self.drive_state(self.time + dt)
+            self.q, self.qd = (np.array(v, float) for v in prescribed)
         self.time += dt
         self.steps += 1

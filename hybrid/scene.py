@@ -169,6 +169,10 @@ class BodySettings:
     # kinematic: (t s, angle deg) points, angles inside knee_range_deg
     drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
     gravity: bool = _f(True, Flag())
+    # the direction of gravity in the leg's frame (z up, y anterior): a posture
+    # of the whole leg without moving the hip; (0, -1, 0) is seated (the thigh
+    # forward, horizontal; a knee at 90 deg hangs the shank down)
+    gravity_direction: tuple = _f((0.0, 0.0, -1.0), Vector(Number(-1.0, 1.0), 3))
     # the joint whose axis carries the condyle wrapping cylinder (on its parent bone)
     wrap_joint: str = _f("knee", Text(100, min_len=1))
     # m, condyle wrapping cylinder on the wrap joint's axis; 0 = none
@@ -232,6 +236,9 @@ class SimulationSettings:
     rotation_iterations: int = _f(2, _count(1, 20))
     # force evaluation: auto (numba where installed) | numpy | numba
     backend: str = _f("auto", Choice("auto", "numpy", "numba"))
+    # s before t = 0 in which joints starting away from 0 are brought to their
+    # initial angles (hybrid.simulation.SimulatorBase.settle; 0: none)
+    settle: float = _f(0.3, Number(0.0, 60.0, unit="s"))
     # True: a cell turned inside out does not stop the run
     allow_inverted: bool = _f(False, Flag())
     # refuse an explicit step past the predicted limit at build time
@@ -373,6 +380,9 @@ def check_scene(scene: Scene, source: str) -> None:
         raise InvalidValue(f"[joints.{unknown[0]}]", f"{source}: [joints.{unknown[0]}] names no "
                            f"joint of the {scene.anatomy.source} anatomy; its joints: "
                            f"{', '.join(known)}")
+    if sum(v * v for v in b.gravity_direction) < 0.25:
+        bad("body", "gravity_direction", f"= {list(b.gravity_direction)} is not a direction; "
+            f"give a unit vector, e.g. [0, 0, -1]")
     if b.wrap_radius > 0 and b.wrap_joint not in known:
         bad("body", "wrap_joint", f"= {b.wrap_joint!r} names no joint of the "
             f"{scene.anatomy.source} anatomy; its joints: {', '.join(known)}")

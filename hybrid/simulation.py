@@ -138,11 +138,21 @@ class SimulatorBase(abc.ABC):
         self.steps = 0
         #: ``(njoint,)`` the tissue's generalized force on each joint in the last step, N m
         self.last_tissue_torques = np.zeros(len(sm.hinges))
-        # points fixed on bodies: the riding vertices, then the pins
-        self._att_body, self._att_local = self._kin_body, self._kin_local
+        #: while settling: ``t -> (angles, velocities)`` the joints follow
+        self._prescribed = None
+        # points fixed on bodies: the riding vertices, then the pins, then the
+        # tendons' points
+        bodies, local = [self._kin_body], [self._kin_local]
         if sm.pins is not None:
-            self._att_body = np.concatenate([self._kin_body, sm.pins.body])
-            self._att_local = np.concatenate([self._kin_local, sm.pins.local])
+            bodies.append(sm.pins.body)
+            local.append(sm.pins.local)
+        start = sum(len(b) for b in bodies)
+        td = sm.muscles.tendons
+        if td is not None:
+            bodies.append(td.point_body)
+            local.append(td.point_rest - sm.body_origin[td.point_body])
+        self._att_body, self._att_local = np.concatenate(bodies), np.concatenate(local)
+        self._tendon_at = slice(start, len(self._att_body))
         self._att_load = np.zeros((len(self._att_body), 3))
         # the last step's loads on the distal bones, kept to split its hinge
         # torque by tissue (:meth:`torque_parts`): where they acted (the start
@@ -246,6 +256,47 @@ class SimulatorBase(abc.ABC):
         return (np.array([h.drive.angle(t) for h in hs]),
                 np.array([h.drive.velocity(t) for h in hs]))
 
+    @abc.abstractmethod
+    def set_joint_state(self, angles: np.ndarray, velocities: np.ndarray) -> None:
+        """Put the joints at ``angles`` (rad) moving at ``velocities`` (rad/s)."""
+
+    def prescribed_state(self, t: float):
+        """``(angles, velocities)`` at ``t`` where the joints follow a
+        prescription (settling, or kinematic drives); None where they are free."""
+        if self._prescribed is not None:
+            return self._prescribed(t)
+        return self.drive_state(t) if self.kinematic else None
+
+    def settle(self) -> None:
+        """Bring the joints from 0 (the anatomy's pose, where the tissue is at
+        rest) to their initial angles before t = 0: driven along a smoothstep
+        over 70 % of ``[simulation] settle`` s and held for the rest, every
+        muscle at its t = 0 excitation (time runs from -settle to 0). Without
+        it a scene starting flexed would begin with its tissue torn from its
+        bones. Nothing of it is recorded; ``time`` and ``steps`` start at 0
+        after it, the joints at rest at their initial angles."""
+        q1 = self.initial_angles()
+        total = self.sm.scene.simulation.settle
+        if total <= 0 or not np.any(q1):
+            return
+        n = int(round(total / self.dt))
+        ramp = 0.7 * n * self.dt
+
+        def along(t):
+            x = min(1.0, max(0.0, (t + n * self.dt) / ramp))
+            return q1 * (x * x * (3 - 2 * x)), q1 * (6 * x * (1 - x) / ramp)
+        self._prescribed = along
+        self.time = -n * self.dt
+        self.set_joint_state(*along(self.time))
+        try:
+            for _ in range(n):
+                self.step()
+        finally:
+            self._prescribed = None
+        self.time, self.steps = 0.0, 0
+        self.set_joint_state(*(self.drive_state(0.0) if self.kinematic
+                               else (q1, np.zeros_like(q1))))
+
     def joint_frames(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
         """``(points (njoint, 3), axes (njoint, 3))``: each moving joint's axis
         now (world): its body's origin (the joint centre), its axis turned
@@ -304,8 +355,10 @@ class SimulatorBase(abc.ABC):
         load[:] = 0.0
         constraint = np.zeros((nkin, 3))
         if pins is not None:
-            pp, pv = x[nkin:], xv[nkin:]
+            npin = len(pins.body)
+            pp, pv = x[nkin:nkin + npin], xv[nkin:nkin + npin]
             ctrl.anchor_vel = pv
+        tp, tv = x[self._tendon_at], xv[self._tendon_at]
         if wrap is not None:
             wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
@@ -321,7 +374,7 @@ class SimulatorBase(abc.ABC):
             ctrl.kin_vel[:] = v
             if muscles.hill is not None:  # the fibre force at the substep's start
                 # (activation: the step's, advanced once per step as it is recorded)
-                ctrl.vert_force = muscles.fibre_forces(st, self.time)
+                ctrl.vert_force = muscles.fibre_forces(st, self.time, (tp + (s * h) * tv, tv))
                 # its stiff parts implicit, at the step's end before the volume projection
                 ctrl.after_step = self._fibre_implicit
             self.integrator.step(st, ctrl)
@@ -331,13 +384,15 @@ class SimulatorBase(abc.ABC):
             if st.constraint_force is not None:
                 constraint += st.constraint_force
             if pins is not None:
-                load[nkin:] += st.anchor_force
+                load[nkin:nkin + npin] += st.anchor_force
+            if muscles.tendons is not None:
+                load[self._tendon_at] += muscles.last_tendon_loads
             if wrap is not None:
                 wrap_reaction += st.contact_force
         load /= self.substeps
         self._constraint_load = constraint / self.substeps
         if pins is not None:
-            self.last_pin_force = load[nkin:].copy()
+            self.last_pin_force = load[nkin:nkin + npin].copy()
             self.last_pin_point = pp
         # per-body resultants: one sparse sum over the attached points
         fm = self._att_sum @ np.concatenate([load, cross_rows(x, load)], axis=1)
@@ -383,9 +438,12 @@ class SimulatorBase(abc.ABC):
         frames = self.joint_frames(poses)
         pin = None if pins is None or self.last_pin_force is None else (
             self.last_pin_force, self.last_pin_point, pins.muscle, pins.body, pins.end)
-        meas = m.measure(self.state, self.control, frames, pin, load_pos=self._load_pos)
+        tendon = self.attached_points(self._att_body[self._tendon_at],
+                                      self._att_local[self._tendon_at], poses)[0]
+        meas = m.measure(self.state, self.control, frames, pin, load_pos=self._load_pos,
+                         tendon_points=tendon)
         excitation, activation = m.levels(self.time)
-        length = m.path_lengths(self.state.vert_pos)
+        length = m.path_lengths(self.state.vert_pos, tendon)
         if m.hill is not None:
             norm_length, norm_velocity = m.last_norm_length, m.last_norm_velocity
         else:

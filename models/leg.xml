@@ -20,11 +20,11 @@
     <body name="hip_bone" pos="-0.005 -0.002 0.94">
       <geom name="hip_bone_hip_bone" pos="0.005 0.002 -0.94" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="hip_bone"/>
       <body name="femur">
-        <inertial pos="-0.00303401 0.00501866 -0.198823" quat="0.999979 0.00238072 -0.00595205 1.41705e-05" mass="4.88262" diaginertia="0.0932426 0.0932426 0.0191247"/>
+        <inertial pos="-0.00303308 0.00501774 -0.198829" quat="0.999979 0.00238072 -0.00595205 1.41705e-05" mass="4.88275" diaginertia="0.0932451 0.0932451 0.0191252"/>
         <joint name="hip" solreflimit="0.005" solimplimit="0.95" range="-0.523599 2.0944" axis="1 0 0" limited="true"/>
         <geom name="femur_femur" pos="0.005 0.002 -0.94" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="femur"/>
         <body name="tibia" pos="0.005 0.002 -0.42">
-          <inertial pos="-0.00839172 0.0435134 -0.192082" mass="1.09644" diaginertia="0.0133732 0.0128458 0.00220846"/>
+          <inertial pos="-0.00838564 0.043475 -0.19201" mass="1.09691" diaginertia="0.013379 0.0128513 0.00220942"/>
           <joint name="knee" solreflimit="0.005" solimplimit="0.95" range="-0.0872665 2.35619" damping="1" axis="-1 0 0" limited="true"/>
           <geom name="tibia_fibula" pos="0 0 -0.52" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="fibula"/>
           <geom name="tibia_tibia" pos="0 0 -0.52" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="tibia"/>

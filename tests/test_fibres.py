@@ -240,8 +240,9 @@ def test_hill_parameters_come_from_the_table():
 
 def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     """The recorded excursion moment arm against central differences: turn the
-    distal bones' riding vertices by +-dtheta about the knee axis (the free
-    vertices held) and measure the path lengths."""
+    distal bones' riding vertices and tendon points by +-dtheta about the knee
+    axis (the free vertices held) and measure the muscle-tendon path lengths;
+    0 for a muscle that does not cross the knee (it turns whole)."""
     from hybrid.report.isometric import hold_scene
     from hybrid.simulation import rotation_about
     from hybrid.solvers import make_simulator
@@ -254,15 +255,24 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     riding = np.flatnonzero(sm.vert_body >= 0)
     distal = riding[sm.hinge.distal[sm.vert_body[riding]]]
     (p,), (axis,) = sim.joint_frames()
+    td = m.tendons
+    tendon_body = sim._att_body[sim._tendon_at]
+    pts = sim.attached_points(tendon_body, sim._att_local[sim._tendon_at])[0]
+    moved = sm.hinge.distal[tendon_body]
     e = 1e-6
     lengths = []
     for sign in (1, -1):
-        y = x.copy()
-        y[distal] = p + (x[distal] - p) @ rotation_about(axis, sign * e).T
-        lengths.append(m.path_lengths(y))
-    want = -(lengths[0] - lengths[1]) / (2 * e)
+        r = rotation_about(axis, sign * e)
+        y, q = x.copy(), pts.copy()
+        y[distal] = p + (x[distal] - p) @ r.T
+        q[moved] = p + (pts[moved] - p) @ r.T
+        lengths.append(m.path_lengths(y, q))
+    want = np.where(m.crosses[:, 0], -(lengths[0] - lengths[1]) / (2 * e), 0.0)
     np.testing.assert_allclose(fr["excursion_arm"][:, 0], want, atol=1e-6)
     assert (fr["excursion_arm"][m.active, 0] > 0.02).all()  # hamstrings: 2-6 cm
+    quads = [m.names.index(n) for n in ("vastus_lateralis", "rectus_femoris")]
+    assert td is not None and (fr["excursion_arm"][quads, 0] < -0.02).all()  # via the tendon
+    assert not m.crosses[m.names.index("soleus"), 0]
 
 
 def test_rest_fibre_length_from_the_table(tmp_path):

@@ -424,7 +424,8 @@ def test_moment_arm_report_rows(tmp_path):
     ham = [r for r in rows if r["muscle"] == "semimembranosus"]
     assert len(ham) == 4 and all(r["hybrid_cm"] > 0.5 for r in ham)  # flexes, as in MyoLeg
     assert "worst diff" in (tmp_path / "moment_arms.md").read_text()
-    assert worst_differences(rows)["vastus_lateralis"] > 1.0  # the phantom's vasti do not
-    # cross the knee (its patella is welded to the femur): issue 11's real leg fixes that
+    # the vasti cross the knee through their tendon over the patella: within 1 cm of
+    # MyoLeg's arm at 0-90 deg (the hamstrings are not yet: their bellies end on the bones)
+    assert worst_differences(rows)["vastus_lateralis"] < 1.0
     with pytest.raises(ValueError, match="angles must lie in"):
         run_moment_arms("knee_flexion", tmp_path / "bad", angles=(0, 150))

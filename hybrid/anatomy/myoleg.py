@@ -155,6 +155,41 @@ def muscle_paths(model=None, data=None) -> dict:
     return out
 
 
+def tendon_paths(table, model=None, data=None) -> dict:
+    """``{muscle: ((bone, (x, y, z)), ...)}`` for the table's muscles with a
+    tendon (the quadriceps, the triceps surae): MyoLeg's path sites at the
+    end of its path on the bones the table's tendon is on, in the phantom's
+    frame, on the phantom's bones, the patella's sites taken as on the tibia
+    (as the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times
+    its angle about the knee centre)."""
+    import mujoco
+    model, data = standing(model, data)
+    body_bone = {}
+    for bone, geoms in BONE_GEOMS.items():
+        for g in geoms:
+            body_bone.setdefault(model.body(int(model.geom_bodyid[model.geom(g).id])).name,
+                                 bone)  # the tibia's body also carries the fibula
+    body_bone[model.body(int(model.geom_bodyid[model.geom("patella_r").id])).name] = "tibia"
+    parts = muscle_parts(table)
+    out = {}
+    for t in table.muscles:
+        if not t.tendon or not parts.get(t.name):
+            continue
+        ten = model.actuator_trnid[model.actuator(parts[t.name][0]).id, 0]
+        sites = [model.wrap_objid[w] for w in range(model.tendon_adr[ten],
+                                                    model.tendon_adr[ten] + model.tendon_num[ten])
+                 if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE]
+        bones = [body_bone[model.body(int(model.site_bodyid[s])).name] for s in sites]
+        on = {b for b, _ in t.tendon}  # the bones the drawn phantom's tendon is on
+        first = len(bones)
+        while first > 0 and bones[first - 1] in on:  # the trailing sites on them
+            first -= 1
+        pts = to_phantom(data.site_xpos[sites[first:]], model, data)
+        out[t.name] = tuple((b, tuple(float(v) for v in np.round(p, 5)))
+                            for b, p in zip(bones[first:], pts))
+    return out
+
+
 def section_segments(verts: np.ndarray, faces: np.ndarray, z: float) -> np.ndarray:
     """``(k, 2, 2)`` the segments (x, y) where the plane at height ``z`` cuts the
     triangles ``faces`` of ``verts`` (a closed mesh cuts into closed loops)."""
@@ -288,6 +323,29 @@ def architecture(model=None) -> dict:
             g, lr = model.actuator_gainprm[a], model.actuator_lengthrange[a]
             l0 = (lr[1] - lr[0]) / (g[1] - g[0])
             out[name] = (float(g[2]), float(l0), float(lr[0] - g[0] * l0))
+    return out
+
+
+def hill_architecture(table, model=None, data=None) -> dict:
+    """``{muscle: (F0 N, optimal fibre length m, normalised fibre length at the
+    standing pose)}`` of the table's muscles as MyoLeg has them: MuJoCo's
+    muscle normalisation ``l = (L - L_T) / L_0`` (:func:`architecture`) at
+    the standing pose; a muscle of several MyoLeg parts sums their F0 and
+    takes the F0-weighted mean of the rest."""
+    import mujoco
+    model, data = standing(model, data)
+    mujoco.mj_tendon(model, data)
+    mujoco.mj_transmission(model, data)
+    arch = architecture(model)
+    out = {}
+    for m, parts in muscle_parts(table).items():
+        if not parts:
+            continue
+        f0 = np.array([arch[p][0] for p in parts])
+        l_opt = np.array([arch[p][1] for p in parts])
+        norm = np.array([(data.actuator_length[model.actuator(p).id] - arch[p][2]) / arch[p][1]
+                         for p in parts])
+        out[m] = (float(f0.sum()), float(f0 @ l_opt / f0.sum()), float(f0 @ norm / f0.sum()))
     return out
 
 
@@ -461,6 +519,11 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 have = (labels == t.label).sum() * voxel
                 if have > 0:
                     scale[t.name] *= float((targets[t.name] / have) ** GAIN)
+    import dataclasses
+    tendons = tendon_paths(table, model, data)  # MyoLeg's, not the drawn phantom's
+    table = dataclasses.replace(table, tissues=tuple(
+        dataclasses.replace(t, tendon=tendons.get(t.name)) if t.tendon else t
+        for t in table.tissues))
     # from the first slice with tissue (MyoLeg's heel is above the drawn foot's sole)
     k0 = int(np.flatnonzero(labels.any(axis=(1, 2)))[0])
     volume = LabelVolume(labels[k0:], np.array([P.DZ, P.PIXEL, P.PIXEL]),

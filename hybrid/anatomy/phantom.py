@@ -125,13 +125,13 @@ MUSCLES = [
     ("iliopsoas", "hip_bone", "femur", False, 6,
      [(0.84, -8, 14, 8, 7), (0.90, -22, 36, 16, 14), (0.97, -25, 40, 20, 14),
       (1.015, -20, 42, 20, 14)]),
-    ("gastrocnemius_medial", "femur", "foot", False, 6,
+    ("gastrocnemius_medial", "femur", "tibia", False, 6,
      [(0.13, -8, -46, 5, 4), (0.24, -14, -52, 14, 10), (0.38, -20, -52, 22, 14),
       (0.50, -18, -34, 14, 11), (0.56, -16, -28, 9, 8)]),
-    ("gastrocnemius_lateral", "femur", "foot", False, 5,
+    ("gastrocnemius_lateral", "femur", "tibia", False, 5,
      [(0.13, 8, -46, 5, 4), (0.26, 12, -52, 12, 9), (0.38, 20, -50, 18, 12),
       (0.50, 22, -32, 12, 10), (0.56, 18, -26, 8, 7)]),
-    ("soleus", "tibia", "foot", False, 7,
+    ("soleus", "tibia", "tibia", False, 7,
      [(0.11, 0, -34, 6, 5), (0.20, 0, -34, 24, 8), (0.32, 2, -32, 32, 11), (0.44, 6, -26, 20, 8)]),
     ("tibialis_anterior", "tibia", "foot", False, 5,
      [(0.11, 5, 28, 6, 5), (0.20, 12, 26, 10, 8), (0.36, 16, 24, 12, 10), (0.46, 16, 20, 9, 8)]),
@@ -237,6 +237,42 @@ ARCHITECTURE = {
     "semitendinosus": dict(max_isometric_force=591.0, optimal_fibre_length=0.1930,
                            pcsa=4.8e-4),
 }
+#: the muscles the multi-joint scenes drive, as MyoLeg has them (myo-sim's
+#: Rajagopal 2016 model: F0 its actuators' ``gainprm[2]``, the optimal fibre
+#: length and the normalised fibre length at the standing pose from MuJoCo's
+#: muscle normalisation; iliopsoas: iliacus + psoas, F0-weighted):
+#: :func:`hybrid.anatomy.myoleg.hill_architecture` computes them and
+#: ``tests/test_myoleg.py`` checks these against it
+MYOLEG_ARCHITECTURE = {
+    "rectus_femoris": (2211.57, 0.1707, 0.619), "vastus_lateralis": (5318.07, 0.1726, 0.755),
+    "vastus_medialis": (2423.69, 0.0968, 0.726), "vastus_intermedius": (1759.46, 0.1730, 0.804),
+    "gastrocnemius_medial": (2237.29, 0.0746, 1.301),
+    "gastrocnemius_lateral": (1318.66, 0.0701, 1.294), "soleus": (5322.19, 0.0440, 1.047),
+    "tibialis_anterior": (1152.86, 0.0683, 0.958), "iliopsoas": (2362.82, 0.1126, 1.073)}
+ARCHITECTURE.update({
+    name: dict(max_isometric_force=f0, optimal_fibre_length=l_opt, rest_fibre_length_norm=l0)
+    for name, (f0, l_opt, l0) in MYOLEG_ARCHITECTURE.items()})
+
+#: the patella's centre and the tibial tuberosity, world at the standing pose, m
+PATELLA_CENTRE = (0.0, 0.042, 0.555)
+TIBIAL_TUBEROSITY = (0.0, 0.031, 0.470)
+#: tendon paths past the bellies (:mod:`hybrid.muscles.tendons`): the
+#: quadriceps from their patellar end over the patella, which the path takes
+#: as moving with the tibia (its centre a point on the tibia: the patellar
+#: ligament rigid), to the tuberosity; so they cross the knee, while their
+#: bellies end on the patella welded to the femur (cells riding on a patella
+#: that moved with the tibia stretched round the knee and diverged)
+TENDONS = {name: (("tibia", PATELLA_CENTRE), ("tibia", TIBIAL_TUBEROSITY))
+           for name in ("rectus_femoris", "vastus_lateralis", "vastus_medialis",
+                        "vastus_intermedius")}
+#: the Achilles tendon's insertion on the calcaneus (the foot), world, m
+CALCANEUS = (0.0, -0.048, 0.05)
+#: the triceps surae's bellies end on the tibia (their lower end rides on it),
+#: the Achilles tendon takes their force on to the calcaneus: a belly end
+#: riding on the foot above the ankle turned into the ankle axis as the foot
+#: plantarflexed (the soleus' moment arm fell from 3.3 cm to 0 at 28 deg)
+TENDONS.update({name: (("foot", CALCANEUS),) for name in (
+    "gastrocnemius_medial", "gastrocnemius_lateral", "soleus")})
 
 
 def phantom_table() -> TissueTable:
@@ -246,7 +282,8 @@ def phantom_table() -> TissueTable:
     for i, (name, origin, insertion, contractile, order, _) in enumerate(MUSCLES):
         rows.append(Tissue(20 + i, name, "muscle", order=order, origin=origin,
                            insertion=insertion, contractile=contractile,
-                           opensim=OPENSIM_NAMES.get(name), **ARCHITECTURE.get(name, {})))
+                           opensim=OPENSIM_NAMES.get(name), tendon=TENDONS.get(name),
+                           **ARCHITECTURE.get(name, {})))
     return TissueTable(tuple(rows))
 
 

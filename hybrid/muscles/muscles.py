@@ -37,6 +37,7 @@ from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .fibres import FibrePaths, HillParameters
 from .hill import ActivationDynamics
+from .tendons import Tendons
 
 
 def _surface_triangles(model: CellModel, cell_muscle: np.ndarray):
@@ -82,8 +83,9 @@ class MuscleSet:
             activation follows ``dynamics``), or None.
         hill: the Hill-type parameters (``(nmuscle,)`` arrays): the ``hill``
             model; None: eq. (4). The Hill model needs ``excitations``.
-        tendons: the paths past some bellies (:class:`~hybrid.muscles.tendons.
-            Tendons`; their ``end_node`` numbers are this set's path nodes), or None.
+        tendons: the paths past some bellies, ``[(muscle index, bodies (k,),
+            points (k, 3) m at the reference pose), ...]``, each from the
+            belly's insertion (lowest) node on (:mod:`hybrid.muscles.tendons`).
         backend: the fibre force's implicit step: numba kernel or numpy.
     """
 
@@ -145,6 +147,9 @@ class MuscleSet:
         crossed = (mb >= 0).all(axis=1)[:, None] & (jd[:, np.maximum(mb[:, 0], 0)].T
                                                      != jd[:, np.maximum(mb[:, 1], 0)].T)
         split = np.where(crossed.any(axis=1), np.argmax(crossed, axis=1), 0)
+        #: ``(nmuscle, njoint)`` the joints each muscle crosses (its origin's and
+        #: insertion's bodies on either side)
+        self.crosses = crossed
         #: ``(nmuscle, nbody)`` each muscle's insertion side
         self._insertion_side = jd[split] if len(jd) else np.zeros((self.nmuscle, 0), bool)
         mine = (slot_muscle >= 0) & riding
@@ -210,12 +215,31 @@ class MuscleSet:
         #: the tendons past the bellies (or None), and their last loads: the
         #: points' positions and the forces on them (the simulators pass them
         #: to the bones)
-        self.tendons = tendons if tendons is not None and len(tendons) else None
+        self.tendons = self._tendons(tendons) if tendons else None
         npt = 0 if self.tendons is None else len(self.tendons.point_body)
         self.last_tendon_points = np.zeros((npt, 3))
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
         self.rest_length = self.path_lengths(model.vert_rest)
+
+    def _tendons(self, paths) -> Tendons:
+        """:class:`Tendons` from ``[(muscle, bodies, points), ...]``: each starts
+        at its belly's lowest path node, which must ride on a bone."""
+        rest = self.fibres.ring @ self.model.vert_rest
+        muscle, end, adr, body, pts = [], [], [0], [], []
+        for m, bodies, points in paths:  # build time only
+            nodes = np.flatnonzero(self.fibres.node_muscle == m)
+            node = nodes[np.argmin(rest[nodes, 2])]
+            if self.fibres.node_mass[node] > 0:
+                raise ValueError(f"muscle {self.names[m]!r}: its tendon starts at a belly end "
+                                 f"that does not ride on a bone; its ends must ride "
+                                 f"([anatomy] muscle_ends = 'rigid' or 'auto')")
+            muscle.append(m)
+            end.append(node)
+            body += list(bodies)
+            pts.append(np.asarray(points, float).reshape(-1, 3))
+            adr.append(adr[-1] + len(bodies))
+        return Tendons(muscle, end, adr, body, np.concatenate(pts), rest[end], self.nmuscle)
 
     # ------------------------------------------------------------------
     def _advance(self, t: float) -> None:
@@ -423,6 +447,8 @@ class MuscleSet:
         ins_arm = ratio_or_zero(ins_torque, at_insertion[:, None])
         if self.hill is None and pins is None:
             ins_arm = np.zeros((n, nj))
+        # a joint a muscle does not cross moves all of it rigidly: no excursion
+        excursion = np.where(self.crosses, excursion, 0.0)
         arm = ratio_or_zero(torque, tension[:, None])
         return {"tension": tension, "tension_origin": t_end[:, 0],
                 "tension_insertion": t_end[:, 1], "torque": torque, "moment_arm": arm,
