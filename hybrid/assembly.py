@@ -57,6 +57,7 @@ class Hinge:
         range_rad: ``(2,)`` limits. damping: N m s/rad.
         initial: rad, the angle at t = 0 (the drive's, when driven).
         drive: the prescribed angle (:class:`KinematicDrive`), or None (dynamic).
+        torque: ``((t s, N m), ...)`` an external torque's points (empty: none).
         distal: ``(nbody,)`` bool, bodies the hinge moves (its body and below).
         opensim: the OpenSim coordinate's name (exports).
         mass: kg, com: ``(3,)`` m, inertia_axis: kg m^2 about the axis — of
@@ -72,6 +73,7 @@ class Hinge:
     damping: float
     initial: float
     drive: KinematicDrive | None
+    torque: tuple
     distal: np.ndarray
     opensim: str
     mass: float
@@ -542,7 +544,8 @@ def _hinges(body_defs: list, settings: dict) -> list[Hinge]:
         out.append(Hinge(name=j.name, body=i, parent=names.index(d.parent), point=point,
                          axis=axis, range_rad=np.radians(j.range_deg), damping=j.damping,
                          initial=drive.angle(0.0) if drive else float(np.radians(js.initial_deg)),
-                         drive=drive, distal=distal, opensim=j.opensim or j.name,
+                         drive=drive, torque=tuple(js.torque), distal=distal,
+                         opensim=j.opensim or j.name,
                          mass=whole.mass, com=whole.com,
                          inertia_axis=whole.about_axis(point, axis)))
     return out

@@ -187,6 +187,11 @@ def _cmd_report(args) -> int:
             run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
                           executor=ex, progress=not args.quiet)
             print(open(f"{args.out}/isometric.md").read())
+        elif args.which == "stiffness":
+            from .report.stiffness import run_stiffness
+            run_stiffness(args.scenes[0] if args.scenes else "co_contraction", args.out,
+                          executor=ex, progress=not args.quiet)
+            print(open(f"{args.out}/stiffness.md").read())
         elif args.which == "error-vs-runtime":
             from .report.error_runtime import run_sweep
             from .scene import strict_json
@@ -275,9 +280,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "takes one scene). moment-arms: the knee swept passively, every "
                         "knee-crossing muscle's excursion moment arm beside MyoLeg's (needs the "
                         "'myoleg' extra; moment_arms.csv, plot, table; --scenes takes one "
-                        "scene). Runs go through a process pool or --scheduler.")
+                        "scene). stiffness: the co_contraction scene's knee stiffness to its "
+                        "torque pulse at several co-contraction levels (stiffness.csv, table; "
+                        "--scenes takes one scene). Runs go through a process pool or "
+                        "--scheduler.")
     rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",
-                                      "moment-arms"))
+                                      "moment-arms", "stiffness"))
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")

@@ -110,6 +110,8 @@ class HybridSimulator(SimulatorBase):
         self.apply_tissue_forces(force_b, moment_b)  # step 3
         self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
         if prescribed is None:  # step 4: forces, constraint and Euler integration
+            self.last_external_torques = self.external_torques(self.time)
+            self.data.qfrc_applied[self._dadr] += self.last_external_torques
             mujoco.mj_step2(self.model, self.data)
         else:
             t = self.time + self.dt

@@ -16,7 +16,7 @@ work, independently of MuJoCo:
   0``: ``c_j = a_j . sum_b [(c_b - p_j) x m_b (acc_b - g) + I_b alpha_b + w_b
   x I_b w_b]``;
 * tissue torque ``tau_j``: the moment of the cells' reactions on the bodies
-  joint ``j`` moves, about its axis;
+  joint ``j`` moves, about its axis; plus the scene's external joint torque;
 * joint damping ``-D qd``, integrated implicitly as MuJoCo's Euler integrator
   does: ``qacc = (M + h D)^-1 (tau - c - D qd + J^T f)``;
 * the limits: MuJoCo's soft-constraint law, re-implemented. Each violated
@@ -218,7 +218,9 @@ class PureSimulator(SimulatorBase):
         if prescribed is None:
             poses = self._poses
             m = self.mass_matrix(poses)
-            tau = tau_tissue - self.bias(poses) - self._damping * self.qd
+            self.last_external_torques = self.external_torques(self.time)
+            tau = (tau_tissue + self.last_external_torques - self.bias(poses)
+                   - self._damping * self.qd)
             minv = np.linalg.inv(m)
             fc = self.limit_forces(minv @ tau, minv)
             self.constraint_force = fc

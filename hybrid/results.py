@@ -34,6 +34,8 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/joints/<joint>/tissue_torque``  (F,) N m, all tissue forces on the bodies
                                    the joint moves, about its axis (the last
                                    step's: what MuJoCo received)
+``/joints/<joint>/external_torque`` (F,) N m, the scene's external torque on
+                                   the joint (``[joints.<name>] torque``)
 ``/joints/<joint>/fat_torque``     (F,) N m, the fat cells' part of it
                                    (also ``constraint_torque``, the
                                    projected constraints', and
@@ -105,8 +107,8 @@ SCHEMA_VERSION = 5
 #: knee alone, its per-muscle series flat)
 READS = (1, 2, 3, 4, 5)
 #: each joint's series, in a frame's ``joints[name]`` keys
-JOINT_FIELDS = ("angle", "velocity", "tissue_torque", "fat_torque", "constraint_torque",
-                "unattributed_torque")
+JOINT_FIELDS = ("angle", "velocity", "tissue_torque", "external_torque", "fat_torque",
+                "constraint_torque", "unattributed_torque")
 #: per muscle, one series each
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion",
                  "force_at_origin", "force_at_insertion",
@@ -347,6 +349,7 @@ class Table:
 
 #: unit of each stored series (results files are SI)
 UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "fat_torque": "N m",
+         "external_torque": "N m",
          "constraint_torque": "N m", "unattributed_torque": "N m", "tension": "N",
          "tension_origin": "N", "tension_insertion": "N", "torque": "N m",
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",

@@ -195,6 +195,10 @@ class JointSettings:
     # drive_deg, (t s, angle deg) points (every joint of a scene, or none)
     drive: str = _f("dynamic", Choice("dynamic", "kinematic"))
     drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
+    # an external torque on the joint (a dynamic one), (t s, N m) points,
+    # piecewise linear, each end value held beyond it (knee: flexion positive);
+    # left out: none
+    torque: tuple = _f((), Points(_SECONDS, Number(-1e4, 1e4, unit="N m")))
 
 
 #: the ``[body]`` keys of the one-joint form (the knee) that ``[joints]`` replaces
@@ -394,6 +398,8 @@ def check_scene(scene: Scene, source: str) -> None:
         if not lo <= j.initial_deg <= hi:
             bad(sec, key("initial_deg"), f"= {j.initial_deg:g} is outside {key('range_deg')} "
                 f"[{lo:g}, {hi:g}]; move it inside the range")
+        if j.drive == "kinematic" and j.torque:
+            bad(sec, "torque", "acts on a dynamic joint only; this one is driven kinematically")
         if j.drive == "kinematic":
             out = [q for _, q in j.drive_deg if not lo <= q <= hi]
             if out:

@@ -140,6 +140,12 @@ class SimulatorBase(abc.ABC):
         self.last_tissue_torques = np.zeros(len(sm.hinges))
         #: while settling: ``t -> (angles, velocities)`` the joints follow
         self._prescribed = None
+        # the external torques' curves (None: no joint has one)
+        self._external = ([np.asarray(h.torque, float).reshape(-1, 2) for h in sm.hinges]
+                          if any(h.torque for h in sm.hinges) else None)
+        self._no_external = np.zeros(len(sm.hinges))
+        #: ``(njoint,)`` the external torques applied in the last step, N m
+        self.last_external_torques = self._no_external
         # points fixed on bodies: the riding vertices, then the pins, then the
         # tendons' points
         bodies, local = [self._kin_body], [self._kin_local]
@@ -260,6 +266,15 @@ class SimulatorBase(abc.ABC):
     def set_joint_state(self, angles: np.ndarray, velocities: np.ndarray) -> None:
         """Put the joints at ``angles`` (rad) moving at ``velocities`` (rad/s)."""
 
+    def external_torques(self, t: float) -> np.ndarray:
+        """``(njoint,)`` the scenes' external joint torques at ``t`` (N m; a
+        joint's curve piecewise linear, its end values held)."""
+        return self._external_at(t) if self._external is not None else self._no_external
+
+    def _external_at(self, t: float) -> np.ndarray:
+        return np.array([np.interp(t, c[:, 0], c[:, 1]) if len(c) else 0.0
+                         for c in self._external])
+
     def prescribed_state(self, t: float):
         """``(angles, velocities)`` at ``t`` where the joints follow a
         prescription (settling, or kinematic drives); None where they are free."""
@@ -291,6 +306,12 @@ class SimulatorBase(abc.ABC):
         try:
             for _ in range(n):
                 self.step()
+        except DivergenceError as e:
+            raise DivergenceError(
+                e.reason, e.step, self.time, f"while settling the joints to their initial "
+                f"angles {np.round(np.degrees(q1), 3).tolist()} deg before t = 0 (time runs "
+                f"from -{total:g} s): {str(e).split(': ', 1)[-1]}", e.cells, e.verts,
+                hint=f"Lengthen [simulation] settle (now {total:g} s) or start nearer 0") from None
         finally:
             self._prescribed = None
         self.time, self.steps = 0.0, 0
@@ -453,8 +474,10 @@ class SimulatorBase(abc.ABC):
         fat, constraint = self.torque_parts(frames)
         q, qd, tt = self.angles, self.velocities, self.last_tissue_torques
         muscles_torque = meas["torque"].sum(axis=0)
+        ext = self.last_external_torques
         joints = {name: {"angle": float(q[j]), "velocity": float(qd[j]),
-                         "tissue_torque": float(tt[j]), "fat_torque": float(fat[j]),
+                         "tissue_torque": float(tt[j]), "external_torque": float(ext[j]),
+                         "fat_torque": float(fat[j]),
                          "constraint_torque": float(constraint[j]),
                          "unattributed_torque": float(tt[j] - muscles_torque[j] - fat[j]
                                                       - constraint[j])}

@@ -1,6 +1,8 @@
 """Several joints: scenes that name them, the pure reference's tree of hinges
 against MuJoCo, the multi-joint scenes' behaviour, per-joint results."""
 
+import dataclasses
+
 import h5py
 import mujoco
 import numpy as np
@@ -107,6 +109,13 @@ def test_plantarflexion_scene():
     assert max(knee_torque) > 1.0
 
 
+def test_settling_too_fast_is_a_clear_error():
+    from hybrid.elastic import DivergenceError
+    with pytest.raises(DivergenceError, match=r"while settling the joints .* Lengthen "
+                                              r"\[simulation\] settle \(now 0.02 s\)"):
+        HybridSimulator.from_scene(load_scene("knee_extension").with_overrides(settle=0.02))
+
+
 def test_knee_extension_scene():
     """Seated with the knee settled at 90 deg, the quadriceps extend it
     against gravity through their tendons."""
@@ -158,3 +167,48 @@ def test_results_per_joint_and_older_files_read(tmp_path):
     assert list(v4.joints) == ["knee"]
     np.testing.assert_array_equal(v4.muscles["torque/knee"]["gastrocnemius_medial"],
                                   run.muscles["torque/knee"]["gastrocnemius_medial"])
+
+
+def test_co_contraction_stiffness_rises_with_activation(tmp_path):
+    """The pair holds the knee near 45 deg, and the pulse deflects it less
+    when both are excited more (hybrid report stiffness)."""
+    from hybrid.report.stiffness import run_stiffness
+    rows = run_stiffness("co_contraction", tmp_path, levels=(0.5, 2.0), progress=False)
+    low, high = rows
+    assert abs(high["angle_before_deg"] - 45.0) < 5.0
+    assert 0 < high["deflection_deg"] < low["deflection_deg"]
+    assert high["stiffness_nm_per_rad"] > 1.5 * low["stiffness_nm_per_rad"] > 0
+    assert "stiffness (N m/rad)" in (tmp_path / "stiffness.md").read_text()
+
+
+def test_leg_swing_scene():
+    """The kick: the hip flexes, the knee is held straight meanwhile, then the
+    brake turns the hip back; all three joints move, nothing diverges."""
+    sim = HybridSimulator.from_scene(load_scene("leg_swing").with_overrides(duration=0.45))
+    hip, knee, ankle = [], [], []
+    for _ in range(450):
+        sim.step()
+        q = np.degrees(sim.angles)
+        hip.append(q[0]), knee.append(q[1]), ankle.append(q[2])
+        if 0.15 < sim.time < 0.35:
+            assert q[1] < 5.0  # straight
+    assert sim.joint_names == ["hip", "knee", "ankle"]
+    peak = int(np.argmax(hip))
+    assert hip[peak] > 25.0 and 0.2 < (peak + 1) * sim.dt < 0.4
+    assert hip[-1] < hip[peak] - 5.0  # braked and turned back
+    assert np.ptp(ankle) > 5.0
+
+
+def test_an_external_torque_acts_alike_in_both_solvers():
+    sc = load_scene("co_contraction").with_overrides(duration=0.05)
+    (name, knee), = sc.joints
+    sc = dataclasses.replace(sc, joints=((name, dataclasses.replace(
+        knee, torque=((0.0, 20.0), (1.0, 20.0)))),))
+    h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
+    q0 = h.angle
+    for _ in range(50):
+        h.step()
+        p.step()
+    assert h.frame(False)["joints"]["knee"]["external_torque"] == 20.0
+    assert h.angle - q0 > 0.01  # pushed into flexion
+    assert abs(h.angle - p.angle) < 1e-8

@@ -128,6 +128,32 @@ def test_every_phantom_muscle_maps_to_myoleg_and_has_a_volume_target(posed):
                                                      ("glmax1_r", "glmax2_r", "glmax3_r")) / 6e5)
 
 
+def test_the_drawn_phantoms_myoleg_architecture_is_myolegs(posed):
+    """The F0, optimal and standing fibre lengths the multi-joint scenes'
+    muscles carry are MyoLeg's, computed here from myo-sim's model."""
+    from hybrid.anatomy.phantom import MYOLEG_ARCHITECTURE, phantom_table
+    got = M.hill_architecture(phantom_table(), *posed)
+    for name, want in MYOLEG_ARCHITECTURE.items():
+        np.testing.assert_allclose(got[name], want, rtol=2e-3, err_msg=name)
+
+
+def test_tendon_paths_are_myolegs_sites(posed):
+    """The MyoLeg phantom's tendons: the quadriceps' from their patellar sites
+    to the tibia, the triceps surae's one site on the calcaneus."""
+    from hybrid.anatomy.phantom import phantom_table
+    paths = M.tendon_paths(phantom_table(), *posed)
+    assert set(paths) == {"rectus_femoris", "vastus_lateralis", "vastus_medialis",
+                          "vastus_intermedius", "gastrocnemius_medial",
+                          "gastrocnemius_lateral", "soleus"}
+    for name in ("vastus_lateralis", "rectus_femoris"):
+        bones = [b for b, _ in paths[name]]
+        assert set(bones) == {"tibia"} and len(bones) >= 2
+        z = [p[2] for _, p in paths[name]]
+        assert z[0] > 0.54 > 0.47 > z[-1]  # from above the knee line to the tuberosity
+    (bone, p), = paths["soleus"]
+    assert bone == "foot" and p[1] < -0.04  # behind the ankle
+
+
 def test_landmarks_are_myolegs(posed):
     assert M.landmarks(*posed) == M.LANDMARKS
 

@@ -3,8 +3,9 @@
 The ``co_contraction`` scene holds the knee with flexors and extensors
 excited together (their excitations in the scene's ratio, which balances
 them at its initial angle) and pushes it with a small torque pulse
-(``[joints.knee] torque``). For each activation level ``a`` (a factor on
-every excitation of the scene, clipped at 1) the scene runs and the knee's
+(``[joints.knee] torque``). For each level ``a`` (a factor on every
+excitation of the scene, clipped at 1; the table gives the largest
+excitation it makes) the scene runs and the knee's
 stiffness is the pulse's torque over the deflection it causes: the mean
 angle over the pulse's last ``window`` s against the mean over the
 ``window`` s before it (N m/rad; a quasi-static stiffness: the muscles'
@@ -14,7 +15,7 @@ pulse is reported too (the drift from the initial angle says how well the
 pair balances).
 
 Outputs in the directory you name: ``stiffness.csv`` (columns ``level,
-angle_before_deg, angle_during_deg, deflection_deg, torque_nm,
+excitation, angle_before_deg, angle_during_deg, deflection_deg, torque_nm,
 stiffness_nm_per_rad``) and ``stiffness.md`` (the same as a table).
 """
 
@@ -30,7 +31,7 @@ import numpy as np
 from ..progress import bar, log
 from .cluster import given_or_pool
 
-LEVELS = (0.1, 0.25, 0.5, 0.75, 1.0)
+LEVELS = (0.2, 0.5, 1.0, 1.5, 2.0)
 WINDOW_S = 0.05
 
 
@@ -78,7 +79,9 @@ def measure_level(scene: str, level: float, window: float = WINDOW_S) -> dict:
         elif t_off - window < sim.time <= t_off + 1e-12:
             during.append(sim.angles[j])
     a0, a1 = float(np.mean(before)), float(np.mean(during))
-    return {"level": float(level), "angle_before_deg": float(np.degrees(a0)),
+    excitation = max(u for _, c in sc.excitations for _, u in c)
+    return {"level": float(level), "excitation": float(excitation),
+            "angle_before_deg": float(np.degrees(a0)),
             "angle_during_deg": float(np.degrees(a1)),
             "deflection_deg": float(np.degrees(a1 - a0)), "torque_nm": torque,
             "stiffness_nm_per_rad": torque / (a1 - a0) if a1 != a0 else float("inf")}
@@ -92,8 +95,8 @@ def run_stiffness(scene: str = "co_contraction", out_dir="out/stiffness", levels
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; give a directory")
     levels = [float(a) for a in levels]
-    if any(not 0.0 <= a <= 1.0 for a in levels):
-        raise ValueError("activation levels must lie in [0, 1]")
+    if any(not 0.0 < a <= 10.0 for a in levels):
+        raise ValueError("levels (factors on the scene's excitations) must lie in (0, 10]")
     pulse_of(scaled_scene(scene, 1.0))  # refuse a scene without its pulse before any run
     rows = []
     with given_or_pool(executor) as ex:
@@ -108,7 +111,7 @@ def run_stiffness(scene: str = "co_contraction", out_dir="out/stiffness", levels
     rows.sort(key=lambda r: r["level"])
     out.mkdir(parents=True, exist_ok=True)
     from ..outputs import AtomicFile
-    keys = ["level", "angle_before_deg", "angle_during_deg", "deflection_deg", "torque_nm",
+    keys = ["level", "excitation", "angle_before_deg", "angle_during_deg", "deflection_deg", "torque_nm",
             "stiffness_nm_per_rad"]
     with AtomicFile(out / "stiffness.csv") as f:
         with open(f.tmp, "w", newline="") as fh:
@@ -116,9 +119,10 @@ def run_stiffness(scene: str = "co_contraction", out_dir="out/stiffness", levels
             w.writeheader()
             w.writerows(rows)
     lines = [f"# Knee stiffness against co-contraction ({scene})", "",
-             "| activation | angle before (deg) | deflection (deg) | torque (N m) | "
-             "stiffness (N m/rad) |", "|---|---|---|---|---|"]
-    lines += [f"| {r['level']:.2f} | {r['angle_before_deg']:.1f} | {r['deflection_deg']:.2f} | "
+             "| level | largest excitation | angle before (deg) | deflection (deg) | "
+             "torque (N m) | stiffness (N m/rad) |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r['level']:.2f} | {r['excitation']:.2f} | {r['angle_before_deg']:.1f} | "
+              f"{r['deflection_deg']:.2f} | "
               f"{r['torque_nm']:.1f} | {r['stiffness_nm_per_rad']:.0f} |" for r in rows]
     with AtomicFile(out / "stiffness.md") as f:
         pathlib.Path(f.tmp).write_text("\n".join(lines) + "\n")
