@@ -240,6 +240,34 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     return out
 
 
+def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
+    """The shipped scenes by moving joints: wall ms per step (no results file,
+    best of ``repeat``), and what MuJoCo's step of their skeleton costs alone
+    (``mj_step`` of the compiled chain, no tissue)."""
+    import mujoco
+    from hybrid.coupling import HybridSimulator
+    from hybrid.scene import load_scene
+    out = {}
+    for name in ("knee_flexion", "knee_extension", "co_contraction", "plantarflexion",
+                 "leg_swing"):
+        sc = load_scene(name).with_overrides(duration=duration)
+        best = np.inf
+        for _ in range(repeat):
+            sim = HybridSimulator.from_scene(sc)
+            n = int(round(duration / sim.dt))
+            t0 = time.perf_counter()
+            for _ in range(n):
+                sim.step()
+            best = min(best, (time.perf_counter() - t0) / n)
+        m, d = sim.model, mujoco.MjData(sim.model)
+        t0 = time.perf_counter()
+        for _ in range(2000):
+            mujoco.mj_step(m, d)
+        out[name] = {"joints": sim.joint_names, "step_ms": 1e3 * best,
+                     "mujoco_step_ms": 1e3 * (time.perf_counter() - t0) / 2000}
+    return out
+
+
 def bench_render(nframes: int = 60) -> dict:
     """640x480 frames of the paper-scale leg with every mesh updated: frames per
     second with and without shadows, and the share spent updating meshes."""
@@ -280,7 +308,7 @@ def bench_render(nframes: int = 60) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--suite", choices=("all", "elastic", "build", "knee", "render"),
+    p.add_argument("--suite", choices=("all", "elastic", "build", "knee", "joints", "render"),
                    default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = p.parse_args(argv)
@@ -289,10 +317,11 @@ def main(argv=None) -> int:
     rot_err = rotation_error() if do_elastic else None
     build = bench_build() if args.suite in ("all", "build") else None
     knee = bench_knee() if args.suite in ("all", "knee") else None
+    joints = bench_joints() if args.suite in ("all", "joints") else None
     render = bench_render() if args.suite in ("all", "render") else None
     if args.json:
         json.dump({"scales": rows, "rotation_error_1_pass": rot_err, "build": build,
-                   "knee": knee, "render": render}, sys.stdout, indent=1)
+                   "knee": knee, "joints": joints, "render": render}, sys.stdout, indent=1)
         print()
         return 0
     if render:
@@ -326,6 +355,12 @@ def main(argv=None) -> int:
                 print(f"  {name:20s} largest stable: dt {r['dt']:g} s x {r['substeps']} "
                       f"substeps x {r['stiff_substeps']} stiff: real-time factor "
                       f"{r['rtf']:.3f} ({r['wall_per_sim_s']:.2f} s wall/sim s)")
+    if joints:
+        print("scenes by moving joints: wall ms per step (hybrid, numba, no results file); "
+              "MuJoCo's own step of the skeleton:")
+        for name, r in joints.items():
+            print(f"  {name:16s} {', '.join(r['joints']):17s} {r['step_ms']:6.3f} ms "
+                  f"(MuJoCo alone {1e3 * r['mujoco_step_ms']:.1f} us)")
     if build:
         print(f"tissue build from the phantom: paper scale (every 5th slice, "
               f"{build['paper_scale_cells']} cells) {build['paper_scale_s']:.2f} s; all slices "

@@ -80,6 +80,21 @@ class _Mesh:
         self.rot = _quat_to_mat(model.geom_quat[self.geom_id])
 
 
+def view_rotation(down) -> np.ndarray | None:
+    """``(3, 3)`` the smallest rotation taking the unit vector ``down`` to
+    ``-z``; None where it is ``-z`` already."""
+    a = np.asarray(down, float) / np.linalg.norm(down)
+    b = np.array([0.0, 0.0, -1.0])
+    c = float(a @ b)
+    if c > 1.0 - 1e-12:
+        return None
+    if c < -1.0 + 1e-12:  # straight up: half a turn about x
+        return np.diag([1.0, -1.0, -1.0])
+    v = np.cross(a, b)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1.0 + c)
+
+
 class Stage:
     """A renderer for one topology. ``render(vert_pos, body_pos, body_rot, ...)`` -> image.
 
@@ -199,7 +214,12 @@ class Stage:
         self._bone_corners = {}
         for name, (v, _, _) in topo.bones.items():
             self._bone_corners[name] = _box_corners(np.min(v, axis=0), np.max(v, axis=0))
-        self._frame_points(x0, self._bone_corners)
+        #: the rotation the render applies to the leg's frame so that its gravity
+        #: points down (None: it does already)
+        self.view = view_rotation(topo.down)
+        self._frame_points(x0 if self.view is None else x0 @ self.view.T,
+                           self._bone_corners if self.view is None else
+                           {k: c @ self.view.T for k, c in self._bone_corners.items()})
         self.values = None
         #: seconds spent updating and uploading meshes (for the benchmark)
         self.mesh_seconds = 0.0
@@ -278,6 +298,10 @@ class Stage:
         """Pose the bones and deform the meshes for one frame."""
         import time
         t = time.perf_counter()
+        if self.view is not None:  # the leg's frame turned so its gravity points down
+            vert_pos = vert_pos @ self.view.T
+            body_pos = body_pos @ self.view.T
+            body_rot = np.einsum("ij,njk->nik", self.view, body_rot)
         names = self.topo.body_names
         for bone, body in self._bone_body.items():
             b = names.index(body)

@@ -34,6 +34,9 @@ class Topology:
     body_names: list
     body_origin: np.ndarray  # (nbody, 3) body frame origins at the reference pose
     hinge_point: np.ndarray  # (3,) the knee (hinge) centre, m
+    #: (3,) the direction of gravity in the leg's frame (the scene's
+    #: ``[body] gravity_direction``): renders turn it to point down
+    down: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
 
     def cell_vertices(self, c: int) -> np.ndarray:
         a = self.cell_adr[c]
@@ -67,7 +70,9 @@ def from_results(f) -> Topology:
                     muscle_cells=cells, bones=bones,
                     body_names=[n.decode() for n in f["bodies/names"][()]],
                     body_origin=f["bodies/origin"][()],
-                    hinge_point=np.asarray(f["bodies"].attrs["hinge_point"]))
+                    hinge_point=np.asarray(f["bodies"].attrs["hinge_point"]),
+                    down=np.asarray(json.loads(f.attrs["scene_json"])["body"].get(
+                        "gravity_direction", (0.0, 0.0, -1.0)), float))
 
 
 def from_scene_model(sm) -> Topology:
@@ -83,4 +88,5 @@ def from_scene_model(sm) -> Topology:
                     fat_cells=np.flatnonzero(sm.cell_kind == "fat"), muscle_names=names,
                     active={names[i] for i in sm.muscles.active}, muscle_cells=cells,
                     bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin,
-                    hinge_point=sm.hinge.point)
+                    hinge_point=sm.hinge.point,
+                    down=np.asarray(sm.scene.body.gravity_direction, float))
