@@ -434,12 +434,17 @@ class SimulatorBase(abc.ABC):
         """``(njoint,)`` moment about each moving joint's axis of the tissue loads
         on the bodies it moves, N m: the generalized forces (from
         :meth:`advance_tissue`'s per-body resultants, at the poses it used)."""
-        points, axes = self.joint_frames(self._poses)
-        out = np.empty(len(points))
-        for j, h in enumerate(self.sm.hinges):  # a handful of joints
+        rot, origin = self._poses[0], self._poses[1]
+        hs = self.sm.hinges
+        out = np.empty(len(hs))
+        for j, h in enumerate(hs):  # a handful of joints
             d = h.distal
-            f, m = force_b[d].sum(axis=0), moment_b[d].sum(axis=0)
-            out[j] = (m - np.cross(points[j], f)) @ axes[j]  # the moment about the pivot
+            f, m = force_b[d].sum(axis=0).tolist(), moment_b[d].sum(axis=0).tolist()
+            p, a = origin[h.body].tolist(), (rot[h.body] @ h.axis).tolist()
+            # the moment about the pivot, m - p x f, along the axis (3-vectors: plain floats)
+            mp = (m[0] - (p[1] * f[2] - p[2] * f[1]), m[1] - (p[2] * f[0] - p[0] * f[2]),
+                  m[2] - (p[0] * f[1] - p[1] * f[0]))
+            out[j] = mp[0] * a[0] + mp[1] * a[1] + mp[2] * a[2]
         return out
 
     def distal_rotation(self) -> np.ndarray:

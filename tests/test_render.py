@@ -195,3 +195,21 @@ def test_side_camera_follows_the_limb(knee_run, angle_deg):
     finally:
         st.close()
         f.close()
+
+
+def test_seated_scenes_render_with_gravity_down(tmp_path):
+    """The view turns the leg's frame so its gravity points down; a
+    multi-joint, seated run renders and films."""
+    from hybrid.render.stage import view_rotation
+    r = view_rotation([0.0, -1.0, 0.0])
+    np.testing.assert_allclose(r @ [0.0, -1.0, 0.0], [0.0, 0.0, -1.0], atol=1e-15)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-15)
+    assert view_rotation([0.0, 0.0, -1.0]) is None
+    np.testing.assert_allclose(view_rotation([0.0, 0.0, 1.0]) @ [0, 0, 1.0], [0, 0, -1.0])
+    out = tmp_path / "ke.h5"
+    run_scene(load_scene("knee_extension").with_overrides(duration=0.02), out=out,
+              video=tmp_path / "ke.mp4", width=160, height=120, progress=False)
+    assert (tmp_path / "ke.mp4").stat().st_size > 1000
+    res = hybrid_cli("render", str(out), "--out", str(tmp_path / "ke.png"), "--frames", "0",
+                     "--width", "160", "--height", "120")
+    assert res.returncode == 0, res.stderr

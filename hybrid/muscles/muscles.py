@@ -217,6 +217,12 @@ class MuscleSet:
         #: to the bones)
         self.tendons = self._tendons(tendons) if tendons else None
         npt = 0 if self.tendons is None else len(self.tendons.point_body)
+        #: ``(ntendon, nvert)`` the tendons' end nodes from the vertices; and
+        #: whether any tendon carries a force (its muscle has an F0)
+        self._tendon_ring = None if self.tendons is None else \
+            self.fibres.ring[self.tendons.end_node].tocsr()
+        self._tendons_pull = (self.tendons is not None and hill is not None
+                              and bool((hill.f0[self.tendons.muscle] > 0).any()))
         self.last_tendon_points = np.zeros((npt, 3))
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
@@ -291,10 +297,10 @@ class MuscleSet:
         are left in :attr:`last_tendon_loads`."""
         _, a = self.levels(t)
         length, rate, path = self.fibres.geometry(state.vert_pos, state.vert_vel)
-        td = self.tendons
+        td = self.tendons if self._tendons_pull else None
         if td is not None:  # a rigid tendon: the fibre follows the whole path
             pts, pvel = tendon_points
-            ring = self.fibres.ring[td.end_node]
+            ring = self._tendon_ring
             excess, t_rate, pull = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
                                                pts, pvel)
             length, rate = length + excess, rate + t_rate
@@ -376,8 +382,7 @@ class MuscleSet:
         grad = self.fibres.gradient(state.vert_pos)
         td = self.tendons
         if td is not None:  # the tendons' unit pulls now, and their last loads
-            ring = self.fibres.ring[td.end_node]
-            node = ring @ state.vert_pos
+            node = self._tendon_ring @ state.vert_pos
             _, _, (pull_node, pull_pts) = td.geometry(node, node, tendon_points, tendon_points)
             grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
         for j in range(nj):  # the moving joints (a handful)
@@ -464,7 +469,7 @@ class MuscleSet:
         out = self.fibres.lengths(vert_pos)
         td = self.tendons
         if td is not None and tendon_points is not None:
-            node = self.fibres.ring[td.end_node] @ vert_pos
+            node = self._tendon_ring @ vert_pos
             np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
         return out
 
