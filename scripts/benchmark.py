@@ -247,10 +247,19 @@ def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
     import mujoco
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
+    import dataclasses
+    from hybrid.scene import JointSettings
+    knee = load_scene("knee_flexion")
+    # the knee scene with hip and ankle free too: the same muscles, three joints
+    three = dataclasses.replace(knee, joints=(
+        ("hip", JointSettings(damping=2.0)), ("knee", JointSettings(damping=1.0)),
+        ("ankle", JointSettings(damping=0.5))))
+    scenes = {name: load_scene(name) for name in (
+        "knee_flexion", "knee_extension", "co_contraction", "plantarflexion", "leg_swing")}
+    scenes["knee_flexion_3_joints"] = three
     out = {}
-    for name in ("knee_flexion", "knee_extension", "co_contraction", "plantarflexion",
-                 "leg_swing"):
-        sc = load_scene(name).with_overrides(duration=duration)
+    for name, sc in scenes.items():
+        sc = sc.with_overrides(duration=duration)
         best = np.inf
         for _ in range(repeat):
             sim = HybridSimulator.from_scene(sc)
@@ -359,7 +368,7 @@ def main(argv=None) -> int:
         print("scenes by moving joints: wall ms per step (hybrid, numba, no results file); "
               "MuJoCo's own step of the skeleton:")
         for name, r in joints.items():
-            print(f"  {name:16s} {', '.join(r['joints']):17s} {r['step_ms']:6.3f} ms "
+            print(f"  {name:21s} {', '.join(r['joints']):17s} {r['step_ms']:6.3f} ms "
                   f"(MuJoCo alone {1e3 * r['mujoco_step_ms']:.1f} us)")
     if build:
         print(f"tissue build from the phantom: paper scale (every 5th slice, "
