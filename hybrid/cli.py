@@ -180,7 +180,8 @@ def _cmd_report(args) -> int:
     with executor(args.scheduler) as ex:
         if args.which == "moment-arms":
             from .report.moment_arms import run_moment_arms
-            run_moment_arms(args.scenes[0] if args.scenes else "knee_flexion", args.out)
+            run_moment_arms(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+                            joints=args.joints)
             print(open(f"{args.out}/moment_arms.md").read())
         elif args.which == "isometric":
             from .report.isometric import run_isometric
@@ -271,14 +272,14 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
     ex.set_defaults(func=_cmd_export)
     rp = sub.add_parser("report", help="error against run time; stability map; isometric torque; "
-                        "moment arms against MyoLeg",
+                        "moment arms against MyoLeg; co-contraction stiffness",
                         description="error-vs-runtime: sweep solvers, integrators and time steps "
                         "against a converged reference (CSV, log-log plot, markdown table). "
                         "stability: stiffness x dt x integrator map (CSV, picture, table). "
                         "isometric: the knee held at 0-120 deg in 15 deg steps with the "
                         "contracting muscles fully active (isometric.csv, plot, table; --scenes "
-                        "takes one scene). moment-arms: the knee swept passively, every "
-                        "knee-crossing muscle's excursion moment arm beside MyoLeg's (needs the "
+                        "takes one scene). moment-arms: each joint (--joints) swept passively, every "
+                        "crossing muscle's excursion moment arm beside MyoLeg's (needs the "
                         "'myoleg' extra; moment_arms.csv, plot, table; --scenes takes one "
                         "scene). stiffness: the co_contraction scene's knee stiffness to its "
                         "torque pulse at several co-contraction levels (stiffness.csv, table; "
@@ -289,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
+    rp.add_argument("--joints", nargs="+", default=["knee", "hip", "ankle"],
+                    choices=("hip", "knee", "ankle"),
+                    help="moment-arms: the joints to sweep, one at a time (default: all three)")
     rp.add_argument("--steps", type=_option(Number(1, 100_000, integer=True)), default=100,
                     help="steps per stability-map cell (1-100000)")
     rp.add_argument("--scheduler", metavar="ADDRESS",

@@ -429,3 +429,23 @@ def test_moment_arm_report_rows(tmp_path):
     assert worst_differences(rows)["vastus_lateralis"] < 1.0
     with pytest.raises(ValueError, match="angles must lie in"):
         run_moment_arms("knee_flexion", tmp_path / "bad", angles=(0, 150))
+    with pytest.raises(ValueError, match="has no joint 'elbow'"):
+        run_moment_arms("knee_flexion", tmp_path / "bad", joints=("elbow",))
+
+
+def test_moment_arm_report_at_the_ankle(tmp_path):
+    """The ankle swept -40 to 20 deg: the muscles crossing it, their tendons
+    over the ankle, against MyoLeg's; the triceps surae and the tibialis
+    anterior within 2 cm everywhere, each on the right side."""
+    pytest.importorskip("myo_sim")
+    from hybrid.report.moment_arms import run_moment_arms, worst_differences
+    rows = run_moment_arms("knee_flexion", tmp_path, joints=("ankle",))
+    assert {r["joint"] for r in rows} == {"ankle"}
+    worst = worst_differences(rows, "ankle")
+    assert {"soleus", "gastrocnemius_medial", "tibialis_anterior",
+            "peroneus_longus"} <= set(worst)
+    for m in ("soleus", "gastrocnemius_medial", "gastrocnemius_lateral", "tibialis_anterior"):
+        assert worst[m] < 2.0, (m, worst[m])
+    assert all(r["hybrid_cm"] < 0 for r in rows if r["muscle"] == "soleus")  # plantarflexor
+    assert all(r["hybrid_cm"] > 0 for r in rows if r["muscle"] == "tibialis_anterior")
+    assert "Ankle excursion moment arms" in (tmp_path / "moment_arms.md").read_text()

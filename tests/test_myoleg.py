@@ -139,12 +139,13 @@ def test_the_drawn_phantoms_myoleg_architecture_is_myolegs(posed):
 
 def test_tendon_paths_are_myolegs_sites(posed):
     """The MyoLeg phantom's tendons: the quadriceps' from their patellar sites
-    to the tibia, the triceps surae's one site on the calcaneus."""
-    from hybrid.anatomy.phantom import phantom_table
+    to the tibia, the triceps surae's one site on the calcaneus, the other
+    ankle muscles' sites on the foot."""
+    from hybrid.anatomy.phantom import TENDONS, phantom_table
     paths = M.tendon_paths(phantom_table(), *posed)
-    assert set(paths) == {"rectus_femoris", "vastus_lateralis", "vastus_medialis",
-                          "vastus_intermedius", "gastrocnemius_medial",
-                          "gastrocnemius_lateral", "soleus"}
+    assert set(paths) == set(TENDONS)
+    assert all({b for b, _ in paths[m]} == {"foot"} for m in (
+        "tibialis_anterior", "peroneus_longus", "tibialis_posterior"))
     for name in ("vastus_lateralis", "rectus_femoris"):
         bones = [b for b, _ in paths[name]]
         assert set(bones) == {"tibia"} and len(bones) >= 2

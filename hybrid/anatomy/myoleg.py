@@ -157,8 +157,9 @@ def muscle_paths(model=None, data=None) -> dict:
 
 def tendon_paths(table, model=None, data=None) -> dict:
     """``{muscle: ((bone, (x, y, z)), ...)}`` for the table's muscles with a
-    tendon (the quadriceps, the triceps surae): MyoLeg's path sites at the
-    end of its path on the bones the table's tendon is on, in the phantom's
+    tendon (the quadriceps, the muscles crossing the ankle): MyoLeg's path
+    sites at the end of its path on the bone of the table's tendon's
+    attachment (not its first site, the origin), in the phantom's
     frame, on the phantom's bones, the patella's sites taken as on the tibia
     (as the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times
     its angle about the knee centre)."""
@@ -180,10 +181,10 @@ def tendon_paths(table, model=None, data=None) -> dict:
                                                     model.tendon_adr[ten] + model.tendon_num[ten])
                  if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE]
         bones = [body_bone[model.body(int(model.site_bodyid[s])).name] for s in sites]
-        on = {b for b, _ in t.tendon}  # the bones the drawn phantom's tendon is on
+        on = {t.tendon[-1][0]}  # the bone of the drawn phantom's tendon's attachment
         first = len(bones)
-        while first > 0 and bones[first - 1] in on:  # the trailing sites on them
-            first -= 1
+        while first > 1 and bones[first - 1] in on:  # the trailing sites on them (not
+            first -= 1                                # the first: the origin)
         pts = to_phantom(data.site_xpos[sites[first:]], model, data)
         out[t.name] = tuple((b, tuple(float(v) for v in np.round(p, 5)))
                             for b, p in zip(bones[first:], pts))

@@ -133,17 +133,17 @@ MUSCLES = [
       (0.50, 22, -32, 12, 10), (0.56, 18, -26, 8, 7)]),
     ("soleus", "tibia", "tibia", False, 7,
      [(0.11, 0, -34, 6, 5), (0.20, 0, -34, 24, 8), (0.32, 2, -32, 32, 11), (0.44, 6, -26, 20, 8)]),
-    ("tibialis_anterior", "tibia", "foot", False, 5,
+    ("tibialis_anterior", "tibia", "tibia", False, 5,
      [(0.11, 5, 28, 6, 5), (0.20, 12, 26, 10, 8), (0.36, 16, 24, 12, 10), (0.46, 16, 20, 9, 8)]),
-    ("extensor_digitorum_longus", "fibula", "foot", False, 4,
+    ("extensor_digitorum_longus", "fibula", "fibula", False, 4,
      [(0.11, 16, 22, 5, 4), (0.24, 30, 14, 7, 6), (0.44, 32, 10, 7, 6)]),
-    ("peroneus_longus", "fibula", "foot", False, 5,
+    ("peroneus_longus", "fibula", "fibula", False, 5,
      [(0.20, 42, -14, 6, 5), (0.32, 44, -6, 10, 9), (0.46, 40, -4, 9, 8)]),
-    ("peroneus_brevis", "fibula", "foot", False, 4,
+    ("peroneus_brevis", "fibula", "fibula", False, 4,
      [(0.09, 36, -18, 5, 4), (0.18, 40, -20, 8, 6), (0.28, 40, -20, 7, 6)]),
-    ("tibialis_posterior", "tibia", "foot", False, 5,
+    ("tibialis_posterior", "tibia", "tibia", False, 5,
      [(0.13, -8, -12, 5, 4), (0.24, 10, -12, 9, 7), (0.42, 12, -12, 9, 7)]),
-    ("flexor_digitorum_longus", "tibia", "foot", False, 4,
+    ("flexor_digitorum_longus", "tibia", "tibia", False, 4,
      [(0.11, -16, -14, 5, 4), (0.22, -20, -14, 8, 6), (0.38, -20, -12, 7, 6)]),
 ]
 
@@ -273,6 +273,19 @@ CALCANEUS = (0.0, -0.048, 0.05)
 #: plantarflexed (the soleus' moment arm fell from 3.3 cm to 0 at 28 deg)
 TENDONS.update({name: (("foot", CALCANEUS),) for name in (
     "gastrocnemius_medial", "gastrocnemius_lateral", "soleus")})
+#: the other muscles crossing the ankle end on the tibia or fibula too, their
+#: tendons over the ankle (a via point where a retinaculum or a malleolus
+#: holds them) to the foot: the drawn phantom's estimates, world, m
+TENDONS.update({
+    "tibialis_anterior": (("tibia", (0.0, 0.040, 0.09)), ("foot", (-0.01, 0.06, 0.045))),
+    "extensor_digitorum_longus": (("tibia", (0.015, 0.040, 0.09)),
+                                  ("foot", (0.01, 0.12, 0.035))),
+    "peroneus_longus": (("fibula", (0.03, -0.02, 0.07)), ("foot", (0.0, 0.05, 0.03))),
+    "peroneus_brevis": (("fibula", (0.03, -0.02, 0.07)), ("foot", (0.035, 0.03, 0.035))),
+    "tibialis_posterior": (("tibia", (-0.02, -0.02, 0.075)), ("foot", (-0.02, 0.03, 0.035))),
+    "flexor_digitorum_longus": (("tibia", (-0.022, -0.022, 0.075)),
+                                ("foot", (0.0, 0.13, 0.03))),
+})
 
 
 def phantom_table() -> TissueTable:

@@ -53,14 +53,21 @@ def variant(integrator: str, iterations=None, stiff_substeps=1) -> str:
     return integrator
 
 
-def smooth_drive(body, angle_deg: float, ramp_s: float, hold_until: float):
-    """``body`` (BodySettings) driven kinematically from 0 to ``angle_deg`` along
-    a smoothstep through 9 points over ``ramp_s`` s (no sudden start or stop),
+def smooth_points(from_deg: float, to_deg: float, ramp_s: float, hold_until: float) -> tuple:
+    """``((t s, angle deg), ...)``: from ``from_deg`` to ``to_deg`` along a
+    smoothstep through 9 points over ``ramp_s`` s (no sudden start or stop),
     then held to ``hold_until`` s."""
     x = np.linspace(0.0, 1.0, 9)
-    ramp = tuple((float(ramp_s * t), float(angle_deg * t * t * (3 - 2 * t))) for t in x)
+    ramp = tuple((float(ramp_s * t), float(from_deg + (to_deg - from_deg) * t * t * (3 - 2 * t)))
+                 for t in x)
+    return ramp + ((float(hold_until), float(to_deg)),)
+
+
+def smooth_drive(body, angle_deg: float, ramp_s: float, hold_until: float):
+    """``body`` (BodySettings, the knee's one-joint form) driven kinematically
+    from 0 to ``angle_deg`` (:func:`smooth_points`)."""
     return dataclasses.replace(body, drive="kinematic", initial_knee_deg=0.0,
-                               drive_deg=ramp + ((float(hold_until), float(angle_deg)),))
+                               drive_deg=smooth_points(0.0, angle_deg, ramp_s, hold_until))
 
 
 def build_scene(spec: RunSpec):
