@@ -18,7 +18,6 @@ what is printed:
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 

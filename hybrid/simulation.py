@@ -53,7 +53,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .anatomy.surface import SKIN_QUAD
-from .assembly import KinematicDrive, SceneModel, check_time_step  # noqa: F401 (re-exported)
+from .assembly import SceneModel, check_time_step
 from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
                       make_integrator, make_state)
 from .elastic.contact import TissueContact

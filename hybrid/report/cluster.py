@@ -43,6 +43,20 @@ def executor(scheduler=None, workers: int | None = None, timeout: float = 30.0):
         client.close()
 
 
+def each_run(fn, scene: str, values, what: str, unit: str, executor=None,
+             progress: bool = True):
+    """``(value, fn(scene, value))`` for every value, in the order the runs end:
+    each run through ``executor`` (a process pool by default; :func:`given_or_pool`)
+    under a progress bar of ``what`` per ``unit``."""
+    from ..progress import bar
+    with given_or_pool(executor) as ex:
+        jobs = {ex.submit(fn, scene, v): v for v in values}
+        with bar(len(jobs), what, unit, enabled=progress) as pb:
+            for fut in cf.as_completed(jobs):
+                yield jobs[fut], fut.result()
+                pb.update()
+
+
 def given_or_pool(executor=None):
     """A context manager yielding ``executor``, or a process pool of this
     machine's cores (shut down on exit) when it is None."""

@@ -32,8 +32,8 @@ import pathlib
 
 import numpy as np
 
-from ..progress import bar, log
-from .cluster import given_or_pool
+from ..progress import log
+from .cluster import each_run
 from .runs import smooth_drive
 
 ANGLES_DEG = tuple(range(0, 121, 15))
@@ -108,15 +108,9 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
         hold_scene(scene, a, 0.6, 0.7)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    with given_or_pool(executor) as ex:
-        jobs = {ex.submit(measure_hold, scene, a): a for a in angles}
-        with bar(len(jobs), "isometric", "angle", enabled=progress) as pb:
-            for fut in cf.as_completed(jobs):
-                r = fut.result()
-                log.info("isometric %s at %g deg: total %.1f N m", scene, jobs[fut],
-                         r[-1]["torque_nm"])
-                rows += r
-                pb.update()
+    for a, r in each_run(measure_hold, scene, angles, "isometric", "angle", executor, progress):
+        log.info("isometric %s at %g deg: total %.1f N m", scene, a, r[-1]["torque_nm"])
+        rows += r
     rows.sort(key=lambda r: (r["angle_deg"], r["muscle"] == "total", r["muscle"]))
     _excursion_arms(rows)
     from ..outputs import AtomicFile

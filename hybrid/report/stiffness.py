@@ -28,8 +28,8 @@ import pathlib
 
 import numpy as np
 
-from ..progress import bar, log
-from .cluster import given_or_pool
+from ..progress import log
+from .cluster import each_run
 
 LEVELS = (0.2, 0.5, 1.0, 1.5, 2.0)
 WINDOW_S = 0.05
@@ -99,15 +99,9 @@ def run_stiffness(scene: str = "co_contraction", out_dir="out/stiffness", levels
         raise ValueError("levels (factors on the scene's excitations) must lie in (0, 10]")
     pulse_of(scaled_scene(scene, 1.0))  # refuse a scene without its pulse before any run
     rows = []
-    with given_or_pool(executor) as ex:
-        jobs = {ex.submit(measure_level, scene, a): a for a in levels}
-        with bar(len(jobs), "stiffness", "level", enabled=progress) as pb:
-            for fut in cf.as_completed(jobs):
-                r = fut.result()
-                log.info("stiffness %s at %g: %.1f N m/rad", scene, jobs[fut],
-                         r["stiffness_nm_per_rad"])
-                rows.append(r)
-                pb.update()
+    for a, r in each_run(measure_level, scene, levels, "stiffness", "level", executor, progress):
+        log.info("stiffness %s at %g: %.1f N m/rad", scene, a, r["stiffness_nm_per_rad"])
+        rows.append(r)
     rows.sort(key=lambda r: r["level"])
     out.mkdir(parents=True, exist_ok=True)
     from ..outputs import AtomicFile
