@@ -289,8 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
-    rp.add_argument("--joints", nargs="+", default=["knee", "hip", "ankle"],
-                    choices=("hip", "knee", "ankle"),
+    from .skeleton import JOINT_RANGES_DEG
+    rp.add_argument("--joints", nargs="+", default=list(JOINT_RANGES_DEG),
+                    choices=tuple(JOINT_RANGES_DEG),
                     help="moment-arms: the joints to sweep, one at a time (default: all three)")
     rp.add_argument("--steps", type=_option(Number(1, 100_000, integer=True)), default=100,
                     help="steps per stability-map cell (1-100000)")

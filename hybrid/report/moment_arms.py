@@ -191,7 +191,7 @@ def worst_differences(rows, joint: str | None = None) -> dict:
 
 def _markdown(path, rows, scene: str, reached: dict) -> None:
     from ..outputs import AtomicFile
-    sign = {"knee": "flexion", "hip": "flexion", "ankle": "dorsiflexion"}
+    from ..skeleton.leg import JOINT_POSITIVE as sign
     lines = []
     for joint, (lo, hi) in reached.items():
         mine = [r for r in rows if r["joint"] == joint]

@@ -36,6 +36,8 @@ ANKLE_RANGE_DEG = (-50.0, 30.0)
 #: the leg's hinges and their default ranges, degrees (a scene's ``[joints]``
 #: names some of them and may narrow or widen the range)
 JOINT_RANGES_DEG = {"hip": HIP_RANGE_DEG, "knee": KNEE_RANGE_DEG, "ankle": ANKLE_RANGE_DEG}
+#: what a positive angle of each is (OpenSim's signs)
+JOINT_POSITIVE = {"hip": "flexion", "knee": "flexion", "ankle": "dorsiflexion"}
 
 def source_joints(source: str) -> dict:
     """Joint name -> default range (deg) of the skeleton an anatomy source
