@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from hybrid.cli import main
 from hybrid.rules import rules_of
-from hybrid.scene import SCENE_DIR, SECTIONS, load_scene, parse_scene
+from hybrid.scene import BODY_JOINT_KEYS, SCENE_DIR, SECTIONS, JointSettings, load_scene, parse_scene
 
 BASE = tomllib.loads((SCENE_DIR / "single_muscle.toml").read_text())
 #: examples per fuzz test: 40, the same ones every run (CI); set
@@ -90,16 +90,29 @@ def assert_clean_results(path) -> None:
         f.visititems(visit)
 
 
+#: the tables a scene file has: its sections, and the (single-muscle) knee's [joints.knee]
+TABLES = {**SECTIONS, "joints.knee": JointSettings}
+
+
 def defaults(section: str) -> dict:
-    return {f.name: f.default for f in dataclasses.fields(SECTIONS[section])}
+    return {f.name: f.default for f in dataclasses.fields(TABLES[section])}
 
 
 def flexible(section: str, key: str) -> bool:
     """Keys declared ``object`` take more than one type (a word or a list, a word or a number)."""
-    return {f.name: f.type for f in dataclasses.fields(SECTIONS[section])}[key] == "object"
+    return {f.name: f.type for f in dataclasses.fields(TABLES[section])}[key] == "object"
 
 
-KEYS = sorted((sec, key) for sec in SECTIONS for key in defaults(sec))
+KEYS = sorted((sec, key) for sec in TABLES for key in defaults(sec))
+
+
+def set_value(scene: dict, sec: str, key: str, value) -> None:
+    """``scene[sec][key] = value``; a ``[joints.knee]`` key takes the knee's
+    ``[body]`` keys along into ``[joints.knee]`` (the file may not have both)."""
+    if sec.startswith("joints.") and sec not in scene:
+        body = scene.get("body", {})
+        scene[sec] = {BODY_JOINT_KEYS[k]: body.pop(k) for k in list(body) if k in BODY_JOINT_KEYS}
+    scene.setdefault(sec, {})[key] = value
 
 
 def wrong_values(default):
@@ -117,7 +130,7 @@ def wrong_values(default):
 def plausible_values(section: str, key: str):
     """Values of the right type near the default, or another of the allowed words."""
     d = defaults(section)[key]
-    rule = rules_of(SECTIONS[section])[key]
+    rule = rules_of(TABLES[section])[key]
     if isinstance(d, bool):
         return st.booleans()
     if isinstance(d, (int, float)) and math.isfinite(d):
@@ -126,7 +139,7 @@ def plausible_values(section: str, key: str):
         return scaled
     if hasattr(rule, "options"):
         return st.sampled_from(rule.options)
-    if isinstance(d, tuple) and key == "knee_range_deg":
+    if key in ("knee_range_deg", "range_deg"):
         return st.sampled_from([(-10.0, 150.0), (0.0, 90.0), (-5.0, 0.0)])
     if isinstance(d, tuple):
         return st.sampled_from([((0.0, 0.0),), ((0.0, 0.0), (0.002, 30.0)), ((0.0, 10.0),)])
@@ -156,7 +169,7 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
         value = data.draw(wrong_values(defaults(sec)[key]) if wrong else
                           odd_values() if kind != "plausible" else plausible_values(sec, key),
                           label="value")
-        scene.setdefault(sec, {})[key] = value
+        set_value(scene, sec, key, value)
         changed[sec, key] = wrong
     path = tmp_path / "fuzz.toml"
     write_toml(path, scene)
@@ -170,7 +183,9 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
     if rc == 2:
         assert len(err) == 1 and "Traceback" not in err[0], err
         if any(changed.values()):  # a value no rule admits: that key is named
-            assert any(key in err[0] for _, key in changed), (changed, err)
+            # (a [body] knee key moved into [joints.knee] goes by that table's name)
+            assert any(k in err[0] for _, key in changed
+                       for k in (key, BODY_JOINT_KEYS.get(key, key))), (changed, err)
         else:  # a refusal from further in (a step past its limit): it names a setting
             assert re.search(r"\b(" + "|".join(k for _, k in KEYS) + r")\b", err[0]), err
         assert not out.exists()
