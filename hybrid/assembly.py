@@ -134,20 +134,21 @@ class SceneModel:
         return [h.name for h in self.hinges]
 
 
-def _tissues(scene: Scene) -> tuple[TissueModel, dict, object]:
-    """``(tissue model, landmarks, joint name -> its landmark's key)``."""
+def _tissues(scene: Scene) -> tuple[TissueModel, dict, object, dict | None]:
+    """``(tissue model, landmarks, joint name -> its landmark's key, joint
+    axes or None for the skeleton's)``."""
     a = scene.anatomy
     settings = BuildSettings(slice_step=a.slice_step, fat_rays=a.fat_rays,
                              merge_distance=a.merge_distance)
     if a.source == "phantom":
         from .anatomy.phantom import LANDMARKS
-        return load_phantom(settings), LANDMARKS, lambda joint: joint
+        return load_phantom(settings), LANDMARKS, lambda joint: joint, None
     if a.source == "myoleg":
-        from .anatomy.myoleg import LANDMARKS
-        return load_phantom(settings, "myoleg"), LANDMARKS, lambda joint: joint
+        from .anatomy.myoleg import AXES, LANDMARKS
+        return load_phantom(settings, "myoleg"), LANDMARKS, lambda joint: joint, AXES
     from .anatomy.synthetic import LANDMARKS, single_muscle_volume
     vol, table = single_muscle_volume()
-    return build_tissues(vol, table, settings), LANDMARKS, lambda joint: "hinge"
+    return build_tissues(vol, table, settings), LANDMARKS, lambda joint: "hinge", None
 
 
 def _choose(selection, every_word: str, every: list, scene: Scene, what: str) -> list:
@@ -377,7 +378,7 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
 
 def assemble(scene: Scene) -> SceneModel:
     """Build the :class:`SceneModel` of a scene (see the module docstring)."""
-    tm, landmarks, landmark_of = _tissues(scene)
+    tm, landmarks, landmark_of, axes = _tissues(scene)
     joints = scene.moving_joints()
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
@@ -431,7 +432,7 @@ def assemble(scene: Scene) -> SceneModel:
         b = scene.body
         body_defs, seg_info = leg_bodies(tm.bone_meshes, b.mass_kg,
                                          {n: (j.range_deg, j.damping) for n, j in joints},
-                                         soft_mass, soft_com, landmarks)
+                                         soft_mass, soft_com, landmarks, axes)
         body_of_bone = BONE_BODY
         info["segments_kg"] = {k2: v.mass for k2, v in seg_info["segments"].items()}
         info["bone_bodies_kg"] = {k2: v.mass for k2, v in seg_info["bones"].items()}

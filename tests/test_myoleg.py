@@ -157,6 +157,7 @@ def test_tendon_paths_are_myolegs_sites(posed):
 
 def test_landmarks_are_myolegs(posed):
     assert M.landmarks(*posed) == M.LANDMARKS
+    assert M.joint_axes(*posed) == M.AXES
 
 
 @pytest.fixture(scope="module")

@@ -418,6 +418,25 @@ def landmarks(model=None, data=None) -> dict:
     return {k: tuple(float(x) for x in np.round(v, 4)) for k, v in out.items()}
 
 
+#: MyoLeg's hip flexion, knee and ankle axes at the standing pose, in the
+#: phantom's frame (unit; positive rotation = its coordinate's positive
+#: angle: the knee's is within 4 degrees of -x, the ankle's 12 degrees
+#: oblique); :func:`joint_axes` recomputes them, a test keeps the two equal
+AXES = {"hip": (1.0, 0.0008, 0.0), "knee": (-0.9975, -0.0007, -0.0707),
+        "ankle": (0.9792, -0.1041, -0.1741)}
+#: MyoLeg's coordinate of each of the phantom's hinges
+COORDINATES = {"hip": "hip_flexion_r", "knee": KNEE_JOINT, "ankle": "ankle_angle_r"}
+
+
+def joint_axes(model=None, data=None) -> dict:
+    """:data:`AXES` from myo-sim's model (rounded to 1e-4)."""
+    import mujoco
+    model, data = standing(model, data)
+    mujoco.mj_kinematics(model, data)
+    return {k: tuple(float(x) for x in np.round(ROTATION @ data.xaxis[model.joint(j).id], 4))
+            for k, j in COORDINATES.items()}
+
+
 def myoleg_phantom_paths(directory=None):
     """Paths of the MyoLeg-based label volume and table (``assets/`` by
     default), generated on first use (needs myo-sim, ~45 s)."""

@@ -61,7 +61,7 @@ def segment_of(z: np.ndarray, landmarks=LANDMARKS) -> np.ndarray:
 
 
 def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, soft_mass=None,
-               soft_com=None, landmarks=LANDMARKS) -> tuple[list[BodyDef], dict]:
+               soft_com=None, landmarks=LANDMARKS, axes=None) -> tuple[list[BodyDef], dict]:
     """Body definitions of the leg.
 
     Args:
@@ -69,6 +69,9 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, so
         joints: joint name -> ``(range_deg, damping N m s/rad)`` for the joints
             whose range or damping differ from the defaults
             (:data:`JOINT_RANGES_DEG`, no damping).
+        axes: joint name -> ``(3,)`` world axis for the joints whose axis is
+            not the phantom's (hip and ankle +x, knee -x): the MyoLeg-based
+            phantom's are MyoLeg's (:data:`hybrid.anatomy.myoleg.AXES`).
         soft_mass: ``(3,)`` kg of free soft tissue in thigh, shank, foot.
         soft_com: ``(3, 3)`` their centres of mass, m.
 
@@ -94,6 +97,7 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, so
 
     def joint(name, axis, opensim):
         rng, damping = given.get(name, (JOINT_RANGES_DEG[name], 0.0))
+        axis = tuple(float(v) for v in (axes or {}).get(name, axis))
         return JointDef(name, axis, tuple(rng), float(damping), opensim=opensim)
 
     x = (1.0, 0.0, 0.0)
