@@ -508,7 +508,7 @@ def assemble(scene: Scene) -> SceneModel:
                         hinges, _muscle_bodies(tm.table, chosen, body_of_bone, bidx), schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
-                        scene.simulation.backend, tendons)
+                        scene.simulation.backend, tendons, vert_frame_body)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),

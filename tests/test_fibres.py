@@ -240,9 +240,10 @@ def test_hill_parameters_come_from_the_table():
 
 def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     """The recorded excursion moment arm against central differences: turn the
-    distal bones' riding vertices and tendon points by +-dtheta about the knee
-    axis (the free vertices held) and measure the muscle-tendon path lengths;
-    0 for a muscle that does not cross the knee (it turns whole)."""
+    shank's and foot's vertices (riding ones by their bone, free ones by their
+    frame body) and tendon points by +-dtheta about the knee axis (the thigh's
+    held) and measure the muscle-tendon path lengths; 0 for a muscle that does
+    not cross the knee (it turns whole)."""
     from hybrid.report.isometric import hold_scene
     from hybrid.simulation import rotation_about
     from hybrid.solvers import make_simulator
@@ -252,8 +253,7 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     fr = sim.frame(with_positions=False)["muscle"]
     sm, m = sim.sm, sim.sm.muscles
     x = sim.state.vert_pos
-    riding = np.flatnonzero(sm.vert_body >= 0)
-    distal = riding[sm.hinge.distal[sm.vert_body[riding]]]
+    distal = np.flatnonzero(sm.hinge.distal[sm.vert_frame_body])
     (p,), (axis,) = sim.joint_frames()
     td = m.tendons
     tendon_body = sim._att_body[sim._tendon_at]

@@ -78,6 +78,9 @@ class MuscleSet:
             bodies each moves; ``point``/``axis``, its line at the reference pose).
         muscle_bodies: ``(nmuscle, 2)`` body of each muscle's origin and
             insertion (-1: unknown), to split its two sides.
+        vert_frame_body: ``(nvert,)`` the body each vertex moves with in the
+            excursion moment arm (its own for riding vertices, its segment's
+            for free ones); None: the riding vertices alone move.
         activation, contraction: the schedule of the active muscles.
         excitations: per-muscle excitations of the active muscles (their
             activation follows ``dynamics``), or None.
@@ -93,7 +96,8 @@ class MuscleSet:
                  hinges, muscle_bodies, activation: Activation,
                  contraction: Contraction, excitations: Excitations | None = None,
                  dynamics: ActivationDynamics | None = None,
-                 hill: HillParameters | None = None, backend: str = "auto", tendons=None):
+                 hill: HillParameters | None = None, backend: str = "auto", tendons=None,
+                 vert_frame_body=None):
         self.model = model
         self.hill = hill
         if hill is not None and excitations is None and len(active):
@@ -196,6 +200,15 @@ class MuscleSet:
             self._ring_joint.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
                                                   shape=ring.shape))
             self._ring_joint_share.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
+        #: per joint, the same for every vertex the excursion arm turns with it
+        #: (by its frame body: the free tissue below the knee turns with the shank)
+        fb = vb if vert_frame_body is None else np.asarray(vert_frame_body, np.int64)
+        self._ring_moved, self._ring_moved_share = [], []
+        for d in jd:
+            on = (fb[ring.col] >= 0) & d[np.maximum(fb[ring.col], 0)]
+            self._ring_moved.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
+                                                  shape=ring.shape))
+            self._ring_moved_share.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
         #: each node's weight on vertices riding on its muscle's insertion / origin side
         on = (rb >= 0)
         on_ins = on.copy()
@@ -367,8 +380,11 @@ class MuscleSet:
         ``moment_arm`` (m, torque over tension), ``insertion_arm`` (m, the
         insertion force's line-of-action moment arm, torque over the insertion
         force) and ``excursion_arm`` (m, ``-dL/dtheta`` of the path through the
-        cross-section centroids when the bodies the joint moves turn and carry
-        their riding vertices, the free ones held: the path's own moment arm).
+        cross-section centroids and its tendon when the segments the joint
+        moves turn and carry their vertices, the riding ones with their bone,
+        the free ones with their frame body, their segment by height: the
+        path's own moment arm, as a musculoskeletal model's path points fixed
+        on segments give it).
         """
         x_load = state.vert_pos if load_pos is None else load_pos
         f = self.slot_forces(state, control, x_load)
@@ -390,13 +406,16 @@ class MuscleSet:
             tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
             torque[:, j] = np.bincount(self._riding_owner[w], weights=tau, minlength=n)
             # the excursion moment arm -dL/dtheta: the path's change when the
-            # distal bones turn by dtheta and carry their riding vertices (the
-            # rest held), sum over those vertices of ((x - p) x -dL/dx) . axis
+            # distal segments turn by dtheta and carry their vertices (riding
+            # ones by their bone, free ones by their frame body; the rest
+            # held), sum over those vertices of ((x - p) x -dL/dx) . axis
+            moved = (self._ring_moved[j] @ state.vert_pos
+                     - self._ring_moved_share[j][:, None] * points[j])
+            excursion[:, j] = np.bincount(nm, cross_rows(moved, -grad) @ axes[j], n)
             share = self._ring_joint_share[j][:, None] * points[j]
-            arm_pt = self._ring_joint[j] @ state.vert_pos - share
-            excursion[:, j] = np.bincount(nm, cross_rows(arm_pt, -grad) @ axes[j], n)
             if self.hill is not None:  # fibre forces on the riding vertices it moves
-                arm_load = arm_pt if load_pos is None else self._ring_joint[j] @ x_load - share
+                arm_load = self._ring_joint[j] @ (state.vert_pos if load_pos is None
+                                                  else x_load) - share
                 torque[:, j] += np.bincount(nm, cross_rows(arm_load, self._node_force) @ axes[j],
                                             n)
             if td is not None:  # the tendons' points on the bodies it moves
