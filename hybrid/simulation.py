@@ -528,16 +528,22 @@ class SimulatorBase(abc.ABC):
     def _check_finite(self, frame: dict) -> None:
         """The typed error, naming the quantities, if any value of ``frame`` is
         not finite: no NaN is ever stored or drawn."""
-        bad = []
+        flat = {}
 
         def walk(key, value):
             if isinstance(value, dict):
                 for sub, v in value.items():
                     walk(f"{key}/{sub}", v)
-            elif not np.isfinite(value).all():
-                bad.append(key)
+            else:
+                flat[key] = value
         for key, value in frame.items():
             walk(key, value)
+        # one test of everything; the names only where it fails
+        scalars = [v for v in flat.values() if isinstance(v, float)]
+        arrays = [np.ravel(v) for v in flat.values() if not isinstance(v, float)]
+        if np.isfinite(np.concatenate(arrays + [np.array(scalars)])).all():
+            return
+        bad = [k for k, v in flat.items() if not np.isfinite(v).all()]
         if bad:
             raise DivergenceError(
                 "non-finite", self.steps, self.time, f"the frame's {', '.join(bad)} "
