@@ -100,26 +100,23 @@ class HybridSimulator(SimulatorBase):
             mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)
         self.joint_qfrc = d.qfrc_applied[self._dadr].copy()
 
-    def step(self) -> None:
-        prescribed = self.prescribed_state(self.time + self.dt)
+    def _before_tissue(self, prescribed) -> None:
         if prescribed is None:
             # positions and velocities of time t (mj_step would integrate before
             # its kinematics could be read back, leaving them one step stale)
             mujoco.mj_step1(self.model, self.data)
-        force_b, moment_b = self.advance_tissue()  # steps 1-2
+
+    def _advance_bones(self, force_b, moment_b, prescribed) -> None:
         self.apply_tissue_forces(force_b, moment_b)  # step 3
-        self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
         if prescribed is None:  # step 4: forces, constraint and Euler integration
-            self.last_external_torques = self.external_torques(self.time)
             self.data.qfrc_applied[self._dadr] += self.last_external_torques
             mujoco.mj_step2(self.model, self.data)
         else:
-            t = self.time + self.dt
             self.data.qpos[self._qadr], self.data.qvel[self._dadr] = prescribed
-            self.data.time = t
+            self.data.time = self.time + self.dt
             mujoco.mj_forward(self.model, self.data)
-        self.time += self.dt
-        self.steps += 1
+
+    def _after_step(self) -> None:
         # MuJoCo resets an unstable state and only warns (as dm_control's
         # check_invalid_state does, turn that into the typed error)
         bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)

@@ -210,24 +210,18 @@ class PureSimulator(SimulatorBase):
         np.add.at(out, idx, sgn * f)
         return out
 
-    def step(self) -> None:
-        force_b, moment_b = self.advance_tissue()
-        self.last_tissue_torques = tau_tissue = self.tissue_joint_torques(force_b, moment_b)
-        dt = self.dt
-        prescribed = self.prescribed_state(self.time + dt)
-        if prescribed is None:
-            poses = self._poses
-            m = self.mass_matrix(poses)
-            self.last_external_torques = self.external_torques(self.time)
-            tau = (tau_tissue + self.last_external_torques - self.bias(poses)
-                   - self._damping * self.qd)
-            minv = np.linalg.inv(m)
-            fc = self.limit_forces(minv @ tau, minv)
-            self.constraint_force = fc
-            qacc = np.linalg.solve(m + dt * np.diag(self._damping), tau + fc)
-            self.qd = self.qd + dt * qacc
-            self.q = self.q + dt * self.qd
-        else:
+    def _advance_bones(self, force_b, moment_b, prescribed) -> None:
+        if prescribed is not None:
             self.q, self.qd = (np.array(v, float) for v in prescribed)
-        self.time += dt
-        self.steps += 1
+            return
+        dt = self.dt
+        poses = self._poses
+        m = self.mass_matrix(poses)
+        tau = (self.last_tissue_torques + self.last_external_torques - self.bias(poses)
+               - self._damping * self.qd)
+        minv = np.linalg.inv(m)
+        fc = self.limit_forces(minv @ tau, minv)
+        self.constraint_force = fc
+        qacc = np.linalg.solve(m + dt * np.diag(self._damping), tau + fc)
+        self.qd = self.qd + dt * qacc
+        self.q = self.q + dt * self.qd

@@ -550,6 +550,31 @@ class SimulatorBase(abc.ABC):
                 f"{'is' if len(bad) == 1 else 'are'} not finite",
                 hint="Check the scene's values; a smaller dt or more substeps if it ran for a while")
 
-    @abc.abstractmethod
     def step(self) -> None:
-        """Advance the whole scene by ``dt``, in the module docstring's order."""
+        """Advance the whole scene by ``dt``, in the module docstring's order:
+        the one template both simulators follow (``_before_tissue`` ->
+        the elastic side -> ``_advance_bones`` -> ``_after_step``)."""
+        prescribed = self.prescribed_state(self.time + self.dt)
+        self._before_tissue(prescribed)
+        force_b, moment_b = self.advance_tissue()  # steps 1-3
+        self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
+        if prescribed is None:
+            self.last_external_torques = self.external_torques(self.time)
+        self._advance_bones(force_b, moment_b, prescribed)  # step 4
+        self.time += self.dt
+        self.steps += 1
+        self._after_step()
+
+    def _before_tissue(self, prescribed) -> None:
+        """Before the elastic side reads the bones (``prescribed``: the joints'
+        state at the step's end where they follow one, else None)."""
+
+    @abc.abstractmethod
+    def _advance_bones(self, force_b, moment_b, prescribed) -> None:
+        """Move the bones over the step: dynamics under the tissue's loads
+        (``(nbody, 3)`` forces and moments about the world origin, N and N m),
+        :attr:`last_tissue_torques` and :attr:`last_external_torques`, or to
+        ``prescribed`` ``(angles, velocities)`` where it is given."""
+
+    def _after_step(self) -> None:
+        """After the step (the time advanced): checks."""
