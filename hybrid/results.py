@@ -72,7 +72,8 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    ``paper``)
 ``/joints/<joint>`` attributes     ``opensim_name`` (the OpenSim coordinate),
                                    ``point``, ``axis`` (its line at the
-                                   reference pose, m)
+                                   reference pose, m), ``body`` (the body it
+                                   moves)
 ``/tissue/vert_pos``               (F, nvert, 3) m, float32
 ``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
 static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
@@ -187,7 +188,7 @@ class ResultsWriter:
             for q in JOINT_FIELDS:
                 series(f"joints/{h.name}/{q}")
             f[f"joints/{h.name}"].attrs.update(opensim_name=h.opensim, point=h.point,
-                                               axis=h.axis)
+                                               axis=h.axis, body=sm.body_names[h.body])
         opensim = {t.name: t.opensim for t in sm.tissue.table.muscles}
         for i, m in enumerate(sm.muscles.names):
             for q in MUSCLE_FIELDS + ("volume",):

@@ -26,8 +26,10 @@ from . import colormap as cmap
 from .topology import Topology
 
 #: cameras, looking from the lateral side (Figs. 6, 7): name -> (azimuth deg,
-#: elevation deg); ``side`` frames the whole model, ``knee`` the hinge
+#: elevation deg); ``side`` frames the whole model, ``knee`` the knee
 CAMERAS = {"side": (180.0, -5.0), "knee": (160.0, -10.0)}
+#: the joint a close-up camera frames (it follows the joint as it moves)
+CAMERA_JOINT = {"knee": "knee"}
 FAT_RGBA = (0.96, 0.82, 0.62, 0.16)
 
 
@@ -217,9 +219,10 @@ class Stage:
         #: the rotation the render applies to the leg's frame so that its gravity
         #: points down (None: it does already)
         self.view = view_rotation(topo.down)
+        origin = topo.body_origin if self.view is None else topo.body_origin @ self.view.T
         self._frame_points(x0 if self.view is None else x0 @ self.view.T,
                            self._bone_corners if self.view is None else
-                           {k: c @ self.view.T for k, c in self._bone_corners.items()})
+                           {k: c @ self.view.T for k, c in self._bone_corners.items()}, origin)
         self.values = None
         #: seconds spent updating and uploading meshes (for the benchmark)
         self.mesh_seconds = 0.0
@@ -230,15 +233,23 @@ class Stage:
             self.renderer.close()
             self.renderer = None
 
-    #: the knee camera frames what lies within this distance of the hinge, m
+    #: a close-up camera frames what lies within this distance of its joint, m
     KNEE_RADIUS = 0.2
 
-    def _frame_points(self, vert_pos: np.ndarray, bone_corners: dict) -> None:
+    def _frame_points(self, vert_pos: np.ndarray, bone_corners: dict,
+                      body_pos: np.ndarray) -> None:
         """The current points each camera keeps in view: everything (side);
-        what lies near the hinge (knee)."""
+        what lies near its joint (a close-up: the joint's body's origin now,
+        ``body_pos (nbody, 3)``; the file's first joint where it names none)."""
         pts = np.concatenate([vert_pos] + list(bone_corners.values()))
-        near = pts[np.linalg.norm(pts - self.topo.hinge_point, axis=1) < self.KNEE_RADIUS]
-        self._framed = {"side": pts, "knee": near if len(near) >= 4 else pts}
+        self._framed = {"side": pts}
+        for cam, joint in CAMERA_JOINT.items():
+            body = self.topo.joint_body.get(joint)
+            centre = (body_pos[self.topo.body_names.index(body)] if body is not None
+                      else self.topo.hinge_point if self.view is None
+                      else self.view @ self.topo.hinge_point)
+            near = pts[np.linalg.norm(pts - centre, axis=1) < self.KNEE_RADIUS]
+            self._framed[cam] = near if len(near) >= 4 else pts
 
     def set_camera(self, name: str) -> None:
         """Aim camera ``name`` (its azimuth and elevation fixed) at the current
@@ -318,7 +329,7 @@ class Stage:
             b = names.index(self._bone_body[bone])
             corners[bone] = (c - self._origin_of(self._bone_body[bone])) @ body_rot[b].T \
                 + body_pos[b]
-        self._frame_points(vert_pos, corners)
+        self._frame_points(vert_pos, corners, body_pos)
         for mesh in self._muscles:
             pts = np.concatenate([vert_pos[mesh.src], vert_pos[mesh.rings[0]].mean(0, keepdims=True),
                                   vert_pos[mesh.rings[1]].mean(0, keepdims=True)])

@@ -33,7 +33,9 @@ class Topology:
     bones: dict  # name -> (vertices (n, 3), faces (f, 3), body name)
     body_names: list
     body_origin: np.ndarray  # (nbody, 3) body frame origins at the reference pose
-    hinge_point: np.ndarray  # (3,) the knee (hinge) centre, m
+    hinge_point: np.ndarray  # (3,) the first moving joint's centre, m
+    #: moving joint -> the body it moves (its origin is the joint's centre)
+    joint_body: dict = dataclasses.field(default_factory=dict)
     #: (3,) the direction of gravity in the leg's frame (the scene's
     #: ``[body] gravity_direction``): renders turn it to point down
     down: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
@@ -71,6 +73,8 @@ def from_results(f) -> Topology:
                     body_names=[n.decode() for n in f["bodies/names"][()]],
                     body_origin=f["bodies/origin"][()],
                     hinge_point=np.asarray(f["bodies"].attrs["hinge_point"]),
+                    joint_body={j: str(g.attrs["body"]) for j, g in f["joints"].items()
+                                if "body" in g.attrs},
                     down=np.asarray(json.loads(f.attrs["scene_json"])["body"].get(
                         "gravity_direction", (0.0, 0.0, -1.0)), float))
 
@@ -89,4 +93,5 @@ def from_scene_model(sm) -> Topology:
                     active={names[i] for i in sm.muscles.active}, muscle_cells=cells,
                     bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin,
                     hinge_point=sm.hinge.point,
+                    joint_body={h.name: sm.body_names[h.body] for h in sm.hinges},
                     down=np.asarray(sm.scene.body.gravity_direction, float))
