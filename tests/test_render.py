@@ -213,3 +213,9 @@ def test_seated_scenes_render_with_gravity_down(tmp_path):
     res = hybrid_cli("render", str(out), "--out", str(tmp_path / "ke.png"), "--frames", "0",
                      "--width", "160", "--height", "120")
     assert res.returncode == 0, res.stderr
+    from hybrid.render.topology import from_results
+    from hybrid.results import open_file
+    with open_file(out) as f:  # the knee camera follows the body the knee moves
+        topo = from_results(f)
+    assert topo.joint_body == {"knee": "tibia"}
+    np.testing.assert_allclose(topo.down, [0.0, -1.0, 0.0])
