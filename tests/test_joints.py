@@ -72,16 +72,20 @@ def test_tree_dynamics_equal_mujocos():
     np.testing.assert_allclose(p._invweight0, m.dof_invweight0[h._dadr], rtol=1e-9)
 
 
-def test_two_free_joints_coupled_equals_pure():
-    """Knee and ankle free (the plantarflexion scene): MuJoCo's chain and the
-    reference's agree to round-off, joint by joint."""
-    sc = load_scene("plantarflexion").with_overrides(duration=0.06)
+@pytest.mark.parametrize("name, steps", [("plantarflexion", 60), ("leg_swing", 100)])
+def test_several_free_joints_coupled_equals_pure(name, steps):
+    """Knee and ankle free (plantarflexion), hip, knee and ankle free
+    (leg_swing, the condyle cylinder moving with the femur): MuJoCo's chain
+    and the reference's agree to round-off, joint by joint (measured: 1e-16
+    rad; 1e-8 allowed, far below any discretization error)."""
+    sc = load_scene(name).with_overrides(duration=steps * 1e-3)
     h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
-    for _ in range(60):
+    for _ in range(steps):
         h.step()
         p.step()
-    assert h.angles[1] < -0.05 and abs(h.angles[0]) > 1e-3  # both moved
+    assert (np.abs(h.angles) > 1e-3).all()  # every joint moved
     np.testing.assert_allclose(h.angles, p.angles, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(h.velocities, p.velocities, rtol=0, atol=1e-6)
     np.testing.assert_allclose(h.last_tissue_torques, h.joint_qfrc, rtol=1e-10, atol=1e-10)
 
 
