@@ -352,7 +352,9 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
     name (``bflh_r``), optionally as OpenSim's state label
     ``/forceset/NAME/activation`` or ``/forceset/NAME/excitation``; every
     column must name one of the scene's muscles, each muscle at most once.
-    The muscles named become the active ones.
+    The muscles named become the active ones. Columns that are all
+    ``.../activation`` labels are activations, which the muscles follow as
+    they are (no activation dynamics); a file may not mix the two.
     """
     from .formats.storage import read_table
     where = f"scene {scene.name!r}: [activation] excitations {path}"
@@ -373,7 +375,12 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
         values.append(v)
     if not names:
         raise ValueError(f"{where}: no muscle columns")
-    return Excitations(time, np.stack(values, axis=1), names, where)
+    kinds = {label.strip("/").split("/")[-1] == "activation" for label in cols}
+    if len(kinds) > 1:
+        raise ValueError(f"{where}: mixes activation and excitation columns; give one kind "
+                         f"(activations are followed as they are, excitations through the "
+                         f"activation dynamics)")
+    return Excitations(time, np.stack(values, axis=1), names, where, activations=kinds.pop())
 
 
 def assemble(scene: Scene) -> SceneModel:

@@ -285,9 +285,10 @@ class SimulatorBase(abc.ABC):
     def settle(self) -> None:
         """Bring the joints from 0 (the anatomy's pose, where the tissue is at
         rest) to their initial angles before t = 0: driven along a smoothstep
-        over 70 % of ``[simulation] settle`` s and held for the rest, with no
-        activation (time runs from -settle to 0; activation dynamics start at
-        t = 0 from their floor). Without
+        over 70 % of ``[simulation] settle`` s and held for the rest, the
+        muscles' activation at its t = 0 value (its floor, or an activations
+        file's first row; time runs from -settle to 0, activation dynamics
+        start at t = 0). Without
         it a scene starting flexed would begin with its tissue torn from its
         bones. Nothing of it is recorded; ``time`` and ``steps`` start at 0
         after it, the joints at rest at their initial angles."""

@@ -156,6 +156,33 @@ def test_excitations_from_sto_drive_the_named_muscles(tmp_path):
     assert run.joints["knee"]["angle_deg"][-1] > 3.0
 
 
+def test_an_activations_file_is_followed_as_it_is(tmp_path, capsys):
+    """An OpenSim states file's ``/forceset/NAME/activation`` columns are
+    activations: the recorded activation is the file's, with no lag; a file
+    mixing activations and excitations is refused in one line."""
+    t = np.array([0.0, 0.05, 0.2])
+    write_storage(tmp_path / "a.sto", t, {"/forceset/semiten_r/activation": [0.0, 0.8, 0.8],
+                                          "/forceset/bflh_r/activation": [0.2, 0.2, 0.6]},
+                  name="states")
+    out = tmp_path / "r.h5"
+    rc = main(["simulate", "knee_flexion", "--excitations", str(tmp_path / "a.sto"),
+               "--duration", "0.1", "--out", str(out), "--quiet"])
+    assert rc == 0
+    run = open_results(out)
+    act = run.muscles["activation"]
+    want_st = np.interp(run.time, t, [0.0, 0.8, 0.8])
+    want_bf = np.interp(run.time, t, [0.2, 0.2, 0.6])
+    np.testing.assert_allclose(act["semitendinosus"], want_st, rtol=1e-12)
+    np.testing.assert_allclose(act["biceps_femoris_long"], want_bf, rtol=1e-12)
+    write_storage(tmp_path / "m.sto", t, {"/forceset/semiten_r/activation": [0.0, 1.0, 1.0],
+                                          "bflh_r": [0.0, 1.0, 1.0]}, name="mixed")
+    capsys.readouterr()
+    rc = main(["simulate", "knee_flexion", "--excitations", str(tmp_path / "m.sto"),
+               "--duration", "0.01", "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "mixes activation and excitation columns" in err[0]
+
+
 def test_fast_activation_dynamics_reproduce_the_schedule(tmp_path):
     """A file holding the schedule's own ramp-and-hold: as the time constants
     (and the step, 0.01 ms: a held excitation lags by half a step) shrink, the

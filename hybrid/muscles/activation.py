@@ -138,9 +138,14 @@ class Excitations:
         values: ``(K, M)`` levels in [0, 1].
         names: ``(M,)`` muscle names.
         source: where they came from, for messages.
+        activations: the curves are activations (an OpenSim states file's
+            ``/forceset/NAME/activation``), which the muscles follow directly,
+            not excitations for the activation dynamics.
     """
 
-    def __init__(self, times, values, names, source: str = "excitations"):
+    def __init__(self, times, values, names, source: str = "excitations",
+                 activations: bool = False):
+        self.activations = bool(activations)
         t = np.asarray(times, float)
         v = np.asarray(values, float).reshape(len(t), -1)
         if not 1 <= len(t) <= MAX_ROWS:

@@ -117,6 +117,8 @@ class MuscleSet:
         # maximum so far, and the time they are advanced to
         na = len(active)
         self._act = np.full(na, self.dynamics.a_min)
+        if excitations is not None and excitations.activations:  # given from t = 0
+            self._act = np.clip(excitations.at(0.0), self.dynamics.a_min, 1.0)
         self._act_integral = np.zeros(na)
         self._act_peak = self._act.copy()
         self._act_time = 0.0
@@ -269,8 +271,11 @@ class MuscleSet:
         h = t - self._act_time
         if self.excitations is None or h <= 0:
             return
-        u = 0.5 * (self.excitations.at(self._act_time) + self.excitations.at(t))
-        a1 = self.dynamics.step(self._act, u, h)
+        if self.excitations.activations:  # given activations: followed as they are
+            a1 = np.clip(self.excitations.at(t), self.dynamics.a_min, 1.0)
+        else:
+            u = 0.5 * (self.excitations.at(self._act_time) + self.excitations.at(t))
+            a1 = self.dynamics.step(self._act, u, h)
         self._act_integral += 0.5 * (self._act + a1) * h
         self._act_peak = np.maximum(self._act_peak, a1)
         self._act, self._act_time = a1, t
