@@ -67,6 +67,11 @@ class Tendons:
         last = np.zeros(len(self.point_body), bool)
         last[self.point_adr[1:] - 1] = True
         self._last = last
+        npt = len(self.point_body)
+        # each segment's start in ``[points; end nodes]``: the previous point,
+        # or (a tendon's first) its end node
+        self._start = np.where(first, npt + self.point_tendon, np.arange(npt) - 1)
+        self._next = np.flatnonzero(~last)  # points followed by another
         self.rest_length = np.zeros(n)
         self.rest_length = self.lengths(np.asarray(rest_node, float).reshape(-1, 3),
                                         self.point_rest)
@@ -77,9 +82,7 @@ class Tendons:
     def _segments(self, node_pos, points):
         """``(start (npoint, 3), vector (npoint, 3))``: the segment that ends at
         each point (from the end node for a tendon's first point)."""
-        start = np.empty_like(points)
-        start[self._first] = node_pos
-        start[~self._first] = points[np.flatnonzero(~self._first) - 1]
+        start = np.concatenate([points, node_pos])[self._start]
         return start, points - start
 
     def lengths(self, node_pos, points) -> np.ndarray:
@@ -98,9 +101,7 @@ class Tendons:
         _, seg = self._segments(node_pos, points)
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         u = seg / np.where(length > 0, length, 1.0)[:, None]
-        vstart = np.empty_like(point_vel)
-        vstart[self._first] = node_vel
-        vstart[~self._first] = point_vel[np.flatnonzero(~self._first) - 1]
+        vstart = np.concatenate([point_vel, node_vel])[self._start]
         rate_seg = np.einsum("ij,ij->i", u, point_vel - vstart)
         excess = np.zeros(self.nmuscle)
         rate = np.zeros(self.nmuscle)
@@ -109,8 +110,7 @@ class Tendons:
         # the pull on each point: toward the previous one (-u of the segment
         # ending at it), toward the next (+u of the segment after it)
         pull_pts = -u
-        nxt = np.flatnonzero(~self._last)
-        pull_pts[nxt] += u[nxt + 1]
+        pull_pts[self._next] += u[self._next + 1]
         pull_node = u[self._first]
         return excess, rate, (pull_node, pull_pts)
 
