@@ -194,23 +194,23 @@ class MuscleSet:
         ring = self.fibres.ring.tocoo()
         rb = vb[ring.col]
         node_muscle = self.fibres.node_muscle[ring.row]
-        #: per joint ``(nnode, nvert)``: the node weights of vertices riding on
-        #: the bodies it moves, and each node's total of them
-        self._ring_joint, self._ring_joint_share = [], []
-        for d in jd:
-            on = (rb >= 0) & d[np.maximum(rb, 0)]
-            self._ring_joint.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
-                                                  shape=ring.shape))
-            self._ring_joint_share.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
-        #: per joint, the same for every vertex the excursion arm turns with it
-        #: (by its frame body: the free tissue below the knee turns with the shank)
-        fb = vb if vert_frame_body is None else np.asarray(vert_frame_body, np.int64)
-        self._ring_moved, self._ring_moved_share = [], []
-        for d in jd:
-            on = (fb[ring.col] >= 0) & d[np.maximum(fb[ring.col], 0)]
-            self._ring_moved.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
-                                                  shape=ring.shape))
-            self._ring_moved_share.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
+        def rings(body):
+            """Per joint: the ``(nnode, nvert)`` node weights of the vertices whose
+            ``body`` (``(nvert,)``, -1 none) the joint moves, and each node's total."""
+            b = body[ring.col]
+            mats, shares = [], []
+            for d in jd:
+                on = (b >= 0) & d[np.maximum(b, 0)]
+                mats.append(sp.csr_matrix((ring.data[on], (ring.row[on], ring.col[on])),
+                                          shape=ring.shape))
+                shares.append(np.bincount(ring.row[on], ring.data[on], ring.shape[0]))
+            return mats, shares
+        #: per joint, over the vertices riding on the bodies it moves (its loads)
+        self._ring_joint, self._ring_joint_share = rings(vb)
+        #: per joint, over every vertex the excursion arm turns with it (by its
+        #: frame body: the free tissue below the knee turns with the shank)
+        self._ring_moved, self._ring_moved_share = rings(
+            vb if vert_frame_body is None else np.asarray(vert_frame_body, np.int64))
         #: each node's weight on vertices riding on its muscle's insertion / origin side
         on = (rb >= 0)
         on_ins = on.copy()
@@ -404,7 +404,7 @@ class MuscleSet:
         td = self.tendons
         if td is not None:  # the tendons' unit pulls now, and their last loads
             node = self._tendon_ring @ state.vert_pos
-            _, _, (pull_node, pull_pts) = td.geometry(node, node, tendon_points, tendon_points)
+            pull_node, pull_pts = td.pulls(node, tendon_points)
             grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
         for j in range(nj):  # the moving joints (a handful)
             w = self._riding_joint[j]
@@ -414,13 +414,12 @@ class MuscleSet:
             # distal segments turn by dtheta and carry their vertices (riding
             # ones by their bone, free ones by their frame body; the rest
             # held), sum over those vertices of ((x - p) x -dL/dx) . axis
-            moved = (self._ring_moved[j] @ state.vert_pos
-                     - self._ring_moved_share[j][:, None] * points[j])
-            excursion[:, j] = np.bincount(nm, cross_rows(moved, -grad) @ axes[j], n)
-            share = self._ring_joint_share[j][:, None] * points[j]
+            arm = (self._ring_moved[j] @ state.vert_pos
+                   - self._ring_moved_share[j][:, None] * points[j])
+            excursion[:, j] = np.bincount(nm, cross_rows(arm, -grad) @ axes[j], n)
             if self.hill is not None:  # fibre forces on the riding vertices it moves
-                arm_load = self._ring_joint[j] @ (state.vert_pos if load_pos is None
-                                                  else x_load) - share
+                arm_load = (self._ring_joint[j] @ x_load
+                            - self._ring_joint_share[j][:, None] * points[j])
                 torque[:, j] += np.bincount(nm, cross_rows(arm_load, self._node_force) @ axes[j],
                                             n)
             if td is not None:  # the tendons' points on the bodies it moves
@@ -458,24 +457,21 @@ class MuscleSet:
                                        for j in range(3)], axis=1)
                 side.append(np.linalg.norm(total, axis=1))
             at_insertion, at_origin = side
-            ins_torque = torque
+            ins_torque = torque.copy()
         if pins is not None:
             pf, pp, pm, pb, pe = pins
+            org, ins = pe == 0, pe == 1
             for j in range(nj):
                 pd = self.joint_distal[j][pb]
                 tp = cross_rows(pp[pd] - points[j], pf[pd]) @ axes[j]
                 torque[:, j] += np.bincount(pm[pd], weights=tp, minlength=n)
-                ins = (pe == 1)
                 ins_torque[:, j] = np.bincount(
                     pm[ins], weights=cross_rows(pp[ins] - points[j], pf[ins]) @ axes[j],
                     minlength=n)
             fmag = np.linalg.norm(pf, axis=1)
-            org, ins = pe == 0, pe == 1
             at_origin = np.bincount(pm[org], weights=fmag[org], minlength=n)
             at_insertion = np.bincount(pm[ins], weights=fmag[ins], minlength=n)
-        ins_arm = ratio_or_zero(ins_torque, at_insertion[:, None])
-        if self.hill is None and pins is None:
-            ins_arm = np.zeros((n, nj))
+        ins_arm = ratio_or_zero(ins_torque, at_insertion[:, None])  # 0 where none is known
         # a joint a muscle does not cross moves all of it rigidly: no excursion
         excursion = np.where(self.crosses, excursion, 0.0)
         arm = ratio_or_zero(torque, tension[:, None])

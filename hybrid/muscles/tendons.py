@@ -92,6 +92,21 @@ class Tendons:
         return np.bincount(self.point_tendon, np.sqrt(np.einsum("ij,ij->i", seg, seg)),
                            len(self.muscle))
 
+    def pulls(self, node_pos, points):
+        """``(node (ntendon, 3), points (npoint, 3))``: the unit-tension pulls,
+        ``-dL/dx``, at these positions."""
+        _, seg = self._segments(node_pos, points)
+        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+        return self._pulls(seg / np.where(length > 0, length, 1.0)[:, None])
+
+    def _pulls(self, u):
+        """The pulls from the segments' unit directions ``u``: toward the
+        previous point (-u of the segment ending at it), toward the next (+u
+        of the segment after it); the end node's along its tendon's first."""
+        pull_pts = -u
+        pull_pts[self._next] += u[self._next + 1]
+        return u[self._first], pull_pts
+
     def geometry(self, node_pos, node_vel, points, point_vel):
         """``(excess (nmuscle,) m, rate (nmuscle,) m/s, pull)``: each muscle's
         tendon length over its rest length, its rate, and the unit-tension
@@ -107,12 +122,7 @@ class Tendons:
         rate = np.zeros(self.nmuscle)
         excess[self.muscle] = np.bincount(self.point_tendon, length, n) - self.rest_length
         rate[self.muscle] = np.bincount(self.point_tendon, rate_seg, n)
-        # the pull on each point: toward the previous one (-u of the segment
-        # ending at it), toward the next (+u of the segment after it)
-        pull_pts = -u
-        pull_pts[self._next] += u[self._next + 1]
-        pull_node = u[self._first]
-        return excess, rate, (pull_node, pull_pts)
+        return excess, rate, self._pulls(u)
 
     def forces(self, tension: np.ndarray, pull):
         """``(node (ntendon, 3), points (npoint, 3))``: the forces of the
