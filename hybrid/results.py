@@ -205,6 +205,7 @@ class ResultsWriter:
         self._rows = []
         self._arrays = {name: [] for name in self.ARRAYS}
         self._dtypes = {name: self._series[name].dtype for name in self.ARRAYS}
+        self._joints = sm.joint_names
         self._scalar_order = self._scalar_names()
 
     #: frames are written in blocks of this many (each of the ~150 series
@@ -231,7 +232,6 @@ class ResultsWriter:
 
     def _scalar_names(self) -> list[str]:
         """The scalar series in a row's order (:meth:`append`)."""
-        self._joints = self.sim.sm.joint_names
         names = ["time"] + [f"joints/{j}/{q}" for j in self._joints for q in JOINT_FIELDS]
         muscles = self.sim.sm.muscles.names
         for q in MUSCLE_FIELDS + ("volume",):

@@ -290,9 +290,8 @@ class Scene:
         if self.joints:
             given = dict(self.joints)
         else:  # the one-joint form: the knee from [body]
-            b = self.body
-            given = {"knee": JointSettings(b.knee_range_deg, b.knee_damping, b.initial_knee_deg,
-                                           b.drive, b.drive_deg)}
+            given = {"knee": JointSettings(**{key: getattr(self.body, k)
+                                              for k, key in BODY_JOINT_KEYS.items()})}
         return tuple((n, given[n] if given[n].range_deg is not None
                       else dataclasses.replace(given[n], range_deg=tuple(known[n])))
                      for n in known if n in given)

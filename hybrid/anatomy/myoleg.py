@@ -133,6 +133,16 @@ def bone_meshes(model=None, data=None) -> dict:
     return out
 
 
+def _sites(model, actuator: str) -> list:
+    """The site ids of a muscle actuator's tendon path, in order (its wrapping
+    geometry left out)."""
+    import mujoco
+    t = model.actuator_trnid[model.actuator(actuator).id, 0]
+    return [int(model.wrap_objid[w])
+            for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t])
+            if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE]
+
+
 def muscle_paths(model=None, data=None) -> dict:
     """``{MyoLeg muscle: (npoint, 3) m}``: each right-leg muscle's tendon
     path at the standing pose, its sites in order, in the phantom's frame
@@ -144,14 +154,8 @@ def muscle_paths(model=None, data=None) -> dict:
     out = {}
     for a in range(model.nu):
         name = model.actuator(a).name
-        if not name.endswith("_r"):
-            continue
-        t = model.actuator_trnid[a, 0]
-        sites = []
-        for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t]):
-            if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE:
-                sites.append(data.site_xpos[model.wrap_objid[w]])
-        out[name] = to_phantom(np.array(sites), model, data)
+        if name.endswith("_r"):
+            out[name] = to_phantom(data.site_xpos[_sites(model, name)], model, data)
     return out
 
 
@@ -163,7 +167,6 @@ def tendon_paths(table, model=None, data=None) -> dict:
     frame, on the phantom's bones, the patella's sites taken as on the tibia
     (as the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times
     its angle about the knee centre)."""
-    import mujoco
     model, data = standing(model, data)
     body_bone = {}
     for bone, geoms in BONE_GEOMS.items():
@@ -176,15 +179,12 @@ def tendon_paths(table, model=None, data=None) -> dict:
     for t in table.muscles:
         if not t.tendon or not parts.get(t.name):
             continue
-        ten = model.actuator_trnid[model.actuator(parts[t.name][0]).id, 0]
-        sites = [model.wrap_objid[w] for w in range(model.tendon_adr[ten],
-                                                    model.tendon_adr[ten] + model.tendon_num[ten])
-                 if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE]
+        sites = _sites(model, parts[t.name][0])
         bones = [body_bone[model.body(int(model.site_bodyid[s])).name] for s in sites]
-        on = {t.tendon[-1][0]}  # the bone of the drawn phantom's tendon's attachment
+        attachment = t.tendon[-1][0]  # the bone of the drawn phantom's tendon's attachment
         first = len(bones)
-        while first > 1 and bones[first - 1] in on:  # the trailing sites on them (not
-            first -= 1                                # the first: the origin)
+        while first > 1 and bones[first - 1] == attachment:  # the trailing sites on it
+            first -= 1                                        # (not the first: the origin)
         pts = to_phantom(data.site_xpos[sites[first:]], model, data)
         out[t.name] = tuple((b, tuple(float(v) for v in np.round(p, 5)))
                             for b, p in zip(bones[first:], pts))
