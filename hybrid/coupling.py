@@ -70,11 +70,6 @@ class HybridSimulator(SimulatorBase):
         self.data.qvel[self._dadr] = velocities
         mujoco.mj_forward(self.model, self.data)
 
-    @property
-    def knee_qfrc(self) -> float:
-        """The first joint's ``qfrc_applied`` in the last step, N m."""
-        return float(self.joint_qfrc[0])
-
     def body_poses(self):
         d = self.data
         b = self._bodies

@@ -69,8 +69,8 @@ def test_reported_knee_torque_is_what_mujoco_received():
     sim = HybridSimulator.from_scene(scene("knee_flexion"))
     for _ in range(30):
         sim.step()
-        assert sim.last_tissue_torque == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
-    assert abs(sim.knee_qfrc) > 0.1
+        assert sim.last_tissue_torque == pytest.approx(sim.joint_qfrc[0], rel=1e-10, abs=1e-12)
+    assert abs(sim.joint_qfrc[0]) > 0.1
 
 
 def test_muscle_fat_and_constraint_torques_sum_to_what_mujoco_received():
@@ -90,7 +90,7 @@ def test_muscle_fat_and_constraint_torques_sum_to_what_mujoco_received():
             torque = fr["muscle"]["torque"][:, 0]
             parts = torque.sum() + knee["fat_torque"] + knee["constraint_torque"]
             assert parts == pytest.approx(knee["tissue_torque"], rel=1e-9, abs=1e-9)
-            assert knee["tissue_torque"] == pytest.approx(sim.knee_qfrc, rel=1e-10, abs=1e-12)
+            assert knee["tissue_torque"] == pytest.approx(sim.joint_qfrc[0], rel=1e-10, abs=1e-12)
             seen.append((abs(torque).max(), abs(knee["fat_torque"]),
                          abs(knee["constraint_torque"])))
     assert (np.array(seen).max(axis=0) > 0.5).all()  # N m: every part acts at some time
