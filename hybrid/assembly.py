@@ -410,6 +410,12 @@ def assemble(scene: Scene) -> SceneModel:
     ends = scene.anatomy.muscle_ends
     if ends == "auto":
         ends = "rigid" if scene.materials.muscle_model == "hill" else "pin"
+    if scene.materials.muscle_model != "hill":
+        free = [n for n in chosen if None in (tm.table.get(n).origin, tm.table.get(n).insertion)]
+        if free:
+            raise ValueError(f"scene {scene.name!r}: muscle {free[0]!r} ends free, on its "
+                             f"tendon, which the paper's muscle model does not carry; use "
+                             f"[materials] muscle_model = 'hill', or leave the muscle out")
     if ends == "pin":
         for name in chosen:
             t = tm.table.get(name)
@@ -507,10 +513,11 @@ def assemble(scene: Scene) -> SceneModel:
             excitations = Excitations(times, np.tile(level[:, None], (1, len(active))),
                                       list(active), f"scene {scene.name!r}: [activation]")
         info["max_isometric_force_n"] = float(hill.f0.sum())
-    tendons = [(i, [bidx[body_of_bone[b]] for b, _ in tm.table.get(n).tendon],
-                [p for _, p in tm.table.get(n).tendon])
-               for i, n in enumerate(chosen) if tm.table.get(n).tendon
-               and scene.materials.muscle_model == "hill"]  # the paper's muscles have none
+    tendons = [(i, [(bidx[body_of_bone[p[0]]], *p[1:]) for p in path], end)
+               for i, n in enumerate(chosen)
+               for path, end in ((tm.table.get(n).tendon, "insertion"),
+                                 (tm.table.get(n).origin_tendon, "origin"))
+               if path and scene.materials.muscle_model == "hill"]  # the paper's have none
     muscles = MuscleSet(cm, chosen, cell_muscle, tm.cell_axis[cell_index], active, vert_body,
                         hinges, _muscle_bodies(tm.table, chosen, body_of_bone, bidx), schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
@@ -561,12 +568,11 @@ def _hinges(body_defs: list, settings: dict) -> list[Hinge]:
 
 def _muscle_bodies(table, chosen, body_of_bone: dict, bidx: dict) -> np.ndarray:
     """``(nmuscle, 2)`` body index of each muscle's origin and insertion bone
-    (its tendon's last one where it has a tendon; -1 where the table names none)."""
+    (its tendons' last ones where it has tendons; -1 where the table names none)."""
     out = np.full((len(chosen), 2), -1, np.int64)
     for i, name in enumerate(chosen):
         t = table.get(name)
-        insertion = t.tendon[-1][0] if t.tendon else t.insertion
-        for k, bone in enumerate((t.origin, insertion)):
+        for k, bone in enumerate((t.origin_attachment, t.attachment)):
             if bone and body_of_bone.get(bone) in bidx:
                 out[i, k] = bidx[body_of_bone[bone]]
     return out

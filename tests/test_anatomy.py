@@ -363,3 +363,33 @@ def test_nifti_through_the_build_command(tmp_path, capsys):
     assert main(["build", str(tmp_path / "q.nii.gz"), "--tissues", str(tab)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "labels [99] are in the volume but not in the tissue table" in err[0]
+
+
+def test_tendon_paths_with_cylinders_and_free_ends_in_the_table():
+    """A tendon may wrap cylinders between its points, and a muscle with a
+    tendon may leave that end's bone out (a free end); the table writes and
+    reads them back; misplaced cylinders are refused naming the key."""
+    from hybrid.anatomy.table import TendonWrap
+    bones = [{"label": 1, "name": "femur", "kind": "bone"},
+             {"label": 2, "name": "tibia", "kind": "bone"}]
+    wrap = ["tibia", [0.0, 0.0, 0.5], 0.035, [1.0, 0.0, 0.0], [0.0, -0.08, 0.48]]
+    muscle = {"label": 3, "name": "m", "kind": "muscle", "origin": "femur",
+              "tendon": [wrap, ["tibia", [0.0, -0.03, 0.47]]],
+              "origin_tendon": [["femur", [0.0, 0.0, 0.9]]]}
+    table = parse_table({"tissues": bones + [muscle]})
+    m = table.get("m")
+    assert m.insertion is None and m.attachment == "tibia" and m.origin_attachment == "femur"
+    assert isinstance(m.tendon[0], TendonWrap) and m.tendon[0].radius == 0.035
+    assert parse_table(table.to_json()) == table  # JSON round trip
+    for bad, why in (([["tibia", [0, 0, 0.4]], wrap], "tendon"),  # a cylinder last
+                     ([wrap, wrap, ["tibia", [0, 0, 0.4]]], "tendon"),  # two in a row
+                     ([["tibia", [0, 0, 0.5], 0.035, [1, 0, 0], [0.5, 0, 0.5]],  # side on the axis
+                       ["tibia", [0, 0, 0.4]]], "tendon"),
+                     ([["tibia", [0, 0, 0.5], 0.0, [1, 0, 0], [0, -0.1, 0.5]],
+                       ["tibia", [0, 0, 0.4]]], "tendon")):
+        with pytest.raises(ValueError, match=why):
+            parse_table({"tissues": bones + [dict(muscle, tendon=bad)]})
+    with pytest.raises(ValueError, match="bone 'pelvis' is not in the table"):
+        parse_table({"tissues": bones + [dict(muscle, origin_tendon=[["pelvis", [0, 0, 1]]])]})
+    with pytest.raises(ValueError, match="needs 'origin' and 'insertion'"):
+        parse_table({"tissues": bones + [dict(muscle, tendon=None)]})

@@ -406,9 +406,17 @@ def small_limb():
     return labels, table
 
 
-TABLE_KEYS = ["label", "name", "kind", "order", "origin", "insertion", "contractile"]
+TABLE_KEYS = ["label", "name", "kind", "order", "origin", "insertion", "contractile", "tendon",
+              "origin_tendon"]
 BAD_ENTRY_VALUES = [None, -3, 0, 2.5, 10**12, "", "x" * 500, True, [1], {"a": 1}, math.nan,
-                    "bone", "fat", 64, 65, 3, 9]
+                    "bone", "fat", 64, 65, 3, 9,
+                    # tendon paths: a point, a cylinder and a point, a zero axis, no such bone
+                    [["bone", [0.0, 0.0, 0.01]]],
+                    [["bone", [0.0, 0.0, 0.01], 0.005, [1, 0, 0], [0, 0.05, 0.01]],
+                     ["bone", [0.0, 0.01, 0.0]]],
+                    [["bone", [0.0, 0.0, 0.01], 0.005, [0, 0, 0], [0, 0.05, 0]],
+                     ["bone", [0, 0, 0]]],
+                    [["nobone", [0, 0, 0]]]]
 
 
 def volume_mutations():

@@ -140,19 +140,39 @@ def test_the_drawn_phantoms_myoleg_architecture_is_myolegs(posed):
 def test_tendon_paths_are_myolegs_sites(posed):
     """The MyoLeg phantom's tendons: the quadriceps' from their patellar sites
     to the tibia, the triceps surae's one site on the calcaneus, the other
-    ankle muscles' sites on the foot."""
+    ankle muscles' over their sites on the tibia to the foot; the
+    gastrocnemii's heads round the cylinder behind the knee to the femur; the
+    hamstrings' from their free ends
+    (BELLIES) over MyoLeg's sites, round its cylinders at the condyles."""
     from hybrid.anatomy.phantom import TENDONS, phantom_table
-    paths = M.tendon_paths(phantom_table(), *posed)
-    assert set(paths) == set(TENDONS)
-    assert all({b for b, _ in paths[m]} == {"foot"} for m in (
-        "tibialis_anterior", "peroneus_longus", "tibialis_posterior"))
+    from hybrid.anatomy.table import TendonWrap
+    paths, heads = M.tendon_paths(phantom_table(), *posed)
+    assert set(paths) == set(TENDONS) | {n for n, b in M.BELLIES.items() if b[2]}
+    assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral"}
+    for name, head in heads.items():  # round the cylinder behind the knee to the femur
+        assert isinstance(head[0], TendonWrap) and head[0].bone == "tibia"
+        assert head[-1][0] == "femur" and head[-1][1][2] > 0.52
+    points = {m: [e for e in p if not isinstance(e, TendonWrap)] for m, p in paths.items()}
+    for m in ("tibialis_anterior", "peroneus_longus", "tibialis_posterior"):
+        # over the retinaculum or a malleolus (MyoLeg's sites on the tibia) to the foot
+        assert points[m][0][0] == "tibia" and points[m][-1][0] == "foot", m
+        assert all(p[2] < 0.2 for _, p in points[m])  # below the bellies' ends
     for name in ("vastus_lateralis", "rectus_femoris"):
-        bones = [b for b, _ in paths[name]]
+        bones = [b for b, _ in points[name]]
         assert set(bones) == {"tibia"} and len(bones) >= 2
-        z = [p[2] for _, p in paths[name]]
+        z = [p[2] for _, p in points[name]]
         assert z[0] > 0.54 > 0.47 > z[-1]  # from above the knee line to the tuberosity
-    (bone, p), = paths["soleus"]
+    (bone, p), = points["soleus"]
     assert bone == "foot" and p[1] < -0.04  # behind the ankle
+    hamstrings = [n for n, f in M.BELLIES.items() if f[2] == "insertion"]
+    for name in hamstrings:
+        assert all(b == "tibia" and z < 0.5 for b, (_, _, z) in points[name])
+    wraps = {m: [e for e in paths[m] if isinstance(e, TendonWrap)] for m in hamstrings}
+    assert not wraps["biceps_femoris_long"]  # MyoLeg's long head wraps nothing
+    for name in ("semimembranosus", "semitendinosus"):
+        (w,) = wraps[name]  # the condyles' cylinder on the tibia, its side behind
+        assert w.bone == "tibia" and 0.03 < w.radius < 0.05 and abs(w.centre[2] - 0.50) < 0.01
+        assert w.side[1] < w.centre[1] - 0.03
 
 
 def test_landmarks_are_myolegs(posed):
@@ -200,3 +220,76 @@ def test_the_knee_scene_runs_on_it():
         sim.step()
     assert np.degrees(sim.angle) > 20  # the hamstrings flex it
     assert sim.sm.muscles.nmuscle == 28
+
+
+def test_its_free_ends_need_the_hill_model():
+    import dataclasses
+
+    from hybrid.assembly import assemble
+    from hybrid.scene import load_scene
+    sc = load_scene("knee_flexion_myoleg")
+    paper = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                                  muscle_model="paper"))
+    with pytest.raises(ValueError, match="ends free, on its tendon"):
+        assemble(paper)
+
+
+def test_its_moment_arms_are_myolegs(tmp_path):
+    """The knee swept 0-120 deg and the ankle -40-20 with no activation: the
+    hamstrings' excursion moment arms (their tendons from their junctions in
+    the thigh over MyoLeg's sites and condyle cylinders) within 1 cm of
+    MyoLeg's at every angle, the muscles crossing the ankle within 0.5 cm."""
+    from hybrid.report.moment_arms import run_moment_arms, worst_differences
+    rows = run_moment_arms("knee_flexion_myoleg", tmp_path, joints=("knee", "ankle"))
+    knee, ankle = worst_differences(rows, "knee"), worst_differences(rows, "ankle")
+    for m in ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
+              "semitendinosus"):
+        assert knee[m] < 1.0, (m, knee[m])
+    assert len(ankle) == 9 and max(ankle.values()) < 0.5, ankle
+    assert all(r["hybrid_cm"] > 0 for r in rows if r["joint"] == "knee"
+               and r["muscle"].startswith("gastrocnemius_medial"))  # the heads flex the knee
+
+
+def test_cylinder_wraps_give_myolegs_lengths(posed):
+    """Every right-leg MyoLeg muscle path that wraps cylinders, rebuilt as
+    :class:`~hybrid.muscles.tendons.Tendons` at each pose (its first site as
+    the end node), has MuJoCo's length: the knee 0-120 deg, the hip -30-120
+    and the ankle -40-30 (the other joints at 0, the knee's coupled
+    coordinates consistent), most of the paths wrapped somewhere."""
+    import mujoco
+
+    from hybrid.muscles.tendons import Tendons
+    model, data = posed
+    checked = wrapped = 0
+    for joint, degs in (("knee_angle_r", range(0, 121, 10)), ("hip_flexion_r", range(-30, 121, 15)),
+                        ("ankle_angle_r", range(-40, 31, 10))):
+        for q in np.radians(degs):
+            M.set_coupled(model, data, M.KNEE_JOINT, q if joint == M.KNEE_JOINT else 0.0)
+            data.qpos[model.jnt_qposadr[model.joint(joint).id]] = q
+            mujoco.mj_forward(model, data)
+            for a in range(model.nu):
+                name = model.actuator(a).name
+                elements = M._elements(model, name)
+                if not name.endswith("_r") or any(
+                        e[0] == "wrap" and model.geom_type[e[1]] != mujoco.mjtGeom.mjGEOM_CYLINDER
+                        for e in elements) or all(e[0] == "site" for e in elements):
+                    continue
+                sites = [data.site_xpos[e[1]].copy() for e in elements if e[0] == "site"]
+                wraps, nvia = [], 0
+                for e in elements[1:]:
+                    if e[0] == "site":
+                        nvia += 1
+                    else:
+                        g = e[1]
+                        wraps.append((0, nvia, 0, data.geom_xpos[g].copy(),
+                                      data.geom_xmat[g].reshape(3, 3)[:, 2].copy(),
+                                      model.geom_size[g, 0], data.site_xpos[e[2]].copy()))
+                td = Tendons([0], [0], [0, nvia], [0] * nvia, np.array(sites[1:]),
+                             sites[0][None], 1, wraps)
+                t = model.actuator_trnid[a, 0]
+                assert td.rest_length[0] == pytest.approx(data.ten_length[t], abs=1e-9), \
+                    (joint, np.degrees(q), name)
+                checked += 1
+                wrapped += int(data.ten_wrapnum[t] > len(sites))
+    M.standing(model, data)
+    assert checked > 500 and wrapped > 250

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from hybrid.elastic.geometry import cross_rows
 from hybrid.muscles.tendons import Tendons
 from hybrid.simulation import rotation_about
 
@@ -72,3 +73,81 @@ def test_moments_are_minus_dl_dtheta():
     np.testing.assert_allclose(arm, want, atol=1e-9)
     assert arm[0] < -0.02  # a quadriceps-like line in front of the knee: extension
 
+
+
+def _wrapped_knee(rng):
+    """A MuJoCo model of a hamstring-like tendon: a site on the thigh (the
+    world), round a cylinder on the shank (a hinge at the origin, axis x) on
+    the side of a side site, to a site on the shank; and the same as
+    :class:`Tendons` (an end node where the thigh's site is, body 1 the
+    shank)."""
+    import mujoco
+    radius = 0.032 + 0.003 * rng.random()
+    centre = np.array([0.0, -0.002, -0.02]) + rng.normal(0, 0.001, 3)
+    axis = np.array([1.0, 0.1 * rng.normal(), 0.1 * rng.normal()])
+    axis /= np.linalg.norm(axis)
+    side = np.array([0.0, -0.08, -0.02])
+    top = np.array([0.02, -0.02, 0.35]) + rng.normal(0, 0.01, 3)
+    bottom = np.array([-0.01, -0.031, -0.048]) + rng.normal(0, 0.002, 3)
+    # a cylinder's local z is its axis: the quaternion turning z onto it
+    z = np.array([0.0, 0.0, 1.0])
+    half = (z + axis) / np.linalg.norm(z + axis)
+    quat = np.concatenate([[z @ half], np.cross(z, half)])
+    xml = f"""<mujoco><worldbody><site name="top" pos="{' '.join(map(str, top))}"/>
+      <body name="shank"><joint name="knee" type="hinge" axis="-1 0 0" range="-0.5 2.5"/>
+        <geom name="cyl" type="cylinder" size="{radius} 0.05" pos="{' '.join(map(str, centre))}"
+              quat="{' '.join(map(str, quat))}" mass="1" contype="0" conaffinity="0"/>
+        <site name="side" pos="{' '.join(map(str, side))}"/>
+        <site name="bottom" pos="{' '.join(map(str, bottom))}"/></body></worldbody>
+      <tendon><spatial name="t"><site site="top"/><geom geom="cyl" sidesite="side"/>
+        <site site="bottom"/></spatial></tendon></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    td = Tendons([0], [0], [0, 1], [1], bottom[None], top[None], nmuscle=1,
+                 wraps=[(0, 0, 1, centre, axis, radius, side)])
+    return model, td, top
+
+
+def test_cylinder_wraps_follow_mujocos_tendons():
+    """Lengths and moment arms of a tendon round a cylinder equal MuJoCo's
+    (``ten_length``, ``ten_moment``) over the whole range, wrapped or not;
+    the rate and pulls equal the lengths' derivatives."""
+    import mujoco
+    rng = np.random.default_rng(3)
+    point, axis = np.zeros(3), np.array([-1.0, 0.0, 0.0])
+    wrapped = 0
+    for trial in range(4):
+        model, td, top = _wrapped_knee(rng)
+        data = mujoco.MjData(model)
+        for q in np.linspace(-0.4, 2.4, 15):
+            data.qpos[0] = q
+            mujoco.mj_forward(model, data)
+            rot = rotation_about(axis, q)
+            pts = td.point_rest @ rot.T
+            length = td.lengths(top[None], pts)[0]
+            assert length == pytest.approx(data.ten_length[0], abs=1e-9)
+            _, _, (_, pull_pts) = td.geometry(top[None], np.zeros((1, 3)), pts,
+                                              np.zeros_like(pts))
+            arm = td.moments(pull_pts, pts, point, axis, np.array([False, True]))[0]
+            assert arm == pytest.approx(-np.asarray(data.ten_J).reshape(-1)[0], abs=1e-9)
+            wrapped += int(data.ten_wrapnum[0] == 4)
+            # the rate and the pulls against central differences
+            e = 1e-6
+            v_pts = cross_rows(np.broadcast_to(axis, pts.shape), pts)  # turning at 1 rad/s
+            _, rate, (pull_node, _) = td.geometry(top[None], np.zeros((1, 3)), pts, v_pts)
+            want = (td.lengths(top[None], pts + e * v_pts)
+                    - td.lengths(top[None], pts - e * v_pts)) / (2 * e)
+            assert rate[0] == pytest.approx(want[0], abs=1e-7)
+            for k in range(3):
+                d = np.zeros((1, 3))
+                d[0, k] = e
+                g = (td.lengths(top[None] + d, pts) - td.lengths(top[None] - d, pts)) / (2 * e)
+                assert -g[0] == pytest.approx(pull_node[0, k], abs=1e-6)
+            f_node, f_pts = td.forces(np.array([100.0]), (pull_node, pull_pts))
+            np.testing.assert_allclose(f_node[0] + f_pts.sum(axis=0), 0.0, atol=1e-10)
+    assert 10 < wrapped < 4 * 15  # both wrapped and straight configurations were met
+
+
+def test_a_side_point_inside_the_cylinder_is_refused():
+    with pytest.raises(ValueError, match="side point lies inside"):
+        Tendons([0], [0], [0, 1], [1], np.zeros((1, 3)), np.ones((1, 3)), nmuscle=1,
+                wraps=[(0, 0, 1, np.zeros(3), [1.0, 0, 0], 0.05, [0.0, 0.01, 0.0])])

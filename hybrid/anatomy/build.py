@@ -237,7 +237,7 @@ def _assemble(table, slices, settings, tissue_index, bone_index) -> TissueModel:
     kinds = [t.kind for t in tissues]
     pos, vbone, vclass, vmembers, shared = [], [], [], [], {}
     lookup = []  # per slice: dict (tissue, role, j) -> global vertex id
-    attach = {tissue_index[t.name]: {tissue_index[t.origin], tissue_index[t.insertion]}
+    attach = {tissue_index[t.name]: {tissue_index[b] for b in (t.origin, t.insertion) if b}
               for t in tissues if t.kind == "muscle"}
     for k, z, recs, _ in slices:
         roots = _merge_slice(recs, kinds, settings.merge_distance, attach)
@@ -302,6 +302,8 @@ def _assemble(table, slices, settings, tissue_index, bone_index) -> TissueModel:
                 cell_tissue.append(ti)
                 cell_axis.append(axis)
             for s, bone in ((lo, t.insertion), (hi, t.origin)):
+                if bone is None:  # a free end (a tendon's junction)
+                    continue
                 for j in range(n):
                     v = lookup[s][(ti, 0, j)]
                     vclass[v] |= MUSCLE_END

@@ -133,62 +133,148 @@ def bone_meshes(model=None, data=None) -> dict:
     return out
 
 
-def _sites(model, actuator: str) -> list:
-    """The site ids of a muscle actuator's tendon path, in order (its wrapping
-    geometry left out)."""
+def _elements(model, actuator: str) -> list:
+    """A muscle actuator's tendon path in order: ``("site", id)`` and
+    ``("wrap", geom id, side site id)`` entries."""
     import mujoco
     t = model.actuator_trnid[model.actuator(actuator).id, 0]
-    return [int(model.wrap_objid[w])
-            for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t])
-            if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE]
+    out = []
+    for w in range(model.tendon_adr[t], model.tendon_adr[t] + model.tendon_num[t]):
+        if model.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE:
+            out.append(("site", int(model.wrap_objid[w])))
+        else:
+            out.append(("wrap", int(model.wrap_objid[w]), int(model.wrap_prm[w])))
+    return out
 
 
 def muscle_paths(model=None, data=None) -> dict:
-    """``{MyoLeg muscle: (npoint, 3) m}``: each right-leg muscle's tendon
-    path at the standing pose, its sites in order, in the phantom's frame
-    (wrapping geometry is not followed: the straight segments between sites)."""
+    """``{MyoLeg muscle: (npoint, 3) m}``: each right-leg muscle's path at the
+    standing pose in the phantom's frame, as MuJoCo computes it: its sites in
+    order and, where it wraps a cylinder or sphere there, the tangent points
+    (the gastrocnemii round the back of the knee)."""
     import mujoco
     model, data = standing(model, data)
     mujoco.mj_comPos(model, data)
     mujoco.mj_tendon(model, data)
+    wrap = np.asarray(data.wrap_xpos).reshape(-1, 3)
     out = {}
     for a in range(model.nu):
         name = model.actuator(a).name
         if name.endswith("_r"):
-            out[name] = to_phantom(data.site_xpos[_sites(model, name)], model, data)
+            t = model.actuator_trnid[a, 0]
+            adr, n = data.ten_wrapadr[t], data.ten_wrapnum[t]
+            out[name] = to_phantom(wrap[adr:adr + n], model, data)
+    return out
+
+
+#: bellies on the MyoLeg-based phantom moved off the drawn phantom's extents,
+#: ``(lowest z, highest z, free end)`` (m; None: the drawn belly's; the free
+#: end, if any, a musculotendon junction held by the tissue round it). Past a
+#: belly's ends, MyoLeg's path (its sites and wrapping cylinders) is its
+#: tendon. The hamstrings' lower ends 18 cm above the knee centre (lower, a
+#: junction moving with the thigh bends the path there and the moment arms
+#: fall away from MyoLeg's in deep flexion: at 0.60 m the long head's is
+#: -1.6 cm at 120 deg against MyoLeg's 1.4); the short head's belly stands
+#: over its MyoLeg origin (a single point on the femur at 0.71 m) to 0.80 m.
+#: The gastrocnemii's upper ends below the back of the knee, where MyoLeg's
+#: paths leave the cylinder they wrap there: their heads are tendons from
+#: the femur round it. The bellies crossing the ankle end 8 cm above its
+#: centre on the tibia or fibula (at the drawn 0.09-0.13 m, beside MyoLeg's
+#: calcaneal site, the soleus' 1-cm tendon turned its moment arm's sign in
+#: plantarflexion).
+BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
+           "biceps_femoris_short": (0.70, 0.80, "insertion"),
+           "semimembranosus": (0.70, None, "insertion"),
+           "semitendinosus": (0.70, None, "insertion"),
+           "gastrocnemius_medial": (0.20, 0.44, "origin"),
+           "gastrocnemius_lateral": (0.20, 0.44, "origin"),
+           **{m: (0.20, None, None) for m in (
+               "soleus", "tibialis_anterior", "extensor_digitorum_longus", "peroneus_brevis",
+               "tibialis_posterior", "flexor_digitorum_longus")}}
+
+
+#: belly centres moved off MyoLeg's path, (x, y) m: its semimembranosus' and
+#: semitendinosus' lines run ~1 cm apart through the back of the thigh, where
+#: bellies centred on both split each other's pixels into slivers (the
+#: semimembranosus' centroid jumped 4 cm between slices); the
+#: semimembranosus lies deeper (anterior) and medial to the semitendinosus
+CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.005, -0.012)}
+
+
+def _bone_of_bodies(model) -> dict:
+    """``{MyoLeg body: phantom bone}``, the patella's body as the tibia (as
+    the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times its
+    angle about the knee centre)."""
+    out = {}
+    for bone, geoms in BONE_GEOMS.items():
+        for g in geoms:
+            out.setdefault(model.body(int(model.geom_bodyid[model.geom(g).id])).name,
+                           bone)  # the tibia's body also carries the fibula
+    out[model.body(int(model.geom_bodyid[model.geom("patella_r").id])).name] = "tibia"
     return out
 
 
 def tendon_paths(table, model=None, data=None) -> dict:
-    """``{muscle: ((bone, (x, y, z)), ...)}`` for the table's muscles with a
-    tendon (the quadriceps, the muscles crossing the ankle): MyoLeg's path
-    sites at the end of its path on the bone of the table's tendon's
-    attachment (not its first site, the origin), in the phantom's
-    frame, on the phantom's bones, the patella's sites taken as on the tibia
-    (as the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times
-    its angle about the knee centre)."""
+    """``({muscle: (entry, ...)}, {muscle: (entry, ...)})``: the tissue
+    table's ``tendon`` and ``origin_tendon`` (via points ``(bone, (x, y,
+    z))`` and :class:`~hybrid.anatomy.table.TendonWrap` cylinders, from the
+    belly outward) in the phantom's frame, on the phantom's bones: MyoLeg's
+    path past the belly's lower end's height (from the first of its segments
+    between sites that spans it) for the muscles the drawn table gives a
+    tendon (the quadriceps, the muscles crossing the ankle) and those whose
+    lower end :data:`BELLIES` makes free; above its upper end's height for
+    those whose upper end it makes free (the gastrocnemii's heads). A
+    cylinder goes to one of a muscle's tendons only."""
+    from . import phantom as P
+    from .table import TendonWrap
     model, data = standing(model, data)
-    body_bone = {}
-    for bone, geoms in BONE_GEOMS.items():
-        for g in geoms:
-            body_bone.setdefault(model.body(int(model.geom_bodyid[model.geom(g).id])).name,
-                                 bone)  # the tibia's body also carries the fibula
-    body_bone[model.body(int(model.geom_bodyid[model.geom("patella_r").id])).name] = "tibia"
+    body_bone = _bone_of_bodies(model)
     parts = muscle_parts(table)
-    out = {}
+    keys = {m[0]: _belly_keys(m[0], m[-1]) for m in P.MUSCLES}
+
+    def bone_of(body):
+        return body_bone[model.body(int(body)).name]
+
+    def r5(v):
+        return tuple(float(x) for x in np.round(v, 5))
+
+    def entry(e):
+        if e[0] == "site":
+            p = to_phantom(data.site_xpos[e[1]][None], model, data)[0]
+            return (bone_of(model.site_bodyid[e[1]]), r5(p))
+        g, side = e[1], e[2]
+        centre = to_phantom(data.geom_xpos[g][None], model, data)[0]
+        axis = ROTATION @ data.geom_xmat[g].reshape(3, 3)[:, 2]
+        sp = to_phantom(data.site_xpos[side][None], model, data)[0]
+        return TendonWrap(bone_of(model.geom_bodyid[g]), r5(centre),
+                          float(round(model.geom_size[g, 0], 5)), r5(axis), r5(sp))
+
+    insertion, origin = {}, {}
     for t in table.muscles:
-        if not t.tendon or not parts.get(t.name):
+        free = BELLIES.get(t.name, (None, None, None))[2]
+        if not (t.tendon or free) or not parts.get(t.name):
             continue
-        sites = _sites(model, parts[t.name][0])
-        bones = [body_bone[model.body(int(model.site_bodyid[s])).name] for s in sites]
-        attachment = t.tendon[-1][0]  # the bone of the drawn phantom's tendon's attachment
-        first = len(bones)
-        while first > 1 and bones[first - 1] == attachment:  # the trailing sites on it
-            first -= 1                                        # (not the first: the origin)
-        pts = to_phantom(data.site_xpos[sites[first:]], model, data)
-        out[t.name] = tuple((b, tuple(float(v) for v in np.round(p, 5)))
-                            for b, p in zip(bones[first:], pts))
-    return out
+        elements = _elements(model, parts[t.name][0])
+        site_at = [i for i, e in enumerate(elements) if e[0] == "site"]
+        z = [to_phantom(data.site_xpos[elements[i][1]][None], model, data)[0, 2]
+             for i in site_at]
+
+        def first_below(height):
+            for k in range(1, len(z)):
+                if z[k] < height:
+                    return k
+            raise ValueError(f"MyoLeg's {parts[t.name][0]} path does not pass below "
+                             f"{height} m, where {t.name}'s belly ends")
+
+        taken = 0  # the elements an origin tendon has
+        if free == "origin":
+            taken = site_at[first_below(keys[t.name][-1][0])]
+            origin[t.name] = tuple(entry(e) for e in reversed(elements[:taken]))
+        if t.tendon or free == "insertion":
+            below = first_below(keys[t.name][0][0])
+            insertion[t.name] = tuple(entry(e)
+                                      for e in elements[max(site_at[below - 1] + 1, taken):])
+    return insertion, origin
 
 
 def section_segments(verts: np.ndarray, faces: np.ndarray, z: float) -> np.ndarray:
@@ -359,15 +445,29 @@ def volume_targets(table, model=None, sigma: float = SPECIFIC_TENSION) -> dict:
             for m, parts in muscle_parts(table).items() if parts}
 
 
-def _centre_at(path: np.ndarray, z: float):
+def _centre_at(path: np.ndarray, z: float, above: bool = False):
     """``(x, y)`` where the polyline ``path`` crosses height ``z`` (its first
-    segment that spans it), or None."""
+    segment that spans it), or None; ``above``: its highest point's where
+    ``z`` is above it all."""
     for a, b in zip(path[:-1], path[1:]):
         lo, hi = min(a[2], b[2]), max(a[2], b[2])
         if lo <= z <= hi and hi > lo:
             t = (z - a[2]) / (b[2] - a[2])
             return a[:2] + t * (b[:2] - a[:2])
+    if above and z > path[:, 2].max():
+        return path[np.argmax(path[:, 2]), :2]
     return None
+
+
+def _belly_keys(name: str, keys: list) -> list:
+    """The drawn keyframes of a muscle, moved onto its :data:`BELLIES` range
+    (scaled in z) where it has one."""
+    if name not in BELLIES:
+        return keys
+    lo, hi, _ = BELLIES[name]
+    z0, z1 = keys[0][0], keys[-1][0]
+    lo, hi = z0 if lo is None else lo, z1 if hi is None else hi
+    return [(lo + (k[0] - z0) * (hi - lo) / (z1 - z0), *k[1:]) for k in keys]
 
 
 def _buildable(region: np.ndarray, order: int) -> np.ndarray:
@@ -502,13 +602,14 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
             owner = np.zeros(sl.shape, np.uint8)
             depth = {}
             for i, (name, *_, keys) in enumerate(P.MUSCLES):
+                keys = _belly_keys(name, keys)
                 e = P._interp(keys, z)
                 if e is None:
                     continue
-                centres = [c for c in (_centre_at(paths[p], z) for p in parts[name])
-                           if c is not None]
+                centres = [c for c in (_centre_at(paths[p], z, BELLIES.get(
+                    name, (0, 0, None))[2] == "insertion") for p in parts[name]) if c is not None]
                 if centres:
-                    e[:2] = np.mean(centres, axis=0)
+                    e[:2] = np.mean(centres, axis=0) + CENTRE_OFFSETS.get(name, (0.0, 0.0))
                 f = P._taper(keys, z) * scale[name]
                 d = ((xx - e[0]) / (e[2] * f)) ** 2 + ((yy - e[1]) / (e[3] * f)) ** 2
                 win = d <= best
@@ -540,10 +641,13 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 if have > 0:
                     scale[t.name] *= float((targets[t.name] / have) ** GAIN)
     import dataclasses
-    tendons = tendon_paths(table, model, data)  # MyoLeg's, not the drawn phantom's
+    tendons, heads = tendon_paths(table, model, data)  # MyoLeg's, not the drawn phantom's
+    free = {n: f[2] for n, f in BELLIES.items()}
     table = dataclasses.replace(table, tissues=tuple(
-        dataclasses.replace(t, tendon=tendons.get(t.name)) if t.tendon else t
-        for t in table.tissues))
+        dataclasses.replace(t, tendon=tendons[t.name], origin_tendon=heads.get(t.name),
+                            insertion=None if free.get(t.name) == "insertion" else t.insertion,
+                            origin=None if free.get(t.name) == "origin" else t.origin)
+        if t.name in tendons else t for t in table.tissues))
     # from the first slice with tissue (MyoLeg's heel is above the drawn foot's sole)
     k0 = int(np.flatnonzero(labels.any(axis=(1, 2)))[0])
     volume = LabelVolume(labels[k0:], np.array([P.DZ, P.PIXEL, P.PIXEL]),

@@ -25,8 +25,17 @@ rest as the optimal fibre length, and 1 (:mod:`hybrid.muscles.fibres`).
 ``tendon`` (optional) continues a muscle's path past its insertion end:
 ``[[bone, [x, y, z]], ...]``, points fixed on bones (world coordinates at the
 volume's pose, m) through which its force reaches the last one's bone
-(:mod:`hybrid.muscles.tendons`); the belly's insertion end must then ride on
-a bone too (its ``insertion``).
+(:mod:`hybrid.muscles.tendons`); between two of them (or the belly's end and
+the first) an entry ``[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]]``
+is a cylinder on that bone through the point along the axis, which the path
+wraps on the side of the side point ``s`` where it would cut through it
+(MuJoCo's wrapping, which MyoLeg's paths use). With a tendon, ``insertion``
+names the bone the belly's lower end rides on, or is left out: the end is
+then free, a musculotendon junction held by the tissue round it, and the
+tendon's last point's bone is the insertion. ``origin_tendon`` is the same
+from the belly's upper (origin) end to the origin's attachment (the
+gastrocnemii's heads over the back of the knee); ``origin`` may then be
+left out.
 """
 
 from __future__ import annotations
@@ -34,6 +43,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+from typing import NamedTuple
+
+import numpy as np
 
 from ..rules import (Choice, Flag, InvalidValue, Maybe, Number, Rule, Text, Vector, check_fields,
                      show)
@@ -49,24 +61,56 @@ _NAME = Text(100, min_len=1)
 MAX_TENDON_POINTS = 16
 
 
+class TendonWrap(NamedTuple):
+    """A cylinder a tendon wraps: on ``bone``, through ``centre`` (m) along
+    ``axis``, of ``radius`` (m), the path going round on the side of ``side``
+    (a point, m)."""
+
+    bone: str
+    centre: tuple
+    radius: float
+    axis: tuple
+    side: tuple
+
+
 class TendonPath(Rule):
-    """A list of 1 to 16 ``[bone, [x, y, z]]`` points (m); a tuple of
-    ``(bone, (x, y, z))``."""
+    """A list of 1 to 16 ``[bone, [x, y, z]]`` points (m), with cylinders
+    ``[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]]`` between them;
+    a tuple of ``(bone, (x, y, z))`` and :class:`TendonWrap`."""
 
     _point = Vector(Number(-100.0, 100.0, unit="m"), 3)
+    _radius = Number(1e-4, 1.0, lo_open=True, unit="m")
 
     def describe(self) -> str:
         return (f"a list of 1 to {MAX_TENDON_POINTS} [bone, [x, y, z]] points (bone a name, "
-                f"x, y, z in m)")
+                f"x, y, z in m), ending with a point, with at most one cylinder "
+                f"[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]] before each (the "
+                f"side point at least a radius off its axis)")
 
     def __call__(self, value):
         if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_TENDON_POINTS:
             raise TypeError("")
         out = []
         for p in value:
-            if not isinstance(p, (list, tuple)) or len(p) != 2:
+            if not isinstance(p, (list, tuple)) or len(p) not in (2, 5):
                 raise TypeError("")
-            out.append((_NAME(p[0]), self._point(p[1])))
+            if len(p) == 2:
+                out.append((_NAME(p[0]), self._point(p[1])))
+                continue
+            if out and isinstance(out[-1], TendonWrap):
+                raise ValueError("")  # two cylinders in a row
+            w = TendonWrap(_NAME(p[0]), self._point(p[1]), self._radius(p[2]),
+                           self._point(p[3]), self._point(p[4]))
+            axis = np.asarray(w.axis, float)
+            if not np.linalg.norm(axis) > 0:
+                raise ValueError("")
+            off = np.subtract(w.side, w.centre)
+            off -= (off @ axis) / (axis @ axis) * axis
+            if np.linalg.norm(off) <= w.radius:
+                raise ValueError("")  # a side point inside the cylinder
+            out.append(w)
+        if isinstance(out[-1], TendonWrap):
+            raise ValueError("")
         return tuple(out)
 
 
@@ -89,8 +133,23 @@ class Tissue:
     # the normalised fibre length at the volume's pose (the Hill model's
     # operating point there); None: 1 (the pose is the optimal length)
     rest_fibre_length_norm: float | None = _f(None, Maybe(Number(0.3, 1.8)))
-    # the path past the insertion end: points on bones, to the attachment
+    # the path past the insertion end: points on bones (and cylinders between
+    # them), to the attachment
     tendon: tuple | None = _f(None, Maybe(TendonPath()))
+    # the same past the origin end, from the belly outward
+    origin_tendon: tuple | None = _f(None, Maybe(TendonPath()))
+
+    @property
+    def attachment(self) -> str | None:
+        """The bone the muscle's insertion force reaches: its tendon's last
+        point's, else its ``insertion``."""
+        return self.tendon[-1][0] if self.tendon else self.insertion
+
+    @property
+    def origin_attachment(self) -> str | None:
+        """The bone the muscle's origin force reaches: its origin tendon's
+        last point's, else its ``origin``."""
+        return self.origin_tendon[-1][0] if self.origin_tendon else self.origin
 
 
 #: the table's own keys besides ``tissues``
@@ -176,16 +235,19 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
         if t.kind == "muscle":
             if t.order is not None and t.order > 8:
                 raise ValueError(f"{where}: muscle polygons are 3- to 8-gons, got {t.order}")
-            if not t.origin or not t.insertion:
-                raise ValueError(f"{where}: a muscle needs 'origin' and 'insertion' bones")
+            if not (t.origin or t.origin_tendon) or not (t.insertion or t.tendon):
+                raise ValueError(f"{where}: a muscle needs 'origin' and 'insertion' bones "
+                                 f"(either may be left out where its tendon, 'origin_tendon' "
+                                 f"or 'tendon', is given)")
         labels.add(t.label)
         names.add(t.name)
         tissues.append(t)
     table = TissueTable(tuple(tissues), geometry.get("spacing_m"), geometry.get("origin_m"))
     bones = {b.name for b in table.bones}
     for m in table.muscles:
-        for end in (m.origin, m.insertion) + tuple(b for b, _ in m.tendon or ()):
-            if end not in bones:
+        for end in (m.origin, m.insertion) + tuple(
+                p[0] for p in (m.tendon or ()) + (m.origin_tendon or ())):
+            if end is not None and end not in bones:
                 raise ValueError(f"{source}, muscle {m.name!r}: bone {end!r} is not in the table "
                                  f"(bones: {', '.join(sorted(bones))})")
     if len(table.by_kind("fat")) > 1:

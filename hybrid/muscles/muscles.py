@@ -86,9 +86,12 @@ class MuscleSet:
             activation follows ``dynamics``), or None.
         hill: the Hill-type parameters (``(nmuscle,)`` arrays): the ``hill``
             model; None: eq. (4). The Hill model needs ``excitations``.
-        tendons: the paths past some bellies, ``[(muscle index, bodies (k,),
-            points (k, 3) m at the reference pose), ...]``, each from the
-            belly's insertion (lowest) node on (:mod:`hybrid.muscles.tendons`).
+        tendons: the paths past some bellies, ``[(muscle index, elements,
+            end), ...]`` (via points ``(body, (x, y, z))`` and cylinders
+            ``(body, centre, radius, axis, side)``, m at the reference pose),
+            each from the belly's insertion (lowest) node on, or its origin
+            (highest) node where ``end`` is ``"origin"``, which rides on a
+            bone or is free (:mod:`hybrid.muscles.tendons`).
         backend: the fibre force's implicit step: numba kernel or numpy.
     """
 
@@ -244,23 +247,32 @@ class MuscleSet:
         self.rest_length = self.path_lengths(model.vert_rest)
 
     def _tendons(self, paths) -> Tendons:
-        """:class:`Tendons` from ``[(muscle, bodies, points), ...]``: each starts
-        at its belly's lowest path node, which must ride on a bone."""
+        """:class:`Tendons` from ``[(muscle, elements, end), ...]``, each
+        element a via point ``(body, (x, y, z))`` or a cylinder ``(body,
+        centre, radius, axis, side)`` (:class:`hybrid.anatomy.table.TendonWrap`'s
+        fields): each starts at its belly's lowest path node (``end``
+        ``"insertion"``) or highest (``"origin"``), riding on a bone or free."""
         rest = self.fibres.ring @ self.model.vert_rest
-        muscle, end, adr, body, pts = [], [], [0], [], []
-        for m, bodies, points in paths:  # build time only
+        muscle, end, adr, body, pts, wraps = [], [], [0], [], [], []
+        for m, elements, side in paths:  # build time only
             nodes = np.flatnonzero(self.fibres.node_muscle == m)
-            node = nodes[np.argmin(rest[nodes, 2])]
-            if self.fibres.node_mass[node] > 0:
-                raise ValueError(f"muscle {self.names[m]!r}: its tendon starts at a belly end "
-                                 f"that does not ride on a bone; its ends must ride "
-                                 f"([anatomy] muscle_ends = 'rigid' or 'auto')")
+            pick = np.argmax if side == "origin" else np.argmin
+            node = nodes[pick(rest[nodes, 2])]
+            t = len(muscle)
             muscle.append(m)
             end.append(node)
-            body += list(bodies)
-            pts.append(np.asarray(points, float).reshape(-1, 3))
-            adr.append(adr[-1] + len(bodies))
-        return Tendons(muscle, end, adr, body, np.concatenate(pts), rest[end], self.nmuscle)
+            nvia = 0
+            for e in elements:
+                if len(e) == 2:
+                    body.append(e[0])
+                    pts.append(e[1])
+                    nvia += 1
+                else:
+                    b, centre, radius, axis, side = e
+                    wraps.append((t, nvia, b, centre, axis, radius, side))
+            adr.append(adr[-1] + nvia)
+        return Tendons(muscle, end, adr, body, np.reshape(pts, (-1, 3)), rest[end],
+                       self.nmuscle, wraps)
 
     # ------------------------------------------------------------------
     def _advance(self, t: float) -> None:
@@ -322,15 +334,18 @@ class MuscleSet:
             excess, t_rate, pull = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
                                                pts, pvel)
             length, rate = length + excess, rate + t_rate
+            # the end node's dL/dx is its belly's and its tendon's: the force
+            # and the implicit step's damping along it see the whole path (a
+            # free end sliding along its line changes no length)
+            path["g"][td.end_node] -= pull[0]
+            self._tendon_pull = pull
         tension, damping, stiffness = self.hill.tension(a, length, rate)
         self._step = (path, tension, damping, stiffness)
         self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
         self._node_force = self.fibres.node_forces(tension, path)
         if td is not None:
-            on_node, on_points = td.forces(tension, pull)
-            self._node_force[td.end_node] += on_node
             self.last_tendon_points = pts
-            self.last_tendon_loads = on_points
+            self.last_tendon_loads = td.forces(tension, pull)[1]
         return self.fibres.vertex_forces(self._node_force)
 
     def fibre_implicit(self, state: State, h: float) -> np.ndarray:
@@ -350,6 +365,9 @@ class MuscleSet:
             path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref)
         self.last_tension = tension + dt
         self._node_force = self._node_force + extra
+        if self.tendons is not None and self._tendons_pull:  # the extra tension on the tendons
+            self.last_tendon_loads = (self.last_tendon_loads
+                                      + self.tendons.forces(dt, self._tendon_pull)[1])
         return self.fibres.vertex_forces(extra)
 
     def slot_forces(self, state: State, control: Control, vert_pos=None) -> np.ndarray:

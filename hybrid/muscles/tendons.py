@@ -1,23 +1,45 @@
 """Tendons: a muscle's path past its belly, through points fixed on bones.
 
-A belly (:mod:`hybrid.muscles.fibres`) ends at the centroid of its insertion
-polygon, which rides on a bone. Where the tissue table gives a muscle a
-``tendon``, its path goes on from that end node through points fixed on
-bones (via points) to its attachment, the last one: the quadriceps' line
-from the patella to the tibia, which the belly itself cannot reach. The
-tendon is rigid and frictionless at its via points (OpenSim's path points,
-MuJoCo's spatial tendon sites), so:
+A belly (:mod:`hybrid.muscles.fibres`) ends at the centroids of its end
+polygons, which ride on bones or are free (a musculotendon junction held by
+the tissue round it). Where the tissue table gives a muscle a ``tendon``
+(past its insertion end) or an ``origin_tendon`` (past its origin end), its
+path goes on from that end node through points fixed on bones (via points)
+to its attachment, the last one: the quadriceps' line from the patella to
+the tibia, which the belly itself cannot reach, the hamstrings' from their
+junctions in the thigh to the tibia, the gastrocnemii's heads from the
+femur over the back of the knee. The tendon is rigid and frictionless at
+its via points (OpenSim's path points, MuJoCo's spatial tendon sites), so:
 
 * the muscle-tendon length is the belly's path plus the tendon's polyline
   ``L_t = sum_i |x_{i+1} - x_i|``; the fibre length of the Hill-type model
   follows it (a rigid tendon: ``l = L_belly + L_t - L_t(rest)``), and its
   rate ``sum_i u_i . (v_{i+1} - v_i)`` (``u_i`` the unit segment directions);
 * every point carries the tension's pull toward its neighbours,
-  ``T (u_i - u_{i-1})``: the end node ``T u_0`` (to its bone through its
-  riding vertices, with the belly's own force), the attachment ``-T u_last``,
+  ``T (u_i - u_{i-1})``: the end node ``T u_0`` (with the belly's own
+  force: to its bone through its riding vertices, or to the tissue of a
+  free end), the attachment ``-T u_last``,
   a via point the resultant of both sides (to their bones directly);
 * the path's moment arm about a joint (``-dL/dtheta``) is the moment of those
   unit pulls on the points the joint moves.
+
+A tendon may also wrap round a **cylinder** fixed on a bone between two of
+its points (MuJoCo's spatial-tendon wrapping, which MyoLeg's hamstrings and
+gastrocnemii use at the condyles): the path is the shortest that goes round
+the cylinder's centre the way the polyline through its side point does; it
+runs from the first point along its tangent to the cylinder, round it on a
+helix (a straight line on the unrolled surface), and off along the tangent
+to the second, or straight where that is shortest (:func:`circle_wraps`,
+the side rule of MuJoCo's newer ``mju_wrap``: on MyoLeg's own paths it gives
+MuJoCo 3.17's lengths to 1e-9 over the joints' ranges, a test; the older
+rule, which picks the tangent pair nearest the side point, sends a path
+starting close to the cylinder the long way round). The tangent points are
+the path's shortest, so (frictionless) the cylinder takes the tension's pull
+at them along the two tangents, and the rate and moment arms follow from
+those two points moving with the bone. A cylinder is carried as four points fixed on its bone (its centre, and one
+radius along its axis and two across): any point of the bone, a tangent
+point among them, is their affine combination, which gives its velocity and
+shares its load among them with the same force and moment.
 
 Nothing here is per vertex: a tendon has a handful of points, and all
 tendons are handled as flat arrays (one ``bincount`` per quantity).
@@ -34,44 +56,83 @@ class Tendons:
     """The scene's tendon paths.
 
     Args:
-        muscle: ``(ntendon,)`` muscle index of each tendon (one per muscle).
-        end_node: ``(ntendon,)`` its belly's insertion node (a path node of
-            :class:`~hybrid.muscles.fibres.FibrePaths`).
-        point_adr: ``(ntendon + 1,)`` where each tendon's points start in the
-            flat arrays below.
-        point_body: ``(npoint,)`` body index of every point.
-        point_rest: ``(npoint, 3)`` the points in the world at the reference
+        muscle: ``(ntendon,)`` muscle index of each tendon (a muscle may have
+            one past each end).
+        end_node: ``(ntendon,)`` the belly's end node it starts at (a path
+            node of :class:`~hybrid.muscles.fibres.FibrePaths`).
+        point_adr: ``(ntendon + 1,)`` where each tendon's via points start in
+            the flat arrays below.
+        point_body: ``(nvia,)`` body index of every via point.
+        point_rest: ``(nvia, 3)`` the via points in the world at the reference
             pose, m.
         rest_node: ``(ntendon, 3)`` the end nodes at rest, m.
         nmuscle: the scene's muscle count.
+        wraps: ``[(tendon, after, body, centre (3,), axis (3,), radius, side
+            (3,)), ...]``: a cylinder of ``radius`` (m) on body ``body``
+            through ``centre`` along ``axis`` (world at the reference pose),
+            wrapped on the side of the point ``side``, between the tendon's
+            via point ``after - 1`` (its end node when ``after`` is 0) and
+            via point ``after``; at most one per segment, its side point
+            outside it.
+
+    :attr:`point_body` and :attr:`point_rest` hold the via points and then
+    four points per cylinder: the points the bodies carry.
     """
 
     def __init__(self, muscle, end_node, point_adr, point_body, point_rest, rest_node,
-                 nmuscle: int):
+                 nmuscle: int, wraps=()):
         self.muscle = np.asarray(muscle, np.int64)
         self.end_node = np.asarray(end_node, np.int64)
         self.point_adr = np.asarray(point_adr, np.int64)
-        self.point_body = np.asarray(point_body, np.int64)
-        self.point_rest = np.asarray(point_rest, float).reshape(-1, 3)
+        via_body = np.asarray(point_body, np.int64)
+        via_rest = np.asarray(point_rest, float).reshape(-1, 3)
         self.nmuscle = nmuscle
         n = len(self.muscle)
+        nvia = len(via_body)
+        self._nvia = nvia
         counts = np.diff(self.point_adr)
         if n and (counts < 1).any():
             raise ValueError("a tendon needs at least one point past its belly")
-        #: ``(npoint,)`` tendon of every point, and of every segment (one per
-        #: point: the segment that ends at it)
-        self.point_tendon = np.repeat(np.arange(n), counts)
-        first = np.zeros(len(self.point_body), bool)
-        first[self.point_adr[:-1]] = True
-        self._first = first
-        last = np.zeros(len(self.point_body), bool)
-        last[self.point_adr[1:] - 1] = True
-        self._last = last
-        npt = len(self.point_body)
-        # each segment's start in ``[points; end nodes]``: the previous point,
-        # or (a tendon's first) its end node
-        self._start = np.where(first, npt + self.point_tendon, np.arange(npt) - 1)
-        self._next = np.flatnonzero(~last)  # points followed by another
+        via_tendon = np.repeat(np.arange(n), counts)
+        # the knots: the via points, then the end nodes; each tendon's
+        # segments join its end node and via points in order
+        start = np.where(np.isin(np.arange(nvia), self.point_adr[:-1]),
+                         nvia + via_tendon, np.arange(nvia) - 1)
+        wrapped = np.zeros(nvia, bool)
+        frames_body, frames_rest, self._wrap_radius, wrap_tendon = [], [], [], []
+        self._wrap_span = np.zeros((len(wraps), 2), np.int64)
+        for w, (t, after, body, centre, axis, radius, side) in enumerate(wraps):
+            if not (0 <= t < n and 0 <= after < counts[t]):
+                raise ValueError(f"wrap {w}: tendon {t} has no via point {after}")
+            k = self.point_adr[t] + after
+            if wrapped[k]:
+                raise ValueError(f"wrap {w}: its segment already has a cylinder")
+            wrapped[k] = True
+            self._wrap_span[w] = start[k], k
+            centre, axis, side = (np.asarray(v, float) for v in (centre, axis, side))
+            axis = axis / np.linalg.norm(axis)
+            across = (side - centre) - ((side - centre) @ axis) * axis
+            if np.linalg.norm(across) <= radius:
+                raise ValueError(f"wrap {w}: its side point lies inside the cylinder "
+                                 f"(radius {radius} m); put it outside, on the side the path "
+                                 f"goes round")
+            e1 = across / np.linalg.norm(across)
+            e2 = np.cross(axis, e1)
+            frames_body += [body] * 4
+            frames_rest += [centre, centre + radius * axis, centre + radius * e1,
+                            centre + radius * e2]
+            self._wrap_radius.append(float(radius))
+            wrap_tendon += [t] * 4
+        self._wrap_radius = np.array(self._wrap_radius)
+        self.nwrap = len(wraps)
+        self._seg_start, self._seg_end = start[~wrapped], np.flatnonzero(~wrapped)
+        self._seg_tendon = via_tendon[~wrapped]
+        #: ``(npoint,)`` body and rest position of every point the bodies carry
+        self.point_body = np.concatenate([via_body, np.asarray(frames_body, np.int64)])
+        self.point_rest = np.concatenate([via_rest, np.reshape(frames_rest, (-1, 3))])
+        #: ``(npoint,)`` tendon of every point
+        self.point_tendon = np.concatenate([via_tendon, np.asarray(wrap_tendon, np.int64)])
+        self._wrap_tendon = np.asarray(wrap_tendon[::4], np.int64)
         self.rest_length = np.zeros(n)
         self.rest_length = self.lengths(np.asarray(rest_node, float).reshape(-1, 3),
                                         self.point_rest)
@@ -79,50 +140,100 @@ class Tendons:
     def __len__(self) -> int:
         return len(self.muscle)
 
-    def _segments(self, node_pos, points):
-        """``(start (npoint, 3), vector (npoint, 3))``: the segment that ends at
-        each point (from the end node for a tendon's first point)."""
-        start = np.concatenate([points, node_pos])[self._start]
-        return start, points - start
+    def _paths(self, node_pos, points, node_vel=None, point_vel=None):
+        """The paths now: ``(length (ntendon,), rate (ntendon,) or None, pull
+        on the knots (nvia + ntendon, 3), pull on the cylinders' points
+        (4 nwrap, 3))``."""
+        n, nvia = len(self.muscle), self._nvia
+        knots = np.concatenate([points[:nvia], node_pos])
+        kvel = None if node_vel is None else np.concatenate([point_vel[:nvia], node_vel])
+        seg = knots[self._seg_end] - knots[self._seg_start]
+        dist = np.sqrt(np.einsum("ij,ij->i", seg, seg))
+        u = seg / np.where(dist > 0, dist, 1.0)[:, None]
+        length = np.bincount(self._seg_tendon, dist, n).astype(float)  # float if empty
+        pull = np.zeros((len(knots), 3))
+        np.add.at(pull, self._seg_start, u)
+        np.add.at(pull, self._seg_end, -u)
+        rate = None
+        if kvel is not None:
+            rate = np.bincount(self._seg_tendon, np.einsum(
+                "ij,ij->i", u, kvel[self._seg_end] - kvel[self._seg_start]), n).astype(float)
+        frame_pull = np.zeros((4 * self.nwrap, 3))
+        if self.nwrap:
+            self._wrap_paths(knots, kvel, points[nvia:], None if kvel is None
+                             else point_vel[nvia:], length, rate, pull, frame_pull)
+        return length, rate, pull, frame_pull
+
+    def _wrap_paths(self, knots, kvel, frames, fvel, length, rate, pull, frame_pull):
+        """Add the wrapped segments' lengths, rates and pulls (in place)."""
+        r = self._wrap_radius
+        f = frames.reshape(-1, 4, 3)
+        c = f[:, 0]
+        basis = (f[:, 1:] - c[:, None]) / r[:, None, None]  # rows: axis, e1, e2
+        a_w, b_w = knots[self._wrap_span[:, 0]], knots[self._wrap_span[:, 1]]
+        a = np.einsum("wkj,wj->wk", basis, a_w - c)  # (axial, x, y)
+        b = np.einsum("wkj,wj->wk", basis, b_w - c)
+        side = np.column_stack([r, np.zeros_like(r)])
+        on, t1, t2, arc = circle_wraps(a[:, 1:], b[:, 1:], r, side)
+        l0 = np.linalg.norm(a[:, 1:] - t1, axis=1)
+        l1 = np.linalg.norm(b[:, 1:] - t2, axis=1)
+        total = np.where(on, l0 + arc + l1, 1.0)
+        z1 = a[:, 0] + (b[:, 0] - a[:, 0]) * l0 / total
+        z2 = a[:, 0] + (b[:, 0] - a[:, 0]) * (l0 + arc) / total
+        # the tangent points' affine weights on the four points, and their places
+        w1 = np.column_stack([1.0 - (z1 + t1[:, 0] + t1[:, 1]) / r, z1 / r, t1[:, 0] / r,
+                              t1[:, 1] / r])
+        w2 = np.column_stack([1.0 - (z2 + t2[:, 0] + t2[:, 1]) / r, z2 / r, t2[:, 0] / r,
+                              t2[:, 1] / r])
+        p1 = np.einsum("wk,wkj->wj", w1, f)
+        p2 = np.einsum("wk,wkj->wj", w2, f)
+        # wrapped: a -> p1, the helix, p2 -> b; otherwise straight a -> b
+        p1 = np.where(on[:, None], p1, b_w)
+        p2 = np.where(on[:, None], p2, a_w)
+        s_in, s_out = p1 - a_w, b_w - p2
+        d_in = np.sqrt(np.einsum("ij,ij->i", s_in, s_in))
+        d_out = np.where(on, np.sqrt(np.einsum("ij,ij->i", s_out, s_out)), 0.0)
+        u_in = s_in / np.where(d_in > 0, d_in, 1.0)[:, None]
+        u_out = np.where(on[:, None], s_out / np.where(d_out > 0, d_out, 1.0)[:, None], 0.0)
+        helix = np.where(on, np.sqrt(arc**2 + (z2 - z1) ** 2), 0.0)
+        length += np.bincount(self._wrap_tendon, d_in + helix + d_out, len(length))
+        np.add.at(pull, self._wrap_span[:, 0], u_in)
+        np.add.at(pull, self._wrap_span[:, 1], -u_out - np.where(on[:, None], 0.0, u_in))
+        fp = frame_pull.reshape(-1, 4, 3)
+        fp -= np.where(on[:, None, None], w1[:, :, None] * u_in[:, None], 0.0)
+        fp += w2[:, :, None] * u_out[:, None]
+        if rate is not None:
+            fv = fvel.reshape(-1, 4, 3)
+            va, vb = kvel[self._wrap_span[:, 0]], kvel[self._wrap_span[:, 1]]
+            v1 = np.where(on[:, None], np.einsum("wk,wkj->wj", w1, fv), vb)
+            v2 = np.einsum("wk,wkj->wj", w2, fv)
+            rate += np.bincount(self._wrap_tendon, np.einsum("ij,ij->i", u_in, v1 - va)
+                                + np.einsum("ij,ij->i", u_out, vb - v2), len(rate))
+
+    def _split(self, pull, frame_pull):
+        """``(node (ntendon, 3), points (npoint, 3))`` from the knots' pulls."""
+        return pull[self._nvia:], np.concatenate([pull[:self._nvia], frame_pull])
 
     def lengths(self, node_pos, points) -> np.ndarray:
-        """``(ntendon,)`` polyline lengths, m, from the end nodes' positions
+        """``(ntendon,)`` path lengths, m, from the end nodes' positions
         ``(ntendon, 3)`` and the points' ``(npoint, 3)``."""
-        _, seg = self._segments(node_pos, points)
-        return np.bincount(self.point_tendon, np.sqrt(np.einsum("ij,ij->i", seg, seg)),
-                           len(self.muscle))
+        return self._paths(node_pos, points)[0]
 
     def pulls(self, node_pos, points):
         """``(node (ntendon, 3), points (npoint, 3))``: the unit-tension pulls,
         ``-dL/dx``, at these positions."""
-        _, seg = self._segments(node_pos, points)
-        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        return self._pulls(seg / np.where(length > 0, length, 1.0)[:, None])
-
-    def _pulls(self, u):
-        """The pulls from the segments' unit directions ``u``: toward the
-        previous point (-u of the segment ending at it), toward the next (+u
-        of the segment after it); the end node's along its tendon's first."""
-        pull_pts = -u
-        pull_pts[self._next] += u[self._next + 1]
-        return u[self._first], pull_pts
+        _, _, pull, frame_pull = self._paths(node_pos, points)
+        return self._split(pull, frame_pull)
 
     def geometry(self, node_pos, node_vel, points, point_vel):
         """``(excess (nmuscle,) m, rate (nmuscle,) m/s, pull)``: each muscle's
         tendon length over its rest length, its rate, and the unit-tension
         pulls (``pull = (node (ntendon, 3), points (npoint, 3))``, the force on
         each point per newton of tension, ``-dL/dx``)."""
-        n = len(self.muscle)
-        _, seg = self._segments(node_pos, points)
-        length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
-        u = seg / np.where(length > 0, length, 1.0)[:, None]
-        vstart = np.concatenate([point_vel, node_vel])[self._start]
-        rate_seg = np.einsum("ij,ij->i", u, point_vel - vstart)
-        excess = np.zeros(self.nmuscle)
-        rate = np.zeros(self.nmuscle)
-        excess[self.muscle] = np.bincount(self.point_tendon, length, n) - self.rest_length
-        rate[self.muscle] = np.bincount(self.point_tendon, rate_seg, n)
-        return excess, rate, self._pulls(u)
+        length, rate_t, pull, frame_pull = self._paths(node_pos, points, node_vel, point_vel)
+        excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
+        rate = np.bincount(self.muscle, rate_t, self.nmuscle)
+        return excess, rate, self._split(pull, frame_pull)
 
     def forces(self, tension: np.ndarray, pull):
         """``(node (ntendon, 3), points (npoint, 3))``: the forces of the
@@ -138,3 +249,55 @@ class Tendons:
         on = moved[self.point_body]
         m = cross_rows(points[on] - point, pull_pts[on]) @ axis
         return np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
+
+
+def _crossing(p, q, r, s) -> np.ndarray:
+    """``(n,)`` whether the 2-D segments ``p -> q`` and ``r -> s`` (rows) cross."""
+    d1, d2 = q - p, s - r
+    det = d2[:, 1] * d1[:, 0] - d2[:, 0] * d1[:, 1]
+    ok = np.abs(det) > 1e-14
+    det = np.where(ok, det, 1.0)
+    e = p - r
+    a = (d2[:, 0] * e[:, 1] - d2[:, 1] * e[:, 0]) / det
+    b = (d1[:, 0] * e[:, 1] - d1[:, 1] * e[:, 0]) / det
+    return ok & (a >= 0) & (a <= 1) & (b >= 0) & (b <= 1)
+
+
+def _winding(p, q) -> np.ndarray:
+    """``(n,)`` the signed angle from ``p`` to ``q`` about the origin (rows of
+    2-D points), in (-pi, pi]."""
+    return np.arctan2(p[:, 0] * q[:, 1] - p[:, 1] * q[:, 0], np.einsum("ij,ij->i", p, q))
+
+
+def circle_wraps(a, b, radius, side):
+    """Paths from ``a`` to ``b`` round circles at the origin (rows: 2-D
+    points outside them, ``radius (n,)``, ``side (n, 2)`` a point on the side
+    the path goes round): ``(on (n,) bool, t1 (n, 2), t2 (n, 2), arc (n,))``,
+    whether the path wraps, the tangent points from ``a`` and to ``b`` and the
+    arc length between them. MuJoCo's rule (3.x ``mju_wrap`` with a side
+    site): the path is the shortest one that winds round the centre as the
+    polyline ``a -> side -> b`` does; it wraps where that is not the straight
+    segment (the segment meets the circle, or winds the other way), unless
+    the two tangents would cross."""
+    r2 = radius**2
+    la, lb = np.einsum("ij,ij->i", a, a), np.einsum("ij,ij->i", b, b)
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    on = (la >= r2) & (lb >= r2) & (dd > 1e-14)
+    s = np.clip(-np.einsum("ij,ij->i", d, a) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    near = a + s[:, None] * d
+    clear = np.einsum("ij,ij->i", near, near) > r2
+    wind = _winding(a, side) + _winding(side, b)
+    on &= ~clear | (np.abs(wind - _winding(a, b)) >= np.pi)
+    ccw = wind > 0  # counterclockwise round the centre
+    qa = np.sqrt(np.maximum(la - r2, 0.0))
+    qb = np.sqrt(np.maximum(lb - r2, 0.0))
+    la, lb = np.where(la > 0, la, 1.0), np.where(lb > 0, lb, 1.0)
+    sign = np.where(ccw, -1.0, 1.0)  # the tangent pair that turns that way
+    t1 = np.column_stack([a[:, 0] * r2 + sign * radius * a[:, 1] * qa,
+                          a[:, 1] * r2 - sign * radius * a[:, 0] * qa]) / la[:, None]
+    t2 = np.column_stack([b[:, 0] * r2 - sign * radius * b[:, 1] * qb,
+                          b[:, 1] * r2 + sign * radius * b[:, 0] * qb]) / lb[:, None]
+    on &= ~_crossing(a, t1, b, t2)
+    arc = radius * np.abs(wind - _winding(a, t1) - _winding(t2, b))
+    return on, t1, t2, np.where(on, arc, 0.0)
