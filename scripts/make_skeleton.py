@@ -1,5 +1,5 @@
 """Write the leg's MJCF model (models/leg.xml, bone meshes inline) from
-the phantom: bones, joint centres, de Leva inertia with the knee_flexion
+the default anatomy (MyoLeg-based): bones, joint centres, de Leva inertia with the knee_flexion
 scene's soft-tissue split. Open it with ``python -m mujoco.viewer --mjcf=models/leg.xml``.
 
     python scripts/make_skeleton.py [--out models/leg.xml]

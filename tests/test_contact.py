@@ -142,9 +142,11 @@ def test_bad_contact_settings_are_refused():
 
 
 def _held(angle: float, contact: bool):
-    """The knee driven passively to ``angle`` over 0.5 s and held (to 0.7 s)."""
+    """The knee driven passively to ``angle`` over 0.5 s and held (to 0.7 s),
+    on the drawn phantom (its crease the deeper: 32 skin vertices > 1 mm inside
+    the skin without contact, against MyoLeg-based anatomy's 3)."""
     from hybrid.report.moment_arms import sweep_scene
-    sc = sweep_scene("knee_flexion", angle, 0.5)
+    sc = sweep_scene("knee_flexion_drawn", angle, 0.5)
     mat = dataclasses.replace(sc.materials, tissue_contact=contact)
     return dataclasses.replace(sc, materials=mat).with_overrides(duration=0.7)
 

@@ -75,8 +75,9 @@ def test_a_rigidly_driven_shank_is_not_dragged_by_the_tissue_damping():
     """The knee driven at 6.3 rad/s, no muscle active: the moment of the damping
     forces about the knee axis, sampled over the swing, is a small fraction of
     what absolute (mass-proportional) damping applies in the same states (~10 N
-    m: the drag the issue measured on the swinging shank)."""
-    sc = load_scene("knee_flexion")
+    m: the drag the issue measured on the swinging shank, on the drawn
+    phantom)."""
+    sc = load_scene("knee_flexion_drawn")
     sc = dataclasses.replace(
         sc, activation=dataclasses.replace(sc.activation, muscles="none"),
         body=dataclasses.replace(sc.body, drive="kinematic",

@@ -176,15 +176,22 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
         p = fib.ring @ sim.state.vert_pos
         seg = np.linalg.norm(p[fib.seg_b] - p[fib.seg_a], axis=1)
         length = np.bincount(fib.seg_muscle, seg, m.nmuscle)
+        if m.tendons is not None:  # and the tendons' paths past the bellies
+            td = m.tendons
+            pts = sim.attached_points(sim._att_body[sim._tendon_at], sim._att_local[sim._tendon_at])[0]
+            length += np.bincount(td.muscle, td.lengths(m._tendon_ring @ sim.state.vert_pos, pts)
+                                  - td.rest_length, m.nmuscle)
         for i in m.active:
             f = fr["tension"][i]
             assert abs(fr["force_at_insertion"][i] / fr["force_at_origin"][i] - 1) < 0.05
             assert abs(fr["force_at_insertion"][i] / f - 1) < 0.10
             h = m.hill
-            ln = 1.0 + (length[i] - h.l_rest[i]) / h.l_opt[i]
+            ln = h.norm_rest[i] + (length[i] - h.l_rest[i]) / h.l_opt[i]
             want = h.f0[i] * (active_force_length(ln) + passive_force_length(ln))
             assert f == pytest.approx(want, rel=0.05)
-        assert fr["tension"][m.active].sum() > 3000  # ~4,600 N of F0 at these lengths
+        # measured 4,340 N at 0 deg (near their optimal lengths) and 2,210 N at 30
+        # (the semimembranosus' 6.9-cm fibres down to 0.53 of it)
+        assert fr["tension"][m.active].sum() > (3000 if angle == 0.0 else 1500)
 
 
 def test_knee_keeps_muscle_and_fat_volumes():

@@ -161,7 +161,7 @@ def test_tendon_paths_are_myolegs_sites(posed):
         bones = [b for b, _ in points[name]]
         assert set(bones) == {"tibia"} and len(bones) >= 2
         z = [p[2] for _, p in points[name]]
-        assert z[0] > 0.54 > 0.47 > z[-1]  # from above the knee line to the tuberosity
+        assert z[0] > 0.52 > 0.47 > z[-1]  # the patella's centre, then the tuberosity
     (bone, p), = points["soleus"]
     assert bone == "foot" and p[1] < -0.04  # behind the ankle
     hamstrings = [n for n, f in M.BELLIES.items() if f[2] == "insertion"]
@@ -215,7 +215,7 @@ def test_myoleg_phantom_muscles_are_sized_to_their_targets(shipped, posed):
 def test_the_knee_scene_runs_on_it():
     from hybrid.scene import load_scene
     from hybrid.solvers import make_simulator
-    sim = make_simulator(load_scene("knee_flexion_myoleg").with_overrides(duration=0.15))
+    sim = make_simulator(load_scene("knee_flexion").with_overrides(duration=0.15))
     for _ in range(150):
         sim.step()
     assert np.degrees(sim.angle) > 20  # the hamstrings flex it
@@ -227,7 +227,7 @@ def test_its_free_ends_need_the_hill_model():
 
     from hybrid.assembly import assemble
     from hybrid.scene import load_scene
-    sc = load_scene("knee_flexion_myoleg")
+    sc = load_scene("knee_flexion")
     paper = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
                                                                   muscle_model="paper"))
     with pytest.raises(ValueError, match="ends free, on its tendon"):
@@ -240,7 +240,7 @@ def test_its_moment_arms_are_myolegs(tmp_path):
     the thigh over MyoLeg's sites and condyle cylinders) within 1 cm of
     MyoLeg's at every angle, the muscles crossing the ankle within 0.5 cm."""
     from hybrid.report.moment_arms import run_moment_arms, worst_differences
-    rows = run_moment_arms("knee_flexion_myoleg", tmp_path, joints=("knee", "ankle"))
+    rows = run_moment_arms("knee_flexion", tmp_path, joints=("knee", "ankle"))
     knee, ankle = worst_differences(rows, "knee"), worst_differences(rows, "ankle")
     for m in ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
               "semitendinosus"):

@@ -27,6 +27,15 @@ def knee_run(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="module")
+def drawn_run(tmp_path_factory):
+    """The drawn phantom's knee: its hamstrings' bellies run the whole thigh."""
+    path = tmp_path_factory.mktemp("run") / "drawn.h5"
+    run_scene(load_scene("knee_flexion_drawn").with_overrides(duration=0.02), out=path,
+              progress=False)
+    return path
+
+
 def saturated(img, colour):
     r, g, b = (img[..., i].astype(int) for i in range(3))
     if colour == "red":
@@ -42,8 +51,8 @@ def stage_for(path, colormap):
     return f, topo, Stage(topo, 320, 240, colormap)
 
 
-def test_contracting_muscle_shows_through_the_fat(knee_run):
-    f, topo, st = stage_for(knee_run, "none")
+def test_contracting_muscle_shows_through_the_fat(drawn_run):
+    f, topo, st = stage_for(drawn_run, "none")
     try:
         st.update(f["tissue/vert_pos"][0].astype(float), f["bodies/pos"][0], f["bodies/rot"][0])
         img = st.render("side")

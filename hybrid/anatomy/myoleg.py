@@ -224,7 +224,12 @@ def tendon_paths(table, model=None, data=None) -> dict:
     tendon (the quadriceps, the muscles crossing the ankle) and those whose
     lower end :data:`BELLIES` makes free; above its upper end's height for
     those whose upper end it makes free (the gastrocnemii's heads). A
-    cylinder goes to one of a muscle's tendons only."""
+    cylinder goes to one of a muscle's tendons only. MyoLeg's patella turns
+    ~1.1 times the knee angle about the knee centre; ours is a point on the
+    tibia (as the drawn phantom's), so a path over the patella goes over its
+    centre of mass rather than over MyoLeg's sites on its front: those, 5.5
+    cm in front of the knee axis and turning with the tibia, gave the vasti
+    arms 1.5-2 cm above MyoLeg's, the centre (4.6 cm) within ~1 cm."""
     from . import phantom as P
     from .table import TendonWrap
     model, data = standing(model, data)
@@ -249,6 +254,10 @@ def tendon_paths(table, model=None, data=None) -> dict:
         return TendonWrap(bone_of(model.geom_bodyid[g]), r5(centre),
                           float(round(model.geom_size[g, 0], 5)), r5(axis), r5(sp))
 
+    patella = int(model.geom_bodyid[model.geom("patella_r").id])
+    import trimesh
+    v, f, _ = bone_meshes(model, data)["patella"]
+    centre = r5(trimesh.Trimesh(v, f, process=False).center_mass)
     insertion, origin = {}, {}
     for t in table.muscles:
         free = BELLIES.get(t.name, (None, None, None))[2]
@@ -272,8 +281,12 @@ def tendon_paths(table, model=None, data=None) -> dict:
             origin[t.name] = tuple(entry(e) for e in reversed(elements[:taken]))
         if t.tendon or free == "insertion":
             below = first_below(keys[t.name][0][0])
-            insertion[t.name] = tuple(entry(e)
-                                      for e in elements[max(site_at[below - 1] + 1, taken):])
+            path = [entry(e) for e in elements[max(site_at[below - 1] + 1, taken):]]
+            on_patella = [i for i, e in enumerate(elements[max(site_at[below - 1] + 1, taken):])
+                          if e[0] == "site" and model.site_bodyid[e[1]] == patella]
+            if on_patella:  # over the patella's centre, not its front (see PATELLA)
+                path = path[:on_patella[0]] + [("tibia", centre)] + path[on_patella[-1] + 1:]
+            insertion[t.name] = tuple(path)
     return insertion, origin
 
 
