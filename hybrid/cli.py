@@ -65,11 +65,11 @@ def _scene_input(name) -> str | None:
 
 
 def _cmd_build(args) -> int:
-    from .anatomy import BuildSettings, build_tissues, load_table, load_volume, phantom_paths
+    from .anatomy import BuildSettings, build_tissues, load_table, load_volume, source_paths
     from .anatomy.export import export_meshes, slice_overlay
 
     if args.labels is None:
-        vol_path, tab_path = phantom_paths()
+        vol_path, tab_path = source_paths(args.anatomy)
         tab_path = args.tissues or tab_path
     else:
         vol_path = args.labels
@@ -301,9 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quiet", action="store_true", help="no progress bar; only warnings")
     rp.set_defaults(func=_cmd_report)
     b = sub.add_parser("build", help="build the tissue model from a label volume",
-                       description="Build tissue cells from a label volume (the shipped phantom "
+                       description="Build tissue cells from a label volume (a shipped phantom "
                        "when LABELS is left out); print the counts beside the paper's Table 1.")
     b.add_argument("labels", nargs="?", help="label volume (.h5, .nii, .nii.gz or .npy)")
+    b.add_argument("--anatomy", choices=("myoleg", "phantom"), default="myoleg",
+                   help="the shipped phantom built when LABELS is left out: the MyoLeg-based "
+                   "one (default) or the drawn one")
     b.add_argument("--tissues", help="tissue table (JSON)")
     b.add_argument("--slice-step", type=build["slice_step"], default=5,
                    help="use every K-th slice (default 5)")

@@ -236,7 +236,7 @@ def test_without_the_constraint_the_volumes_drift():
 def test_hill_parameters_come_from_the_table():
     from hybrid.assembly import assemble
     from hybrid.scene import load_scene
-    sm = assemble(load_scene("knee_flexion"))
+    sm = assemble(load_scene("knee_flexion_drawn"))  # the drawn table's Rajagopal/Ward values
     m = sm.muscles
     f0 = dict(zip(m.names, m.hill.f0))
     assert f0["semimembranosus"] == 2201.0 and f0["biceps_femoris_long"] == 1313.0
@@ -299,7 +299,7 @@ def test_rest_fibre_length_from_the_table(tmp_path):
         parse_table(data)
     from hybrid.scene import load_scene
     from hybrid.assembly import assemble
-    sm = assemble(load_scene("knee_flexion"))
+    sm = assemble(load_scene("knee_flexion_drawn"))  # on the drawn phantom's table
     m = sm.muscles
     assert (m.hill.norm_rest == 1.0).all()
     tm = dataclasses.replace(sm.tissue, table=table)

@@ -26,7 +26,7 @@ def test_build_json_counts():
 
 
 def test_build_writes_meshes_and_overlay(tmp_path):
-    run("scripts/build_tissues.py", "--slice-step", "10", "--out", str(tmp_path), "--format", "obj")
+    run("scripts/build_tissues.py", "--out", str(tmp_path), "--format", "obj")
     assert (tmp_path / "slices.png").stat().st_size > 1000
     assert (tmp_path / "skin.obj").exists() and (tmp_path / "bone_femur.obj").exists()
 

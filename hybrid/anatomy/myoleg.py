@@ -661,6 +661,16 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                             insertion=None if free.get(t.name) == "insertion" else t.insertion,
                             origin=None if free.get(t.name) == "origin" else t.origin)
         if t.name in tendons else t for t in table.tissues))
+    # every muscle's architecture MyoLeg's (F0, optimal fibre length, the
+    # normalised fibre length at the standing pose): its hamstrings' optimal
+    # lengths (0.12 m the long head's and the semimembranosus') are longer
+    # than Ward 2009's the drawn phantom takes (0.098, 0.069)
+    arch = hill_architecture(table, model, data)
+    table = dataclasses.replace(table, tissues=tuple(
+        dataclasses.replace(t, max_isometric_force=round(arch[t.name][0], 2),
+                            optimal_fibre_length=round(arch[t.name][1], 4),
+                            rest_fibre_length_norm=round(arch[t.name][2], 3), pcsa=None)
+        if t.name in arch else t for t in table.tissues))
     # from the first slice with tissue (MyoLeg's heel is above the drawn foot's sole)
     k0 = int(np.flatnonzero(labels.any(axis=(1, 2)))[0])
     volume = LabelVolume(labels[k0:], np.array([P.DZ, P.PIXEL, P.PIXEL]),
