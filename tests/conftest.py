@@ -45,3 +45,12 @@ def column_model(ncell=4, n_gon=4, k=50.0, cell_mass=0.01, gravity=(0, 0, 0),
     for j in range(ncell):
         b.add_cell(np.concatenate([rings[j], rings[j + 1]]), k, cell_mass)
     return b.finalize()
+
+
+def short_run(tmp_path_factory, scene: str, duration: float):
+    """A results file of the first ``duration`` s of a shipped scene."""
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    path = tmp_path_factory.mktemp("run") / f"{scene}.h5"
+    run_scene(load_scene(scene).with_overrides(duration=duration), out=path, progress=False)
+    return path

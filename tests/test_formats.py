@@ -14,17 +14,15 @@ from hybrid.cli import main
 from hybrid.export import export_opensim
 from hybrid.formats.storage import read_table, write_storage
 from hybrid.results import open_results
-from hybrid.run import run_scene
 from hybrid.scene import load_scene
+
+from conftest import short_run
 
 
 @pytest.fixture(scope="module")
 def knee_run(tmp_path_factory):
     """A short knee_flexion run (the hamstrings, 28 muscles, fat)."""
-    path = tmp_path_factory.mktemp("knee") / "knee.h5"
-    run_scene(load_scene("knee_flexion").with_overrides(duration=0.2), out=path,
-              progress=False)
-    return path
+    return short_run(tmp_path_factory, "knee_flexion", 0.2)
 
 
 # -- labelled results ----------------------------------------------------------

@@ -17,23 +17,20 @@ from hybrid.results import open_file
 from hybrid.run import run_scene
 from hybrid.scene import load_scene
 
+from conftest import short_run
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def knee_run(tmp_path_factory):
-    path = tmp_path_factory.mktemp("run") / "knee.h5"
-    run_scene(load_scene("knee_flexion").with_overrides(duration=0.02), out=path, progress=False)
-    return path
+    return short_run(tmp_path_factory, "knee_flexion", 0.02)
 
 
 @pytest.fixture(scope="module")
 def drawn_run(tmp_path_factory):
     """The drawn phantom's knee: its hamstrings' bellies run the whole thigh."""
-    path = tmp_path_factory.mktemp("run") / "drawn.h5"
-    run_scene(load_scene("knee_flexion_drawn").with_overrides(duration=0.02), out=path,
-              progress=False)
-    return path
+    return short_run(tmp_path_factory, "knee_flexion_drawn", 0.02)
 
 
 def saturated(img, colour):
