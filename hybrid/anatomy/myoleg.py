@@ -201,6 +201,17 @@ BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
 CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.005, -0.012)}
 
 
+#: bellies laid round MyoLeg's femur as the drawn phantom lays them round its
+#: own (their drawn centres moved by the shift between the two femurs'
+#: centroids at each height), not on MyoLeg's paths: the quadriceps' four
+#: lines run within 3 cm of each other in front of the femur, and bellies
+#: centred on them split each other (the vastus intermedius' centroids
+#: jumped 11 cm sideways between slices and its path, straightening as the
+#: knee bent, shortened where it should lengthen)
+ROUND_THE_FEMUR = ("rectus_femoris", "vastus_lateralis", "vastus_medialis",
+                   "vastus_intermedius")
+
+
 def _bone_of_bodies(model) -> dict:
     """``{MyoLeg body: phantom bone}``, the patella's body as the tibia (as
     the drawn phantom's: MyoLeg's patella turns with the knee, ~1.1 times its
@@ -602,6 +613,12 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     scale = {m[0]: 1.0 for m in P.MUSCLES}
     orders = {t.label: t.order for t in table.tissues}
     disk = np.hypot(*np.mgrid[-8:9, -8:9]) * P.PIXEL <= fat_thickness
+    # MyoLeg's femur against the drawn one, per slice (None off the drawn femur)
+    femur_shift = []
+    for k, z in enumerate(zs):
+        drawn, mask = P._interp(P.BONES["femur"], z), bones["femur"][k]
+        femur_shift.append(None if drawn is None or not mask.any() else
+                           np.array([xx[mask].mean(), yy[mask].mean()]) - drawn[:2])
     for round_ in range(rounds):
         labels = np.zeros((len(zs), len(grid), len(grid)), np.uint8)
         for k, z in enumerate(zs):
@@ -621,7 +638,10 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                     continue
                 centres = [c for c in (_centre_at(paths[p], z, BELLIES.get(
                     name, (0, 0, None))[2] == "insertion") for p in parts[name]) if c is not None]
-                if centres:
+                if name in ROUND_THE_FEMUR:
+                    if femur_shift[k] is not None:
+                        e[:2] += femur_shift[k]
+                elif centres:
                     e[:2] = np.mean(centres, axis=0) + CENTRE_OFFSETS.get(name, (0.0, 0.0))
                 f = P._taper(keys, z) * scale[name]
                 d = ((xx - e[0]) / (e[2] * f)) ** 2 + ((yy - e[1]) / (e[3] * f)) ** 2
