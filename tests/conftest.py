@@ -47,10 +47,11 @@ def column_model(ncell=4, n_gon=4, k=50.0, cell_mass=0.01, gravity=(0, 0, 0),
     return b.finalize()
 
 
-def short_run(tmp_path_factory, scene: str, duration: float):
-    """A results file of the first ``duration`` s of a shipped scene."""
+def short_run(tmp_path_factory, scene: str, duration: float, stem: str | None = None):
+    """A results file (``STEM.h5``, default the scene's name) of the first
+    ``duration`` s of a shipped scene."""
     from hybrid.run import run_scene
     from hybrid.scene import load_scene
-    path = tmp_path_factory.mktemp("run") / f"{scene}.h5"
+    path = tmp_path_factory.mktemp("run") / f"{stem or scene}.h5"
     run_scene(load_scene(scene).with_overrides(duration=duration), out=path, progress=False)
     return path

@@ -22,7 +22,7 @@ from conftest import short_run
 @pytest.fixture(scope="module")
 def knee_run(tmp_path_factory):
     """A short knee_flexion run (the hamstrings, 28 muscles, fat)."""
-    return short_run(tmp_path_factory, "knee_flexion", 0.2)
+    return short_run(tmp_path_factory, "knee_flexion", 0.2, stem="knee")
 
 
 # -- labelled results ----------------------------------------------------------
