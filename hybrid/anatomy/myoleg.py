@@ -11,13 +11,16 @@ rotation, so meshes keep their orientation) and the shift that puts
 MyoLeg's knee (the ``tibia_r`` body's origin, where its knee coordinate
 turns) on the phantom's.
 
-What is here is the first part of building the phantom from MyoLeg (issue
-11): the bones (:func:`bone_meshes`, :func:`slice_bones`) and the muscles'
-paths (:func:`muscle_paths`: each MyoLeg tendon's sites at the standing
-pose). Growing the 28 muscles' bellies around those paths, the fat and the
-skin, and the skeleton's frames and joints from MyoLeg are not done yet;
-the shipped phantom is still the drawn one. ``myo-sim`` is the ``myoleg``
-extra (the test extra installs it).
+From it the default anatomy is generated (:func:`make_myoleg_phantom`,
+committed as ``assets/myoleg_labels.h5`` / ``myoleg_tissues.json``): the
+bones (:func:`bone_meshes`, :func:`slice_bones`), each muscle's belly
+painted round its path (:func:`muscle_paths`, as MuJoCo wraps it) and sized
+to its architecture (:func:`volume_targets`, :func:`hill_architecture`),
+its tendons MyoLeg's path past the belly (:func:`tendon_paths`,
+:data:`BELLIES`), the fat and the skin; the skeleton takes its joint
+centres and axes (:data:`LANDMARKS`, :data:`AXES`). ``myo-sim`` is the
+``myoleg`` extra (the test extra installs it); only generating the files
+and the moment-arm report need it, not running on them.
 """
 
 from __future__ import annotations
@@ -579,19 +582,24 @@ CORE = 0.3
 
 def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=None, data=None):
     """``(LabelVolume, TissueTable)``: the drawn phantom's slices, tissues and
-    belly extents with MyoLeg's anatomy where it has one (an experiment on the
-    way to issue 11, not the shipped phantom):
+    belly extents (moved where :data:`BELLIES` says) with MyoLeg's anatomy
+    where it has one (the default anatomy):
 
     * bones: MyoLeg's, sliced (:func:`slice_bones`);
-    * muscles: each belly over the z range of its drawn keyframes, its
-      cross-section the drawn ellipse's shape and taper, centred at each
-      height on MyoLeg's path (the mean of its parts' paths), and scaled,
-      over ``rounds`` paintings, to its volume target
-      (:func:`volume_targets`; the pectineus, which MyoLeg lacks, keeps its
-      drawn centre and size); each pixel to the muscle it is deepest in,
-      never to a bone, each region made star-shaped as the drawn phantom's;
+    * muscles: each belly over the z range of its drawn keyframes (or its
+      :data:`BELLIES` range), its cross-section the drawn ellipse's shape
+      and taper, centred at each height on MyoLeg's path (the mean of its
+      parts' paths; :data:`CENTRE_OFFSETS`; the quadriceps round the femur,
+      :data:`ROUND_THE_FEMUR`), and scaled, over ``rounds`` paintings, to its
+      volume target (:func:`volume_targets`; the pectineus, which MyoLeg
+      lacks, keeps its drawn centre and size); each pixel to the muscle it
+      is deepest in, never to a bone, each region made star-shaped as the
+      drawn phantom's;
     * fat: ``fat_thickness`` round the convex hull of bone and muscle in each
-      slice; the skin its outer edge.
+      slice; the skin its outer edge;
+    * the table: the tendons MyoLeg's paths past the bellies
+      (:func:`tendon_paths`; free ends where :data:`BELLIES` makes them),
+      every muscle's architecture MyoLeg's (:func:`hill_architecture`).
 
     Deterministic. The drawn phantom's painting (:mod:`hybrid.anatomy.phantom`)
     is reused; only the sources differ."""
