@@ -293,3 +293,36 @@ def test_cylinder_wraps_give_myolegs_lengths(posed):
                 wrapped += int(data.ten_wrapnum[t] > len(sites))
     M.standing(model, data)
     assert checked > 500 and wrapped > 250
+
+
+def test_paths_lengthen_as_their_moment_arms_say():
+    """The knee swept passively 0-90 deg: every muscle with a tendon changes
+    its path's length (belly and tendons, through the free ends and the
+    wrapped cylinders) by minus its excursion arm integrated over the sweep,
+    within 1 cm (measured: < 0.05 cm, the medial gastrocnemius 0.47): the
+    moment arms the report compares are the paths' own."""
+    from hybrid.report.moment_arms import sweep_scene
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(sweep_scene("knee_flexion", 90.0, ramp_s=0.6))
+    m = sim.sm.muscles
+    at = sim._tendon_at
+
+    def lengths():
+        points = sim.attached_points(sim._att_body[at], sim._att_local[at])[0]
+        return m.path_lengths(sim.state.vert_pos, points)
+
+    l0, theta = lengths(), [sim.angle]
+    arms = [sim.frame(False)["muscle"]["excursion_arm"][:, 0]]
+    for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
+        sim.step()
+        theta.append(sim.angle)
+        arms.append(sim.frame(False)["muscle"]["excursion_arm"][:, 0])
+    assert np.degrees(theta[-1]) == pytest.approx(90.0, abs=0.5)
+    want = -np.trapezoid(np.array(arms), np.array(theta), axis=0)
+    got = lengths() - l0
+    with_tendon = sorted(set(m.names[i] for i in m.tendons.muscle))
+    for name in with_tendon:
+        i = m.names.index(name)
+        assert abs(got[i] - want[i]) < 0.01, (name, got[i], want[i])
+    crossing = [n for n in with_tendon if abs(want[m.names.index(n)]) > 0.02]
+    assert len(crossing) == 10  # hamstrings, quadriceps, gastrocnemii: 3-8 cm each
