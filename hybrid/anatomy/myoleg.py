@@ -228,7 +228,7 @@ def _bone_of_bodies(model) -> dict:
     return out
 
 
-def tendon_paths(table, model=None, data=None) -> dict:
+def tendon_paths(table, model=None, data=None, meshes: dict | None = None) -> dict:
     """``({muscle: (entry, ...)}, {muscle: (entry, ...)})``: the tissue
     table's ``tendon`` and ``origin_tendon`` (via points ``(bone, (x, y,
     z))`` and :class:`~hybrid.anatomy.table.TendonWrap` cylinders, from the
@@ -243,7 +243,8 @@ def tendon_paths(table, model=None, data=None) -> dict:
     tibia (as the drawn phantom's), so a path over the patella goes over its
     centre of mass rather than over MyoLeg's sites on its front: those, 5.5
     cm in front of the knee axis and turning with the tibia, gave the vasti
-    arms 1.5-2 cm above MyoLeg's, the centre (4.6 cm) within ~1 cm."""
+    arms 1.5-2 cm above MyoLeg's, the centre (4.6 cm) within ~1 cm.
+    ``meshes``: :func:`bone_meshes`' result, if the caller has it."""
     from . import phantom as P
     from .table import TendonWrap
     model, data = standing(model, data)
@@ -268,9 +269,9 @@ def tendon_paths(table, model=None, data=None) -> dict:
         return TendonWrap(bone_of(model.geom_bodyid[g]), r5(centre),
                           float(round(model.geom_size[g, 0], 5)), r5(axis), r5(sp))
 
-    patella = int(model.geom_bodyid[model.geom("patella_r").id])
     import trimesh
-    v, f, _ = bone_meshes(model, data)["patella"]
+    patella = int(model.geom_bodyid[model.geom("patella_r").id])
+    v, f, _ = (meshes or bone_meshes(model, data))["patella"]
     centre = r5(trimesh.Trimesh(v, f, process=False).center_mass)
     insertion, origin = {}, {}
     for t in table.muscles:
@@ -294,11 +295,11 @@ def tendon_paths(table, model=None, data=None) -> dict:
             taken = site_at[first_below(keys[t.name][-1][0])]
             origin[t.name] = tuple(entry(e) for e in reversed(elements[:taken]))
         if t.tendon or free == "insertion":
-            below = first_below(keys[t.name][0][0])
-            path = [entry(e) for e in elements[max(site_at[below - 1] + 1, taken):]]
-            on_patella = [i for i, e in enumerate(elements[max(site_at[below - 1] + 1, taken):])
+            tail = elements[max(site_at[first_below(keys[t.name][0][0]) - 1] + 1, taken):]
+            path = [entry(e) for e in tail]
+            on_patella = [i for i, e in enumerate(tail)
                           if e[0] == "site" and model.site_bodyid[e[1]] == patella]
-            if on_patella:  # over the patella's centre, not its front (see PATELLA)
+            if on_patella:  # over the patella's centre, not its front (above)
                 path = path[:on_patella[0]] + [("tibia", centre)] + path[on_patella[-1] + 1:]
             insertion[t.name] = tuple(path)
     return insertion, origin
@@ -613,7 +614,8 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     zs = np.round(np.arange(P.Z0, P.Z1 + P.DZ / 2, P.DZ), 6)
     grid = phantom_grid()
     yy, xx = np.meshgrid(grid, grid, indexing="ij")
-    bones = slice_bones(zs, bone_meshes(model, data), grid, grid)
+    meshes = bone_meshes(model, data)
+    bones = slice_bones(zs, meshes, grid, grid)
     paths = muscle_paths(model, data)
     parts = muscle_parts(table)
     targets = volume_targets(table, model)
@@ -621,6 +623,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     scale = {m[0]: 1.0 for m in P.MUSCLES}
     orders = {t.label: t.order for t in table.tissues}
     disk = np.hypot(*np.mgrid[-8:9, -8:9]) * P.PIXEL <= fat_thickness
+    belly_keys = {m[0]: _belly_keys(m[0], m[-1]) for m in P.MUSCLES}
     # MyoLeg's femur against the drawn one, per slice (None off the drawn femur)
     femur_shift = []
     for k, z in enumerate(zs):
@@ -639,18 +642,20 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
             best = np.full(sl.shape, 1.0)
             owner = np.zeros(sl.shape, np.uint8)
             depth = {}
-            for i, (name, *_, keys) in enumerate(P.MUSCLES):
-                keys = _belly_keys(name, keys)
+            for i, (name, *_) in enumerate(P.MUSCLES):
+                keys = belly_keys[name]
                 e = P._interp(keys, z)
                 if e is None:
                     continue
-                centres = [c for c in (_centre_at(paths[p], z, BELLIES.get(
-                    name, (0, 0, None))[2] == "insertion") for p in parts[name]) if c is not None]
                 if name in ROUND_THE_FEMUR:
                     if femur_shift[k] is not None:
                         e[:2] += femur_shift[k]
-                elif centres:
-                    e[:2] = np.mean(centres, axis=0) + CENTRE_OFFSETS.get(name, (0.0, 0.0))
+                else:
+                    above = BELLIES.get(name, (0, 0, None))[2] == "insertion"
+                    centres = [c for c in (_centre_at(paths[p], z, above) for p in parts[name])
+                               if c is not None]
+                    if centres:
+                        e[:2] = np.mean(centres, axis=0) + CENTRE_OFFSETS.get(name, (0.0, 0.0))
                 f = P._taper(keys, z) * scale[name]
                 d = ((xx - e[0]) / (e[2] * f)) ** 2 + ((yy - e[1]) / (e[3] * f)) ** 2
                 win = d <= best
@@ -682,7 +687,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 if have > 0:
                     scale[t.name] *= float((targets[t.name] / have) ** GAIN)
     import dataclasses
-    tendons, heads = tendon_paths(table, model, data)  # MyoLeg's, not the drawn phantom's
+    tendons, heads = tendon_paths(table, model, data, meshes)  # MyoLeg's, not the drawn's
     free = {n: f[2] for n, f in BELLIES.items()}
     table = dataclasses.replace(table, tissues=tuple(
         dataclasses.replace(t, tendon=tendons[t.name], origin_tendon=heads.get(t.name),

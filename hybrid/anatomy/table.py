@@ -47,6 +47,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..elastic.geometry import across_axis
+
 from ..rules import (Choice, Flag, InvalidValue, Maybe, Number, Rule, Text, Vector, check_fields,
                      show)
 from ..rules import field as _f
@@ -104,9 +106,7 @@ class TendonPath(Rule):
             axis = np.asarray(w.axis, float)
             if not np.linalg.norm(axis) > 0:
                 raise ValueError("")
-            off = np.subtract(w.side, w.centre)
-            off -= (off @ axis) / (axis @ axis) * axis
-            if np.linalg.norm(off) <= w.radius:
+            if np.linalg.norm(across_axis(w.side, w.centre, axis)) <= w.radius:
                 raise ValueError("")  # a side point inside the cylinder
             out.append(w)
         if isinstance(out[-1], TendonWrap):

@@ -36,6 +36,14 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
+def across_axis(point, centre, axis) -> np.ndarray:
+    """``(3,)`` the part of ``point - centre`` across the line through
+    ``centre`` along ``axis`` (any length but zero)."""
+    off = np.subtract(point, centre).astype(float)
+    axis = np.asarray(axis, float)
+    return off - (off @ axis) / (axis @ axis) * axis
+
+
 def rigid_velocities(pos, body, vel, omega, origin) -> np.ndarray:
     """``(n, 3)`` velocity at ``pos (n, 3)`` of the rigid motion of each point's
     body: ``vel[b] + omega[b] x (pos - origin[b])``, ``b = body (n,)``

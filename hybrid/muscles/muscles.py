@@ -365,7 +365,7 @@ class MuscleSet:
             path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref)
         self.last_tension = tension + dt
         self._node_force = self._node_force + extra
-        if self.tendons is not None and self._tendons_pull:  # the extra tension on the tendons
+        if self._tendons_pull:  # the extra tension on the tendons
             self.last_tendon_loads = (self.last_tendon_loads
                                       + self.tendons.forces(dt, self._tendon_pull)[1])
         return self.fibres.vertex_forces(extra)

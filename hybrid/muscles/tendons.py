@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..elastic.geometry import cross_rows
+from ..elastic.geometry import across_axis, cross_rows
 
 
 class Tendons:
@@ -109,9 +109,9 @@ class Tendons:
                 raise ValueError(f"wrap {w}: its segment already has a cylinder")
             wrapped[k] = True
             self._wrap_span[w] = start[k], k
-            centre, axis, side = (np.asarray(v, float) for v in (centre, axis, side))
+            centre, axis = np.asarray(centre, float), np.asarray(axis, float)
             axis = axis / np.linalg.norm(axis)
-            across = (side - centre) - ((side - centre) @ axis) * axis
+            across = across_axis(side, centre, axis)
             if np.linalg.norm(across) <= radius:
                 raise ValueError(f"wrap {w}: its side point lies inside the cylinder "
                                  f"(radius {radius} m); put it outside, on the side the path "
