@@ -513,7 +513,9 @@ def assemble(scene: Scene) -> SceneModel:
             excitations = Excitations(times, np.tile(level[:, None], (1, len(active))),
                                       list(active), f"scene {scene.name!r}: [activation]")
         info["max_isometric_force_n"] = float(hill.f0.sum())
-    tendons = [(i, [(bidx[body_of_bone[p[0]]], *p[1:]) for p in path], end)
+    motion_names, motions = _coupled_motions(tm.table, body_defs, hinges, body_of_bone, bidx)
+    tendons = [(i, [(bidx[body_of_bone[p[0]]], *p[1:-1],
+                     motion_names.index(p[-1]) if p[-1] is not None else -1) for p in path], end)
                for i, n in enumerate(chosen)
                for path, end in ((tm.table.get(n).tendon, "insertion"),
                                  (tm.table.get(n).origin_tendon, "origin"))
@@ -522,7 +524,7 @@ def assemble(scene: Scene) -> SceneModel:
                         hinges, _muscle_bodies(tm.table, chosen, body_of_bone, bidx), schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
-                        scene.simulation.backend, tendons, vert_frame_body)
+                        scene.simulation.backend, tendons, vert_frame_body, motions)
     kinds = np.array([tm.table.tissues[i].kind for i in tm.cell_tissue[cell_index]])
     info.update(ncell=cm.ncell, nvert=cm.nvert, nkin=cm.nkin,
                 elastic_mass_kg=float(cm.vert_mass[cm.free_vert].sum()),
@@ -537,6 +539,24 @@ def assemble(scene: Scene) -> SceneModel:
                       body_origin=body_origin, vert_body=vert_body, vert_local=vert_local,
                       vert_frame_body=vert_frame_body,
                       hinges=hinges, muscles=muscles, pins=pins, cell_kind=kinds, info=info)
+
+
+def _coupled_motions(table, body_defs: list, hinges: list, body_of_bone: dict, bidx: dict):
+    """``(names, [(body, joint, angles (rad), affine), ...])``: the table's
+    coupled motions for :class:`~hybrid.muscles.motions.MovingPoints`, each
+    joint as its index among the moving ``hinges`` (-1: a skeleton joint the
+    scene welds). ValueError for a joint the skeleton does not have."""
+    joints = {d.joint.name for d in body_defs if d.joint is not None}
+    moving = [h.name for h in hinges]
+    names, out = [], []
+    for name, m in table.coupled_motions.items():
+        if m.joint not in joints:
+            raise ValueError(f"tissue table: coupled_motions {name}: joint {m.joint!r} is not "
+                             f"the skeleton's (joints: {', '.join(sorted(joints))})")
+        names.append(name)
+        out.append((bidx[body_of_bone[m.bone]], moving.index(m.joint) if m.joint in moving else -1,
+                    np.radians(m.angles_deg), np.asarray(m.affine, float)))
+    return names, out
 
 
 def _hinges(body_defs: list, settings: dict) -> list[Hinge]:

@@ -86,13 +86,16 @@ class HybridSimulator(SimulatorBase):
 
     def apply_tissue_forces(self, force_b: np.ndarray, moment_b: np.ndarray) -> None:
         """Step 3: each body's resultant (force, moment about the world origin,
-        ``(nbody, 3)``) at the body's CoM into ``qfrc_applied``."""
+        ``(nbody, 3)``) at the body's CoM into ``qfrc_applied``, and the
+        joints' share of the tendon points' coupled motions."""
         m, d = self.model, self.data
         com = d.xipos[self._bodies]
         torque = moment_b - cross_rows(com, force_b)
         d.qfrc_applied[:] = 0.0
         for i, bid in enumerate(self._bodies):  # a handful of bodies
             mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)
+        # the tendon points' loads through their own (coupled) motion
+        d.qfrc_applied[self._dadr] += self._moving_torque
         self.joint_qfrc = d.qfrc_applied[self._dadr].copy()
 
     def _before_tissue(self, prescribed) -> None:

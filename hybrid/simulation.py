@@ -59,6 +59,7 @@ from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_c
 from .elastic.contact import TissueContact
 from .elastic.forces import SlotForces
 from .elastic.geometry import cross_rows, rigid_velocities
+from .muscles.motions import MovingPoints
 from .elastic.partition import stiff_cells
 
 
@@ -160,6 +161,16 @@ class SimulatorBase(abc.ABC):
         self._att_body, self._att_local = np.concatenate(bodies), np.concatenate(local)
         self._tendon_at = slice(start, len(self._att_body))
         self._att_load = np.zeros((len(self._att_body), 3))
+        # tendon points that move on their bones as a joint turns (coupled
+        # motions), and their generalized force through that motion in the
+        # last step (N m per joint, part of the tissue's)
+        self._moving = None
+        if td is not None and (td.point_motion >= 0).any():
+            self._moving = MovingPoints(sm.muscles.motions, td.point_motion, td.point_rest,
+                                        sm.body_origin[td.point_body])
+            self._moving_at = start + self._moving.index
+        self._moving_torque = np.zeros(len(sm.hinges))
+        self._moving_along = None
         # the last step's loads on the distal bones, kept to split its hinge
         # torque by tissue (:meth:`torque_parts`): where they acted (the start
         # of its last substep) and the projected constraints' share
@@ -340,6 +351,42 @@ class SimulatorBase(abc.ABC):
                + r[:, :, 2] * local[:, 2:3])
         return origin[body] + rel, vel[body] + cross_rows(omega[body], rel)
 
+    def _place_moving(self, poses):
+        """Put the tendon points on coupled motions where their joints' angles
+        now say (on their bodies); ``(nmoving, 3)`` their world rates per
+        radian of those joints, or None where none move."""
+        if self._moving is None:
+            return None
+        local, rate = self._moving.local(self.angles)
+        self._att_local[self._moving_at] = local
+        return np.einsum("nij,nj->ni", poses[0][self._att_body[self._moving_at]], rate)
+
+    def _add_moving_velocity(self, vel, index, along) -> None:
+        """Add the moving points' own velocity (``along`` times their joints'
+        rates) to ``vel[index]`` in place."""
+        j = self._moving.joint
+        on = j >= 0
+        vel[index[on]] += along[on] * self.velocities[j[on]][:, None]
+
+    def tendon_points(self, poses=None):
+        """``(points (npoint, 3), velocities (npoint, 3), own)``: the tendons'
+        points now (world), coupled motions included; ``own``: per joint,
+        ``(index, rate (k, 3))`` the points moving on their bodies with it
+        and their world rates per radian (None where none move)."""
+        poses = self.body_poses() if poses is None else poses
+        along = self._place_moving(poses)
+        at = self._tendon_at
+        x, xv = self.attached_points(self._att_body[at], self._att_local[at], poses)
+        if along is None:
+            return x, xv, None
+        self._add_moving_velocity(xv, self._moving.index, along)
+        return x, xv, self._own_by_joint(along)
+
+    def _own_by_joint(self, along):
+        """Per joint ``(index into the tendon points, rate)`` of its moving points."""
+        j = self._moving.joint
+        return [(self._moving.index[j == k], along[j == k]) for k in range(len(self.sm.hinges))]
+
     def riding_vertices(self, poses=None) -> tuple[np.ndarray, np.ndarray]:
         """``(nkin, 3)`` positions and velocities of the riding vertices, from the bones."""
         return self.attached_points(self._kin_body, self._kin_local, poses)
@@ -354,8 +401,11 @@ class SimulatorBase(abc.ABC):
             r = rot[self._wrap_body]
             self.wrapping.place(origin[self._wrap_body] + r @ self._wrap_local[0],
                                 r @ self._wrap_local[1])
-        # riding vertices and pin points: one set of points fixed on bodies
+        # riding vertices, pin and tendon points: one set of points on bodies
+        along = self._moving_along = self._place_moving(poses)
         x, xv = self.attached_points(self._att_body, self._att_local, poses)
+        if along is not None:
+            self._add_moving_velocity(xv, self._moving_at, along)
         nkin = self.sm.cell.nkin
         p, v = x[:nkin], xv[:nkin]
         st, ctrl = self.state, self.control
@@ -414,6 +464,9 @@ class SimulatorBase(abc.ABC):
                 wrap_reaction += st.contact_force
         load /= self.substeps
         self._constraint_load = constraint / self.substeps
+        if along is not None:
+            self._moving_torque = self._moving.joint_torques(load[self._moving_at], along,
+                                                             len(self.sm.hinges))
         if pins is not None:
             self.last_pin_force = load[nkin:nkin + npin].copy()
             self.last_pin_point = pp
@@ -466,10 +519,12 @@ class SimulatorBase(abc.ABC):
         frames = self.joint_frames(poses)
         pin = None if pins is None or self.last_pin_force is None else (
             self.last_pin_force, self.last_pin_point, pins.muscle, pins.body, pins.end)
-        tendon = self.attached_points(self._att_body[self._tendon_at],
-                                      self._att_local[self._tendon_at], poses)[0]
+        tendon, _, own = self.tendon_points(poses)
+        if own is not None:  # the rates now, and where the last loads acted
+            own = list(zip(own, self._own_by_joint(self._moving_along)
+                           if self._moving_along is not None else own))
         meas = m.measure(self.state, self.control, frames, pin, load_pos=self._load_pos,
-                         tendon_points=tendon)
+                         tendon_points=tendon, tendon_own=own)
         excitation, activation = m.levels(self.time)
         length = m.path_lengths(self.state.vert_pos, tendon)
         if m.hill is not None:
@@ -559,7 +614,8 @@ class SimulatorBase(abc.ABC):
         prescribed = self.prescribed_state(self.time + self.dt)
         self._before_tissue(prescribed)
         force_b, moment_b = self.advance_tissue()  # steps 1-3
-        self.last_tissue_torques = self.tissue_joint_torques(force_b, moment_b)
+        self.last_tissue_torques = (self.tissue_joint_torques(force_b, moment_b)
+                                    + self._moving_torque)
         if prescribed is None:
             self.last_external_torques = self.external_torques(self.time)
         self._advance_bones(force_b, moment_b, prescribed)  # step 4

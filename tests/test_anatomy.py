@@ -393,3 +393,42 @@ def test_tendon_paths_with_cylinders_and_free_ends_in_the_table():
         parse_table({"tissues": bones + [dict(muscle, origin_tendon=[["pelvis", [0, 0, 1]]])]})
     with pytest.raises(ValueError, match="needs 'origin' and 'insertion'"):
         parse_table({"tissues": bones + [dict(muscle, tendon=None)]})
+
+
+def test_coupled_motions_in_the_table():
+    """Tendon points and cylinders may name a coupled motion (a trailing
+    name); the table writes and reads them back; a motion that is not the
+    identity at 0 deg, lacks 0, names another bone, or is not there is
+    refused naming it."""
+    from hybrid.anatomy.table import TendonPoint, TendonWrap
+    bones = [{"label": 1, "name": "femur", "kind": "bone"},
+             {"label": 2, "name": "tibia", "kind": "bone"}]
+    eye = [1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0]
+    shifted = eye[:9] + [0.0, 0.01, 0.0]
+    motion = {"bone": "tibia", "joint": "knee", "angles_deg": [-10, 0, 10, 20],
+              "affine": [shifted, eye, shifted, shifted]}
+    wrap = ["tibia", [0.0, 0.0, 0.5], 0.035, [1.0, 0.0, 0.0], [0.0, -0.08, 0.48], "roll"]
+    muscle = {"label": 3, "name": "m", "kind": "muscle", "origin": "femur",
+              "tendon": [wrap, ["tibia", [0.0, -0.03, 0.47], "roll"], ["tibia", [0, 0, 0.4]]]}
+    table = parse_table({"tissues": bones + [muscle], "coupled_motions": {"roll": motion}})
+    m = table.get("m")
+    assert isinstance(m.tendon[0], TendonWrap) and m.tendon[0].motion == "roll"
+    assert m.tendon[1] == TendonPoint("tibia", (0.0, -0.03, 0.47), "roll")
+    assert m.tendon[2].motion is None and m.attachment == "tibia"
+    assert table.coupled_motions["roll"].angles_deg == (-10.0, 0.0, 10.0, 20.0)
+    assert parse_table(table.to_json()) == table  # JSON round trip
+    assert len(table.to_json()["tissues"][2]["tendon"][2]) == 2  # no trailing null
+    for bad, why in ((dict(motion, affine=[eye, shifted, eye, eye]), "identity"),
+                     (dict(motion, angles_deg=[5, 10, 15, 20]), "must include 0"),
+                     (dict(motion, angles_deg=[0, 10, 5, 20]), "angles_deg"),
+                     (dict(motion, affine=[eye, eye]), "one entry per angle"),
+                     (dict(motion, bone="foot"), "bone 'foot' is not in the table"),
+                     (dict(motion, extra=1), "exactly")):
+        with pytest.raises(ValueError, match=why):
+            parse_table({"tissues": bones + [muscle], "coupled_motions": {"roll": bad}})
+    with pytest.raises(ValueError, match="coupled motion 'slide'"):
+        parse_table({"tissues": bones + [dict(muscle, tendon=[["tibia", [0, 0, 0.4], "slide"]])],
+                     "coupled_motions": {"roll": motion}})
+    with pytest.raises(ValueError, match="put it on that bone"):
+        parse_table({"tissues": bones + [dict(muscle, tendon=[["femur", [0, 0, 0.4], "roll"]])],
+                     "coupled_motions": {"roll": motion}})

@@ -178,7 +178,7 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
         length = np.bincount(fib.seg_muscle, seg, m.nmuscle)
         if m.tendons is not None:  # and the tendons' paths past the bellies
             td = m.tendons
-            pts = sim.attached_points(sim._att_body[sim._tendon_at], sim._att_local[sim._tendon_at])[0]
+            pts = sim.tendon_points()[0]
             length += np.bincount(td.muscle, td.lengths(m._tendon_ring @ sim.state.vert_pos, pts)
                                   - td.rest_length, m.nmuscle)
         for i in m.active:
@@ -249,8 +249,9 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     """The recorded excursion moment arm against central differences: turn the
     shank's and foot's vertices (riding ones by their bone, free ones by their
     frame body) and tendon points by +-dtheta about the knee axis (the thigh's
-    held) and measure the muscle-tendon path lengths; 0 for a muscle that does
-    not cross the knee (it turns whole)."""
+    held), the points on the knee's coupled motions along them too, and
+    measure the muscle-tendon path lengths; 0 for a muscle that does not
+    cross the knee (it turns whole)."""
     from hybrid.report.isometric import hold_scene
     from hybrid.simulation import rotation_about
     from hybrid.solvers import make_simulator
@@ -263,9 +264,10 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     distal = np.flatnonzero(sm.hinge.distal[sm.vert_frame_body])
     (p,), (axis,) = sim.joint_frames()
     td = m.tendons
-    tendon_body = sim._att_body[sim._tendon_at]
-    pts = sim.attached_points(tendon_body, sim._att_local[sim._tendon_at])[0]
-    moved = sm.hinge.distal[tendon_body]
+    pts, _, own = sim.tendon_points()
+    moved = sm.hinge.distal[td.point_body]
+    own_at, own_rate = own[0]
+    assert len(own_at) > 20  # the knee-crossing paths' far-side points
     e = 1e-6
     lengths = []
     for sign in (1, -1):
@@ -273,6 +275,7 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
         y, q = x.copy(), pts.copy()
         y[distal] = p + (x[distal] - p) @ r.T
         q[moved] = p + (pts[moved] - p) @ r.T
+        q[own_at] += sign * e * own_rate
         lengths.append(m.path_lengths(y, q))
     want = np.where(m.crosses[:, 0], -(lengths[0] - lengths[1]) / (2 * e), 0.0)
     np.testing.assert_allclose(fr["excursion_arm"][:, 0], want, atol=1e-6)

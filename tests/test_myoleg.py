@@ -138,12 +138,14 @@ def test_the_drawn_phantoms_myoleg_architecture_is_myolegs(posed):
 
 
 def test_tendon_paths_are_myolegs_sites(posed):
-    """The MyoLeg phantom's tendons: the quadriceps' from their patellar sites
+    """The MyoLeg phantom's tendons: the quadriceps' over their patellar sites
     to the tibia, the triceps surae's one site on the calcaneus, the other
     ankle muscles' over their sites on the tibia to the foot; the
     gastrocnemii's heads round the cylinder behind the knee to the femur; the
-    hamstrings' from their free ends
-    (BELLIES) over MyoLeg's sites, round its cylinders at the condyles."""
+    hamstrings' from their free ends (BELLIES) over MyoLeg's sites, round its
+    cylinders at the condyles. The knee-crossing paths' points on the knee's
+    far side from the belly follow its coupled motions; the ankle muscles'
+    stay fixed."""
     from hybrid.anatomy.phantom import TENDONS, phantom_table
     from hybrid.anatomy.table import TendonWrap
     paths, heads = M.tendon_paths(phantom_table(), *posed)
@@ -151,28 +153,93 @@ def test_tendon_paths_are_myolegs_sites(posed):
     assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral"}
     for name, head in heads.items():  # round the cylinder behind the knee to the femur
         assert isinstance(head[0], TendonWrap) and head[0].bone == "tibia"
-        assert head[-1][0] == "femur" and head[-1][1][2] > 0.52
+        assert head[0].motion is None  # on the belly's side
+        assert head[-1].bone == "femur" and head[-1].point[2] > 0.52
+        assert head[-1].motion == M.FEMUR_MOTION
     points = {m: [e for e in p if not isinstance(e, TendonWrap)] for m, p in paths.items()}
     for m in ("tibialis_anterior", "peroneus_longus", "tibialis_posterior"):
         # over the retinaculum or a malleolus (MyoLeg's sites on the tibia) to the foot
-        assert points[m][0][0] == "tibia" and points[m][-1][0] == "foot", m
-        assert all(p[2] < 0.2 for _, p in points[m])  # below the bellies' ends
+        assert points[m][0].bone == "tibia" and points[m][-1].bone == "foot", m
+        assert all(p.point[2] < 0.2 and p.motion is None for p in points[m])
     for name in ("vastus_lateralis", "rectus_femoris"):
-        bones = [b for b, _ in points[name]]
-        assert set(bones) == {"tibia"} and len(bones) >= 2
-        z = [p[2] for _, p in points[name]]
-        assert z[0] > 0.52 > 0.47 > z[-1]  # the patella's centre, then the tuberosity
-    (bone, p), = points["soleus"]
-    assert bone == "foot" and p[1] < -0.04  # behind the ankle
-    hamstrings = [n for n, f in M.BELLIES.items() if f[2] == "insertion"]
+        *patella, tuberosity = points[name]
+        assert len(patella) >= 2 and all(p.bone == "tibia" and p.motion == "knee_patella"
+                                         and p.point[2] > 0.5 for p in patella)
+        assert tuberosity.motion == "knee_tibia" and tuberosity.point[2] < 0.47
+    (soleus,) = points["soleus"]
+    assert soleus.bone == "foot" and soleus.point[1] < -0.04  # behind the ankle
+    hamstrings = ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
+                  "semitendinosus")
     for name in hamstrings:
-        assert all(b == "tibia" and z < 0.5 for b, (_, _, z) in points[name])
+        assert all(p.bone == "tibia" and p.point[2] < 0.5 and p.motion == "knee_tibia"
+                   for p in points[name])
     wraps = {m: [e for e in paths[m] if isinstance(e, TendonWrap)] for m in hamstrings}
     assert not wraps["biceps_femoris_long"]  # MyoLeg's long head wraps nothing
     for name in ("semimembranosus", "semitendinosus"):
         (w,) = wraps[name]  # the condyles' cylinder on the tibia, its side behind
         assert w.bone == "tibia" and 0.03 < w.radius < 0.05 and abs(w.centre[2] - 0.50) < 0.01
-        assert w.side[1] < w.centre[1] - 0.03
+        assert w.side[1] < w.centre[1] - 0.03 and w.motion == "knee_tibia"
+
+
+def test_coupled_motions_put_myolegs_points_on_our_hinge(posed):
+    """Turned by the skeleton's hinged knee (``models/leg.xml`` in MuJoCo), a
+    point of MyoLeg's tibia or patella on its motion lands where MyoLeg's
+    coupled knee puts it, and a femur point on ``knee_femur`` sits relative
+    to our tibia where MyoLeg's femur sits relative to its tibia: < 0.02 mm
+    at angles between the 5-degree samples, over 0-133 deg (MyoLeg's range
+    0-120, its polynomials beyond)."""
+    import pathlib
+
+    import mujoco
+
+    from hybrid.anatomy import load_table
+    from hybrid.muscles.motions import MovingPoints
+    model, data = posed
+    motions = load_table(M.myoleg_phantom_paths()[1]).coupled_motions
+    assert set(motions) == {*M.KNEE_MOTIONS, M.FEMUR_MOTION}
+    leg = mujoco.MjModel.from_xml_path(str(pathlib.Path(__file__).parents[1] / "models"
+                                           / "leg.xml"))
+    ld = mujoco.MjData(leg)
+    tib = leg.body("tibia").id
+    mujoco.mj_kinematics(leg, ld)
+    r0, x0 = ld.xmat[tib].reshape(3, 3).copy(), ld.xpos[tib].copy()
+    M.standing(model, data)
+    origin = data.body(M.KNEE_BODY).xpos.copy()
+    knee = np.asarray(M.LANDMARKS["knee"])
+
+    def phantom(x):  # MyoLeg world -> phantom (the standing knee's shift)
+        return (x - origin) @ M.ROTATION.T + knee
+
+    bodies = {"knee_tibia": "tibia_r", "knee_patella": "patella_r", M.FEMUR_MOTION: "femur_r"}
+    sites = {n: [s for s in range(model.nsite) if model.site_bodyid[s] == model.body(b).id][:8]
+             for n, b in bodies.items()}
+    rest = {n: phantom(data.site_xpos[s]) for n, s in sites.items()}
+    points = {n: MovingPoints([(0, 0, np.radians(motions[n].angles_deg),
+                                np.asarray(motions[n].affine))],
+                              np.zeros(len(p), int), p, np.tile(x0, (len(p), 1)))
+              for n, p in rest.items()}
+    mt = model.body(M.KNEE_BODY).id
+    rt0 = data.xmat[mt].reshape(3, 3).copy()
+    for deg in (0.0, 12.5, 47.5, 88.0, 121.0, 133.0):
+        q = np.radians(deg)
+        M.set_coupled(model, data, M.KNEE_JOINT, q)
+        mujoco.mj_kinematics(model, data)
+        ld.qpos[leg.jnt_qposadr[leg.joint("knee").id]] = q
+        mujoco.mj_kinematics(leg, ld)
+        r = ld.xmat[tib].reshape(3, 3) @ r0.T  # our tibia's turn, and MyoLeg's
+        x = ld.xpos[tib]
+        rt = M.ROTATION @ data.xmat[mt].reshape(3, 3) @ rt0.T @ M.ROTATION.T
+        xt = phantom(data.xpos[mt])
+        for n, mp in points.items():
+            local = mp.local(np.array([q]))[0]
+            want = phantom(data.site_xpos[sites[n]])
+            if n == M.FEMUR_MOTION:  # on the femur, which stays: in each tibia's frame
+                got = (local + x0 - x) @ r + x0
+                want = (want - xt) @ rt + knee
+            else:
+                got = x + local @ r.T
+            np.testing.assert_allclose(got, want, atol=2e-5, err_msg=f"{n} at {deg} deg")
+    M.standing(model, data)
 
 
 def test_landmarks_are_myolegs(posed):
@@ -236,14 +303,17 @@ def test_its_free_ends_need_the_hill_model():
 
 def test_its_moment_arms_are_myolegs(tmp_path):
     """The knee swept 0-120 deg and the ankle -40-20 with no activation: the
-    hamstrings' excursion moment arms (their tendons from their junctions in
-    the thigh over MyoLeg's sites and condyle cylinders) within 1 cm of
-    MyoLeg's at every angle, the muscles crossing the ankle within 0.5 cm."""
+    excursion moment arms of the hamstrings (their tendons from their
+    junctions in the thigh over MyoLeg's sites and condyle cylinders), the
+    gastrocnemii and the vasti (their paths' far sides on MyoLeg's coupled
+    knee) within 1 cm of MyoLeg's at every angle (measured: 0.94 at most),
+    the muscles crossing the ankle within 0.5 cm."""
     from hybrid.report.moment_arms import run_moment_arms, worst_differences
     rows = run_moment_arms("knee_flexion", tmp_path, joints=("knee", "ankle"))
     knee, ankle = worst_differences(rows, "knee"), worst_differences(rows, "ankle")
     for m in ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
-              "semitendinosus"):
+              "semitendinosus", "gastrocnemius_medial", "gastrocnemius_lateral",
+              "vastus_lateralis", "vastus_medialis", "vastus_intermedius"):
         assert knee[m] < 1.0, (m, knee[m])
     assert len(ankle) == 9 and max(ankle.values()) < 0.5, ankle
     assert all(r["hybrid_cm"] > 0 for r in rows if r["joint"] == "knee"
@@ -305,11 +375,9 @@ def test_paths_lengthen_as_their_moment_arms_say():
     from hybrid.solvers import make_simulator
     sim = make_simulator(sweep_scene("knee_flexion", 90.0, ramp_s=0.6))
     m = sim.sm.muscles
-    at = sim._tendon_at
 
     def lengths():
-        points = sim.attached_points(sim._att_body[at], sim._att_local[at])[0]
-        return m.path_lengths(sim.state.vert_pos, points)
+        return m.path_lengths(sim.state.vert_pos, sim.tendon_points()[0])
 
     l0, theta = lengths(), [sim.angle]
     arms = [sim.frame(False)["muscle"]["excursion_arm"][:, 0]]

@@ -83,9 +83,10 @@ def test_area_map_grown_blue_shrunk_red_rest_white(knee_run, factor, colour):
         img = st.render("side")[:, : 320 - 90]  # leave out the colour bar
         assert saturated(img, "any").sum() < 20  # undeformed: white
         quads = topo.skin_quads()
-        x = gap_stretched(topo, x0, 20, factor)
-        vals = area_change(x, quad_areas(x0, quads), quads)
-        assert (vals[20 * 12:21 * 12] > 0.1).all() if factor > 1 else (vals[20 * 12:21 * 12] < -0.1).all()
+        gap = 22  # a thigh gap whose skin quads all run along the limb
+        x = gap_stretched(topo, x0, gap, factor)
+        vals = area_change(x, quad_areas(x0, quads), quads)[gap * 12:(gap + 1) * 12]
+        assert (vals > 0.1).all() if factor > 1 else (vals < -0.1).all()
         st.update(x, f["bodies/pos"][0], f["bodies/rot"][0])
         img = st.render("side")[:, : 320 - 90]
         assert saturated(img, colour).sum() > 30

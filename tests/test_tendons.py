@@ -151,3 +151,44 @@ def test_a_side_point_inside_the_cylinder_is_refused():
     with pytest.raises(ValueError, match="side point lies inside"):
         Tendons([0], [0], [0, 1], [1], np.zeros((1, 3)), np.ones((1, 3)), nmuscle=1,
                 wraps=[(0, 0, 1, np.zeros(3), [1.0, 0, 0], 0.05, [0.0, 0.01, 0.0])])
+
+
+def test_moving_points_follow_their_motion():
+    """A coupled motion tabulated every 10 deg (a turn about an axis through
+    a point): between the samples the points sit where the turn puts them
+    (cubic: < 2e-5 m at 0.1 m), their rates are the positions' derivatives,
+    beyond the samples they hold the end pose; a motion on a joint the scene
+    does not move leaves them at rest; the generalized force is the loads'
+    work along their rates."""
+    from hybrid.muscles.motions import MovingPoints
+    centre, axis = np.array([0.0, 0.02, 0.5]), np.array([0.0, 0.0, 1.0])
+    degs = np.arange(-30.0, 61.0, 10.0)
+
+    def turn(q):
+        r = rotation_about(axis, q)
+        return np.concatenate([r.ravel(), centre - r @ centre])
+
+    motions = [(1, 0, np.radians(degs), np.array([turn(q) for q in np.radians(degs)])),
+               (1, -1, np.radians(degs), np.array([turn(q) for q in np.radians(degs)]))]
+    rest = np.array([[0.1, 0.0, 0.45], [0.0, -0.08, 0.55], [0.05, 0.05, 0.5], [0.1, 0.0, 0.45]])
+    origin = np.tile([0.0, 0.0, 0.52], (4, 1))
+    mp = MovingPoints(motions, [0, -1, 0, 1], rest, origin)
+    assert list(mp.index) == [0, 2, 3] and list(mp.joint) == [0, 0, -1]
+    moving = rest[mp.index]
+    for deg in (-23.0, 4.0, 17.3, 48.8):
+        q = np.radians(deg)
+        local, rate = mp.local(np.array([q]))
+        want = (moving - centre) @ rotation_about(axis, q).T + centre - origin[:3]
+        np.testing.assert_allclose(local[:2], want[:2], atol=2e-5)
+        np.testing.assert_allclose(local[2], moving[2] - origin[3], atol=1e-12)  # not moved
+        e = 1e-6
+        fd = (mp.local(np.array([q + e]))[0] - mp.local(np.array([q - e]))[0]) / (2 * e)
+        np.testing.assert_allclose(rate, fd, atol=1e-8)
+        assert np.abs(rate[:2]).max() > 0.01 and not rate[2].any()
+    local, rate = mp.local(np.radians([75.0]))  # beyond the samples: the end pose held
+    np.testing.assert_allclose(local, mp.local(np.radians([60.0]))[0], atol=1e-12)
+    assert not rate.any()
+    load = np.array([[1.0, 2.0, 0.5], [-3.0, 0.0, 1.0], [5.0, 5.0, 5.0]])
+    along = np.array([[0.01, 0.02, 0.0], [0.0, -0.01, 0.03], [1.0, 1.0, 1.0]])
+    np.testing.assert_allclose(mp.joint_torques(load, along, 2),
+                               [0.01 + 0.04 + 0.03, 0.0], rtol=1e-14)

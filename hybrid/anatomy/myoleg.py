@@ -189,6 +189,8 @@ BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
            "biceps_femoris_short": (0.70, 0.80, "insertion"),
            "semimembranosus": (0.70, None, "insertion"),
            "semitendinosus": (0.70, None, "insertion"),
+           "vastus_lateralis": (0.64, None, "insertion"),
+           "vastus_medialis": (0.62, None, "insertion"),
            "gastrocnemius_medial": (0.20, 0.44, "origin"),
            "gastrocnemius_lateral": (0.20, 0.44, "origin"),
            **{m: (0.20, None, None) for m in (
@@ -201,7 +203,7 @@ BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
 #: bellies centred on both split each other's pixels into slivers (the
 #: semimembranosus' centroid jumped 4 cm between slices); the
 #: semimembranosus lies deeper (anterior) and medial to the semitendinosus
-CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.005, -0.012)}
+CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.005, -0.002)}
 
 
 #: bellies laid round MyoLeg's femur as the drawn phantom lays them round its
@@ -228,7 +230,75 @@ def _bone_of_bodies(model) -> dict:
     return out
 
 
-def tendon_paths(table, model=None, data=None, meshes: dict | None = None) -> dict:
+#: the coupled motions of MyoLeg's knee the phantom's tendon points follow
+#: (:func:`coupled_motions`): on its hinged tibia, MyoLeg's tibia's and its
+#: patella's (a body of its own in MyoLeg, on the phantom's tibia here); on
+#: its femur, the femur's as MyoLeg's tibia sees it
+KNEE_MOTIONS = {"knee_tibia": KNEE_BODY, "knee_patella": "patella_r"}
+FEMUR_MOTION = "knee_femur"
+#: the knee angles the motions are sampled at, deg (MyoLeg's 0-120 range,
+#: its polynomials beyond it, past the phantom's -5-135)
+MOTION_ANGLES_DEG = tuple(range(-10, 145, 5))
+
+
+def coupled_motions(model=None, data=None, angles_deg=MOTION_ANGLES_DEG) -> dict:
+    """``{name: CoupledMotion}``: where the points of MyoLeg's tibia and
+    patella (:data:`KNEE_MOTIONS`) go on the phantom's tibia as the knee
+    turns, and its femur's on the phantom's femur (:data:`FEMUR_MOTION`).
+    MyoLeg's tibia follows its knee coordinate with two translations and two
+    further rotations (varus-valgus, axial) by its joint equalities, its
+    patella on coordinates of its own; the phantom's knee is a hinge about
+    MyoLeg's knee axis at the standing pose (:data:`AXES`, :data:`LANDMARKS`).
+    So a point ``p`` (phantom frame, standing) of MyoLeg's body goes, at knee
+    angle ``q``, to ``G(q) p`` (the body's motion relative to the femur,
+    which stays put with the hip at 0) in the world, and to ``H(q)^-1 G(q)
+    p`` on the phantom's tibia (``H(q)``: its hinge turned by ``q``): the
+    motion's affine map at ``q``. A femur point sits relative to the
+    phantom's tibia where it sits relative to MyoLeg's at ``H(q)
+    G_tibia(q)^-1 p``, on the femur that stays put."""
+    from scipy.spatial.transform import Rotation
+
+    from .table import CoupledMotion
+    model, data = standing(model, data)
+    import mujoco
+    axis = np.asarray(AXES["knee"], float)
+    axis /= np.linalg.norm(axis)
+    knee = np.asarray(LANDMARKS["knee"], float)
+
+    origin = data.body(KNEE_BODY).xpos.copy()  # to_phantom's shift, at standing
+
+    def poses(q):
+        set_coupled(model, data, KNEE_JOINT, q)
+        mujoco.mj_kinematics(model, data)
+        return {n: (ROTATION @ data.body(b).xmat.reshape(3, 3) @ ROTATION.T,
+                    ROTATION @ (data.body(b).xpos - origin) + knee)
+                for n, b in KNEE_MOTIONS.items()}
+
+    rest = poses(0.0)
+    samples = {n: [] for n in (*KNEE_MOTIONS, FEMUR_MOTION)}
+    for deg in angles_deg:
+        q = np.radians(deg)
+        rh = Rotation.from_rotvec(q * axis).as_matrix()
+        th = knee - rh @ knee  # H(p) = rh p + th
+        maps = {}
+        for n, (r, x) in poses(q).items():
+            r0, x0 = rest[n]
+            rg = r @ r0.T  # G(p) = rg p + tg
+            tg = x - rg @ x0
+            maps[n] = (rh.T @ rg, rh.T @ (tg - th))  # H^-1 G
+            if n == "knee_tibia":  # H G^-1
+                maps[FEMUR_MOTION] = (rh @ rg.T, th - rh @ rg.T @ tg)
+        for n, (a, b) in maps.items():
+            samples[n].append(tuple(float(v) for v in np.round(np.concatenate(
+                [a.ravel(), b]), 7)))
+    standing(model, data)
+    bones = _bone_of_bodies(model)
+    return {n: CoupledMotion(bones["femur_r" if n == FEMUR_MOTION else KNEE_BODY], "knee",
+                             tuple(float(d) for d in angles_deg), tuple(v))
+            for n, v in samples.items()}
+
+
+def tendon_paths(table, model=None, data=None) -> dict:
     """``({muscle: (entry, ...)}, {muscle: (entry, ...)})``: the tissue
     table's ``tendon`` and ``origin_tendon`` (via points ``(bone, (x, y,
     z))`` and :class:`~hybrid.anatomy.table.TendonWrap` cylinders, from the
@@ -238,15 +308,19 @@ def tendon_paths(table, model=None, data=None, meshes: dict | None = None) -> di
     tendon (the quadriceps, the muscles crossing the ankle) and those whose
     lower end :data:`BELLIES` makes free; above its upper end's height for
     those whose upper end it makes free (the gastrocnemii's heads). A
-    cylinder goes to one of a muscle's tendons only. MyoLeg's patella turns
-    ~1.1 times the knee angle about the knee centre; ours is a point on the
-    tibia (as the drawn phantom's), so a path over the patella goes over its
-    centre of mass rather than over MyoLeg's sites on its front: those, 5.5
-    cm in front of the knee axis and turning with the tibia, gave the vasti
-    arms 1.5-2 cm above MyoLeg's, the centre (4.6 cm) within ~1 cm.
-    ``meshes``: :func:`bone_meshes`' result, if the caller has it."""
+    cylinder goes to one of a muscle's tendons only. On a path that crosses
+    the knee (from the femur or pelvis to the tibia or patella) the points
+    and cylinders on the knee's far side from the belly follow MyoLeg's
+    coupled knee (:func:`coupled_motions`): a belly above the knee, the
+    tibia's and the patella's (``knee_tibia``, ``knee_patella``, both on the
+    phantom's tibia); a belly below it (the gastrocnemii), the femur's
+    (``knee_femur``), as the belly rides on the hinged tibia. The ankle
+    muscles' tibia points stay fixed on it, as their bellies ride on it. (A hinged tibia with the patella as one
+    tibia point put the gastrocnemii's knee arms up to 1.8 cm and the vasti's
+    up to 1.1 cm off MyoLeg's in deep flexion, the hamstrings' 0.9: exactly
+    what MyoLeg gives with its tibia's coupled coordinates held at 0.)"""
     from . import phantom as P
-    from .table import TendonWrap
+    from .table import TendonPoint, TendonWrap
     model, data = standing(model, data)
     body_bone = _bone_of_bodies(model)
     parts = muscle_parts(table)
@@ -258,21 +332,25 @@ def tendon_paths(table, model=None, data=None, meshes: dict | None = None) -> di
     def r5(v):
         return tuple(float(x) for x in np.round(v, 5))
 
-    def entry(e):
+    motion_of = {model.body(b).id: n for n, b in KNEE_MOTIONS.items()}
+    above = {model.body("pelvis").id, model.body("femur_r").id}
+
+    def entry(e, moves):
+        body = model.site_bodyid[e[1]] if e[0] == "site" else model.geom_bodyid[e[1]]
+        motion = moves.get(int(body))
         if e[0] == "site":
             p = to_phantom(data.site_xpos[e[1]][None], model, data)[0]
-            return (bone_of(model.site_bodyid[e[1]]), r5(p))
+            return TendonPoint(bone_of(body), r5(p), motion)
         g, side = e[1], e[2]
         centre = to_phantom(data.geom_xpos[g][None], model, data)[0]
         axis = ROTATION @ data.geom_xmat[g].reshape(3, 3)[:, 2]
         sp = to_phantom(data.site_xpos[side][None], model, data)[0]
-        return TendonWrap(bone_of(model.geom_bodyid[g]), r5(centre),
-                          float(round(model.geom_size[g, 0], 5)), r5(axis), r5(sp))
+        return TendonWrap(bone_of(body), r5(centre), float(round(model.geom_size[g, 0], 5)),
+                          r5(axis), r5(sp), motion)
 
-    import trimesh
-    patella = int(model.geom_bodyid[model.geom("patella_r").id])
-    v, f, _ = (meshes or bone_meshes(model, data))["patella"]
-    centre = r5(trimesh.Trimesh(v, f, process=False).center_mass)
+    def body_of(e):
+        return int(model.site_bodyid[e[1]] if e[0] == "site" else model.geom_bodyid[e[1]])
+
     insertion, origin = {}, {}
     for t in table.muscles:
         free = BELLIES.get(t.name, (None, None, None))[2]
@@ -290,18 +368,20 @@ def tendon_paths(table, model=None, data=None, meshes: dict | None = None) -> di
             raise ValueError(f"MyoLeg's {parts[t.name][0]} path does not pass below "
                              f"{height} m, where {t.name}'s belly ends")
 
+        # crossing the knee: the points on the knee's far side from the belly
+        # follow the knee's motions (the near side rides with the belly)
+        bodies = [body_of(e) for e in elements]
+        crossing = any(b in above for b in bodies) and any(b in motion_of for b in bodies)
+        below = motion_of if crossing else {}
         taken = 0  # the elements an origin tendon has
         if free == "origin":
             taken = site_at[first_below(keys[t.name][-1][0])]
-            origin[t.name] = tuple(entry(e) for e in reversed(elements[:taken]))
+            moves = {model.body("femur_r").id: FEMUR_MOTION} if crossing else {}
+            origin[t.name] = tuple(entry(e, moves) for e in reversed(elements[:taken]))
+            below = {}
         if t.tendon or free == "insertion":
             tail = elements[max(site_at[first_below(keys[t.name][0][0]) - 1] + 1, taken):]
-            path = [entry(e) for e in tail]
-            on_patella = [i for i, e in enumerate(tail)
-                          if e[0] == "site" and model.site_bodyid[e[1]] == patella]
-            if on_patella:  # over the patella's centre, not its front (above)
-                path = path[:on_patella[0]] + [("tibia", centre)] + path[on_patella[-1] + 1:]
-            insertion[t.name] = tuple(path)
+            insertion[t.name] = tuple(entry(e, below) for e in tail)
     return insertion, origin
 
 
@@ -687,13 +767,14 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 if have > 0:
                     scale[t.name] *= float((targets[t.name] / have) ** GAIN)
     import dataclasses
-    tendons, heads = tendon_paths(table, model, data, meshes)  # MyoLeg's, not the drawn's
+    tendons, heads = tendon_paths(table, model, data)  # MyoLeg's, not the drawn's
     free = {n: f[2] for n, f in BELLIES.items()}
     table = dataclasses.replace(table, tissues=tuple(
         dataclasses.replace(t, tendon=tendons[t.name], origin_tendon=heads.get(t.name),
                             insertion=None if free.get(t.name) == "insertion" else t.insertion,
                             origin=None if free.get(t.name) == "origin" else t.origin)
-        if t.name in tendons else t for t in table.tissues))
+        if t.name in tendons else t for t in table.tissues),
+        coupled_motions=coupled_motions(model, data))
     # every muscle's architecture MyoLeg's (F0, optimal fibre length, the
     # normalised fibre length at the standing pose): its hamstrings' optimal
     # lengths (0.12 m the long head's and the semimembranosus') are longer

@@ -36,6 +36,22 @@ tendon's last point's bone is the insertion. ``origin_tendon`` is the same
 from the belly's upper (origin) end to the origin's attachment (the
 gastrocnemii's heads over the back of the knee); ``origin`` may then be
 left out.
+
+A tendon point or cylinder may move on its bone as a joint turns (OpenSim's
+moving path points, a coupled knee's tibia and patella on a hinged one): a
+trailing name, ``[bone, [x, y, z], motion]`` or ``[bone, [x, y, z], radius,
+[ax, ay, az], [sx, sy, sz], motion]``, names one of the table's
+``coupled_motions``::
+
+    "coupled_motions": {"knee_tibia": {"bone": "tibia", "joint": "knee",
+        "angles_deg": [-10, -5, 0, ...], "affine": [[a00, ..., a22, b0, b1, b2], ...]}}
+
+where the point at the volume's pose ``p`` sits, in its bone's frame at
+that pose, at ``A(q) p + b(q)`` with the joint at ``q``: ``A`` (row-major)
+and ``b`` (m) given at the angles (degrees, increasing, 0 among them with
+the identity), cubic between them, held beyond them
+(:mod:`hybrid.muscles.motions`). The joint is a skeleton joint's name; a
+scene that does not move it leaves the points where they are.
 """
 
 from __future__ import annotations
@@ -63,22 +79,83 @@ _NAME = Text(100, min_len=1)
 MAX_TENDON_POINTS = 16
 
 
+class TendonPoint(NamedTuple):
+    """A tendon's via point: on ``bone`` at ``point`` (m), moving on it as the
+    coupled motion ``motion`` says (None: fixed)."""
+
+    bone: str
+    point: tuple
+    motion: str | None = None
+
+
 class TendonWrap(NamedTuple):
     """A cylinder a tendon wraps: on ``bone``, through ``centre`` (m) along
     ``axis``, of ``radius`` (m), the path going round on the side of ``side``
-    (a point, m)."""
+    (a point, m); moving on its bone as the coupled motion ``motion`` says
+    (None: fixed)."""
 
     bone: str
     centre: tuple
     radius: float
     axis: tuple
     side: tuple
+    motion: str | None = None
+
+
+#: most samples of one coupled motion
+MAX_MOTION_SAMPLES = 200
+
+
+@dataclasses.dataclass(frozen=True)
+class CoupledMotion:
+    """Points that move on ``bone`` as ``joint`` turns: at ``angles_deg``, the
+    affine map ``affine`` (12 numbers: ``A`` row-major, then ``b`` in m) from
+    their place at the volume's pose to their place in the bone's frame
+    there."""
+
+    bone: str
+    joint: str
+    angles_deg: tuple
+    affine: tuple
+
+    def to_json(self) -> dict:
+        return {"bone": self.bone, "joint": self.joint, "angles_deg": list(self.angles_deg),
+                "affine": [list(a) for a in self.affine]}
+
+
+def _parse_motion(value, where: str) -> CoupledMotion:
+    """A :class:`CoupledMotion` from its JSON object; ValueError names the key."""
+    if not isinstance(value, dict) or set(value) != {"bone", "joint", "angles_deg", "affine"}:
+        raise ValueError(f"{where}: expected an object with exactly 'bone', 'joint', "
+                         f"'angles_deg' and 'affine', got {show(value)}")
+    bone = _NAME.check(value["bone"], f"{where} bone")
+    joint = _NAME.check(value["joint"], f"{where} joint")
+    angles = value["angles_deg"]
+    if not isinstance(angles, list) or not 4 <= len(angles) <= MAX_MOTION_SAMPLES:
+        raise ValueError(f"{where} angles_deg: expected a list of 4 to {MAX_MOTION_SAMPLES} "
+                         f"angles (degrees), got {show(angles)}")
+    angles = Vector(Number(-360.0, 360.0, unit="deg"), len(angles), increasing=True).check(
+        angles, f"{where} angles_deg")
+    affine = value["affine"]
+    if not isinstance(affine, list) or len(affine) != len(angles):
+        raise ValueError(f"{where} affine: expected one entry per angle ({len(angles)}), "
+                         f"got {show(affine)}")
+    row = Vector(Number(-100.0, 100.0), 12)
+    affine = tuple(row.check(a, f"{where} affine[{k}]") for k, a in enumerate(affine))
+    if 0.0 not in angles:
+        raise ValueError(f"{where} angles_deg: must include 0 (the volume's pose)")
+    at0 = np.asarray(affine[angles.index(0.0)])
+    if np.abs(at0 - np.concatenate([np.eye(3).ravel(), np.zeros(3)])).max() > 1e-6:
+        raise ValueError(f"{where} affine: at 0 deg it must be the identity (A = I, b = 0: "
+                         f"the points are given at the volume's pose)")
+    return CoupledMotion(bone, joint, angles, affine)
 
 
 class TendonPath(Rule):
     """A list of 1 to 16 ``[bone, [x, y, z]]`` points (m), with cylinders
-    ``[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]]`` between them;
-    a tuple of ``(bone, (x, y, z))`` and :class:`TendonWrap`."""
+    ``[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]]`` between them,
+    each with an optional trailing coupled motion's name; a tuple of
+    :class:`TendonPoint` and :class:`TendonWrap`."""
 
     _point = Vector(Number(-100.0, 100.0, unit="m"), 3)
     _radius = Number(1e-4, 1.0, lo_open=True, unit="m")
@@ -87,22 +164,24 @@ class TendonPath(Rule):
         return (f"a list of 1 to {MAX_TENDON_POINTS} [bone, [x, y, z]] points (bone a name, "
                 f"x, y, z in m), ending with a point, with at most one cylinder "
                 f"[bone, [x, y, z], radius, [ax, ay, az], [sx, sy, sz]] before each (the "
-                f"side point at least a radius off its axis)")
+                f"side point at least a radius off its axis), each optionally followed by a "
+                f"coupled motion's name")
 
     def __call__(self, value):
         if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= MAX_TENDON_POINTS:
             raise TypeError("")
         out = []
         for p in value:
-            if not isinstance(p, (list, tuple)) or len(p) not in (2, 5):
+            if not isinstance(p, (list, tuple)) or len(p) not in (2, 3, 5, 6):
                 raise TypeError("")
-            if len(p) == 2:
-                out.append((_NAME(p[0]), self._point(p[1])))
+            motion = _NAME(p[-1]) if len(p) in (3, 6) else None
+            if len(p) <= 3:
+                out.append(TendonPoint(_NAME(p[0]), self._point(p[1]), motion))
                 continue
             if out and isinstance(out[-1], TendonWrap):
                 raise ValueError("")  # two cylinders in a row
             w = TendonWrap(_NAME(p[0]), self._point(p[1]), self._radius(p[2]),
-                           self._point(p[3]), self._point(p[4]))
+                           self._point(p[3]), self._point(p[4]), motion)
             axis = np.asarray(w.axis, float)
             if not np.linalg.norm(axis) > 0:
                 raise ValueError("")
@@ -165,6 +244,8 @@ class TissueTable:
     tissues: tuple[Tissue, ...]
     spacing: tuple | None = None
     origin: tuple | None = None
+    #: ``{name: CoupledMotion}`` the motions tendon points may follow
+    coupled_motions: dict = dataclasses.field(default_factory=dict)
 
     def by_kind(self, kind: str) -> list[Tissue]:
         return [t for t in self.tissues if t.kind == kind]
@@ -194,8 +275,13 @@ class TissueTable:
             d = {k: v for k, v in dataclasses.asdict(t).items() if v is not None}
             if t.kind != "muscle":
                 d.pop("contractile", None)
+            for key in ("tendon", "origin_tendon"):  # entries without a motion: no trailing None
+                if key in d:
+                    d[key] = [list(e)[:-1] if e[-1] is None else list(e) for e in getattr(t, key)]
             rows.append(d)
         out = {"tissues": rows}
+        if self.coupled_motions:
+            out["coupled_motions"] = {k: m.to_json() for k, m in self.coupled_motions.items()}
         if self.spacing is not None:
             out["spacing_m"] = list(self.spacing)
         if self.origin is not None:
@@ -210,10 +296,16 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
     """Validate a decoded JSON table. ValueError names the entry and the fix."""
     if not isinstance(data, dict) or not isinstance(data.get("tissues"), list):
         raise ValueError(f"{source}: expected an object with a list 'tissues'")
-    extra = sorted(set(data) - {"tissues", *GEOMETRY})
+    extra = sorted(set(data) - {"tissues", "coupled_motions", *GEOMETRY})
     if extra:
-        raise ValueError(f"{source}: unknown keys {extra}; allowed: tissues, "
+        raise ValueError(f"{source}: unknown keys {extra}; allowed: tissues, coupled_motions, "
                          f"{', '.join(GEOMETRY)}")
+    motions = data.get("coupled_motions", {})
+    if not isinstance(motions, dict):
+        raise ValueError(f"{source}: coupled_motions must be an object of named motions, "
+                         f"got {show(motions)}")
+    motions = {_NAME.check(k, f"{source}: coupled_motions key"):
+               _parse_motion(v, f"{source}: coupled_motions {k}") for k, v in motions.items()}
     if not 1 <= len(data["tissues"]) <= MAX_TISSUES:
         raise ValueError(f"{source}: 'tissues' must list 1 to {MAX_TISSUES} tissues, got "
                          f"{len(data['tissues'])}")
@@ -242,8 +334,25 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
         labels.add(t.label)
         names.add(t.name)
         tissues.append(t)
-    table = TissueTable(tuple(tissues), geometry.get("spacing_m"), geometry.get("origin_m"))
+    table = TissueTable(tuple(tissues), geometry.get("spacing_m"), geometry.get("origin_m"),
+                        motions)
     bones = {b.name for b in table.bones}
+    for k, m in motions.items():
+        if m.bone not in bones:
+            raise ValueError(f"{source}: coupled_motions {k}: bone {m.bone!r} is not in the "
+                             f"table (bones: {', '.join(sorted(bones))})")
+    for m in table.muscles:
+        for e in (m.tendon or ()) + (m.origin_tendon or ()):
+            if e.motion is None:
+                continue
+            if e.motion not in motions:
+                raise ValueError(f"{source}, muscle {m.name!r}: its tendon names the coupled "
+                                 f"motion {e.motion!r}, which coupled_motions does not have "
+                                 f"(has: {', '.join(sorted(motions)) or 'none'})")
+            if motions[e.motion].bone != e.bone:
+                raise ValueError(f"{source}, muscle {m.name!r}: a tendon point on {e.bone!r} "
+                                 f"follows {e.motion!r}, which moves points on "
+                                 f"{motions[e.motion].bone!r}; put it on that bone")
     for m in table.muscles:
         for end in (m.origin, m.insertion) + tuple(
                 p[0] for p in (m.tendon or ()) + (m.origin_tendon or ())):

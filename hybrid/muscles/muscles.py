@@ -87,12 +87,16 @@ class MuscleSet:
         hill: the Hill-type parameters (``(nmuscle,)`` arrays): the ``hill``
             model; None: eq. (4). The Hill model needs ``excitations``.
         tendons: the paths past some bellies, ``[(muscle index, elements,
-            end), ...]`` (via points ``(body, (x, y, z))`` and cylinders
-            ``(body, centre, radius, axis, side)``, m at the reference pose),
+            end), ...]`` (via points ``(body, (x, y, z), motion)`` and
+            cylinders ``(body, centre, radius, axis, side, motion)``, m at the
+            reference pose; ``motion`` the coupled motion it follows, -1 none),
             each from the belly's insertion (lowest) node on, or its origin
             (highest) node where ``end`` is ``"origin"``, which rides on a
             bone or is free (:mod:`hybrid.muscles.tendons`).
         backend: the fibre force's implicit step: numba kernel or numpy.
+        motions: the coupled motions the tendons' points name, ``[(body,
+            joint, angles (rad), affine (k, 12)), ...]``
+            (:class:`~hybrid.muscles.motions.MovingPoints`).
     """
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
@@ -100,8 +104,11 @@ class MuscleSet:
                  contraction: Contraction, excitations: Excitations | None = None,
                  dynamics: ActivationDynamics | None = None,
                  hill: HillParameters | None = None, backend: str = "auto", tendons=None,
-                 vert_frame_body=None):
+                 vert_frame_body=None, motions=()):
         self.model = model
+        #: the coupled motions the tendons' points may follow, ``[(body, joint,
+        #: angles, affine), ...]`` (:class:`~hybrid.muscles.motions.MovingPoints`)
+        self.motions = list(motions)
         self.hill = hill
         if hill is not None and excitations is None and len(active):
             raise ValueError("the Hill-type model needs the active muscles' excitations")
@@ -248,12 +255,13 @@ class MuscleSet:
 
     def _tendons(self, paths) -> Tendons:
         """:class:`Tendons` from ``[(muscle, elements, end), ...]``, each
-        element a via point ``(body, (x, y, z))`` or a cylinder ``(body,
-        centre, radius, axis, side)`` (:class:`hybrid.anatomy.table.TendonWrap`'s
-        fields): each starts at its belly's lowest path node (``end``
+        element a via point ``(body, (x, y, z), motion)`` or a cylinder ``(body,
+        centre, radius, axis, side, motion)`` (:class:`hybrid.anatomy.table.TendonWrap`'s
+        fields; ``motion`` the index of the coupled motion it follows, -1 for
+        none): each starts at its belly's lowest path node (``end``
         ``"insertion"``) or highest (``"origin"``), riding on a bone or free."""
         rest = self.fibres.ring @ self.model.vert_rest
-        muscle, end, adr, body, pts, wraps = [], [], [0], [], [], []
+        muscle, end, adr, body, pts, wraps, motion = [], [], [0], [], [], [], []
         for m, elements, side in paths:  # build time only
             nodes = np.flatnonzero(self.fibres.node_muscle == m)
             pick = np.argmax if side == "origin" else np.argmin
@@ -263,16 +271,17 @@ class MuscleSet:
             end.append(node)
             nvia = 0
             for e in elements:
-                if len(e) == 2:
+                if len(e) == 3:
                     body.append(e[0])
                     pts.append(e[1])
+                    motion.append(e[2])
                     nvia += 1
                 else:
-                    b, centre, radius, axis, side = e
-                    wraps.append((t, nvia, b, centre, axis, radius, side))
+                    b, centre, radius, axis, side, mo = e
+                    wraps.append((t, nvia, b, centre, axis, radius, side, mo))
             adr.append(adr[-1] + nvia)
         return Tendons(muscle, end, adr, body, np.reshape(pts, (-1, 3)), rest[end],
-                       self.nmuscle, wraps)
+                       self.nmuscle, wraps, motion)
 
     # ------------------------------------------------------------------
     def _advance(self, t: float) -> None:
@@ -377,7 +386,7 @@ class MuscleSet:
         return self._slot_forces(x, state.cell_rot, control.slot_rest)
 
     def measure(self, state: State, control: Control, joint_frames, pins=None,
-                load_pos=None, tendon_points=None) -> dict:
+                load_pos=None, tendon_points=None, tendon_own=None) -> dict:
         """Tensions (N), joint torques (N m) and moment arms (m) of every muscle.
 
         Args:
@@ -391,6 +400,10 @@ class MuscleSet:
                 the forces the bones receive; by default the state's positions.
             tendon_points: ``(npoint, 3)`` the tendons' points now (for the
                 excursion arms; needed where there are tendons).
+            tendon_own: per joint, ``(index, rate (k, 3))`` the tendon points
+                that move on their bodies with it (coupled motions) and their
+                world rates per radian, now and where the last loads acted:
+                ``[(now, at_load), ...]``; None: none move.
 
         Returns per muscle ``(nmuscle,)``: ``tension`` (N: with the ``paper``
         model the mean of ``tension_origin`` and ``tension_insertion``, the
@@ -442,9 +455,11 @@ class MuscleSet:
                                             n)
             if td is not None:  # the tendons' points on the bodies it moves
                 moved = self.joint_distal[j]
-                excursion[:, j] += td.moments(pull_pts, tendon_points, points[j], axes[j], moved)
+                now, at_load = (None, None) if tendon_own is None else tendon_own[j]
+                excursion[:, j] += td.moments(pull_pts, tendon_points, points[j], axes[j], moved,
+                                              now)
                 torque[:, j] += td.moments(self.last_tendon_loads, self.last_tendon_points,
-                                           points[j], axes[j], moved)
+                                           points[j], axes[j], moved, at_load)
         if self.hill is None:
             fe = f[self._pos_end]
             ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)

@@ -68,19 +68,21 @@ class Tendons:
         rest_node: ``(ntendon, 3)`` the end nodes at rest, m.
         nmuscle: the scene's muscle count.
         wraps: ``[(tendon, after, body, centre (3,), axis (3,), radius, side
-            (3,)), ...]``: a cylinder of ``radius`` (m) on body ``body``
-            through ``centre`` along ``axis`` (world at the reference pose),
-            wrapped on the side of the point ``side``, between the tendon's
-            via point ``after - 1`` (its end node when ``after`` is 0) and
-            via point ``after``; at most one per segment, its side point
-            outside it.
+            (3,)[, motion]), ...]``: a cylinder of ``radius`` (m) on body
+            ``body`` through ``centre`` along ``axis`` (world at the reference
+            pose), wrapped on the side of the point ``side``, between the
+            tendon's via point ``after - 1`` (its end node when ``after`` is
+            0) and via point ``after``; at most one per segment, its side
+            point outside it; ``motion`` as ``point_motion``'s.
+        point_motion: ``(nvia,)`` the coupled motion each via point follows on
+            its body (:mod:`hybrid.muscles.motions`; -1, the default: fixed).
 
-    :attr:`point_body` and :attr:`point_rest` hold the via points and then
-    four points per cylinder: the points the bodies carry.
+    :attr:`point_body`, :attr:`point_rest` and :attr:`point_motion` hold the
+    via points and then four points per cylinder: the points the bodies carry.
     """
 
     def __init__(self, muscle, end_node, point_adr, point_body, point_rest, rest_node,
-                 nmuscle: int, wraps=()):
+                 nmuscle: int, wraps=(), point_motion=None):
         self.muscle = np.asarray(muscle, np.int64)
         self.end_node = np.asarray(end_node, np.int64)
         self.point_adr = np.asarray(point_adr, np.int64)
@@ -100,8 +102,9 @@ class Tendons:
                          nvia + via_tendon, np.arange(nvia) - 1)
         wrapped = np.zeros(nvia, bool)
         frames_body, frames_rest, self._wrap_radius, wrap_tendon = [], [], [], []
+        frames_motion = []
         self._wrap_span = np.zeros((len(wraps), 2), np.int64)
-        for w, (t, after, body, centre, axis, radius, side) in enumerate(wraps):
+        for w, (t, after, body, centre, axis, radius, side, *motion) in enumerate(wraps):
             if not (0 <= t < n and 0 <= after < counts[t]):
                 raise ValueError(f"wrap {w}: tendon {t} has no via point {after}")
             k = self.point_adr[t] + after
@@ -119,6 +122,7 @@ class Tendons:
             e1 = across / np.linalg.norm(across)
             e2 = np.cross(axis, e1)
             frames_body += [body] * 4
+            frames_motion += [motion[0] if motion else -1] * 4
             frames_rest += [centre, centre + radius * axis, centre + radius * e1,
                             centre + radius * e2]
             self._wrap_radius.append(float(radius))
@@ -130,6 +134,9 @@ class Tendons:
         #: ``(npoint,)`` body and rest position of every point the bodies carry
         self.point_body = np.concatenate([via_body, np.asarray(frames_body, np.int64)])
         self.point_rest = np.concatenate([via_rest, np.reshape(frames_rest, (-1, 3))])
+        via_motion = (np.full(nvia, -1) if point_motion is None
+                      else np.asarray(point_motion, np.int64))
+        self.point_motion = np.concatenate([via_motion, np.asarray(frames_motion, np.int64)])
         #: ``(npoint,)`` tendon of every point
         self.point_tendon = np.concatenate([via_tendon, np.asarray(wrap_tendon, np.int64)])
         self._wrap_tendon = np.asarray(wrap_tendon[::4], np.int64)
@@ -242,13 +249,20 @@ class Tendons:
         t = tension[self.muscle]
         return t[:, None] * pull_node, t[self.point_tendon][:, None] * pull_pts
 
-    def moments(self, pull_pts, points, point, axis, moved) -> np.ndarray:
+    def moments(self, pull_pts, points, point, axis, moved, own=None) -> np.ndarray:
         """``(nmuscle,)`` the moment about the axis (``point``, ``axis``) of each
         muscle's unit pulls on the points on bodies ``moved`` (``(nbody,)``
-        bool): its tendon's share of the moment arm ``-dL/dtheta``, m."""
+        bool): its tendon's share of the moment arm ``-dL/dtheta``, m. ``own``:
+        ``(index, rate (k, 3))``, points that also move on their bodies with
+        this joint, at ``rate`` per radian (world; :mod:`hybrid.muscles.motions`)."""
         on = moved[self.point_body]
         m = cross_rows(points[on] - point, pull_pts[on]) @ axis
-        return np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
+        out = np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
+        if own is not None and len(own[0]):
+            i, rate = own
+            out += np.bincount(self.muscle[self.point_tendon[i]],
+                               np.einsum("ij,ij->i", pull_pts[i], rate), self.nmuscle)
+        return out
 
 
 def _crossing(p, q, r, s) -> np.ndarray:

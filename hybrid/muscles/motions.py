@@ -1,0 +1,91 @@
+"""Tendon points that move on their bones as a joint turns.
+
+A hinged skeleton cannot follow a knee whose tibia also rolls, slides and
+turns about its long axis as it flexes, nor a patella that glides over the
+femur: MyoLeg (after Rajagopal et al. 2016) drives those with the knee angle
+through coupled coordinates, OpenSim through moving path points. Here the
+bones stay hinged and the muscles' paths follow the coupled motion: a tendon
+point (or a wrapped cylinder's four points) on such a motion sits, in its
+bone's frame, at ``A(q) p + b(q)``, ``p`` its place at the reference pose and
+``q`` the driving joint's angle, ``A`` and ``b`` tabulated over ``q``
+(:class:`hybrid.anatomy.table.CoupledMotion`) and cubic between the samples
+(not-a-knot splines of the twelve numbers; beyond the samples the end pose is
+held). ``A`` stays a rotation to the samples' accuracy, so a cylinder's four
+points stay a cylinder.
+
+Such a point's velocity has a part of its own, ``R (A'(q) p + b'(q)) qdot``
+(``R`` its bone's rotation), and a force ``f`` on it does work through the
+joint as well as through its bone: the bone takes ``f`` at the point as any
+attached point's load, and the joint takes the generalized force ``f . R
+(A' p + b')`` besides (the virtual work of the point's own motion), which
+both simulators add to what the tissue gives the joint; the excursion moment
+arms and each muscle's torque count it the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class MovingPoints:
+    """The tendon points on coupled motions.
+
+    Args:
+        motions: ``[(body, joint, angles (k,) rad, affine (k, 12)), ...]``:
+            per motion its bone's body index, the index of its joint among the
+            scene's moving joints (-1: not moved by the scene: the points stay
+            at their reference places), and its samples.
+        point_motion: ``(npoint,)`` motion of each tendon point (-1: fixed).
+        point_rest: ``(npoint, 3)`` the points at the reference pose (world).
+        body_origin: ``(npoint, 3)`` their bodies' origins at the reference pose.
+    """
+
+    def __init__(self, motions, point_motion, point_rest, body_origin):
+        from scipy.interpolate import CubicSpline
+        point_motion = np.asarray(point_motion, np.int64)
+        self.index = np.flatnonzero(point_motion >= 0)  # the moving points
+        self._motion = point_motion[self.index]
+        self._rest = np.asarray(point_rest, float)[self.index]
+        self._origin = np.asarray(body_origin, float)[self.index]
+        self._joint = np.array([m[1] for m in motions], np.int64)
+        self._splines, self._ranges = [], []
+        for _, _, angles, affine in motions:
+            s = CubicSpline(np.asarray(angles, float), np.asarray(affine, float), axis=0)
+            self._splines.append((s, s.derivative()))
+            self._ranges.append((float(angles[0]), float(angles[-1])))
+        #: ``(nmoving,)`` the scene's joint each moving point follows (-1: none)
+        self.joint = self._joint[self._motion]
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def local(self, angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(local (nmoving, 3), rate (nmoving, 3))``: the moving points'
+        places relative to their bodies' origins in the bodies' frames, and
+        their rates per radian of their joints, at the joints' ``angles``
+        (rad)."""
+        n = len(self._splines)
+        a = np.zeros((n, 3, 3))
+        b = np.zeros((n, 3))
+        da = np.zeros((n, 3, 3))
+        db = np.zeros((n, 3))
+        for k, ((s, ds), (lo, hi)) in enumerate(zip(self._splines, self._ranges)):
+            j = self._joint[k]  # a handful of motions
+            q = 0.0 if j < 0 else float(angles[j])
+            inside = lo <= q <= hi
+            v = s(min(max(q, lo), hi))
+            a[k], b[k] = v[:9].reshape(3, 3), v[9:]
+            if inside and j >= 0:
+                dv = ds(q)
+                da[k], db[k] = dv[:9].reshape(3, 3), dv[9:]
+        m = self._motion
+        local = np.einsum("nij,nj->ni", a[m], self._rest) + b[m] - self._origin
+        rate = np.einsum("nij,nj->ni", da[m], self._rest) + db[m]
+        return local, rate
+
+    def joint_torques(self, load: np.ndarray, along: np.ndarray, njoint: int) -> np.ndarray:
+        """``(njoint,)`` the generalized force of the ``load`` ``(nmoving, 3)`` on
+        the moving points through their own motion (``along``: their world
+        rates per radian, :meth:`local`'s turned with their bodies), N m."""
+        on = self.joint >= 0
+        return np.bincount(self.joint[on], np.einsum("ij,ij->i", load[on], along[on]), njoint)
