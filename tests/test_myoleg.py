@@ -141,16 +141,19 @@ def test_tendon_paths_are_myolegs_sites(posed):
     """The MyoLeg phantom's tendons: the quadriceps' over their patellar sites
     to the tibia, the triceps surae's one site on the calcaneus, the other
     ankle muscles' over their sites on the tibia to the foot; the
-    gastrocnemii's heads round the cylinder behind the knee to the femur; the
-    hamstrings' from their free ends (BELLIES) over MyoLeg's sites, round its
-    cylinders at the condyles. The knee-crossing paths' points on the knee's
+    gastrocnemii's heads round the cylinder behind the knee to the femur, the
+    rectus femoris' from its free top to the pelvis; the hamstrings' from
+    their free ends (BELLIES) over MyoLeg's sites, round its cylinders at
+    the condyles. The knee-crossing paths' points on the knee's
     far side from the belly follow its coupled motions; the ankle muscles'
     stay fixed."""
     from hybrid.anatomy.phantom import TENDONS, phantom_table
     from hybrid.anatomy.table import TendonWrap
     paths, heads = M.tendon_paths(phantom_table(), *posed)
     assert set(paths) == set(TENDONS) | {n for n, b in M.BELLIES.items() if b[2]}
-    assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral"}
+    assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral", "rectus_femoris"}
+    (rf,) = heads.pop("rectus_femoris")  # from its free top to the pelvis
+    assert rf.bone == "hip_bone" and rf.motion is None and rf.point[2] > 0.9
     for name, head in heads.items():  # round the cylinder behind the knee to the femur
         assert isinstance(head[0], TendonWrap) and head[0].bone == "tibia"
         assert head[0].motion is None  # on the belly's side
@@ -369,7 +372,7 @@ def test_paths_lengthen_as_their_moment_arms_say():
     """The knee swept passively 0-90 deg: every muscle with a tendon changes
     its path's length (belly and tendons, through the free ends and the
     wrapped cylinders) by minus its excursion arm integrated over the sweep,
-    within 1 cm (measured: < 0.05 cm, the medial gastrocnemius 0.47): the
+    within 1 cm (measured: < 0.16 cm, the medial gastrocnemius 0.67): the
     moment arms the report compares are the paths' own."""
     from hybrid.report.moment_arms import sweep_scene
     from hybrid.solvers import make_simulator
@@ -393,4 +396,4 @@ def test_paths_lengthen_as_their_moment_arms_say():
         i = m.names.index(name)
         assert abs(got[i] - want[i]) < 0.01, (name, got[i], want[i])
     crossing = [n for n in with_tendon if abs(want[m.names.index(n)]) > 0.02]
-    assert len(crossing) == 10  # hamstrings, quadriceps, gastrocnemii: 3-8 cm each
+    assert len(crossing) == 12  # hamstrings, quadriceps, gastrocnemii, sartorius, gracilis

@@ -179,9 +179,20 @@ def muscle_paths(model=None, data=None) -> dict:
 #: fall away from MyoLeg's in deep flexion: at 0.60 m the long head's is
 #: -1.6 cm at 120 deg against MyoLeg's 1.4); the short head's belly stands
 #: over its MyoLeg origin (a single point on the femur at 0.71 m) to 0.80 m.
-#: The gastrocnemii's upper ends below the back of the knee, where MyoLeg's
-#: paths leave the cylinder they wrap there: their heads are tendons from
-#: the femur round it. The bellies crossing the ankle end 8 cm above its
+#: The sartorius' and gracilis' lower ends 6 cm above the knee centre, their
+#: tendons MyoLeg's round the medial condyle to the pes anserinus (as
+#: bellies across the knee, their knee arms were 4-4.5 cm off MyoLeg's; at
+#: 0.62 m, the sartorius' belly, shorter and so thicker, pressed on the
+#: rectus femoris and turned its hip arm at 90 deg). The vasti's lower ends
+#: 10-12 cm above the knee centre, near MyoLeg's last femoral sites: their
+#: tendons then leave at MyoLeg's angle into the patella (ending at the drawn
+#: 0.57 m, 2 cm above the patella's sites, the tendon ran nearly
+#: horizontally and the vastus lateralis' arm at full extension was 1.4 cm
+#: short). The rectus femoris' upper end free at 0.90 m, its origin tendon
+#: to MyoLeg's site on the pelvis (riding on the pelvis, its hip arm was 2.7
+#: cm off at 90 deg). The gastrocnemii's upper ends below the back of the
+#: knee, where MyoLeg's paths leave the cylinder they wrap there: their
+#: heads are tendons from the femur round it. The bellies crossing the ankle end 8 cm above its
 #: centre on the tibia or fibula (at the drawn 0.09-0.13 m, beside MyoLeg's
 #: calcaneal site, the soleus' 1-cm tendon turned its moment arm's sign in
 #: plantarflexion).
@@ -189,6 +200,9 @@ BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
            "biceps_femoris_short": (0.70, 0.80, "insertion"),
            "semimembranosus": (0.70, None, "insertion"),
            "semitendinosus": (0.70, None, "insertion"),
+           "sartorius": (0.58, None, "insertion"),
+           "gracilis": (0.58, None, "insertion"),
+           "rectus_femoris": (None, 0.90, "origin"),
            "vastus_lateralis": (0.64, None, "insertion"),
            "vastus_medialis": (0.62, None, "insertion"),
            "gastrocnemius_medial": (0.20, 0.44, "origin"),
@@ -375,10 +389,16 @@ def tendon_paths(table, model=None, data=None) -> dict:
         below = motion_of if crossing else {}
         taken = 0  # the elements an origin tendon has
         if free == "origin":
-            taken = site_at[first_below(keys[t.name][-1][0])]
-            moves = {model.body("femur_r").id: FEMUR_MOTION} if crossing else {}
+            top = keys[t.name][-1][0]
+            taken = site_at[first_below(top)]
+            while taken and elements[taken - 1][0] == "wrap" and to_phantom(
+                    data.geom_xpos[elements[taken - 1][1]][None], model, data)[0, 2] < top:
+                taken -= 1  # a cylinder below the belly's top is the far tendon's
+            if keys[t.name][-1][0] < LANDMARKS["knee"][2]:  # a belly below the knee
+                moves, below = ({model.body("femur_r").id: FEMUR_MOTION} if crossing else {}), {}
+            else:
+                moves = {}
             origin[t.name] = tuple(entry(e, moves) for e in reversed(elements[:taken]))
-            below = {}
         if t.tendon or free == "insertion":
             tail = elements[max(site_at[first_below(keys[t.name][0][0]) - 1] + 1, taken):]
             insertion[t.name] = tuple(entry(e, below) for e in tail)
@@ -655,7 +675,7 @@ def myoleg_phantom_paths(directory=None):
 #: how far each painting moves a muscle's size towards its target (the exponent
 #: of target / volume; 1/2 would be the whole way for a lone muscle, but
 #: neighbours competing for pixels then overshoot each other)
-GAIN = 0.25
+GAIN = 0.35
 #: the part of a muscle's ellipse (normalised radius) it keeps where its
 #: neighbours would take it whole (:func:`make_myoleg_phantom`)
 CORE = 0.3
