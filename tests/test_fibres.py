@@ -197,7 +197,7 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
 def test_knee_keeps_muscle_and_fat_volumes():
     """Flexing to the end stop (0.4 s): every muscle's volume within 1 % of
     its rest volume, every muscle cell within 3 %, every fat cell within 5 %
-    (the volume constraint, 5 sweeps a step)."""
+    (the volume constraint, the scene's 7 sweeps a step)."""
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
     sim = HybridSimulator.from_scene(load_scene("knee_flexion").with_overrides(duration=0.4))
