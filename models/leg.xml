@@ -20,7 +20,7 @@
     <body name="hip_bone" pos="0.0013 -0.0003 0.9244">
       <geom name="hip_bone_hip_bone" pos="-0.0013 0.0003 -0.9244" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="hip_bone"/>
       <body name="femur">
-        <inertial pos="-0.0186855 0.00731296 -0.257351" quat="0.999999 0.000370917 0.00160731 -5.96181e-07" mass="3.42073" diaginertia="0.0605532 0.0605532 0.0124199"/>
+        <inertial pos="-0.0181194 0.00673708 -0.254418" quat="0.999999 0.000370917 0.00160731 -5.96181e-07" mass="3.45719" diaginertia="0.0611987 0.0611987 0.0125523"/>
         <joint name="hip" solreflimit="0.005" solimplimit="0.95" range="-0.523599 2.0944" axis="1 0.0008 0" limited="true"/>
         <geom name="femur_femur" pos="-0.0013 0.0003 -0.9244" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="femur"/>
         <body name="tibia" pos="-0.0013 0.0003 -0.4044">

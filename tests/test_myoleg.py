@@ -142,18 +142,22 @@ def test_tendon_paths_are_myolegs_sites(posed):
     to the tibia, the triceps surae's one site on the calcaneus, the other
     ankle muscles' over their sites on the tibia to the foot; the
     gastrocnemii's heads round the cylinder behind the knee to the femur, the
-    rectus femoris' from its free top to the pelvis; the hamstrings' from
-    their free ends (BELLIES) over MyoLeg's sites, round its cylinders at
-    the condyles. The knee-crossing paths' points on the knee's
+    rectus femoris' and the three long hamstrings' from their free tops to
+    the pelvis; the hamstrings' from their free lower ends (BELLIES) over
+    MyoLeg's sites, round its cylinders at the condyles. The knee-crossing paths' points on the knee's
     far side from the belly follow its coupled motions; the ankle muscles'
     stay fixed."""
     from hybrid.anatomy.phantom import TENDONS, phantom_table
     from hybrid.anatomy.table import TendonWrap
     paths, heads = M.tendon_paths(phantom_table(), *posed)
     assert set(paths) == set(TENDONS) | {n for n, b in M.BELLIES.items() if b[2]}
-    assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral", "rectus_femoris"}
-    (rf,) = heads.pop("rectus_femoris")  # from its free top to the pelvis
-    assert rf.bone == "hip_bone" and rf.motion is None and rf.point[2] > 0.9
+    hamstrings = ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
+                  "semitendinosus")
+    assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral", "rectus_femoris",
+                          *hamstrings} - {"biceps_femoris_short"}
+    for name in ("rectus_femoris", "biceps_femoris_long", "semimembranosus", "semitendinosus"):
+        (top,) = heads.pop(name)  # from the free top to the pelvis (AIIS, ischial tuberosity)
+        assert top.bone == "hip_bone" and top.motion is None and top.point[2] > 0.85, name
     for name, head in heads.items():  # round the cylinder behind the knee to the femur
         assert isinstance(head[0], TendonWrap) and head[0].bone == "tibia"
         assert head[0].motion is None  # on the belly's side
@@ -171,8 +175,6 @@ def test_tendon_paths_are_myolegs_sites(posed):
         assert tuberosity.motion == "knee_tibia" and tuberosity.point[2] < 0.47
     (soleus,) = points["soleus"]
     assert soleus.bone == "foot" and soleus.point[1] < -0.04  # behind the ankle
-    hamstrings = ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
-                  "semitendinosus")
     for name in hamstrings:
         assert all(p.bone == "tibia" and p.point[2] < 0.5 and p.motion == "knee_tibia"
                    for p in points[name])

@@ -172,9 +172,12 @@ def muscle_paths(model=None, data=None) -> dict:
 
 #: bellies on the MyoLeg-based phantom moved off the drawn phantom's extents,
 #: ``(lowest z, highest z, free end)`` (m; None: the drawn belly's; the free
-#: end, if any, a musculotendon junction held by the tissue round it). Past a
-#: belly's ends, MyoLeg's path (its sites and wrapping cylinders) is its
-#: tendon. The hamstrings' lower ends 18 cm above the knee centre (lower, a
+#: end, ``"insertion"``, ``"origin"`` or ``"both"``, a musculotendon junction
+#: held by the tissue round it). Past a belly's ends, MyoLeg's path (its
+#: sites and wrapping cylinders) is its tendon. The three long hamstrings'
+#: upper ends free at 0.82 m, their origin tendons to the ischial tuberosity
+#: (riding on the pelvis, their hip arms were 3-4.4 cm off MyoLeg's; now
+#: 0.3-1.5). The hamstrings' lower ends 18 cm above the knee centre (lower, a
 #: junction moving with the thigh bends the path there and the moment arms
 #: fall away from MyoLeg's in deep flexion: at 0.60 m the long head's is
 #: -1.6 cm at 120 deg against MyoLeg's 1.4); the short head's belly stands
@@ -196,10 +199,10 @@ def muscle_paths(model=None, data=None) -> dict:
 #: centre on the tibia or fibula (at the drawn 0.09-0.13 m, beside MyoLeg's
 #: calcaneal site, the soleus' 1-cm tendon turned its moment arm's sign in
 #: plantarflexion).
-BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
+BELLIES = {"biceps_femoris_long": (0.70, 0.82, "both"),
            "biceps_femoris_short": (0.70, 0.80, "insertion"),
-           "semimembranosus": (0.70, None, "insertion"),
-           "semitendinosus": (0.70, None, "insertion"),
+           "semimembranosus": (0.70, 0.82, "both"),
+           "semitendinosus": (0.70, 0.82, "both"),
            "sartorius": (0.58, None, "insertion"),
            "gracilis": (0.58, None, "insertion"),
            "rectus_femoris": (None, 0.90, "origin"),
@@ -216,8 +219,11 @@ BELLIES = {"biceps_femoris_long": (0.70, None, "insertion"),
 #: semitendinosus' lines run ~1 cm apart through the back of the thigh, where
 #: bellies centred on both split each other's pixels into slivers (the
 #: semimembranosus' centroid jumped 4 cm between slices); the
-#: semimembranosus lies deeper (anterior) and medial to the semitendinosus
-CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.005, -0.002)}
+#: semimembranosus lies deeper (anterior) and medial to the semitendinosus.
+#: The semitendinosus moves 3 mm only: its 1.3-cm offset put its free lower
+#: end off MyoLeg's line and its deep-flexion knee arm 1.1 cm off; the
+#: semimembranosus' keeps the two apart (centroids move < 1 cm between slices)
+CENTRE_OFFSETS = {"semimembranosus": (-0.010, 0.010), "semitendinosus": (-0.003, 0.0)}
 
 
 #: bellies laid round MyoLeg's femur as the drawn phantom lays them round its
@@ -388,7 +394,7 @@ def tendon_paths(table, model=None, data=None) -> dict:
         crossing = any(b in above for b in bodies) and any(b in motion_of for b in bodies)
         below = motion_of if crossing else {}
         taken = 0  # the elements an origin tendon has
-        if free == "origin":
+        if free in ("origin", "both"):
             top = keys[t.name][-1][0]
             taken = site_at[first_below(top)]
             while taken and elements[taken - 1][0] == "wrap" and to_phantom(
@@ -399,7 +405,7 @@ def tendon_paths(table, model=None, data=None) -> dict:
             else:
                 moves = {}
             origin[t.name] = tuple(entry(e, moves) for e in reversed(elements[:taken]))
-        if t.tendon or free == "insertion":
+        if t.tendon or free in ("insertion", "both"):
             tail = elements[max(site_at[first_below(keys[t.name][0][0]) - 1] + 1, taken):]
             insertion[t.name] = tuple(entry(e, below) for e in tail)
     return insertion, origin
@@ -751,7 +757,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                     if femur_shift[k] is not None:
                         e[:2] += femur_shift[k]
                 else:
-                    above = BELLIES.get(name, (0, 0, None))[2] == "insertion"
+                    above = BELLIES.get(name, (0, 0, None))[2] in ("insertion", "both")
                     centres = [c for c in (_centre_at(paths[p], z, above) for p in parts[name])
                                if c is not None]
                     if centres:
@@ -791,8 +797,9 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     free = {n: f[2] for n, f in BELLIES.items()}
     table = dataclasses.replace(table, tissues=tuple(
         dataclasses.replace(t, tendon=tendons[t.name], origin_tendon=heads.get(t.name),
-                            insertion=None if free.get(t.name) == "insertion" else t.insertion,
-                            origin=None if free.get(t.name) == "origin" else t.origin)
+                            insertion=None if free.get(t.name) in ("insertion", "both")
+                            else t.insertion,
+                            origin=None if free.get(t.name) in ("origin", "both") else t.origin)
         if t.name in tendons else t for t in table.tissues),
         coupled_motions=coupled_motions(model, data))
     # every muscle's architecture MyoLeg's (F0, optimal fibre length, the
