@@ -86,7 +86,7 @@ def _count(lo, hi):
 @dataclasses.dataclass(frozen=True)
 class AnatomySettings:
     # phantom: the drawn one; myoleg: MyoLeg's bones and paths in it
-    # (hybrid.anatomy.myoleg, an experiment); single_muscle: one muscle
+    # (hybrid.anatomy.myoleg, the shipped scenes' default); single_muscle: one muscle
     source: str = _f("phantom", Choice("phantom", "myoleg", "single_muscle"))
     slice_step: int = _f(5, _count(1, 50))
     fat_rays: int = _f(12, _count(3, 64))

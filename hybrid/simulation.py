@@ -59,8 +59,8 @@ from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_c
 from .elastic.contact import TissueContact
 from .elastic.forces import SlotForces
 from .elastic.geometry import cross_rows, rigid_velocities
-from .muscles.motions import MovingPoints
 from .elastic.partition import stiff_cells
+from .muscles.motions import MovingPoints
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:

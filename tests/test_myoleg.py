@@ -399,3 +399,25 @@ def test_paths_lengthen_as_their_moment_arms_say():
         assert abs(got[i] - want[i]) < 0.01, (name, got[i], want[i])
     crossing = [n for n in with_tendon if abs(want[m.names.index(n)]) > 0.02]
     assert len(crossing) == 12  # hamstrings, quadriceps, gastrocnemii, sartorius, gracilis
+
+
+def test_a_motion_on_a_joint_the_skeleton_lacks_is_refused():
+    """The table's coupled motions map to the scene's moving joints (-1 for a
+    skeleton joint the scene welds); a joint the skeleton lacks is refused
+    naming the motion."""
+    import dataclasses
+
+    from hybrid.assembly import _coupled_motions, assemble
+    from hybrid.scene import load_scene
+    from hybrid.skeleton import BONE_BODY as bone_body
+    sm = assemble(load_scene("knee_flexion"))
+    table = sm.tissue.table
+    bidx = {n: i for i, n in enumerate(sm.body_names)}
+    names, motions = _coupled_motions(table, sm.body_defs, sm.hinges, bone_body, bidx)
+    assert names == list(table.coupled_motions) and {m[1] for m in motions} == {0}
+    welded = _coupled_motions(table, sm.body_defs, [], bone_body, bidx)[1]
+    assert {m[1] for m in welded} == {-1}
+    elbow = dataclasses.replace(table.coupled_motions["knee_tibia"], joint="elbow")
+    bad = dataclasses.replace(table, coupled_motions={"knee_tibia": elbow})
+    with pytest.raises(ValueError, match="coupled_motions knee_tibia: joint 'elbow'"):
+        _coupled_motions(bad, sm.body_defs, sm.hinges, bone_body, bidx)
