@@ -192,3 +192,37 @@ def test_moving_points_follow_their_motion():
     along = np.array([[0.01, 0.02, 0.0], [0.0, -0.01, 0.03], [1.0, 1.0, 1.0]])
     np.testing.assert_allclose(mp.joint_torques(load, along, 2),
                                [0.01 + 0.04 + 0.03, 0.0], rtol=1e-14)
+
+
+def test_first_segments_end_where_the_path_leaves_the_end_node():
+    """A tendon's first straight segment (the implicit step's lateral anchor)
+    points the way the path pulls its end node, and ends at the first via
+    point where the path goes straight past the cylinder, at the tangent
+    point on the cylinder where it wraps (an affine combination of the
+    cylinder's four points)."""
+    rng = np.random.default_rng(5)
+    point, axis = np.zeros(3), np.array([-1.0, 0.0, 0.0])
+    seen = set()
+    for _ in range(3):
+        _, td, top = _wrapped_knee(rng)
+        for q in np.linspace(-0.4, 2.4, 15):
+            pts = td.point_rest @ rotation_about(axis, q).T
+            u, length, index, weight = td.first_segments(top[None], pts)
+            (pull_node, _) = td.pulls(top[None], pts)
+            np.testing.assert_allclose(u[0], pull_node[0], atol=1e-12)
+            anchor = top + length[0] * u[0]
+            np.testing.assert_allclose(anchor, weight[0] @ pts[index[0]], atol=1e-12)
+            assert weight[0].sum() == pytest.approx(1.0)
+            frames = pts[1:].reshape(4, 3)
+            c, a = frames[0], (frames[1] - frames[0]) / np.linalg.norm(frames[1] - frames[0])
+            off_axis = np.linalg.norm(np.cross(anchor - c, a))
+            radius = np.linalg.norm(frames[2] - c)
+            if index[0, 0] == 0:  # straight past it: to the via point
+                np.testing.assert_allclose(anchor, pts[0], atol=1e-12)
+                seen.add("straight")
+            else:  # round it: on its surface, the segment tangent there
+                assert off_axis == pytest.approx(radius, rel=1e-9)
+                radial = anchor - c - ((anchor - c) @ a) * a
+                assert abs(radial @ u[0]) < 1e-9 * radius
+                seen.add("wrapped")
+    assert seen == {"straight", "wrapped"}

@@ -71,7 +71,7 @@ SEGMENT_EPS = 0.2
 
 def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr,
                      ring_vert, ring_w, move_w, g, u, soft, rate_ref, tension, damping, stiffness,
-                     h, vert_pos, vert_vel, extra_f, extra_t, rate_out):
+                     h, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k, anchor_vel):
     """:meth:`FibrePaths.implicit_step` compiled: the same equations, muscle by
     muscle in ``order``; CSR layouts: a muscle's nodes ``nodes[node_adr[j]:
     node_adr[j+1]]``, its segments' local node numbers ``seg_la/lb[seg_adr[j]:
@@ -95,6 +95,17 @@ def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass,
                     kg[3 * b + p, 3 * b + q] += e
                     kg[3 * a + p, 3 * b + q] -= e
                     kg[3 * b + p, 3 * a + q] -= e
+        # free nodes held sideways by a tendon to a point (its own velocity)
+        ka_v = np.zeros(nd)  # t K_a v_anchor per node
+        for i in range(k):
+            nn = nodes[n0 + i]
+            if node_mass[nn] <= 0.0:
+                continue
+            for p in range(3):
+                for q in range(3):
+                    e = t * anchor_k[nn, p, q]
+                    kg[3 * i + p, 3 * i + q] += e
+                    ka_v[3 * i + p] += e * anchor_vel[nn, q]
         gv = np.empty(nd)
         vp = np.zeros(nd)
         g_v0 = rate_ref[m]
@@ -112,7 +123,7 @@ def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass,
         a_mat = np.empty((nd, nd))
         rhs = np.empty(nd)
         for p in range(nd):
-            acc = h * c * g_v0 * gv[p]
+            acc = h * c * g_v0 * gv[p] + h * h * ka_v[p]
             for q in range(nd):
                 e = h * h * kg[p, q] + rank1 * gv[p] * gv[q]
                 a_mat[p, q] = e
@@ -145,7 +156,7 @@ def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass,
                 f = 0.0
                 for q in range(nd):
                     f += kg[3 * i + p, q] * (vp[q] + d[q])
-                extra_f[nn, p] = -(h * f + dt * gv[3 * i + p])
+                extra_f[nn, p] = -(h * (f - ka_v[3 * i + p]) + dt * gv[3 * i + p])
             for r in range(ring_adr[nn], ring_adr[nn + 1]):
                 v = ring_vert[r]
                 w = move_w[r]
@@ -335,7 +346,7 @@ class FibrePaths:
         return self._spread @ node_force
 
     def implicit_step(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                      rate_ref=None, theta: float = THETA):
+                      rate_ref=None, theta: float = THETA, anchor=None):
         """The fibre force's stiff parts implicitly (the theta rule: 1/2 the
         trapezoid, 1 backward Euler), after a step that applied ``-T g``
         explicitly; in place on ``vert_pos``/``vert_vel``.
@@ -356,7 +367,13 @@ class FibrePaths:
         active muscles, not over cells); the muscles' polygons share no vertex
         (:func:`_own_vertices`), so the solves are independent but for the
         cells between them. Each node's ``v1 - v'`` goes to its free vertices
-        (positions ``h`` times it). Returns ``(extra node forces (nnode, 3) N,
+        (positions ``h`` times it). ``anchor``: ``(k (nnode, 3, 3) 1/m, v
+        (nnode, 3) m/s)``, free nodes held sideways by a straight tendon segment
+        to a point (:meth:`hybrid.muscles.tendons.Tendons.first_segments`: ``(I
+        - u u^T) / length``, times the muscle's tension) that moves at ``v``:
+        that stiffness on the node's velocity relative to ``v`` joins ``K``
+        (a junction on a short tendon under 1 kN rings at ~1,500 rad/s).
+        Returns ``(extra node forces (nnode, 3) N,
         extra tension (nmuscle,) N, the rates g . v1 (nmuscle,) m/s)``: what the
         implicit terms add to ``-T g``, and the reference for the next step."""
         if not 0.5 <= theta <= 1.0:
@@ -370,6 +387,9 @@ class FibrePaths:
         if rate_ref is None:
             rate_ref = np.bincount(self.node_muscle, np.einsum("ij,ij->i", path["g"], path["vel"]),
                                    self.nmuscle)
+        nnode = len(path["g"])
+        anchor_k, anchor_vel = ((np.zeros((nnode, 3, 3)), np.zeros((nnode, 3))) if anchor is None
+                                else (np.ascontiguousarray(a, float) for a in anchor))
         if not (np.isfinite(path["g"]).all() and np.isfinite(tension).all()
                 and np.isfinite(vert_vel).all()):
             return extra_f, extra_t, rate1  # blown up: the step's divergence check names it
@@ -383,16 +403,16 @@ class FibrePaths:
                             np.asarray(rate_ref, float),
                             np.asarray(tension, float), np.asarray(damping, float),
                             np.asarray(stiffness, float), float(h), vert_pos, vert_vel,
-                            extra_f, extra_t, rate1)
+                            extra_f, extra_t, rate1, anchor_k, anchor_vel)
             return extra_f, extra_t, rate1
         with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is skipped below
             self._implicit_numpy(path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                                 rate_ref, extra_f, extra_t, rate1)
+                                 rate_ref, extra_f, extra_t, rate1, anchor_k, anchor_vel)
         return extra_f, extra_t, rate1
 
     def _implicit_numpy(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                        rate_ref, extra_f, extra_t, rate1):
-        """:meth:`implicit_step`'s numpy reference, into the last three arrays."""
+                        rate_ref, extra_f, extra_t, rate1, anchor_k, anchor_vel):
+        """:meth:`implicit_step`'s numpy reference, into ``extra_f``, ``extra_t``, ``rate1``."""
         for m, ix in zip(self.solved, self._muscle):
             nodes, segs = ix["nodes"], ix["segs"]
             k = len(nodes)
@@ -405,6 +425,10 @@ class FibrePaths:
             np.add.at(kg, (ix["lb"], ix["lb"]), blk)
             np.subtract.at(kg, (ix["la"], ix["lb"]), blk)
             np.subtract.at(kg, (ix["lb"], ix["la"]), blk)
+            ka = tension[m] * np.where((self.node_mass[nodes] > 0)[:, None, None],
+                                       anchor_k[nodes], 0.0)
+            kg[np.arange(k), np.arange(k)] += ka
+            ka_v = np.einsum("kpq,kq->kp", ka, anchor_vel[nodes]).ravel()
             kg = kg.transpose(0, 2, 1, 3).reshape(3 * k, 3 * k)
             g = path["g"][nodes].ravel()
             c, kl = damping[m], max(stiffness[m], 0.0)
@@ -412,7 +436,7 @@ class FibrePaths:
             vp = (ix["ring"] @ vert_vel).ravel()
             g_v0 = rate_ref[m]
             # the correction d = v1 - v': (M + stiff) d = -stiff v' + h c g (g . v0)
-            rhs = h * c * g_v0 * g - stiff @ vp
+            rhs = h * c * g_v0 * g - stiff @ vp + (h * h) * ka_v
             held = ix["held"]
             a = np.where(held[:, None] | held[None, :], 0.0, stiff)
             a[np.diag_indices(3 * k)] += ix["mass"]
@@ -425,7 +449,7 @@ class FibrePaths:
             dt = h * kl * g_v1 + c * (g_v1 - g_v0)
             extra_t[m] = dt
             rate1[m] = g_v1
-            extra_f[nodes] = -(h * (kg @ v1) + dt * g).reshape(k, 3)
+            extra_f[nodes] = -(h * (kg @ v1 - ka_v) + dt * g).reshape(k, 3)
             dv = ix["move"] @ d.reshape(k, 3)
             vert_vel += dv
             vert_pos += h * dv

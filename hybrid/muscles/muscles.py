@@ -35,7 +35,7 @@ from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.forces import SlotForces
 from ..elastic.geometry import cross_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
-from .fibres import FibrePaths, HillParameters
+from .fibres import THETA, FibrePaths, HillParameters
 from .hill import ActivationDynamics
 from .tendons import Tendons
 
@@ -248,6 +248,7 @@ class MuscleSet:
             self.fibres.ring[self.tendons.end_node].tocsr()
         self._tendons_pull = (self.tendons is not None and hill is not None
                               and bool((hill.f0[self.tendons.muscle] > 0).any()))
+        self._anchor = None  # the tendons' lateral anchors of the step (fibre_forces)
         self.last_tendon_points = np.zeros((npt, 3))
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
@@ -348,6 +349,7 @@ class MuscleSet:
             # free end sliding along its line changes no length)
             path["g"][td.end_node] -= pull[0]
             self._tendon_pull = pull
+            self._anchor = self._tendon_anchors(ring @ state.vert_pos, pts, pvel, len(path["g"]))
         tension, damping, stiffness = self.hill.tension(a, length, rate)
         self._step = (path, tension, damping, stiffness)
         self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
@@ -356,6 +358,24 @@ class MuscleSet:
             self.last_tendon_points = pts
             self.last_tendon_loads = td.forces(tension, pull)[1]
         return self.fibres.vertex_forces(self._node_force)
+
+    def _tendon_anchors(self, node_pos, pts, pvel, nnode: int):
+        """The tendons' first straight segments as the implicit step's anchors
+        (:meth:`FibrePaths.implicit_step`): ``(k (nnode, 3, 3), v (nnode, 3),
+        tendon (j,), index (j, 4), weight (j, 4))``, the lateral stiffness per
+        newton of tension on each free end node, its anchor's velocity (a via
+        point, or a tangent point as the affine combination ``weight`` of the
+        points ``index``), and which tendons they are."""
+        td = self.tendons
+        u, length, index, weight = td.first_segments(node_pos, pts)
+        free = self.fibres.node_mass[td.end_node] > 0
+        on = np.flatnonzero(free & (length > 0) & np.isin(td.muscle, self.fibres.solved))
+        k = np.zeros((nnode, 3, 3))
+        v = np.zeros((nnode, 3))
+        nodes = td.end_node[on]  # one tendon per end node
+        k[nodes] = (np.eye(3) - u[on, :, None] * u[on, None, :]) / length[on, None, None]
+        v[nodes] = np.einsum("tk,tkj->tj", weight[on], pvel[index[on]])
+        return k, v, on, index[on], weight[on]
 
     def fibre_implicit(self, state: State, h: float) -> np.ndarray:
         """The fibre force's stiff parts over the step just taken, implicit
@@ -370,13 +390,22 @@ class MuscleSet:
         a shortening that cut the force by up to 90 % (the biceps femoris'
         short head at 0 deg). The force itself uses ``f_V`` at the start rate."""
         path, tension, damping, stiffness = self._step
+        anchor = self._anchor if self._tendons_pull else None
         extra, dt, self._rate_ref = self.fibres.implicit_step(
-            path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref)
+            path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref,
+            anchor=None if anchor is None else anchor[:2])
         self.last_tension = tension + dt
         self._node_force = self._node_force + extra
         if self._tendons_pull:  # the extra tension on the tendons
             self.last_tendon_loads = (self.last_tendon_loads
                                       + self.tendons.forces(dt, self._tendon_pull)[1])
+            k, v, on, index, weight = anchor
+            if len(on):  # the lateral stiffness' reaction on the anchors, shared as they are
+                nodes = self.tendons.end_node[on]
+                v1 = self.fibres.ring[nodes] @ state.vert_vel
+                t = THETA * tension[self.tendons.muscle[on]]
+                f = (h * t)[:, None] * np.einsum("kpq,kq->kp", k[nodes], v1 - v[nodes])
+                np.add.at(self.last_tendon_loads, index, weight[:, :, None] * f[:, None, :])
         return self.fibres.vertex_forces(extra)
 
     def slot_forces(self, state: State, control: Control, vert_pos=None) -> np.ndarray:

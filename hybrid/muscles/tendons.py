@@ -130,6 +130,8 @@ class Tendons:
         self._wrap_radius = np.array(self._wrap_radius)
         self.nwrap = len(wraps)
         self._seg_start, self._seg_end = start[~wrapped], np.flatnonzero(~wrapped)
+        # each tendon's first via point
+        self._first_point = self.point_adr[:-1].copy()
         self._seg_tendon = via_tendon[~wrapped]
         #: ``(npoint,)`` body and rest position of every point the bodies carry
         self.point_body = np.concatenate([via_body, np.asarray(frames_body, np.int64)])
@@ -171,8 +173,11 @@ class Tendons:
                              else point_vel[nvia:], length, rate, pull, frame_pull)
         return length, rate, pull, frame_pull
 
-    def _wrap_paths(self, knots, kvel, frames, fvel, length, rate, pull, frame_pull):
-        """Add the wrapped segments' lengths, rates and pulls (in place)."""
+    def _wrap_geometry(self, knots, frames):
+        """Every cylinder's path now: ``(on (nwrap,), arc, z1, z2, w1 (nwrap,
+        4), w2, p1 (nwrap, 3), p2)``: whether it wraps, the arc length, the
+        tangent points' axial places, their affine weights on the cylinder's
+        four points and their places."""
         r = self._wrap_radius
         f = frames.reshape(-1, 4, 3)
         c = f[:, 0]
@@ -194,6 +199,12 @@ class Tendons:
                               t2[:, 1] / r])
         p1 = np.einsum("wk,wkj->wj", w1, f)
         p2 = np.einsum("wk,wkj->wj", w2, f)
+        return on, arc, z1, z2, w1, w2, p1, p2
+
+    def _wrap_paths(self, knots, kvel, frames, fvel, length, rate, pull, frame_pull):
+        """Add the wrapped segments' lengths, rates and pulls (in place)."""
+        on, arc, z1, z2, w1, w2, p1, p2 = self._wrap_geometry(knots, frames)
+        a_w, b_w = knots[self._wrap_span[:, 0]], knots[self._wrap_span[:, 1]]
         # wrapped: a -> p1, the helix, p2 -> b; otherwise straight a -> b
         p1 = np.where(on[:, None], p1, b_w)
         p2 = np.where(on[:, None], p2, a_w)
@@ -241,6 +252,32 @@ class Tendons:
         excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
         rate = np.bincount(self.muscle, rate_t, self.nmuscle)
         return excess, rate, self._split(pull, frame_pull)
+
+    def first_segments(self, node_pos, points):
+        """``(u (ntendon, 3), length (ntendon,), index (ntendon, 4), weight
+        (ntendon, 4))``: each tendon's first straight segment, from its end
+        node to its first via point or, where a cylinder on that segment
+        wraps, to the tangent point (an affine combination of the cylinder's
+        four points: ``index`` into the points, ``weight``): its unit direction
+        and length (m). Under tension ``T`` it holds the end node sideways
+        with the geometric stiffness ``T / length (I - u u^T)``
+        (:meth:`hybrid.muscles.fibres.FibrePaths.implicit_step`)."""
+        n, nvia = len(self.muscle), self._nvia
+        index = np.repeat(self._first_point[:, None], 4, axis=1)
+        weight = np.zeros((n, 4))
+        weight[:, 0] = 1.0
+        if self.nwrap:
+            knots = np.concatenate([points[:nvia], node_pos])
+            on, _, _, _, w1, _, _, _ = self._wrap_geometry(knots, points[nvia:])
+            # wrapped on an end node's segment: to its tangent point
+            wrapped = np.flatnonzero((self._wrap_span[:, 0] >= nvia) & on)
+            tw = self._wrap_span[wrapped, 0] - nvia
+            index[tw] = nvia + 4 * wrapped[:, None] + np.arange(4)
+            weight[tw] = w1[wrapped]
+        anchor = np.einsum("tk,tkj->tj", weight, points[index])
+        d = anchor - node_pos
+        length = np.sqrt(np.einsum("ij,ij->i", d, d))
+        return d / np.where(length > 0, length, 1.0)[:, None], length, index, weight
 
     def forces(self, tension: np.ndarray, pull):
         """``(node (ntendon, 3), points (npoint, 3))``: the forces of the
