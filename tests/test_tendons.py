@@ -201,13 +201,17 @@ def test_first_segments_end_where_the_path_leaves_the_end_node():
     point on the cylinder where it wraps (an affine combination of the
     cylinder's four points)."""
     rng = np.random.default_rng(5)
-    point, axis = np.zeros(3), np.array([-1.0, 0.0, 0.0])
+    axis = np.array([-1.0, 0.0, 0.0])
     seen = set()
     for _ in range(3):
         _, td, top = _wrapped_knee(rng)
         for q in np.linspace(-0.4, 2.4, 15):
             pts = td.point_rest @ rotation_about(axis, q).T
             u, length, index, weight = td.first_segments(top[None], pts)
+            *_, again = td.geometry(top[None], np.zeros((1, 3)), pts, np.zeros_like(pts),
+                                    anchors=True)  # the same from the path's own cylinders
+            for a, b in zip(again, (u, length, index, weight)):
+                np.testing.assert_array_equal(a, b)
             (pull_node, _) = td.pulls(top[None], pts)
             np.testing.assert_allclose(u[0], pull_node[0], atol=1e-12)
             anchor = top + length[0] * u[0]

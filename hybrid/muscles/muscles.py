@@ -249,6 +249,10 @@ class MuscleSet:
         self._tendons_pull = (self.tendons is not None and hill is not None
                               and bool((hill.f0[self.tendons.muscle] > 0).any()))
         self._anchor = None  # the tendons' lateral anchors of the step (fibre_forces)
+        #: the tendons whose end node is free and whose muscle the implicit step solves
+        self._anchored = np.zeros(0, np.int64) if self.tendons is None else np.flatnonzero(
+            (self.fibres.node_mass[self.tendons.end_node] > 0)
+            & np.isin(self.tendons.muscle, self.fibres.solved))
         self.last_tendon_points = np.zeros((npt, 3))
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
@@ -341,15 +345,15 @@ class MuscleSet:
         if td is not None:  # a rigid tendon: the fibre follows the whole path
             pts, pvel = tendon_points
             ring = self._tendon_ring
-            excess, t_rate, pull = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
-                                               pts, pvel)
+            excess, t_rate, pull, first = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
+                                                      pts, pvel, anchors=True)
             length, rate = length + excess, rate + t_rate
             # the end node's dL/dx is its belly's and its tendon's: the force
             # and the implicit step's damping along it see the whole path (a
             # free end sliding along its line changes no length)
             path["g"][td.end_node] -= pull[0]
             self._tendon_pull = pull
-            self._anchor = self._tendon_anchors(ring @ state.vert_pos, pts, pvel, len(path["g"]))
+            self._anchor = self._tendon_anchors(first, pvel, len(path["g"]))
         tension, damping, stiffness = self.hill.tension(a, length, rate)
         self._step = (path, tension, damping, stiffness)
         self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
@@ -359,17 +363,18 @@ class MuscleSet:
             self.last_tendon_loads = td.forces(tension, pull)[1]
         return self.fibres.vertex_forces(self._node_force)
 
-    def _tendon_anchors(self, node_pos, pts, pvel, nnode: int):
-        """The tendons' first straight segments as the implicit step's anchors
+    def _tendon_anchors(self, first, pvel, nnode: int):
+        """The tendons' first straight segments (``first``:
+        :meth:`Tendons.first_segments`' result; ``pvel`` the points'
+        velocities) as the implicit step's anchors
         (:meth:`FibrePaths.implicit_step`): ``(k (nnode, 3, 3), v (nnode, 3),
         tendon (j,), index (j, 4), weight (j, 4))``, the lateral stiffness per
         newton of tension on each free end node, its anchor's velocity (a via
         point, or a tangent point as the affine combination ``weight`` of the
         points ``index``), and which tendons they are."""
         td = self.tendons
-        u, length, index, weight = td.first_segments(node_pos, pts)
-        free = self.fibres.node_mass[td.end_node] > 0
-        on = np.flatnonzero(free & (length > 0) & np.isin(td.muscle, self.fibres.solved))
+        u, length, index, weight = first  # Tendons.first_segments
+        on = self._anchored[length[self._anchored] > 0]
         k = np.zeros((nnode, 3, 3))
         v = np.zeros((nnode, 3))
         nodes = td.end_node[on]  # one tendon per end node

@@ -130,8 +130,9 @@ class Tendons:
         self._wrap_radius = np.array(self._wrap_radius)
         self.nwrap = len(wraps)
         self._seg_start, self._seg_end = start[~wrapped], np.flatnonzero(~wrapped)
-        # each tendon's first via point
+        # each tendon's first via point, and the cylinders on an end node's segment
         self._first_point = self.point_adr[:-1].copy()
+        self._first_wraps = np.flatnonzero(self._wrap_span[:, 0] >= nvia)
         self._seg_tendon = via_tendon[~wrapped]
         #: ``(npoint,)`` body and rest position of every point the bodies carry
         self.point_body = np.concatenate([via_body, np.asarray(frames_body, np.int64)])
@@ -152,7 +153,7 @@ class Tendons:
     def _paths(self, node_pos, points, node_vel=None, point_vel=None):
         """The paths now: ``(length (ntendon,), rate (ntendon,) or None, pull
         on the knots (nvia + ntendon, 3), pull on the cylinders' points
-        (4 nwrap, 3))``."""
+        (4 nwrap, 3))``; the cylinders' ``(on, w1)`` kept for :meth:`geometry`."""
         n, nvia = len(self.muscle), self._nvia
         knots = np.concatenate([points[:nvia], node_pos])
         kvel = None if node_vel is None else np.concatenate([point_vel[:nvia], node_vel])
@@ -168,21 +169,24 @@ class Tendons:
             rate = np.bincount(self._seg_tendon, np.einsum(
                 "ij,ij->i", u, kvel[self._seg_end] - kvel[self._seg_start]), n).astype(float)
         frame_pull = np.zeros((4 * self.nwrap, 3))
+        wraps = (np.zeros(0, bool), np.zeros((0, 4)))
         if self.nwrap:
-            self._wrap_paths(knots, kvel, points[nvia:], None if kvel is None
-                             else point_vel[nvia:], length, rate, pull, frame_pull)
+            wraps = self._wrap_paths(knots, kvel, points[nvia:], None if kvel is None
+                                     else point_vel[nvia:], length, rate, pull, frame_pull)
+        self._last_wraps = wraps
         return length, rate, pull, frame_pull
 
-    def _wrap_geometry(self, knots, frames):
-        """Every cylinder's path now: ``(on (nwrap,), arc, z1, z2, w1 (nwrap,
-        4), w2, p1 (nwrap, 3), p2)``: whether it wraps, the arc length, the
-        tangent points' axial places, their affine weights on the cylinder's
-        four points and their places."""
-        r = self._wrap_radius
-        f = frames.reshape(-1, 4, 3)
+    def _wrap_geometry(self, knots, frames, subset=slice(None)):
+        """The cylinders' paths now (``subset`` of them): ``(on (nwrap,), arc,
+        z1, z2, w1 (nwrap, 4), w2, p1 (nwrap, 3), p2)``: whether it wraps, the
+        arc length, the tangent points' axial places, their affine weights on
+        the cylinder's four points and their places."""
+        r = self._wrap_radius[subset]
+        f = frames.reshape(-1, 4, 3)[subset]
         c = f[:, 0]
         basis = (f[:, 1:] - c[:, None]) / r[:, None, None]  # rows: axis, e1, e2
-        a_w, b_w = knots[self._wrap_span[:, 0]], knots[self._wrap_span[:, 1]]
+        span = self._wrap_span[subset]
+        a_w, b_w = knots[span[:, 0]], knots[span[:, 1]]
         a = np.einsum("wkj,wj->wk", basis, a_w - c)  # (axial, x, y)
         b = np.einsum("wkj,wj->wk", basis, b_w - c)
         side = np.column_stack([r, np.zeros_like(r)])
@@ -202,7 +206,8 @@ class Tendons:
         return on, arc, z1, z2, w1, w2, p1, p2
 
     def _wrap_paths(self, knots, kvel, frames, fvel, length, rate, pull, frame_pull):
-        """Add the wrapped segments' lengths, rates and pulls (in place)."""
+        """Add the wrapped segments' lengths, rates and pulls (in place);
+        returns the cylinders' ``(on, w1)`` (:meth:`_wrap_geometry`)."""
         on, arc, z1, z2, w1, w2, p1, p2 = self._wrap_geometry(knots, frames)
         a_w, b_w = knots[self._wrap_span[:, 0]], knots[self._wrap_span[:, 1]]
         # wrapped: a -> p1, the helix, p2 -> b; otherwise straight a -> b
@@ -227,6 +232,7 @@ class Tendons:
             v2 = np.einsum("wk,wkj->wj", w2, fv)
             rate += np.bincount(self._wrap_tendon, np.einsum("ij,ij->i", u_in, v1 - va)
                                 + np.einsum("ij,ij->i", u_out, vb - v2), len(rate))
+        return on, w1
 
     def _split(self, pull, frame_pull):
         """``(node (ntendon, 3), points (npoint, 3))`` from the knots' pulls."""
@@ -243,15 +249,22 @@ class Tendons:
         _, _, pull, frame_pull = self._paths(node_pos, points)
         return self._split(pull, frame_pull)
 
-    def geometry(self, node_pos, node_vel, points, point_vel):
+    def geometry(self, node_pos, node_vel, points, point_vel, anchors: bool = False):
         """``(excess (nmuscle,) m, rate (nmuscle,) m/s, pull)``: each muscle's
         tendon length over its rest length, its rate, and the unit-tension
         pulls (``pull = (node (ntendon, 3), points (npoint, 3))``, the force on
-        each point per newton of tension, ``-dL/dx``)."""
+        each point per newton of tension, ``-dL/dx``); ``anchors``: and
+        :meth:`first_segments`' result as a fourth item (its cylinders
+        computed once for both)."""
         length, rate_t, pull, frame_pull = self._paths(node_pos, points, node_vel, point_vel)
         excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
         rate = np.bincount(self.muscle, rate_t, self.nmuscle)
-        return excess, rate, self._split(pull, frame_pull)
+        out = excess, rate, self._split(pull, frame_pull)
+        if anchors:
+            on, w1 = self._last_wraps
+            first = self._first_wraps
+            out += (self._first(node_pos, points, on[first], w1[first]),)
+        return out
 
     def first_segments(self, node_pos, points):
         """``(u (ntendon, 3), length (ntendon,), index (ntendon, 4), weight
@@ -262,18 +275,24 @@ class Tendons:
         and length (m). Under tension ``T`` it holds the end node sideways
         with the geometric stiffness ``T / length (I - u u^T)``
         (:meth:`hybrid.muscles.fibres.FibrePaths.implicit_step`)."""
-        n, nvia = len(self.muscle), self._nvia
+        nvia, first = self._nvia, self._first_wraps  # the cylinders on an end node's segment
+        on, w1 = np.zeros(0, bool), np.zeros((0, 4))
+        if len(first):
+            knots = np.concatenate([points[:nvia], node_pos])
+            on, _, _, _, w1, _, _, _ = self._wrap_geometry(knots, points[nvia:], first)
+        return self._first(node_pos, points, on, w1)
+
+    def _first(self, node_pos, points, on, w1):
+        """:meth:`first_segments` from whether the cylinders on the end nodes'
+        segments wrap, ``on``, and their first tangent points' weights ``w1``."""
+        n, nvia, first = len(self.muscle), self._nvia, self._first_wraps
         index = np.repeat(self._first_point[:, None], 4, axis=1)
         weight = np.zeros((n, 4))
         weight[:, 0] = 1.0
-        if self.nwrap:
-            knots = np.concatenate([points[:nvia], node_pos])
-            on, _, _, _, w1, _, _, _ = self._wrap_geometry(knots, points[nvia:])
-            # wrapped on an end node's segment: to its tangent point
-            wrapped = np.flatnonzero((self._wrap_span[:, 0] >= nvia) & on)
-            tw = self._wrap_span[wrapped, 0] - nvia
-            index[tw] = nvia + 4 * wrapped[:, None] + np.arange(4)
-            weight[tw] = w1[wrapped]
+        wrapped = first[on]  # wrapped: to the tangent point
+        tw = self._wrap_span[wrapped, 0] - nvia
+        index[tw] = nvia + 4 * wrapped[:, None] + np.arange(4)
+        weight[tw] = w1[on]
         anchor = np.einsum("tk,tkj->tj", weight, points[index])
         d = anchor - node_pos
         length = np.sqrt(np.einsum("ij,ij->i", d, d))
