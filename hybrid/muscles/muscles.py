@@ -253,6 +253,9 @@ class MuscleSet:
         self._anchored = np.zeros(0, np.int64) if self.tendons is None else np.flatnonzero(
             (self.fibres.node_mass[self.tendons.end_node] > 0)
             & np.isin(self.tendons.muscle, self.fibres.solved))
+        self._anchor_ring = None if self.tendons is None else \
+            self.fibres.ring[self.tendons.end_node[self._anchored]].tocsr()
+        self._anchor_k = self._anchor_v = None
         self.last_tendon_points = np.zeros((npt, 3))
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
@@ -372,13 +375,14 @@ class MuscleSet:
         newton of tension on each free end node, its anchor's velocity (a via
         point, or a tangent point as the affine combination ``weight`` of the
         points ``index``), and which tendons they are."""
-        td = self.tendons
         u, length, index, weight = first  # Tendons.first_segments
-        on = self._anchored[length[self._anchored] > 0]
-        k = np.zeros((nnode, 3, 3))
-        v = np.zeros((nnode, 3))
-        nodes = td.end_node[on]  # one tendon per end node
-        k[nodes] = (np.eye(3) - u[on, :, None] * u[on, None, :]) / length[on, None, None]
+        on = self._anchored
+        if self._anchor_k is None:  # the same nodes every step: rows overwritten in place
+            self._anchor_k, self._anchor_v = np.zeros((nnode, 3, 3)), np.zeros((nnode, 3))
+        k, v = self._anchor_k, self._anchor_v
+        nodes = self.tendons.end_node[on]  # one tendon per end node
+        inv = np.where(length[on] > 0, 1.0 / np.where(length[on] > 0, length[on], 1.0), 0.0)
+        k[nodes] = (np.eye(3) - u[on, :, None] * u[on, None, :]) * inv[:, None, None]
         v[nodes] = np.einsum("tk,tkj->tj", weight[on], pvel[index[on]])
         return k, v, on, index[on], weight[on]
 
@@ -407,7 +411,7 @@ class MuscleSet:
             k, v, on, index, weight = anchor
             if len(on):  # the lateral stiffness' reaction on the anchors, shared as they are
                 nodes = self.tendons.end_node[on]
-                v1 = self.fibres.ring[nodes] @ state.vert_vel
+                v1 = self._anchor_ring @ state.vert_vel
                 t = THETA * tension[self.tendons.muscle[on]]
                 f = (h * t)[:, None] * np.einsum("kpq,kq->kp", k[nodes], v1 - v[nodes])
                 np.add.at(self.last_tendon_loads, index, weight[:, :, None] * f[:, None, :])
