@@ -335,10 +335,11 @@ def tendon_paths(table, model=None, data=None) -> dict:
     tibia's and the patella's (``knee_tibia``, ``knee_patella``, both on the
     phantom's tibia); a belly below it (the gastrocnemii), the femur's
     (``knee_femur``), as the belly rides on the hinged tibia. The ankle
-    muscles' tibia points stay fixed on it, as their bellies ride on it. (A hinged tibia with the patella as one
-    tibia point put the gastrocnemii's knee arms up to 1.8 cm and the vasti's
-    up to 1.1 cm off MyoLeg's in deep flexion, the hamstrings' 0.9: exactly
-    what MyoLeg gives with its tibia's coupled coordinates held at 0.)"""
+    muscles' tibia points stay fixed on it, as their bellies ride on it. (A
+    hinged tibia with the patella as one tibia point put the gastrocnemii's
+    knee arms up to 1.8 cm and the vasti's up to 1.1 cm off MyoLeg's in deep
+    flexion, the hamstrings' 0.9: exactly what MyoLeg gives with its tibia's
+    coupled coordinates held at 0.)"""
     from . import phantom as P
     from .table import TendonPoint, TendonWrap
     model, data = standing(model, data)
@@ -355,9 +356,12 @@ def tendon_paths(table, model=None, data=None) -> dict:
     motion_of = {model.body(b).id: n for n, b in KNEE_MOTIONS.items()}
     above = {model.body("pelvis").id, model.body("femur_r").id}
 
+    def body_of(e):
+        return int(model.site_bodyid[e[1]] if e[0] == "site" else model.geom_bodyid[e[1]])
+
     def entry(e, moves):
-        body = model.site_bodyid[e[1]] if e[0] == "site" else model.geom_bodyid[e[1]]
-        motion = moves.get(int(body))
+        body = body_of(e)
+        motion = moves.get(body)
         if e[0] == "site":
             p = to_phantom(data.site_xpos[e[1]][None], model, data)[0]
             return TendonPoint(bone_of(body), r5(p), motion)
@@ -367,9 +371,6 @@ def tendon_paths(table, model=None, data=None) -> dict:
         sp = to_phantom(data.site_xpos[side][None], model, data)[0]
         return TendonWrap(bone_of(body), r5(centre), float(round(model.geom_size[g, 0], 5)),
                           r5(axis), r5(sp), motion)
-
-    def body_of(e):
-        return int(model.site_bodyid[e[1]] if e[0] == "site" else model.geom_bodyid[e[1]])
 
     insertion, origin = {}, {}
     for t in table.muscles:
@@ -400,7 +401,7 @@ def tendon_paths(table, model=None, data=None) -> dict:
             while taken and elements[taken - 1][0] == "wrap" and to_phantom(
                     data.geom_xpos[elements[taken - 1][1]][None], model, data)[0, 2] < top:
                 taken -= 1  # a cylinder below the belly's top is the far tendon's
-            if keys[t.name][-1][0] < LANDMARKS["knee"][2]:  # a belly below the knee
+            if top < LANDMARKS["knee"][2]:  # a belly below the knee
                 moves, below = ({model.body("femur_r").id: FEMUR_MOTION} if crossing else {}), {}
             else:
                 moves = {}

@@ -268,6 +268,7 @@ class FibrePaths:
         #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
         #: direction and a bounded stiffness ``T / eps``
         self.seg_eps = SEGMENT_EPS * np.linalg.norm(rest[self.seg_b] - rest[self.seg_a], axis=1)
+        self._no_anchor = None  # implicit_step's zero anchors
         self._batch(np.asarray(solved, np.int64), rows, cols, move_w)
 
     def _batch(self, solved, rows, cols, move_w):
@@ -387,9 +388,12 @@ class FibrePaths:
         if rate_ref is None:
             rate_ref = np.bincount(self.node_muscle, np.einsum("ij,ij->i", path["g"], path["vel"]),
                                    self.nmuscle)
-        nnode = len(path["g"])
-        anchor_k, anchor_vel = ((np.zeros((nnode, 3, 3)), np.zeros((nnode, 3))) if anchor is None
-                                else (np.ascontiguousarray(a, float) for a in anchor))
+        if anchor is None:  # no node anchored: zeros, made once
+            nnode = len(path["g"])
+            if self._no_anchor is None or len(self._no_anchor[0]) != nnode:
+                self._no_anchor = (np.zeros((nnode, 3, 3)), np.zeros((nnode, 3)))
+            anchor = self._no_anchor
+        anchor_k, anchor_vel = (np.ascontiguousarray(a, float) for a in anchor)
         if not (np.isfinite(path["g"]).all() and np.isfinite(tension).all()
                 and np.isfinite(vert_vel).all()):
             return extra_f, extra_t, rate1  # blown up: the step's divergence check names it

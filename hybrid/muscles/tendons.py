@@ -153,7 +153,7 @@ class Tendons:
     def _paths(self, node_pos, points, node_vel=None, point_vel=None):
         """The paths now: ``(length (ntendon,), rate (ntendon,) or None, pull
         on the knots (nvia + ntendon, 3), pull on the cylinders' points
-        (4 nwrap, 3))``; the cylinders' ``(on, w1)`` kept for :meth:`geometry`."""
+        (4 nwrap, 3), (on, w1))``, the last the cylinders' (:meth:`_wrap_geometry`)."""
         n, nvia = len(self.muscle), self._nvia
         knots = np.concatenate([points[:nvia], node_pos])
         kvel = None if node_vel is None else np.concatenate([point_vel[:nvia], node_vel])
@@ -173,8 +173,7 @@ class Tendons:
         if self.nwrap:
             wraps = self._wrap_paths(knots, kvel, points[nvia:], None if kvel is None
                                      else point_vel[nvia:], length, rate, pull, frame_pull)
-        self._last_wraps = wraps
-        return length, rate, pull, frame_pull
+        return length, rate, pull, frame_pull, wraps
 
     def _wrap_geometry(self, knots, frames, subset=slice(None)):
         """The cylinders' paths now (``subset`` of them): ``(on (nwrap,), arc,
@@ -246,7 +245,7 @@ class Tendons:
     def pulls(self, node_pos, points):
         """``(node (ntendon, 3), points (npoint, 3))``: the unit-tension pulls,
         ``-dL/dx``, at these positions."""
-        _, _, pull, frame_pull = self._paths(node_pos, points)
+        _, _, pull, frame_pull, _ = self._paths(node_pos, points)
         return self._split(pull, frame_pull)
 
     def geometry(self, node_pos, node_vel, points, point_vel, anchors: bool = False):
@@ -256,12 +255,12 @@ class Tendons:
         each point per newton of tension, ``-dL/dx``); ``anchors``: and
         :meth:`first_segments`' result as a fourth item (its cylinders
         computed once for both)."""
-        length, rate_t, pull, frame_pull = self._paths(node_pos, points, node_vel, point_vel)
+        length, rate_t, pull, frame_pull, (on, w1) = self._paths(node_pos, points, node_vel,
+                                                                 point_vel)
         excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
         rate = np.bincount(self.muscle, rate_t, self.nmuscle)
         out = excess, rate, self._split(pull, frame_pull)
         if anchors:
-            on, w1 = self._last_wraps
             first = self._first_wraps
             out += (self._first(node_pos, points, on[first], w1[first]),)
         return out
