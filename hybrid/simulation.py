@@ -50,7 +50,6 @@ from __future__ import annotations
 import abc
 
 import numpy as np
-import scipy.sparse as sp
 
 from .anatomy.surface import SKIN_QUAD
 from .assembly import SceneModel, check_time_step
@@ -58,7 +57,7 @@ from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_c
                       make_integrator, make_state)
 from .elastic.contact import TissueContact
 from .elastic.forces import SlotForces
-from .elastic.geometry import cross_rows, rigid_velocities
+from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
 from .elastic.partition import stiff_cells
 from .muscles.motions import MovingPoints
 
@@ -113,13 +112,16 @@ class SimulatorBase(abc.ABC):
                              b.wrap_half_length, b.wrap_frequency),
                 sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
                 sim.backend)
+            self._wrap_bodies = np.full(len(self.wrapping.verts), self._wrap_body, np.int64)
             settings["contact"] = self.wrapping
         self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
-        self._rigid_jit = None  # the compiled reference field, with the numba backend
+        # the compiled kernels (the reference field, attached points, per-body
+        # resultants), with the numba backend; None: their numpy references
+        self._kernels = None
         if self.integrator.backend == "numba":
-            from .elastic.kernels import rigid_velocities as jit
-            self._rigid_jit = jit
+            from .elastic import kernels
+            self._kernels = kernels
         if sim.check_dt:
             check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
@@ -184,9 +186,7 @@ class SimulatorBase(abc.ABC):
         on_distal = self._vert_joint.any(axis=0)
         fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
         self._fat_slot_forces = SlotForces(cm, fat_slots)
-        self._att_sum = sp.csr_matrix(
-            (np.ones(len(self._att_body)), (self._att_body, np.arange(len(self._att_body)))),
-            shape=(len(sm.body_names), len(self._att_body)))
+
 
     @staticmethod
     def _volume_constraint(sm: SceneModel, contact=None):
@@ -201,7 +201,7 @@ class SimulatorBase(abc.ABC):
         sweeps = np.where(sm.cell_kind[cells] == "fat", mat.fat_volume_iterations,
                           mat.volume_iterations) if cells.size else mat.volume_iterations
         return VolumeConstraint(sm.cell, cells, sweeps, sim.backend, mat.volume_tolerance,
-                                contact)
+                                contact, mat.volume_relaxation)
 
     @staticmethod
     def _tissue_contact(sm: SceneModel):
@@ -346,10 +346,13 @@ class SimulatorBase(abc.ABC):
         """``(n, 3)`` world positions and velocities of points fixed on bodies
         (``poses``: a :meth:`body_poses` result, fetched if not given)."""
         rot, origin, omega, vel = self.body_poses() if poses is None else poses
-        r = rot[body]
-        rel = (r[:, :, 0] * local[:, 0:1] + r[:, :, 1] * local[:, 1:2]
-               + r[:, :, 2] * local[:, 2:3])
-        return origin[body] + rel, vel[body] + cross_rows(omega[body], rel)
+        if self._kernels is None:
+            return rigid_points(body, local, rot, origin, omega, vel)
+        x, v = np.empty((len(body), 3)), np.empty((len(body), 3))
+        self._kernels.rigid_points(body, np.ascontiguousarray(local, float), np.ascontiguousarray(rot),
+                         np.ascontiguousarray(origin), np.ascontiguousarray(omega),
+                         np.ascontiguousarray(vel), x, v)
+        return x, v
 
     def _place_moving(self, poses):
         """Put the tendon points on coupled motions where their joints' angles
@@ -415,10 +418,11 @@ class SimulatorBase(abc.ABC):
         if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
             _, origin, omega, vel = poses
             b = self.sm.vert_frame_body
-            if self._rigid_jit is not None:
+            if self._kernels is not None:
                 if ctrl.damping_vel is None:
                     ctrl.damping_vel = np.empty_like(st.vert_pos)
-                self._rigid_jit(st.vert_pos, b, vel, omega, origin, ctrl.damping_vel)
+                self._kernels.rigid_velocities(st.vert_pos, b, vel, omega, origin,
+                                               ctrl.damping_vel)
             else:
                 ctrl.damping_vel = rigid_velocities(st.vert_pos, b, vel, omega, origin)
         pins, wrap = self.sm.pins, self.wrapping
@@ -470,15 +474,23 @@ class SimulatorBase(abc.ABC):
         if pins is not None:
             self.last_pin_force = load[nkin:nkin + npin].copy()
             self.last_pin_point = pp
-        # per-body resultants: one sparse sum over the attached points
-        fm = self._att_sum @ np.concatenate([load, cross_rows(x, load)], axis=1)
-        fb, mb = fm[:, :3], fm[:, 3:]
-        if wrap is not None:  # the candidates in contact, on the wrapping body
-            on = np.flatnonzero((wrap_reaction != 0.0).any(axis=1))
-            fw = wrap_reaction[on] / self.substeps
-            fb[self._wrap_body] += fw.sum(axis=0)
-            mb[self._wrap_body] += cross_rows(st.vert_pos[wrap.verts[on]], fw).sum(axis=0)
-        return fb, mb
+        # per-body resultants over the attached points, and the wrapping
+        # body's from its contacts (the candidates not in contact add zero)
+        fm = self._resultants(self._att_body, x, load)
+        if wrap is not None:
+            fm += self._resultants(self._wrap_bodies, st.vert_pos[wrap.verts],
+                                   wrap_reaction / self.substeps)
+        return fm[:, :3], fm[:, 3:]
+
+    def _resultants(self, body, x, load) -> np.ndarray:
+        """``(nbody, 6)`` each body's resultant force and moment about the world
+        origin of ``load`` on its points ``x`` (compiled with numba)."""
+        nbody = len(self.sm.body_names)
+        if self._kernels is None:
+            return body_resultants(body, x, load, nbody)
+        out = np.zeros((nbody, 6))
+        self._kernels.body_resultants(body, np.ascontiguousarray(x, float), np.ascontiguousarray(load, float), out)
+        return out
 
     def _fibre_implicit(self, state) -> None:
         """``control.after_step`` of the Hill model: the fibre force's implicit

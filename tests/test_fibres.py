@@ -54,6 +54,46 @@ def test_volume_projection_backends_agree():
     np.testing.assert_allclose(out[0][1], out[1][1], rtol=0, atol=1e-18)
 
 
+def test_over_relaxed_sweeps_keep_soft_tissue_nearer_its_volume():
+    """Each cell's correction times ``relaxation`` (SOR). On soft tissue
+    stepped in time (a column of 12 cells, k = 50 N/m, under gravity,
+    shaken), where the elastic forces and the projection meet every step,
+    1.25 keeps every cell nearer its volume than plain Gauss-Seidel with the
+    same sweeps (measured: 2.8 against 4.0 % with one, 0.81 against 1.12 %
+    with two; the knee's 5 and 3 sweeps: 2.1 against 4.4 % for a muscle
+    cell). A single projection from far off converges faster without it;
+    the backends agree and momentum is kept either way; outside (0, 2) it is
+    refused."""
+    m = column_model(ncell=12, n_gon=6, k=50.0, gravity=(0, 0, -9.81), cell_mass=0.01)
+    cells = np.arange(m.ncell)
+    for sweeps in (1, 2):
+        worst = {}
+        for w in (1.0, 1.25):
+            vc = VolumeConstraint(m, cells, sweeps, relaxation=w)
+            integ = make_integrator("symplectic", m, 1e-3, volume=vc)
+            st = make_state(m)
+            ctrl = make_control(m, st)
+            st.vert_vel[m.free_vert] += np.random.default_rng(0).normal(0, 0.05,
+                                                                        (len(m.free_vert), 3))
+            worst[w] = 0.0
+            for _ in range(400):
+                integ.step(st, ctrl)
+                worst[w] = max(worst[w], np.abs(vc.volumes(st.vert_pos) / vc.v0 - 1).max())
+        assert worst[1.25] < 0.85 * worst[1.0], (sweeps, worst)
+    pos = m.vert_rest + np.random.default_rng(6).normal(0, 1.5e-3, m.vert_rest.shape)
+    pos[m.kin_vert] = m.vert_rest[m.kin_vert]
+    out = []
+    for b in BACKENDS:
+        p = pos.copy()
+        impulse = VolumeConstraint(m, cells, 2, b, relaxation=1.25).project(p)
+        assert np.abs(impulse.sum(axis=0)).max() < 1e-12 * np.abs(impulse).max()
+        out.append(p)
+    np.testing.assert_allclose(out[0], out[-1], rtol=0, atol=1e-15)
+    for bad in (0.0, 2.0):
+        with pytest.raises(ValueError, match="relaxation"):
+            VolumeConstraint(m, cells, 2, relaxation=bad)
+
+
 def test_per_cell_sweep_counts():
     """A count per cell: the uniform array is the scalar, bit for bit; mixed
     counts (the knee's 5 for muscle, 3 for fat cells) give the same on both
@@ -197,7 +237,8 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
 def test_knee_keeps_muscle_and_fat_volumes():
     """Flexing to the end stop (0.4 s): every muscle's volume within 1 % of
     its rest volume, every muscle cell within 3 %, every fat cell within 5 %
-    (the volume constraint, the scene's 7 sweeps a step)."""
+    (the volume constraint: the scene's 5 muscle and 3 fat sweeps a step,
+    over-relaxed by 1.25)."""
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
     sim = HybridSimulator.from_scene(load_scene("knee_flexion").with_overrides(duration=0.4))

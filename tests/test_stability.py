@@ -176,6 +176,23 @@ def test_error_sweep_plans_the_multirate_step_on_the_knee():
     assert variant("implicit", 3, 1) == "implicit it3" and variant("paper") == "paper"
 
 
+def test_report_times_fall_between_steps_that_do_not_divide_them():
+    """A step that does not divide the report interval is sampled between the
+    two steps round each report time (rounding to the nearest step shifted
+    the instants by up to half a step: at 1.5 ms and 3 ms the knee's sweep
+    compared one and three shared instants and reported 0.5 and 0.09 deg)."""
+    from hybrid.report.runs import _report_steps
+    for dt in (1e-3, 1.25e-3, 1.5e-3, 3e-3, 4e-3, 1 / 80000):
+        times, lo, hi, w = _report_steps(int(round(0.3 / dt)), dt, 0.01)
+        np.testing.assert_allclose(times, 0.01 * np.arange(1, 31), atol=1e-12)
+        np.testing.assert_allclose((lo + w * (hi - lo)) * dt, times, atol=1e-12)
+        assert np.all((hi - lo <= 1) & (w > 0) & (w <= 1))
+        assert np.all((hi == lo) == (np.abs(times / dt - np.round(times / dt)) < 1e-6))
+    # a run that stops early samples what it reached
+    times, *_ = _report_steps(150, 1.5e-3, 0.01)
+    assert times[-1] == pytest.approx(0.22)
+
+
 def test_multirate_knee_at_rest_undamped_keeps_its_energy():
     """The knee with its calibrated (stiff) hamstrings held, no damping, no
     gravity, perturbed: a symplectic step keeps the energy bounded. Without the

@@ -230,3 +230,37 @@ def test_first_segments_end_where_the_path_leaves_the_end_node():
                 assert abs(radial @ u[0]) < 1e-9 * radius
                 seen.add("wrapped")
     assert seen == {"straight", "wrapped"}
+
+
+@pytest.mark.skipif(not __import__("hybrid.elastic.kernels", fromlist=["available"]).available(),
+                    reason="needs numba")
+def test_compiled_paths_are_the_numpy_paths_on_the_knee():
+    """The numba pass over the segments and cylinders (:func:`tendon_paths`)
+    gives the numpy reference's lengths, rates, pulls and anchors to
+    round-off on the knee scene's 25 tendons as the knee flexes (cylinders
+    wrapped and not)."""
+    from hybrid.coupling import HybridSimulator
+    from hybrid.scene import load_scene
+    sim = HybridSimulator.from_scene(load_scene("knee_flexion"))
+    m = sim.sm.muscles
+    td, ring = m.tendons, m._tendon_ring
+    rng = np.random.default_rng(3)
+    wrapped = []
+    for i in range(300):
+        sim.step()
+        if i % 50:
+            continue
+        x, xv, _ = sim.tendon_points()
+        node = ring @ sim.state.vert_pos
+        nvel = ring @ sim.state.vert_vel + rng.normal(0, 0.5, (len(td), 3))
+        xv = xv + rng.normal(0, 0.5, xv.shape)
+        out = {}
+        for backend in ("numpy", "numba"):
+            td.backend = backend
+            out[backend] = td.geometry(node, nvel, x, xv, anchors=True)
+            wrapped.append(td._paths(node, x)[4][0])
+        a, b = out["numpy"], out["numba"]
+        for p, q in [(a[0], b[0]), (a[1], b[1]), *zip(a[2], b[2]), *zip(a[3], b[3])]:
+            np.testing.assert_allclose(p, q, rtol=0, atol=1e-12)
+    wrapped = np.array(wrapped)
+    assert td.nwrap >= 4 and wrapped.any() and (~wrapped).any()

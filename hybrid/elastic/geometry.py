@@ -51,6 +51,28 @@ def rigid_velocities(pos, body, vel, omega, origin) -> np.ndarray:
     return vel[body] + cross_rows(omega[body], pos - origin[body])
 
 
+def rigid_points(body, local, rot, origin, omega, vel):
+    """``(x (n, 3), v (n, 3))``: the world positions and velocities of points
+    fixed on bodies, ``local (n, 3)`` in the frames of ``body (n,)`` (``rot
+    (nbody, 3, 3)``, ``origin``, angular ``omega`` and linear ``vel`` (nbody,
+    3) the bodies' poses and motions): ``x = origin[b] + rot[b] local``, ``v =
+    vel[b] + omega[b] x (x - origin[b])`` (the numpy reference of
+    :func:`hybrid.elastic.kernels.rigid_points`)."""
+    r = rot[body]
+    rel = (r[:, :, 0] * local[:, 0:1] + r[:, :, 1] * local[:, 1:2]
+           + r[:, :, 2] * local[:, 2:3])
+    return origin[body] + rel, vel[body] + cross_rows(omega[body], rel)
+
+
+def body_resultants(body, x, load, nbody: int) -> np.ndarray:
+    """``(nbody, 6)``: per body the resultant force of the ``load (n, 3)`` on its
+    points ``x (n, 3)`` (``body (n,)``) and its moment about the world origin,
+    ``sum x x load`` (the numpy reference of
+    :func:`hybrid.elastic.kernels.body_resultants`)."""
+    fm = np.concatenate([load, cross_rows(x, load)], axis=1)
+    return np.stack([np.bincount(body, fm[:, k], nbody) for k in range(6)], axis=1)
+
+
 def cell_kind(nvert: int) -> str:
     """Name of the cell kind with ``nvert`` vertices; ValueError if none."""
     if nvert == 4:

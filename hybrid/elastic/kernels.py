@@ -307,6 +307,37 @@ def _rigid_velocities(pos, body, vel, omega, origin, out):
         out[v, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
 
 
+def _rigid_points(body, local, rot, origin, omega, vel, out_x, out_v):
+    """:func:`hybrid.elastic.geometry.rigid_points` compiled, into ``out_x``
+    and ``out_v``."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        l0, l1, l2 = local[i, 0], local[i, 1], local[i, 2]
+        r0 = rot[b, 0, 0] * l0 + rot[b, 0, 1] * l1 + rot[b, 0, 2] * l2
+        r1 = rot[b, 1, 0] * l0 + rot[b, 1, 1] * l1 + rot[b, 1, 2] * l2
+        r2 = rot[b, 2, 0] * l0 + rot[b, 2, 1] * l1 + rot[b, 2, 2] * l2
+        out_x[i, 0] = origin[b, 0] + r0
+        out_x[i, 1] = origin[b, 1] + r1
+        out_x[i, 2] = origin[b, 2] + r2
+        out_v[i, 0] = vel[b, 0] + omega[b, 1] * r2 - omega[b, 2] * r1
+        out_v[i, 1] = vel[b, 1] + omega[b, 2] * r0 - omega[b, 0] * r2
+        out_v[i, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
+
+
+def _body_resultants(body, x, load, out):
+    """:func:`hybrid.elastic.geometry.body_resultants` compiled, into the zeroed
+    ``out (nbody, 6)``."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        f0, f1, f2 = load[i, 0], load[i, 1], load[i, 2]
+        out[b, 0] += f0
+        out[b, 1] += f1
+        out[b, 2] += f2
+        out[b, 3] += x[i, 1] * f2 - x[i, 2] * f1
+        out[b, 4] += x[i, 2] * f0 - x[i, 0] * f2
+        out[b, 5] += x[i, 0] * f1 - x[i, 1] * f0
+
+
 def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
     """Springs of the anchors ``ids`` (rows of ``target``/``tvel``, groups in CSR
     ``adr``/``verts``): ``-k (mean(x_group) - (target + t tvel))`` into ``out
@@ -463,7 +494,7 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
 
 
 def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
-                     v0, tol, iterations, impulse):
+                     v0, tol, iterations, impulse, omega):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
     cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
     orders them by colour, so this is its numpy sweep to round-off). Each
@@ -471,7 +502,8 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
     ones, the reaction on kinematic ones). A cell within ``tol`` of its volume
-    (relative) is left as it is."""
+    (relative) is left as it is. ``omega``: the over-relaxation, ``dl`` times
+    it (1: plain Gauss-Seidel)."""
     nmax = 1
     for j in range(cells.shape[0]):
         nmax = max(nmax, cell_nvert[cells[j]])
@@ -503,7 +535,7 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             if not denom > 0.0:
                 continue
             # g = grad / 6, so dl = -C / (sum w |grad|^2 / 36) and g dl = grad * 6 * (-C) / denom
-            dl6 = -6.0 * (six / 6.0 - v0[j]) / denom
+            dl6 = -6.0 * omega * (six / 6.0 - v0[j]) / denom
             for i in range(n):
                 v = slot_vert[s0 + i]
                 for d in range(3):
@@ -709,9 +741,11 @@ if _AVAILABLE:
     multirate_step = numba.njit(**_options)(_multirate_step)
     worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
     rigid_velocities = numba.njit(**_options)(_rigid_velocities)
+    rigid_points = numba.njit(**_options)(_rigid_points)
+    body_resultants = numba.njit(**_options)(_body_resultants)
     project_volumes = numba.njit(**_options)(_project_volumes)
     project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
-    rigid_velocities = project_volumes = project_contacts = near_contacts = None
+    rigid_velocities = rigid_points = body_resultants = project_volumes = project_contacts = near_contacts = None

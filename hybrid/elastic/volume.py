@@ -160,7 +160,7 @@ class VolumeConstraint:
     """
 
     def __init__(self, model: CellModel, cells, iterations=2, backend: str = "auto",
-                 tol: float = 0.0, contact=None):
+                 tol: float = 0.0, contact=None, relaxation: float = 1.0):
         #: a :class:`~hybrid.elastic.contact.TissueContact` swept with the cells, or None
         self.contact = contact
         cells = np.asarray(cells, np.int64)
@@ -182,6 +182,10 @@ class VolumeConstraint:
             raise ValueError(f"volume tolerance must be in [0, 1), got {tol!r}")
         #: a cell within this relative error of its volume is not updated
         self.tol = float(tol)
+        if not 0 < relaxation < 2:
+            raise ValueError(f"volume relaxation must be in (0, 2), got {relaxation!r}")
+        #: the over-relaxation of each cell's correction (1: Gauss-Seidel)
+        self.omega = float(relaxation)
         self.backend = resolve_backend(backend)
         colour = colour_cells(model, cells)
         order = np.lexsort((cells, colour))
@@ -262,7 +266,8 @@ class VolumeConstraint:
                 else:
                     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                         for arrays in st["colours"]:
-                            self._sweep_colour(vert_pos, impulse, self.tol, **arrays)
+                            self._sweep_colour(vert_pos, impulse, self.tol, self.omega,
+                                               **arrays)
                 if touch:
                     contact.sweep(vert_pos, self.inv_mass, impulse)
         return impulse
@@ -280,10 +285,11 @@ class VolumeConstraint:
         m = self.model
         project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
                         m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
-                        sweeps, impulse)
+                        sweeps, impulse, self.omega)
 
     @staticmethod
-    def _sweep_colour(pos, impulse, tol, verts, owner, n, corner, tri_owner, gather, w, v0, moved):
+    def _sweep_colour(pos, impulse, tol, omega, verts, owner, n, corner, tri_owner, gather, w, v0,
+                      moved):
         x = pos[verts]
         ncell = len(v0)
         centre = np.stack([np.bincount(owner, x[:, d], ncell) for d in range(3)], axis=1) / n[:, None]
@@ -295,7 +301,7 @@ class VolumeConstraint:
         denom = np.bincount(owner, w[:, 0] * np.einsum("ij,ij->i", grad, grad), ncell)
         off = np.abs(six / 6.0 - v0) > tol * v0
         dl6 = np.where((denom > 0) & off,
-                       -6.0 * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
+                       -6.0 * omega * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
         gd = grad * dl6[owner][:, None]
         pos[verts[moved]] += (w * gd)[moved]  # free vertices: one cell each in a colour
         for d in range(3):

@@ -58,8 +58,8 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel
 from ..elastic.kernels import resolve_backend
-from .hill import (active_force_length, active_force_length_slope, force_velocity,
-                   force_velocity_slope, passive_force_length, passive_force_length_slope)
+from .hill import (active_force_length_and_slope, force_velocity, force_velocity_slope,
+                   passive_force_length_and_slope)
 
 #: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
 V_MAX = 10.0
@@ -481,13 +481,13 @@ class HillParameters:
         where ``f_V`` is clipped at 0, past the maximum shortening velocity) and
         in the length (N/m, from ``f_L`` and ``f_PE``)."""
         l, v = self.normalised(length, rate)
-        fl, fv = active_force_length(l), force_velocity(v)
+        (fl, dfl), (fpe, dfpe) = active_force_length_and_slope(l), passive_force_length_and_slope(l)
+        fv = force_velocity(v)
         shortening_limit = fv <= 0.0
         fv = np.maximum(fv, 0.0)
-        t = self.f0 * (activation * fl * fv + passive_force_length(l))
+        af = self.f0 * activation
+        t = af * fl * fv + self.f0 * fpe
         lo = np.where(self.l_opt > 0, self.l_opt, 1.0)
-        c = np.where(shortening_limit, 0.0,
-                     self.f0 * activation * fl * force_velocity_slope(v) / (V_MAX * lo))
-        k = self.f0 * (activation * active_force_length_slope(l) * fv
-                       + passive_force_length_slope(l)) / lo
+        c = np.where(shortening_limit, 0.0, af * fl * force_velocity_slope(v) / (V_MAX * lo))
+        k = (af * dfl * fv + self.f0 * dfpe) / lo
         return t, c, k

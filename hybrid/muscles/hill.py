@@ -45,36 +45,54 @@ D4 = 1.0 - D1 * np.arcsinh(D3)
 #: passive force-length: exponential shape, strain at F0, fibre length where it is 0
 K_PE, E0, L_MIN = 4.0, 0.6, 0.2
 _OFFSET = np.exp(K_PE * (L_MIN - 1.0) / E0)
+_PE_SCALE = np.exp(K_PE) - _OFFSET
+
+
+def _active_terms(l):
+    """The three terms of ``f_L`` at ``l`` (``(..., 3)``), and ``x`` and ``dx/dl``
+    of each (``term = b1 exp(-x^2 / 2)``, ``x = (l - b2) / (b3 + b4 l)``)."""
+    l = np.asarray(l, float)[..., None]
+    den = B[:, 2] + B[:, 3] * l
+    x = (l - B[:, 1]) / den
+    return B[:, 0] * np.exp(-0.5 * x * x), x, (B[:, 2] + B[:, 3] * B[:, 1]) / (den * den)
 
 
 def active_force_length(l):
     """``f_L``: active force multiplier at normalised fibre length ``l``."""
-    l = np.asarray(l, float)[..., None]
-    num = l - B[:, 1]
-    den = B[:, 2] + B[:, 3] * l
-    return np.sum(B[:, 0] * np.exp(-0.5 * num * num / (den * den)), axis=-1)
+    return _active_terms(l)[0].sum(axis=-1)
 
 
 def active_force_length_slope(l):
     """``df_L/dl`` (closed form)."""
-    l = np.asarray(l, float)[..., None]
-    den = B[:, 2] + B[:, 3] * l
-    x = (l - B[:, 1]) / den
-    dx = (B[:, 2] + B[:, 3] * B[:, 1]) / (den * den)
-    return np.sum(-B[:, 0] * np.exp(-0.5 * x * x) * x * dx, axis=-1)
+    g, x, dx = _active_terms(l)
+    return np.sum(-g * x * dx, axis=-1)
+
+
+def active_force_length_and_slope(l):
+    """``(f_L, df_L/dl)`` at once (one evaluation of the terms)."""
+    g, x, dx = _active_terms(l)
+    return g.sum(axis=-1), np.sum(-g * x * dx, axis=-1)
+
+
+def _passive_exp(l):
+    """``exp(k (max(l, 0.2) - 1) / e0) / (exp(k) - o)``."""
+    return np.exp(K_PE * (np.maximum(np.asarray(l, float), L_MIN) - 1.0) / E0) / _PE_SCALE
 
 
 def passive_force_length(l):
     """``f_PE``: passive force multiplier at normalised fibre length ``l`` (0 below 0.2)."""
-    l = np.maximum(np.asarray(l, float), L_MIN)
-    return (np.exp(K_PE * (l - 1.0) / E0) - _OFFSET) / (np.exp(K_PE) - _OFFSET)
+    return _passive_exp(l) - _OFFSET / _PE_SCALE
 
 
 def passive_force_length_slope(l):
     """``df_PE/dl`` (0 below 0.2, where ``f_PE`` is held at 0)."""
-    l = np.asarray(l, float)
-    e = np.exp(K_PE * (np.maximum(l, L_MIN) - 1.0) / E0) * (K_PE / E0) / (np.exp(K_PE) - _OFFSET)
-    return np.where(l > L_MIN, e, 0.0)
+    return np.where(np.asarray(l, float) > L_MIN, _passive_exp(l) * (K_PE / E0), 0.0)
+
+
+def passive_force_length_and_slope(l):
+    """``(f_PE, df_PE/dl)`` at once."""
+    e = _passive_exp(l)
+    return e - _OFFSET / _PE_SCALE, np.where(np.asarray(l, float) > L_MIN, e * (K_PE / E0), 0.0)
 
 
 def force_velocity(v):
@@ -121,16 +139,18 @@ class ActivationDynamics:
         """Activation after ``h`` seconds from ``a`` with the excitation ``u``
         held (arrays of one shape; ``u`` is clipped to ``[a_min, 1]``). Exact."""
         a = np.asarray(a, float)
-        u = np.clip(np.asarray(u, float), self.a_min, 1.0)
+        # (np.minimum/np.maximum and the arrays' own any: np.clip and np.any cost
+        # ~10 us each on a few muscles, once a step)
+        u = np.minimum(np.maximum(np.asarray(u, float), self.a_min), 1.0)
         out = u.copy()
         c = 0.5 + 1.5 * u
         up, down = u > a, u < a
-        if np.any(down):
+        if down.any():
             # ln((0.5 + 1.5 a) / (a - u)) / c grows by h / tau_deact
             a0, u0, c0 = a[down], u[down], c[down]
             k = (0.5 + 1.5 * a0) / (a0 - u0) * np.exp(c0 * h / self.tau_deact)
             out[down] = (0.5 + k * u0) / (k - 1.5)
-        if np.any(up):
+        if up.any():
             # with w = u - a: c ln w - 1.5 w falls by h / tau_act, so
             # w1 = -(c / 1.5) W(-(1.5 / c) exp(r / c)), r = c ln w0 - 1.5 w0 - h / tau_act
             a0, u0, c0 = a[up], u[up], c[up]

@@ -24,6 +24,8 @@ arms and each muscle's torque count it the same way.
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 
 
@@ -48,11 +50,17 @@ class MovingPoints:
         self._rest = np.asarray(point_rest, float)[self.index]
         self._origin = np.asarray(body_origin, float)[self.index]
         self._joint = np.array([m[1] for m in motions], np.int64)
-        self._splines, self._ranges = [], []
-        for _, _, angles, affine in motions:
-            s = CubicSpline(np.asarray(angles, float), np.asarray(affine, float), axis=0)
-            self._splines.append((s, s.derivative()))
-            self._ranges.append((float(angles[0]), float(angles[-1])))
+        # each motion's not-a-knot cubic as its pieces' coefficients, stacked
+        # (``(nmotion, npiece, 4, 12)``, highest power first; a shorter one's
+        # padded with its last piece) and evaluated by Horner's rule
+        splines = [CubicSpline(np.asarray(angles, float), np.asarray(affine, float), axis=0)
+                   for _, _, angles, affine in motions]
+        most = max((len(s.x) - 1 for s in splines), default=1)
+        self._knots = [s.x.tolist() for s in splines]
+        self._coef = np.zeros((len(splines), most, 4, 12))
+        for k, s in enumerate(splines):
+            c = np.moveaxis(s.c, 0, 1)  # (npiece, 4, 12)
+            self._coef[k] = np.concatenate([c, np.repeat(c[-1:], most - len(c), axis=0)])
         #: ``(nmoving,)`` the scene's joint each moving point follows (-1: none)
         self.joint = self._joint[self._motion]
 
@@ -64,20 +72,21 @@ class MovingPoints:
         places relative to their bodies' origins in the bodies' frames, and
         their rates per radian of their joints, at the joints' ``angles``
         (rad)."""
-        n = len(self._splines)
-        a = np.zeros((n, 3, 3))
-        b = np.zeros((n, 3))
-        da = np.zeros((n, 3, 3))
-        db = np.zeros((n, 3))
-        for k, ((s, ds), (lo, hi)) in enumerate(zip(self._splines, self._ranges)):
-            j = self._joint[k]  # a handful of motions
+        n = len(self._knots)
+        piece, d, moving = np.zeros(n, np.int64), np.zeros(n), np.zeros(n)
+        for k, x in enumerate(self._knots):  # a handful of motions: floats and bisect
+            j = self._joint[k]
             q = 0.0 if j < 0 else float(angles[j])
-            inside = lo <= q <= hi
-            v = s(min(max(q, lo), hi))
-            a[k], b[k] = v[:9].reshape(3, 3), v[9:]
-            if inside and j >= 0:
-                dv = ds(q)
-                da[k], db[k] = dv[:9].reshape(3, 3), dv[9:]
+            qc = min(max(q, x[0]), x[-1])  # beyond the samples the end pose is held
+            piece[k] = min(max(bisect.bisect_right(x, qc) - 1, 0), len(x) - 2)
+            d[k] = qc - x[piece[k]]
+            moving[k] = float(j >= 0 and x[0] <= q <= x[-1])
+        c = self._coef[np.arange(n), piece]  # (n, 4, 12)
+        dd = d[:, None]
+        v = ((c[:, 0] * dd + c[:, 1]) * dd + c[:, 2]) * dd + c[:, 3]
+        dv = ((3.0 * c[:, 0] * dd + 2.0 * c[:, 1]) * dd + c[:, 2]) * moving[:, None]
+        a, b = v[:, :9].reshape(n, 3, 3), v[:, 9:]
+        da, db = dv[:, :9].reshape(n, 3, 3), dv[:, 9:]
         m = self._motion
         local = np.einsum("nij,nj->ni", a[m], self._rest) + b[m] - self._origin
         rate = np.einsum("nij,nj->ni", da[m], self._rest) + db[m]

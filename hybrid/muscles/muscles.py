@@ -93,7 +93,8 @@ class MuscleSet:
             each from the belly's insertion (lowest) node on, or its origin
             (highest) node where ``end`` is ``"origin"``, which rides on a
             bone or is free (:mod:`hybrid.muscles.tendons`).
-        backend: the fibre force's implicit step: numba kernel or numpy.
+        backend: the fibre force's implicit step and the tendons' paths: numba
+            kernels or numpy.
         motions: the coupled motions the tendons' points name, ``[(body,
             joint, angles (rad), affine (k, 12)), ...]``
             (:class:`~hybrid.muscles.motions.MovingPoints`).
@@ -289,7 +290,7 @@ class MuscleSet:
                     wraps.append((t, nvia, b, centre, axis, radius, side, mo))
             adr.append(adr[-1] + nvia)
         return Tendons(muscle, end, adr, body, np.reshape(pts, (-1, 3)), rest[end],
-                       self.nmuscle, wraps, motion)
+                       self.nmuscle, wraps, motion, backend=self.fibres.backend)
 
     # ------------------------------------------------------------------
     def _advance(self, t: float) -> None:

@@ -50,6 +50,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..elastic.geometry import across_axis, cross_rows
+from ..elastic.kernels import resolve_backend
 
 
 class Tendons:
@@ -76,13 +77,17 @@ class Tendons:
             point outside it; ``motion`` as ``point_motion``'s.
         point_motion: ``(nvia,)`` the coupled motion each via point follows on
             its body (:mod:`hybrid.muscles.motions`; -1, the default: fixed).
+        backend: ``"auto"``, ``"numpy"`` (the reference: flat array
+            operations) or ``"numba"`` (:func:`tendon_paths`, one compiled pass
+            over the segments and cylinders; the same to round-off, a test).
 
     :attr:`point_body`, :attr:`point_rest` and :attr:`point_motion` hold the
     via points and then four points per cylinder: the points the bodies carry.
     """
 
     def __init__(self, muscle, end_node, point_adr, point_body, point_rest, rest_node,
-                 nmuscle: int, wraps=(), point_motion=None):
+                 nmuscle: int, wraps=(), point_motion=None, backend: str = "auto"):
+        self.backend = resolve_backend(backend)
         self.muscle = np.asarray(muscle, np.int64)
         self.end_node = np.asarray(end_node, np.int64)
         self.point_adr = np.asarray(point_adr, np.int64)
@@ -127,7 +132,7 @@ class Tendons:
                             centre + radius * e2]
             self._wrap_radius.append(float(radius))
             wrap_tendon += [t] * 4
-        self._wrap_radius = np.array(self._wrap_radius)
+        self._wrap_radius = np.array(self._wrap_radius, float)
         self.nwrap = len(wraps)
         self._seg_start, self._seg_end = start[~wrapped], np.flatnonzero(~wrapped)
         # each tendon's first via point, and the cylinders on an end node's segment
@@ -157,6 +162,9 @@ class Tendons:
         n, nvia = len(self.muscle), self._nvia
         knots = np.concatenate([points[:nvia], node_pos])
         kvel = None if node_vel is None else np.concatenate([point_vel[:nvia], node_vel])
+        if self.backend == "numba":
+            return self._paths_numba(knots, kvel, points[nvia:],
+                                     None if kvel is None else point_vel[nvia:])
         seg = knots[self._seg_end] - knots[self._seg_start]
         dist = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         u = seg / np.where(dist > 0, dist, 1.0)[:, None]
@@ -175,16 +183,31 @@ class Tendons:
                                      else point_vel[nvia:], length, rate, pull, frame_pull)
         return length, rate, pull, frame_pull, wraps
 
-    def _wrap_geometry(self, knots, frames, subset=slice(None)):
-        """The cylinders' paths now (``subset`` of them): ``(on (nwrap,), arc,
+    def _paths_numba(self, knots, kvel, frames, fvel):
+        """:meth:`_paths` by :func:`tendon_paths` (the same quantities)."""
+        n = len(self.muscle)
+        length, rate = np.zeros(n), np.zeros(n)
+        pull, frame_pull = np.zeros_like(knots), np.zeros((4 * self.nwrap, 3))
+        on, w1 = np.zeros(self.nwrap, np.bool_), np.zeros((self.nwrap, 4))
+        with_rate = kvel is not None
+        tendon_paths(np.ascontiguousarray(knots, float),
+                     np.ascontiguousarray(kvel if with_rate else knots, float),
+                     np.ascontiguousarray(frames, float),
+                     np.ascontiguousarray(fvel if with_rate else frames, float), with_rate,
+                     self._seg_start, self._seg_end, self._seg_tendon, self._wrap_span,
+                     self._wrap_radius, self._wrap_tendon, length, rate, pull, frame_pull, on, w1)
+        return length, rate if with_rate else None, pull, frame_pull, (on, w1)
+
+    def _wrap_geometry(self, knots, frames):
+        """The cylinders' paths now: ``(on (nwrap,), arc,
         z1, z2, w1 (nwrap, 4), w2, p1 (nwrap, 3), p2)``: whether it wraps, the
         arc length, the tangent points' axial places, their affine weights on
         the cylinder's four points and their places."""
-        r = self._wrap_radius[subset]
-        f = frames.reshape(-1, 4, 3)[subset]
+        r = self._wrap_radius
+        f = frames.reshape(-1, 4, 3)
         c = f[:, 0]
         basis = (f[:, 1:] - c[:, None]) / r[:, None, None]  # rows: axis, e1, e2
-        span = self._wrap_span[subset]
+        span = self._wrap_span
         a_w, b_w = knots[span[:, 0]], knots[span[:, 1]]
         a = np.einsum("wkj,wj->wk", basis, a_w - c)  # (axial, x, y)
         b = np.einsum("wkj,wj->wk", basis, b_w - c)
@@ -274,12 +297,9 @@ class Tendons:
         and length (m). Under tension ``T`` it holds the end node sideways
         with the geometric stiffness ``T / length (I - u u^T)``
         (:meth:`hybrid.muscles.fibres.FibrePaths.implicit_step`)."""
-        nvia, first = self._nvia, self._first_wraps  # the cylinders on an end node's segment
-        on, w1 = np.zeros(0, bool), np.zeros((0, 4))
-        if len(first):
-            knots = np.concatenate([points[:nvia], node_pos])
-            on, _, _, _, w1, _, _, _ = self._wrap_geometry(knots, points[nvia:], first)
-        return self._first(node_pos, points, on, w1)
+        on, w1 = self._paths(node_pos, points)[4]  # the cylinders, as the paths have them
+        first = self._first_wraps
+        return self._first(node_pos, points, on[first], w1[first])
 
     def _first(self, node_pos, points, on, w1):
         """:meth:`first_segments` from whether the cylinders on the end nodes'
@@ -370,3 +390,149 @@ def circle_wraps(a, b, radius, side):
     on &= ~_crossing(a, t1, b, t2)
     arc = radius * np.abs(wind - _winding(a, t1) - _winding(t2, b))
     return on, t1, t2, np.where(on, arc, 0.0)
+
+
+# -- the compiled paths (numba) ----------------------------------------------
+def _winding2(px, py, qx, qy):
+    """:func:`_winding` of one pair of 2-D points."""
+    return np.arctan2(px * qy - py * qx, px * qx + py * qy)
+
+
+def _crossing2(px, py, qx, qy, rx, ry, sx, sy):
+    """:func:`_crossing` of one pair of 2-D segments."""
+    d1x, d1y, d2x, d2y = qx - px, qy - py, sx - rx, sy - ry
+    det = d2y * d1x - d2x * d1y
+    if not abs(det) > 1e-14:
+        return False
+    ex, ey = px - rx, py - ry
+    a = (d2x * ey - d2y * ex) / det
+    b = (d1x * ey - d1y * ex) / det
+    return a >= 0.0 and a <= 1.0 and b >= 0.0 and b <= 1.0
+
+
+def _tendon_paths(knots, kvel, frames, fvel, with_rate, seg_start, seg_end, seg_tendon,
+                  wrap_span, wrap_radius, wrap_tendon, length, rate, pull, frame_pull, on, w1):
+    """:meth:`Tendons._paths` in one pass (into the zeroed outputs ``length``,
+    ``rate``, ``pull``, ``frame_pull``, ``on``, ``w1``): the straight segments,
+    then each cylinder's wrap by :func:`circle_wraps`' rule with the side point
+    on its ``e1`` (the same formulas, scalar)."""
+    for s in range(seg_start.shape[0]):
+        i, j, t = seg_start[s], seg_end[s], seg_tendon[s]
+        dx, dy, dz = knots[j, 0] - knots[i, 0], knots[j, 1] - knots[i, 1], knots[j, 2] - knots[i, 2]
+        d = np.sqrt(dx * dx + dy * dy + dz * dz)
+        inv = 1.0 / d if d > 0.0 else 1.0
+        ux, uy, uz = dx * inv, dy * inv, dz * inv
+        length[t] += d
+        pull[i, 0] += ux
+        pull[i, 1] += uy
+        pull[i, 2] += uz
+        pull[j, 0] -= ux
+        pull[j, 1] -= uy
+        pull[j, 2] -= uz
+        if with_rate:
+            rate[t] += (ux * (kvel[j, 0] - kvel[i, 0]) + uy * (kvel[j, 1] - kvel[i, 1])
+                        + uz * (kvel[j, 2] - kvel[i, 2]))
+    ca = np.empty(3)
+    cb = np.empty(3)
+    w2 = np.empty(4)
+    p1 = np.empty(3)
+    p2 = np.empty(3)
+    for w in range(wrap_radius.shape[0]):
+        r = wrap_radius[w]
+        f0 = 4 * w
+        ia, ib, t = wrap_span[w, 0], wrap_span[w, 1], wrap_tendon[w]
+        for k in range(3):  # the ends in the cylinder's frame: (axial, x, y)
+            sa = 0.0
+            sb = 0.0
+            for d in range(3):
+                e = (frames[f0 + 1 + k, d] - frames[f0, d]) / r
+                sa += e * (knots[ia, d] - frames[f0, d])
+                sb += e * (knots[ib, d] - frames[f0, d])
+            ca[k] = sa
+            cb[k] = sb
+        ax, ay, bx, by = ca[1], ca[2], cb[1], cb[2]
+        r2 = r * r
+        la, lb = ax * ax + ay * ay, bx * bx + by * by
+        ddx, ddy = bx - ax, by - ay
+        dd = ddx * ddx + ddy * ddy
+        wraps = la >= r2 and lb >= r2 and dd > 1e-14
+        sn = -(ddx * ax + ddy * ay) / (dd if dd > 0.0 else 1.0)
+        sn = min(max(sn, 0.0), 1.0)
+        nx, ny = ax + sn * ddx, ay + sn * ddy
+        clear = nx * nx + ny * ny > r2
+        wind = _winding2(ax, ay, r, 0.0) + _winding2(r, 0.0, bx, by)
+        wraps = wraps and (not clear or abs(wind - _winding2(ax, ay, bx, by)) >= np.pi)
+        qa = np.sqrt(max(la - r2, 0.0))
+        qb = np.sqrt(max(lb - r2, 0.0))
+        la = la if la > 0.0 else 1.0
+        lb = lb if lb > 0.0 else 1.0
+        sign = -1.0 if wind > 0.0 else 1.0
+        t1x = (ax * r2 + sign * r * ay * qa) / la
+        t1y = (ay * r2 - sign * r * ax * qa) / la
+        t2x = (bx * r2 - sign * r * by * qb) / lb
+        t2y = (by * r2 + sign * r * bx * qb) / lb
+        wraps = wraps and not _crossing2(ax, ay, t1x, t1y, bx, by, t2x, t2y)
+        arc = (r * abs(wind - _winding2(ax, ay, t1x, t1y) - _winding2(t2x, t2y, bx, by))
+               if wraps else 0.0)
+        l0 = np.sqrt((ax - t1x) ** 2 + (ay - t1y) ** 2)
+        l1 = np.sqrt((bx - t2x) ** 2 + (by - t2y) ** 2)
+        total = l0 + arc + l1 if wraps else 1.0
+        z1 = ca[0] + (cb[0] - ca[0]) * l0 / total
+        z2 = ca[0] + (cb[0] - ca[0]) * (l0 + arc) / total
+        w1[w, 0] = 1.0 - (z1 + t1x + t1y) / r
+        w1[w, 1] = z1 / r
+        w1[w, 2] = t1x / r
+        w1[w, 3] = t1y / r
+        w2[0] = 1.0 - (z2 + t2x + t2y) / r
+        w2[1] = z2 / r
+        w2[2] = t2x / r
+        w2[3] = t2y / r
+        on[w] = wraps
+        for d in range(3):  # wrapped: a -> p1, the helix, p2 -> b; otherwise straight a -> b
+            s1 = 0.0
+            s2 = 0.0
+            for k in range(4):
+                s1 += w1[w, k] * frames[f0 + k, d]
+                s2 += w2[k] * frames[f0 + k, d]
+            p1[d] = s1 if wraps else knots[ib, d]
+            p2[d] = s2 if wraps else knots[ia, d]
+        ix, iy, iz = p1[0] - knots[ia, 0], p1[1] - knots[ia, 1], p1[2] - knots[ia, 2]
+        ox, oy, oz = knots[ib, 0] - p2[0], knots[ib, 1] - p2[1], knots[ib, 2] - p2[2]
+        d_in = np.sqrt(ix * ix + iy * iy + iz * iz)
+        d_out = np.sqrt(ox * ox + oy * oy + oz * oz) if wraps else 0.0
+        inv_in = 1.0 / d_in if d_in > 0.0 else 1.0
+        inv_out = (1.0 / d_out if d_out > 0.0 else 1.0) if wraps else 0.0
+        u_in = (ix * inv_in, iy * inv_in, iz * inv_in)
+        u_out = (ox * inv_out, oy * inv_out, oz * inv_out)
+        helix = np.sqrt(arc * arc + (z2 - z1) ** 2) if wraps else 0.0
+        length[t] += d_in + helix + d_out
+        for d in range(3):
+            pull[ia, d] += u_in[d]
+            pull[ib, d] += -u_out[d] - (0.0 if wraps else u_in[d])
+            for k in range(4):
+                if wraps:
+                    frame_pull[f0 + k, d] -= w1[w, k] * u_in[d]
+                frame_pull[f0 + k, d] += w2[k] * u_out[d]
+        if with_rate:
+            q = 0.0
+            for d in range(3):
+                v1 = 0.0
+                v2 = 0.0
+                for k in range(4):
+                    v1 += w1[w, k] * fvel[f0 + k, d]
+                    v2 += w2[k] * fvel[f0 + k, d]
+                if not wraps:
+                    v1 = kvel[ib, d]
+                q += u_in[d] * (v1 - kvel[ia, d]) + u_out[d] * (kvel[ib, d] - v2)
+            rate[t] += q
+
+
+try:  # pragma: no cover - exercised by whichever is installed
+    import numba as _numba
+
+    _opts = dict(cache=True, nogil=True, error_model="numpy")
+    _winding2 = _numba.njit(**_opts)(_winding2)
+    _crossing2 = _numba.njit(**_opts)(_crossing2)
+    tendon_paths = _numba.njit(**_opts)(_tendon_paths)
+except ImportError:  # pragma: no cover
+    tendon_paths = None

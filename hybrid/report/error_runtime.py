@@ -9,9 +9,11 @@ paper-model knee (``knee_flexion_paper_model``, whose contracting cells
 are stiff) the multirate symplectic step (the stiff cells subcycled, the
 substep kept at 1/6 ms: ``stiff_substeps = 6 dt / 1 ms``). The default
 ``knee_flexion`` (Hill-type muscles on soft cells) needs no multirate step. Every run is
-measured against the reference at the same report times: knee angle (max and
-RMS, degrees), skin vertex positions (RMS, mm), muscle tension (relative
-RMS), and wall time per simulated second.
+measured against the reference at the same report times (every 10 ms; a
+step that does not divide them is interpolated between the two steps round
+each, :func:`hybrid.report.runs.measure`): knee angle (max and RMS,
+degrees), skin vertex positions (RMS, mm), muscle tension (relative RMS),
+and wall time per simulated second.
 
 Runs are independent and go through a ``concurrent.futures.Executor``: a
 process pool by default; pass any executor with ``submit`` (e.g.
@@ -47,7 +49,7 @@ PLANS = {
                                           1 / 2000, 1 / 1000],
                       [1 / 4000, 1 / 2000, 1 / 1000, 1 / 500, 1 / 250, 1 / 125]),
     "knee_flexion": (0.3, 1 / 80000, [1 / 40000, 1 / 20000, 1 / 10000, 1 / 5000, 1 / 2500,
-                                      1 / 1000, 1.5 / 1000, 2 / 1000],
+                                      1 / 1000, 1.25 / 1000, 1.5 / 1000, 2 / 1000],
                      [1 / 4000, 1 / 2000, 1 / 1000, 1 / 500, 3 / 1000, 4 / 1000]),
     "knee_flexion_paper_model": (0.3, 1 / 80000, [1 / 40000, 1 / 20000, 1 / 10000, 1 / 5000,
                                                   1 / 2500], [1 / 4000, 1 / 2000, 1 / 1000,

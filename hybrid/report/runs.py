@@ -82,8 +82,30 @@ def build_scene(spec: RunSpec):
     return dataclasses.replace(sc, simulation=sim, materials=mat, body=body)
 
 
+def _report_steps(nsteps: int, dt: float, sample_dt: float):
+    """Where the report times ``k sample_dt`` (``k >= 1``, up to the run's end)
+    fall among the steps: ``(times (n,), lo (n,), hi (n,), weight (n,))``, each
+    report time between step counts ``lo`` and ``hi = lo + 1`` (0: the start)
+    at ``weight`` from ``lo`` (1 where a step ends on it: ``lo = hi``). A step
+    that does not divide ``sample_dt`` is sampled by linear interpolation
+    between the two steps round each report time, so that runs at any step
+    are compared at the same instants (rounding to the nearest step instead
+    shifts them by up to half a step, an error of its own)."""
+    end = nsteps * dt
+    times = sample_dt * np.arange(1, int(np.floor(end / sample_dt + 1e-9)) + 1)
+    pos = times / dt
+    hi = np.ceil(pos - 1e-9).astype(np.int64)
+    exact = np.abs(hi - pos) <= 1e-9 * np.maximum(1.0, pos)
+    lo = np.where(exact, hi, hi - 1)
+    weight = np.where(exact, 1.0, pos - lo)
+    return np.round(times, 12), lo, np.minimum(hi, nsteps), weight
+
+
 def measure(spec: RunSpec) -> dict:
-    """Simulate ``spec``; samples every ``sample_dt`` (s). Never raises for a
+    """Simulate ``spec``; samples at the report times ``k sample_dt`` (s),
+    interpolated between steps where ``dt`` does not divide ``sample_dt``
+    (:func:`_report_steps`); ``wall_s`` is the stepping's alone (the samples'
+    frames left out, whose count differs with the step). Never raises for a
     run that fails: the result says ``status`` and ``error``."""
     from ..solvers import make_simulator
     out = {"spec": spec, "status": "ok", "error": "", "wall_s": 0.0}
@@ -94,29 +116,45 @@ def measure(spec: RunSpec) -> dict:
         return out
     skin = np.flatnonzero((sim.sm.tissue.vert_class[sim.sm.vert_index] & T.SKIN) > 0)
     nsteps = spec.steps if spec.steps is not None else int(round(spec.duration / spec.dt))
-    every = max(1, int(round(spec.sample_dt / spec.dt)))
-    times, angles, tensions, skins = [], [], [], []
+    sample_dt = spec.sample_dt if spec.steps is None else max(spec.sample_dt, spec.dt)
+    times, lo, hi, weight = _report_steps(nsteps, spec.dt, sample_dt)
+    wanted = set(lo.tolist()) | set(hi.tolist())
+    snaps = {}  # step count -> (angle, tension, skin)
+
+    sampling = [0.0]  # the samples' own time, left out of the run's wall time
+
+    def snap(count):
+        t = time.perf_counter()
+        fr = sim.frame(with_positions=False)
+        snaps[count] = (sim.angle, np.asarray(fr["muscle"]["tension"], float),
+                        sim.state.vert_pos[skin].copy())
+        sampling[0] += time.perf_counter() - t
+
     t0 = time.perf_counter()
+    if 0 in wanted:
+        snap(0)
     # a run that diverges is a result here, not a warning on stderr
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         try:
             for i in range(nsteps):
                 sim.step()
-                if (i + 1) % every == 0:
-                    fr = sim.frame(with_positions=False)
-                    times.append(sim.time)
-                    angles.append(sim.angle)
-                    tensions.append(fr["muscle"]["tension"])
-                    skins.append(sim.state.vert_pos[skin].copy())
+                if i + 1 in wanted:
+                    snap(i + 1)
         except DivergenceError as e:
             out.update(status="diverged", error=str(e))
-    out["wall_s"] = time.perf_counter() - t0
+    out["wall_s"] = time.perf_counter() - t0 - sampling[0]
     out["simulated_s"] = sim.time
-    out["time"] = np.array(times)
-    out["angle"] = np.array(angles)
+    done = [k for k in range(len(times)) if hi[k] in snaps and lo[k] in snaps]
     nm = sim.sm.muscles.nmuscle
-    out["tension"] = np.array(tensions, float).reshape(len(times), nm)
-    out["skin"] = np.array(skins, float).reshape(len(times), len(skin), 3)
+
+    def at(k, item):
+        a, b = np.asarray(snaps[lo[k]][item]), np.asarray(snaps[hi[k]][item])
+        return b if lo[k] == hi[k] else a + weight[k] * (b - a)
+
+    out["time"] = times[done]
+    out["angle"] = np.array([at(k, 0) for k in done], float)
+    out["tension"] = np.array([at(k, 1) for k in done], float).reshape(len(done), nm)
+    out["skin"] = np.array([at(k, 2) for k in done], float).reshape(len(done), len(skin), 3)
     return out
 
 
