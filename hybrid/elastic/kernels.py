@@ -494,7 +494,7 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
 
 
 def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
-                     v0, tol, iterations, impulse, omega):
+                     v0, tol, iterations, impulse, omega, relax_below):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
     cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
     orders them by colour, so this is its numpy sweep to round-off). Each
@@ -503,7 +503,8 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
     ones, the reaction on kinematic ones). A cell within ``tol`` of its volume
     (relative) is left as it is. ``omega``: the over-relaxation, ``dl`` times
-    it (1: plain Gauss-Seidel)."""
+    it (1: plain Gauss-Seidel), for cells within ``relax_below`` of their
+    volume (relative; the others plain)."""
     nmax = 1
     for j in range(cells.shape[0]):
         nmax = max(nmax, cell_nvert[cells[j]])
@@ -535,7 +536,9 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             if not denom > 0.0:
                 continue
             # g = grad / 6, so dl = -C / (sum w |grad|^2 / 36) and g dl = grad * 6 * (-C) / denom
-            dl6 = -6.0 * omega * (six / 6.0 - v0[j]) / denom
+            off = six / 6.0 - v0[j]
+            w_c = omega if abs(off) < relax_below * v0[j] else 1.0
+            dl6 = -6.0 * w_c * off / denom
             for i in range(n):
                 v = slot_vert[s0 + i]
                 for d in range(3):

@@ -104,6 +104,15 @@ class VolumeTerm:
         return uniq % (vert_pos.shape[0] + 1), grad, self.cells[uniq // (vert_pos.shape[0] + 1)]
 
 
+#: cells farther than this from their volume (relative) are projected
+#: without the over-relaxation: it speeds up the small residuals that the
+#: sweeps leave step after step, and overshoots on the large corrections of
+#: an impact or a large step (the knee's end stop at 4 ms, implicit, diverged
+#: with it on every cell; with this bound it runs, and at 1 ms the worst
+#: muscle cell is 2.4 % against 2.1 % unbounded and 4.4 % plain)
+RELAX_BELOW = 0.1
+
+
 def colour_cells(model: CellModel, cells: np.ndarray) -> np.ndarray:
     """``(len(cells),)`` colour of each cell such that no two cells of a colour
     share a free vertex (greedy, in cell order: deterministic). Cells of one
@@ -157,6 +166,12 @@ class VolumeConstraint:
             ``"numba"`` (one compiled sweep in the same order).
         contact: a :class:`~hybrid.elastic.contact.TissueContact` whose sweeps
             alternate with the cells' (or None).
+        relaxation: successive over-relaxation, in (0, 2): each cell's ``dl``
+            times it (1, the default: Gauss-Seidel), on cells within
+            :data:`RELAX_BELOW` of their volume. On soft tissue stepped in
+            time it keeps the cells nearer their volumes with the same sweeps
+            (the knee: 1.25 with 5 and 3 sweeps as plain 7 and 4); a single
+            projection from far off converges faster without it.
     """
 
     def __init__(self, model: CellModel, cells, iterations=2, backend: str = "auto",
@@ -285,7 +300,7 @@ class VolumeConstraint:
         m = self.model
         project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
                         m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
-                        sweeps, impulse, self.omega)
+                        sweeps, impulse, self.omega, RELAX_BELOW)
 
     @staticmethod
     def _sweep_colour(pos, impulse, tol, omega, verts, owner, n, corner, tri_owner, gather, w, v0,
@@ -299,9 +314,11 @@ class VolumeConstraint:
         six = np.bincount(tri_owner, np.einsum("ij,ij->i", a, bc), ncell)
         grad = gather @ np.concatenate([bc, np.cross(c, a), np.cross(a, b)])
         denom = np.bincount(owner, w[:, 0] * np.einsum("ij,ij->i", grad, grad), ncell)
-        off = np.abs(six / 6.0 - v0) > tol * v0
+        err = six / 6.0 - v0
+        off = np.abs(err) > tol * v0
+        w_c = np.where(np.abs(err) < RELAX_BELOW * v0, omega, 1.0)
         dl6 = np.where((denom > 0) & off,
-                       -6.0 * omega * (six / 6.0 - v0) / np.where(denom > 0, denom, 1.0), 0.0)
+                       -6.0 * w_c * err / np.where(denom > 0, denom, 1.0), 0.0)
         gd = grad * dl6[owner][:, None]
         pos[verts[moved]] += (w * gd)[moved]  # free vertices: one cell each in a colour
         for d in range(3):
