@@ -268,7 +268,20 @@ class ProjectiveImplicit(Integrator):
         coef = 1.0 / h**2 + self.damping / h
         mf = model.vert_mass[f]
         a_ff = (sp.diags(coef * mf) + lap[f][:, f]).tocsc()
-        self._lu = spla.splu(a_ff) if f.size else None
+        # the matrix is symmetric: a symmetric fill-reducing order (the knee's
+        # factors 66k nonzeros against COLAMD's 115k); with numba the two
+        # substitutions are compiled (0.11 ms against splu.solve's 0.26 for
+        # the knee's 1,371 unknowns and three right-hand sides)
+        self._lu = spla.splu(a_ff, permc_spec="MMD_AT_PLUS_A") if f.size else None
+        self._lu_arrays = None
+        if self._lu is not None and self.backend == "numba":
+            lo = sp.tril(self._lu.L, k=-1).tocsc()
+            up = self._lu.U.tocsc()
+            diag, up = up.diagonal(), sp.triu(up, k=1).tocsc()
+            self._lu_arrays = tuple(np.ascontiguousarray(x, t) for x, t in (
+                (lo.indptr, np.int64), (lo.indices, np.int64), (lo.data, float),
+                (up.indptr, np.int64), (up.indices, np.int64), (diag, float), (up.data, float),
+                (self._lu.perm_r, np.int64), (self._lu.perm_c, np.int64)))
         self._a_fk = lap[f][:, k].tocsr()
         self._mf = mf[:, None]
         #: iterations used by the last step.
@@ -299,7 +312,7 @@ class ProjectiveImplicit(Integrator):
         it = 0
         for it in range(1, self.max_iterations + 1):
             goal = self._forces(state, pos, control, goal_only=True).vert_force  # local step
-            new = self._lu.solve(rhs0 + goal[f]) if f.size else x0  # global step
+            new = self._solve(rhs0 + goal[f]) if f.size else x0  # global step
             change = float(np.max(np.abs(new - pos[f]))) if f.size else 0.0
             pos[f] = new
             if not change > self.tol:
@@ -311,6 +324,18 @@ class ProjectiveImplicit(Integrator):
         if self.anchors is not None:
             force = force + self._anchor_force(state, control, pos, h)
         self._finish(state, control, old, force)
+
+
+    def _solve(self, rhs: np.ndarray) -> np.ndarray:
+        """``A_ff^-1 rhs`` for ``rhs (nfree, 3)`` (the factor's compiled
+        substitutions with numba, SuperLU's own otherwise)."""
+        if self._lu_arrays is None:
+            return self._lu.solve(rhs)
+        from .kernels import lu_solve
+        rhs = np.ascontiguousarray(rhs, float)
+        out = np.empty_like(rhs)
+        lu_solve(*self._lu_arrays, rhs, np.empty_like(rhs), out)
+        return out
 
 
 class MultirateSymplectic(SymplecticEuler):
