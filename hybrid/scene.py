@@ -134,10 +134,10 @@ class MaterialSettings:
     # hybrid and pure, then differ by ~that)
     volume_tolerance: float = _f(0.0, Number(0.0, 0.01))
     # over-relaxation of the sweeps (successive over-relaxation: each cell's
-    # correction times this, on cells within 10 % of their volume; 1 is
+    # correction times this, on cells within 30 % of their volume; 1 is
     # Gauss-Seidel). On the MyoLeg-based knee 1.25 with 5 muscle and 3 fat
     # sweeps keeps the volumes as 7 and 4 plain sweeps do (worst muscle cell
-    # 2.4 %; plain 5 and 3: 4.4 %); unbounded, 1.3 with 4 and 2 let a fat
+    # 2.1 %; plain 5 and 3: 4.4 %); unbounded, 1.3 with 4 and 2 let a fat
     # cell run off (70 %) and 1.5 diverged. Measure before raising it
     volume_relaxation: float = _f(1.0, Number(0.5, 1.9))
     # tissue against tissue (hybrid.elastic.contact.TissueContact): the skin's

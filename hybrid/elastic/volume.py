@@ -108,9 +108,10 @@ class VolumeTerm:
 #: without the over-relaxation: it speeds up the small residuals that the
 #: sweeps leave step after step, and overshoots on the large corrections of
 #: an impact or a large step (the knee's end stop at 4 ms, implicit, diverged
-#: with it on every cell; with this bound it runs, and at 1 ms the worst
-#: muscle cell is 2.4 % against 2.1 % unbounded and 4.4 % plain)
-RELAX_BELOW = 0.1
+#: with it on every cell; bounded here it runs, and at 1 to 1.5 ms the worst
+#: cells are those of the unbounded relaxation; a bound of 10 % also ran but
+#: left a muscle cell 6.9 % off at 1.25 ms against 3.1 %)
+RELAX_BELOW = 0.3
 
 
 def colour_cells(model: CellModel, cells: np.ndarray) -> np.ndarray:
