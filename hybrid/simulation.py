@@ -187,7 +187,6 @@ class SimulatorBase(abc.ABC):
         fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
         self._fat_slot_forces = SlotForces(cm, fat_slots)
 
-
     @staticmethod
     def _volume_constraint(sm: SceneModel, contact=None):
         """The scene's :class:`~hybrid.elastic.volume.VolumeConstraint` (with the
@@ -349,9 +348,9 @@ class SimulatorBase(abc.ABC):
         if self._kernels is None:
             return rigid_points(body, local, rot, origin, omega, vel)
         x, v = np.empty((len(body), 3)), np.empty((len(body), 3))
-        self._kernels.rigid_points(body, np.ascontiguousarray(local, float), np.ascontiguousarray(rot),
-                         np.ascontiguousarray(origin), np.ascontiguousarray(omega),
-                         np.ascontiguousarray(vel), x, v)
+        c = np.ascontiguousarray
+        self._kernels.rigid_points(body, c(local, float), c(rot), c(origin), c(omega), c(vel),
+                                   x, v)
         return x, v
 
     def _place_moving(self, poses):
@@ -489,7 +488,8 @@ class SimulatorBase(abc.ABC):
         if self._kernels is None:
             return body_resultants(body, x, load, nbody)
         out = np.zeros((nbody, 6))
-        self._kernels.body_resultants(body, np.ascontiguousarray(x, float), np.ascontiguousarray(load, float), out)
+        self._kernels.body_resultants(body, np.ascontiguousarray(x, float),
+                                      np.ascontiguousarray(load, float), out)
         return out
 
     def _fibre_implicit(self, state) -> None:

@@ -216,3 +216,26 @@ def test_bad_integrator_settings_are_clear():
         make_integrator("symplectic", model, -1.0)
     with pytest.raises(ValueError, match="bad setting"):
         make_integrator("symplectic", model, 1e-3, max_iterations=3)
+
+
+def test_implicit_solve_backends_agree():
+    """The implicit step's global solve: SuperLU's own (numpy backend) and the
+    compiled substitutions through the same factor (numba) give the same
+    trajectory to round-off."""
+    from hybrid.elastic.kernels import available
+    if not available():
+        pytest.skip("numba is not installed")
+    model = column_model(ncell=6, n_gon=6, k=500.0, gravity=(0, 0, -9.81))
+    out = []
+    for backend in ("numpy", "numba"):
+        integ = make_integrator("implicit", model, 2e-3, max_iterations=3, backend=backend)
+        assert (integ._lu_arrays is not None) == (backend == "numba")
+        state = make_state(model)
+        control = make_control(model, state)
+        state.vert_vel[model.free_vert] += np.random.default_rng(1).normal(
+            0, 0.1, (len(model.free_vert), 3))
+        for _ in range(100):
+            integ.step(state, control)
+        out.append(state.vert_pos.copy())
+    assert np.abs(out[0] - model.vert_rest).max() > 1e-3  # it moved
+    np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12)

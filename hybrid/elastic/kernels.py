@@ -788,4 +788,5 @@ if _AVAILABLE:
     near_contacts = numba.njit(**_options)(_near_contacts)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
-    rigid_velocities = rigid_points = body_resultants = lu_solve = project_volumes = project_contacts = near_contacts = None
+    rigid_velocities = rigid_points = body_resultants = lu_solve = None
+    project_volumes = project_contacts = near_contacts = None
