@@ -20,11 +20,11 @@
     <body name="hip_bone" pos="0.0013 -0.0003 0.9244">
       <geom name="hip_bone_hip_bone" pos="-0.0013 0.0003 -0.9244" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="hip_bone"/>
       <body name="femur">
-        <inertial pos="-0.0181194 0.00673708 -0.254418" quat="0.999999 0.000370917 0.00160731 -5.96181e-07" mass="3.45719" diaginertia="0.0611987 0.0611987 0.0125523"/>
+        <inertial pos="-0.0186607 0.00693408 -0.251417" quat="0.999999 0.000370917 0.00160731 -5.96181e-07" mass="3.37071" diaginertia="0.0596679 0.0596679 0.0122383"/>
         <joint name="hip" solreflimit="0.005" solimplimit="0.95" range="-0.523599 2.0944" axis="1 0.0008 0" limited="true"/>
         <geom name="femur_femur" pos="-0.0013 0.0003 -0.9244" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="femur"/>
         <body name="tibia" pos="-0.0013 0.0003 -0.4044">
-          <inertial pos="-0.00396531 0.0189429 -0.160189" quat="0.999927 -0.0121223 0 0" mass="1.58318" diaginertia="0.0159681 0.0153383 0.00263698"/>
+          <inertial pos="-0.00423531 0.0191734 -0.163922" quat="0.999927 -0.0121223 0 0" mass="1.53718" diaginertia="0.0155042 0.0148926 0.00256036"/>
           <joint name="knee" solreflimit="0.005" solimplimit="0.95" range="-0.0872665 2.35619" damping="1" axis="-0.997497 -0.000699998 -0.0706998" limited="true"/>
           <geom name="tibia_fibula" pos="0 0 -0.52" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="fibula"/>
           <geom name="tibia_tibia" pos="0 0 -0.52" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" group="1" rgba="0.92 0.88 0.78 1" mesh="tibia"/>

@@ -6,6 +6,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from hybrid.anatomy.tissue import SKIN
 from hybrid.elastic.contact import TissueContact
 from hybrid.elastic.geometry import closest_on_triangles, winding_numbers
 from hybrid.elastic.kernels import available
@@ -144,7 +145,7 @@ def test_bad_contact_settings_are_refused():
 def _held(angle: float, contact: bool):
     """The knee driven passively to ``angle`` over 0.5 s and held (to 0.7 s),
     on the drawn phantom (its crease the deeper: 32 skin vertices > 1 mm inside
-    the skin without contact, against MyoLeg-based anatomy's 3)."""
+    the skin without contact, against the MyoLeg-based anatomy's 2)."""
     from hybrid.report.moment_arms import sweep_scene
     sc = sweep_scene("knee_flexion_drawn", angle, 0.5)
     mat = dataclasses.replace(sc.materials, tissue_contact=contact)
@@ -177,3 +178,30 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
                 dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
         deep[contact] = int((probe.penetration(pos) > 1e-3).sum())
     assert deep[False] >= 10 and deep[True] <= deep[False] // 3, deep
+
+
+def test_filled_knee_keeps_its_skin_out_of_the_joint():
+    """The MyoLeg-based default, driven to 125 deg and held, without contact:
+    the knee's fill (``KNEE_FILL``) puts the posterior skin 2.5 cm above the
+    joint line 2.4 cm behind the axis (0.6 cm before it), and no skin vertex
+    lies deeper than 10 mm inside the skin (measured 6.3 mm; before the fill
+    that skin was dragged 26.9 mm into the joint)."""
+    from hybrid.report.moment_arms import sweep_scene
+    from hybrid.simulation import SimulatorBase
+    from hybrid.solvers import make_simulator
+    sc = sweep_scene("knee_flexion", 125.0, 0.5).with_overrides(duration=0.7)
+    sim = make_simulator(sc)
+    rest = sim.sm.cell.vert_rest
+    skin = (sim.sm.tissue.vert_class[sim.sm.vert_index] & SKIN) > 0
+    above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
+    assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
+    for _ in range(700):
+        sim.step()
+    assert abs(np.degrees(sim.angle) - 125.0) < 0.1
+    on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True)
+    probe = SimulatorBase._tissue_contact(
+        dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
+    pen = probe.penetration(sim.state.vert_pos)
+    assert pen.max() < 0.010, pen.max()
+    j = sim.sm.cell.volumes(sim.state.vert_pos) / sim.sm.cell.cell_volume
+    assert j.min() > 0.85

@@ -686,6 +686,36 @@ GAIN = 0.35
 #: the part of a muscle's ellipse (normalised radius) it keeps where its
 #: neighbours would take it whole (:func:`make_myoleg_phantom`)
 CORE = 0.3
+#: the knee's fill (:func:`make_myoleg_phantom`), m from the knee centre: fat
+#: wherever the overlap of the convex hulls of the slices at ``hulls`` (the
+#: calf's and the thigh's) reaches, in the slices within ``band``. Without it
+#: the limb at the joint line is the bones and 8 mm of fat (6.3 x 7.2 cm at
+#: 0.545 m, its posterior skin 6 mm behind the knee axis: the bellies end
+#: above the knee and tendons are not voxelized), and in deep flexion that
+#: skin is dragged into the joint (26.9 mm inside the skin at 125 degrees;
+#: with the fill 9.7 x 7.9 cm, 3 cm behind the axis, 6.3 mm)
+KNEE_FILL = dict(hulls=(-0.10, 0.10), band=(-0.07, 0.08))
+
+
+def _hull_mask(body: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """``body``'s convex hull, rasterized on the slice grid (with ``body``)."""
+    from scipy.spatial import ConvexHull
+    yy, xx = np.meshgrid(grid, grid, indexing="ij")
+    pts = np.column_stack([xx[body], yy[body]])
+    hull = pts[ConvexHull(pts).vertices]
+    inside, _ = rasterize(np.stack([hull, np.roll(hull, -1, axis=0)], axis=1), grid, grid)
+    return inside | body
+
+
+def _fill_knee(labels: np.ndarray, zs: np.ndarray, grid: np.ndarray, fat_label: int) -> None:
+    """:data:`KNEE_FILL` in place: fat in the knee's slices wherever the
+    overlap of the calf's and the thigh's hulls reaches and nothing else is."""
+    knee = LANDMARKS["knee"][2]
+    below, above = (int(np.argmin(np.abs(zs - (knee + d)))) for d in KNEE_FILL["hulls"])
+    overlap = _hull_mask(labels[below] > 0, grid) & _hull_mask(labels[above] > 0, grid)
+    lo, hi = (knee + d for d in KNEE_FILL["band"])
+    for k in np.flatnonzero((zs >= lo - 1e-9) & (zs <= hi + 1e-9)):
+        labels[k][overlap & (labels[k] == 0)] = fat_label
 
 
 def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=None, data=None):
@@ -704,7 +734,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
       is deepest in, never to a bone, each region made star-shaped as the
       drawn phantom's;
     * fat: ``fat_thickness`` round the convex hull of bone and muscle in each
-      slice; the skin its outer edge;
+      slice, and the knee's fill (:data:`KNEE_FILL`); the skin its outer edge;
     * the table: the tendons MyoLeg's paths past the bellies
       (:func:`tendon_paths`; free ends where :data:`BELLIES` makes them),
       every muscle's architecture MyoLeg's (:func:`hill_architecture`).
@@ -787,6 +817,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 skin = ndimage.binary_dilation(inside | body, structure=disk)
                 sl[skin & (sl == 0)] = P.FAT_LABEL
         if round_ == rounds - 1:
+            _fill_knee(labels, zs, grid, P.FAT_LABEL)
             break
         for t in table.muscles:
             if t.name in targets:
