@@ -181,27 +181,35 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
 
 
 def test_filled_knee_keeps_its_skin_out_of_the_joint():
-    """The MyoLeg-based default, driven to 125 deg and held, without contact:
-    the knee's fill (``KNEE_FILL``) puts the posterior skin 2.5 cm above the
-    joint line 2.4 cm behind the axis (0.6 cm before it), and no skin vertex
+    """The MyoLeg-based default, driven to 125 deg and held: the knee's fill
+    (``KNEE_FILL``) puts the posterior skin 2.5 cm above the joint line 2.4
+    cm behind the axis (0.6 cm before it). Without contact no skin vertex
     lies deeper than 10 mm inside the skin (measured 6.3 mm; before the fill
-    that skin was dragged 26.9 mm into the joint)."""
+    that skin was dragged 26.9 mm into the joint); with contact (the scene's
+    6-cm exclusion) none lies more than 1 mm inside it, by the 4-cm probe
+    (measured 0; with a 4-cm exclusion 3, the deepest 22 mm), and no cell
+    inverts."""
     from hybrid.report.moment_arms import sweep_scene
     from hybrid.simulation import SimulatorBase
     from hybrid.solvers import make_simulator
-    sc = sweep_scene("knee_flexion", 125.0, 0.5).with_overrides(duration=0.7)
-    sim = make_simulator(sc)
-    rest = sim.sm.cell.vert_rest
-    skin = (sim.sm.tissue.vert_class[sim.sm.vert_index] & SKIN) > 0
-    above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
-    assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
-    for _ in range(700):
-        sim.step()
-    assert abs(np.degrees(sim.angle) - 125.0) < 0.1
-    on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True)
-    probe = SimulatorBase._tissue_contact(
-        dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
-    pen = probe.penetration(sim.state.vert_pos)
-    assert pen.max() < 0.010, pen.max()
-    j = sim.sm.cell.volumes(sim.state.vert_pos) / sim.sm.cell.cell_volume
-    assert j.min() > 0.85
+    deepest = {}
+    for contact in (False, True):
+        sc = sweep_scene("knee_flexion", 125.0, 0.5).with_overrides(duration=0.7)
+        sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
+                                                                   tissue_contact=contact))
+        sim = make_simulator(sc)
+        if not contact:
+            rest = sim.sm.cell.vert_rest
+            skin = (sim.sm.tissue.vert_class[sim.sm.vert_index] & SKIN) > 0
+            above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
+            assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
+        for _ in range(700):
+            sim.step()
+        assert abs(np.degrees(sim.angle) - 125.0) < 0.1
+        on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True, contact_exclude=0.04)
+        probe = SimulatorBase._tissue_contact(
+            dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
+        deepest[contact] = probe.penetration(sim.state.vert_pos).max()
+        j = sim.sm.cell.volumes(sim.state.vert_pos) / sim.sm.cell.cell_volume
+        assert j.min() > 0.85
+    assert deepest[False] < 0.010 and deepest[True] < 0.001, deepest
