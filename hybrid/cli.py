@@ -187,6 +187,11 @@ def _cmd_report(args) -> int:
             run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
                           executor=ex, progress=not args.quiet)
             print(open(f"{args.out}/isometric.md").read())
+        elif args.which == "crease":
+            from .report.crease import run_crease
+            run_crease(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+                       executor=ex, progress=not args.quiet)
+            print(open(f"{args.out}/crease.md").read())
         elif args.which == "stiffness":
             from .report.stiffness import run_stiffness
             run_stiffness(args.scenes[0] if args.scenes else "co_contraction", args.out,
@@ -271,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
     ex.set_defaults(func=_cmd_export)
     rp = sub.add_parser("report", help="error against run time; stability map; isometric torque; "
-                        "moment arms against MyoLeg; co-contraction stiffness",
+                        "moment arms against MyoLeg; co-contraction stiffness; deep flexion",
                         description="error-vs-runtime: sweep solvers, integrators and time steps "
                         "against a converged reference (CSV, log-log plot, markdown table). "
                         "stability: stiffness x dt x integrator map (CSV, picture, table). "
@@ -282,10 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "'myoleg' extra; moment_arms.csv, plot, table; --scenes takes one "
                         "scene). stiffness: the co_contraction scene's knee stiffness to its "
                         "torque pulse at several co-contraction levels (stiffness.csv, table; "
-                        "--scenes takes one scene). Runs go through a process pool or "
-                        "--scheduler.")
+                        "--scenes takes one scene). crease: the knee held at 120 and 125 deg "
+                        "with the tissue contact off and on, its skin probed for vertices "
+                        "inside the skin, a muscle or a bone (crease.csv, table; --scenes "
+                        "takes one scene). Runs go through a process pool or --scheduler.")
     rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",
-                                      "moment-arms", "stiffness"))
+                                      "moment-arms", "stiffness", "crease"))
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")

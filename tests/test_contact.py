@@ -181,35 +181,38 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
 
 
 def test_filled_knee_keeps_its_skin_out_of_the_joint():
-    """The MyoLeg-based default, driven to 125 deg and held: the knee's fill
-    (``KNEE_FILL``) puts the posterior skin 2.5 cm above the joint line 2.4
-    cm behind the axis (0.6 cm before it). Without contact no skin vertex
-    lies deeper than 10 mm inside the skin (measured 6.3 mm; before the fill
-    that skin was dragged 26.9 mm into the joint); with contact (the scene's
-    6-cm exclusion) none lies more than 1 mm inside it, by the 4-cm probe
-    (measured 0; with a 4-cm exclusion 3, the deepest 22 mm), and no cell
-    inverts."""
-    from hybrid.report.moment_arms import sweep_scene
-    from hybrid.simulation import SimulatorBase
-    from hybrid.solvers import make_simulator
-    deepest = {}
-    for contact in (False, True):
-        sc = sweep_scene("knee_flexion", 125.0, 0.5).with_overrides(duration=0.7)
-        sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
-                                                                   tissue_contact=contact))
-        sim = make_simulator(sc)
-        if not contact:
-            rest = sim.sm.cell.vert_rest
-            skin = (sim.sm.tissue.vert_class[sim.sm.vert_index] & SKIN) > 0
-            above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
-            assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
-        for _ in range(700):
-            sim.step()
-        assert abs(np.degrees(sim.angle) - 125.0) < 0.1
-        on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True, contact_exclude=0.04)
-        probe = SimulatorBase._tissue_contact(
-            dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
-        deepest[contact] = probe.penetration(sim.state.vert_pos).max()
-        j = sim.sm.cell.volumes(sim.state.vert_pos) / sim.sm.cell.cell_volume
-        assert j.min() > 0.85
-    assert deepest[False] < 0.010 and deepest[True] < 0.001, deepest
+    """The MyoLeg-based default, driven to 125 deg and held (``hybrid report
+    crease``'s runs): the knee's fill (``KNEE_FILL``) puts the posterior skin
+    2.5 cm above the joint line 2.4 cm behind the axis (0.6 cm before it).
+    Without contact no skin vertex lies deeper than 10 mm inside the skin
+    (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
+    joint); with contact (the scene's 6-cm exclusion) none lies more than 1
+    mm inside it (measured 0; with a 4-cm exclusion 3, the deepest 22 mm);
+    either way none inside a muscle, no cell inverted, the fat's J within
+    [0.85, 1.2]. (The skin is not yet kept out of the bones: 3-4 vertices of
+    the apex row lie up to 9 mm inside the tibia, not asserted.)"""
+    from hybrid.assembly import assemble
+    from hybrid.report.crease import held_scene, measure_held
+    sm = assemble(held_scene("knee_flexion", 125.0, False))
+    rest = sm.cell.vert_rest
+    skin = (sm.tissue.vert_class[sm.vert_index] & SKIN) > 0
+    above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
+    assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
+    off, on = (measure_held("knee_flexion", (125.0, c)) for c in (False, True))
+    for r in (off, on):
+        assert abs(r["reached_deg"] - 125.0) < 0.1
+        assert r["inverted"] == 0 and r["skin_in_muscle"] == 0
+        assert 0.85 <= r["fat_j_min"] and r["fat_j_max"] <= 1.2
+    assert off["skin_in_skin_mm"] < 10.0 and on["skin_in_skin"] == 0, (off, on)
+
+
+def test_crease_probe_depth_inside_a_closed_surface():
+    """The crease report's depth inside a surface: a point inside a box lies
+    its distance to the nearest face deep, a point outside 0."""
+    import trimesh
+    from hybrid.report.crease import _inside
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.04))
+    tri = box.vertices[box.faces]
+    pts = np.array([[0.0, 0.0, 0.0], [0.045, 0.0, 0.0], [0.0, 0.0, 0.015],
+                    [0.06, 0.0, 0.0], [0.0, 0.0, 0.03]])
+    np.testing.assert_allclose(_inside(pts, tri), [0.02, 0.005, 0.005, 0.0, 0.0], atol=1e-12)

@@ -565,6 +565,11 @@ class MuscleSet:
             np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
         return out
 
+    def surface_triangles(self, muscle: int) -> np.ndarray:
+        """``(m, 3)`` vertex ids of muscle ``muscle``'s boundary triangles
+        (outward; the surface :meth:`volumes` integrates over)."""
+        return self._vol_tri[self._vol_owner == muscle]
+
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""
         t = self._vol_tri

@@ -1,0 +1,147 @@
+"""Deep flexion: whether the skin and fat hold their shape behind the knee.
+
+The targets of a flexed knee's soft tissue, measured at each angle (120 and
+125 degrees by default) with the tissue contact off and on: the knee is
+driven passively (no muscle active) to the angle over 0.5 s along a smooth
+ramp and held to 0.7 s (:func:`hybrid.report.moment_arms.sweep_scene`), and
+the final pose is probed:
+
+* **skin in skin**: skin vertices more than 1 mm inside another part of the
+  skin (:meth:`hybrid.elastic.contact.TissueContact.penetration`, always
+  with the default 4-cm exclusion, whatever the run's contact used), and the
+  deepest;
+* **skin in muscle** and **skin in bone**: skin vertices more than 1 mm
+  inside a muscle's boundary surface (a muscle's own merged vertices left
+  out) or a bone's mesh posed by its body (generalized winding number above
+  1/2; the depth the distance to that surface), and the deepest;
+* **cells**: the smallest volume ratio J of any cell, the fat cells' range,
+  and how many cells are inverted.
+
+Outputs in the directory you name: ``crease.csv`` (a row per angle and
+contact setting, the columns of :data:`COLUMNS`) and ``crease.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from ..progress import log
+from .cluster import each_run
+
+ANGLES_DEG = (120.0, 125.0)
+#: what counts as inside, m
+DEPTH_TOL = 1e-3
+#: the probe's exclusion (the contact's default), m: pairs closer at rest are not checked
+PROBE_EXCLUDE = 0.04
+COLUMNS = ["angle_deg", "contact", "skin_in_skin", "skin_in_skin_mm", "skin_in_muscle",
+           "skin_in_muscle_mm", "skin_in_bone", "skin_in_bone_mm", "min_j", "fat_j_min",
+           "fat_j_max", "inverted"]
+
+
+def held_scene(scene: str, angle_deg: float, contact: bool):
+    """``scene`` driven passively to ``angle_deg`` in 0.5 s and held to 0.7 s,
+    with its tissue contact on or off."""
+    from .moment_arms import sweep_scene
+    sc = sweep_scene(scene, angle_deg, 0.5).with_overrides(duration=0.7)
+    mat = dataclasses.replace(sc.materials, tissue_contact=contact)
+    return dataclasses.replace(sc, materials=mat)
+
+
+def _inside(points: np.ndarray, tri_pos: np.ndarray) -> np.ndarray:
+    """``(n,)`` the depth of each point inside the closed surface ``tri_pos (m,
+    3, 3)`` (its distance to it), 0 where the point is outside."""
+    from ..elastic.geometry import closest_on_triangles, winding_numbers
+    depth = np.zeros(len(points))
+    if not len(points):
+        return depth
+    lo, hi = tri_pos.reshape(-1, 3).min(axis=0), tri_pos.reshape(-1, 3).max(axis=0)
+    near = np.flatnonzero(np.all((points >= lo) & (points <= hi), axis=1))
+    if not len(near):
+        return depth
+    inside = near[np.abs(winding_numbers(points[near], tri_pos)) > 0.5]
+    if len(inside):
+        q = closest_on_triangles(points[inside][:, None], tri_pos[None, :, 0],
+                                 tri_pos[None, :, 1], tri_pos[None, :, 2])
+        depth[inside] = np.linalg.norm(points[inside][:, None] - q, axis=2).min(axis=1)
+    return depth
+
+
+def probe(sim) -> dict:
+    """The measures of the module docstring at ``sim``'s current pose."""
+    from ..anatomy.tissue import SKIN
+    from ..simulation import SimulatorBase
+    sm, pos = sim.sm, sim.state.vert_pos
+    skin = np.flatnonzero((sm.tissue.vert_class[sm.vert_index] & SKIN) > 0)
+    mat = dataclasses.replace(sm.scene.materials, tissue_contact=True,
+                              contact_exclude=PROBE_EXCLUDE)
+    contact = SimulatorBase._tissue_contact(
+        dataclasses.replace(sm, scene=dataclasses.replace(sm.scene, materials=mat)))
+    in_skin = contact.penetration(pos)
+    m = sm.muscles
+    in_muscle = np.zeros(len(skin))
+    for k in range(m.nmuscle):  # a few dozen muscles
+        tri = m.surface_triangles(k)
+        if len(tri):
+            own = np.isin(skin, tri)
+            in_muscle = np.maximum(in_muscle, np.where(own, 0.0, _inside(pos[skin], pos[tri])))
+    rot, origin, _, _ = sim.body_poses()
+    in_bone = np.zeros(len(skin))
+    for b, body in enumerate(sm.body_defs):
+        for name in body.meshes:  # a handful of bones
+            mesh = sm.tissue.bone_meshes.get(name)
+            if mesh is not None:
+                v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
+                in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
+    j = sm.cell.volumes(pos) / sm.cell.cell_volume
+    fat = sm.cell_kind == "fat"
+    out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()), "skin_in_skin_mm": 1e3 * in_skin.max(),
+           "skin_in_muscle": int((in_muscle > DEPTH_TOL).sum()),
+           "skin_in_muscle_mm": 1e3 * in_muscle.max(),
+           "skin_in_bone": int((in_bone > DEPTH_TOL).sum()), "skin_in_bone_mm": 1e3 * in_bone.max(),
+           "min_j": float(j.min()), "inverted": int((j <= 0).sum())}
+    out.update(fat_j_min=float(j[fat].min()) if fat.any() else np.nan,
+               fat_j_max=float(j[fat].max()) if fat.any() else np.nan)
+    return out
+
+
+def measure_held(scene: str, setting) -> dict:
+    """One run: ``setting = (angle_deg, contact)``; the probe of its final pose."""
+    from ..solvers import make_simulator
+    angle, contact = setting
+    sim = make_simulator(held_scene(scene, angle, contact))
+    for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
+        sim.step()
+    return dict(angle_deg=float(angle), contact=bool(contact),
+                reached_deg=float(np.degrees(sim.angle)), **probe(sim))
+
+
+def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_DEG,
+               executor=None, progress: bool = True) -> list[dict]:
+    """The runs of the module docstring, written to ``out_dir``."""
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    settings = [(float(a), c) for a in angles for c in (False, True)]
+    rows = sorted((r for _, r in each_run(measure_held, scene, settings, "crease", "run",
+                                          executor, progress)),
+                  key=lambda r: (r["angle_deg"], r["contact"]))
+    with open(out / "crease.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    lines = [f"# Skin and fat in deep flexion ({scene}, held; skin vertices more than "
+             f"{DEPTH_TOL * 1e3:g} mm inside, and the deepest)", "",
+             "| angle (deg) | contact | in skin | in a muscle | in a bone | min J | fat J | "
+             "inverted |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['angle_deg']:g} | {'on' if r['contact'] else 'off'} | "
+                     f"{r['skin_in_skin']} ({r['skin_in_skin_mm']:.1f} mm) | "
+                     f"{r['skin_in_muscle']} ({r['skin_in_muscle_mm']:.1f} mm) | "
+                     f"{r['skin_in_bone']} ({r['skin_in_bone_mm']:.1f} mm) | {r['min_j']:.3f} | "
+                     f"{r['fat_j_min']:.3f}-{r['fat_j_max']:.3f} | {r['inverted']} |")
+    (out / "crease.md").write_text("\n".join(lines) + "\n")
+    log.info("crease %s: wrote %s", scene, out)
+    return rows
