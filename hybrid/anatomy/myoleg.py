@@ -742,7 +742,6 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     Deterministic. The drawn phantom's painting (:mod:`hybrid.anatomy.phantom`)
     is reused; only the sources differ."""
     from scipy import ndimage
-    from scipy.spatial import ConvexHull
 
     from . import phantom as P
     from .volume import LabelVolume
@@ -810,11 +809,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                 sl[_buildable(region, orders[label]) if final else P._star_region(region)] = label
             body = sl > 0
             if final and body.sum() >= 3:  # the fat only once: it sizes no muscle
-                pts = np.column_stack([xx[body], yy[body]])
-                hull = pts[ConvexHull(pts).vertices]
-                seg = np.stack([hull, np.roll(hull, -1, axis=0)], axis=1)
-                inside, _ = rasterize(seg, grid, grid)
-                skin = ndimage.binary_dilation(inside | body, structure=disk)
+                skin = ndimage.binary_dilation(_hull_mask(body, grid), structure=disk)
                 sl[skin & (sl == 0)] = P.FAT_LABEL
         if round_ == rounds - 1:
             _fill_knee(labels, zs, grid, P.FAT_LABEL)

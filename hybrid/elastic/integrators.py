@@ -325,7 +325,6 @@ class ProjectiveImplicit(Integrator):
             force = force + self._anchor_force(state, control, pos, h)
         self._finish(state, control, old, force)
 
-
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
         """``A_ff^-1 rhs`` for ``rhs (nfree, 3)`` (the factor's compiled
         substitutions with numba, SuperLU's own otherwise)."""

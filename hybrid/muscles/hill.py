@@ -48,51 +48,43 @@ _OFFSET = np.exp(K_PE * (L_MIN - 1.0) / E0)
 _PE_SCALE = np.exp(K_PE) - _OFFSET
 
 
-def _active_terms(l):
-    """The three terms of ``f_L`` at ``l`` (``(..., 3)``), and ``x`` and ``dx/dl``
-    of each (``term = b1 exp(-x^2 / 2)``, ``x = (l - b2) / (b3 + b4 l)``)."""
+def active_force_length_and_slope(l):
+    """``(f_L, df_L/dl)``: the active force multiplier at normalised fibre
+    length ``l`` and its slope (closed form), from one evaluation of its terms."""
     l = np.asarray(l, float)[..., None]
     den = B[:, 2] + B[:, 3] * l
     x = (l - B[:, 1]) / den
-    return B[:, 0] * np.exp(-0.5 * x * x), x, (B[:, 2] + B[:, 3] * B[:, 1]) / (den * den)
+    g = B[:, 0] * np.exp(-0.5 * x * x)
+    dx = (B[:, 2] + B[:, 3] * B[:, 1]) / (den * den)
+    return g.sum(axis=-1), np.sum(-g * x * dx, axis=-1)
 
 
 def active_force_length(l):
     """``f_L``: active force multiplier at normalised fibre length ``l``."""
-    return _active_terms(l)[0].sum(axis=-1)
+    return active_force_length_and_slope(l)[0]
 
 
 def active_force_length_slope(l):
     """``df_L/dl`` (closed form)."""
-    g, x, dx = _active_terms(l)
-    return np.sum(-g * x * dx, axis=-1)
+    return active_force_length_and_slope(l)[1]
 
 
-def active_force_length_and_slope(l):
-    """``(f_L, df_L/dl)`` at once (one evaluation of the terms)."""
-    g, x, dx = _active_terms(l)
-    return g.sum(axis=-1), np.sum(-g * x * dx, axis=-1)
-
-
-def _passive_exp(l):
-    """``exp(k (max(l, 0.2) - 1) / e0) / (exp(k) - o)``."""
-    return np.exp(K_PE * (np.maximum(np.asarray(l, float), L_MIN) - 1.0) / E0) / _PE_SCALE
+def passive_force_length_and_slope(l):
+    """``(f_PE, df_PE/dl)``: the passive force multiplier at normalised fibre
+    length ``l`` (0 below 0.2) and its slope (0 there, where it is held at 0)."""
+    l = np.asarray(l, float)
+    e = np.exp(K_PE * (np.maximum(l, L_MIN) - 1.0) / E0) / _PE_SCALE
+    return e - _OFFSET / _PE_SCALE, np.where(l > L_MIN, e * (K_PE / E0), 0.0)
 
 
 def passive_force_length(l):
     """``f_PE``: passive force multiplier at normalised fibre length ``l`` (0 below 0.2)."""
-    return _passive_exp(l) - _OFFSET / _PE_SCALE
+    return passive_force_length_and_slope(l)[0]
 
 
 def passive_force_length_slope(l):
     """``df_PE/dl`` (0 below 0.2, where ``f_PE`` is held at 0)."""
-    return np.where(np.asarray(l, float) > L_MIN, _passive_exp(l) * (K_PE / E0), 0.0)
-
-
-def passive_force_length_and_slope(l):
-    """``(f_PE, df_PE/dl)`` at once."""
-    e = _passive_exp(l)
-    return e - _OFFSET / _PE_SCALE, np.where(np.asarray(l, float) > L_MIN, e * (K_PE / E0), 0.0)
+    return passive_force_length_and_slope(l)[1]
 
 
 def force_velocity(v):

@@ -120,15 +120,15 @@ def measure(spec: RunSpec) -> dict:
     times, lo, hi, weight = _report_steps(nsteps, spec.dt, sample_dt)
     wanted = set(lo.tolist()) | set(hi.tolist())
     snaps = {}  # step count -> (angle, tension, skin)
-
-    sampling = [0.0]  # the samples' own time, left out of the run's wall time
+    sampling = 0.0  # the samples' own time, left out of the run's wall time
 
     def snap(count):
+        nonlocal sampling
         t = time.perf_counter()
         fr = sim.frame(with_positions=False)
         snaps[count] = (sim.angle, np.asarray(fr["muscle"]["tension"], float),
                         sim.state.vert_pos[skin].copy())
-        sampling[0] += time.perf_counter() - t
+        sampling += time.perf_counter() - t
 
     t0 = time.perf_counter()
     if 0 in wanted:
@@ -142,7 +142,7 @@ def measure(spec: RunSpec) -> dict:
                     snap(i + 1)
         except DivergenceError as e:
             out.update(status="diverged", error=str(e))
-    out["wall_s"] = time.perf_counter() - t0 - sampling[0]
+    out["wall_s"] = time.perf_counter() - t0 - sampling
     out["simulated_s"] = sim.time
     done = [k for k in range(len(times)) if hi[k] in snaps and lo[k] in snaps]
     nm = sim.sm.muscles.nmuscle
