@@ -66,6 +66,7 @@ class HybridSimulator(SimulatorBase):
         return self.data.qvel[self._dadr].copy()
 
     def set_joint_state(self, angles, velocities) -> None:
+        self._last_motion = None  # no extrapolation across the jump
         self.data.qpos[self._qadr] = angles
         self.data.qvel[self._dadr] = velocities
         mujoco.mj_forward(self.model, self.data)

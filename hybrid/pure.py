@@ -81,6 +81,7 @@ class PureSimulator(SimulatorBase):
         self.settle()
 
     def set_joint_state(self, angles, velocities) -> None:
+        self._last_motion = None  # no extrapolation across the jump
         self.q = np.array(angles, float)
         self.qd = np.array(velocities, float)
 

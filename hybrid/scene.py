@@ -153,6 +153,16 @@ class MaterialSettings:
     contact_frequency: float = _f(2000.0, Number(0.0, 1e7, lo_open=True, unit="rad/s"))
     # m: how far below a surface a vertex is still pushed back out
     contact_depth: float = _f(0.01, Number(0.0, 0.1, lo_open=True, unit="m"))
+    # where tissue_contact is on, the fat's vertices (skin included) are also
+    # kept contact_distance off the bones (hybrid.elastic.contact.FieldContact:
+    # each bone's signed distance on a grid of this spacing in its frame); one
+    # nearer a bone at rest is kept as far out as it was, one deeper inside
+    # than contact_bone_exclude at rest is left to the cells
+    # Off by default: on the knee it keeps the skin out of the tibia but lets
+    # the crease's apex sink into the fold instead (README, issue 13)
+    contact_bones: bool = _f(False, Flag())
+    contact_bone_spacing: float = _f(0.003, Number(0.0005, 0.02, unit="m"))
+    contact_bone_exclude: float = _f(0.005, Number(0.0, 0.1, unit="m"))
     # soft volume term (a penalty) of muscle cells, relative to their shape
     # stiffness; 0: none (the default: the constraint above keeps the volume;
     # the paper-model scene uses 2)
@@ -245,6 +255,13 @@ class SimulationSettings:
     implicit_iterations: int = _f(10, _count(1, 1000))
     implicit_tol: float = _f(1e-9, Number(0.0, 1.0, lo_open=True, hi_open=True))
     rotation_iterations: int = _f(2, _count(1, 20))
+    # the bones' motion the tissue's riding vertices follow over a step:
+    # "extrapolated" (2 v_n - v_n-1, the velocity the bones' semi-implicit
+    # Euler step will have; hybrid.simulation), "start" (the step's start
+    # velocity: the tissue's inertia then reacts one step late), or "auto"
+    # (extrapolated with the explicit integrators, start with the implicit
+    # one, whose lag the start velocity's lead offsets: README)
+    riding_velocity: str = _f("auto", Choice("auto", "extrapolated", "start"))
     # force evaluation: auto (numba where installed) | numpy | numba
     backend: str = _f("auto", Choice("auto", "numpy", "numba"))
     # s before t = 0 in which joints starting away from 0 are brought to their

@@ -12,7 +12,8 @@ The shared part, :class:`SimulatorBase`, owns the elastic side of every
 step, in one fixed order:
 
 1. the bone poses at ``t`` (from the subclass) move every riding vertex
-   rigidly with its bone (positions and velocities);
+   rigidly with its bone (positions and velocities; where the joints are
+   free, with each bone's velocity extrapolated over the step, see below);
 2. the ``paper`` muscle model: the active muscles' rest shapes are set for
    the step's start time (eq. 4);
 3. the elastic layer advances ``dt`` in ``substeps`` substeps, the riding
@@ -36,13 +37,30 @@ the step that moves the vertex holds); it moves with that bone, and its
 reaction goes to it. Tissue against tissue (:class:`hybrid.elastic.contact.TissueContact`:
 the skin's vertices kept off the skin where they were apart at rest) is a
 position constraint swept with the volume constraint in step 3; its reaction
-on riding vertices goes to their bones with the cells'.
+on riding vertices goes to their bones with the cells'. With
+``[materials] contact_bones`` the fat's free vertices are kept off the bones
+too (:class:`hybrid.elastic.contact.FieldContact`, each bone's signed
+distance field posed where the substep ends); its reaction goes to the bones
+at the vertices.
 
 This is a first-order (Lie) splitting: the bones see the tissue forces of the
-start of the step and the tissue sees the bones moving with their velocity
-of the start of the step, so the coupling adds an O(dt) error on top of the
-integrators' own first-order error; both simulators make the same splitting,
-and their converged answer is the same.
+step and the tissue sees the bones moving with a velocity known at the
+step's start, so the coupling adds an O(dt) error on top of the integrators'
+own first-order error; both simulators make the same splitting, and their
+converged answer is the same. Which velocity matters: with the bones' start
+velocity ``v_n`` the riding vertices lag the bones' own step (semi-implicit
+Euler moves them with ``v_n+1``) by one step's velocity change, the free
+tissue follows them one step late, and its inertial reaction on the bones
+(``-m dv / h`` through the cells and the volume projection) is the last
+step's: the limb starts as if lighter and runs ahead of the converged
+answer (the knee 0.38 deg at 1 ms). ``[simulation] riding_velocity =
+"extrapolated"`` moves them with ``2 v_n - v_n-1`` instead, the bones'
+velocity over the step to first order: the knee 0.09 deg at 1 ms, 0.36 at
+2 ms (README, "Which setting for what"). The default, ``"auto"``, does so
+with the explicit integrators and keeps the start velocity with the
+implicit one, whose own lag that lead offsets (0.42 against 0.14 deg at 1
+ms). Under kinematic drives (the bones' motion given, the tissue's reaction
+not fed back) the start velocity is kept.
 """
 
 from __future__ import annotations
@@ -55,7 +73,8 @@ from .anatomy.surface import SKIN_QUAD
 from .assembly import SceneModel, check_time_step
 from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
                       make_integrator, make_state)
-from .elastic.contact import TissueContact
+from .elastic.contact import FieldContact, TissueContact
+from .elastic.distance import bone_field
 from .elastic.forces import SlotForces
 from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
 from .elastic.partition import stiff_cells
@@ -88,7 +107,13 @@ class SimulatorBase(abc.ABC):
             settings["anchors"] = sm.pins.anchors
         #: tissue against tissue (swept with the volume constraint), or None
         self.tissue_contact = self._tissue_contact(sm)
-        settings["volume"] = self._volume_constraint(sm, self.tissue_contact)
+        #: the fat kept off the bones (swept with it too), or None
+        self.bone_contact = self._bone_contact(sm)
+        contacts = [c for c in (self.tissue_contact, self.bone_contact) if c is not None]
+        settings["volume"] = self._volume_constraint(sm, contacts or None)
+        if self.bone_contact is not None:
+            self._field_body = np.array([b for b, _ in self._bone_meshes(sm)], np.int64)
+        self._field_load = None  # the last step's bone-contact loads: (body, point, force)
         # the contact's stiffness is capped at what the step moving each vertex holds
         contact_cap = np.full(sm.cell.nvert, 1.0 / h)
         if sim.stiff_substeps > 1:
@@ -116,6 +141,10 @@ class SimulatorBase(abc.ABC):
             settings["contact"] = self.wrapping
         self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
+        self._extrapolate = (sim.riding_velocity == "extrapolated"
+                             or (sim.riding_velocity == "auto" and sim.integrator != "implicit"))
+        #: ``(steps, omega, vel)`` the bodies' velocities at the last step's start
+        self._last_motion = None
         # the compiled kernels (the reference field, attached points, per-body
         # resultants), with the numba backend; None: their numpy references
         self._kernels = None
@@ -221,6 +250,31 @@ class SimulatorBase(abc.ABC):
         return TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
                              mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
                              sim.dt / sim.substeps, backend=sim.backend)
+
+    @staticmethod
+    def _bone_meshes(sm: SceneModel) -> list:
+        """``[(body, mesh name), ...]``: the bones' meshes, body by body (the
+        bone contact's fields, in order)."""
+        return [(b, name) for b, d in enumerate(sm.body_defs) for name in d.meshes
+                if name in sm.tissue.bone_meshes]
+
+    @classmethod
+    def _bone_contact(cls, sm: SceneModel):
+        """The scene's :class:`~hybrid.elastic.contact.FieldContact` (the fat
+        cells' free vertices, the skin's among them, kept off the bones), or
+        None (``tissue_contact`` or ``contact_bones`` off, or no fat)."""
+        mat = sm.scene.materials
+        fat = np.flatnonzero(sm.cell_kind == "fat")
+        if not (mat.tissue_contact and mat.contact_bones) or not fat.size:
+            return None
+        cm, sim = sm.cell, sm.scene.simulation
+        bones = cls._bone_meshes(sm)
+        fields = [bone_field(sm.tissue.bone_meshes[n], mat.contact_bone_spacing) for _, n in bones]
+        verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
+        verts = verts[cm.vert_inv_mass[verts] > 0]
+        return FieldContact(fields, sm.body_origin[[b for b, _ in bones]], cm.vert_rest, verts,
+                            mat.contact_distance, mat.contact_bone_exclude,
+                            mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
 
     @classmethod
     def from_scene(cls, scene):
@@ -393,11 +447,13 @@ class SimulatorBase(abc.ABC):
         """``(nkin, 3)`` positions and velocities of the riding vertices, from the bones."""
         return self.attached_points(self._kin_body, self._kin_local, poses)
 
-    def advance_tissue(self):
-        """Steps 1-3. Returns ``(force (nbody, 3) N, moment (nbody, 3) N m)``: the
-        resultant of the tissue's loads on each body (riding vertices, pins,
-        wrapping), the moment about the world origin."""
-        poses = self._poses = self.body_poses()
+    def advance_tissue(self, extrapolate: bool = False):
+        """Steps 1-3 (``extrapolate``: see :meth:`_riding_motion`). Returns
+        ``(force (nbody, 3) N, moment (nbody, 3) N m)``: the resultant of the
+        tissue's loads on each body (riding vertices, pins, wrapping, the
+        bones' contact), the moment about the world origin."""
+        self._poses = self.body_poses()  # as they are (the bones' own dynamics reads them)
+        poses = self._riding_motion(self._poses, extrapolate)
         if self.wrapping is not None and self._wrap_moves:  # the cylinder moves with its bone
             rot, origin, _, _ = poses
             r = rot[self._wrap_body]
@@ -438,6 +494,10 @@ class SimulatorBase(abc.ABC):
         if wrap is not None:
             wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
+        bc = self.bone_contact
+        self._field_load = None
+        if bc is not None:
+            field_fm = np.zeros((len(self.sm.body_names), 6))
         muscles = self.sm.muscles
         # rest shapes for the step, once, at its start time (they change by a
         # factor c^(dt/1 ms) per step: the substeps share them)
@@ -448,6 +508,8 @@ class SimulatorBase(abc.ABC):
             ctrl.kin_pos[:] = p + ((s + 1) * h) * v
             self._load_pos[:] = st.vert_pos
             ctrl.kin_vel[:] = v
+            if bc is not None:  # the bones where the substep ends (its projection's pose)
+                self._place_fields(poses, (s + 1) * h)
             if muscles.hill is not None:  # the fibre force at the substep's start
                 # (activation: the step's, advanced once per step as it is recorded)
                 ctrl.vert_force = muscles.fibre_forces(st, self.time, (tp + (s * h) * tv, tv))
@@ -465,6 +527,11 @@ class SimulatorBase(abc.ABC):
                 load[self._tendon_at] += muscles.last_tendon_loads
             if wrap is not None:
                 wrap_reaction += st.contact_force
+            if bc is not None and len(bc.pair_v):  # the bones' share of their contact
+                fb, fx = self._field_body[bc.pair_f], st.vert_pos[bc.pair_v].copy()
+                ff = bc.reaction * (1.0 / (h * h * self.substeps))
+                self._field_load = (fb, fx, ff)
+                field_fm += self._resultants(fb, fx, ff)
         load /= self.substeps
         self._constraint_load = constraint / self.substeps
         if along is not None:
@@ -479,7 +546,37 @@ class SimulatorBase(abc.ABC):
         if wrap is not None:
             fm += self._resultants(self._wrap_bodies, st.vert_pos[wrap.verts],
                                    wrap_reaction / self.substeps)
+        if bc is not None:
+            fm += field_fm
         return fm[:, :3], fm[:, 3:]
+
+    def _place_fields(self, poses, ahead: float) -> None:
+        """Pose the bone contact's fields ``ahead`` s past ``poses`` (each body
+        turned on by its angular velocity, moved on by its velocity)."""
+        rot, origin, omega, vel = poses
+        b = self._field_body
+        r = np.empty((len(b), 3, 3))
+        for i, k in enumerate(b):  # a handful of bones
+            w = float(np.linalg.norm(omega[k]))
+            r[i] = rot[k] if w == 0.0 else rotation_about(omega[k] / w, w * ahead) @ rot[k]
+        self.bone_contact.place(r, origin[b] + ahead * vel[b])
+
+    def _riding_motion(self, poses, extrapolate: bool):
+        """``poses`` with the velocities the riding vertices move with over the
+        step: where ``extrapolate`` (the joints free: their motion answers the
+        tissue's reaction) and ``riding_velocity`` says so (``"extrapolated"``,
+        or ``"auto"`` with an explicit integrator), each body's
+        angular and linear velocity ``2 v_n - v_n-1`` from this step's and the
+        last one's (the velocity MuJoCo's semi-implicit Euler gives the bones
+        over the step, to first order; none before a second step); else the
+        step's start velocities (kinematic drives: the bones' motion is given,
+        the tissue's reaction does not feed back into it)."""
+        rot, origin, omega, vel = poses
+        last, self._last_motion = self._last_motion, (self.steps, omega.copy(), vel.copy())
+        if (not (extrapolate and self._extrapolate) or last is None
+                or last[0] != self.steps - 1):
+            return poses
+        return rot, origin, 2.0 * omega - last[1], 2.0 * vel - last[2]
 
     def _resultants(self, body, x, load) -> np.ndarray:
         """``(nbody, 6)`` each body's resultant force and moment about the world
@@ -592,6 +689,10 @@ class SimulatorBase(abc.ABC):
             kd = self._vert_joint[j][kin]
             cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
                              @ axes[j])
+            if self._field_load is not None:  # the bone contact's reaction
+                fb, fx, ff = self._field_load
+                on = self.sm.hinges[j].distal[fb]
+                cons[j] += np.sum(cross_rows(fx[on] - points[j], ff[on]) @ axes[j])
         return fat, cons
 
     def _check_finite(self, frame: dict) -> None:
@@ -625,7 +726,8 @@ class SimulatorBase(abc.ABC):
         the elastic side -> ``_advance_bones`` -> ``_after_step``)."""
         prescribed = self.prescribed_state(self.time + self.dt)
         self._before_tissue(prescribed)
-        force_b, moment_b = self.advance_tissue()  # steps 1-3
+        # the bones' velocities extrapolated over the step where they are free
+        force_b, moment_b = self.advance_tissue(extrapolate=prescribed is None)  # steps 1-3
         self.last_tissue_torques = (self.tissue_joint_torques(force_b, moment_b)
                                     + self._moving_torque)
         if prescribed is None:

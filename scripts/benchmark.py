@@ -32,6 +32,12 @@ from hybrid.elastic.kernels import available as numba_available
 from hybrid.elastic.lattice import limb_lattice
 
 BACKENDS = ("numpy", "numba") if numba_available() else ("numpy",)
+#: knee_flexion at 2 ms (0.36 deg off the converged reference): the [materials]
+#: that keep its volumes within issue 10's bounds at that step (9 muscle and 6
+#: fat sweeps, cells within 0.1 % of their volume skipped; 1.5 s: every muscle
+#: within 0.11 %, muscle cell 2.3 %, fat cell 2.2 %; the scene's 5 and 3 sweeps:
+#: 0.62 / 10.6 / 16 %)
+FAST = dict(volume_iterations=9, fat_volume_iterations=6, volume_tolerance=1e-3)
 
 
 def _best_ms(fn, repeat: int, number: int) -> float:
@@ -201,13 +207,21 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
         sc.materials, volume_constraint="muscle"))
     contact = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
                                                                     tissue_contact=True))
+    bones = dataclasses.replace(contact, materials=dataclasses.replace(contact.materials,
+                                                                       contact_bones=True))
+    # the step that meets issue 10's angle target (0.36 deg off at 2 ms), with
+    # the volume sweeps that step needs (README, "Which setting for what")
+    fast = dataclasses.replace(sc.with_overrides(dt=0.002),
+                               materials=dataclasses.replace(sc.materials, **FAST))
     variants = {"default": sc, "numpy_backend": sc.with_overrides(backend="numpy"),
                 "volume_iterations_2": two, "paper_model_multirate": paper,
-                "fat_volume_off": muscle_only, "tissue_contact": contact}
+                "fat_volume_off": muscle_only, "tissue_contact": contact,
+                "tissue_contact_bones": bones, "dt_2ms": fast}
     with tempfile.TemporaryDirectory() as d:
         run_scene(sc.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         run_scene(paper.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         run_scene(contact.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
+        run_scene(bones.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         for key, scv in variants.items():
             walls = _knee_runs(scv, repeat if key == "default" else 1, d)
             out[key] = {"wall_per_sim_s_best": min(walls),
@@ -346,11 +360,12 @@ def main(argv=None) -> int:
               f"file written: {d['wall_per_sim_s_best']:.3f} s wall per simulated s (best of "
               f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
         for key in ("numpy_backend", "volume_iterations_2", "paper_model_multirate",
-                    "fat_volume_off", "tissue_contact"):
+                    "fat_volume_off", "tissue_contact", "tissue_contact_bones", "dt_2ms"):
             print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
-        base, full = (knee[k]["wall_per_sim_s_best"] for k in ("fat_volume_off", "tissue_contact"))
+        base, full, both = (knee[k]["wall_per_sim_s_best"] for k in
+                            ("fat_volume_off", "tissue_contact", "tissue_contact_bones"))
         print(f"  the fat's volume and the tissue contact together: {1 - base / full:.0%} of "
-              f"a step with both")
+              f"a step with both ({1 - base / both:.0%} with the bones' contact too)")
         print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg "
               f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "
               f"{d['peak_rss_short_mb']:.0f} MB for a {d['duration'] / 2:g} s run, "

@@ -186,24 +186,28 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     2.5 cm above the joint line 2.4 cm behind the axis (0.6 cm before it).
     Without contact no skin vertex lies deeper than 10 mm inside the skin
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
-    joint); with contact (the scene's 6-cm exclusion) none lies more than 1
-    mm inside it (measured 0; with a 4-cm exclusion 3, the deepest 22 mm);
-    either way none inside a muscle, no cell inverted, the fat's J within
-    [0.85, 1.2]. (The skin is not yet kept out of the bones: 3-4 vertices of
-    the apex row lie up to 9 mm inside the tibia, not asserted.)"""
+    joint); with the skin's contact (the scene's 6-cm exclusion) none lies
+    more than 1 mm inside it (measured 0; with a 4-cm exclusion 3, the deepest
+    22 mm); with the fat kept off the bones too, none lies inside a bone
+    (without: 3-4 vertices of the apex row up to 9 mm inside the tibia); every
+    way none inside a muscle, no cell inverted, the fat's J within [0.85,
+    1.2]. (With the bones the apex row sinks into the fold instead: 3
+    vertices up to 19 mm inside the skin, not asserted; README.)"""
     from hybrid.assembly import assemble
     from hybrid.report.crease import held_scene, measure_held
-    sm = assemble(held_scene("knee_flexion", 125.0, False))
+    sm = assemble(held_scene("knee_flexion", 125.0, "off"))
     rest = sm.cell.vert_rest
     skin = (sm.tissue.vert_class[sm.vert_index] & SKIN) > 0
     above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
     assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
-    off, on = (measure_held("knee_flexion", (125.0, c)) for c in (False, True))
-    for r in (off, on):
+    off, on, bones = (measure_held("knee_flexion", (125.0, c))
+                      for c in ("off", "skin", "skin+bones"))
+    for r in (off, on, bones):
         assert abs(r["reached_deg"] - 125.0) < 0.1
         assert r["inverted"] == 0 and r["skin_in_muscle"] == 0
         assert 0.85 <= r["fat_j_min"] and r["fat_j_max"] <= 1.2
     assert off["skin_in_skin_mm"] < 10.0 and on["skin_in_skin"] == 0, (off, on)
+    assert off["skin_in_bone"] > 0 and bones["skin_in_bone"] == 0, (off, bones)
 
 
 def test_crease_probe_depth_inside_a_closed_surface():
@@ -216,3 +220,145 @@ def test_crease_probe_depth_inside_a_closed_surface():
     pts = np.array([[0.0, 0.0, 0.0], [0.045, 0.0, 0.0], [0.0, 0.0, 0.015],
                     [0.06, 0.0, 0.0], [0.0, 0.0, 0.03]])
     np.testing.assert_allclose(_inside(pts, tri), [0.02, 0.005, 0.005, 0.0, 0.0], atol=1e-12)
+
+
+# -- the bones as obstacles (FieldContact on a DistanceField) ----------------
+
+def _sphere_field(radius=0.03, spacing=0.003):
+    import trimesh
+    from hybrid.elastic.distance import DistanceField
+    s = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    return DistanceField.from_surface(s.vertices[s.faces], spacing, 0.02)
+
+
+def test_distance_field_of_a_sphere_is_its_signed_distance():
+    """Within 1 cm of a 3-cm sphere (an icosphere, its facets' sag 0.1 mm;
+    the field's exact band is 4 spacings, 1.2 cm), the trilinear field at 3 mm
+    is the closed form ``|x| - R`` within 0.3 mm (measured 0.13), its
+    gradient the radial direction within 5 deg (4.3); out to 1.5 cm within
+    half a spacing (0.74 mm); the sign is right wherever the distance exceeds
+    2 mm."""
+    f = _sphere_field()
+    rng = np.random.default_rng(4)
+    p = rng.uniform(f.origin, f.upper, (4000, 3))
+    true = np.linalg.norm(p, axis=1) - 0.03
+    phi, grad = f.sample(p)
+    band = np.abs(true) < 0.01
+    assert np.abs(phi - true)[band].max() < 3e-4
+    assert np.abs(phi - true)[np.abs(true) < 0.015].max() < 0.5 * f.spacing
+    off = (true > 0.002) | (true < -0.002)
+    assert np.all(np.sign(phi[off]) == np.sign(true[off]))
+    u = grad[band] / np.linalg.norm(grad[band], axis=1)[:, None]
+    cos = np.einsum("ij,ij->i", u, p[band] / np.linalg.norm(p[band], axis=1)[:, None])
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 5.0
+    assert not f.contains(f.upper + 1e-3)[()] and f.contains(f.origin)[()]
+
+
+def test_bad_distance_field_settings_are_refused():
+    from hybrid.elastic.distance import DistanceField
+    with pytest.raises(ValueError, match="closed surface"):
+        DistanceField.from_surface(np.zeros((0, 3, 3)))
+    with pytest.raises(ValueError, match="margin"):
+        DistanceField.from_surface(np.eye(3)[None], spacing=0.01, margin=0.01)
+
+
+def _field_contact(backend, rest, frequency=1e6):
+    from hybrid.elastic.contact import FieldContact
+    return FieldContact([_sphere_field()], np.zeros((1, 3)), rest, np.arange(len(rest)),
+                        distance=0.003, exclude=0.005, frequency=frequency, dt=1e-3,
+                        backend=backend)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_field_contact_pushes_vertices_out_of_a_moved_body(backend):
+    """Vertices 4.5 cm out at rest, put 2.5 cm from a sphere's centre after it
+    has turned and moved (the field posed by ``place``): the sweeps bring
+    each to the contact distance off its surface (3.3 cm from its centre),
+    along the radius (within 5 deg: the field's gradient; measured 4.1); what
+    the vertices gain the body loses (the impulses
+    and the reactions sum to zero, pair by pair)."""
+    from hybrid.simulation import rotation_about
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(60, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    c = _field_contact(backend, 0.045 * u)
+    r, o = rotation_about(np.array([0.0, 0.6, 0.8]), 0.7), np.array([0.01, -0.02, 0.03])
+    c.place(r[None], o[None])
+    pos = o + 0.025 * u
+    p, impulse = pos.copy(), np.zeros_like(pos)
+    c.begin(p)
+    for _ in range(4):
+        c.sweep(p, np.full(len(p), 50.0), impulse)
+    d = np.linalg.norm(p - o, axis=1)
+    assert np.abs(d - 0.033).max() < 4e-4, (d.min(), d.max())
+    radial = np.einsum("ij,ij->i", (p - pos) / np.linalg.norm(p - pos, axis=1)[:, None], u)
+    assert radial.min() > np.cos(np.radians(5.0))
+    np.testing.assert_allclose(impulse[c.pair_v] + c.reaction, 0.0, atol=1e-15)
+    np.testing.assert_allclose(impulse * 50.0, p - pos, atol=1e-15)
+    assert c.touching == 0 or c.deepest < 0  # the last sweep: none left inside
+
+
+def test_field_contact_keeps_near_vertices_where_they_were():
+    """A vertex 1 mm off the surface at rest (nearer than the contact
+    distance) is kept 1 mm off, not thrown out to 3 mm; one 1 cm inside at
+    rest (deeper than ``exclude``) is left alone; one 1 mm inside is kept no
+    deeper."""
+    rest = np.array([[0.031, 0, 0], [0.02, 0, 0], [0.029, 0, 0], [0.05, 0, 0]])
+    c = _field_contact("numpy", rest)
+    assert c.free[:, 0].tolist() == [True, False, True, True]
+    p, impulse = rest.copy(), np.zeros_like(rest)
+    c.begin(p)
+    c.sweep(p, np.full(4, 50.0), impulse)
+    np.testing.assert_allclose(p, rest, atol=3e-4)  # the field's error, not a push
+    p[:, 0] -= 0.004  # all pressed 4 mm in
+    for _ in range(3):
+        c.sweep(p, np.full(4, 50.0), impulse)
+    phi = np.linalg.norm(p, axis=1) - 0.03
+    assert abs(phi[0] - 0.001) < 4e-4 and abs(phi[2] + 0.001) < 4e-4 and abs(phi[3] - 0.016) < 1e-9
+    assert p[1, 0] == pytest.approx(0.016)
+
+
+def test_field_contact_backends_agree():
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    rng = np.random.default_rng(6)
+    u = rng.normal(size=(80, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    pos = u * rng.uniform(0.02, 0.04, (80, 1))
+    out = []
+    for backend in BACKENDS:
+        c = _field_contact(backend, 0.05 * u, frequency=2000.0)
+        p, impulse = pos.copy(), np.zeros_like(pos)
+        c.begin(p)
+        for _ in range(3):
+            c.sweep(p, np.full(len(p), 50.0), impulse)
+        out.append((p, impulse, c.reaction.copy(), c.touching))
+    for a, b in zip(out[0][:3], out[1][:3]):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    assert out[0][3] == out[1][3]
+
+
+def test_bone_contact_loads_reach_the_bones():
+    """knee_flexion with the skin's contact and the bones' (``contact_bones``),
+    free, to 0.35 s: the fat touches the bones (pairs within the contact
+    distance), the knee still passes 90 deg (at 0.18 s, as without), and the
+    joint's torque parts, the bone contact's reaction among the constraints',
+    sum to what MuJoCo received."""
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sc = load_scene("knee_flexion").with_overrides(duration=0.35)
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, tissue_contact=True, contact_bones=True))
+    sim = make_simulator(sc)
+    assert sim.bone_contact is not None and len(sim.bone_contact.fields) == 6
+    touched, passed = 0, None
+    for i in range(350):
+        sim.step()
+        touched = max(touched, sim.bone_contact.touching)
+        if passed is None and np.degrees(sim.angle) > 90.0:
+            passed = sim.time
+        if i % 25 == 24:
+            knee = sim.frame(with_positions=False)["joints"]["knee"]
+            assert abs(knee["unattributed_torque"]) < 1e-9
+            assert knee["tissue_torque"] == pytest.approx(sim.joint_qfrc[0], rel=1e-10, abs=1e-10)
+    assert touched > 0 and passed is not None and passed < 0.19

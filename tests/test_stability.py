@@ -174,6 +174,8 @@ def test_error_sweep_plans_the_multirate_step_on_the_knee():
     assert all(build_scene(r).simulation.stiff_substeps == 1 for r in runs if r not in mr)
     assert variant("symplectic", 10, 6) == "symplectic multirate"
     assert variant("implicit", 3, 1) == "implicit it3" and variant("paper") == "paper"
+    assert variant("symplectic", riding="start") == "symplectic start velocity"
+    assert variant("implicit", 3, riding="extrapolated") == "implicit it3 extrapolated"
 
 
 def test_report_times_fall_between_steps_that_do_not_divide_them():
@@ -218,3 +220,31 @@ def test_multirate_knee_at_rest_undamped_keeps_its_energy():
             energy.append(kinetic_energy(sim.sm.cell, sim.state))
     energy = np.array(energy)
     assert energy[-10:].max() < 1.5 * energy[:10].max()
+
+
+def _knee_angles(dt: float, riding: str, until: float = 0.15) -> np.ndarray:
+    """knee_flexion's angle (deg) every 10 ms to ``until`` s."""
+    from hybrid.solvers import make_simulator
+    sc = load_scene("knee_flexion").with_overrides(dt=dt)
+    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation,
+                                                                riding_velocity=riding))
+    sim = make_simulator(sc)
+    every, out = int(round(0.01 / dt)), []
+    for i in range(int(round(until / dt))):
+        sim.step()
+        if (i + 1) % every == 0:
+            out.append(sim.angle)
+    return np.degrees(out)
+
+
+def test_extrapolated_riding_velocity_removes_the_coupling_lead():
+    """The knee's first 0.15 s at 1 ms against the same at 0.125 ms: with the
+    riding vertices on the bones' start velocities the tissue's inertia
+    reacts a step late and the knee runs ahead (measured 0.32 deg at 0.15 s,
+    growing); on the extrapolated velocity (the default) 0.06 deg, and not
+    growing past 50 ms (simulation.py's docstring)."""
+    fine = _knee_angles(1.25e-4, "extrapolated")
+    ext = _knee_angles(1e-3, "extrapolated") - fine
+    start = _knee_angles(1e-3, "start") - fine
+    assert np.abs(ext).max() < 0.1 and start[-1] > 3 * np.abs(ext).max(), (ext, start)
+    assert np.all(np.diff(start[4:]) > 0)  # the lead grows

@@ -1,15 +1,22 @@
-"""Contact: penalty forces that keep vertices out of a rigid obstacle.
+"""Contact: vertices kept out of rigid obstacles and off other tissue.
 
-An integrator's ``contact`` (see :mod:`hybrid.elastic.integrators`) is an
+A penalty obstacle, an integrator's ``contact`` (see :mod:`hybrid.elastic.integrators`) is an
 object with ``verts`` (candidate vertex ids) and ``forces(vert_pos)``
 (``(ncand, 3)`` N on them); the integrators add the forces where the step's
 explicit forces act and report the reaction as ``state.contact_force``.
 
-:class:`CylinderContact` is the one obstacle so far (the condyle wrapping
+:class:`CylinderContact` is the one penalty obstacle (the condyle wrapping
 cylinder, :mod:`hybrid.skeleton.wrap`): a candidate inside a finite cylinder
 (``r < R``, ``|along| <= half_length``) is pushed radially out by
 ``k_i (R - r)``. Vectorized over the candidates (numpy); the numba backend
 evaluates the same formula in :func:`hybrid.elastic.kernels.cylinder_forces`.
+
+The position-constraint contacts, swept between the volume constraint's
+sweeps (:class:`hybrid.elastic.volume.VolumeConstraint`'s ``contact``; each
+has ``verts``, ``begin(vert_pos)`` and ``sweep(vert_pos, inv_mass,
+impulse)``): :class:`TissueContact`, the skin against the skin, and
+:class:`FieldContact`, tissue vertices against rigid bodies given as signed
+distance fields (:mod:`hybrid.elastic.distance`: the bones).
 """
 
 from __future__ import annotations
@@ -341,3 +348,180 @@ def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, com
         impulse[:, d] += np.bincount(ends, push[:, d], len(pos))
     stat[0] = on.sum()
     stat[1] = float((-s[on]).max())
+
+
+class FieldContact:
+    """Candidate vertices kept outside rigid bodies (the bones), each body's
+    surface a :class:`~hybrid.elastic.distance.DistanceField` in its rest
+    frame, as position constraints swept with the volume constraint (like
+    :class:`TissueContact`, and through the same ``begin``/``sweep``).
+
+    A candidate at ``x`` against field ``f`` posed by ``(R, o)`` (the body's
+    rotation and origin now; ``c`` its origin at rest) is read at ``y = R^T (x -
+    o) + c``; where ``phi(y) < distance`` it violates ``C = phi - distance >=
+    0`` and each sweep moves it by ``w n dl`` along the field's unit gradient
+    ``n = R grad phi / |grad phi|``, ``dl = (-C - alpha lam) / (w + alpha)``
+    (XPBD, ``alpha = compliance w``: a spring of ``frequency`` on the vertex's
+    mass, as in :class:`TissueContact`; ``lam`` the pair's multiplier this
+    step). The body is not moved: its share is the reaction ``-n dl`` (kg m;
+    over ``h^2`` the force the bone receives at the vertex), summed per pair
+    in :attr:`reaction` over a projection's sweeps. Jacobi over the pairs (all
+    from a sweep's start positions, a vertex in several pairs taking each
+    ``dl`` over that count), so the numpy and numba backends agree to
+    round-off. No friction.
+
+    Which pairs, and how far: a candidate nearer a surface at rest than
+    ``distance`` is kept only as far out as it was (``phi_rest``; the fat's
+    inner side lies on its bone), and one deeper inside than ``exclude`` at
+    rest is left out of that field (the anatomy's own overlap, which the cells
+    hold as it is). :meth:`begin` lists, for the step, the pairs whose
+    candidate lies inside the field's grid (its margin is wider than
+    ``distance``; outside it, the candidate is clear) and near the surface.
+
+    Args:
+        fields: the bodies' :class:`~hybrid.elastic.distance.DistanceField`,
+            in rest (world) coordinates.
+        rest_origin: ``(nfield, 3)`` each field's body origin at rest.
+        vert_rest: ``(nvert, 3)`` rest positions. verts: ``(ncand,)`` candidates.
+        distance: m, how far out the candidates are kept. exclude: m (above).
+        frequency: rad/s. dt: the step the sweeps run in, s.
+    """
+
+    #: m, how much farther out than its keeping distance a pair is still swept
+    SLACK = 0.01
+
+    def __init__(self, fields, rest_origin, vert_rest, verts, distance: float = 0.003,
+                 exclude: float = 0.005, frequency: float = 2000.0, dt: float = 1e-3,
+                 backend: str = "auto"):
+        from .kernels import resolve_backend
+        self.backend = resolve_backend(backend)
+        if not (distance >= 0 and exclude >= 0 and frequency > 0 and dt > 0):
+            raise ValueError("field contact: distance and exclude must be >= 0; frequency "
+                             "and dt > 0")
+        self.fields = list(fields)
+        nf = len(self.fields)
+        self.rest_origin = np.asarray(rest_origin, float).reshape(nf, 3)
+        self.verts = np.ascontiguousarray(verts, np.int64)
+        self.distance, self.exclude = float(distance), float(exclude)
+        self.compliance = 1.0 / (float(frequency) * float(dt)) ** 2
+        # the fields packed for the kernel: values end to end, per field its
+        # grid origin, spacing, shape and offset
+        self._values = np.ascontiguousarray(np.concatenate([f.values.ravel() for f in self.fields])
+                                            if nf else np.zeros(0))
+        self._grid = np.array([[*f.origin, f.spacing] for f in self.fields], float).reshape(nf, 4)
+        self._shape = np.array([f.shape for f in self.fields], np.int64).reshape(nf, 3)
+        self._offset = np.concatenate([[0], np.cumsum(np.prod(self._shape, axis=1))[:-1]]
+                                      ).astype(np.int64)
+        #: ``(nfield, 4, 3)`` per field: rows 0-2 the body's rotation ``R``, row 3 ``t``
+        #: (``y = R^T x + t``)
+        self.pose = np.zeros((nf, 4, 3))
+        self.place(np.repeat(np.eye(3)[None], nf, axis=0), self.rest_origin)
+        rest = np.asarray(vert_rest, float)[self.verts]
+        phi = np.full((len(rest), nf), np.inf)
+        for f, field in enumerate(self.fields):  # a handful of bones
+            inside = field.contains(rest)
+            if inside.any():
+                phi[inside, f] = field.sample(rest[inside])[0]
+        #: ``(ncand, nfield)`` which pairs may touch, and how far out each is kept, m
+        self.free = np.ascontiguousarray(phi > -self.exclude)
+        self.keep = np.minimum(self.distance, phi)
+        self.pair_v = self.pair_f = np.zeros(0, np.int64)
+        self.pair_d = np.zeros(0)
+        self.reaction = np.zeros((0, 3))
+        self._lam = np.zeros(0)
+        #: after the last sweep: pairs closer than ``distance``, the deepest ``-phi`` (m)
+        self.touching, self.deepest = 0, -np.inf
+
+    def place(self, rot, origin) -> None:
+        """Pose the fields: ``rot (nfield, 3, 3)`` and ``origin (nfield, 3)`` their
+        bodies' rotations and origins now (world)."""
+        rot = np.asarray(rot, float)
+        self.pose[:, :3] = rot
+        self.pose[:, 3] = self.rest_origin - np.einsum("fji,fj->fi", rot, np.asarray(origin, float))
+
+    def local(self, points, field: int) -> np.ndarray:
+        """``(n, 3)`` world ``points`` in field ``field``'s frame."""
+        return np.asarray(points, float) @ self.pose[field, :3] + self.pose[field, 3]
+
+    def begin(self, vert_pos: np.ndarray) -> None:
+        """Before a projection's sweeps: the pairs (candidate, field) whose
+        candidate lies inside the field's grid less than :attr:`SLACK` farther
+        out than it is kept (no sweep moves a vertex that far), their
+        multipliers and reactions zeroed."""
+        if self.backend == "numba":
+            from .kernels import field_pairs
+            cand, field = field_pairs(np.ascontiguousarray(vert_pos, float), self.verts,
+                                      self.free, self.keep, self.pose, self._values, self._grid,
+                                      self._shape, self._offset, self.SLACK)
+        else:
+            pos = np.asarray(vert_pos, float)[self.verts]
+            cand, field = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+            for f, fl in enumerate(self.fields):  # a handful of bones
+                y = self.local(pos, f)
+                near = np.flatnonzero(self.free[:, f] & fl.contains(y))
+                if len(near):
+                    near = near[fl.sample(y[near])[0] < self.keep[near, f] + self.SLACK]
+                cand.append(near)
+                field.append(np.full(len(near), f, np.int64))
+            cand, field = np.concatenate(cand), np.concatenate(field)
+        self.pair_v = np.ascontiguousarray(self.verts[cand])
+        self.pair_f = np.ascontiguousarray(field)
+        self.pair_d = np.ascontiguousarray(self.keep[cand, field])
+        self.reaction = np.zeros((len(self.pair_v), 3))
+        self._lam = np.zeros(len(self.pair_v))
+        self._scratch = np.zeros((len(self.pair_v), 4))
+        self._count = np.zeros(len(vert_pos), np.int64)
+
+    def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
+        """One Jacobi pass over the pairs, in place on ``vert_pos``; ``impulse``
+        gets each move's ``n dl`` (kg m), :attr:`reaction` its opposite."""
+        stat = np.array([0.0, -np.inf])
+        if self.backend == "numba":
+            from .kernels import project_fields
+            project_fields(vert_pos, inv_mass, self.pair_v, self.pair_f, self.pose, self._values,
+                           self._grid, self._shape, self._offset, self.pair_d, self.compliance,
+                           self._lam, self._count, self._scratch, impulse, self.reaction, stat)
+        else:
+            self._sweep_numpy(vert_pos, inv_mass, impulse, stat)
+        self.touching, self.deepest = int(stat[0]), float(stat[1])
+
+    def _sweep_numpy(self, vert_pos, inv_mass, impulse, stat) -> None:
+        """:meth:`sweep`'s numpy reference (of :func:`hybrid.elastic.kernels.project_fields`)."""
+        if not len(self.pair_v):
+            return
+        phi = np.empty(len(self.pair_v))
+        grad = np.empty((len(self.pair_v), 3))
+        for f, field in enumerate(self.fields):  # a handful of bones
+            on = self.pair_f == f
+            if on.any():
+                phi[on], g = field.sample(self.local(vert_pos[self.pair_v[on]], f))
+                grad[on] = g @ self.pose[f, :3].T  # to world
+        norm = np.linalg.norm(grad, axis=1)
+        w = inv_mass[self.pair_v]
+        on = (phi < self.pair_d) & (norm > 0) & (w > 0)
+        if not on.any():
+            return
+        v, n = self.pair_v[on], grad[on] / norm[on, None]
+        count = np.bincount(v, minlength=len(vert_pos))
+        alpha = self.compliance * w[on]
+        dl = (-(phi[on] - self.pair_d[on]) - alpha * self._lam[on]) / (w[on] + alpha) / count[v]
+        self._lam[on] += dl
+        push = n * dl[:, None]
+        for d in range(3):
+            vert_pos[:, d] += np.bincount(v, push[:, d] * w[on], len(vert_pos))
+            impulse[:, d] += np.bincount(v, push[:, d], len(vert_pos))
+        self.reaction[on] -= push
+        stat[0] = on.sum()
+        stat[1] = float((-phi[on]).max())
+
+    def penetration(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(ncand,)`` how deep each candidate lies inside a field it may touch
+        (``-phi``; 0 where outside all). For checks (numpy)."""
+        pos = np.asarray(vert_pos, float)[self.verts]
+        depth = np.zeros(len(pos))
+        for f, field in enumerate(self.fields):
+            y = self.local(pos, f)
+            inside = np.flatnonzero(self.free[:, f] & field.contains(y))
+            if len(inside):
+                depth[inside] = np.maximum(depth[inside], -field.sample(y[inside])[0])
+        return depth

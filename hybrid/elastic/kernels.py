@@ -766,6 +766,126 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, comp
             for k in range(3):
                 count[tris[pair_t[i], k]] = 0
 
+def _field_sample(values, off, shape, grid, y0, y1, y2, out):
+    """Trilinear ``phi`` and its gradient (``out[0:4]``) of the packed field at
+    ``offset off`` (``shape (3,)``, ``grid`` origin and spacing) at ``y`` (its
+    frame; clamped to the grid): :meth:`hybrid.elastic.distance.DistanceField.sample`."""
+    h = grid[3]
+    fx, fy, fz = (y0 - grid[0]) / h, (y1 - grid[1]) / h, (y2 - grid[2]) / h
+    i = min(max(int(np.floor(fx)), 0), shape[0] - 2)
+    j = min(max(int(np.floor(fy)), 0), shape[1] - 2)
+    k = min(max(int(np.floor(fz)), 0), shape[2] - 2)
+    x = min(max(fx - i, 0.0), 1.0)
+    y = min(max(fy - j, 0.0), 1.0)
+    z = min(max(fz - k, 0.0), 1.0)
+    ny, nz = shape[1], shape[2]
+    base = off + (i * ny + j) * nz + k
+    c000, c001 = values[base], values[base + 1]
+    c010, c011 = values[base + nz], values[base + nz + 1]
+    c100, c101 = values[base + ny * nz], values[base + ny * nz + 1]
+    c110, c111 = values[base + ny * nz + nz], values[base + ny * nz + nz + 1]
+    # along x first, then y, then z (the numpy reference's order)
+    c00 = c000 * (1 - x) + c100 * x
+    c01 = c001 * (1 - x) + c101 * x
+    c10 = c010 * (1 - x) + c110 * x
+    c11 = c011 * (1 - x) + c111 * x
+    c0 = c00 * (1 - y) + c10 * y
+    c1 = c01 * (1 - y) + c11 * y
+    out[0] = c0 * (1 - z) + c1 * z
+    out[1] = (((c100 - c000) * (1 - y) + (c110 - c010) * y) * (1 - z)
+              + ((c101 - c001) * (1 - y) + (c111 - c011) * y) * z) / h
+    out[2] = (((c010 - c000) * (1 - x) + (c110 - c100) * x) * (1 - z)
+              + ((c011 - c001) * (1 - x) + (c111 - c101) * x) * z) / h
+    out[3] = (((c001 - c000) * (1 - x) + (c101 - c100) * x) * (1 - y)
+              + ((c011 - c010) * (1 - x) + (c111 - c110) * x) * y) / h
+
+
+def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
+                    compliance, lam, count, scratch, impulse, reaction, stat):
+    """One Jacobi sweep of :class:`hybrid.elastic.contact.FieldContact`'s pairs
+    (the numpy reference's formulas and order): each violating pair's ``dl``
+    and unit normal from the sweep's start positions into ``scratch (npair,
+    4)``, divided by its vertex's count of violating pairs, then applied
+    (``pair_d``: how far out each pair keeps its vertex).
+    ``count (nvert,)`` zero on entry and exit; ``stat`` = (pairs violating,
+    deepest ``-phi``)."""
+    npair = pair_v.shape[0]
+    s = np.empty(4)
+    y = np.empty(3)
+    for p in range(npair):
+        scratch[p, 0] = 0.0
+        v, f = pair_v[p], pair_f[p]
+        w = inv_mass[v]
+        if not w > 0.0:
+            continue
+        for d in range(3):
+            y[d] = (pos[v, 0] * pose[f, 0, d] + pos[v, 1] * pose[f, 1, d]
+                    + pos[v, 2] * pose[f, 2, d] + pose[f, 3, d])
+        _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+        if not s[0] < pair_d[p]:
+            continue
+        gx = pose[f, 0, 0] * s[1] + pose[f, 0, 1] * s[2] + pose[f, 0, 2] * s[3]
+        gy = pose[f, 1, 0] * s[1] + pose[f, 1, 1] * s[2] + pose[f, 1, 2] * s[3]
+        gz = pose[f, 2, 0] * s[1] + pose[f, 2, 1] * s[2] + pose[f, 2, 2] * s[3]
+        norm = np.sqrt(gx * gx + gy * gy + gz * gz)
+        if not norm > 0.0:
+            continue
+        alpha = compliance * w
+        scratch[p, 0] = (-(s[0] - pair_d[p]) - alpha * lam[p]) / (w + alpha)
+        scratch[p, 1], scratch[p, 2], scratch[p, 3] = gx / norm, gy / norm, gz / norm
+        count[v] += 1
+        stat[0] += 1.0
+        if -s[0] > stat[1]:
+            stat[1] = -s[0]
+    for p in range(npair):
+        if scratch[p, 0] == 0.0:
+            continue
+        v = pair_v[p]
+        dl = scratch[p, 0] / count[v]
+        lam[p] += dl
+        for d in range(3):
+            g = scratch[p, 1 + d] * dl
+            pos[v, d] += g * inv_mass[v]
+            impulse[v, d] += g
+            reaction[p, d] -= g
+    for p in range(npair):
+        count[pair_v[p]] = 0
+
+
+def _field_pairs(pos, verts, free, keep, pose, values, grid, shape, offset, slack):
+    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s pairs: ``(index into
+    verts (k,), field (k,))`` field by field, candidates in order, those
+    ``free`` whose position in the field's frame lies inside its grid with
+    ``phi < keep + slack``."""
+    nf, nc = free.shape[1], verts.shape[0]
+    out_c = np.empty(nc * nf, np.int64)
+    out_f = np.empty(nc * nf, np.int64)
+    y = np.empty(3)
+    s = np.empty(4)
+    k = 0
+    for f in range(nf):
+        h = grid[f, 3]
+        for c in range(nc):
+            if not free[c, f]:
+                continue
+            v = verts[c]
+            inside = True
+            for d in range(3):
+                y[d] = (pos[v, 0] * pose[f, 0, d] + pos[v, 1] * pose[f, 1, d]
+                        + pos[v, 2] * pose[f, 2, d] + pose[f, 3, d])
+                if not (y[d] >= grid[f, d] and y[d] <= grid[f, d] + h * (shape[f, d] - 1)):
+                    inside = False
+                    break
+            if not inside:
+                continue
+            _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+            if s[0] < keep[c, f] + slack:
+                out_c[k] = c
+                out_f[k] = f
+                k += 1
+    return out_c[:k], out_f[:k]
+
+
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
     # before its callers (numba's cache does not see a change to a callee: edit
@@ -786,7 +906,10 @@ if _AVAILABLE:
     project_volumes = numba.njit(**_options)(_project_volumes)
     project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
+    _field_sample = numba.njit(**_options)(_field_sample)
+    project_fields = numba.njit(**_options)(_project_fields)
+    field_pairs = numba.njit(**_options)(_field_pairs)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
     rigid_velocities = rigid_points = body_resultants = lu_solve = None
-    project_volumes = project_contacts = near_contacts = None
+    project_volumes = project_contacts = near_contacts = project_fields = field_pairs = None

@@ -165,8 +165,9 @@ class VolumeConstraint:
             step (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
-        contact: a :class:`~hybrid.elastic.contact.TissueContact` whose sweeps
-            alternate with the cells' (or None).
+        contact: a :class:`~hybrid.elastic.contact.TissueContact` or
+            :class:`~hybrid.elastic.contact.FieldContact` whose sweeps alternate
+            with the cells' (or a sequence of them, swept in order, or None).
         relaxation: successive over-relaxation, in (0, 2): each cell's ``dl``
             times it (1, the default: Gauss-Seidel), on cells within
             :data:`RELAX_BELOW` of their volume. On soft tissue stepped in
@@ -177,8 +178,9 @@ class VolumeConstraint:
 
     def __init__(self, model: CellModel, cells, iterations=2, backend: str = "auto",
                  tol: float = 0.0, contact=None, relaxation: float = 1.0):
-        #: a :class:`~hybrid.elastic.contact.TissueContact` swept with the cells, or None
-        self.contact = contact
+        #: the contacts swept with the cells (a tuple, maybe empty)
+        self.contacts = (() if contact is None else tuple(contact)
+                         if isinstance(contact, (list, tuple)) else (contact,))
         cells = np.asarray(cells, np.int64)
         counts = np.asarray(iterations)
         scalar = counts.ndim == 0
@@ -258,21 +260,22 @@ class VolumeConstraint:
         """Project ``vert_pos (nvert, 3)`` in place; returns ``(nvert, 3)`` the sum of
         ``g_i dl`` per vertex, kg m (``m dx`` on free vertices; on kinematic ones
         the reaction: divided by ``h^2`` it is the force the bone receives).
-        With a :attr:`contact`, each sweep over cells that hold its vertices is
-        followed by one over the contact pairs."""
+        With :attr:`contacts`, each sweep over cells that hold a contact's
+        vertices is followed by one over that contact's pairs."""
         impulse = np.zeros_like(vert_pos)
-        contact = self.contact
-        if not len(self.cells) and contact is None:
+        contacts = self.contacts
+        if not len(self.cells) and not contacts:
             return impulse
-        if contact is not None:
+        for contact in contacts:
             contact.begin(vert_pos)
-        if not len(self.cells):  # the contact's sweeps alone
+        if not len(self.cells):  # the contacts' sweeps alone
             for _ in range(self.iterations):
-                contact.sweep(vert_pos, self.inv_mass, impulse)
+                for contact in contacts:
+                    contact.sweep(vert_pos, self.inv_mass, impulse)
             return impulse
         for st in self._stages:
-            # the contact is swept with the cells its vertices belong to
-            touch = contact is not None and self._touches(st, contact)
+            # a contact is swept with the cells its vertices belong to
+            touch = [c for c in contacts if self._touches(st, c)]
             if self.backend == "numba" and not touch:  # the stage's sweeps in one call
                 self._sweep_numba(vert_pos, impulse, st, st["sweeps"])
                 continue
@@ -284,17 +287,18 @@ class VolumeConstraint:
                         for arrays in st["colours"]:
                             self._sweep_colour(vert_pos, impulse, self.tol, self.omega,
                                                **arrays)
-                if touch:
+                for contact in touch:
                     contact.sweep(vert_pos, self.inv_mass, impulse)
         return impulse
 
     def _touches(self, stage: dict, contact) -> bool:
-        """Whether some of the stage's cells hold a vertex of the contact (cached)."""
-        if "touches" not in stage:
+        """Whether some of the stage's cells hold a vertex of ``contact`` (cached)."""
+        touches = stage.setdefault("touches", {})
+        if id(contact) not in touches:
             m = self.model
             slots = np.isin(m.slot_cell, stage["cells"])
-            stage["touches"] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
-        return stage["touches"]
+            touches[id(contact)] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
+        return touches[id(contact)]
 
     def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
         from .kernels import project_volumes

@@ -1,7 +1,9 @@
 """Deep flexion: whether the skin and fat hold their shape behind the knee.
 
 The targets of a flexed knee's soft tissue, measured at each angle (120 and
-125 degrees by default) with the tissue contact off and on: the knee is
+125 degrees by default) with the tissue contact off, on the skin alone
+(``skin``), and on the skin with the fat kept off the bones too (``skin+bones``,
+``contact_bones``; :data:`CONTACTS`): the knee is
 driven passively (no muscle active) to the angle over 0.5 s along a smooth
 ramp and held to 0.7 s (:func:`hybrid.report.moment_arms.sweep_scene`), and
 the final pose is probed:
@@ -18,7 +20,8 @@ the final pose is probed:
   and how many cells are inverted.
 
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
-contact setting, the columns of :data:`COLUMNS`) and ``crease.md``.
+contact setting, the columns of :data:`COLUMNS`) and ``crease.md``. Six runs
+of 0.7 s, ~15 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -33,6 +36,9 @@ from ..progress import log
 from .cluster import each_run
 
 ANGLES_DEG = (120.0, 125.0)
+#: the contact settings compared: none, skin on skin, and skin on skin with the
+#: fat on the bones
+CONTACTS = ("off", "skin", "skin+bones")
 #: what counts as inside, m
 DEPTH_TOL = 1e-3
 #: the probe's exclusion (the contact's default), m: pairs closer at rest are not checked
@@ -42,12 +48,16 @@ COLUMNS = ["angle_deg", "contact", "skin_in_skin", "skin_in_skin_mm", "skin_in_m
            "fat_j_max", "inverted"]
 
 
-def held_scene(scene: str, angle_deg: float, contact: bool):
+def held_scene(scene: str, angle_deg: float, contact: str):
     """``scene`` driven passively to ``angle_deg`` in 0.5 s and held to 0.7 s,
-    with its tissue contact on or off."""
+    with the contact setting ``contact`` (one of :data:`CONTACTS`)."""
     from .moment_arms import sweep_scene
+    if contact not in CONTACTS:
+        raise ValueError(f"unknown contact setting {contact!r}; choose one of "
+                         f"{', '.join(CONTACTS)}")
     sc = sweep_scene(scene, angle_deg, 0.5).with_overrides(duration=0.7)
-    mat = dataclasses.replace(sc.materials, tissue_contact=contact)
+    mat = dataclasses.replace(sc.materials, tissue_contact=contact != "off",
+                              contact_bones=contact == "skin+bones")
     return dataclasses.replace(sc, materials=mat)
 
 
@@ -90,12 +100,10 @@ def probe(sim) -> dict:
             in_muscle = np.maximum(in_muscle, np.where(own, 0.0, _inside(pos[skin], pos[tri])))
     rot, origin, _, _ = sim.body_poses()
     in_bone = np.zeros(len(skin))
-    for b, body in enumerate(sm.body_defs):
-        for name in body.meshes:  # a handful of bones
-            mesh = sm.tissue.bone_meshes.get(name)
-            if mesh is not None:
-                v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
-                in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
+    for b, name in SimulatorBase._bone_meshes(sm):  # a handful of bones
+        mesh = sm.tissue.bone_meshes[name]
+        v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
+        in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
     j = sm.cell.volumes(pos) / sm.cell.cell_volume
     fat = sm.cell_kind == "fat"
     out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()), "skin_in_skin_mm": 1e3 * in_skin.max(),
@@ -115,7 +123,7 @@ def measure_held(scene: str, setting) -> dict:
     sim = make_simulator(held_scene(scene, angle, contact))
     for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
         sim.step()
-    return dict(angle_deg=float(angle), contact=bool(contact),
+    return dict(angle_deg=float(angle), contact=contact,
                 reached_deg=float(np.degrees(sim.angle)), **probe(sim))
 
 
@@ -124,10 +132,10 @@ def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_
     """The runs of the module docstring, written to ``out_dir``."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    settings = [(float(a), c) for a in angles for c in (False, True)]
+    settings = [(float(a), c) for a in angles for c in CONTACTS]
     rows = sorted((r for _, r in each_run(measure_held, scene, settings, "crease", "run",
                                           executor, progress)),
-                  key=lambda r: (r["angle_deg"], r["contact"]))
+                  key=lambda r: (r["angle_deg"], CONTACTS.index(r["contact"])))
     with open(out / "crease.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
@@ -137,7 +145,7 @@ def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_
              "| angle (deg) | contact | in skin | in a muscle | in a bone | min J | fat J | "
              "inverted |", "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['angle_deg']:g} | {'on' if r['contact'] else 'off'} | "
+        lines.append(f"| {r['angle_deg']:g} | {r['contact']} | "
                      f"{r['skin_in_skin']} ({r['skin_in_skin_mm']:.1f} mm) | "
                      f"{r['skin_in_muscle']} ({r['skin_in_muscle_mm']:.1f} mm) | "
                      f"{r['skin_in_bone']} ({r['skin_in_bone_mm']:.1f} mm) | {r['min_j']:.3f} | "

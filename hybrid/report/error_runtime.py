@@ -8,7 +8,9 @@ integrator (paper, symplectic, implicit with several iteration counts) x dt
 paper-model knee (``knee_flexion_paper_model``, whose contracting cells
 are stiff) the multirate symplectic step (the stiff cells subcycled, the
 substep kept at 1/6 ms: ``stiff_substeps = 6 dt / 1 ms``). The default
-``knee_flexion`` (Hill-type muscles on soft cells) needs no multirate step. Every run is
+``knee_flexion`` (Hill-type muscles on soft cells) needs no multirate step;
+on it a few runs are repeated with the riding vertices on the other
+velocity than the default's (``riding_velocity``: :data:`OTHER_RIDING`). Every run is
 measured against the reference at the same report times (every 10 ms; a
 step that does not divide them is interpolated between the two steps round
 each, :func:`hybrid.report.runs.measure`): knee angle (max and RMS,
@@ -39,7 +41,7 @@ from .cluster import given_or_pool
 from .runs import RunSpec, errors_against, measure, variant
 
 COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "stiff_substeps",
-           "status",
+           "riding_velocity", "overrides", "status",
            "wall_per_sim_s", "angle_max_deg", "angle_rms_deg", "skin_rms_mm",
            "tension_rel_rms", "error"]
 
@@ -59,6 +61,20 @@ QUICK = {"single_muscle": (0.05, 1 / 16000, [1 / 8000, 1 / 4000], [1 / 2000, 1 /
 #: per scene: multirate symplectic (dt s, stiff substeps), the stiff substep 1/6 ms
 MULTIRATE = {"knee_flexion_paper_model": [(1 / 250, 24), (1 / 500, 12), (1 / 1000, 6),
                                           (1 / 2000, 3)]}
+#: per scene: (integrator, dt s, riding_velocity) run with the riding vertices
+#: on the other velocity than the default's, for comparison: the explicit step
+#: on the bones' start velocities (the coupling before the extrapolation), the
+#: implicit one extrapolated
+OTHER_RIDING = {"knee_flexion": [("symplectic", 1 / 1000, "start"),
+                                 ("symplectic", 2 / 1000, "start"),
+                                 ("implicit", 1 / 1000, "extrapolated"),
+                                 ("implicit", 2 / 1000, "extrapolated")]}
+#: per scene: (integrator, dt s, [materials] overrides) also run: the knee at
+#: 2 ms with the volume sweeps that keep its volumes within bounds at that step
+#: (scripts/benchmark.py's ``dt_2ms``)
+OVERRIDES = {"knee_flexion": [("symplectic", 2 / 1000, (("volume_iterations", 9),
+                                                          ("fat_volume_iterations", 6),
+                                                          ("volume_tolerance", 1e-3)))]}
 
 
 def plan(scene: str, quick: bool = False) -> tuple[RunSpec, RunSpec, list[RunSpec]]:
@@ -81,11 +97,19 @@ def plan(scene: str, quick: bool = False) -> tuple[RunSpec, RunSpec, list[RunSpe
         for dt, n in ([] if quick else MULTIRATE.get(scene, [])):
             runs.append(RunSpec(scene, solver, "symplectic", dt, stiff_substeps=n,
                                 duration=duration))
+    for integrator, dt, riding in ([] if quick else OTHER_RIDING.get(scene, [])):
+        runs.append(RunSpec(scene, "hybrid", integrator, dt, iterations=3, duration=duration,
+                            riding_velocity=riding))
+    for integrator, dt, mat in ([] if quick else OVERRIDES.get(scene, [])):
+        runs.append(RunSpec(scene, "hybrid", integrator, dt, iterations=3, duration=duration,
+                            materials=mat))
     return ref, ref2, runs
 
 
 def _key(r: dict) -> str:
-    return f"{r['solver']} {variant(r['integrator'], r['iterations'], r['stiff_substeps'])}"
+    return (f"{r['solver']} "
+            f"{variant(r['integrator'], r['iterations'], r['stiff_substeps'], r['riding_velocity'])}"
+            + (f" ({r['overrides']})" if r.get("overrides") else ""))
 
 
 def _row(run: dict, ref: dict) -> dict:
@@ -94,7 +118,8 @@ def _row(run: dict, ref: dict) -> dict:
            "iterations": s.iterations if s.integrator == "implicit" else "",
            "dt": s.dt, "substeps": s.substeps,
            "stiff_substeps": s.stiff_substeps if s.stiff_substeps > 1 else "",
-           "status": run["status"],
+           "riding_velocity": s.riding_velocity,
+           "overrides": " ".join(f"{k}={v}" for k, v in s.materials), "status": run["status"],
            "error": run["error"].split(". ")[0][:200]}
     if run["status"] == "ok":
         row["wall_per_sim_s"] = run["wall_s"] / max(run["simulated_s"], 1e-12)
@@ -201,7 +226,11 @@ def _write_markdown(path, rows, summary):
              "tension rel RMS |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['scene']} | {r['solver']} | {r['integrator']} | {r['iterations']} | "
+        start = {"start": " (start velocity)",
+                 "extrapolated": " (extrapolated)"}.get(r["riding_velocity"], "")
+        if r["overrides"]:
+            start += f" ({r['overrides']})"
+        lines.append(f"| {r['scene']} | {r['solver']} | {r['integrator']}{start} | {r['iterations']} | "
                      f"{r['dt']:.3g} | {r['stiff_substeps']} | {r['status']} | "
                      f"{_fmt(r.get('wall_per_sim_s'))} | "
                      f"{_fmt(r.get('angle_max_deg'))} | {_fmt(r.get('angle_rms_deg'))} | "

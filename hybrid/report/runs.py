@@ -38,19 +38,25 @@ class RunSpec:
     body: tuple = ()  # (key, value) overrides of [body]
     check_dt: bool = True
     steps: int | None = None  # if set, run this many steps instead of the duration
+    riding_velocity: str = "auto"  # [simulation] riding_velocity
 
     def label(self) -> str:
-        return f"{self.solver} {variant(self.integrator, self.iterations, self.stiff_substeps)}"
+        return (f"{self.solver} "
+                f"{variant(self.integrator, self.iterations, self.stiff_substeps, self.riding_velocity)}")
 
 
-def variant(integrator: str, iterations=None, stiff_substeps=1) -> str:
+def variant(integrator: str, iterations=None, stiff_substeps=1, riding="auto") -> str:
     """How a sweep names an integrator setting: ``implicit it10``, ``symplectic``,
-    ``symplectic multirate`` (the stiff-substep count follows dt in a sweep)."""
+    ``symplectic multirate`` (the stiff-substep count follows dt in a sweep);
+    the riding vertices' velocity appended where it is not the default's
+    (`` start velocity``, `` extrapolated``: ``riding_velocity``)."""
     if integrator == "implicit":
-        return f"implicit it{iterations}"
-    if integrator == "symplectic" and stiff_substeps not in (1, "", None):
-        return "symplectic multirate"
-    return integrator
+        name = f"implicit it{iterations}"
+    elif integrator == "symplectic" and stiff_substeps not in (1, "", None):
+        name = "symplectic multirate"
+    else:
+        name = integrator
+    return name + {"start": " start velocity", "extrapolated": " extrapolated"}.get(riding, "")
 
 
 def smooth_points(from_deg: float, to_deg: float, ramp_s: float, hold_until: float) -> tuple:
@@ -76,7 +82,7 @@ def build_scene(spec: RunSpec):
                               dt=spec.dt, substeps=spec.substeps,
                               stiff_substeps=spec.stiff_substeps, duration=spec.duration,
                               implicit_iterations=spec.iterations, implicit_tol=0.0,
-                              check_dt=spec.check_dt)
+                              check_dt=spec.check_dt, riding_velocity=spec.riding_velocity)
     mat = dataclasses.replace(sc.materials, **dict(spec.materials))
     body = dataclasses.replace(sc.body, **dict(spec.body))
     return dataclasses.replace(sc, simulation=sim, materials=mat, body=body)

@@ -1,0 +1,173 @@
+"""Signed distance fields of closed rigid surfaces (the bones), for contact.
+
+A :class:`DistanceField` holds the signed distance to one closed,
+outward-oriented triangle surface on a regular grid in the surface's own
+frame (negative inside), and evaluates it and its gradient by trilinear
+interpolation: the obstacle of :class:`hybrid.elastic.contact.FieldContact`,
+which keeps tissue vertices outside the bones at O(1) per query whatever the
+mesh.
+
+Built once (:meth:`DistanceField.from_surface`, 0.03-0.6 s for a bone of a
+few hundred triangles at 3 mm): the surface sampled densely (a barycentric
+lattice of half the grid spacing on every triangle) and the voxels its
+samples fall in marked; within :data:`BAND` spacings of them a grid point's
+distance is the exact one to the nearest of the triangles of its 8 nearest
+samples (scipy's k-d tree; Ericson's closest point), farther out the one to
+the triangle of its nearest marked voxel (scipy's Euclidean distance
+transform), which is off by up to about half a spacing. The sign: grid
+points off the shell (the marked voxels grown by one) are outside when
+their 6-connected region reaches the grid's border (the grid has a margin
+round the surface, so its border is outside), inside otherwise; the shell
+takes the sign of the offset from its closest point along that triangle's
+normal. Measured on a 3-cm sphere at 3 mm (tests/test_contact.py): within
+1 cm of the surface 0.13 mm and 4.3 deg off the radial direction. On a thin
+plate (the hip bone's wing, 1-2 spacings thick) the grid cannot resolve
+the surface: errors of several mm there.
+Outside the grid the field is not defined: :meth:`DistanceField.contains`
+tells, and callers treat such points as clear of the surface (the margin is
+wider than any contact distance).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .geometry import closest_on_triangles
+
+
+@dataclasses.dataclass(frozen=True)
+class DistanceField:
+    """Signed distance on a grid: ``values[i, j, k]`` at ``origin + spacing (i,
+    j, k)`` (m; negative inside the surface)."""
+
+    origin: np.ndarray
+    spacing: float
+    values: np.ndarray
+
+    @property
+    def shape(self) -> tuple:
+        return self.values.shape
+
+    @property
+    def upper(self) -> np.ndarray:
+        """``(3,)`` the grid's far corner, m."""
+        return self.origin + self.spacing * (np.array(self.values.shape) - 1)
+
+    @classmethod
+    def from_surface(cls, corners, spacing: float = 0.003, margin: float = 0.02) -> "DistanceField":
+        """The field of the closed, outward-oriented surface ``corners (ntri, 3,
+        3)`` (m) on a grid of ``spacing`` reaching ``margin`` beyond its box."""
+        from scipy import ndimage
+        from scipy.spatial import cKDTree
+        corners = np.asarray(corners, float)
+        if corners.ndim != 3 or corners.shape[1:] != (3, 3) or not len(corners):
+            raise ValueError("a distance field needs a closed surface as (ntri, 3, 3) corners")
+        if not (spacing > 0 and margin >= 2 * spacing):
+            raise ValueError(f"distance field: spacing must be > 0 and margin >= 2 spacings; "
+                             f"got {spacing!r}, {margin!r}")
+        lo = corners.reshape(-1, 3).min(axis=0) - margin
+        n = np.ceil((corners.reshape(-1, 3).max(axis=0) + margin - lo) / spacing).astype(int) + 1
+        # the shell: the voxels the surface passes through, grown by one
+        samples, owner = _surface_samples(corners, 0.5 * spacing)
+        cell = np.clip(np.rint((samples - lo) / spacing).astype(np.int64), 0, n - 1)
+        flat = np.ravel_multi_index(cell.T, n)
+        hit = np.zeros(n, bool)
+        hit.ravel()[flat] = True
+        shell = ndimage.binary_dilation(hit, np.ones((3, 3, 3), bool))
+        # every voxel's nearest surface voxel, and that voxel's triangle; within
+        # BAND spacings of the surface, the nearest of the triangles of the
+        # nearest samples (k-d tree) instead
+        tri_of = np.zeros(np.prod(n), np.int64)
+        tri_of[flat] = owner
+        vox, near = ndimage.distance_transform_edt(~hit, return_indices=True)
+        tri = tri_of[np.ravel_multi_index(near.reshape(3, -1), n)]
+        axes = [lo[d] + spacing * np.arange(n[d]) for d in range(3)]
+        grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        band = np.flatnonzero(vox.ravel() <= BAND)
+        dist, idx = cKDTree(samples).query(grid[band], k=8,
+                                           distance_upper_bound=(BAND + 1) * spacing)
+        cand = np.where(np.isfinite(dist), owner[np.minimum(idx, len(owner) - 1)],
+                        tri[band][:, None])
+        c = corners[cand]
+        q = closest_on_triangles(grid[band][:, None], c[:, :, 0], c[:, :, 1], c[:, :, 2])
+        best = np.linalg.norm(grid[band][:, None] - q, axis=2).argmin(axis=1)
+        tri[band] = cand[np.arange(len(band)), best]
+        c = corners[tri]
+        q = closest_on_triangles(grid, c[:, 0], c[:, 1], c[:, 2])
+        d = np.linalg.norm(grid - q, axis=1)
+        side = np.einsum("ij,ij->i", grid - q, np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]))
+        # outside: the regions off the shell that reach the grid's border
+        regions, _ = ndimage.label(~shell)
+        border = np.unique(np.concatenate([
+            regions[0].ravel(), regions[-1].ravel(), regions[:, 0].ravel(),
+            regions[:, -1].ravel(), regions[:, :, 0].ravel(), regions[:, :, -1].ravel()]))
+        outside = np.isin(regions.ravel(), border[border > 0])
+        sign = np.where(shell.ravel(), np.where(side < 0, -1.0, 1.0), np.where(outside, 1.0, -1.0))
+        return cls(lo, float(spacing), np.ascontiguousarray((sign * d).reshape(n)))
+
+    def contains(self, points) -> np.ndarray:
+        """``(n,)`` whether each point (field frame) lies inside the grid."""
+        p = np.asarray(points, float)
+        return np.all((p >= self.origin) & (p <= self.upper), axis=-1)
+
+    def sample(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """``(phi (n,), gradient (n, 3))`` trilinear at ``points (n, 3)`` in the
+        field's frame (clamped to the grid: see :meth:`contains`)."""
+        p = np.asarray(points, float).reshape(-1, 3)
+        f = (p - self.origin) / self.spacing
+        hi = np.array(self.values.shape) - 2
+        i = np.clip(np.floor(f).astype(np.int64), 0, hi)
+        u = np.clip(f - i, 0.0, 1.0)
+        v = self.values
+        c = np.empty((len(p), 2, 2, 2))
+        for a in (0, 1):
+            for b in (0, 1):
+                for e in (0, 1):
+                    c[:, a, b, e] = v[i[:, 0] + a, i[:, 1] + b, i[:, 2] + e]
+        wx, wy, wz = (np.stack([1.0 - u[:, d], u[:, d]], axis=1) for d in range(3))
+        phi = np.einsum("nabe,na,nb,ne->n", c, wx, wy, wz)
+        dx = np.einsum("nbe,nb,ne->n", c[:, 1] - c[:, 0], wy, wz)
+        dy = np.einsum("nae,na,ne->n", c[:, :, 1] - c[:, :, 0], wx, wz)
+        dz = np.einsum("nab,na,nb->n", c[:, :, :, 1] - c[:, :, :, 0], wx, wy)
+        return phi, np.stack([dx, dy, dz], axis=1) / self.spacing
+
+
+_FIELDS: dict = {}
+
+
+def bone_field(mesh, spacing: float) -> DistanceField:
+    """The :class:`DistanceField` of a closed mesh (``vertices``, ``faces``; m),
+    built once per process for each mesh and spacing (the scenes that share a
+    bone share its field)."""
+    v = np.ascontiguousarray(mesh.vertices, float)
+    f = np.ascontiguousarray(mesh.faces, np.int64)
+    key = (hash(v.tobytes()), hash(f.tobytes()), v.shape, f.shape, float(spacing))
+    if key not in _FIELDS:
+        _FIELDS[key] = DistanceField.from_surface(v[f], spacing, max(0.02, 2 * spacing))
+    return _FIELDS[key]
+
+
+#: grid spacings from the surface within which the distance is the exact one
+#: to the nearest of the nearest samples' triangles
+BAND = 4
+
+
+def _surface_samples(corners: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(points (n, 3), triangle (n,))``: a barycentric lattice on every
+    triangle with its edges cut into pieces no longer than ``step``."""
+    edge = np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=2).max(axis=1)
+    cuts = np.maximum(1, np.ceil(edge / step).astype(int))
+    points, owner = [], []
+    for k in np.unique(cuts):  # a few lattice sizes
+        tri = np.flatnonzero(cuts == k)
+        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        keep = i + j <= k
+        b = np.stack([i[keep], j[keep]], axis=1) / k  # (m, 2) weights of corners 1 and 2
+        c = corners[tri]
+        pts = (c[:, None, 0] + b[None, :, :1] * (c[:, None, 1] - c[:, None, 0])
+               + b[None, :, 1:] * (c[:, None, 2] - c[:, None, 0]))
+        points.append(pts.reshape(-1, 3))
+        owner.append(np.repeat(tri, len(b)))
+    return np.concatenate(points), np.concatenate(owner)
