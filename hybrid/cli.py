@@ -288,7 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "scene). stiffness: the co_contraction scene's knee stiffness to its "
                         "torque pulse at several co-contraction levels (stiffness.csv, table; "
                         "--scenes takes one scene). crease: the knee held at 120 and 125 deg "
-                        "with the tissue contact off and on, its skin probed for vertices "
+                        "with the tissue contact off, on the skin, and on the skin and the "
+                        "bones, its skin probed for vertices "
                         "inside the skin, a muscle or a bone (crease.csv, table; --scenes "
                         "takes one scene). Runs go through a process pool or --scheduler.")
     rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",

@@ -471,7 +471,9 @@ class SimulatorBase(abc.ABC):
         st.vert_pos[kin] = p
         st.vert_vel[kin] = v
         if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
-            _, origin, omega, vel = poses
+            # at the step's start, as the free vertices' velocities are (not
+            # the extrapolated motion the riding vertices follow over the step)
+            _, origin, omega, vel = self._poses
             b = self.sm.vert_frame_body
             if self._kernels is not None:
                 if ctrl.damping_vel is None:

@@ -209,6 +209,10 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
     ("anatomy", "fat_rays", 10**6, "in [3, 64]"),
     ("output", "frame_every", 0, "[output] frame_every must be an integer in [1, 1e+06]"),
     ("simulation", "substeps", 2.5, "must be an integer"),
+    ("simulation", "riding_velocity", "late",
+     "[simulation] riding_velocity must be one of 'auto', 'extrapolated', 'start', got 'late'"),
+    ("materials", "contact_bone_spacing", 0.0,
+     "[materials] contact_bone_spacing must be a number in [0.0005, 0.02] m, got 0.0"),
 ])
 def test_scene_values_are_refused_with_the_key_named(section, key, value, message):
     data = json.loads(json.dumps(BASE))
