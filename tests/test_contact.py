@@ -362,3 +362,18 @@ def test_bone_contact_loads_reach_the_bones():
             assert abs(knee["unattributed_torque"]) < 1e-9
             assert knee["tissue_torque"] == pytest.approx(sim.joint_qfrc[0], rel=1e-10, abs=1e-10)
     assert touched > 0 and passed is not None and passed < 0.19
+
+
+def test_crease_section_cuts_a_box_into_its_outline():
+    """The section figure's cut (``hybrid.report.crease._cut``): a box cut by a
+    plane across it gives segments along its outline in that plane, whose
+    lengths sum to the outline's perimeter."""
+    import trimesh
+    from hybrid.report.crease import _cut
+    box = trimesh.creation.box(extents=(0.1, 0.06, 0.04))
+    seg = _cut(np.asarray(box.vertices), np.asarray(box.faces), 0.013)
+    assert seg.shape[1:] == (2, 2)
+    assert np.allclose(np.abs(seg[..., 0]).max(), 0.03) and np.allclose(np.abs(seg[..., 1]).max(), 0.02)
+    length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1).sum()
+    assert length == pytest.approx(2 * (0.06 + 0.04))
+    assert len(_cut(np.asarray(box.vertices), np.asarray(box.faces), 0.2)) == 0  # misses it

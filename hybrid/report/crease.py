@@ -20,8 +20,11 @@ the final pose is probed:
   and how many cells are inverted.
 
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
-contact setting, the columns of :data:`COLUMNS`) and ``crease.md``. Six runs
-of 0.7 s, ~15 s on 2 cores.
+contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
+``crease_section.png`` (needs matplotlib, the ``report`` extra): the skin
+and the bones cut by the sagittal plane through the knee
+(:data:`SECTION_X`) at the deepest angle, one panel per contact setting.
+Six runs of 0.7 s, ~15 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ CONTACTS = ("off", "skin", "skin+bones")
 DEPTH_TOL = 1e-3
 #: the probe's exclusion (the contact's default), m: pairs closer at rest are not checked
 PROBE_EXCLUDE = 0.04
+#: m: the section figure's plane, ``x`` this far from the first joint's point
+#: (through the crease's deepest row on the MyoLeg-based knee)
+SECTION_X = 0.005
 COLUMNS = ["angle_deg", "contact", "skin_in_skin", "skin_in_skin_mm", "skin_in_muscle",
            "skin_in_muscle_mm", "skin_in_bone", "skin_in_bone_mm", "min_j", "fat_j_min",
            "fat_j_max", "inverted"]
@@ -80,8 +86,24 @@ def _inside(points: np.ndarray, tri_pos: np.ndarray) -> np.ndarray:
     return depth
 
 
-def probe(sim) -> dict:
-    """The measures of the module docstring at ``sim``'s current pose."""
+def _cut(pos: np.ndarray, tris: np.ndarray, x0: float) -> np.ndarray:
+    """``(k, 2, 2)``: the segments, in ``(y, z)``, along which the plane ``x =
+    x0`` cuts the triangles ``tris`` of the points ``pos``."""
+    p = pos[tris]  # (m, 3 corners, 3)
+    a, b = p, np.roll(p, -1, axis=1)  # each edge's ends
+    da, db = a[..., 0] - x0, b[..., 0] - x0
+    cross = da * db < 0
+    t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+    hit = a + t[..., None] * (b - a)  # (m, 3 edges, 3)
+    two = cross.sum(axis=1) == 2
+    order = np.argsort(~cross[two], axis=1, kind="stable")[:, :2]  # the crossing edges first
+    return np.take_along_axis(hit[two], order[..., None], axis=1)[..., 1:]
+
+
+def probe(sim, section_x: float | None = None) -> dict:
+    """The measures of the module docstring at ``sim``'s current pose (with
+    ``section_x``, m from the first joint's point, also ``section``: the skin's
+    and the posed bones' cut by that sagittal plane, :func:`_cut`)."""
     from ..anatomy.tissue import SKIN
     from ..simulation import SimulatorBase
     sm, pos = sim.sm, sim.state.vert_pos
@@ -100,10 +122,14 @@ def probe(sim) -> dict:
             in_muscle = np.maximum(in_muscle, np.where(own, 0.0, _inside(pos[skin], pos[tri])))
     rot, origin, _, _ = sim.body_poses()
     in_bone = np.zeros(len(skin))
+    bone_cut = []
+    x0 = None if section_x is None else float(sm.hinge.point[0]) + section_x
     for b, name in SimulatorBase._bone_meshes(sm):  # a handful of bones
         mesh = sm.tissue.bone_meshes[name]
         v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
         in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
+        if x0 is not None:
+            bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     j = sm.cell.volumes(pos) / sm.cell.cell_volume
     fat = sm.cell_kind == "fat"
     out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()), "skin_in_skin_mm": 1e3 * in_skin.max(),
@@ -113,6 +139,9 @@ def probe(sim) -> dict:
            "min_j": float(j.min()), "inverted": int((j <= 0).sum())}
     out.update(fat_j_min=float(j[fat].min()) if fat.any() else np.nan,
                fat_j_max=float(j[fat].max()) if fat.any() else np.nan)
+    if x0 is not None:
+        out["section"] = {"skin": _cut(pos, contact.tris, x0),
+                          "bones": np.concatenate(bone_cut) if bone_cut else np.zeros((0, 2, 2))}
     return out
 
 
@@ -124,7 +153,7 @@ def measure_held(scene: str, setting) -> dict:
     for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
         sim.step()
     return dict(angle_deg=float(angle), contact=contact,
-                reached_deg=float(np.degrees(sim.angle)), **probe(sim))
+                reached_deg=float(np.degrees(sim.angle)), **probe(sim, SECTION_X))
 
 
 def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_DEG,
@@ -151,5 +180,37 @@ def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_
                      f"{r['skin_in_bone']} ({r['skin_in_bone_mm']:.1f} mm) | {r['min_j']:.3f} | "
                      f"{r['fat_j_min']:.3f}-{r['fat_j_max']:.3f} | {r['inverted']} |")
     (out / "crease.md").write_text("\n".join(lines) + "\n")
+    try:
+        _plot_sections(out / "crease_section.png", [r for r in rows
+                                                    if r["angle_deg"] == max(angles)])
+    except ImportError:
+        log.warning("matplotlib not installed (pip install -e '.[report]'): no "
+                    "crease_section.png")
     log.info("crease %s: wrote %s", scene, out)
     return rows
+
+
+def _plot_sections(path, rows) -> None:
+    """One panel per run: its skin (black) and bones (blue) in the section."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    fig, axes = plt.subplots(1, len(rows), figsize=(4.2 * len(rows), 5.2), squeeze=False)
+    for ax, r in zip(axes[0], rows):
+        sec = r["section"]
+        ax.add_collection(LineCollection(1e2 * sec["bones"], colors="tab:blue", linewidths=1))
+        ax.add_collection(LineCollection(1e2 * sec["skin"], colors="black", linewidths=1.2))
+        ax.set_xlim(-15, 10)
+        ax.set_ylim(40, 66)
+        ax.set_aspect("equal")
+        ax.set_xlabel("y (cm, anterior +)")
+        ax.set_title(f"{r['angle_deg']:g} deg, contact {r['contact']}\n"
+                     f"skin in skin {r['skin_in_skin_mm']:.1f} mm, in bone "
+                     f"{r['skin_in_bone_mm']:.1f} mm", fontsize=9)
+    axes[0][0].set_ylabel("z (cm)")
+    fig.suptitle(f"sagittal section {SECTION_X * 1e3:g} mm from the knee's centre: skin "
+                 f"(black), bones (blue)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.94))
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
