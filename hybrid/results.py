@@ -178,11 +178,26 @@ class ResultsWriter:
         f["bodies"].attrs["hinge_point"] = sm.hinge.point  # the first joint's (cameras)
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
+        plists = {}  # (shape, dtype) -> the creation property list, dataspace and type
+        groups = {"": f}
 
         def series(name, shape=(), dtype="f8"):
-            self._series[name] = f.create_dataset(name, (0,) + shape, maxshape=(None,) + shape,
-                                                  dtype=dtype, chunks=(max(1, 64 if not shape
-                                                                           else 1),) + shape)
+            # h5py's low-level calls: ~4x cheaper than create_dataset for the
+            # ~450 series (0.05 s a run), the same datasets (chunks of 64
+            # frames for scalars, of 1 for arrays; growable along frames)
+            from h5py import h5d, h5p, h5s, h5t
+            key = (shape, dtype)
+            if key not in plists:
+                dcpl = h5p.create(h5p.DATASET_CREATE)
+                dcpl.set_chunk((64 if not shape else 1,) + shape)
+                plists[key] = (dcpl, h5s.create_simple((0,) + shape, (h5s.UNLIMITED,) + shape),
+                               h5t.py_create(np.dtype(dtype)))
+            dcpl, space, tid = plists[key]
+            group, _, leaf = name.rpartition("/")
+            if group not in groups:
+                groups[group] = f.require_group(group)
+            self._series[name] = h5py.Dataset(h5d.create(groups[group].id, leaf.encode(), tid,
+                                                         space, dcpl=dcpl))
         series("time")
         for h in sm.hinges:
             for q in JOINT_FIELDS:
