@@ -154,13 +154,16 @@ class MaterialSettings:
     # m: how far below a surface a vertex is still pushed back out
     contact_depth: float = _f(0.01, Number(0.0, 0.1, lo_open=True, unit="m"))
     # where tissue_contact is on, the fat's vertices (skin included) are also
-    # kept contact_distance off the bones (hybrid.elastic.contact.FieldContact:
-    # each bone's signed distance on a grid of this spacing in its frame); one
-    # nearer a bone at rest is kept as far out as it was, one deeper inside
-    # than contact_bone_exclude at rest is left to the cells
-    # Off by default: on the knee it keeps the skin out of the tibia but lets
-    # the crease's apex sink into the fold instead (README, issue 13)
-    contact_bones: bool = _f(False, Flag())
+    # kept contact_bone_distance off the bones (hybrid.elastic.contact.FieldContact:
+    # each bone's signed distance on a grid of contact_bone_spacing in its
+    # frame); one nearer a bone at rest is kept as far out as it was, one
+    # deeper inside than contact_bone_exclude at rest is left to the cells. 1 cm
+    # stands for the soft tissue round a bone the anatomy lacks (the popliteal
+    # fat pad, the tendons): on the knee held at 125 deg the crease's apex then
+    # stays out of the gap between the bones (README, issue 13: 7-12 mm keep the
+    # deepest skin vertex within 4 mm of the skin, 3 mm let it sink 20 mm)
+    contact_bones: bool = _f(True, Flag())
+    contact_bone_distance: float = _f(0.01, Number(0.0, 0.05, unit="m"))
     contact_bone_spacing: float = _f(0.003, Number(0.0005, 0.02, unit="m"))
     contact_bone_exclude: float = _f(0.005, Number(0.0, 0.1, unit="m"))
     # soft volume term (a penalty) of muscle cells, relative to their shape

@@ -269,11 +269,13 @@ class SimulatorBase(abc.ABC):
             return None
         cm, sim = sm.cell, sm.scene.simulation
         bones = cls._bone_meshes(sm)
-        fields = [bone_field(sm.tissue.bone_meshes[n], mat.contact_bone_spacing) for _, n in bones]
+        reach = mat.contact_bone_distance + FieldContact.SLACK  # the pairs' search reach
+        fields = [bone_field(sm.tissue.bone_meshes[n], mat.contact_bone_spacing, reach)
+                  for _, n in bones]
         verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
         verts = verts[cm.vert_inv_mass[verts] > 0]
         return FieldContact(fields, sm.body_origin[[b for b, _ in bones]], cm.vert_rest, verts,
-                            mat.contact_distance, mat.contact_bone_exclude,
+                            mat.contact_bone_distance, mat.contact_bone_exclude,
                             mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
 
     @classmethod

@@ -205,8 +205,8 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     # volume alone, and the default plus the contact
     muscle_only = dataclasses.replace(sc, materials=dataclasses.replace(
         sc.materials, volume_constraint="muscle"))
-    contact = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
-                                                                    tissue_contact=True))
+    contact = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, tissue_contact=True, contact_bones=False))  # the skin on the skin
     bones = dataclasses.replace(contact, materials=dataclasses.replace(contact.materials,
                                                                        contact_bones=True))
     # the step that meets issue 10's angle target (0.36 deg off at 2 ms), with

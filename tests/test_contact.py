@@ -188,11 +188,11 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
     joint); with the skin's contact (the scene's 6-cm exclusion) none lies
     more than 1 mm inside it (measured 0; with a 4-cm exclusion 3, the deepest
-    22 mm); with the fat kept off the bones too, none lies inside a bone
-    (without: 3-4 vertices of the apex row up to 9 mm inside the tibia); every
-    way none inside a muscle, no cell inverted, the fat's J within [0.85,
-    1.2]. (With the bones the apex row sinks into the fold instead: 3
-    vertices up to 19 mm inside the skin, not asserted; README.)"""
+    22 mm); with the fat kept 1 cm off the bones too, none lies inside a bone
+    (without: 3-4 vertices of the apex row up to 9 mm inside the tibia) and
+    none deeper than 5 mm inside the skin (measured 3 vertices, 2.5 mm; kept
+    3 mm off the bones the apex row sank 20 mm into the fold); every way none
+    inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
     from hybrid.assembly import assemble
     from hybrid.report.crease import held_scene, measure_held
     sm = assemble(held_scene("knee_flexion", 125.0, "off"))
@@ -208,6 +208,7 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
         assert 0.85 <= r["fat_j_min"] and r["fat_j_max"] <= 1.2
     assert off["skin_in_skin_mm"] < 10.0 and on["skin_in_skin"] == 0, (off, on)
     assert off["skin_in_bone"] > 0 and bones["skin_in_bone"] == 0, (off, bones)
+    assert bones["skin_in_skin_mm"] < 5.0, bones
 
 
 def test_crease_probe_depth_inside_a_closed_surface():

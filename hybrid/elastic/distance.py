@@ -137,15 +137,17 @@ class DistanceField:
 _FIELDS: dict = {}
 
 
-def bone_field(mesh, spacing: float) -> DistanceField:
-    """The :class:`DistanceField` of a closed mesh (``vertices``, ``faces``; m),
-    built once per process for each mesh and spacing (the scenes that share a
-    bone share its field)."""
+def bone_field(mesh, spacing: float, reach: float = 0.0) -> DistanceField:
+    """The :class:`DistanceField` of a closed mesh (``vertices``, ``faces``; m)
+    whose grid reaches at least ``reach`` (m; and 2 cm, and 2 spacings) past
+    the mesh's box, built once per process for each mesh, spacing and reach
+    (the scenes that share a bone share its field)."""
     v = np.ascontiguousarray(mesh.vertices, float)
     f = np.ascontiguousarray(mesh.faces, np.int64)
-    key = (hash(v.tobytes()), hash(f.tobytes()), v.shape, f.shape, float(spacing))
+    margin = max(0.02, 2 * spacing, float(reach))
+    key = (hash(v.tobytes()), hash(f.tobytes()), v.shape, f.shape, float(spacing), margin)
     if key not in _FIELDS:
-        _FIELDS[key] = DistanceField.from_surface(v[f], spacing, max(0.02, 2 * spacing))
+        _FIELDS[key] = DistanceField.from_surface(v[f], spacing, margin)
     return _FIELDS[key]
 
 
