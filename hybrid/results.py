@@ -178,6 +178,7 @@ class ResultsWriter:
         f["bodies"].attrs["hinge_point"] = sm.hinge.point  # the first joint's (cameras)
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
+        from h5py import h5d, h5p, h5s, h5t
         plists = {}  # (shape, dtype) -> the creation property list, dataspace and type
         groups = {"": f}
 
@@ -185,7 +186,6 @@ class ResultsWriter:
             # h5py's low-level calls: ~4x cheaper than create_dataset for the
             # ~450 series (0.05 s a run), the same datasets (chunks of 64
             # frames for scalars, of 1 for arrays; growable along frames)
-            from h5py import h5d, h5p, h5s, h5t
             key = (shape, dtype)
             if key not in plists:
                 dcpl = h5p.create(h5p.DATASET_CREATE)

@@ -513,15 +513,3 @@ class FieldContact:
         self.reaction[on] -= push
         stat[0] = on.sum()
         stat[1] = float((-phi[on]).max())
-
-    def penetration(self, vert_pos: np.ndarray) -> np.ndarray:
-        """``(ncand,)`` how deep each candidate lies inside a field it may touch
-        (``-phi``; 0 where outside all). For checks (numpy)."""
-        pos = np.asarray(vert_pos, float)[self.verts]
-        depth = np.zeros(len(pos))
-        for f, field in enumerate(self.fields):
-            y = self.local(pos, f)
-            inside = np.flatnonzero(self.free[:, f] & field.contains(y))
-            if len(inside):
-                depth[inside] = np.maximum(depth[inside], -field.sample(y[inside])[0])
-        return depth

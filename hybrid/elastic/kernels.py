@@ -766,6 +766,14 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, comp
             for k in range(3):
                 count[tris[pair_t[i], k]] = 0
 
+def _to_field(pos, v, pose, f, y):
+    """``y (3,)``: vertex ``v``'s position in field ``f``'s frame, ``R^T x + t``
+    (:meth:`hybrid.elastic.contact.FieldContact.local`)."""
+    for d in range(3):
+        y[d] = (pos[v, 0] * pose[f, 0, d] + pos[v, 1] * pose[f, 1, d]
+                + pos[v, 2] * pose[f, 2, d] + pose[f, 3, d])
+
+
 def _field_sample(values, off, shape, grid, y0, y1, y2, out):
     """Trilinear ``phi`` and its gradient (``out[0:4]``) of the packed field at
     ``offset off`` (``shape (3,)``, ``grid`` origin and spacing) at ``y`` (its
@@ -818,9 +826,7 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         w = inv_mass[v]
         if not w > 0.0:
             continue
-        for d in range(3):
-            y[d] = (pos[v, 0] * pose[f, 0, d] + pos[v, 1] * pose[f, 1, d]
-                    + pos[v, 2] * pose[f, 2, d] + pose[f, 3, d])
+        _to_field(pos, v, pose, f, y)
         _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
         if not s[0] < pair_d[p]:
             continue
@@ -868,14 +874,11 @@ def _field_pairs(pos, verts, free, keep, pose, values, grid, shape, offset, slac
         for c in range(nc):
             if not free[c, f]:
                 continue
-            v = verts[c]
+            _to_field(pos, verts[c], pose, f, y)
             inside = True
             for d in range(3):
-                y[d] = (pos[v, 0] * pose[f, 0, d] + pos[v, 1] * pose[f, 1, d]
-                        + pos[v, 2] * pose[f, 2, d] + pose[f, 3, d])
                 if not (y[d] >= grid[f, d] and y[d] <= grid[f, d] + h * (shape[f, d] - 1)):
                     inside = False
-                    break
             if not inside:
                 continue
             _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
@@ -906,6 +909,7 @@ if _AVAILABLE:
     project_volumes = numba.njit(**_options)(_project_volumes)
     project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
+    _to_field = numba.njit(**_options)(_to_field)
     _field_sample = numba.njit(**_options)(_field_sample)
     project_fields = numba.njit(**_options)(_project_fields)
     field_pairs = numba.njit(**_options)(_field_pairs)

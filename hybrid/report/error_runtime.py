@@ -38,7 +38,7 @@ import numpy as np
 
 from ..progress import bar, log
 from .cluster import given_or_pool
-from .runs import RunSpec, errors_against, measure, variant
+from .runs import RIDING_LABELS, RunSpec, errors_against, measure, variant
 
 COLUMNS = ["scene", "solver", "integrator", "iterations", "dt", "substeps", "stiff_substeps",
            "riding_velocity", "overrides", "status",
@@ -226,8 +226,8 @@ def _write_markdown(path, rows, summary):
              "tension rel RMS |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        start = {"start": " (start velocity)",
-                 "extrapolated": " (extrapolated)"}.get(r["riding_velocity"], "")
+        riding = RIDING_LABELS.get(r["riding_velocity"])
+        start = f" ({riding})" if riding else ""
         if r["overrides"]:
             start += f" ({r['overrides']})"
         lines.append(f"| {r['scene']} | {r['solver']} | {r['integrator']}{start} | {r['iterations']} | "

@@ -45,6 +45,10 @@ class RunSpec:
                 f"{variant(self.integrator, self.iterations, self.stiff_substeps, self.riding_velocity)}")
 
 
+#: how a sweep names a riding velocity other than the default's
+RIDING_LABELS = {"start": "start velocity", "extrapolated": "extrapolated"}
+
+
 def variant(integrator: str, iterations=None, stiff_substeps=1, riding="auto") -> str:
     """How a sweep names an integrator setting: ``implicit it10``, ``symplectic``,
     ``symplectic multirate`` (the stiff-substep count follows dt in a sweep);
@@ -56,7 +60,7 @@ def variant(integrator: str, iterations=None, stiff_substeps=1, riding="auto") -
         name = "symplectic multirate"
     else:
         name = integrator
-    return name + {"start": " start velocity", "extrapolated": " extrapolated"}.get(riding, "")
+    return name + (f" {RIDING_LABELS[riding]}" if riding in RIDING_LABELS else "")
 
 
 def smooth_points(from_deg: float, to_deg: float, ramp_s: float, hold_until: float) -> tuple:
