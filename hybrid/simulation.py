@@ -269,7 +269,9 @@ class SimulatorBase(abc.ABC):
             return None
         cm, sim = sm.cell, sm.scene.simulation
         bones = cls._bone_meshes(sm)
-        reach = mat.contact_bone_distance + FieldContact.SLACK  # the pairs' search reach
+        # the grids' reach: wide enough that no candidate outside one is listed
+        reach = (mat.contact_bone_distance + FieldContact.SLACK + FieldContact.MARGIN
+                 + 2 * mat.contact_bone_spacing)
         fields = [bone_field(sm.tissue.bone_meshes[n], mat.contact_bone_spacing, reach)
                   for _, n in bones]
         verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
@@ -513,7 +515,7 @@ class SimulatorBase(abc.ABC):
             self._load_pos[:] = st.vert_pos
             ctrl.kin_vel[:] = v
             if bc is not None:  # the bones where the substep ends (its projection's pose)
-                self._place_fields(poses, (s + 1) * h)
+                bc.place_ahead(poses, self._field_body, (s + 1) * h)
             if muscles.hill is not None:  # the fibre force at the substep's start
                 # (activation: the step's, advanced once per step as it is recorded)
                 ctrl.vert_force = muscles.fibre_forces(st, self.time, (tp + (s * h) * tv, tv))
@@ -553,17 +555,6 @@ class SimulatorBase(abc.ABC):
         if bc is not None:
             fm += field_fm
         return fm[:, :3], fm[:, 3:]
-
-    def _place_fields(self, poses, ahead: float) -> None:
-        """Pose the bone contact's fields ``ahead`` s past ``poses`` (each body
-        turned on by its angular velocity, moved on by its velocity)."""
-        rot, origin, omega, vel = poses
-        b = self._field_body
-        r = np.empty((len(b), 3, 3))
-        for i, k in enumerate(b):  # a handful of bones
-            w = float(np.linalg.norm(omega[k]))
-            r[i] = rot[k] if w == 0.0 else rotation_about(omega[k] / w, w * ahead) @ rot[k]
-        self.bone_contact.place(r, origin[b] + ahead * vel[b])
 
     def _riding_motion(self, poses, extrapolate: bool):
         """``poses`` with the velocities the riding vertices move with over the

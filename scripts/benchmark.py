@@ -223,7 +223,9 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
         run_scene(contact.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         run_scene(bones.with_overrides(duration=0.01), out=f"{d}/warm.h5", progress=False)
         for key, scv in variants.items():
-            walls = _knee_runs(scv, repeat if key == "default" else 1, d)
+            # best of `repeat` for those compared with each other (the machine's
+            # run-to-run drift is ~15 %); the numpy backend once (12 s a run)
+            walls = _knee_runs(scv, 1 if key == "numpy_backend" else repeat, d)
             out[key] = {"wall_per_sim_s_best": min(walls),
                         "wall_per_sim_s_median": float(np.median(walls)), "runs": walls}
         # memory: the main job alone in a fresh process, a short and a long run
@@ -361,7 +363,9 @@ def main(argv=None) -> int:
               f"{len(d['runs'])}; median {d['wall_per_sim_s_median']:.3f})")
         for key in ("numpy_backend", "volume_iterations_2", "paper_model_multirate",
                     "fat_volume_off", "tissue_contact", "tissue_contact_bones", "dt_2ms"):
-            print(f"  {key:20s} {knee[key]['wall_per_sim_s_best']:.3f} s wall per simulated s")
+            k = knee[key]
+            print(f"  {key:20s} {k['wall_per_sim_s_best']:.3f} s wall per simulated s (best of "
+                  f"{len(k['runs'])}; median {k['wall_per_sim_s_median']:.3f})")
         base, full, both = (knee[k]["wall_per_sim_s_best"] for k in
                             ("fat_volume_off", "tissue_contact", "tissue_contact_bones"))
         print(f"  the fat's volume and the tissue contact together: {1 - base / full:.0%} of "

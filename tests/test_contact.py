@@ -64,10 +64,14 @@ def test_contact_pushes_apart_with_zero_net_impulse(backend):
                       frequency=1e6, dt=1e-3, backend=backend)
     p = pos.copy()
     impulse = np.zeros_like(p)
-    c.begin(p)
-    assert len(c.active_v) > 0
-    for _ in range(20):
-        c.sweep(p, inv_mass, impulse)
+    for step in range(8):  # each pair opens its gap by at most max_push (0.5 mm) a step
+        c.begin(p)
+        assert len(c.active_v) > 0
+        for _ in range(3):
+            c.sweep(p, inv_mass, impulse)
+        if step == 0:  # the sheets' two pairs a gap: not yet apart
+            gap = p[36:, 2].mean() - p[:36, 2].mean()
+            assert gap < 0.001 + 2 * c.max_push + 1e-12, gap
     np.testing.assert_allclose(impulse.sum(axis=0), 0.0, atol=1e-15)  # between tissues
     np.testing.assert_allclose(impulse * inv_mass[:, None], p - pos, atol=1e-15)
     gap = p[36:, 2].mean() - p[:36, 2].mean()
@@ -126,6 +130,31 @@ def test_pressed_patch_stops_at_the_contact_distance(backend):
     gap = p[over, 2]
     assert np.all(np.abs(gap - (0.003 - g / 2000.0**2)) < 1e-6), (gap.min(), gap.max())
     assert np.abs(vel[over, 2]).max() < 1e-3
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_vertex_deep_behind_a_face_is_eased_out(backend):
+    """A vertex found 9 mm behind a held sheet (within ``depth``: it rose from
+    behind or slid in from the side) is moved out by at most ``max_push`` a
+    step (0.5 mm at 1 ms: 0.5 m/s), not kicked out in one (a 12-mm move: 12 m/s
+    once the velocity correction takes it), and is out at the contact
+    distance within the steps that take."""
+    pos, tris = _sheet(4, 0.0)
+    rest = np.concatenate([pos, [[0.013, 0.014, 0.5]]])
+    p = np.concatenate([pos, [[0.013, 0.014, -0.009]]])
+    inv_mass = np.zeros(len(p))
+    inv_mass[-1] = 250.0
+    c = TissueContact(rest, [len(p) - 1], tris, distance=0.003, exclude=0.02, depth=0.01,
+                      frequency=2000.0, dt=1e-3, backend=backend)
+    z = [p[-1, 2]]
+    for _ in range(40):
+        c.begin(p)
+        for _ in range(5):
+            c.sweep(p, inv_mass, np.zeros_like(p))
+        z.append(p[-1, 2])
+    moves = np.diff(z)
+    assert moves.max() <= c.max_push + 1e-12 and moves[0] == pytest.approx(c.max_push)
+    assert abs(z[-1] - 0.003) < 1e-4, z[-1]
 
 
 def test_pairs_close_at_rest_never_touch():
@@ -187,10 +216,10 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     Without contact no skin vertex lies deeper than 10 mm inside the skin
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
     joint); with the skin's contact (the scene's 6-cm exclusion) none lies
-    more than 1 mm inside it (measured 0; with a 4-cm exclusion 3, the deepest
-    22 mm); with the fat kept 1 cm off the bones too, none lies inside a bone
+    more than 1 mm inside it (measured 0; the skin-only crease is bimodal, 0 or
+    ~25 mm with the contact's details: README); with the fat kept 1 cm off the bones too, none lies inside a bone
     (without: 3-4 vertices of the apex row up to 9 mm inside the tibia) and
-    none deeper than 5 mm inside the skin (measured 3 vertices, 2.5 mm; kept
+    none deeper than 5 mm inside the skin (measured 2 vertices, 4.3 mm; kept
     3 mm off the bones the apex row sank 20 mm into the fold); every way none
     inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
     from hybrid.assembly import assemble
@@ -329,14 +358,20 @@ def test_field_contact_backends_agree():
     out = []
     for backend in BACKENDS:
         c = _field_contact(backend, 0.05 * u, frequency=2000.0)
-        p, impulse = pos.copy(), np.zeros_like(pos)
-        c.begin(p)
-        for _ in range(3):
-            c.sweep(p, np.full(len(p), 50.0), impulse)
-        out.append((p, impulse, c.reaction.copy(), c.touching))
+        p, impulse = pos + (0.0, 0.0, 0.06), np.zeros_like(pos)
+        lists = []
+        for step in range(3):  # the list kept, then made anew after a move
+            c.begin(p)
+            lists.append(c.rebuilds)
+            for _ in range(3):
+                c.sweep(p, np.full(len(p), 50.0), impulse)
+            if step == 1:  # the points moved onto the sphere: some left out come near
+                p -= (0.0, 0.0, 0.06)
+        out.append((p, impulse, c.reaction.copy(), c.touching, lists))
     for a, b in zip(out[0][:3], out[1][:3]):
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
     assert out[0][3] == out[1][3]
+    assert out[0][4] == out[1][4] == [1, 1, 2]
 
 
 def test_bone_contact_loads_reach_the_bones():
@@ -363,6 +398,33 @@ def test_bone_contact_loads_reach_the_bones():
             assert abs(knee["unattributed_torque"]) < 1e-9
             assert knee["tissue_torque"] == pytest.approx(sim.joint_qfrc[0], rel=1e-10, abs=1e-10)
     assert touched > 0 and passed is not None and passed < 0.19
+
+
+def test_pair_lists_do_not_change_the_run():
+    """The contacts' Verlet lists (the skin's coarse and fine slacks, the
+    bones' margin) set only how often the pairs are listed: knee_flexion with
+    both contacts, free (the shank swinging up at up to ~10 rad/s), runs bit
+    for bit the same with the bones' pairs listed every projection and the
+    skin's with other slacks (before the skin's in-face test was a distance,
+    a list 1 cm wider moved the knee by 0.04 deg over 0.6 s)."""
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sc = load_scene("knee_flexion")
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, tissue_contact=True, contact_bones=True))
+    runs = []
+    for skin_slacks, bone_margin in (((None, None), None), ((0.015, 0.04), 0.0)):
+        sim = make_simulator(sc)
+        if bone_margin is not None:
+            sim.tissue_contact.MARGIN, sim.tissue_contact.COARSE = skin_slacks
+            sim.bone_contact.MARGIN = bone_margin
+        for _ in range(250):
+            sim.step()
+        runs.append((sim.state.vert_pos.copy(), sim.angle, sim.tissue_contact.rebuilds,
+                     sim.bone_contact.rebuilds))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1] and np.degrees(runs[0][1]) > 60.0
+    assert runs[0][2] != runs[1][2] and runs[0][3] < runs[1][3], runs[0][2:] + runs[1][2:]
 
 
 def test_crease_section_cuts_a_box_into_its_outline():

@@ -154,6 +154,11 @@ def test_explicit_past_the_limit_raises_divergence(name, factor):
     assert err.value.step > 0 and err.value.time > 0
     assert err.value.reason in ("runaway", "inverted", "non-finite")
     assert "dt" in str(err.value) and "implicit" in str(err.value)
+    # it crosses process boundaries whole (a report's worker runs hand it back)
+    import pickle
+    back = pickle.loads(pickle.dumps(err.value))
+    assert str(back) == str(err.value) and back.cells == err.value.cells
+    assert (back.step, back.reason) == (err.value.step, err.value.reason)
 
 
 def test_symplectic_below_the_predicted_limit_is_stable():

@@ -101,8 +101,9 @@ class TissueContact:
 
     Candidate vertices are kept outside a set of surface triangles (the
     simulators give the skin's vertices and triangles), one-sided: a candidate
-    whose projection falls inside a triangle's face at a signed distance
-    ``s`` along its outward normal with ``-depth < s < distance`` violates
+    whose projection falls inside a triangle's face (grown by :attr:`FACE_TOL`)
+    at a signed distance ``s`` along its outward normal with ``-depth < s <
+    distance`` violates
     ``C = s - distance >= 0``. Each sweep (:meth:`sweep`, called by
     :class:`hybrid.elastic.volume.VolumeConstraint` between its own sweeps, so
     incompressible tissue and contact are resolved together) moves every
@@ -130,15 +131,17 @@ class TissueContact:
     tissue squeezed behind the knee and the velocity correction turned the
     fight into a blow-up.
 
-    Broad and near phase (:meth:`near_pairs`): the candidates hashed into a
-    uniform grid (cells of ``exclude``, at least the reach), each triangle's
-    box grown by the reach looked up, and the pairs kept whose candidate is
-    within ``-depth - slack < s < distance + slack`` with its projection
-    inside the face (numba, :func:`hybrid.elastic.kernels.near_contacts`; the
-    numpy reference tests every pair). :meth:`begin` keeps such a list with a
-    slack of :attr:`MARGIN` over the steps until some surface vertex has
-    moved half of it (every few steps while the shank swings, never while it
-    rests); the sweeps test every pair of it. The rest-time exclusion is a
+    Broad and near phase (:meth:`near_pairs`): sort and sweep (the candidates
+    sorted along the axis they spread most on, the limb's; each triangle's
+    box grown by the reach cut out of that order and tested on its other two
+    sides: a few dozen candidates a triangle), and the pairs kept whose
+    candidate is within ``-depth - slack < s < distance + slack`` with its
+    projection inside the grown face or less than the slack outside it (numba,
+    :func:`hybrid.elastic.kernels.near_contacts`; the numpy reference tests
+    every pair). :meth:`begin` keeps such lists over the steps (a coarse
+    one, and a fine one cut from it, each until some surface vertex has
+    moved half its slack: every few steps while the shank swings, never while
+    it rests); the sweeps test every pair of the fine one. The rest-time exclusion is a
     sorted key list found once with scipy's k-d tree.
 
     Args:
@@ -153,10 +156,19 @@ class TissueContact:
 
     #: m, how much closer than ``distance`` a pair may come during a step's sweeps
     SLACK = 0.002
-    #: how far outside a face (barycentric) a pair is kept for the sweeps
-    BARY_TOL = 0.05
-    #: m, the slack of the pair list kept over steps (:meth:`begin`)
+    #: how far outside a face (barycentric) a vertex's projection still acts in
+    #: a sweep: at an edge a vertex pushes on both triangles, so contact does
+    #: not switch on and off as it slides across (without, the crease chattered
+    #: and the knee held at 120 deg diverged)
+    FACE_TOL = 0.05
+    #: m/s, the fastest a pair pushes its vertices apart: a vertex found deep
+    #: behind a face (it rose through ``depth`` from behind, or slid in from the
+    #: side) is eased out over steps, not kicked out in one (which turned a
+    #: 1-cm correction into 10 m/s and diverged the knee held at 120 deg)
+    MAX_SPEED = 0.5
+    #: m, the slacks of the fine and the coarse pair lists kept over steps (:meth:`begin`)
     MARGIN = 0.01
+    COARSE = 0.02
 
     def __init__(self, vert_rest, verts, tris, distance: float = 0.003, exclude: float = 0.04,
                  depth: float = 0.01, frequency: float = 2000.0, dt: float = 1e-3,
@@ -171,16 +183,18 @@ class TissueContact:
         self.distance, self.depth, self.exclude = float(distance), float(depth), float(exclude)
         #: XPBD compliance per unit inverse mass, ``1 / (w h)^2``
         self.compliance = 1.0 / (float(frequency) * float(dt)) ** 2
-        #: the broad phase's grid cell, m
-        self.cell = max(self.exclude, self.distance + self.SLACK, self.depth, 1e-3)
+        #: m, the most a pair opens its gap in a step (:attr:`MAX_SPEED` times it)
+        self.max_push = self.MAX_SPEED * float(dt)
         self._excluded = self._rest_pairs(np.asarray(vert_rest, float))
         # the same per candidate (CSR rows of sorted triangle ids) for the kernel
         nt = len(self.tris)
         self._excl_tri = np.ascontiguousarray(self._excluded % nt)
         self._excl_adr = np.searchsorted(self._excluded, np.arange(len(self.verts) + 1) * nt)
         self._involved = np.unique(np.concatenate([self.verts, self.tris.ravel()]))
-        self._ref = None  # the surface's positions when the pair list was made
-        self.rebuilds = 0  # pair lists made so far
+        # the surface's positions when the fine and the coarse pair lists were made
+        self._ref = self._coarse_ref = None
+        self._coarse = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        self.rebuilds = 0  # coarse pair lists made so far
         self.active_v = self.active_t = np.zeros(0, np.int64)  # the pairs the sweeps look at
         #: after the last sweep: pairs closer than ``distance``, the deepest
         #: ``-s`` among them (m; -inf: none)
@@ -210,28 +224,45 @@ class TissueContact:
         i = np.minimum(np.searchsorted(self._excluded, key), len(self._excluded) - 1)
         return self._excluded[i] != key
 
-    def near_pairs(self, vert_pos: np.ndarray, slack: float | None = None):
+    def near_pairs(self, vert_pos: np.ndarray, slack: float | None = None, among=None):
         """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth -
-        slack < s < distance + slack``, projection inside the face), not
-        excluded, sorted (``slack`` default :attr:`SLACK`)."""
+        slack < s < distance + slack``, the projection inside the face grown by
+        :attr:`FACE_TOL` or less than ``slack`` outside that), not excluded, sorted (``slack`` default
+        :attr:`SLACK`); with ``among`` (``(cand, tri)``, sorted, none
+        excluded) those of its pairs."""
         pos = np.ascontiguousarray(vert_pos, float)
         slack = self.SLACK if slack is None else float(slack)
+        out, inn = self.distance + slack, self.depth + slack
         if self.backend == "numba":
-            from .kernels import near_contacts
-            return near_contacts(pos, self.verts, self.tris, self.distance + slack,
-                                 self.depth + slack, self._excl_adr, self._excl_tri, self.cell,
-                                 self.BARY_TOL)
-        # the reference: every candidate against every triangle
-        nc, nt = len(self.verts), len(self.tris)
-        cand = np.repeat(np.arange(nc), nt)
-        tri = np.tile(np.arange(nt), nc)
+            from .kernels import near_among, near_contacts
+            if among is None:
+                return near_contacts(pos, self.verts, self.tris, out, inn, self._excl_adr,
+                                     self._excl_tri, self.FACE_TOL, slack)
+            cand, tri = among
+            keep = near_among(pos, np.ascontiguousarray(self.verts[cand]), tri, self.tris, out,
+                              inn, self.FACE_TOL, slack)
+            return cand[keep], tri[keep]
+        # the reference: every candidate against every triangle (or the pairs given)
+        if among is None:
+            nc, nt = len(self.verts), len(self.tris)
+            cand = np.repeat(np.arange(nc), nt)
+            tri = np.tile(np.arange(nt), nc)
+            free = self._free(cand * nt + tri)
+            cand, tri = cand[free], tri[free]
+        else:
+            cand, tri = among
         s, bary, _ = _pair_geometry(pos, self.verts[cand], self.tris[tri])
-        near = ((s < self.distance + slack) & (s > -self.depth - slack)
-                & (bary[:, 1:].min(axis=1) >= -self.BARY_TOL)
-                & (1.0 - bary[:, 1] - bary[:, 2] >= -self.BARY_TOL))
-        key = cand[near] * nt + tri[near]
-        key = np.sort(key[self._free(key)])
-        return key // nt, key % nt
+        # the projection at most ``slack`` outside the face grown by FACE_TOL: ``w_i
+        # >= -FACE_TOL - slack / h_i``, ``h_i = 2 A / l_i`` the height onto the
+        # edge opposite corner i
+        c = pos[self.tris[tri]]
+        twice_area = np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+        edge = np.linalg.norm(c[:, [2, 0, 1]] - c[:, [1, 2, 0]], axis=2)  # opposite a, b, c
+        with np.errstate(invalid="ignore"):
+            near = ((s < out) & (s > -inn) & (twice_area > 0)
+                    & ((bary + self.FACE_TOL) * twice_area[:, None] >= -slack * edge)
+                    .all(axis=1))
+        return cand[near], tri[near]
 
     def penetration(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(ncand,)`` how deep each candidate lies inside another part of the
@@ -262,22 +293,38 @@ class TissueContact:
         return np.where(inside, -side, 0.0)
 
     def begin(self, vert_pos: np.ndarray) -> None:
-        """Before a step's sweeps: the pairs the sweeps look at, :meth:`near_pairs`
-        with a slack of :attr:`MARGIN`, kept over the steps until a surface
-        vertex has moved half of it (then a pair found anew cannot have come
-        from farther than the slack)."""
+        """Before a step's sweeps: the pairs the sweeps look at (Verlet lists on
+        two levels). A coarse list, :meth:`near_pairs` with a slack of
+        :attr:`COARSE`, is kept over the steps until a surface vertex has moved
+        half of it since it was made (then a pair found anew cannot have come
+        from farther than that slack); the fine list the sweeps test, its pairs
+        near with a slack of :attr:`MARGIN`, is cut from it the same way. The
+        sweeps see the same pairs violating whatever the two slacks (the runs
+        agree bit for bit); the slacks set only how often the lists are made."""
         pos = np.ascontiguousarray(vert_pos, float)
-        if self._ref is not None:
-            moved = pos[self._involved] - self._ref
-            if np.einsum("ij,ij->i", moved, moved).max() < (0.5 * self.MARGIN) ** 2:
-                return self._fresh_multipliers()
-        cand, tri = self.near_pairs(pos, self.MARGIN)
-        self.active_v = np.ascontiguousarray(self.verts[cand])
-        self.active_t = np.ascontiguousarray(tri)
-        self._ref = pos[self._involved].copy()
-        self.rebuilds += 1
-        self._count = np.zeros(len(pos), np.int64)
-        self._scratch = np.zeros((len(self.active_v), 8))  # column 7: the multipliers
+        surface = pos[self._involved]
+        if self._moved(surface, self._ref, self.MARGIN):
+            if self._moved(surface, self._coarse_ref, self.COARSE):
+                self._coarse = self.near_pairs(pos, self.COARSE)
+                self._coarse_ref = surface
+                self.rebuilds += 1
+            cand, tri = self.near_pairs(pos, self.MARGIN, among=self._coarse)
+            self.active_v = np.ascontiguousarray(self.verts[cand])
+            self.active_t = np.ascontiguousarray(tri)
+            self._ref = surface
+            self._count = np.zeros(len(pos), np.int64)
+            self._scratch = np.zeros((len(self.active_v), 8))  # column 7: the multipliers
+        else:
+            self._fresh_multipliers()
+
+    @staticmethod
+    def _moved(surface: np.ndarray, ref, slack: float) -> bool:
+        """Whether some surface vertex has moved half of ``slack`` since ``ref``
+        (None: no list yet)."""
+        if ref is None:
+            return True
+        d = surface - ref
+        return bool(np.einsum("ij,ij->i", d, d).max() >= (0.5 * slack) ** 2)
 
     def _fresh_multipliers(self) -> None:
         self._scratch[:, 7] = 0.0
@@ -289,12 +336,13 @@ class TissueContact:
         if self.backend == "numba":
             from .kernels import project_contacts
             project_contacts(vert_pos, inv_mass, self.active_v, self.active_t, self.tris,
-                             self.distance, self.depth, self.compliance, self._count,
-                             self._scratch, impulse, stat)
+                             self.distance, self.depth, self.FACE_TOL, self.max_push,
+                             self.compliance, self._count, self._scratch, impulse, stat)
         else:
             lam = self._scratch[:, 7].copy()
             _project_contacts_numpy(vert_pos, inv_mass, self.active_v, self.tris[self.active_t],
-                                    self.distance, self.depth, self.compliance, lam, impulse, stat)
+                                    self.distance, self.depth, self.FACE_TOL, self.max_push,
+                                    self.compliance, lam, impulse, stat)
             self._scratch[:, 7] = lam
         self.touching, self.deepest = int(stat[0]), float(stat[1])
 
@@ -318,8 +366,8 @@ def _pair_geometry(pos, pair_v, corners):
     return s, np.stack([1.0 - wb - wc, wb, wc], axis=1), n
 
 
-def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, compliance, lam,
-                            impulse, stat):
+def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, face_tol,
+                            max_push, compliance, lam, impulse, stat):
     """:meth:`TissueContact.sweep`'s numpy reference (of
     :func:`hybrid.elastic.kernels.project_contacts`); ``lam (npair,)`` the
     multipliers so far this step, updated."""
@@ -330,7 +378,7 @@ def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, com
     coef = np.concatenate([np.ones((len(s), 1)), -bary], axis=1)  # dC/dx_i = coef_i n
     w = inv_mass[ends]
     denom = np.einsum("ij,ij->i", coef * coef, w)
-    on = ((s < distance) & (s > -depth) & (bary >= 0).all(axis=1) & (denom > 0)
+    on = ((s < distance) & (s > -depth) & (bary >= -face_tol).all(axis=1) & (denom > 0)
           & np.isfinite(s))
     if not on.any():
         return
@@ -340,6 +388,7 @@ def _project_contacts_numpy(pos, inv_mass, pair_v, corners, distance, depth, com
     most = np.where(free, count[ends], 0).max(axis=1)
     alpha = compliance * denom[on]
     dl = (-(s[on] - distance) - alpha * lam[on]) / (denom[on] + alpha) / most
+    dl = np.minimum(dl, np.maximum(max_push / denom[on] - lam[on], 0.0))
     lam[on] += dl
     push = (coef * dl[:, None])[:, :, None] * n[on][:, None, :]  # (non, 4, 3): g_i dl
     ends, w, push = ends.ravel(), w.ravel(), push.reshape(-1, 3)
@@ -374,9 +423,9 @@ class FieldContact:
     ``distance`` is kept only as far out as it was (``phi_rest``; the fat's
     inner side lies on its bone), and one deeper inside than ``exclude`` at
     rest is left out of that field (the anatomy's own overlap, which the cells
-    hold as it is). :meth:`begin` lists, for the step, the pairs whose
-    candidate lies inside the field's grid (its margin is wider than
-    ``distance``; outside it, the candidate is clear) and near the surface.
+    hold as it is). :meth:`begin` keeps a list of the pairs near the surface
+    over the projections (a Verlet list, made anew only when a pair left out
+    may have come near: rarely, as the fat moves little in its bones' frames).
 
     Args:
         fields: the bodies' :class:`~hybrid.elastic.distance.DistanceField`,
@@ -389,6 +438,8 @@ class FieldContact:
 
     #: m, how much farther out than its keeping distance a pair is still swept
     SLACK = 0.01
+    #: m, the pair list's slack over the projections (:meth:`begin`)
+    MARGIN = 0.01
 
     def __init__(self, fields, rest_origin, vert_rest, verts, distance: float = 0.003,
                  exclude: float = 0.005, frequency: float = 2000.0, dt: float = 1e-3,
@@ -425,10 +476,13 @@ class FieldContact:
         #: ``(ncand, nfield)`` which pairs may touch, and how far out each is kept, m
         self.free = np.ascontiguousarray(phi > -self.exclude)
         self.keep = np.minimum(self.distance, phi)
+        self._clearance = np.array([f.clearance for f in self.fields], float)
         self.pair_v = self.pair_f = np.zeros(0, np.int64)
         self.pair_d = np.zeros(0)
         self.reaction = np.zeros((0, 3))
         self._lam = np.zeros(0)
+        self._local = None  # the candidates in the fields' frames when the list was made
+        self.rebuilds = 0  # pair lists made so far
         #: after the last sweep: pairs closer than ``distance``, the deepest ``-phi`` (m)
         self.touching, self.deepest = 0, -np.inf
 
@@ -439,38 +493,96 @@ class FieldContact:
         self.pose[:, :3] = rot
         self.pose[:, 3] = self.rest_origin - np.einsum("fji,fj->fi", rot, np.asarray(origin, float))
 
+    def place_ahead(self, poses, bodies, ahead: float) -> None:
+        """Pose the fields ``ahead`` s past their bodies' ``poses`` (``(rot, origin,
+        omega, vel)``, every body's, world): each body turned on by its angular
+        velocity, moved on by its velocity; ``bodies (nfield,)`` each field's."""
+        rot, origin, omega, vel = (np.ascontiguousarray(a, float) for a in poses)
+        if self.backend == "numba":
+            from .kernels import pose_ahead
+            pose_ahead(rot, origin, omega, vel, bodies, float(ahead), self.rest_origin, self.pose)
+            return
+        from .rotation import rodrigues
+        self.place(rodrigues(ahead * omega[bodies]) @ rot[bodies],
+                   origin[bodies] + ahead * vel[bodies])
+
     def local(self, points, field: int) -> np.ndarray:
         """``(n, 3)`` world ``points`` in field ``field``'s frame."""
         return np.asarray(points, float) @ self.pose[field, :3] + self.pose[field, 3]
 
     def begin(self, vert_pos: np.ndarray) -> None:
-        """Before a projection's sweeps: the pairs (candidate, field) whose
-        candidate lies inside the field's grid less than :attr:`SLACK` farther
-        out than it is kept (no sweep moves a vertex that far), their
-        multipliers and reactions zeroed."""
+        """Before a projection's sweeps: the pairs swept, those whose candidate
+        lies less than :attr:`SLACK` farther out than it is kept (``phi <
+        keep + SLACK``; no sweep moves a vertex that far), their multipliers
+        and reactions zeroed.
+
+        They are cut from a Verlet list kept over the projections: the pairs
+        less than :attr:`SLACK` + :attr:`MARGIN` farther out (outside a
+        field's grid ``phi`` taken as the field's :attr:`clearance
+        <hybrid.elastic.distance.DistanceField.clearance>`), made anew only
+        when a pair left out may have come within :attr:`SLACK`: when one's
+        move in its field's frame since then reaches its ``phi - keep -
+        SLACK`` then (numba, :func:`hybrid.elastic.kernels.field_list_holds`).
+        The sweeps see the same pairs whatever :attr:`MARGIN` (the runs agree
+        bit for bit); it sets only how often the list is made."""
+        pos = np.ascontiguousarray(vert_pos, float)
+        if not self._list_holds(pos):
+            self._make_list(pos)
+        # the projection's pairs: those of the list now within SLACK
+        lv, lf, ld = self._listed
         if self.backend == "numba":
-            from .kernels import field_pairs
-            cand, field = field_pairs(np.ascontiguousarray(vert_pos, float), self.verts,
-                                      self.free, self.keep, self.pose, self._values, self._grid,
-                                      self._shape, self._offset, self.SLACK)
+            from .kernels import field_near
+            near = field_near(pos, lv, lf, self.pose, self._values, self._grid, self._shape,
+                              self._offset, ld, self.SLACK)
         else:
-            pos = np.asarray(vert_pos, float)[self.verts]
-            cand, field = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-            for f, fl in enumerate(self.fields):  # a handful of bones
-                y = self.local(pos, f)
-                near = np.flatnonzero(self.free[:, f] & fl.contains(y))
-                if len(near):
-                    near = near[fl.sample(y[near])[0] < self.keep[near, f] + self.SLACK]
-                cand.append(near)
-                field.append(np.full(len(near), f, np.int64))
-            cand, field = np.concatenate(cand), np.concatenate(field)
-        self.pair_v = np.ascontiguousarray(self.verts[cand])
-        self.pair_f = np.ascontiguousarray(field)
-        self.pair_d = np.ascontiguousarray(self.keep[cand, field])
+            near = np.zeros(len(lv), bool)
+            for f, field in enumerate(self.fields):  # a handful of bones
+                on = np.flatnonzero(lf == f)
+                near[on] = field.sample(self.local(pos[lv[on]], f))[0] < ld[on] + self.SLACK
+        self.pair_v, self.pair_f, self.pair_d = (np.ascontiguousarray(a[near])
+                                                 for a in self._listed)
         self.reaction = np.zeros((len(self.pair_v), 3))
         self._lam = np.zeros(len(self.pair_v))
         self._scratch = np.zeros((len(self.pair_v), 4))
-        self._count = np.zeros(len(vert_pos), np.int64)
+
+    def _make_list(self, pos: np.ndarray) -> None:
+        nc, nf = len(self.verts), len(self.fields)
+        gap, local = np.empty((nc, nf)), np.empty((nc, nf, 3))
+        if self.backend == "numba":
+            from .kernels import field_gaps
+            field_gaps(pos, self.verts, self.free, self.keep, self.pose, self._values,
+                       self._grid, self._shape, self._offset, self._clearance, gap, local)
+        else:
+            x = pos[self.verts]
+            for f, fl in enumerate(self.fields):  # a handful of bones
+                local[:, f] = y = self.local(x, f)
+                phi = np.full(nc, self._clearance[f])
+                inside = fl.contains(y)
+                if inside.any():
+                    phi[inside] = fl.sample(y[inside])[0]
+                gap[:, f] = np.where(self.free[:, f], phi - self.keep[:, f], np.inf)
+        gap -= self.SLACK
+        listed = gap < self.MARGIN
+        field, cand = np.nonzero(listed.T)  # field by field, candidates in order
+        #: the list: its pairs' vertices, fields and keeping distances
+        self._listed = (self.verts[cand], field, self.keep[cand, field])
+        self._count = np.zeros(len(pos), np.int64)
+        # for the list's check: the left-out pairs' gaps, where their candidates were
+        self._gap = np.ascontiguousarray(np.where(listed, np.inf, gap))
+        self._local = local
+        self.rebuilds += 1
+
+    def _list_holds(self, pos: np.ndarray) -> bool:
+        """Whether no pair left out of the list can have come within :attr:`SLACK`."""
+        if self._local is None:
+            return False
+        if self.backend == "numba":
+            from .kernels import field_list_holds
+            return bool(field_list_holds(pos, self.verts, self.pose, self._local, self._gap))
+        x = pos[self.verts]
+        moved = np.stack([np.linalg.norm(self.local(x, f) - self._local[:, f], axis=1)
+                          for f in range(len(self.fields))], axis=1)
+        return bool((moved < self._gap).all())
 
     def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
         """One Jacobi pass over the pairs, in place on ``vert_pos``; ``impulse``

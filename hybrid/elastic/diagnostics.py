@@ -57,7 +57,12 @@ class DivergenceError(RuntimeError):
         msg += f": {detail}"
         if hint:
             msg += f". {hint}"
+        self._args = (reason, self.step, self.time, detail, self.cells, self.verts, hint)
         super().__init__(msg)
+
+    def __reduce__(self):
+        # its own arguments, so a run in a worker process reports it whole
+        return type(self), self._args
 
 
 @dataclasses.dataclass(frozen=True)

@@ -107,6 +107,17 @@ class DistanceField:
         sign = np.where(shell.ravel(), np.where(side < 0, -1.0, 1.0), np.where(outside, 1.0, -1.0))
         return cls(lo, float(spacing), np.ascontiguousarray((sign * d).reshape(n)))
 
+    @property
+    def clearance(self) -> float:
+        """m: how far from the surface every point outside the grid is, at
+        least (a point outside is farther from the surface than where its
+        nearest surface point's segment crosses the border; that crossing is
+        within 0.71 spacings of a border node, and the distance's slope is 1:
+        the least value on the border less a spacing)."""
+        v = self.values
+        return float(min(v[0].min(), v[-1].min(), v[:, 0].min(), v[:, -1].min(),
+                         v[:, :, 0].min(), v[:, :, -1].min())) - self.spacing
+
     def contains(self, points) -> np.ndarray:
         """``(n,)`` whether each point (field frame) lies inside the grid."""
         p = np.asarray(points, float)

@@ -538,7 +538,9 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
     ``impulse[v] += g_i dl`` on every vertex (m times the displacement on free
     ones, the reaction on kinematic ones). A cell within ``tol`` of its volume
-    (relative) is left as it is. ``omega``: the over-relaxation, ``dl`` times
+    (relative) is left as it is (and not looked at again until one of its
+    vertices moves), and once a sweep leaves every cell so the rest are
+    skipped (they would change nothing). ``omega``: the over-relaxation, ``dl`` times
     it (1: plain Gauss-Seidel), for cells within ``relax_below`` of their
     volume (relative; the others plain)."""
     nmax = 1
@@ -547,11 +549,24 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     loc = np.empty((nmax, 3))  # the cell's vertices about its centroid
     grad = np.empty((nmax, 3))  # six times dV/dx_i
     w = np.empty(nmax)
+    # with tol: when each vertex last moved and each cell was last found within
+    # tol (a count of the updates): a cell none of whose vertices moved since
+    # needs no second look
+    clock = 0
+    moved_at = np.zeros(pos.shape[0], np.int64)
+    checked_at = np.full(cells.shape[0], -1, np.int64)
     for _ in range(iterations):
+        moved = False
         for j in range(cells.shape[0]):
             c = cells[j]
             s0 = cell_adr[c]
             n = cell_nvert[c]
+            if tol > 0.0 and checked_at[j] >= 0:
+                latest = 0
+                for i in range(n):
+                    latest = max(latest, moved_at[slot_vert[s0 + i]])
+                if latest <= checked_at[j]:
+                    continue
             _gather_centred(pos, slot_vert, s0, n, loc)
             if tol > 0.0:  # the volume alone first: a cell within tol needs no update
                 six = 0.0
@@ -561,6 +576,7 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                             + loc[a0, 1] * (loc[a1, 2] * loc[a2, 0] - loc[a1, 0] * loc[a2, 2])
                             + loc[a0, 2] * (loc[a1, 0] * loc[a2, 1] - loc[a1, 1] * loc[a2, 0]))
                 if abs(six / 6.0 - v0[j]) <= tol * v0[j]:
+                    checked_at[j] = clock
                     continue
             for i in range(n):
                 w[i] = inv_mass[slot_vert[s0 + i]]
@@ -575,12 +591,18 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             off = six / 6.0 - v0[j]
             w_c = omega if abs(off) < relax_below * v0[j] else 1.0
             dl6 = -6.0 * w_c * off / denom
+            moved = True
+            clock += 1
             for i in range(n):
                 v = slot_vert[s0 + i]
+                if w[i] != 0.0:
+                    moved_at[v] = clock
                 for d in range(3):
                     gd = grad[i, d] * dl6
                     pos[v, d] += w[i] * gd
                     impulse[v, d] += gd
+        if not moved:  # every cell within tol: the sweeps left would change nothing
+            break
 
 
 def _triangle_frame(pos, ia, ib, ic):
@@ -618,87 +640,112 @@ def _on_triangle(rx, ry, rz, f):
     return s, 1.0 - wb - wc, wb, wc
 
 
-def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, cell, bary_tol):
+def _edge_lengths(f):
+    """``(l_a, l_b, l_c)``: the lengths of the edges opposite each corner of the
+    triangle whose :func:`_triangle_frame` is ``f``."""
+    return (np.sqrt((f[3] - f[0]) ** 2 + (f[4] - f[1]) ** 2 + (f[5] - f[2]) ** 2),
+            np.sqrt(f[3] ** 2 + f[4] ** 2 + f[5] ** 2),
+            np.sqrt(f[0] ** 2 + f[1] ** 2 + f[2] ** 2))
+
+
+def _near_triangle(rx, ry, rz, f, lengths, reach_out, reach_in, face_tol, edge_tol):
+    """Whether a point at ``r`` from the triangle's first corner lies ``-reach_in
+    < s < reach_out`` off it with its projection inside the face grown by
+    ``face_tol`` (barycentric) or less than ``edge_tol`` m outside that
+    (``w_i >= -face_tol - edge_tol / h_i``, ``h_i = 2 A / l_i`` the height
+    onto the edge opposite corner ``i``; ``f``: :func:`_triangle_frame`,
+    ``lengths``: :func:`_edge_lengths`)."""
+    s, wa, wb, wc = _on_triangle(rx, ry, rz, f)
+    nn = f[9]
+    return (s < reach_out and s > -reach_in and (wa + face_tol) * nn >= -edge_tol * lengths[0]
+            and (wb + face_tol) * nn >= -edge_tol * lengths[1]
+            and (wc + face_tol) * nn >= -edge_tol * lengths[2])
+
+
+def _near_among(pos, pair_v, pair_t, tris, reach_out, reach_in, face_tol, edge_tol):
+    """``(npair,)`` bool: which of the pairs (vertex ``pair_v``, triangle
+    ``tris[pair_t]``) are near (:func:`_near_triangle`; a degenerate triangle
+    is not): the fine list :meth:`hybrid.elastic.contact.TissueContact.begin`
+    cuts from its coarse one."""
+    out = np.zeros(pair_v.shape[0], np.bool_)
+    for p in range(pair_v.shape[0]):
+        v, t = pair_v[p], pair_t[p]
+        ia, ib, ic = tris[t, 0], tris[t, 1], tris[t, 2]
+        frame = _triangle_frame(pos, ia, ib, ic)
+        if frame[9] > 0.0:
+            out[p] = _near_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
+                                    pos[v, 2] - pos[ia, 2], frame, _edge_lengths(frame),
+                                    reach_out, reach_in, face_tol, edge_tol)
+    return out
+
+
+def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, face_tol,
+                   edge_tol):
     """:class:`hybrid.elastic.contact.TissueContact`'s broad and near phase in one
-    pass: the candidates ``verts`` hashed into a uniform grid of ``cell`` m
-    (a table twice their count; each entry keeps its cell's packed key and its
-    position, in table order, so a lookup reads one run of memory), each
-    triangle's box grown by the reach looked up, and the pairs kept whose
-    vertex lies ``-reach_in < s < reach_out`` off the triangle with its
-    projection inside (barycentric >= ``-bary_tol``) and whose triangle is not
-    among the candidate's excluded ones (``excl_tri[excl_adr[i]:excl_adr[i +
-    1]]``, sorted). Returns the pairs' ``(cand, tri)`` sorted (the numpy
-    reference finds the same)."""
+    pass (sort and sweep): the candidates ``verts`` sorted along the axis on
+    which they spread most (the limb's), each triangle's box grown by the
+    reach cut out of that order by two binary searches and its candidates
+    tested against the box's other two sides; of those, the pairs kept that
+    are near (:func:`_near_triangle`) and whose triangle is not among the candidate's
+    excluded ones (``excl_tri[excl_adr[i]:excl_adr[i + 1]]``, sorted).
+    Returns the pairs' ``(cand, tri)`` sorted (the numpy reference finds the
+    same)."""
     nv = verts.shape[0]
     ntri = tris.shape[0]
-    size = 1
-    while size < 2 * nv:
-        size *= 2
-    off = 1 << 20  # cell coordinates made positive, 21 bits each in the packed key
-    key = np.empty(nv, np.int64)
-    slot = np.empty(nv, np.int64)
-    head = np.zeros(size + 1, np.int64)
+    if nv == 0 or ntri == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    ax, spread = 0, -1.0
+    for d in range(3):
+        lo, hi = np.inf, -np.inf
+        for i in range(nv):
+            lo, hi = min(lo, pos[verts[i], d]), max(hi, pos[verts[i], d])
+        if hi - lo > spread:
+            ax, spread = d, hi - lo
+    o1, o2 = (ax + 1) % 3, (ax + 2) % 3
+    along = np.empty(nv)
     for i in range(nv):
-        v = verts[i]
-        gx = int(np.floor(pos[v, 0] / cell))
-        gy = int(np.floor(pos[v, 1] / cell))
-        gz = int(np.floor(pos[v, 2] / cell))
-        key[i] = ((gx + off) << 42) | ((gy + off) << 21) | (gz + off)
-        slot[i] = ((gx * 73856093) ^ (gy * 19349663) ^ (gz * 83492791)) & (size - 1)
-        head[slot[i] + 1] += 1
-    for k in range(size):
-        head[k + 1] += head[k]
-    fill = head[:size].copy()
-    e_cand = np.empty(nv, np.int64)  # table order: candidate, packed cell, position
-    e_key = np.empty(nv, np.int64)
-    e_pos = np.empty((nv, 3))
-    for i in range(nv):
-        j = fill[slot[i]]
-        fill[slot[i]] += 1
-        e_cand[j] = i
-        e_key[j] = key[i]
-        for d in range(3):
-            e_pos[j, d] = pos[verts[i], d]
+        along[i] = pos[verts[i], ax]
+    order = np.argsort(along)
+    s_key = along[order]
+    s1, s2 = np.empty(nv), np.empty(nv)  # the other two coordinates, in sorted order
+    for j in range(nv):
+        s1[j], s2[j] = pos[verts[order[j]], o1], pos[verts[order[j]], o2]
     reach = max(reach_out, reach_in)
     keys = []
+    hit = np.empty(nv, np.int64)
     for t in range(ntri):
         ia, ib, ic = tris[t, 0], tris[t, 1], tris[t, 2]
-        bx0 = min(pos[ia, 0], min(pos[ib, 0], pos[ic, 0])) - reach
-        by0 = min(pos[ia, 1], min(pos[ib, 1], pos[ic, 1])) - reach
-        bz0 = min(pos[ia, 2], min(pos[ib, 2], pos[ic, 2])) - reach
-        bx1 = max(pos[ia, 0], max(pos[ib, 0], pos[ic, 0])) + reach
-        by1 = max(pos[ia, 1], max(pos[ib, 1], pos[ic, 1])) + reach
-        bz1 = max(pos[ia, 2], max(pos[ib, 2], pos[ic, 2])) + reach
         frame = _triangle_frame(pos, ia, ib, ic)
         if not frame[9] > 0.0:
             continue
-        for gx in range(int(np.floor(bx0 / cell)), int(np.floor(bx1 / cell)) + 1):
-            for gy in range(int(np.floor(by0 / cell)), int(np.floor(by1 / cell)) + 1):
-                for gz in range(int(np.floor(bz0 / cell)), int(np.floor(bz1 / cell)) + 1):
-                    h = ((gx * 73856093) ^ (gy * 19349663) ^ (gz * 83492791)) & (size - 1)
-                    want = ((gx + off) << 42) | ((gy + off) << 21) | (gz + off)
-                    for j in range(head[h], head[h + 1]):
-                        if e_key[j] != want:
-                            continue
-                        px, py, pz = e_pos[j, 0], e_pos[j, 1], e_pos[j, 2]
-                        if not (bx0 <= px <= bx1 and by0 <= py <= by1 and bz0 <= pz <= bz1):
-                            continue
-                        s, wa, wb, wc = _on_triangle(px - pos[ia, 0], py - pos[ia, 1],
-                                                     pz - pos[ia, 2], frame)
-                        if not (s < reach_out and s > -reach_in and wa >= -bary_tol
-                                and wb >= -bary_tol and wc >= -bary_tol):
-                            continue
-                        i = e_cand[j]
-                        lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
-                        while lo_e < hi_e:  # binary search of the candidate's row
-                            mid = (lo_e + hi_e) // 2
-                            if excl_tri[mid] < t:
-                                lo_e = mid + 1
-                            else:
-                                hi_e = mid
-                        if lo_e < excl_adr[i + 1] and excl_tri[lo_e] == t:
-                            continue
-                        keys.append(i * ntri + t)
+        lengths = _edge_lengths(frame)
+        a0 = min(pos[ia, ax], min(pos[ib, ax], pos[ic, ax])) - reach
+        a1 = max(pos[ia, ax], max(pos[ib, ax], pos[ic, ax])) + reach
+        p0 = min(pos[ia, o1], min(pos[ib, o1], pos[ic, o1])) - reach
+        p1 = max(pos[ia, o1], max(pos[ib, o1], pos[ic, o1])) + reach
+        q0 = min(pos[ia, o2], min(pos[ib, o2], pos[ic, o2])) - reach
+        q1 = max(pos[ia, o2], max(pos[ib, o2], pos[ic, o2])) + reach
+        n = 0  # the slab's candidates inside the box, compacted without a branch
+        for j in range(np.searchsorted(s_key, a0), np.searchsorted(s_key, a1, side="right")):
+            hit[n] = j
+            n += (p0 <= s1[j]) & (s1[j] <= p1) & (q0 <= s2[j]) & (s2[j] <= q1)
+        for m in range(n):
+            i = order[hit[m]]
+            v = verts[i]
+            if not _near_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
+                                  pos[v, 2] - pos[ia, 2], frame, lengths, reach_out,
+                                  reach_in, face_tol, edge_tol):
+                continue
+            lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
+            while lo_e < hi_e:  # binary search of the candidate's row
+                mid = (lo_e + hi_e) // 2
+                if excl_tri[mid] < t:
+                    lo_e = mid + 1
+                else:
+                    hi_e = mid
+            if lo_e < excl_adr[i + 1] and excl_tri[lo_e] == t:
+                continue
+            keys.append(i * ntri + t)
     out = np.empty(len(keys), np.int64)
     for k in range(len(keys)):
         out[k] = keys[k]
@@ -706,13 +753,16 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ce
     return out // ntri, out % ntri
 
 
-def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, compliance, count,
-                      scratch, impulse, stat):
+def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol,
+                      max_push, compliance, count, scratch, impulse, stat):
     """One Jacobi sweep of :class:`hybrid.elastic.contact.TissueContact`'s
     constraints over the pairs ``(pair_v, tris[pair_t])`` (the same formulas and
-    order of sums as its numpy reference): each violating pair's ``dl`` from
+    order of sums as its numpy reference): a pair violates where its vertex
+    lies ``-depth < s < distance`` off the triangle with its projection
+    inside the face, each barycentric weight ``>= -face_tol``; each violating pair's ``dl`` from
     the sweep's start positions, divided by the most pairs one of its free
-    vertices is in, then applied; XPBD with ``compliance`` (``1 / (k h^2)``, per
+    vertices is in, its step's total ``lam`` held to ``max_push / denom`` (the
+    gap it opens, m), then applied; XPBD with ``compliance`` (``1 / (k h^2)``, per
     unit inverse mass), the pairs' multipliers accumulated in ``scratch[:, 7]``
     (zero at a step's first sweep). ``count (nvert,)`` zero on entry and exit,
     ``scratch (npair, 8)``; ``stat`` = (pairs violating, deepest ``-s``)."""
@@ -724,8 +774,8 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, comp
         frame = _triangle_frame(pos, ia, ib, ic)
         s, wa, wb, wc = _on_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
                                      pos[v, 2] - pos[ia, 2], frame)
-        if not (frame[9] > 0.0 and s < distance and s > -depth and wa >= 0.0 and wb >= 0.0
-                and wc >= 0.0):
+        if not (frame[9] > 0.0 and s < distance and s > -depth and wa >= -face_tol
+                and wb >= -face_tol and wc >= -face_tol):
             continue
         nx, ny, nz = frame[6], frame[7], frame[8]
         denom = (inv_mass[v] + wa * wa * inv_mass[ia] + wb * wb * inv_mass[ib]
@@ -751,7 +801,11 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, comp
         for u in ends:
             if inv_mass[u] > 0.0 and count[u] > most:
                 most = count[u]
-        dl = scratch[i, 0] / most
+        ia, ib, ic = ends[1], ends[2], ends[3]
+        wa, wb, wc = scratch[i, 4], scratch[i, 5], scratch[i, 6]
+        denom = (inv_mass[v] + wa * wa * inv_mass[ia] + wb * wb * inv_mass[ib]
+                 + wc * wc * inv_mass[ic])
+        dl = min(scratch[i, 0] / most, max(max_push / denom - scratch[i, 7], 0.0))
         scratch[i, 7] += dl
         for k in range(4):
             u = ends[k]
@@ -858,35 +912,95 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         count[pair_v[p]] = 0
 
 
-def _field_pairs(pos, verts, free, keep, pose, values, grid, shape, offset, slack):
-    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s pairs: ``(index into
-    verts (k,), field (k,))`` field by field, candidates in order, those
-    ``free`` whose position in the field's frame lies inside its grid with
-    ``phi < keep + slack``."""
+def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clearance, gap,
+                local):
+    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s list: ``gap (ncand,
+    nfield)`` each pair's ``phi - keep`` (``phi`` read where the candidate
+    lies inside the field's grid, else the field's ``clearance``; ``inf``
+    where the pair is not ``free``), ``local (ncand, nfield, 3)`` the
+    candidate in the field's frame."""
     nf, nc = free.shape[1], verts.shape[0]
-    out_c = np.empty(nc * nf, np.int64)
-    out_f = np.empty(nc * nf, np.int64)
     y = np.empty(3)
     s = np.empty(4)
-    k = 0
     for f in range(nf):
         h = grid[f, 3]
         for c in range(nc):
             if not free[c, f]:
+                gap[c, f] = np.inf
                 continue
             _to_field(pos, verts[c], pose, f, y)
             inside = True
             for d in range(3):
+                local[c, f, d] = y[d]
                 if not (y[d] >= grid[f, d] and y[d] <= grid[f, d] + h * (shape[f, d] - 1)):
                     inside = False
-            if not inside:
+            if inside:
+                _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+                gap[c, f] = s[0] - keep[c, f]
+            else:
+                gap[c, f] = clearance[f] - keep[c, f]
+
+
+def _pose_ahead(rot, origin, omega, vel, bodies, ahead, rest_origin, pose):
+    """:meth:`hybrid.elastic.contact.FieldContact.place_ahead`: each field's pose
+    ``ahead`` s past its body's (``rot``, ``origin``; turned on by ``omega``
+    (Rodrigues), moved on by ``vel``) into ``pose (nfield, 4, 3)``: rows 0-2
+    the rotation ``R``, row 3 ``rest_origin - R^T o``."""
+    r = np.empty((3, 3))
+    for f in range(bodies.shape[0]):
+        b = bodies[f]
+        wx, wy, wz = omega[b, 0] * ahead, omega[b, 1] * ahead, omega[b, 2] * ahead
+        th = np.sqrt(wx * wx + wy * wy + wz * wz)
+        c, s = np.cos(th), np.sin(th)
+        if th > 0.0:
+            wx, wy, wz = wx / th, wy / th, wz / th
+        k = 1.0 - c
+        r[0, 0], r[0, 1], r[0, 2] = c + k * wx * wx, k * wx * wy - s * wz, k * wx * wz + s * wy
+        r[1, 0], r[1, 1], r[1, 2] = k * wy * wx + s * wz, c + k * wy * wy, k * wy * wz - s * wx
+        r[2, 0], r[2, 1], r[2, 2] = k * wz * wx - s * wy, k * wz * wy + s * wx, c + k * wz * wz
+        for i in range(3):
+            for j in range(3):
+                pose[f, i, j] = r[i, 0] * rot[b, 0, j] + r[i, 1] * rot[b, 1, j] + r[i, 2] * rot[b, 2, j]
+        for i in range(3):
+            t = rest_origin[f, i]
+            for j in range(3):
+                t -= pose[f, j, i] * (origin[b, j] + ahead * vel[b, j])
+            pose[f, 3, i] = t
+
+
+def _field_near(pos, pair_v, pair_f, pose, values, grid, shape, offset, pair_d, slack):
+    """``(npair,)`` bool: which pairs' vertex lies less than ``slack`` farther
+    out than ``pair_d`` (``phi < pair_d + slack``; the field clamped to its
+    grid): the pairs :meth:`hybrid.elastic.contact.FieldContact.begin` cuts
+    from its list for a projection's sweeps."""
+    out = np.zeros(pair_v.shape[0], np.bool_)
+    y = np.empty(3)
+    s = np.empty(4)
+    for p in range(pair_v.shape[0]):
+        f = pair_f[p]
+        _to_field(pos, pair_v[p], pose, f, y)
+        _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+        out[p] = s[0] < pair_d[p] + slack
+    return out
+
+
+def _field_list_holds(pos, verts, pose, local, gap):
+    """Whether :meth:`hybrid.elastic.contact.FieldContact.begin`'s list still
+    holds: for every pair left out of it, the candidate's move in the field's
+    frame since the list was made (from ``local (ncand, nfield, 3)``, where it
+    was then) stays below the pair's ``gap`` (``inf`` for the listed ones)."""
+    nf, nc = gap.shape[1], verts.shape[0]
+    y = np.empty(3)
+    for c in range(nc):
+        for f in range(nf):
+            if gap[c, f] == np.inf:
                 continue
-            _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
-            if s[0] < keep[c, f] + slack:
-                out_c[k] = c
-                out_f[k] = f
-                k += 1
-    return out_c[:k], out_f[:k]
+            _to_field(pos, verts[c], pose, f, y)
+            d2 = ((y[0] - local[c, f, 0]) ** 2 + (y[1] - local[c, f, 1]) ** 2
+                  + (y[2] - local[c, f, 2]) ** 2)
+            if not d2 < gap[c, f] * gap[c, f]:
+                return False
+    return True
 
 
 if _AVAILABLE:
@@ -897,6 +1011,8 @@ if _AVAILABLE:
     _gather_centred = numba.njit(**_options)(_gather_centred)
     _triangle_frame = numba.njit(**_options)(_triangle_frame)
     _on_triangle = numba.njit(**_options)(_on_triangle)
+    _edge_lengths = numba.njit(**_options)(_edge_lengths)
+    _near_triangle = numba.njit(**_options)(_near_triangle)
     _cell_forces_jit = cell_forces = numba.njit(**_options)(_cell_forces)
     _cylinder_forces_jit = cylinder_forces = numba.njit(**_options)(_cylinder_forces)
     _anchor_forces = numba.njit(**_options)(_anchor_forces)
@@ -909,11 +1025,16 @@ if _AVAILABLE:
     project_volumes = numba.njit(**_options)(_project_volumes)
     project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
+    near_among = numba.njit(**_options)(_near_among)
     _to_field = numba.njit(**_options)(_to_field)
     _field_sample = numba.njit(**_options)(_field_sample)
     project_fields = numba.njit(**_options)(_project_fields)
-    field_pairs = numba.njit(**_options)(_field_pairs)
+    field_gaps = numba.njit(**_options)(_field_gaps)
+    field_near = numba.njit(**_options)(_field_near)
+    pose_ahead = numba.njit(**_options)(_pose_ahead)
+    field_list_holds = numba.njit(**_options)(_field_list_holds)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
     rigid_velocities = rigid_points = body_resultants = lu_solve = None
-    project_volumes = project_contacts = near_contacts = project_fields = field_pairs = None
+    project_volumes = project_contacts = near_contacts = near_among = None
+    project_fields = field_gaps = field_near = field_list_holds = pose_ahead = None

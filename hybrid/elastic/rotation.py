@@ -74,6 +74,12 @@ def _rodrigues_t(omega: np.ndarray) -> np.ndarray:
     return rot
 
 
+def rodrigues(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation matrices ``(n, 3, 3)`` from rotation vectors ``(n, 3)`` (axis
+    times angle, rad)."""
+    return np.ascontiguousarray(np.moveaxis(_rodrigues_t(np.asarray(rotvec, float).T), 2, 0))
+
+
 def moment_residual_t(rot_t: np.ndarray, cov_t: np.ndarray) -> np.ndarray:
     """``(3, n)`` vector ``sum_j Q_j x A_j`` (columns j); zero where eq. (3) holds."""
     return (rot_t[_I1] * cov_t[_I2] - rot_t[_I2] * cov_t[_I1]).sum(axis=1)
