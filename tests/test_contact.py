@@ -217,11 +217,12 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
     joint); with the skin's contact (the scene's 6-cm exclusion) none lies
     more than 1 mm inside it (measured 0; the skin-only crease is bimodal, 0 or
-    ~25 mm with the contact's details: README); with the fat kept 1 cm off the bones too, none lies inside a bone
-    (without: 3-4 vertices of the apex row up to 9 mm inside the tibia) and
-    none deeper than 5 mm inside the skin (measured 2 vertices, 4.3 mm; kept
-    3 mm off the bones the apex row sank 20 mm into the fold); every way none
-    inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
+    ~25 mm with the contact's details: README); with the fat kept 1 cm off the
+    bones too, none lies inside a bone (without: 3-4 vertices of the apex row
+    up to 9 mm inside the tibia) and none deeper than 5 mm inside the skin
+    (measured 2 vertices, 4.3 mm; kept 3 mm off the bones the apex row sank 20
+    mm into the fold); every way none inside a muscle, no cell inverted, the
+    fat's J within [0.85, 1.2]."""
     from hybrid.assembly import assemble
     from hybrid.report.crease import held_scene, measure_held
     sm = assemble(held_scene("knee_flexion", 125.0, "off"))

@@ -226,10 +226,10 @@ class TissueContact:
 
     def near_pairs(self, vert_pos: np.ndarray, slack: float | None = None, among=None):
         """``(cand, tri)``: the pairs near contact at ``vert_pos`` (``-depth -
-        slack < s < distance + slack``, the projection inside the face grown by
-        :attr:`FACE_TOL` or less than ``slack`` outside that), not excluded, sorted (``slack`` default
-        :attr:`SLACK`); with ``among`` (``(cand, tri)``, sorted, none
-        excluded) those of its pairs."""
+        slack < s < distance + slack``, the projection inside the face grown
+        by :attr:`FACE_TOL` or less than ``slack`` outside that), not
+        excluded, sorted (``slack`` default :attr:`SLACK`); with ``among``
+        (``(cand, tri)``, sorted, none excluded) those of its pairs."""
         pos = np.ascontiguousarray(vert_pos, float)
         slack = self.SLACK if slack is None else float(slack)
         out, inn = self.distance + slack, self.depth + slack

@@ -960,7 +960,8 @@ def _pose_ahead(rot, origin, omega, vel, bodies, ahead, rest_origin, pose):
         r[2, 0], r[2, 1], r[2, 2] = k * wz * wx - s * wy, k * wz * wy + s * wx, c + k * wz * wz
         for i in range(3):
             for j in range(3):
-                pose[f, i, j] = r[i, 0] * rot[b, 0, j] + r[i, 1] * rot[b, 1, j] + r[i, 2] * rot[b, 2, j]
+                pose[f, i, j] = (r[i, 0] * rot[b, 0, j] + r[i, 1] * rot[b, 1, j]
+                                 + r[i, 2] * rot[b, 2, j])
         for i in range(3):
             t = rest_origin[f, i]
             for j in range(3):

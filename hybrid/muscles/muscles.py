@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.forces import SlotForces
-from ..elastic.geometry import cross_rows
+from ..elastic.geometry import cross_rows, signed_volumes
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .fibres import THETA, FibrePaths, HillParameters
 from .hill import ActivationDynamics
@@ -572,7 +572,4 @@ class MuscleSet:
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""
-        t = self._vol_tri
-        a, b, c = (np.take(vert_pos, t[:, i], axis=0) for i in range(3))
-        six = np.einsum("ij,ij->i", a, cross_rows(b, c))
-        return np.bincount(self._vol_owner, weights=six, minlength=self.nmuscle) / 6.0
+        return signed_volumes(vert_pos, self._vol_tri, self._vol_owner, self.nmuscle)
