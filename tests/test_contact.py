@@ -184,8 +184,8 @@ def _held(angle: float, contact: bool):
 def test_deep_flexion_contact_keeps_skin_off_skin():
     """Driven to 125 deg and held: with contact, no cell inverts, every fat cell
     keeps J in [0.85, 1.2], and far fewer skin vertices lie more than 1 mm below
-    another part of the skin than without (measured: 4 against 32, the
-    deepest 23 mm against 39: the crease's apex row sinking into the fold;
+    another part of the skin than without (measured: 6 against 32, the
+    deepest 16.4 mm against 39: the crease's apex row sinking into the fold;
     see the README)."""
     from hybrid.simulation import SimulatorBase
     from hybrid.solvers import make_simulator
@@ -255,11 +255,11 @@ def test_crease_probe_depth_inside_a_closed_surface():
 
 # -- the bones as obstacles (FieldContact on a DistanceField) ----------------
 
-def _sphere_field(radius=0.03, spacing=0.003):
+def _sphere_field(radius=0.03, spacing=0.003, margin=0.02):
     import trimesh
     from hybrid.elastic.distance import DistanceField
     s = trimesh.creation.icosphere(subdivisions=4, radius=radius)
-    return DistanceField.from_surface(s.vertices[s.faces], spacing, 0.02)
+    return DistanceField.from_surface(s.vertices[s.faces], spacing, margin)
 
 
 def test_distance_field_of_a_sphere_is_its_signed_distance():
@@ -327,6 +327,35 @@ def test_field_contact_pushes_vertices_out_of_a_moved_body(backend):
     np.testing.assert_allclose(impulse[c.pair_v] + c.reaction, 0.0, atol=1e-15)
     np.testing.assert_allclose(impulse * 50.0, p - pos, atol=1e-15)
     assert c.touching == 0 or c.deepest < 0  # the last sweep: none left inside
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_field_contact_list_follows_a_moving_body(backend):
+    """The bones' pair list is kept while the vertices and the body stay put,
+    and made anew when the body moves onto vertices it left out (the check
+    is in the body's frame): vertices 6 cm from a 3-cm sphere's centre (3 cm
+    out, farther than the list's reach), the sphere posed by ``place_ahead``
+    3.5 cm over in 0.1 s: the list is made anew and the sweeps push the
+    vertices it now covers to the contact distance off its new surface."""
+    from hybrid.elastic.contact import FieldContact
+    rng = np.random.default_rng(8)
+    u = rng.normal(size=(60, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    p = 0.06 * u
+    c = FieldContact([_sphere_field(margin=0.05)], np.zeros((1, 3)), p, np.arange(len(p)),
+                     distance=0.003, exclude=0.005, frequency=1e6, dt=1e-3, backend=backend)
+    c.begin(p)
+    c.begin(p)
+    assert c.rebuilds == 1 and len(c._listed[0]) == 0  # all left out
+    zero = np.zeros((1, 3))
+    c.place_ahead((np.eye(3)[None], zero, zero, np.array([[0.35, 0.0, 0.0]])), np.array([0]),
+                  0.1)
+    c.begin(p)
+    assert c.rebuilds == 2 and len(c.pair_v) > 0
+    for _ in range(4):
+        c.sweep(p, np.full(len(p), 50.0), np.zeros_like(p))
+    d = np.linalg.norm(p - [0.035, 0.0, 0.0], axis=1)
+    assert d.min() > 0.033 - 4e-4, d.min()
 
 
 def test_field_contact_keeps_near_vertices_where_they_were():

@@ -117,8 +117,10 @@ def test_storage_round_trip_and_bad_tables(tmp_path):
     write_storage(tmp_path / "a.sto", t, {"x": t ** 2, "/forceset/m/activation": 1 - t})
     t2, cols, header = read_table(tmp_path / "a.sto")
     assert np.allclose(t2, t) and np.allclose(cols["x"], t ** 2) and header["version"] == "1"
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bad = t / 0  # inf and nan, on purpose
     with pytest.raises(ValueError, match="non-finite"):
-        write_storage(tmp_path / "b.sto", t, {"x": t / 0})
+        write_storage(tmp_path / "b.sto", t, {"x": bad})
     (tmp_path / "c.sto").write_text("name\nendheader\ntime\tx\n0\t1\n0.1\tnan\n")
     with pytest.raises(ValueError, match="data row 2: x is not finite"):
         read_table(tmp_path / "c.sto")
