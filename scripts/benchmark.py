@@ -253,7 +253,45 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
             [(4e-3, 1, 24), (2e-3, 1, 24), (2e-3, 1, 12), (1e-3, 1, 6)], full),
     }
     out["largest_stable_duration_s"] = full
+    out["contact_parts"] = _contact_parts(bones)
     return out
+
+
+def _contact_parts(scene, steps: int = 600) -> dict:
+    """Wall ms per step of each part of the tissue contacts in ``scene`` (no
+    results file): each contact's ``begin`` (its pair lists) and ``sweep``s,
+    the bones' posing, and the whole step, the best of 3 runs of ``steps``
+    steps (after 3 to warm up)."""
+    import time
+    from hybrid.solvers import make_simulator
+    best = {}
+    for _ in range(3):
+        sim = make_simulator(scene)
+        spent = {}
+        for contact, label in ((sim.tissue_contact, "skin"), (sim.bone_contact, "bones")):
+            if contact is None:
+                continue
+            names = ("begin", "sweep") + (("place_ahead",) if label == "bones" else ())
+            for name in names:
+                key = f"{label} {name}"
+                spent[key] = 0.0
+
+                def timed(*a, _f=getattr(contact, name), _k=key):
+                    t = time.perf_counter()
+                    r = _f(*a)
+                    spent[_k] += time.perf_counter() - t
+                    return r
+                setattr(contact, name, timed)
+        for _ in range(3):
+            sim.step()
+        spent.update(dict.fromkeys(spent, 0.0))
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step()
+        spent["step"] = time.perf_counter() - t0
+        for k, v in spent.items():
+            best[k] = min(best.get(k, np.inf), 1e3 * v / steps)
+    return best
 
 
 def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
@@ -370,6 +408,9 @@ def main(argv=None) -> int:
                             ("fat_volume_off", "tissue_contact", "tissue_contact_bones"))
         print(f"  the fat's volume and the tissue contact together: {1 - base / full:.0%} of "
               f"a step with both ({1 - base / both:.0%} with the bones' contact too)")
+        parts = knee["contact_parts"]
+        print("  the contacts' parts, ms a step (no results file, best of 3): "
+              + ", ".join(f"{k} {v:.3f}" for k, v in parts.items()))
         print(f"  peak knee {d['peak_knee_deg']:.0f} deg, final {d['final_knee_deg']:.0f} deg "
               f"({d['long_duration']:g} s); peak RSS of the main job in a fresh process: "
               f"{d['peak_rss_short_mb']:.0f} MB for a {d['duration'] / 2:g} s run, "

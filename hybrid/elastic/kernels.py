@@ -820,6 +820,7 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face
             for k in range(3):
                 count[tris[pair_t[i], k]] = 0
 
+
 def _to_field(pos, v, pose, f, y):
     """``y (3,)``: vertex ``v``'s position in field ``f``'s frame, ``R^T x + t``
     (:meth:`hybrid.elastic.contact.FieldContact.local`)."""
