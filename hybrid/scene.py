@@ -160,8 +160,8 @@ class MaterialSettings:
     # deeper inside than contact_bone_exclude at rest is left to the cells. 1 cm
     # stands for the soft tissue round a bone the anatomy lacks (the popliteal
     # fat pad, the tendons): on the knee held at 125 deg the crease's apex then
-    # stays out of the gap between the bones (README, issue 13: 7-12 mm keep the
-    # deepest skin vertex within 4 mm of the skin, 3 mm let it sink 20 mm)
+    # stays out of the gap between the bones (README, issue 13: 9-12 mm keep the
+    # deepest skin vertex within 4.4 mm of the skin; below 9 mm it may sink ~20 mm)
     contact_bones: bool = _f(True, Flag())
     contact_bone_distance: float = _f(0.01, Number(0.0, 0.05, unit="m"))
     contact_bone_spacing: float = _f(0.003, Number(0.0005, 0.02, unit="m"))

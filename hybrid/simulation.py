@@ -501,9 +501,7 @@ class SimulatorBase(abc.ABC):
             wrap_reaction = np.zeros((len(wrap.verts), 3))
         h = self.dt / self.substeps
         bc = self.bone_contact
-        self._field_load = None
-        if bc is not None:
-            field_fm = np.zeros((len(self.sm.body_names), 6))
+        field_loads = []  # per substep: the bone contact's (body, point, force)
         muscles = self.sm.muscles
         # rest shapes for the step, once, at its start time (they change by a
         # factor c^(dt/1 ms) per step: the substeps share them)
@@ -534,10 +532,8 @@ class SimulatorBase(abc.ABC):
             if wrap is not None:
                 wrap_reaction += st.contact_force
             if bc is not None and len(bc.pair_v):  # the bones' share of their contact
-                fb, fx = self._field_body[bc.pair_f], st.vert_pos[bc.pair_v].copy()
-                ff = bc.reaction * (1.0 / (h * h * self.substeps))
-                self._field_load = (fb, fx, ff)
-                field_fm += self._resultants(fb, fx, ff)
+                field_loads.append((self._field_body[bc.pair_f], st.vert_pos[bc.pair_v].copy(),
+                                    bc.reaction * (1.0 / (h * h * self.substeps))))
         load /= self.substeps
         self._constraint_load = constraint / self.substeps
         if along is not None:
@@ -552,8 +548,11 @@ class SimulatorBase(abc.ABC):
         if wrap is not None:
             fm += self._resultants(self._wrap_bodies, st.vert_pos[wrap.verts],
                                    wrap_reaction / self.substeps)
-        if bc is not None:
-            fm += field_fm
+        # the bone contact's loads over the substeps (each substep's share)
+        self._field_load = (tuple(np.concatenate(part) for part in zip(*field_loads))
+                            if field_loads else None)
+        if self._field_load is not None:
+            fm += self._resultants(*self._field_load)
         return fm[:, :3], fm[:, 3:]
 
     def _riding_motion(self, poses, extrapolate: bool):

@@ -24,8 +24,8 @@ normal. Measured on a 3-cm sphere at 3 mm (tests/test_contact.py): within
 plate (the hip bone's wing, 1-2 spacings thick) the grid cannot resolve
 the surface: errors of several mm there.
 Outside the grid the field is not defined: :meth:`DistanceField.contains`
-tells, and callers treat such points as clear of the surface (the margin is
-wider than any contact distance).
+tells, and :attr:`DistanceField.clearance` bounds how far from the surface
+such points are (at least about the grid's margin).
 """
 
 from __future__ import annotations
