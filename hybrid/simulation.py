@@ -214,7 +214,7 @@ class SimulatorBase(abc.ABC):
                                      for h in sm.hinges])
         on_distal = self._vert_joint.any(axis=0)
         fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
-        self._fat_slot_forces = SlotForces(cm, fat_slots)
+        self._fat_slot_forces = SlotForces(cm, fat_slots, self.integrator.backend)
 
     @staticmethod
     def _volume_constraint(sm: SceneModel, contact=None):

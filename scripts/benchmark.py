@@ -187,7 +187,7 @@ def _knee_runs(sc, repeat: int, out_dir: str) -> list[float]:
     return walls
 
 
-def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
+def bench_knee(duration: float = 1.0, repeat: int = 5) -> dict:
     """knee_flexion: wall time per simulated second (the default scene, with its
     results file, best and median of ``repeat`` runs; and with other settings),
     memory over a run, and every integrator's real-time factor at its largest
@@ -254,34 +254,39 @@ def bench_knee(duration: float = 1.0, repeat: int = 3) -> dict:
     }
     out["largest_stable_duration_s"] = full
     out["contact_parts"] = _contact_parts(bones)
+    out["contact_shares"] = _interleaved_shares(
+        muscle_only.with_overrides(duration=full), {"tissue_contact": contact.with_overrides(
+            duration=full), "tissue_contact_bones": bones.with_overrides(duration=full)})
     return out
 
 
 def _contact_parts(scene, steps: int = 600) -> dict:
     """Wall ms per step of each part of the tissue contacts in ``scene`` (no
-    results file): each contact's ``begin`` (its pair lists) and ``sweep``s,
-    the bones' posing, and the whole step, the best of 3 runs of ``steps``
-    steps (after 3 to warm up)."""
+    results file): each contact's ``begin`` (its pair lists), the bones'
+    posing, the whole volume projection (``projection``: the contacts'
+    ``begin``s, the volume sweeps and, one call a stage, the contacts' sweeps
+    after each) and the whole step, the best
+    of 3 runs of ``steps`` steps (after 3 to warm up)."""
     import time
     from hybrid.solvers import make_simulator
     best = {}
     for _ in range(3):
         sim = make_simulator(scene)
         spent = {}
+        timed_parts = [(sim.integrator.volume, "project", "projection")]
         for contact, label in ((sim.tissue_contact, "skin"), (sim.bone_contact, "bones")):
-            if contact is None:
-                continue
-            names = ("begin", "sweep") + (("place_ahead",) if label == "bones" else ())
-            for name in names:
-                key = f"{label} {name}"
-                spent[key] = 0.0
+            if contact is not None:
+                timed_parts += [(contact, name, f"{label} {name}") for name in
+                                ("begin",) + (("place_ahead",) if label == "bones" else ())]
+        for obj, name, key in timed_parts:
+            spent[key] = 0.0
 
-                def timed(*a, _f=getattr(contact, name), _k=key):
-                    t = time.perf_counter()
-                    r = _f(*a)
-                    spent[_k] += time.perf_counter() - t
-                    return r
-                setattr(contact, name, timed)
+            def timed(*a, _f=getattr(obj, name), _k=key):
+                t = time.perf_counter()
+                r = _f(*a)
+                spent[_k] += time.perf_counter() - t
+                return r
+            setattr(obj, name, timed)
         for _ in range(3):
             sim.step()
         spent.update(dict.fromkeys(spent, 0.0))
@@ -292,6 +297,35 @@ def _contact_parts(scene, steps: int = 600) -> dict:
         for k, v in spent.items():
             best[k] = min(best.get(k, np.inf), 1e3 * v / steps)
     return best
+
+
+def _interleaved_shares(base, others: dict, rounds: int = 40, steps: int = 25) -> dict:
+    """What each of ``others`` (name -> scene) adds to a step of ``base``, as
+    a share of its own step (``1 - t_base / t``), measured robustly against
+    the machine's drift: the simulators stepped in turn, ``steps`` steps each
+    per round (no results file), so every round compares them over the same
+    stretch of the motion; the median over ``rounds`` rounds and its
+    quartiles (whole runs' bests differ by +-15-20 % between runs here)."""
+    import time
+    from hybrid.solvers import make_simulator
+    sims = {"base": make_simulator(base)} | {k: make_simulator(v) for k, v in others.items()}
+    for sim in sims.values():
+        for _ in range(5):
+            sim.step()
+    t = {k: [] for k in sims}
+    for _ in range(rounds):
+        for k, sim in sims.items():
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                sim.step()
+            t[k].append(time.perf_counter() - t0)
+    base_t = np.array(t["base"])
+    out = {}
+    for k in others:
+        share = 1.0 - base_t / np.array(t[k])
+        out[k] = {"median": float(np.median(share)), "q1": float(np.percentile(share, 25)),
+                  "q3": float(np.percentile(share, 75))}
+    return out
 
 
 def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
@@ -408,6 +442,10 @@ def main(argv=None) -> int:
                             ("fat_volume_off", "tissue_contact", "tissue_contact_bones"))
         print(f"  the fat's volume and the tissue contact together: {1 - base / full:.0%} of "
               f"a step with both ({1 - base / both:.0%} with the bones' contact too)")
+        for key, r in knee["contact_shares"].items():
+            print(f"  {key} over fat_volume_off, interleaved (40 rounds of 25 steps, the same "
+                  f"stretch of the motion each round): {r['median']:.1%} of a step (median; "
+                  f"quartiles {r['q1']:.1%}-{r['q3']:.1%})")
         parts = knee["contact_parts"]
         print("  the contacts' parts, ms a step (no results file, best of 3): "
               + ", ".join(f"{k} {v:.3f}" for k, v in parts.items()))

@@ -470,3 +470,59 @@ def test_crease_section_cuts_a_box_into_its_outline():
     length = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1).sum()
     assert length == pytest.approx(2 * (0.06 + 0.04))
     assert len(_cut(np.asarray(box.vertices), np.asarray(box.faces), 0.2)) == 0  # misses it
+
+
+def test_one_call_stage_and_dense_exclusion_change_nothing():
+    """Two shortcuts of the numba backend are exact: a volume stage swept with
+    its contacts in one call (:func:`hybrid.elastic.kernels.project_stage`)
+    gives the same run as its sweeps called one by one (knee_flexion with both
+    contacts, 200 steps: positions, the contacts' counts and the bones'
+    reactions to the bit); and the skin's broad phase with its exclusion as a
+    dense mask finds the same pairs as with the sorted rows searched."""
+    if "numba" not in BACKENDS:
+        pytest.skip("numba is not installed")
+    from hybrid.elastic.volume import VolumeConstraint
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sc = load_scene("knee_flexion")
+    sc = dataclasses.replace(sc, materials=dataclasses.replace(
+        sc.materials, tissue_contact=True, contact_bones=True))
+    runs = []
+    for one_call in (True, False):
+        sim = make_simulator(sc)
+        if not one_call:
+            sim.integrator.volume._stage_call = lambda *a: False
+        calls = []
+        stage = VolumeConstraint._stage_call
+
+        def counted(self, *a, _f=stage, _c=calls):
+            done = _f(self, *a)
+            _c.append(done)
+            return done
+        if one_call:
+            sim.integrator.volume._stage_call = counted.__get__(sim.integrator.volume)
+        for _ in range(200):
+            sim.step()
+        tc, bc = sim.tissue_contact, sim.bone_contact
+        runs.append((sim.state.vert_pos.copy(), tc.touching, tc.deepest, bc.touching,
+                     bc.deepest, bc.reaction.copy()))
+        if one_call:
+            assert calls and all(calls)
+    for a, b in zip(*runs):
+        np.testing.assert_array_equal(a, b)
+    assert runs[0][3] > 0  # the bones' contact acted
+    tc = sim.tissue_contact
+    pos = sim.state.vert_pos
+    assert tc._excl_mask.size  # the knee's surface is small enough for the mask
+    dense = tc.near_pairs(pos, tc.COARSE)
+    mask, tc._excl_mask = tc._excl_mask, np.zeros((0, 0), np.bool_)
+    try:
+        searched = tc.near_pairs(pos, tc.COARSE)
+        grown = tc.near_pairs(pos, 0.1)  # a wide slack: many pairs, most excluded ones
+    finally:
+        tc._excl_mask = mask
+    for a, b in zip(dense, searched):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(tc.near_pairs(pos, 0.1), grown):
+        np.testing.assert_array_equal(a, b)
+    assert len(grown[0]) > len(dense[0])

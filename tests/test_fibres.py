@@ -352,3 +352,56 @@ def test_rest_fibre_length_from_the_table(tmp_path):
     assert h.norm_rest[m.names.index("biceps_femoris_short")] == 1.2
     l, _ = h.normalised(m.hill.l_rest, np.zeros(m.nmuscle))
     assert l[m.names.index("biceps_femoris_short")] == pytest.approx(1.2)
+
+
+def test_compiled_path_fibre_force_and_slot_forces_agree_with_numpy():
+    """The numba backend's fibre path (positions, directions, ``dL/dx``,
+    lengths and rates), fibre force (``F0 (a f_L f_V + f_PE)`` and its
+    slopes), spread onto the vertices, and measured slot forces against
+    their numpy references, on the knee scene mid-flexion (its tendons and
+    merged vertices included); the force and the spread to the bit."""
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(load_scene("knee_flexion"))
+    for _ in range(60):
+        sim.step()
+    st, m = sim.state, sim.sm.muscles
+    f = m.fibres
+    assert f.backend == "numba"
+    got = (f.geometry(st.vert_pos, st.vert_vel), f.gradient(st.vert_pos), f.lengths(st.vert_pos))
+    f.backend = "numpy"
+    try:
+        ref = (f.geometry(st.vert_pos, st.vert_vel), f.gradient(st.vert_pos),
+               f.lengths(st.vert_pos))
+        spread_ref = f.vertex_forces(ref[0][2]["g"])
+    finally:
+        f.backend = "numba"
+    for a, b in zip(got[0][:2], ref[0][:2]):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15)
+    assert set(got[0][2]) == set(ref[0][2]) == {"g", "u", "length", "pos", "vel"}
+    for key in got[0][2]:
+        np.testing.assert_allclose(got[0][2][key], ref[0][2][key], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(got[1], ref[1], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(got[2], ref[2], rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(f.vertex_forces(ref[0][2]["g"]), spread_ref)
+    # the fibre force over lengths, rates and activations a run meets and beyond
+    rng = np.random.default_rng(3)
+    n = 500
+    hill = HillParameters(rng.uniform(100, 3000, n), rng.uniform(0.05, 0.2, n),
+                          rng.uniform(0.1, 0.4, n), rng.uniform(0.8, 1.2, n))
+    hill.l_opt[:3] = 0.0  # no optimal length: 1 m stands in, as in the reference
+    length, rate = hill.l_rest * rng.uniform(0.3, 1.8, n), rng.uniform(-3.0, 3.0, n)
+    act = rng.uniform(0.0, 1.0, n)
+    for a, b in zip(hill.evaluate(act, length, rate, "numba"), hill.evaluate(act, length, rate)):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=0)
+    for sf in (m._slot_forces, sim._fat_slot_forces):
+        got_f = sf(st.vert_pos, st.cell_rot, sim.control.slot_rest)
+        kernels, sf._kernels = sf._kernels, None
+        try:
+            ref_f = sf(st.vert_pos, st.cell_rot, sim.control.slot_rest)
+        finally:
+            sf._kernels = kernels
+        assert kernels is not None and len(ref_f) > 100
+        np.testing.assert_allclose(got_f, ref_f, rtol=1e-12, atol=1e-12 * np.abs(ref_f).max())

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import kernels
 from .geometry import closest_on_triangles, solid_angles
 
 
@@ -40,8 +41,7 @@ class CylinderContact:
 
     def __init__(self, point, axis, radius: float, half_length: float, verts, k,
                  backend: str = "auto", _frame=None):
-        from .kernels import resolve_backend
-        self.backend = resolve_backend(backend)
+        self.backend = kernels.resolve_backend(backend)
         #: ``(2, 3)`` the axis' point and unit direction, shared with the subsets
         self._frame = _frame if _frame is not None else np.zeros((2, 3))
         if _frame is None:
@@ -70,10 +70,10 @@ class CylinderContact:
     def forces(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(ncand, 3)`` penalty forces on the candidate vertices at ``vert_pos``, N."""
         if self.backend == "numba":
-            from .kernels import cylinder_forces
             out = np.empty((len(self.verts), 3))
-            cylinder_forces(np.ascontiguousarray(vert_pos, dtype=float), self.verts, self.k,
-                            self.point, self.axis, self.radius, self.half_length, out)
+            kernels.cylinder_forces(np.ascontiguousarray(vert_pos, dtype=float), self.verts,
+                                    self.k, self.point, self.axis, self.radius, self.half_length,
+                                    out)
             return out
         rel = np.take(vert_pos, self.verts, axis=0) - self.point
         along = rel @ self.axis
@@ -169,12 +169,15 @@ class TissueContact:
     #: m, the slacks of the fine and the coarse pair lists kept over steps (:meth:`begin`)
     MARGIN = 0.01
     COARSE = 0.02
+    #: the most candidate-triangle pairs whose exclusion is also kept as a dense
+    #: mask for the broad phase (a byte each: 16 MB; a larger surface searches
+    #: each candidate's sorted row instead, the same pairs found)
+    DENSE_EXCLUSION = 16_000_000
 
     def __init__(self, vert_rest, verts, tris, distance: float = 0.003, exclude: float = 0.04,
                  depth: float = 0.01, frequency: float = 2000.0, dt: float = 1e-3,
                  backend: str = "auto"):
-        from .kernels import resolve_backend
-        self.backend = resolve_backend(backend)
+        self.backend = kernels.resolve_backend(backend)
         self.verts = np.ascontiguousarray(verts, np.int64)
         self.tris = np.ascontiguousarray(tris, np.int64).reshape(-1, 3)
         if not (distance >= 0 and exclude >= 0 and depth > 0 and frequency > 0 and dt > 0):
@@ -190,6 +193,12 @@ class TissueContact:
         nt = len(self.tris)
         self._excl_tri = np.ascontiguousarray(self._excluded % nt)
         self._excl_adr = np.searchsorted(self._excluded, np.arange(len(self.verts) + 1) * nt)
+        # and as a dense mask, where it is small (the broad phase reads it for
+        # every candidate in a triangle's box, most of them its own neighbours)
+        dense = len(self.verts) * nt <= self.DENSE_EXCLUSION
+        self._excl_mask = np.zeros((len(self.verts), nt) if dense else (0, 0), np.bool_)
+        if dense:
+            self._excl_mask.ravel()[self._excluded] = True
         self._involved = np.unique(np.concatenate([self.verts, self.tris.ravel()]))
         # the surface's positions when the fine and the coarse pair lists were made
         self._ref = self._coarse_ref = None
@@ -234,13 +243,12 @@ class TissueContact:
         slack = self.SLACK if slack is None else float(slack)
         out, inn = self.distance + slack, self.depth + slack
         if self.backend == "numba":
-            from .kernels import near_among, near_contacts
             if among is None:
-                return near_contacts(pos, self.verts, self.tris, out, inn, self._excl_adr,
-                                     self._excl_tri, self.FACE_TOL, slack)
+                return kernels.near_contacts(pos, self.verts, self.tris, out, inn, self._excl_adr,
+                                             self._excl_tri, self._excl_mask, self.FACE_TOL, slack)
             cand, tri = among
-            keep = near_among(pos, np.ascontiguousarray(self.verts[cand]), tri, self.tris, out,
-                              inn, self.FACE_TOL, slack)
+            keep = kernels.near_among(pos, np.ascontiguousarray(self.verts[cand]), tri, self.tris,
+                                      out, inn, self.FACE_TOL, slack)
             return cand[keep], tri[keep]
         # the reference: every candidate against every triangle (or the pairs given)
         if among is None:
@@ -302,9 +310,9 @@ class TissueContact:
         sweeps see the same pairs violating whatever the two slacks (the runs
         agree bit for bit); the slacks set only how often the lists are made."""
         pos = np.ascontiguousarray(vert_pos, float)
-        surface = pos[self._involved]
-        if self._moved(surface, self._ref, self.MARGIN):
-            if self._moved(surface, self._coarse_ref, self.COARSE):
+        if self._moved(pos, self._ref, self.MARGIN):
+            surface = pos[self._involved]
+            if self._moved(pos, self._coarse_ref, self.COARSE):
                 self._coarse = self.near_pairs(pos, self.COARSE)
                 self._coarse_ref = surface
                 self.rebuilds += 1
@@ -317,13 +325,14 @@ class TissueContact:
         else:
             self._fresh_multipliers()
 
-    @staticmethod
-    def _moved(surface: np.ndarray, ref, slack: float) -> bool:
+    def _moved(self, pos: np.ndarray, ref, slack: float) -> bool:
         """Whether some surface vertex has moved half of ``slack`` since ``ref``
-        (None: no list yet)."""
+        (its places then; None: no list yet)."""
         if ref is None:
             return True
-        d = surface - ref
+        if self.backend == "numba":
+            return bool(kernels.moved_beyond(pos, self._involved, ref, (0.5 * slack) ** 2))
+        d = pos[self._involved] - ref
         return bool(np.einsum("ij,ij->i", d, d).max() >= (0.5 * slack) ** 2)
 
     def _fresh_multipliers(self) -> None:
@@ -334,10 +343,9 @@ class TissueContact:
         ``impulse`` (``(nvert, 3)``, kg m) gets each move's ``n dl`` terms."""
         stat = np.array([0.0, -np.inf])
         if self.backend == "numba":
-            from .kernels import project_contacts
-            project_contacts(vert_pos, inv_mass, self.active_v, self.active_t, self.tris,
-                             self.distance, self.depth, self.FACE_TOL, self.max_push,
-                             self.compliance, self._count, self._scratch, impulse, stat)
+            kernels.project_contacts(vert_pos, inv_mass, self.active_v, self.active_t, self.tris,
+                                     self.distance, self.depth, self.FACE_TOL, self.max_push,
+                                     self.compliance, self._count, self._scratch, impulse, stat)
         else:
             lam = self._scratch[:, 7].copy()
             _project_contacts_numpy(vert_pos, inv_mass, self.active_v, self.tris[self.active_t],
@@ -345,6 +353,23 @@ class TissueContact:
                                     self.compliance, lam, impulse, stat)
             self._scratch[:, 7] = lam
         self.touching, self.deepest = int(stat[0]), float(stat[1])
+
+    #: the slot of :func:`hybrid.elastic.kernels.project_stage` its sweeps take
+    STAGE_SLOT = "triangles"
+
+    def kernel_args(self) -> tuple:
+        """A projection's sweeps as :func:`hybrid.elastic.kernels.project_stage`
+        runs them (numba backend; after :meth:`begin`): what :meth:`sweep`
+        passes its kernel, the last sweep's counts left for :meth:`took_sweeps`."""
+        self._stat = np.array([0.0, -np.inf])
+        return (self.active_v, self.active_t, self.tris, float(self.distance),
+                float(self.depth), float(self.FACE_TOL), float(self.max_push),
+                float(self.compliance), self._count, self._scratch, self._stat)
+
+    def took_sweeps(self) -> None:
+        """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`
+        and :attr:`deepest` of its last sweep, as :meth:`sweep` leaves them."""
+        self.touching, self.deepest = int(self._stat[0]), float(self._stat[1])
 
 
 def _pair_geometry(pos, pair_v, corners):
@@ -444,8 +469,7 @@ class FieldContact:
     def __init__(self, fields, rest_origin, vert_rest, verts, distance: float = 0.003,
                  exclude: float = 0.005, frequency: float = 2000.0, dt: float = 1e-3,
                  backend: str = "auto"):
-        from .kernels import resolve_backend
-        self.backend = resolve_backend(backend)
+        self.backend = kernels.resolve_backend(backend)
         if not (distance >= 0 and exclude >= 0 and frequency > 0 and dt > 0):
             raise ValueError("field contact: distance and exclude must be >= 0; frequency "
                              "and dt > 0")
@@ -499,8 +523,8 @@ class FieldContact:
         velocity, moved on by its velocity; ``bodies (nfield,)`` each field's."""
         rot, origin, omega, vel = (np.ascontiguousarray(a, float) for a in poses)
         if self.backend == "numba":
-            from .kernels import pose_ahead
-            pose_ahead(rot, origin, omega, vel, bodies, float(ahead), self.rest_origin, self.pose)
+            kernels.pose_ahead(rot, origin, omega, vel, bodies, float(ahead), self.rest_origin,
+                               self.pose)
             return
         from .rotation import rodrigues
         self.place(rodrigues(ahead * omega[bodies]) @ rot[bodies],
@@ -531,9 +555,8 @@ class FieldContact:
         # the projection's pairs: those of the list now within SLACK
         lv, lf, ld = self._listed
         if self.backend == "numba":
-            from .kernels import field_near
-            near = field_near(pos, lv, lf, self.pose, self._values, self._grid, self._shape,
-                              self._offset, ld, self.SLACK)
+            near = kernels.field_near(pos, lv, lf, self.pose, self._values, self._grid,
+                                      self._shape, self._offset, ld, self.SLACK)
         else:
             near = np.zeros(len(lv), bool)
             for f, field in enumerate(self.fields):  # a handful of bones
@@ -549,9 +572,8 @@ class FieldContact:
         nc, nf = len(self.verts), len(self.fields)
         gap, local = np.empty((nc, nf)), np.empty((nc, nf, 3))
         if self.backend == "numba":
-            from .kernels import field_gaps
-            field_gaps(pos, self.verts, self.free, self.keep, self.pose, self._values,
-                       self._grid, self._shape, self._offset, self._clearance, gap, local)
+            kernels.field_gaps(pos, self.verts, self.free, self.keep, self.pose, self._values,
+                               self._grid, self._shape, self._offset, self._clearance, gap, local)
         else:
             x = pos[self.verts]
             for f, fl in enumerate(self.fields):  # a handful of bones
@@ -570,6 +592,12 @@ class FieldContact:
         # for the list's check: the left-out pairs' gaps, where their candidates were
         self._gap = np.ascontiguousarray(np.where(listed, np.inf, gap))
         self._local = local
+        # and for the check's bound: the candidates' and the fields' places then
+        self._world0 = np.ascontiguousarray(pos[self.verts])
+        self._pose0 = self.pose.copy()
+        self._reach = float(np.sqrt(np.einsum("ij,ij->i", self._world0, self._world0)).max(
+            initial=0.0))
+        self._min_gap = self._gap.min(axis=1, initial=np.inf)
         self.rebuilds += 1
 
     def _list_holds(self, pos: np.ndarray) -> bool:
@@ -577,8 +605,9 @@ class FieldContact:
         if self._local is None:
             return False
         if self.backend == "numba":
-            from .kernels import field_list_holds
-            return bool(field_list_holds(pos, self.verts, self.pose, self._local, self._gap))
+            return bool(kernels.field_list_holds(pos, self.verts, self.pose, self._local,
+                                                 self._gap, self._world0, self._pose0, self._reach,
+                                                 self._min_gap))
         x = pos[self.verts]
         moved = np.stack([np.linalg.norm(self.local(x, f) - self._local[:, f], axis=1)
                           for f in range(len(self.fields))], axis=1)
@@ -589,13 +618,30 @@ class FieldContact:
         gets each move's ``n dl`` (kg m), :attr:`reaction` its opposite."""
         stat = np.array([0.0, -np.inf])
         if self.backend == "numba":
-            from .kernels import project_fields
-            project_fields(vert_pos, inv_mass, self.pair_v, self.pair_f, self.pose, self._values,
-                           self._grid, self._shape, self._offset, self.pair_d, self.compliance,
-                           self._lam, self._count, self._scratch, impulse, self.reaction, stat)
+            kernels.project_fields(vert_pos, inv_mass, self.pair_v, self.pair_f, self.pose,
+                                   self._values, self._grid, self._shape, self._offset,
+                                   self.pair_d, self.compliance, self._lam, self._count,
+                                   self._scratch, impulse, self.reaction, stat)
         else:
             self._sweep_numpy(vert_pos, inv_mass, impulse, stat)
         self.touching, self.deepest = int(stat[0]), float(stat[1])
+
+    #: the slot of :func:`hybrid.elastic.kernels.project_stage` its sweeps take
+    STAGE_SLOT = "fields"
+
+    def kernel_args(self) -> tuple:
+        """A projection's sweeps as :func:`hybrid.elastic.kernels.project_stage`
+        runs them (numba backend; after :meth:`begin`): what :meth:`sweep`
+        passes its kernel, the last sweep's counts left for :meth:`took_sweeps`."""
+        self._stat = np.array([0.0, -np.inf])
+        return (self.pair_v, self.pair_f, self.pose, self._values, self._grid, self._shape,
+                self._offset, self.pair_d, float(self.compliance), self._lam, self._count,
+                self._scratch, self.reaction, self._stat)
+
+    def took_sweeps(self) -> None:
+        """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`
+        and :attr:`deepest` of its last sweep, as :meth:`sweep` leaves them."""
+        self.touching, self.deepest = int(self._stat[0]), float(self._stat[1])
 
     def _sweep_numpy(self, vert_pos, inv_mass, impulse, stat) -> None:
         """:meth:`sweep`'s numpy reference (of :func:`hybrid.elastic.kernels.project_fields`)."""

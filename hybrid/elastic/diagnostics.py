@@ -24,6 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import kernels
 from .model import CellModel
 from .state import State
 
@@ -220,9 +221,9 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
         return hint() if hint is not None else _hint(model, integrator, dt)
 
     if backend == "numba" and model.ncell:
-        from .kernels import worst_step_ratio2
-        worst2 = worst_step_ratio2(state.vert_pos, old_pos, model.slot_vert, model.cell_adr,
-                                   model.cell_nvert, model.vert_cell0, model.vert_inv_size2)
+        worst2 = kernels.worst_step_ratio2(state.vert_pos, old_pos, model.slot_vert,
+                                           model.cell_adr, model.cell_nvert, model.vert_cell0,
+                                           model.vert_inv_size2)
         if worst2 <= settings.max_step_ratio**2:
             _check_inverted(model, settings, state, cell_cov, remedy)
             return

@@ -35,6 +35,7 @@ import dataclasses
 import numpy as np
 import scipy.sparse as sp
 
+from . import kernels
 from .model import CellModel
 from .rotation import refine_rotations_t
 
@@ -69,13 +70,12 @@ class ForceEvaluator:
     """
 
     def __init__(self, model: CellModel, backend: str = "auto", rest_index=None):
-        from .kernels import resolve_backend
         self.model = model
         self.rest_index = (np.arange(model.nslot) if rest_index is None
                            else np.ascontiguousarray(rest_index, np.int64))
         self._own_rest = rest_index is None
         self._picked = (None, None)
-        self.backend = resolve_backend(backend)
+        self.backend = kernels.resolve_backend(backend)
         if self.backend == "numba":
             self._init_numba(model)
             return
@@ -99,14 +99,12 @@ class ForceEvaluator:
         self.volume = vt if vt.active else None
 
     def _init_numba(self, model: CellModel) -> None:
-        from .kernels import local_triangles
-        self.local_triangles = local_triangles(model)
+        self.local_triangles = kernels.local_triangles(model)
         self._tri_local, self._tri_adr = self.local_triangles
         self._cells = np.arange(model.ncell)
         self.volume = None
 
     def _evaluate_numba(self, vert_pos, slot_rest, cell_rot, rotation_iterations, goal_only):
-        from .kernels import cell_forces
         m = self.model
         if not self._own_rest:
             slot_rest = slot_rest[self.rest_index]
@@ -114,12 +112,12 @@ class ForceEvaluator:
         rot = np.empty((3, 3, m.ncell))
         cov = np.empty((3, 3, m.ncell))
         # a blown-up state overflows quietly; the step's divergence check names it
-        cell_forces(np.ascontiguousarray(vert_pos, dtype=float), self._cells, m.slot_vert,
-                    m.cell_adr, m.cell_nvert, m.cell_k,
-                    np.ascontiguousarray(slot_rest, dtype=float),
-                    np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
-                    self._tri_local, self._tri_adr, m.cell_kvol, m.cell_volume, bool(goal_only),
-                    force, rot, cov)
+        kernels.cell_forces(np.ascontiguousarray(vert_pos, dtype=float), self._cells, m.slot_vert,
+                            m.cell_adr, m.cell_nvert, m.cell_k,
+                            np.ascontiguousarray(slot_rest, dtype=float),
+                            np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
+                            self._tri_local, self._tri_adr, m.cell_kvol, m.cell_volume,
+                            bool(goal_only), force, rot, cov)
         return CellForces(force, rot, cov)
 
     @staticmethod
@@ -223,11 +221,14 @@ class SlotForces:
 
     Args:
         model: the cell model. slots: the slot ids (any order; the output's).
+        backend: ``numpy``, ``numba`` (:func:`hybrid.elastic.kernels.slot_forces`,
+            the same formula) or ``auto``.
     """
 
-    def __init__(self, model: CellModel, slots):
+    def __init__(self, model: CellModel, slots, backend: str = "auto"):
         self.model = model
         self.slots = np.asarray(slots, np.int64)
+        self._kernels = kernels if kernels.resolve_backend(backend) == "numba" else None
         cells = np.unique(model.slot_cell[self.slots])
         nmax = int(model.cell_nvert[cells].max()) if len(cells) else 1
         self._pad = np.zeros((len(cells), nmax), np.int64)
@@ -242,6 +243,13 @@ class SlotForces:
                  slot_rest: np.ndarray) -> np.ndarray:
         """``(len(slots), 3)`` N at ``vert_pos`` with the rotations ``(3, 3, ncell)``."""
         m, s = self.model, self.slots
+        if self._kernels is not None:
+            out = np.empty((len(s), 3))
+            self._kernels.slot_forces(np.ascontiguousarray(vert_pos, float), s, m.slot_vert,
+                                      m.slot_cell, m.cell_adr, m.cell_nvert, m.slot_k,
+                                      np.ascontiguousarray(slot_rest, float),
+                                      np.ascontiguousarray(cell_rot, float), out)
+            return out
         cen = np.einsum("cv,cvj->cj", self._w, np.take(vert_pos, self._pad, axis=0))
         rel = np.take(vert_pos, m.slot_vert[s], axis=0) - cen[self._cellpos]
         q = cell_rot[:, :, m.slot_cell[s]]  # (3, 3, n)

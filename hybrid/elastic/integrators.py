@@ -57,6 +57,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from . import kernels
 from .contact import CylinderContact
 from .diagnostics import DivergenceCheck, DivergenceError, check_step, stiffness_matrix
 from .forces import ForceEvaluator
@@ -330,10 +331,9 @@ class ProjectiveImplicit(Integrator):
         substitutions with numba, SuperLU's own otherwise)."""
         if self._lu_arrays is None:
             return self._lu.solve(rhs)
-        from .kernels import lu_solve
         rhs = np.ascontiguousarray(rhs, float)
         out = np.empty_like(rhs)
-        lu_solve(*self._lu_arrays, rhs, np.empty_like(rhs), out)
+        kernels.lu_solve(*self._lu_arrays, rhs, np.empty_like(rhs), out)
         return out
 
 
@@ -480,7 +480,6 @@ class MultirateSymplectic(SymplecticEuler):
             c_half=0.0 if c is None else c.half_length)
 
     def _step_numba(self, state: State, control: Control) -> None:
-        from .kernels import multirate_step
         k, m = self._kernel, self.model
         old = state.vert_pos.copy()
         na = 0 if self.anchors is None else self.anchors.n
@@ -494,22 +493,23 @@ class MultirateSymplectic(SymplecticEuler):
         anchor_out = np.empty((na, 3))
         contact_out = np.empty((0 if self.contact is None else len(self.contact.verts), 3))
         force = np.empty_like(old)
-        multirate_step(
-            state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force, k["inv_mass"],
-            self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
-            k["no_damping_vel"] if control.damping_vel is None else
-            np.ascontiguousarray(control.damping_vel, dtype=float),
-            self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
-            m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
-            k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
-            k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
-            np.ascontiguousarray(control.kin_pos, dtype=float),
-            np.ascontiguousarray(control.kin_vel, dtype=float),
-            self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
-            self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
-            self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand, k["fc_verts"],
-            k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"], k["c_half"],
-            anchor_out, contact_out)
+        kernels.multirate_step(state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force,
+                               k["inv_mass"], self._gravity,
+                               np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
+                               k["no_damping_vel"] if control.damping_vel is None else np.ascontiguousarray(control.damping_vel, dtype=float),
+                               self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert,
+                               m.cell_adr, m.cell_nvert, m.cell_k,
+                               np.ascontiguousarray(control.slot_rest, dtype=float),
+                               k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume,
+                               k["slow_cells"], k["fast_cells"], k["fast_verts"], k["drift_verts"],
+                               k["kin"], self._fast_kin,
+                               np.ascontiguousarray(control.kin_pos, dtype=float),
+                               np.ascontiguousarray(control.kin_vel, dtype=float),
+                               self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
+                               self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target,
+                               tvel, self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand,
+                               k["fc_verts"], k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"],
+                               k["c_half"], anchor_out, contact_out)
         self._last_cov = self._cov
         if na:
             state.anchor_force = anchor_out

@@ -307,6 +307,43 @@ def _rigid_velocities(pos, body, vel, omega, origin, out):
         out[v, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
 
 
+def _slot_forces(pos, slots, slot_vert, slot_cell, cell_adr, cell_nvert, slot_k, slot_rest, rot,
+                 out):
+    """:class:`~hybrid.elastic.forces.SlotForces` compiled: ``out[i]`` the
+    force ``k (Q R0 - r)`` on slot ``slots[i]``'s vertex (its cell's centroid
+    found once for a run of slots of one cell)."""
+    last = -1
+    cx = 0.0
+    cy = 0.0
+    cz = 0.0
+    for i in range(slots.shape[0]):
+        s = slots[i]
+        c = slot_cell[s]
+        if c != last:
+            last = c
+            s0, n = cell_adr[c], cell_nvert[c]
+            cx = 0.0
+            cy = 0.0
+            cz = 0.0
+            for j in range(s0, s0 + n):
+                v = slot_vert[j]
+                cx += pos[v, 0]
+                cy += pos[v, 1]
+                cz += pos[v, 2]
+            cx /= n
+            cy /= n
+            cz /= n
+        v = slot_vert[s]
+        r0, r1, r2 = slot_rest[s, 0], slot_rest[s, 1], slot_rest[s, 2]
+        k = slot_k[s]
+        out[i, 0] = k * (rot[0, 0, c] * r0 + rot[0, 1, c] * r1 + rot[0, 2, c] * r2
+                         - (pos[v, 0] - cx))
+        out[i, 1] = k * (rot[1, 0, c] * r0 + rot[1, 1, c] * r1 + rot[1, 2, c] * r2
+                         - (pos[v, 1] - cy))
+        out[i, 2] = k * (rot[2, 0, c] * r0 + rot[2, 1, c] * r1 + rot[2, 2, c] * r2
+                         - (pos[v, 2] - cz))
+
+
 def _rigid_points(body, local, rot, origin, omega, vel, out_x, out_v):
     """:func:`hybrid.elastic.geometry.rigid_points` compiled, into ``out_x``
     and ``out_v``."""
@@ -679,15 +716,16 @@ def _near_among(pos, pair_v, pair_t, tris, reach_out, reach_in, face_tol, edge_t
     return out
 
 
-def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, face_tol,
-                   edge_tol):
+def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, excl_mask,
+                   face_tol, edge_tol):
     """:class:`hybrid.elastic.contact.TissueContact`'s broad and near phase in one
     pass (sort and sweep): the candidates ``verts`` sorted along the axis on
     which they spread most (the limb's), each triangle's box grown by the
     reach cut out of that order by two binary searches and its candidates
     tested against the box's other two sides; of those, the pairs kept that
     are near (:func:`_near_triangle`) and whose triangle is not among the candidate's
-    excluded ones (``excl_tri[excl_adr[i]:excl_adr[i + 1]]``, sorted).
+    excluded ones (``excl_tri[excl_adr[i]:excl_adr[i + 1]]``, sorted; or, where
+    ``excl_mask (ncand, ntri)`` is not empty, where it is set: one read).
     Returns the pairs' ``(cand, tri)`` sorted (the numpy reference finds the
     same)."""
     nv = verts.shape[0]
@@ -711,6 +749,7 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, fa
     for j in range(nv):
         s1[j], s2[j] = pos[verts[order[j]], o1], pos[verts[order[j]], o2]
     reach = max(reach_out, reach_in)
+    dense = excl_mask.shape[0] > 0
     keys = []
     hit = np.empty(nv, np.int64)
     for t in range(ntri):
@@ -731,26 +770,42 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, fa
             n += (p0 <= s1[j]) & (s1[j] <= p1) & (q0 <= s2[j]) & (s2[j] <= q1)
         for m in range(n):
             i = order[hit[m]]
+            if dense:  # most of a box's candidates are the triangle's own neighbours
+                if excl_mask[i, t]:
+                    continue
+            else:
+                lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
+                while lo_e < hi_e:  # binary search of the candidate's row
+                    mid = (lo_e + hi_e) // 2
+                    if excl_tri[mid] < t:
+                        lo_e = mid + 1
+                    else:
+                        hi_e = mid
+                if lo_e < excl_adr[i + 1] and excl_tri[lo_e] == t:
+                    continue
             v = verts[i]
-            if not _near_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
-                                  pos[v, 2] - pos[ia, 2], frame, lengths, reach_out,
-                                  reach_in, face_tol, edge_tol):
-                continue
-            lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
-            while lo_e < hi_e:  # binary search of the candidate's row
-                mid = (lo_e + hi_e) // 2
-                if excl_tri[mid] < t:
-                    lo_e = mid + 1
-                else:
-                    hi_e = mid
-            if lo_e < excl_adr[i + 1] and excl_tri[lo_e] == t:
-                continue
-            keys.append(i * ntri + t)
+            if _near_triangle(pos[v, 0] - pos[ia, 0], pos[v, 1] - pos[ia, 1],
+                              pos[v, 2] - pos[ia, 2], frame, lengths, reach_out, reach_in,
+                              face_tol, edge_tol):
+                keys.append(i * ntri + t)
     out = np.empty(len(keys), np.int64)
     for k in range(len(keys)):
         out[k] = keys[k]
     out.sort()
     return out // ntri, out % ntri
+
+
+def _moved_beyond(pos, idx, ref, limit2):
+    """Whether some vertex ``idx[i]`` has moved from ``ref[i]`` by a squared
+    distance of ``limit2`` or more (the pair lists' test,
+    :meth:`hybrid.elastic.contact.TissueContact.begin`; stops at the first)."""
+    for i in range(idx.shape[0]):
+        v = idx[i]
+        d2 = ((pos[v, 0] - ref[i, 0]) ** 2 + (pos[v, 1] - ref[i, 1]) ** 2
+              + (pos[v, 2] - ref[i, 2]) ** 2)
+        if d2 >= limit2:
+            return True
+    return False
 
 
 def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol,
@@ -986,24 +1041,107 @@ def _field_near(pos, pair_v, pair_f, pose, values, grid, shape, offset, pair_d, 
     return out
 
 
-def _field_list_holds(pos, verts, pose, local, gap):
+def _field_list_holds(pos, verts, pose, local, gap, world0, pose0, reach, min_gap):
     """Whether :meth:`hybrid.elastic.contact.FieldContact.begin`'s list still
     holds: for every pair left out of it, the candidate's move in the field's
     frame since the list was made (from ``local (ncand, nfield, 3)``, where it
-    was then) stays below the pair's ``gap`` (``inf`` for the listed ones)."""
+    was then) stays below the pair's ``gap`` (``inf`` for the listed ones).
+
+    A bound first spares most of the transforms: with ``y = R^T x + t``, the
+    move is ``R^T (x - x0) + (R - R0)^T x0 + (t - t0)``, no longer than
+    ``|x - x0| + e_f``, ``e_f = |R - R0|_F reach + |t - t0|`` (``x0`` the
+    candidate's world place then, ``world0``; ``R0, t0`` the field's pose
+    then, ``pose0``; ``reach`` the largest ``|x0|``); a candidate whose bound
+    stays below its smallest gap (``min_gap``), or a pair below its own, holds
+    without one (the bound widened by 1e-9 of itself, so it never says so
+    where the exact test would not: the answer is the exact test's)."""
     nf, nc = gap.shape[1], verts.shape[0]
+    e = np.empty(nf)
+    emax = 0.0
+    for f in range(nf):
+        dr = 0.0
+        for i in range(3):
+            for j in range(3):
+                dr += (pose[f, i, j] - pose0[f, i, j]) ** 2
+        dt = 0.0
+        for j in range(3):
+            dt += (pose[f, 3, j] - pose0[f, 3, j]) ** 2
+        e[f] = np.sqrt(dr) * reach + np.sqrt(dt)
+        emax = max(emax, e[f])
     y = np.empty(3)
     for c in range(nc):
+        v = verts[c]
+        d = np.sqrt((pos[v, 0] - world0[c, 0]) ** 2 + (pos[v, 1] - world0[c, 1]) ** 2
+                    + (pos[v, 2] - world0[c, 2]) ** 2)
+        if (d + emax) * (1.0 + 1e-9) < min_gap[c]:
+            continue  # no pair of it can have come that near
         for f in range(nf):
-            if gap[c, f] == np.inf:
+            if gap[c, f] == np.inf or (d + e[f]) * (1.0 + 1e-9) < gap[c, f]:
                 continue
-            _to_field(pos, verts[c], pose, f, y)
+            _to_field(pos, v, pose, f, y)
             d2 = ((y[0] - local[c, f, 0]) ** 2 + (y[1] - local[c, f, 1]) ** 2
                   + (y[2] - local[c, f, 2]) ** 2)
             if not d2 < gap[c, f] * gap[c, f]:
                 return False
     return True
 
+
+def _sweep_triangles(pos, inv_mass, args, impulse):
+    """One :func:`_project_contacts` sweep of a tissue contact's ``args``
+    (:meth:`hybrid.elastic.contact.TissueContact.kernel_args`), its ``stat``
+    reset first as each of the contact's own sweeps has it."""
+    pair_v, pair_t, tris, distance, depth, face_tol, max_push, compliance, count, scratch, \
+        stat = args
+    stat[0] = 0.0
+    stat[1] = -np.inf
+    _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol, max_push,
+                      compliance, count, scratch, impulse, stat)
+
+
+def _sweep_fields(pos, inv_mass, args, impulse):
+    """One :func:`_project_fields` sweep of a bone contact's ``args``
+    (:meth:`hybrid.elastic.contact.FieldContact.kernel_args`), ``stat`` reset."""
+    pair_v, pair_f, pose, values, grid, shape, offset, pair_d, compliance, lam, count, \
+        scratch, reaction, stat = args
+    stat[0] = 0.0
+    stat[1] = -np.inf
+    _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
+                    compliance, lam, count, scratch, impulse, reaction, stat)
+
+
+def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
+                   v0, tol, sweeps, impulse, omega, relax_below, triangles, fields,
+                   triangles_first):
+    """A volume stage's ``sweeps`` with the contacts swept after each, in one
+    call (what :meth:`hybrid.elastic.volume.VolumeConstraint.project` does
+    call by call otherwise, the same operations in the same order, so the same
+    numbers): per sweep one :func:`_project_volumes` sweep of the cells, then
+    the tissue contact's (``triangles``) and the bone contact's (``fields``)
+    sweep, in that order or, ``triangles_first`` false, the other (a contact
+    with no pairs changes nothing)."""
+    for _ in range(sweeps):
+        _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local,
+                         tri_adr, v0, tol, 1, impulse, omega, relax_below)
+        if triangles_first:
+            _sweep_triangles(pos, inv_mass, triangles, impulse)
+            _sweep_fields(pos, inv_mass, fields, impulse)
+        else:
+            _sweep_fields(pos, inv_mass, fields, impulse)
+            _sweep_triangles(pos, inv_mass, triangles, impulse)
+
+
+def idle_triangle_args():
+    """:meth:`~hybrid.elastic.contact.TissueContact.kernel_args` of no pairs
+    (for :func:`project_stage` where a stage has no tissue contact)."""
+    return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), 0.0, 0.0,
+            0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
+
+
+def idle_field_args():
+    """:meth:`~hybrid.elastic.contact.FieldContact.kernel_args` of no pairs."""
+    return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 3)), np.zeros(0),
+            np.zeros((0, 4)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), 0.0,
+            np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(2))
 
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
@@ -1022,21 +1160,27 @@ if _AVAILABLE:
     worst_step_ratio2 = numba.njit(**_options)(_worst_step_ratio2)
     rigid_velocities = numba.njit(**_options)(_rigid_velocities)
     rigid_points = numba.njit(**_options)(_rigid_points)
+    slot_forces = numba.njit(**_options)(_slot_forces)
     body_resultants = numba.njit(**_options)(_body_resultants)
     lu_solve = numba.njit(**_options)(_lu_solve)
-    project_volumes = numba.njit(**_options)(_project_volumes)
-    project_contacts = numba.njit(**_options)(_project_contacts)
+    _project_volumes = project_volumes = numba.njit(**_options)(_project_volumes)
+    _project_contacts = project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
+    moved_beyond = numba.njit(**_options)(_moved_beyond)
     near_among = numba.njit(**_options)(_near_among)
     _to_field = numba.njit(**_options)(_to_field)
     _field_sample = numba.njit(**_options)(_field_sample)
-    project_fields = numba.njit(**_options)(_project_fields)
+    _project_fields = project_fields = numba.njit(**_options)(_project_fields)
     field_gaps = numba.njit(**_options)(_field_gaps)
     field_near = numba.njit(**_options)(_field_near)
     pose_ahead = numba.njit(**_options)(_pose_ahead)
     field_list_holds = numba.njit(**_options)(_field_list_holds)
+    _sweep_triangles = numba.njit(**_options)(_sweep_triangles)
+    _sweep_fields = numba.njit(**_options)(_sweep_fields)
+    project_stage = numba.njit(**_options)(_project_stage)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
     rigid_velocities = rigid_points = body_resultants = lu_solve = None
     project_volumes = project_contacts = near_contacts = near_among = None
     project_fields = field_gaps = field_near = field_list_holds = pose_ahead = None
+    project_stage = moved_beyond = None

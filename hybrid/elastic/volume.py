@@ -30,6 +30,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from . import kernels
 from .kernels import local_triangles, resolve_backend
 from .model import CellModel
 
@@ -279,6 +280,8 @@ class VolumeConstraint:
             if self.backend == "numba" and not touch:  # the stage's sweeps in one call
                 self._sweep_numba(vert_pos, impulse, st, st["sweeps"])
                 continue
+            if self.backend == "numba" and self._stage_call(vert_pos, impulse, st, touch):
+                continue  # the sweeps and the contacts' in one call
             for _ in range(st["sweeps"]):
                 if self.backend == "numba":
                     self._sweep_numba(vert_pos, impulse, st, 1)
@@ -300,12 +303,32 @@ class VolumeConstraint:
             touches[id(contact)] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
         return touches[id(contact)]
 
-    def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
-        from .kernels import project_volumes
+    def _stage_call(self, vert_pos, impulse, stage: dict, touch) -> bool:
+        """The stage's sweeps, each followed by the contacts' ``touch`` (at most
+        one of each kind, all numba), in one call of
+        :func:`hybrid.elastic.kernels.project_stage` (the same numbers as the
+        calls one by one, without their ~10 us each); False where it cannot."""
+        slots = [getattr(c, "STAGE_SLOT", None) for c in touch]
+        if (any(getattr(c, "backend", None) != "numba" for c in touch)
+                or sorted(slots) not in (["triangles"], ["fields"], ["fields", "triangles"])):
+            return False
+        args = {slot: c.kernel_args() for slot, c in zip(slots, touch)}
         m = self.model
-        project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
-                        m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
-                        sweeps, impulse, self.omega, RELAX_BELOW)
+        kernels.project_stage(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
+                              m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
+                              stage["sweeps"], impulse, self.omega, RELAX_BELOW,
+                              args.get("triangles") or kernels.idle_triangle_args(),
+                              args.get("fields") or kernels.idle_field_args(),
+                              slots[0] == "triangles")
+        for c in touch:
+            c.took_sweeps()
+        return True
+
+    def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
+        m = self.model
+        kernels.project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
+                                m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"],
+                                self.tol, sweeps, impulse, self.omega, RELAX_BELOW)
 
     @staticmethod
     def _sweep_colour(pos, impulse, tol, omega, verts, owner, n, corner, tri_owner, gather, w, v0,

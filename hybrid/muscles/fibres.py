@@ -58,8 +58,8 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel
 from ..elastic.kernels import resolve_backend
-from .hill import (active_force_length_and_slope, force_velocity, force_velocity_slope,
-                   passive_force_length_and_slope)
+from .hill import (active_force_length_and_slope, fibre_force_kernel, force_velocity,
+                   force_velocity_slope, passive_force_length_and_slope)
 
 #: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
 V_MAX = 10.0
@@ -167,11 +167,75 @@ def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass,
                         vert_pos[v, p] += h * dv
 
 
+def _geometry_kernel(ring_adr, ring_vert, ring_w, inc_adr, inc_seg, inc_w, seg_a, seg_b,
+                     seg_eps, seg_muscle, node_muscle, vert_pos, vert_vel, with_vel, node_pos,
+                     node_vel, u, soft, g, length, rate):
+    """:meth:`FibrePaths.geometry` (``seg_eps`` the regularisation) and
+    :meth:`FibrePaths.gradient` (``seg_eps`` zeros) compiled, in the numpy
+    version's order of summation (its sparse products walk the same CSR
+    rows), so both give the same numbers to the bit: node positions (and,
+    ``with_vel``, velocities) from the ring's CSR rows, the segments'
+    directions ``u`` over ``soft`` (their regularised lengths; unregularised:
+    their lengths, 1 where 0), ``g`` from the incidence's CSR rows, and per
+    muscle (zeroed here) the path's ``length`` and, ``with_vel``, its ``rate``
+    (``node_pos``/``node_vel`` come in zeroed)."""
+    nnode = ring_adr.shape[0] - 1
+    for n in range(nnode):
+        for e in range(ring_adr[n], ring_adr[n + 1]):
+            v, w = ring_vert[e], ring_w[e]
+            for p in range(3):
+                node_pos[n, p] += w * vert_pos[v, p]
+                if with_vel:
+                    node_vel[n, p] += w * vert_vel[v, p]
+    length[:] = 0.0
+    rate[:] = 0.0
+    for s in range(seg_a.shape[0]):
+        a, b = seg_a[s], seg_b[s]
+        d0 = node_pos[b, 0] - node_pos[a, 0]
+        d1 = node_pos[b, 1] - node_pos[a, 1]
+        d2 = node_pos[b, 2] - node_pos[a, 2]
+        sq = d0 * d0 + d1 * d1 + d2 * d2
+        ln = np.sqrt(sq)
+        e = seg_eps[s]
+        if e > 0.0:
+            den = np.sqrt(sq + e * e)
+        else:
+            den = ln if ln > 0.0 else 1.0
+        soft[s] = den
+        u[s, 0] = d0 / den
+        u[s, 1] = d1 / den
+        u[s, 2] = d2 / den
+        length[seg_muscle[s]] += ln
+    for n in range(nnode):
+        for p in range(3):
+            acc = 0.0
+            for e in range(inc_adr[n], inc_adr[n + 1]):
+                acc += inc_w[e] * u[inc_seg[e], p]
+            g[n, p] = acc
+        if with_vel:
+            rate[node_muscle[n]] += g[n, 0] * node_vel[n, 0] + g[n, 1] * node_vel[n, 1] \
+                + g[n, 2] * node_vel[n, 2]
+
+
+def _spread_kernel(ring_adr, ring_vert, ring_w, node_force, out):
+    """:meth:`FibrePaths.vertex_forces` compiled: ``out`` (zeroed) gets each
+    node's force times its ring weight on each of its vertices, node by node
+    (the order of the numpy version's transposed product: the same numbers)."""
+    for n in range(ring_adr.shape[0] - 1):
+        for e in range(ring_adr[n], ring_adr[n + 1]):
+            v, w = ring_vert[e], ring_w[e]
+            for p in range(3):
+                out[v, p] += w * node_force[n, p]
+
+
 try:  # pragma: no cover - exercised by whichever is installed
     import numba as _numba
-    implicit_kernel = _numba.njit(cache=True, nogil=True, error_model="numpy")(_implicit_kernel)
+    _opts = dict(cache=True, nogil=True, error_model="numpy")
+    implicit_kernel = _numba.njit(**_opts)(_implicit_kernel)
+    geometry_kernel = _numba.njit(**_opts)(_geometry_kernel)
+    spread_kernel = _numba.njit(**_opts)(_spread_kernel)
 except ImportError:  # pragma: no cover
-    implicit_kernel = None
+    implicit_kernel = geometry_kernel = spread_kernel = None
 
 
 def _own_vertices(node_verts, node_muscle, solved):
@@ -212,6 +276,10 @@ class FibrePaths:
         nmuscle: number of muscles.
         solved: the muscles whose fibre force :meth:`implicit_step` treats
             (those with a Hill-type force).
+        backend: ``numba`` (the path's geometry, the spread of node forces
+            onto vertices and the implicit step compiled: the numpy
+            version's sums in its order, the same numbers to round-off;
+            ``auto`` where numba is installed) or ``numpy``.
     """
 
     def __init__(self, model: CellModel, cell_muscle: np.ndarray, nmuscle: int, solved=(),
@@ -268,6 +336,7 @@ class FibrePaths:
         #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
         #: direction and a bounded stiffness ``T / eps``
         self.seg_eps = SEGMENT_EPS * np.linalg.norm(rest[self.seg_b] - rest[self.seg_a], axis=1)
+        self._no_eps = np.zeros(nseg)  # the unregularised path (moment arms, lengths)
         self._no_anchor = None  # implicit_step's zero anchors
         self._batch(np.asarray(solved, np.int64), rows, cols, move_w)
 
@@ -313,8 +382,10 @@ class FibrePaths:
         rates of their regularised lengths ``sum sqrt(l^2 + eps^2)`` (the force's
         potential, whose gradient per node is ``g``), and the path's state for
         the force (``g``, segment directions and regularised lengths, node
-        velocities)."""
-        _, seg = self._segments(vert_pos)
+        positions and velocities)."""
+        if self.backend == "numba":
+            return self._geometry_numba(vert_pos, vert_vel, self.seg_eps)
+        pos, seg = self._segments(vert_pos)
         vel = self.ring @ vert_vel
         sq = np.einsum("ij,ij->i", seg, seg)
         length = np.sqrt(sq)
@@ -322,12 +393,30 @@ class FibrePaths:
         u = seg / soft[:, None]  # |u| < 1
         g = self._incidence @ u
         rate = np.bincount(self.node_muscle, np.einsum("ij,ij->i", g, vel), self.nmuscle)
-        path = dict(g=g, u=u, length=soft, vel=vel)
+        path = dict(g=g, u=u, length=soft, pos=pos, vel=vel)
         return np.bincount(self.seg_muscle, length, self.nmuscle), rate, path
+
+    def _geometry_numba(self, vert_pos, vert_vel, eps):
+        """:meth:`geometry` by :func:`geometry_kernel` (the same numbers; ``eps``
+        zeros: the unregularised directions of :meth:`gradient`, no rates)."""
+        ring, inc = self.ring, self._incidence
+        nnode, nseg = ring.shape[0], len(self.seg_a)
+        with_vel = vert_vel is not None
+        pos, vel = np.zeros((nnode, 3)), np.zeros((nnode, 3))
+        u, soft, g = np.empty((nseg, 3)), np.empty(nseg), np.empty((nnode, 3))
+        length, rate = np.empty(self.nmuscle), np.empty(self.nmuscle)
+        geometry_kernel(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices, inc.data,
+                        self.seg_a, self.seg_b, eps, self.seg_muscle, self.node_muscle,
+                        np.ascontiguousarray(vert_pos, float),
+                        np.ascontiguousarray(vert_vel if with_vel else vert_pos, float),
+                        with_vel, pos, vel, u, soft, g, length, rate)
+        return length, rate, dict(g=g, u=u, length=soft, pos=pos, vel=vel)
 
     def gradient(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nnode, 3)`` the exact ``dL/dP`` per node (unit segment directions,
         no regularisation): for moment arms."""
+        if self.backend == "numba":
+            return self._geometry_numba(vert_pos, None, self._no_eps)[2]["g"]
         _, seg = self._segments(vert_pos)
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         u = seg / np.where(length > 0, length, 1.0)[:, None]
@@ -335,6 +424,8 @@ class FibrePaths:
 
     def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` path lengths, m."""
+        if self.backend == "numba":
+            return self._geometry_numba(vert_pos, None, self._no_eps)[0]
         _, d = self._segments(vert_pos)
         return np.bincount(self.seg_muscle, np.sqrt(np.einsum("ij,ij->i", d, d)), self.nmuscle)
 
@@ -344,6 +435,12 @@ class FibrePaths:
 
     def vertex_forces(self, node_force: np.ndarray) -> np.ndarray:
         """``(nvert, 3)``: each node's force shared by its polygon's vertices."""
+        if self.backend == "numba":
+            kk = self._kernel
+            out = np.zeros((self.ring.shape[1], 3))
+            spread_kernel(kk["ring_adr"], kk["ring_vert"], kk["ring_w"],
+                          np.ascontiguousarray(node_force, float), out)
+            return out
         return self._spread @ node_force
 
     def implicit_step(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
@@ -491,3 +588,16 @@ class HillParameters:
         c = np.where(shortening_limit, 0.0, af * fl * force_velocity_slope(v) / (V_MAX * lo))
         k = (af * dfl * fv + self.f0 * dfpe) / lo
         return t, c, k
+
+    def evaluate(self, activation, length, rate, backend: str = "numpy"):
+        """``(T, c, k, l, v)``: :meth:`tension` and :meth:`normalised` together,
+        with ``backend = "numba"`` in one compiled call
+        (:func:`hybrid.muscles.hill.fibre_force_kernel`, the same formulas)."""
+        if backend != "numba":
+            return self.tension(activation, length, rate) + self.normalised(length, rate)
+        n = len(self.f0)
+        out = tuple(np.empty(n) for _ in range(5))
+        fibre_force_kernel(self.f0, self.l_opt, self.l_rest, self.norm_rest, V_MAX,
+                           np.asarray(activation, float), np.asarray(length, float),
+                           np.asarray(rate, float), *out)
+        return out

@@ -152,3 +152,49 @@ class ActivationDynamics:
             w1 = -(c0 / 1.5) * lambertw(z, 0).real
             out[up] = u0 - w1
         return out
+
+
+def _fibre_force_kernel(f0, l_opt, l_rest, norm_rest, v_max, activation, length, rate,
+                        t_out, c_out, k_out, l_out, v_out):
+    """The fibre force of every muscle compiled (numba; what
+    :meth:`hybrid.muscles.fibres.HillParameters.tension` and ``normalised``
+    compute with the curves above, scalar by scalar in one call: their numpy
+    versions cost ~25 calls on a handful of muscles, every step): ``t_out``
+    the force ``F0 (a f_L f_V + f_PE)`` N, ``c_out`` its slope in the length
+    rate N s/m, ``k_out`` in the length N/m, ``l_out``/``v_out`` the
+    normalised fibre length and velocity."""
+    for m in range(f0.shape[0]):
+        lo = l_opt[m] if l_opt[m] > 0.0 else 1.0
+        l = norm_rest[m] + (length[m] - l_rest[m]) / lo
+        v = rate[m] / (v_max * lo)
+        fl = 0.0
+        dfl = 0.0
+        for i in range(3):
+            den = B[i, 2] + B[i, 3] * l
+            x = (l - B[i, 1]) / den
+            g = B[i, 0] * np.exp(-0.5 * x * x)
+            fl += g
+            dfl += -g * x * ((B[i, 2] + B[i, 3] * B[i, 1]) / (den * den))
+        e = np.exp(K_PE * (max(l, L_MIN) - 1.0) / E0) / _PE_SCALE
+        fpe = e - _OFFSET / _PE_SCALE
+        dfpe = e * (K_PE / E0) if l > L_MIN else 0.0
+        xv = D2 * v + D3
+        fv = D1 * np.arcsinh(xv) + D4
+        af = f0[m] * activation[m]
+        if fv <= 0.0:  # past the maximum shortening velocity: no force, no slope
+            fv = 0.0
+            c_out[m] = 0.0
+        else:
+            c_out[m] = af * fl * (D1 * D2 / np.sqrt(xv * xv + 1.0)) / (v_max * lo)
+        t_out[m] = af * fl * fv + f0[m] * fpe
+        k_out[m] = (af * dfl * fv + f0[m] * dfpe) / lo
+        l_out[m] = l
+        v_out[m] = v
+
+
+try:  # pragma: no cover - exercised by whichever is installed
+    import numba as _numba
+    fibre_force_kernel = _numba.njit(cache=True, nogil=True, error_model="numpy")(
+        _fibre_force_kernel)
+except ImportError:  # pragma: no cover
+    fibre_force_kernel = None

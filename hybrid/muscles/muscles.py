@@ -93,8 +93,8 @@ class MuscleSet:
             each from the belly's insertion (lowest) node on, or its origin
             (highest) node where ``end`` is ``"origin"``, which rides on a
             bone or is free (:mod:`hybrid.muscles.tendons`).
-        backend: the fibre force's implicit step and the tendons' paths: numba
-            kernels or numpy.
+        backend: the fibre force (its path, force and implicit step), the
+            tendons' paths and the measured slot forces: numba kernels or numpy.
         motions: the coupled motions the tendons' points name, ``[(body,
             joint, angles (rad), affine (k, 12)), ...]``
             (:class:`~hybrid.muscles.motions.MovingPoints`).
@@ -198,7 +198,7 @@ class MuscleSet:
         #: ``(njoint, nriding)``: which riding muscle slots each joint moves
         self._riding_joint = jd[:, slot_body[self._riding_slots]]
         self._riding_owner = slot_muscle[self._riding_slots]
-        self._slot_forces = SlotForces(model, slots)
+        self._slot_forces = SlotForces(model, slots, backend)
         #: each muscle's path through its cells' cross-section centroids
         solved = np.flatnonzero(hill.f0 > 0) if hill is not None else ()
         self.fibres = FibrePaths(model, cell_muscle, self.nmuscle, solved, backend)
@@ -348,8 +348,8 @@ class MuscleSet:
         td = self.tendons if self._tendons_pull else None
         if td is not None:  # a rigid tendon: the fibre follows the whole path
             pts, pvel = tendon_points
-            ring = self._tendon_ring
-            excess, t_rate, pull, first = td.geometry(ring @ state.vert_pos, ring @ state.vert_vel,
+            end = td.end_node  # the end nodes' rows of the path's node positions
+            excess, t_rate, pull, first = td.geometry(path["pos"][end], path["vel"][end],
                                                       pts, pvel, anchors=True)
             length, rate = length + excess, rate + t_rate
             # the end node's dL/dx is its belly's and its tendon's: the force
@@ -358,9 +358,9 @@ class MuscleSet:
             path["g"][td.end_node] -= pull[0]
             self._tendon_pull = pull
             self._anchor = self._tendon_anchors(first, pvel, len(path["g"]))
-        tension, damping, stiffness = self.hill.tension(a, length, rate)
+        tension, damping, stiffness, self.last_norm_length, self.last_norm_velocity = \
+            self.hill.evaluate(a, length, rate, self.fibres.backend)
         self._step = (path, tension, damping, stiffness)
-        self.last_norm_length, self.last_norm_velocity = self.hill.normalised(length, rate)
         self._node_force = self.fibres.node_forces(tension, path)
         if td is not None:
             self.last_tendon_points = pts
