@@ -60,27 +60,28 @@ def resolve_backend(name: str) -> str:
     return name
 
 
-def _gather_centred(pos, slot_vert, s0, n, loc):
-    """``loc[:n]``: the positions of slots ``s0:s0+n`` about their centroid (the
-    centred positions give the same volume and a better-conditioned one)."""
+def _centroid(pos, slot_vert, s0, n):
+    """The centroid of the vertices of slots ``s0:s0+n`` (one cell's)."""
     cx = 0.0
     cy = 0.0
     cz = 0.0
     for i in range(n):
         v = slot_vert[s0 + i]
-        loc[i, 0] = pos[v, 0]
-        loc[i, 1] = pos[v, 1]
-        loc[i, 2] = pos[v, 2]
-        cx += loc[i, 0]
-        cy += loc[i, 1]
-        cz += loc[i, 2]
-    cx /= n
-    cy /= n
-    cz /= n
+        cx += pos[v, 0]
+        cy += pos[v, 1]
+        cz += pos[v, 2]
+    return cx / n, cy / n, cz / n
+
+
+def _gather_centred(pos, slot_vert, s0, n, loc):
+    """``loc[:n]``: the positions of slots ``s0:s0+n`` about their centroid (the
+    centred positions give the same volume and a better-conditioned one)."""
+    cx, cy, cz = _centroid(pos, slot_vert, s0, n)
     for i in range(n):
-        loc[i, 0] -= cx
-        loc[i, 1] -= cy
-        loc[i, 2] -= cz
+        v = slot_vert[s0 + i]
+        loc[i, 0] = pos[v, 0] - cx
+        loc[i, 1] = pos[v, 1] - cy
+        loc[i, 2] = pos[v, 2] - cz
 
 
 def _volume_gradient(loc, tri_local, t0, t1, grad):
@@ -313,26 +314,13 @@ def _slot_forces(pos, slots, slot_vert, slot_cell, cell_adr, cell_nvert, slot_k,
     force ``k (Q R0 - r)`` on slot ``slots[i]``'s vertex (its cell's centroid
     found once for a run of slots of one cell)."""
     last = -1
-    cx = 0.0
-    cy = 0.0
-    cz = 0.0
+    cx = cy = cz = 0.0
     for i in range(slots.shape[0]):
         s = slots[i]
         c = slot_cell[s]
         if c != last:
             last = c
-            s0, n = cell_adr[c], cell_nvert[c]
-            cx = 0.0
-            cy = 0.0
-            cz = 0.0
-            for j in range(s0, s0 + n):
-                v = slot_vert[j]
-                cx += pos[v, 0]
-                cy += pos[v, 1]
-                cz += pos[v, 2]
-            cx /= n
-            cy /= n
-            cz /= n
+            cx, cy, cz = _centroid(pos, slot_vert, cell_adr[c], cell_nvert[c])
         v = slot_vert[s]
         r0, r1, r2 = slot_rest[s, 0], slot_rest[s, 1], slot_rest[s, 2]
         k = slot_k[s]
@@ -1148,6 +1136,7 @@ if _AVAILABLE:
     # before its callers (numba's cache does not see a change to a callee: edit
     # a caller too, or clear hybrid/elastic/__pycache__, when changing it)
     _volume_gradient = numba.njit(**_options)(_volume_gradient)
+    _centroid = numba.njit(**_options)(_centroid)
     _gather_centred = numba.njit(**_options)(_gather_centred)
     _triangle_frame = numba.njit(**_options)(_triangle_frame)
     _on_triangle = numba.njit(**_options)(_on_triangle)
