@@ -198,7 +198,7 @@ class SimulatorBase(abc.ABC):
         self._moving = None
         if td is not None and (td.point_motion >= 0).any():
             self._moving = MovingPoints(sm.muscles.motions, td.point_motion, td.point_rest,
-                                        sm.body_origin[td.point_body])
+                                        sm.body_origin[td.point_body], self.integrator.backend)
             self._moving_at = start + self._moving.index
         self._moving_torque = np.zeros(len(sm.hinges))
         self._moving_along = None

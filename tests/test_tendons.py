@@ -153,7 +153,9 @@ def test_a_side_point_inside_the_cylinder_is_refused():
                 wraps=[(0, 0, 1, np.zeros(3), [1.0, 0, 0], 0.05, [0.0, 0.01, 0.0])])
 
 
-def test_moving_points_follow_their_motion():
+@pytest.mark.parametrize("backend", ["numpy"] + (["numba"] if __import__(
+    "hybrid.elastic.kernels", fromlist=["available"]).available() else []))
+def test_moving_points_follow_their_motion(backend):
     """A coupled motion tabulated every 10 deg (a turn about an axis through
     a point): between the samples the points sit where the turn puts them
     (cubic: < 2e-5 m at 0.1 m), their rates are the positions' derivatives,
@@ -172,8 +174,12 @@ def test_moving_points_follow_their_motion():
                (1, -1, np.radians(degs), np.array([turn(q) for q in np.radians(degs)]))]
     rest = np.array([[0.1, 0.0, 0.45], [0.0, -0.08, 0.55], [0.05, 0.05, 0.5], [0.1, 0.0, 0.45]])
     origin = np.tile([0.0, 0.0, 0.52], (4, 1))
-    mp = MovingPoints(motions, [0, -1, 0, 1], rest, origin)
+    mp = MovingPoints(motions, [0, -1, 0, 1], rest, origin, backend)
     assert list(mp.index) == [0, 2, 3] and list(mp.joint) == [0, 0, -1]
+    ref = MovingPoints(motions, [0, -1, 0, 1], rest, origin, "numpy")
+    for deg in (-40.0, -30.0, -0.1, 0.0, 33.3, 60.0, 80.0):  # the backends alike
+        for a, b in zip(mp.local(np.radians([deg])), ref.local(np.radians([deg]))):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
     moving = rest[mp.index]
     for deg in (-23.0, 4.0, 17.3, 48.8):
         q = np.radians(deg)

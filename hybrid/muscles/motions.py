@@ -40,10 +40,14 @@ class MovingPoints:
         point_motion: ``(npoint,)`` motion of each tendon point (-1: fixed).
         point_rest: ``(npoint, 3)`` the points at the reference pose (world).
         body_origin: ``(npoint, 3)`` their bodies' origins at the reference pose.
+        backend: ``numba`` (:meth:`local` compiled, the same arithmetic),
+            ``numpy`` or ``auto``.
     """
 
-    def __init__(self, motions, point_motion, point_rest, body_origin):
+    def __init__(self, motions, point_motion, point_rest, body_origin, backend: str = "auto"):
         from scipy.interpolate import CubicSpline
+        from ..elastic.kernels import resolve_backend
+        self.backend = resolve_backend(backend)
         point_motion = np.asarray(point_motion, np.int64)
         self.index = np.flatnonzero(point_motion >= 0)  # the moving points
         self._motion = point_motion[self.index]
@@ -63,6 +67,9 @@ class MovingPoints:
             self._coef[k] = np.concatenate([c, np.repeat(c[-1:], most - len(c), axis=0)])
         #: ``(nmoving,)`` the scene's joint each moving point follows (-1: none)
         self.joint = self._joint[self._motion]
+        # the knots packed for the kernel: motion k's are knot_val[knot_adr[k]:knot_adr[k+1]]
+        self._knot_adr = np.cumsum([0] + [len(x) for x in self._knots]).astype(np.int64)
+        self._knot_val = np.array([v for x in self._knots for v in x], float)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -72,6 +79,12 @@ class MovingPoints:
         places relative to their bodies' origins in the bodies' frames, and
         their rates per radian of their joints, at the joints' ``angles``
         (rad)."""
+        if self.backend == "numba":
+            local, rate = np.empty((len(self.index), 3)), np.empty((len(self.index), 3))
+            moving_local(self._knot_adr, self._knot_val, self._joint,
+                         np.ascontiguousarray(angles, float), self._coef, self._motion,
+                         self._rest, self._origin, local, rate)
+            return local, rate
         n = len(self._knots)
         piece, d, moving = np.zeros(n, np.int64), np.zeros(n), np.zeros(n)
         for k, x in enumerate(self._knots):  # a handful of motions: floats and bisect
@@ -98,3 +111,38 @@ class MovingPoints:
         rates per radian, :meth:`local`'s turned with their bodies), N m."""
         on = self.joint >= 0
         return np.bincount(self.joint[on], np.einsum("ij,ij->i", load[on], along[on]), njoint)
+
+
+def _moving_local(knot_adr, knot_val, joint, angles, coef, motion, rest, origin, local, rate):
+    """:meth:`MovingPoints.local` compiled (numba): the same piece, Horner's
+    rule and affine map, motion by motion, into ``local`` and ``rate``."""
+    nmotion = joint.shape[0]
+    v = np.empty((nmotion, 12))
+    dv = np.empty((nmotion, 12))
+    for k in range(nmotion):
+        x = knot_val[knot_adr[k]:knot_adr[k + 1]]
+        j = joint[k]
+        q = 0.0 if j < 0 else angles[j]
+        qc = min(max(q, x[0]), x[-1])  # beyond the samples the end pose is held
+        piece = min(max(np.searchsorted(x, qc, side="right") - 1, 0), x.shape[0] - 2)
+        d = qc - x[piece]
+        moving = 1.0 if (j >= 0 and x[0] <= q <= x[-1]) else 0.0
+        for e in range(12):
+            c0, c1, c2, c3 = (coef[k, piece, 0, e], coef[k, piece, 1, e], coef[k, piece, 2, e],
+                              coef[k, piece, 3, e])
+            v[k, e] = ((c0 * d + c1) * d + c2) * d + c3
+            dv[k, e] = ((3.0 * c0 * d + 2.0 * c1) * d + c2) * moving
+    for i in range(motion.shape[0]):
+        m = motion[i]
+        for r in range(3):
+            local[i, r] = (v[m, 3 * r] * rest[i, 0] + v[m, 3 * r + 1] * rest[i, 1]
+                           + v[m, 3 * r + 2] * rest[i, 2] + v[m, 9 + r] - origin[i, r])
+            rate[i, r] = (dv[m, 3 * r] * rest[i, 0] + dv[m, 3 * r + 1] * rest[i, 1]
+                          + dv[m, 3 * r + 2] * rest[i, 2] + dv[m, 9 + r])
+
+
+try:  # pragma: no cover - exercised by whichever is installed
+    import numba as _numba
+    moving_local = _numba.njit(cache=True, nogil=True, error_model="numpy")(_moving_local)
+except ImportError:  # pragma: no cover
+    moving_local = None
