@@ -265,8 +265,8 @@ def _contact_parts(scene, steps: int = 600) -> dict:
     results file): each contact's ``begin`` (its pair lists), the bones'
     posing, the whole volume projection (``projection``: the contacts'
     ``begin``s, the volume sweeps and, one call a stage, the contacts' sweeps
-    after each) and the whole step, the best
-    of 3 runs of ``steps`` steps (after 3 to warm up)."""
+    after each) and the whole step, the best of 3 runs of ``steps`` steps
+    (after 3 to warm up)."""
     import time
     from hybrid.solvers import make_simulator
     best = {}

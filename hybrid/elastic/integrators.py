@@ -493,23 +493,22 @@ class MultirateSymplectic(SymplecticEuler):
         anchor_out = np.empty((na, 3))
         contact_out = np.empty((0 if self.contact is None else len(self.contact.verts), 3))
         force = np.empty_like(old)
-        kernels.multirate_step(state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force,
-                               k["inv_mass"], self._gravity,
-                               np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
-                               k["no_damping_vel"] if control.damping_vel is None else np.ascontiguousarray(control.damping_vel, dtype=float),
-                               self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert,
-                               m.cell_adr, m.cell_nvert, m.cell_k,
-                               np.ascontiguousarray(control.slot_rest, dtype=float),
-                               k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume,
-                               k["slow_cells"], k["fast_cells"], k["fast_verts"], k["drift_verts"],
-                               k["kin"], self._fast_kin,
-                               np.ascontiguousarray(control.kin_pos, dtype=float),
-                               np.ascontiguousarray(control.kin_vel, dtype=float),
-                               self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
-                               self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target,
-                               tvel, self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand,
-                               k["fc_verts"], k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"],
-                               k["c_half"], anchor_out, contact_out)
+        kernels.multirate_step(
+            state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force, k["inv_mass"],
+            self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
+            k["no_damping_vel"] if control.damping_vel is None else
+            np.ascontiguousarray(control.damping_vel, dtype=float),
+            self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
+            m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
+            k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
+            k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
+            np.ascontiguousarray(control.kin_pos, dtype=float),
+            np.ascontiguousarray(control.kin_vel, dtype=float),
+            self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
+            self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
+            self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand, k["fc_verts"],
+            k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"], k["c_half"],
+            anchor_out, contact_out)
         self._last_cov = self._cov
         if na:
             state.anchor_force = anchor_out

@@ -171,9 +171,10 @@ def _geometry_kernel(ring_adr, ring_vert, ring_w, inc_adr, inc_seg, inc_w, seg_a
                      seg_eps, seg_muscle, node_muscle, vert_pos, vert_vel, with_vel, node_pos,
                      node_vel, u, soft, g, length, rate):
     """:meth:`FibrePaths.geometry` (``seg_eps`` the regularisation) and
-    :meth:`FibrePaths.gradient` (``seg_eps`` zeros) compiled, in the numpy
-    version's order of summation (its sparse products walk the same CSR
-    rows), so both give the same numbers to the bit: node positions (and,
+    :meth:`FibrePaths.gradient` (``seg_eps`` zeros) compiled, its sparse
+    products walking the same CSR rows in the same order (the numpy version's
+    ``einsum`` may pair a row's three products otherwise: the same numbers to
+    round-off, tested to 1e-12): node positions (and,
     ``with_vel``, velocities) from the ring's CSR rows, the segments'
     directions ``u`` over ``soft`` (their regularised lengths; unregularised:
     their lengths, 1 where 0), ``g`` from the incidence's CSR rows, and per
