@@ -532,7 +532,7 @@ class SimulatorBase(abc.ABC):
             if wrap is not None:
                 wrap_reaction += st.contact_force
             if bc is not None and len(bc.pair_v):  # the bones' share of their contact
-                field_loads.append((self._field_body[bc.pair_f], st.vert_pos[bc.pair_v].copy(),
+                field_loads.append((self._field_body[bc.pair_f], st.vert_pos[bc.pair_v],
                                     bc.reaction * (1.0 / (h * h * self.substeps))))
         load /= self.substeps
         self._constraint_load = constraint / self.substeps
@@ -549,8 +549,8 @@ class SimulatorBase(abc.ABC):
             fm += self._resultants(self._wrap_bodies, st.vert_pos[wrap.verts],
                                    wrap_reaction / self.substeps)
         # the bone contact's loads over the substeps (each substep's share)
-        self._field_load = (tuple(np.concatenate(part) for part in zip(*field_loads))
-                            if field_loads else None)
+        self._field_load = (None if not field_loads else field_loads[0] if len(field_loads) == 1
+                            else tuple(np.concatenate(part) for part in zip(*field_loads)))
         if self._field_load is not None:
             fm += self._resultants(*self._field_load)
         return fm[:, :3], fm[:, 3:]

@@ -78,6 +78,30 @@ def test_contact_pushes_apart_with_zero_net_impulse(backend):
     assert gap > 0.0028  # pushed out to about the contact distance (from 1 mm)
 
 
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_contact_lists_ride_with_a_moving_surface(backend):
+    """The skin's list check takes each slab's mean move out: both sheets, 2 cm
+    apart, moved 3 cm together keep their lists (the old check, some vertex
+    moving half the slack, made them anew); the upper one then moved 1.2 cm
+    toward the lower (more than the fine list's 1 cm) makes the fine list
+    anew and keeps the coarse one (2 cm)."""
+    rest, pos, tris = _two_sheets(gap=0.02)
+    c = TissueContact(rest, np.arange(len(pos)), tris, exclude=0.02, backend=backend)
+    c.begin(pos)
+    fine, coarse = c._ref, c._coarse_ref
+    assert c.rebuilds == 1 and c._nslab == 2
+    shifted = pos + [0.03, -0.02, 0.01]
+    c.begin(shifted)
+    assert c._ref is fine and c._coarse_ref is coarse
+    shifted[36:, 2] -= 0.012
+    c.begin(shifted)
+    assert c._ref is not fine and c._coarse_ref is coarse and c.rebuilds == 1
+    fresh = TissueContact(rest, np.arange(len(pos)), tris, exclude=0.02, backend=backend)
+    fresh.begin(shifted)  # the kept coarse list gave the pairs a new one gives
+    np.testing.assert_array_equal(c.active_v, fresh.active_v)
+    np.testing.assert_array_equal(c.active_t, fresh.active_t)
+
+
 def test_contact_backends_agree():
     if len(BACKENDS) < 2:
         pytest.skip("numba is not installed")
@@ -263,12 +287,12 @@ def _sphere_field(radius=0.03, spacing=0.003, margin=0.02):
 
 
 def test_distance_field_of_a_sphere_is_its_signed_distance():
-    """Within 1 cm of a 3-cm sphere (an icosphere, its facets' sag 0.1 mm;
-    the field's exact band is 4 spacings, 1.2 cm), the trilinear field at 3 mm
-    is the closed form ``|x| - R`` within 0.3 mm (measured 0.13), its
-    gradient the radial direction within 5 deg (4.3); out to 1.5 cm within
-    half a spacing (0.74 mm); the sign is right wherever the distance exceeds
-    2 mm."""
+    """Within 1 cm of a 3-cm sphere (an icosphere, its facets' sag 0.1 mm),
+    the trilinear field at 3 mm is the closed form ``|x| - R`` within 0.3 mm
+    (measured 0.13), its gradient the radial direction within 5 deg (4.3);
+    out to 1.5 cm within 0.3 mm too (0.16: the grid's values exact, with
+    numba; without, within half a spacing); the sign is right wherever the
+    distance exceeds 0.5 mm."""
     f = _sphere_field()
     rng = np.random.default_rng(4)
     p = rng.uniform(f.origin, f.upper, (4000, 3))
@@ -276,13 +300,54 @@ def test_distance_field_of_a_sphere_is_its_signed_distance():
     phi, grad = f.sample(p)
     band = np.abs(true) < 0.01
     assert np.abs(phi - true)[band].max() < 3e-4
-    assert np.abs(phi - true)[np.abs(true) < 0.015].max() < 0.5 * f.spacing
-    off = (true > 0.002) | (true < -0.002)
+    assert np.abs(phi - true)[np.abs(true) < 0.015].max() < (3e-4 if available()
+                                                             else 0.5 * f.spacing)
+    off = np.abs(true) > 5e-4
     assert np.all(np.sign(phi[off]) == np.sign(true[off]))
     u = grad[band] / np.linalg.norm(grad[band], axis=1)[:, None]
     cos = np.einsum("ij,ij->i", u, p[band] / np.linalg.norm(p[band], axis=1)[:, None])
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 5.0
     assert not f.contains(f.upper + 1e-3)[()] and f.contains(f.origin)[()]
+
+
+def _box_field():
+    """A thin box (6 x 2.4 x 1.2 cm, like a bone's crest: sharp edges and
+    corners) turned off the grid's axes, its field at 3 mm, and the closed-form
+    signed distance at the field's grid points."""
+    import trimesh
+    from hybrid.elastic.distance import DistanceField
+    from hybrid.elastic.rotation import rodrigues
+    rot = rodrigues(np.array([[0.3, -0.5, 0.7]]))[0]
+    half = np.array([0.03, 0.012, 0.006])
+    box = trimesh.creation.box(extents=2 * half)
+    f = DistanceField.from_surface(box.vertices[box.faces] @ rot.T, 0.003, 0.02)
+    axes = [f.origin[d] + f.spacing * np.arange(f.shape[d]) for d in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    q = np.abs(grid @ rot) - half
+    true = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+    return f, true
+
+
+@pytest.mark.skipif(not available(), reason="the exact field is built with numba")
+def test_distance_field_of_a_box_is_exact_at_its_grid_points():
+    """At every grid point, edges and corners included, the field is the exact
+    signed distance (the sign by the winding number near the surface: the
+    nearest triangle's side was wrong at edges and corners of the bones'
+    meshes), so its slope is at most 1: the bound the bones' contact skips
+    reads by."""
+    f, true = _box_field()
+    np.testing.assert_allclose(f.values.ravel(), true, rtol=0, atol=1e-12)
+    assert 0.99 < f.slope <= 1.0 + 1e-12
+
+
+def test_distance_field_without_numba_is_near_the_exact_one(monkeypatch):
+    """The numpy fallback (no numba): within half a spacing of the exact
+    distance, the sign right at every grid point."""
+    from hybrid.elastic import distance
+    monkeypatch.setattr(distance.kernels, "available", lambda: False)
+    f, true = _box_field()
+    assert np.abs(f.values.ravel() - true).max() < 0.5 * f.spacing
+    assert np.all(np.sign(f.values.ravel()) == np.sign(true))
 
 
 def test_bad_distance_field_settings_are_refused():
@@ -432,11 +497,12 @@ def test_bone_contact_loads_reach_the_bones():
 
 def test_pair_lists_do_not_change_the_run():
     """The contacts' Verlet lists (the skin's coarse and fine slacks, the
-    bones' margin) set only how often the pairs are listed: knee_flexion with
-    both contacts, free (the shank swinging up at up to ~10 rad/s), runs bit
-    for bit the same with the bones' pairs listed every projection and the
-    skin's with other slacks (before the skin's in-face test was a distance,
-    a list 1 cm wider moved the knee by 0.04 deg over 0.6 s)."""
+    bones' margin) set only how often the pairs are listed, and the bones'
+    slope bounds only which pairs are read: knee_flexion with both contacts,
+    free (the shank swinging up at up to ~10 rad/s), runs bit for bit the same
+    with the bones' pairs listed and read every projection and the skin's
+    with other slacks (before the skin's in-face test was a distance, a list
+    1 cm wider moved the knee by 0.04 deg over 0.6 s)."""
     from hybrid.scene import load_scene
     from hybrid.solvers import make_simulator
     sc = load_scene("knee_flexion")
@@ -448,6 +514,7 @@ def test_pair_lists_do_not_change_the_run():
         if bone_margin is not None:
             sim.tissue_contact.MARGIN, sim.tissue_contact.COARSE = skin_slacks
             sim.bone_contact.MARGIN = bone_margin
+            sim.bone_contact._slope[:] = 1e30  # no bound decides a pair: every one read
         for _ in range(250):
             sim.step()
         runs.append((sim.state.vert_pos.copy(), sim.angle, sim.tissue_contact.rebuilds,
@@ -515,7 +582,7 @@ def test_one_call_stage_and_dense_exclusion_change_nothing():
     pos = sim.state.vert_pos
     assert tc._excl_mask.size  # the knee's surface is small enough for the mask
     dense = tc.near_pairs(pos, tc.COARSE)
-    mask, tc._excl_mask = tc._excl_mask, np.zeros((0, 0), np.bool_)
+    mask, tc._excl_mask = tc._excl_mask, np.zeros((0, 0), np.uint8)
     try:
         searched = tc.near_pairs(pos, tc.COARSE)
         grown = tc.near_pairs(pos, 0.1)  # a wide slack: many pairs, most excluded ones

@@ -139,9 +139,10 @@ class TissueContact:
     projection inside the grown face or less than the slack outside it (numba,
     :func:`hybrid.elastic.kernels.near_contacts`; the numpy reference tests
     every pair). :meth:`begin` keeps such lists over the steps (a coarse
-    one, and a fine one cut from it, each until some surface vertex has
-    moved half its slack: every few steps while the shank swings, never while
-    it rests); the sweeps test every pair of the fine one. The rest-time exclusion is a
+    one, and a fine one cut from it, each until two parts of the surface may
+    have come nearer by its slack, each slab across the limb's own mean move
+    taken out: :meth:`_moved`; every few steps while the knee bends fast,
+    rarely after); the sweeps test every pair of the fine one. The rest-time exclusion is a
     sorted key list found once with scipy's k-d tree.
 
     Args:
@@ -170,7 +171,7 @@ class TissueContact:
     MARGIN = 0.01
     COARSE = 0.02
     #: the most candidate-triangle pairs whose exclusion is also kept as a dense
-    #: mask for the broad phase (a byte each: 16 MB; a larger surface searches
+    #: mask for the broad phase (a bit each: 2 MB; a larger surface searches
     #: each candidate's sorted row instead, the same pairs found)
     DENSE_EXCLUSION = 16_000_000
 
@@ -194,13 +195,19 @@ class TissueContact:
         self._excl_tri = np.ascontiguousarray(self._excluded % nt)
         self._excl_adr = np.searchsorted(self._excluded, np.arange(len(self.verts) + 1) * nt)
         # and as a dense mask, where it is small (the broad phase reads it for
-        # every candidate in a triangle's box, most of them its own neighbours)
+        # every candidate in a triangle's box, most of them its own neighbours):
+        # a row of bits per triangle (bit i of row t: candidate i), so that a
+        # box's reads fall in one or two cache lines
         dense = len(self.verts) * nt <= self.DENSE_EXCLUSION
-        self._excl_mask = np.zeros((len(self.verts), nt) if dense else (0, 0), np.bool_)
+        self._excl_mask = np.zeros((0, 0), np.uint8)
         if dense:
-            self._excl_mask.ravel()[self._excluded] = True
+            mask = np.zeros((nt, len(self.verts)), np.bool_)
+            mask[self._excluded % nt, self._excluded // nt] = True
+            self._excl_mask = np.ascontiguousarray(np.packbits(mask, axis=1, bitorder="little"))
         self._involved = np.unique(np.concatenate([self.verts, self.tris.ravel()]))
-        # the surface's positions when the fine and the coarse pair lists were made
+        self._slabs(np.asarray(vert_rest, float))
+        # the surface's positions when the fine and the coarse pair lists were
+        # made, and their slab pairs' allowances (:meth:`_allowance`)
         self._ref = self._coarse_ref = None
         self._coarse = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         self.rebuilds = 0  # coarse pair lists made so far
@@ -303,10 +310,11 @@ class TissueContact:
     def begin(self, vert_pos: np.ndarray) -> None:
         """Before a step's sweeps: the pairs the sweeps look at (Verlet lists on
         two levels). A coarse list, :meth:`near_pairs` with a slack of
-        :attr:`COARSE`, is kept over the steps until a surface vertex has moved
-        half of it since it was made (then a pair found anew cannot have come
-        from farther than that slack); the fine list the sweeps test, its pairs
-        near with a slack of :attr:`MARGIN`, is cut from it the same way. The
+        :attr:`COARSE`, is kept over the steps until a candidate and a
+        triangle's corner may have come nearer by that slack since it was made
+        (:meth:`_moved`: then a pair found anew cannot have come from farther);
+        the fine list the sweeps test, its pairs near with a slack of
+        :attr:`MARGIN`, is cut from it the same way. The
         sweeps see the same pairs violating whatever the two slacks (the runs
         agree bit for bit); the slacks set only how often the lists are made."""
         pos = np.ascontiguousarray(vert_pos, float)
@@ -314,26 +322,109 @@ class TissueContact:
             surface = pos[self._involved]
             if self._moved(pos, self._coarse_ref, self.COARSE):
                 self._coarse = self.near_pairs(pos, self.COARSE)
-                self._coarse_ref = surface
+                self._coarse_ref = (surface, self._allowance(surface, self.COARSE))
                 self.rebuilds += 1
             cand, tri = self.near_pairs(pos, self.MARGIN, among=self._coarse)
             self.active_v = np.ascontiguousarray(self.verts[cand])
             self.active_t = np.ascontiguousarray(tri)
-            self._ref = surface
+            self._ref = (surface, self._allowance(surface, self.MARGIN))
             self._count = np.zeros(len(pos), np.int64)
             self._scratch = np.zeros((len(self.active_v), 8))  # column 7: the multipliers
         else:
             self._fresh_multipliers()
 
+    #: m, the thickness of the slabs (across the limb, at rest) whose own moves
+    #: the lists' check takes out (:meth:`_moved`)
+    SLAB = 0.05
+
+    def _slabs(self, rest: np.ndarray) -> None:
+        """The surface cut into slabs across the axis it spreads most on at rest
+        (the limb's): per involved vertex its slab, whether it is a candidate,
+        and per slab the corners of the triangles whose first corner is in it
+        (CSR, into :attr:`_involved`)."""
+        x = rest[self._involved]
+        axis = int(np.argmax(np.ptp(x, axis=0))) if len(x) else 0
+        cut = np.floor((x[:, axis] - (x[:, axis].min() if len(x) else 0.0))
+                       / self.SLAB).astype(np.int64)
+        _, self._slab = np.unique(cut, return_inverse=True)
+        self._slab = np.ascontiguousarray(self._slab.ravel(), np.int64)
+        nb = int(self._slab.max()) + 1 if len(x) else 0
+        self._slab_cand = np.ascontiguousarray(np.isin(self._involved, self.verts))
+        corner = np.searchsorted(self._involved, self.tris)  # (ntri, 3) into involved
+        self._slab_tris = np.ascontiguousarray(corner)
+        owner = np.repeat(self._slab[corner[:, 0]], 3)
+        key = np.unique(owner * len(self._involved) + corner.ravel())
+        self._slab_tri_corner = np.ascontiguousarray(key % max(len(self._involved), 1))
+        self._slab_tri_adr = np.searchsorted(key // max(len(self._involved), 1),
+                                             np.arange(nb + 1)).astype(np.int64)
+        self._nslab = nb
+
+    def _allowance(self, surface: np.ndarray, slack: float) -> np.ndarray:
+        """``(nslab, nslab)``: how far a candidate of slab ``a`` and a corner of
+        slab ``b`` may come nearer (besides the slabs' moves) before a list of
+        ``slack`` made at ``surface`` (the involved vertices' places) may miss
+        a pair: ``slack`` (the classic Verlet bound: two vertices each moving
+        half of it), or, for slabs that were far apart, their boxes' gap less
+        the farthest a near pair's vertex can be from its triangle
+        (``max(distance, depth) + 2 slack + FACE_TOL`` times the longest edge)."""
+        reach = max(self.distance, self.depth) + 2.0 * slack
+        nb = self._nslab
+        allow = np.empty((nb, nb))
+        if self.backend == "numba":
+            kernels.slab_allowance(surface, self._slab, self._slab_cand, self._slab_tri_adr,
+                                   self._slab_tri_corner, self._slab_tris, float(slack),
+                                   float(reach), self.FACE_TOL, allow)
+            return allow
+        corners = surface[self._slab_tris]
+        reach += self.FACE_TOL * np.linalg.norm(corners - np.roll(corners, 1, axis=1),
+                                                axis=2).max(initial=0.0)
+        # the numpy reference: the slabs' boxes (an empty slab's is inverted:
+        # no gap, and the check passes it over)
+        lo_c, hi_c = np.full((nb, 3), np.inf), np.full((nb, 3), -np.inf)
+        cand = self._slab_cand
+        np.minimum.at(lo_c, self._slab[cand], surface[cand])
+        np.maximum.at(hi_c, self._slab[cand], surface[cand])
+        lo_t, hi_t = np.full((nb, 3), np.inf), np.full((nb, 3), -np.inf)
+        tri_slab = np.repeat(np.arange(nb), np.diff(self._slab_tri_adr))
+        np.minimum.at(lo_t, tri_slab, surface[self._slab_tri_corner])
+        np.maximum.at(hi_t, tri_slab, surface[self._slab_tri_corner])
+        gap = np.maximum(0.0, np.maximum(lo_c[:, None] - hi_t[None], lo_t[None] - hi_c[:, None]))
+        gap = np.linalg.norm(np.where(np.isfinite(gap), gap, 0.0), axis=2)
+        allow[:] = np.maximum(slack, gap - reach)
+        return allow
+
     def _moved(self, pos: np.ndarray, ref, slack: float) -> bool:
-        """Whether some surface vertex has moved half of ``slack`` since ``ref``
-        (its places then; None: no list yet)."""
+        """Whether the surface may have moved, since ``ref`` (``(its places then,
+        the slab pairs' allowances)``; None: no list yet), enough for a list of
+        ``slack`` made then to miss a pair: the surface cut into slabs across
+        the limb, each slab's mean move taken out of its vertices' (a shank
+        swinging moves all its slabs alike, which the old test, some vertex
+        moving ``slack / 2``, took for a change every few steps), a candidate
+        and a corner can have come nearer by at most their slabs' most moved
+        vertices' moves besides plus the two slabs' mean moves' difference
+        (:func:`hybrid.elastic.kernels.moved_beyond`; :meth:`_allowance`)."""
         if ref is None:
             return True
+        surface, allow = ref
         if self.backend == "numba":
-            return bool(kernels.moved_beyond(pos, self._involved, ref, (0.5 * slack) ** 2))
-        d = pos[self._involved] - ref
-        return bool(np.einsum("ij,ij->i", d, d).max() >= (0.5 * slack) ** 2)
+            return bool(kernels.moved_beyond(pos, self._involved, surface, self._slab,
+                                             self._slab_cand, self._slab_tri_adr,
+                                             self._slab_tri_corner, allow))
+        nb = self._nslab
+        d = pos[self._involved] - surface
+        u = np.stack([np.bincount(self._slab, d[:, k], nb) for k in range(3)], axis=1)
+        u /= np.maximum(np.bincount(self._slab, minlength=nb), 1)[:, None]
+        e = np.linalg.norm(d - u[self._slab], axis=1)
+        dv = np.full(nb, -np.inf)
+        np.maximum.at(dv, self._slab[self._slab_cand], e[self._slab_cand])
+        dt = np.full(nb, -np.inf)
+        np.maximum.at(dt, np.repeat(np.arange(nb), np.diff(self._slab_tri_adr)),
+                      e[self._slab_tri_corner])
+        du = np.linalg.norm(u[:, None] - u[None], axis=2)
+        with np.errstate(invalid="ignore"):
+            need = (dv[:, None] + dt[None] + du) * (1.0 + 1e-9)
+        on = np.isfinite(need)
+        return bool((need[on] >= allow[on]).any())
 
     def _fresh_multipliers(self) -> None:
         self._scratch[:, 7] = 0.0
@@ -501,6 +592,13 @@ class FieldContact:
         self.free = np.ascontiguousarray(phi > -self.exclude)
         self.keep = np.minimum(self.distance, phi)
         self._clearance = np.array([f.clearance for f in self.fields], float)
+        #: per field, the bound on its change over a move's L1 norm
+        #: (:attr:`~hybrid.elastic.distance.DistanceField.slope`)
+        self._slope = np.array([f.slope for f in self.fields], float)
+        # every pair's last reading of its field (numba): where, in the field's
+        # frame, and what (NaN: none yet)
+        self._pair_ref_y = np.zeros((len(self.verts), nf, 3))
+        self._pair_ref_phi = np.full((len(self.verts), nf), np.nan)
         self.pair_v = self.pair_f = np.zeros(0, np.int64)
         self.pair_d = np.zeros(0)
         self.reaction = np.zeros((0, 3))
@@ -545,35 +643,60 @@ class FieldContact:
         field's grid ``phi`` taken as the field's :attr:`clearance
         <hybrid.elastic.distance.DistanceField.clearance>`), made anew only
         when a pair left out may have come within :attr:`SLACK`: when one's
-        move in its field's frame since then reaches its ``phi - keep -
-        SLACK`` then (numba, :func:`hybrid.elastic.kernels.field_list_holds`).
-        The sweeps see the same pairs whatever :attr:`MARGIN` (the runs agree
-        bit for bit); it sets only how often the list is made."""
+        move in its field's frame since then, its L1 norm times the field's
+        :attr:`~hybrid.elastic.distance.DistanceField.slope` (which bounds the
+        trilinear field's change), reaches its ``phi - keep - SLACK`` then
+        (numba, :func:`hybrid.elastic.kernels.field_list_holds`).
+
+        Reads of the fields (numba): every pair keeps its last reading (where
+        and what), and where that reading and the same bound decide a test --
+        listed or not, cut or not, violating or not in a sweep -- the field is
+        not read (most pairs, most projections: the fat moves little in its
+        bones' frames; exact with the fields' slope of 1,
+        :meth:`~hybrid.elastic.distance.DistanceField.from_surface`). The
+        sweeps see the same pairs whatever :attr:`MARGIN` and whichever reads
+        the bounds spare (the runs agree bit for bit, tested); they set only
+        how often the list is made and the fields read."""
         pos = np.ascontiguousarray(vert_pos, float)
         if not self._list_holds(pos):
             self._make_list(pos)
         # the projection's pairs: those of the list now within SLACK
-        lv, lf, ld = self._listed
         if self.backend == "numba":
-            near = kernels.field_near(pos, lv, lf, self.pose, self._values, self._grid,
-                                      self._shape, self._offset, ld, self.SLACK)
-        else:
-            near = np.zeros(len(lv), bool)
-            for f, field in enumerate(self.fields):  # a handful of bones
-                on = np.flatnonzero(lf == f)
-                near[on] = field.sample(self.local(pos[lv[on]], f))[0] < ld[on] + self.SLACK
+            b = self._cut
+            k = kernels.field_cut(pos, *self._listed, self.pose, self._values, self._grid,
+                                  self._shape, self._offset, self.SLACK, self._ref_y,
+                                  self._ref_phi, self._slope, *b)
+            # views of the list's buffers (:attr:`reaction` is one: copy it to keep it)
+            self.pair_v, self.pair_f, self.pair_d = b[0][:k], b[1][:k], b[2][:k]
+            self._sweep_ref = (b[3][:k], b[4][:k])  # which the sweeps go on updating
+            self._lam, self.reaction = b[5][:k], b[6][:k]
+            self._scratch = self._cut_scratch[:k]
+            return
+        lv, lf, ld = self._listed
+        near = np.zeros(len(lv), bool)
+        for f, field in enumerate(self.fields):  # a handful of bones
+            on = np.flatnonzero(lf == f)
+            near[on] = field.sample(self.local(pos[lv[on]], f))[0] < ld[on] + self.SLACK
         self.pair_v, self.pair_f, self.pair_d = (np.ascontiguousarray(a[near])
                                                  for a in self._listed)
         self.reaction = np.zeros((len(self.pair_v), 3))
         self._lam = np.zeros(len(self.pair_v))
-        self._scratch = np.zeros((len(self.pair_v), 4))
 
     def _make_list(self, pos: np.ndarray) -> None:
         nc, nf = len(self.verts), len(self.fields)
         gap, local = np.empty((nc, nf)), np.empty((nc, nf, 3))
         if self.backend == "numba":
-            kernels.field_gaps(pos, self.verts, self.free, self.keep, self.pose, self._values,
-                               self._grid, self._shape, self._offset, self._clearance, gap, local)
+            listed, min_gap = np.empty((nc, nf), np.bool_), np.empty(nc)
+            lv, lf, ld, self._ref_y, self._ref_phi = kernels.field_gaps(
+                pos, self.verts, self.free, self.keep, self.pose, self._values, self._grid,
+                self._shape, self._offset, self._clearance, self.SLACK, self.MARGIN, self._slope,
+                self._pair_ref_y, self._pair_ref_phi, gap, local, listed, min_gap)
+            #: the list: its pairs' vertices, fields and keeping distances; and
+            #: (``_ref_y``, ``_ref_phi``) each one's last reading, where (field
+            #: frame) and what (NaN: none, outside the grid): with the field's
+            #: slope they bound ``phi`` after a move, so that the cut and the
+            #: sweeps read only the pairs whose outcome the bound leaves open
+            self._listed = (lv, lf, ld)
         else:
             x = pos[self.verts]
             for f, fl in enumerate(self.fields):  # a handful of bones
@@ -582,22 +705,26 @@ class FieldContact:
                 inside = fl.contains(y)
                 if inside.any():
                     phi[inside] = fl.sample(y[inside])[0]
-                gap[:, f] = np.where(self.free[:, f], phi - self.keep[:, f], np.inf)
-        gap -= self.SLACK
-        listed = gap < self.MARGIN
-        field, cand = np.nonzero(listed.T)  # field by field, candidates in order
-        #: the list: its pairs' vertices, fields and keeping distances
-        self._listed = (self.verts[cand], field, self.keep[cand, field])
+                gap[:, f] = np.where(self.free[:, f], phi - self.keep[:, f] - self.SLACK, np.inf)
+            listed = gap < self.MARGIN
+            gap[listed] = np.inf
+            min_gap = gap.min(axis=1, initial=np.inf)
+            field, cand = np.nonzero(listed.T)  # field by field, candidates in order
+            self._listed = (self.verts[cand], field, self.keep[cand, field])
+        # the cut's buffers, as long as the list: its pairs' vertices, fields,
+        # keeping distances, readings, multipliers and reactions (and scratch)
+        n = len(self._listed[0])
+        self._cut = (np.empty(n, np.int64), np.empty(n, np.int64), np.empty(n),
+                     np.empty((n, 3)), np.empty(n), np.empty(n), np.empty((n, 3)))
+        self._cut_scratch = np.empty((n, 4))
         self._count = np.zeros(len(pos), np.int64)
         # for the list's check: the left-out pairs' gaps, where their candidates were
-        self._gap = np.ascontiguousarray(np.where(listed, np.inf, gap))
-        self._local = local
+        self._gap, self._local, self._min_gap = gap, local, min_gap
         # and for the check's bound: the candidates' and the fields' places then
         self._world0 = np.ascontiguousarray(pos[self.verts])
         self._pose0 = self.pose.copy()
         self._reach = float(np.sqrt(np.einsum("ij,ij->i", self._world0, self._world0)).max(
             initial=0.0))
-        self._min_gap = self._gap.min(axis=1, initial=np.inf)
         self.rebuilds += 1
 
     def _list_holds(self, pos: np.ndarray) -> bool:
@@ -607,11 +734,11 @@ class FieldContact:
         if self.backend == "numba":
             return bool(kernels.field_list_holds(pos, self.verts, self.pose, self._local,
                                                  self._gap, self._world0, self._pose0, self._reach,
-                                                 self._min_gap))
+                                                 self._min_gap, self._slope))
         x = pos[self.verts]
-        moved = np.stack([np.linalg.norm(self.local(x, f) - self._local[:, f], axis=1)
+        moved = np.stack([self._slope[f] * np.abs(self.local(x, f) - self._local[:, f]).sum(axis=1)
                           for f in range(len(self.fields))], axis=1)
-        return bool((moved < self._gap).all())
+        return bool((moved * (1.0 + 1e-9) + 1e-15 < self._gap).all())
 
     def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
         """One Jacobi pass over the pairs, in place on ``vert_pos``; ``impulse``
@@ -621,7 +748,8 @@ class FieldContact:
             kernels.project_fields(vert_pos, inv_mass, self.pair_v, self.pair_f, self.pose,
                                    self._values, self._grid, self._shape, self._offset,
                                    self.pair_d, self.compliance, self._lam, self._count,
-                                   self._scratch, impulse, self.reaction, stat)
+                                   self._scratch, impulse, self.reaction, stat, *self._sweep_ref,
+                                   self._slope)
         else:
             self._sweep_numpy(vert_pos, inv_mass, impulse, stat)
         self.touching, self.deepest = int(stat[0]), float(stat[1])
@@ -636,7 +764,7 @@ class FieldContact:
         self._stat = np.array([0.0, -np.inf])
         return (self.pair_v, self.pair_f, self.pose, self._values, self._grid, self._shape,
                 self._offset, self.pair_d, float(self.compliance), self._lam, self._count,
-                self._scratch, self.reaction, self._stat)
+                self._scratch, self.reaction, self._stat, *self._sweep_ref, self._slope)
 
     def took_sweeps(self) -> None:
         """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`

@@ -7,22 +7,33 @@ interpolation: the obstacle of :class:`hybrid.elastic.contact.FieldContact`,
 which keeps tissue vertices outside the bones at O(1) per query whatever the
 mesh.
 
-Built once (:meth:`DistanceField.from_surface`, 0.03-0.6 s for a bone of a
+Built once (:meth:`DistanceField.from_surface`, 0.05-1 s for a bone of a
 few hundred triangles at 3 mm): the surface sampled densely (a barycentric
 lattice of half the grid spacing on every triangle) and the voxels its
-samples fall in marked; within :data:`BAND` spacings of them a grid point's
-distance is the exact one to the nearest of the triangles of its 8 nearest
-samples (scipy's k-d tree; Ericson's closest point), farther out the one to
-the triangle of its nearest marked voxel (scipy's Euclidean distance
-transform), which is off by up to about half a spacing. The sign: grid
-points off the shell (the marked voxels grown by one) are outside when
-their 6-connected region reaches the grid's border (the grid has a margin
-round the surface, so its border is outside), inside otherwise; the shell
-takes the sign of the offset from its closest point along that triangle's
-normal. Measured on a 3-cm sphere at 3 mm (tests/test_contact.py): within
-1 cm of the surface 0.13 mm and 4.3 deg off the radial direction. On a thin
-plate (the hip bone's wing, 1-2 spacings thick) the grid cannot resolve
-the surface: errors of several mm there.
+samples fall in marked; every grid point's distance is then the exact one to
+the nearest triangle (compiled: the triangle of its nearest marked voxel,
+by scipy's Euclidean distance transform, a bound to start from, then every
+triangle whose bounding sphere comes nearer). The sign: grid points off the
+shell (the marked voxels grown by one) are outside when their 6-connected
+region reaches the grid's border (the grid has a margin round the surface,
+so its border is outside), inside otherwise; on the shell by the surface's
+generalized winding number (above 1/2: inside). So the grid holds the exact
+signed distance (tests/test_contact.py: a thin box turned off the axes, to
+1e-12 at every grid point; the slope between neighbouring points at most 1,
+:attr:`DistanceField.slope`). Until the eleventh session the shell took the
+sign of the offset from the nearest triangle along that triangle's normal,
+which is wrong at edges and corners (five of the knee's six bone fields
+had 38-995 edges within 5 mm of the surface jumping by up to 1.7 cm), and
+the distance was exact only within 4 spacings. Without numba the distance
+still is that (:func:`_near_distances`: within 4 spacings the nearest of the
+triangles of the 8 nearest samples, farther out the nearest voxel's
+triangle's, off by up to half a spacing); the sign is the winding number's
+either way.
+Measured on a 3-cm sphere at 3 mm (tests/test_contact.py): within 1.5 cm
+of the surface 0.16 mm and 4.3 deg off the radial direction (the
+trilinear interpolation's and the facets' error). On a thin plate (the hip
+bone's wing, 1-2 spacings thick) the grid cannot resolve the surface:
+errors of several mm there between the grid points.
 Outside the grid the field is not defined: :meth:`DistanceField.contains`
 tells, and :attr:`DistanceField.clearance` bounds how far from the surface
 such points are (at least about the grid's margin).
@@ -31,10 +42,12 @@ such points are (at least about the grid's margin).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
-from .geometry import closest_on_triangles
+from . import kernels
+from .geometry import closest_on_triangles, winding_numbers
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,7 +73,6 @@ class DistanceField:
         """The field of the closed, outward-oriented surface ``corners (ntri, 3,
         3)`` (m) on a grid of ``spacing`` reaching ``margin`` beyond its box."""
         from scipy import ndimage
-        from scipy.spatial import cKDTree
         corners = np.asarray(corners, float)
         if corners.ndim != 3 or corners.shape[1:] != (3, 3) or not len(corners):
             raise ValueError("a distance field needs a closed surface as (ntri, 3, 3) corners")
@@ -76,36 +88,40 @@ class DistanceField:
         hit = np.zeros(n, bool)
         hit.ravel()[flat] = True
         shell = ndimage.binary_dilation(hit, np.ones((3, 3, 3), bool))
-        # every voxel's nearest surface voxel, and that voxel's triangle; within
-        # BAND spacings of the surface, the nearest of the triangles of the
-        # nearest samples (k-d tree) instead
+        # every voxel's nearest surface voxel, and that voxel's triangle
         tri_of = np.zeros(np.prod(n), np.int64)
         tri_of[flat] = owner
         vox, near = ndimage.distance_transform_edt(~hit, return_indices=True)
         tri = tri_of[np.ravel_multi_index(near.reshape(3, -1), n)]
         axes = [lo[d] + spacing * np.arange(n[d]) for d in range(3)]
         grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        band = np.flatnonzero(vox.ravel() <= BAND)
-        dist, idx = cKDTree(samples).query(grid[band], k=8,
-                                           distance_upper_bound=(BAND + 1) * spacing)
-        cand = np.where(np.isfinite(dist), owner[np.minimum(idx, len(owner) - 1)],
-                        tri[band][:, None])
-        c = corners[cand]
-        q = closest_on_triangles(grid[band][:, None], c[:, :, 0], c[:, :, 1], c[:, :, 2])
-        best = np.linalg.norm(grid[band][:, None] - q, axis=2).argmin(axis=1)
-        tri[band] = cand[np.arange(len(band)), best]
-        c = corners[tri]
-        q = closest_on_triangles(grid, c[:, 0], c[:, 1], c[:, 2])
-        d = np.linalg.norm(grid - q, axis=1)
-        side = np.einsum("ij,ij->i", grid - q, np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]))
+        if kernels.available():  # exact: that triangle's distance a bound to start from
+            d = _exact_distances(grid, corners, tri)
+        else:
+            d = _near_distances(grid, corners, samples, owner, tri, vox.ravel(), spacing)
         # outside: the regions off the shell that reach the grid's border
         regions, _ = ndimage.label(~shell)
         border = np.unique(np.concatenate([
             regions[0].ravel(), regions[-1].ravel(), regions[:, 0].ravel(),
             regions[:, -1].ravel(), regions[:, :, 0].ravel(), regions[:, :, -1].ravel()]))
         outside = np.isin(regions.ravel(), border[border > 0])
-        sign = np.where(shell.ravel(), np.where(side < 0, -1.0, 1.0), np.where(outside, 1.0, -1.0))
+        sign = np.where(outside, 1.0, -1.0)
+        on = np.flatnonzero(shell.ravel())
+        sign[on] = np.where(_winding(grid[on], corners) > 0.5, -1.0, 1.0)
         return cls(lo, float(spacing), np.ascontiguousarray((sign * d).reshape(n)))
+
+    @functools.cached_property
+    def slope(self) -> float:
+        """The largest change of :attr:`values` between neighbouring grid points
+        over their spacing, along any axis (1 for an exact distance, which
+        :meth:`from_surface` gives with numba). The trilinear field then
+        changes by at most ``slope`` times a move's L1 norm (each component of
+        its gradient is a blend of its cell's edge differences along that
+        axis): the bound :class:`~hybrid.elastic.contact.FieldContact` uses to
+        skip reads."""
+        v = self.values
+        return float(max(np.abs(np.diff(v, axis=a)).max(initial=0.0) for a in range(3))
+                     / self.spacing)
 
     @property
     def clearance(self) -> float:
@@ -184,3 +200,49 @@ def _surface_samples(corners: np.ndarray, step: float) -> tuple[np.ndarray, np.n
         points.append(pts.reshape(-1, 3))
         owner.append(np.repeat(tri, len(b)))
     return np.concatenate(points), np.concatenate(owner)
+
+
+def _winding(points: np.ndarray, corners: np.ndarray, budget: int = 2_000_000) -> np.ndarray:
+    """:func:`~hybrid.elastic.geometry.winding_numbers` of ``points`` about
+    ``corners`` (compiled where numba is; else a block of points at a time,
+    ``budget`` point-triangle pairs each: bounded memory)."""
+    if kernels.available():
+        out = np.empty(len(points))
+        kernels.winding_numbers(np.ascontiguousarray(points, float),
+                                np.ascontiguousarray(corners, float), out)
+        return out
+    step = max(1, budget // len(corners))
+    return np.concatenate([winding_numbers(points[i:i + step], corners)
+                           for i in range(0, len(points), step)] or [np.zeros(0)])
+
+
+def _exact_distances(points: np.ndarray, corners: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """``(n,)`` each point's exact distance to the surface (compiled:
+    :func:`hybrid.elastic.kernels.surface_distances`), ``first`` a triangle
+    near each to start from."""
+    centre = corners.mean(axis=1)
+    radius = np.linalg.norm(corners - centre[:, None], axis=2).max(axis=1)
+    out = np.empty(len(points))
+    kernels.surface_distances(np.ascontiguousarray(points), np.ascontiguousarray(corners),
+                              np.ascontiguousarray(centre), np.ascontiguousarray(radius),
+                              np.ascontiguousarray(first, np.int64), out)
+    return out
+
+
+def _near_distances(grid, corners, samples, owner, tri, vox, spacing) -> np.ndarray:
+    """``(n,)`` the distances without numba (approximate): within :data:`BAND`
+    spacings of the surface the exact one to the nearest of the triangles of
+    the grid point's 8 nearest samples (scipy's k-d tree), farther out the one
+    to ``tri``, its nearest surface voxel's triangle (off by up to about half
+    a spacing)."""
+    from scipy.spatial import cKDTree
+    tri = tri.copy()
+    band = np.flatnonzero(vox <= BAND)
+    dist, idx = cKDTree(samples).query(grid[band], k=8, distance_upper_bound=(BAND + 1) * spacing)
+    cand = np.where(np.isfinite(dist), owner[np.minimum(idx, len(owner) - 1)], tri[band][:, None])
+    c = corners[cand]
+    q = closest_on_triangles(grid[band][:, None], c[:, :, 0], c[:, :, 1], c[:, :, 2])
+    best = np.linalg.norm(grid[band][:, None] - q, axis=2).argmin(axis=1)
+    tri[band] = cand[np.arange(len(band)), best]
+    c = corners[tri]
+    return np.linalg.norm(grid - closest_on_triangles(grid, c[:, 0], c[:, 1], c[:, 2]), axis=1)

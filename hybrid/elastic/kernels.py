@@ -84,12 +84,12 @@ def _gather_centred(pos, slot_vert, s0, n, loc):
         loc[i, 2] = pos[v, 2] - cz
 
 
-def _volume_gradient(loc, tri_local, t0, t1, grad):
+def _volume_gradient(loc, n, tri_local, t0, t1, grad):
     """Six times the volume of a cell whose boundary triangles are rows
     ``t0:t1`` of ``tri_local`` (corners in the cell's own numbering), at the
-    positions ``loc (n, 3)``; ``grad (n, 3)`` is set to six times ``dV/dx_i``
+    positions ``loc[:n]``; ``grad[:n]`` is set to six times ``dV/dx_i``
     (each triangle gives each corner the cross product of the other two)."""
-    for i in range(loc.shape[0]):
+    for i in range(n):
         grad[i, 0] = 0.0
         grad[i, 1] = 0.0
         grad[i, 2] = 0.0
@@ -229,7 +229,7 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
         kv = cell_kvol[c]
         coef = 0.0
         if kv > 0.0:
-            six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)
+            six = _volume_gradient(loc, n, tri_local, tri_adr[c], tri_adr[c + 1], grad)
             coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
         k = cell_k[c]
         for i in range(n):
@@ -259,7 +259,8 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
 
 def local_triangles(model) -> tuple[np.ndarray, np.ndarray]:
     """``(tri_local (ntri, 3), tri_adr (ncell + 1,))``: every cell's boundary
-    triangles (``model.tri_vert``) in the cell's own slot numbering, and where
+    triangles (``model.tri_vert``) in the cell's own slot numbering (int8
+    where that fits), and where
     each cell's rows start (triangles are stored cell by cell)."""
     tri_adr = np.searchsorted(model.tri_cell, np.arange(model.ncell + 1))
     # a (cell, vertex) pair names one slot (no cell repeats a vertex)
@@ -268,7 +269,10 @@ def local_triangles(model) -> tuple[np.ndarray, np.ndarray]:
     tri_key = model.tri_cell[:, None] * model.nvert + model.tri_vert
     slot = order[np.searchsorted(slot_key[order], tri_key)]
     local = slot - model.cell_adr[model.tri_cell][:, None]
-    return np.ascontiguousarray(local), tri_adr
+    # small numbers (a cell has a few dozen vertices at most): one byte each
+    # where they fit keeps the sweeps' reads in fewer cache lines
+    small = np.int8 if local.max(initial=0) < 128 else np.int32
+    return np.ascontiguousarray(local, small), tri_adr
 
 
 def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
@@ -605,7 +609,7 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                     continue
             for i in range(n):
                 w[i] = inv_mass[slot_vert[s0 + i]]
-            six = _volume_gradient(loc[:n], tri_local, tri_adr[c], tri_adr[c + 1], grad)
+            six = _volume_gradient(loc, n, tri_local, tri_adr[c], tri_adr[c + 1], grad)
             denom = 0.0
             for i in range(n):
                 denom += w[i] * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
@@ -620,12 +624,16 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
             clock += 1
             for i in range(n):
                 v = slot_vert[s0 + i]
-                if w[i] != 0.0:
+                wi = w[i]
+                if tol > 0.0 and wi != 0.0:
                     moved_at[v] = clock
-                for d in range(3):
-                    gd = grad[i, d] * dl6
-                    pos[v, d] += w[i] * gd
-                    impulse[v, d] += gd
+                g0, g1, g2 = grad[i, 0] * dl6, grad[i, 1] * dl6, grad[i, 2] * dl6
+                pos[v, 0] += wi * g0
+                pos[v, 1] += wi * g1
+                pos[v, 2] += wi * g2
+                impulse[v, 0] += g0
+                impulse[v, 1] += g1
+                impulse[v, 2] += g2
         if not moved:  # every cell within tol: the sweeps left would change nothing
             break
 
@@ -713,7 +721,8 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ex
     tested against the box's other two sides; of those, the pairs kept that
     are near (:func:`_near_triangle`) and whose triangle is not among the candidate's
     excluded ones (``excl_tri[excl_adr[i]:excl_adr[i + 1]]``, sorted; or, where
-    ``excl_mask (ncand, ntri)`` is not empty, where it is set: one read).
+    ``excl_mask`` (``(ntri, ceil(ncand / 8))`` bits, little-endian, as
+    :func:`numpy.packbits`) is not empty, where its bit is set: one read).
     Returns the pairs' ``(cand, tri)`` sorted (the numpy reference finds the
     same)."""
     nv = verts.shape[0]
@@ -759,7 +768,7 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ex
         for m in range(n):
             i = order[hit[m]]
             if dense:  # most of a box's candidates are the triangle's own neighbours
-                if excl_mask[i, t]:
+                if (excl_mask[t, i >> 3] >> (i & 7)) & 1:
                     continue
             else:
                 lo_e, hi_e = excl_adr[i], excl_adr[i + 1]
@@ -783,17 +792,98 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ex
     return out // ntri, out % ntri
 
 
-def _moved_beyond(pos, idx, ref, limit2):
-    """Whether some vertex ``idx[i]`` has moved from ``ref[i]`` by a squared
-    distance of ``limit2`` or more (the pair lists' test,
-    :meth:`hybrid.elastic.contact.TissueContact.begin`; stops at the first)."""
+def _slab_move(pos, v, ref, i, u, b):
+    """How far vertex ``v`` moved from ``ref[i]`` besides its slab ``b``'s mean
+    move ``u[b]``."""
+    return np.sqrt((pos[v, 0] - ref[i, 0] - u[b, 0]) ** 2 + (pos[v, 1] - ref[i, 1] - u[b, 1]) ** 2
+                   + (pos[v, 2] - ref[i, 2] - u[b, 2]) ** 2)
+
+
+def _moved_beyond(pos, idx, ref, block, cand, tri_adr, tri_corner, allow):
+    """Whether the surface vertices ``idx`` may have moved, since ``ref`` (their
+    places then), enough for a pair left out of a list to have come near
+    (:meth:`hybrid.elastic.contact.TissueContact.begin`): per slab ``b``
+    (``block``, one per vertex) the mean move ``u_b`` of its vertices, the
+    most its candidates (``cand``) and the corners of its triangles
+    (``tri_corner[tri_adr[b]:tri_adr[b + 1]]``, into ``idx``) moved besides,
+    ``D_b`` and ``T_b``; a candidate of slab ``a`` and a corner of slab ``b``
+    have come nearer by at most ``D_a + T_b + |u_a - u_b|``, which must stay
+    below ``allow[a, b]``."""
+    nb = allow.shape[0]
+    u = np.zeros((nb, 3))
+    n = np.zeros(nb)
     for i in range(idx.shape[0]):
-        v = idx[i]
-        d2 = ((pos[v, 0] - ref[i, 0]) ** 2 + (pos[v, 1] - ref[i, 1]) ** 2
-              + (pos[v, 2] - ref[i, 2]) ** 2)
-        if d2 >= limit2:
-            return True
+        b, v = block[i], idx[i]
+        n[b] += 1.0
+        for d in range(3):
+            u[b, d] += pos[v, d] - ref[i, d]
+    for b in range(nb):
+        if n[b] > 0.0:
+            for d in range(3):
+                u[b, d] /= n[b]
+    dv = np.full(nb, -np.inf)
+    for i in range(idx.shape[0]):
+        if cand[i]:
+            b = block[i]
+            dv[b] = max(dv[b], _slab_move(pos, idx[i], ref, i, u, b))
+    dt = np.full(nb, -np.inf)
+    for b in range(nb):
+        for k in range(tri_adr[b], tri_adr[b + 1]):
+            i = tri_corner[k]
+            dt[b] = max(dt[b], _slab_move(pos, idx[i], ref, i, u, b))
+    for a in range(nb):
+        if dv[a] == -np.inf:
+            continue
+        for b in range(nb):
+            if dt[b] == -np.inf:
+                continue
+            du = np.sqrt((u[a, 0] - u[b, 0]) ** 2 + (u[a, 1] - u[b, 1]) ** 2
+                         + (u[a, 2] - u[b, 2]) ** 2)
+            if not (dv[a] + dt[b] + du) * (1.0 + 1e-9) < allow[a, b]:
+                return True
     return False
+
+
+def _slab_allowance(surface, block, cand, tri_adr, tri_corner, tris, slack, reach, face_tol,
+                    allow):
+    """``allow (nslab, nslab)``: :meth:`hybrid.elastic.contact.TissueContact._allowance`
+    (``slack``, or the gap between the candidates' box of slab ``a`` and its
+    triangles' corners' box of slab ``b`` less ``reach`` plus ``face_tol``
+    times the longest edge of ``tris`` (corners into ``surface``), whichever
+    is more)."""
+    edge2 = 0.0
+    for t in range(tris.shape[0]):
+        for e in range(3):
+            i, j = tris[t, e], tris[t, (e + 1) % 3]
+            edge2 = max(edge2, (surface[i, 0] - surface[j, 0]) ** 2
+                        + (surface[i, 1] - surface[j, 1]) ** 2
+                        + (surface[i, 2] - surface[j, 2]) ** 2)
+    reach += face_tol * np.sqrt(edge2)
+    nb = allow.shape[0]
+    lo_c = np.full((nb, 3), np.inf)
+    hi_c = np.full((nb, 3), -np.inf)
+    lo_t = np.full((nb, 3), np.inf)
+    hi_t = np.full((nb, 3), -np.inf)
+    for i in range(surface.shape[0]):
+        if cand[i]:
+            b = block[i]
+            for d in range(3):
+                lo_c[b, d] = min(lo_c[b, d], surface[i, d])
+                hi_c[b, d] = max(hi_c[b, d], surface[i, d])
+    for b in range(nb):
+        for k in range(tri_adr[b], tri_adr[b + 1]):
+            i = tri_corner[k]
+            for d in range(3):
+                lo_t[b, d] = min(lo_t[b, d], surface[i, d])
+                hi_t[b, d] = max(hi_t[b, d], surface[i, d])
+    for a in range(nb):
+        for b in range(nb):
+            g2 = 0.0
+            for d in range(3):
+                g = max(0.0, max(lo_c[a, d] - hi_t[b, d], lo_t[b, d] - hi_c[a, d]))
+                if g < np.inf:  # an empty slab's box: no gap (the check passes it over)
+                    g2 += g * g
+            allow[a, b] = max(slack, np.sqrt(g2) - reach)
 
 
 def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol,
@@ -906,15 +996,27 @@ def _field_sample(values, off, shape, grid, y0, y1, y2, out):
               + ((c011 - c010) * (1 - x) + (c111 - c110) * x) * y) / h
 
 
+def _moved_bound(y, r0, r1, r2, slope):
+    """How much ``phi`` can have changed since a reading at ``(r0, r1, r2)``
+    (field frame): ``slope`` (:attr:`hybrid.elastic.distance.DistanceField.
+    slope`) times the move's L1 norm, widened by 1e-9 of itself and 1e-15 m
+    so that round-off never makes it say less than the reading would."""
+    m = abs(y[0] - r0) + abs(y[1] - r1) + abs(y[2] - r2)
+    return slope * m * (1.0 + 1e-9) + 1e-15
+
+
 def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
-                    compliance, lam, count, scratch, impulse, reaction, stat):
+                    compliance, lam, count, scratch, impulse, reaction, stat, ref_y, ref_phi,
+                    slope):
     """One Jacobi sweep of :class:`hybrid.elastic.contact.FieldContact`'s pairs
     (the numpy reference's formulas and order): each violating pair's ``dl``
     and unit normal from the sweep's start positions into ``scratch (npair,
     4)``, divided by its vertex's count of violating pairs, then applied
     (``pair_d``: how far out each pair keeps its vertex).
     ``count (nvert,)`` zero on entry and exit; ``stat`` = (pairs violating,
-    deepest ``-phi``)."""
+    deepest ``-phi``). A pair whose last reading (``ref_phi`` at ``ref_y``)
+    less :func:`_moved_bound` stays at or beyond ``pair_d`` cannot violate and
+    is not read (the same outcome as reading it); a read updates them."""
     npair = pair_v.shape[0]
     s = np.empty(4)
     y = np.empty(3)
@@ -925,7 +1027,12 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         if not w > 0.0:
             continue
         _to_field(pos, v, pose, f, y)
+        bound = _moved_bound(y, ref_y[p, 0], ref_y[p, 1], ref_y[p, 2], slope[f])
+        if ref_phi[p] - bound >= pair_d[p]:
+            continue
         _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+        ref_phi[p] = s[0]
+        ref_y[p, 0], ref_y[p, 1], ref_y[p, 2] = y[0], y[1], y[2]
         if not s[0] < pair_d[p]:
             continue
         gx = pose[f, 0, 0] * s[1] + pose[f, 0, 1] * s[2] + pose[f, 0, 2] * s[3]
@@ -956,33 +1063,83 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         count[pair_v[p]] = 0
 
 
-def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clearance, gap,
-                local):
-    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s list: ``gap (ncand,
-    nfield)`` each pair's ``phi - keep`` (``phi`` read where the candidate
-    lies inside the field's grid, else the field's ``clearance``; ``inf``
-    where the pair is not ``free``), ``local (ncand, nfield, 3)`` the
-    candidate in the field's frame."""
+def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clearance, slack,
+                margin, slope, ref_y, ref_phi, gap, local, listed, min_gap):
+    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s list, made anew:
+    ``gap (ncand, nfield)`` a lower bound on each pair's ``phi - keep -
+    slack`` (``phi`` read where the candidate lies inside the field's grid,
+    else the field's ``clearance``; ``inf`` where the pair is not ``free``),
+    ``listed`` where it is below ``margin`` (``gap`` then set to ``inf``, the
+    check's form), ``min_gap (ncand,)`` each candidate's smallest gap left,
+    ``local (ncand, nfield, 3)`` the candidates in the fields' frames. A pair's
+    last reading (``ref_phi`` at ``ref_y``, NaN: none) less
+    :func:`_moved_bound` that leaves it beyond ``margin`` is its gap without a
+    read, and one whose reading plus that bound stays within it is listed
+    without one (most of the pairs: the fat moves little in its bones'
+    frames); a read updates them. Returns the list: ``(vertices, fields, keeping
+    distances, last readings' places, their phi)``, field by field."""
     nf, nc = free.shape[1], verts.shape[0]
     y = np.empty(3)
     s = np.empty(4)
+    for c in range(nc):
+        min_gap[c] = np.inf
     for f in range(nf):
         h = grid[f, 3]
         for c in range(nc):
+            listed[c, f] = False
             if not free[c, f]:
                 gap[c, f] = np.inf
                 continue
             _to_field(pos, verts[c], pose, f, y)
+            local[c, f, 0], local[c, f, 1], local[c, f, 2] = y[0], y[1], y[2]
+            bound = _moved_bound(y, ref_y[c, f, 0], ref_y[c, f, 1], ref_y[c, f, 2], slope[f])
+            low = ref_phi[c, f] - bound - keep[c, f] - slack
+            if low >= margin:  # left out (NaN: not decided)
+                gap[c, f] = low
+                min_gap[c] = min(min_gap[c], low)
+                continue
+            if ref_phi[c, f] + bound - keep[c, f] - slack < margin:  # listed
+                listed[c, f] = True
+                gap[c, f] = np.inf
+                continue
             inside = True
             for d in range(3):
-                local[c, f, d] = y[d]
                 if not (y[d] >= grid[f, d] and y[d] <= grid[f, d] + h * (shape[f, d] - 1)):
                     inside = False
             if inside:
                 _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
-                gap[c, f] = s[0] - keep[c, f]
+                ref_phi[c, f] = s[0]
+                ref_y[c, f, 0], ref_y[c, f, 1], ref_y[c, f, 2] = y[0], y[1], y[2]
+                g = s[0] - keep[c, f] - slack
             else:
-                gap[c, f] = clearance[f] - keep[c, f]
+                ref_phi[c, f] = np.nan
+                g = clearance[f] - keep[c, f] - slack
+            if g < margin:
+                listed[c, f] = True
+                gap[c, f] = np.inf
+            else:
+                gap[c, f] = g
+                min_gap[c] = min(min_gap[c], g)
+    # the list, field by field, candidates in order: its pairs' vertices,
+    # fields, keeping distances and last readings
+    n = 0
+    for f in range(nf):
+        for c in range(nc):
+            n += listed[c, f]
+    lv = np.empty(n, np.int64)
+    lf = np.empty(n, np.int64)
+    ld = np.empty(n)
+    ly = np.empty((n, 3))
+    lphi = np.empty(n)
+    k = 0
+    for f in range(nf):
+        for c in range(nc):
+            if listed[c, f]:
+                lv[k], lf[k], ld[k], lphi[k] = verts[c], f, keep[c, f], ref_phi[c, f]
+                for d in range(3):
+                    ly[k, d] = ref_y[c, f, d]
+                k += 1
+    return lv, lf, ld, ly, lphi
 
 
 def _pose_ahead(rot, origin, omega, vel, bodies, ahead, rest_origin, pose):
@@ -1013,39 +1170,62 @@ def _pose_ahead(rot, origin, omega, vel, bodies, ahead, rest_origin, pose):
             pose[f, 3, i] = t
 
 
-def _field_near(pos, pair_v, pair_f, pose, values, grid, shape, offset, pair_d, slack):
-    """``(npair,)`` bool: which pairs' vertex lies less than ``slack`` farther
-    out than ``pair_d`` (``phi < pair_d + slack``; the field clamped to its
-    grid): the pairs :meth:`hybrid.elastic.contact.FieldContact.begin` cuts
-    from its list for a projection's sweeps."""
-    out = np.zeros(pair_v.shape[0], np.bool_)
+def _field_cut(pos, pair_v, pair_f, pair_d, pose, values, grid, shape, offset, slack, ref_y,
+               ref_phi, slope, cut_v, cut_f, cut_d, cut_y, cut_phi, lam, reaction):
+    """The pairs :meth:`hybrid.elastic.contact.FieldContact.begin` cuts from its
+    list for a projection's sweeps, those whose vertex lies less than ``slack``
+    farther out than ``pair_d`` (``phi < pair_d + slack``; the field clamped to
+    its grid), in list order into ``cut_v``, ``cut_f``, ``cut_d`` and their
+    last readings into ``cut_y``, ``cut_phi`` (their ``lam`` and ``reaction``
+    zeroed); returns how many. Where a pair's last reading (``ref_phi`` at
+    ``ref_y``) and :func:`_moved_bound` decide it, it is not read; a read
+    updates them."""
     y = np.empty(3)
     s = np.empty(4)
+    k = 0
     for p in range(pair_v.shape[0]):
         f = pair_f[p]
         _to_field(pos, pair_v[p], pose, f, y)
-        _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
-        out[p] = s[0] < pair_d[p] + slack
-    return out
+        bound = _moved_bound(y, ref_y[p, 0], ref_y[p, 1], ref_y[p, 2], slope[f])
+        if ref_phi[p] - bound >= pair_d[p] + slack:
+            continue
+        if not ref_phi[p] + bound < pair_d[p] + slack:
+            _field_sample(values, offset[f], shape[f], grid[f], y[0], y[1], y[2], s)
+            ref_phi[p] = s[0]
+            ref_y[p, 0], ref_y[p, 1], ref_y[p, 2] = y[0], y[1], y[2]
+            if not s[0] < pair_d[p] + slack:
+                continue
+        cut_v[k], cut_f[k], cut_d[k], cut_phi[k] = pair_v[p], f, pair_d[p], ref_phi[p]
+        lam[k] = 0.0
+        for d in range(3):
+            cut_y[k, d] = ref_y[p, d]
+            reaction[k, d] = 0.0
+        k += 1
+    return k
 
 
-def _field_list_holds(pos, verts, pose, local, gap, world0, pose0, reach, min_gap):
+def _field_list_holds(pos, verts, pose, local, gap, world0, pose0, reach, min_gap, slope):
     """Whether :meth:`hybrid.elastic.contact.FieldContact.begin`'s list still
-    holds: for every pair left out of it, the candidate's move in the field's
-    frame since the list was made (from ``local (ncand, nfield, 3)``, where it
-    was then) stays below the pair's ``gap`` (``inf`` for the listed ones).
+    holds: for every pair left out of it, ``phi`` cannot have changed by its
+    ``gap`` (``inf`` for the listed ones) since the list was made: the
+    candidate's move in the field's frame (from ``local (ncand, nfield, 3)``,
+    where it was then), its L1 norm times the field's ``slope``, stays below
+    it (the trilinear field's change is bounded so; widened as
+    :func:`_moved_bound`).
 
     A bound first spares most of the transforms: with ``y = R^T x + t``, the
     move is ``R^T (x - x0) + (R - R0)^T x0 + (t - t0)``, no longer than
     ``|x - x0| + e_f``, ``e_f = |R - R0|_F reach + |t - t0|`` (``x0`` the
     candidate's world place then, ``world0``; ``R0, t0`` the field's pose
-    then, ``pose0``; ``reach`` the largest ``|x0|``); a candidate whose bound
-    stays below its smallest gap (``min_gap``), or a pair below its own, holds
-    without one (the bound widened by 1e-9 of itself, so it never says so
-    where the exact test would not: the answer is the exact test's)."""
+    then, ``pose0``; ``reach`` the largest ``|x0|``), its L1 norm no more
+    than sqrt(3) times that; a candidate whose bound stays below its smallest
+    gap (``min_gap``), or a pair below its own, holds without one (the bound
+    widened by 1e-9 of itself, so it never says so where the exact test would
+    not: the answer is the exact test's)."""
     nf, nc = gap.shape[1], verts.shape[0]
     e = np.empty(nf)
     emax = 0.0
+    smax = 0.0
     for f in range(nf):
         dr = 0.0
         for i in range(3):
@@ -1056,20 +1236,22 @@ def _field_list_holds(pos, verts, pose, local, gap, world0, pose0, reach, min_ga
             dt += (pose[f, 3, j] - pose0[f, 3, j]) ** 2
         e[f] = np.sqrt(dr) * reach + np.sqrt(dt)
         emax = max(emax, e[f])
+        smax = max(smax, slope[f])
+    root3 = np.sqrt(3.0) * (1.0 + 1e-9)
     y = np.empty(3)
     for c in range(nc):
         v = verts[c]
         d = np.sqrt((pos[v, 0] - world0[c, 0]) ** 2 + (pos[v, 1] - world0[c, 1]) ** 2
                     + (pos[v, 2] - world0[c, 2]) ** 2)
-        if (d + emax) * (1.0 + 1e-9) < min_gap[c]:
+        if root3 * smax * (d + emax) * (1.0 + 1e-9) + 1e-15 < min_gap[c]:
             continue  # no pair of it can have come that near
         for f in range(nf):
-            if gap[c, f] == np.inf or (d + e[f]) * (1.0 + 1e-9) < gap[c, f]:
+            if (gap[c, f] == np.inf
+                    or root3 * slope[f] * (d + e[f]) * (1.0 + 1e-9) + 1e-15 < gap[c, f]):
                 continue
             _to_field(pos, v, pose, f, y)
-            d2 = ((y[0] - local[c, f, 0]) ** 2 + (y[1] - local[c, f, 1]) ** 2
-                  + (y[2] - local[c, f, 2]) ** 2)
-            if not d2 < gap[c, f] * gap[c, f]:
+            if not _moved_bound(y, local[c, f, 0], local[c, f, 1], local[c, f, 2],
+                                slope[f]) < gap[c, f]:
                 return False
     return True
 
@@ -1090,11 +1272,12 @@ def _sweep_fields(pos, inv_mass, args, impulse):
     """One :func:`_project_fields` sweep of a bone contact's ``args``
     (:meth:`hybrid.elastic.contact.FieldContact.kernel_args`), ``stat`` reset."""
     pair_v, pair_f, pose, values, grid, shape, offset, pair_d, compliance, lam, count, \
-        scratch, reaction, stat = args
+        scratch, reaction, stat, ref_y, ref_phi, slope = args
     stat[0] = 0.0
     stat[1] = -np.inf
     _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
-                    compliance, lam, count, scratch, impulse, reaction, stat)
+                    compliance, lam, count, scratch, impulse, reaction, stat, ref_y, ref_phi,
+                    slope)
 
 
 def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
@@ -1118,26 +1301,124 @@ def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_lo
             _sweep_triangles(pos, inv_mass, triangles, impulse)
 
 
+def _closest_distance2(px, py, pz, corners, t):
+    """The squared distance from ``p`` to triangle ``corners[t]`` (Ericson,
+    *Real-Time Collision Detection* 5.1.5, region by region:
+    :func:`hybrid.elastic.geometry.closest_on_triangles`)."""
+    ax, ay, az = corners[t, 0, 0], corners[t, 0, 1], corners[t, 0, 2]
+    abx, aby, abz = corners[t, 1, 0] - ax, corners[t, 1, 1] - ay, corners[t, 1, 2] - az
+    acx, acy, acz = corners[t, 2, 0] - ax, corners[t, 2, 1] - ay, corners[t, 2, 2] - az
+    apx, apy, apz = px - ax, py - ay, pz - az
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:  # vertex a
+        return apx * apx + apy * apy + apz * apz
+    bpx, bpy, bpz = apx - abx, apy - aby, apz - abz
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:  # vertex b
+        return bpx * bpx + bpy * bpy + bpz * bpz
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:  # edge ab
+        v = d1 / (d1 - d3)
+        qx, qy, qz = apx - v * abx, apy - v * aby, apz - v * abz
+        return qx * qx + qy * qy + qz * qz
+    cpx, cpy, cpz = apx - acx, apy - acy, apz - acz
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:  # vertex c
+        return cpx * cpx + cpy * cpy + cpz * cpz
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:  # edge ac
+        w = d2 / (d2 - d6)
+        qx, qy, qz = apx - w * acx, apy - w * acy, apz - w * acz
+        return qx * qx + qy * qy + qz * qz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:  # edge bc
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        qx, qy, qz = bpx - w * (acx - abx), bpy - w * (acy - aby), bpz - w * (acz - abz)
+        return qx * qx + qy * qy + qz * qz
+    den = 1.0 / (va + vb + vc)  # the face
+    v, w = vb * den, vc * den
+    qx, qy, qz = apx - v * abx - w * acx, apy - v * aby - w * acy, apz - v * abz - w * acz
+    return qx * qx + qy * qy + qz * qz
+
+
+def _surface_distances(points, corners, centre, radius, first, out):
+    """``out (n,)``: the distance from each of ``points (n, 3)`` to the nearest of
+    the triangles ``corners (m, 3, 3)``, exactly: ``first[i]``'s distance an
+    upper bound to start from, then every triangle whose bounding sphere
+    (``centre (m, 3)``, ``radius (m,)``) comes nearer than the best so far
+    (:meth:`hybrid.elastic.distance.DistanceField.from_surface`)."""
+    for i in range(points.shape[0]):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        best = np.sqrt(_closest_distance2(px, py, pz, corners, first[i]))
+        for t in range(corners.shape[0]):
+            dx, dy, dz = px - centre[t, 0], py - centre[t, 1], pz - centre[t, 2]
+            lower = np.sqrt(dx * dx + dy * dy + dz * dz) - radius[t]
+            if lower >= best:
+                continue
+            d = np.sqrt(_closest_distance2(px, py, pz, corners, t))
+            if d < best:
+                best = d
+        out[i] = best
+
+
+def _winding_numbers(points, corners, out):
+    """``out (n,)``: the generalized winding number of each of ``points (n, 3)``
+    about the triangles ``corners (m, 3, 3)`` (the sum of their solid angles
+    over ``4 pi``, van Oosterom-Strackee:
+    :func:`hybrid.elastic.geometry.winding_numbers`)."""
+    for i in range(points.shape[0]):
+        total = 0.0
+        for t in range(corners.shape[0]):
+            ax = corners[t, 0, 0] - points[i, 0]
+            ay = corners[t, 0, 1] - points[i, 1]
+            az = corners[t, 0, 2] - points[i, 2]
+            bx = corners[t, 1, 0] - points[i, 0]
+            by = corners[t, 1, 1] - points[i, 1]
+            bz = corners[t, 1, 2] - points[i, 2]
+            cx = corners[t, 2, 0] - points[i, 0]
+            cy = corners[t, 2, 1] - points[i, 1]
+            cz = corners[t, 2, 2] - points[i, 2]
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+                   + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
+            total += np.arctan2(det, den)
+        out[i] = total / (2.0 * np.pi)
+
+
 def idle_triangle_args():
     """:meth:`~hybrid.elastic.contact.TissueContact.kernel_args` of no pairs
-    (for :func:`project_stage` where a stage has no tissue contact)."""
-    return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), 0.0, 0.0,
-            0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
+    (for :func:`project_stage` where a stage has no tissue contact; made once:
+    nothing reads or writes them but the kernel's reset of their counts)."""
+    return _IDLE_TRIANGLES
 
 
 def idle_field_args():
-    """:meth:`~hybrid.elastic.contact.FieldContact.kernel_args` of no pairs."""
-    return (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 3)), np.zeros(0),
-            np.zeros((0, 4)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0), 0.0,
-            np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3)), np.zeros(2))
+    """:meth:`~hybrid.elastic.contact.FieldContact.kernel_args` of no pairs (made once)."""
+    return _IDLE_FIELDS
+
+
+_IDLE_TRIANGLES = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), 0.0,
+                   0.0, 0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
+_IDLE_FIELDS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 3)), np.zeros(0),
+                np.zeros((0, 4)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0),
+                0.0, np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3)),
+                np.zeros(2), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
 
 if _AVAILABLE:
     _options = dict(cache=True, nogil=True, error_model="numpy")
     # before its callers (numba's cache does not see a change to a callee: edit
     # a caller too, or clear hybrid/elastic/__pycache__, when changing it)
-    _volume_gradient = numba.njit(**_options)(_volume_gradient)
-    _centroid = numba.njit(**_options)(_centroid)
-    _gather_centred = numba.njit(**_options)(_gather_centred)
+    # the cell helpers inlined into their loops (a call each cost ~15 % of a
+    # volume sweep)
+    _volume_gradient = numba.njit(inline="always", **_options)(_volume_gradient)
+    _centroid = numba.njit(inline="always", **_options)(_centroid)
+    _gather_centred = numba.njit(inline="always", **_options)(_gather_centred)
     _triangle_frame = numba.njit(**_options)(_triangle_frame)
     _on_triangle = numba.njit(**_options)(_on_triangle)
     _edge_lengths = numba.njit(**_options)(_edge_lengths)
@@ -1155,21 +1436,27 @@ if _AVAILABLE:
     _project_volumes = project_volumes = numba.njit(**_options)(_project_volumes)
     _project_contacts = project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
+    _slab_move = numba.njit(inline="always", **_options)(_slab_move)
     moved_beyond = numba.njit(**_options)(_moved_beyond)
+    slab_allowance = numba.njit(**_options)(_slab_allowance)
     near_among = numba.njit(**_options)(_near_among)
     _to_field = numba.njit(**_options)(_to_field)
     _field_sample = numba.njit(**_options)(_field_sample)
+    _moved_bound = numba.njit(inline="always", **_options)(_moved_bound)
     _project_fields = project_fields = numba.njit(**_options)(_project_fields)
     field_gaps = numba.njit(**_options)(_field_gaps)
-    field_near = numba.njit(**_options)(_field_near)
+    field_cut = numba.njit(**_options)(_field_cut)
     pose_ahead = numba.njit(**_options)(_pose_ahead)
     field_list_holds = numba.njit(**_options)(_field_list_holds)
     _sweep_triangles = numba.njit(**_options)(_sweep_triangles)
     _sweep_fields = numba.njit(**_options)(_sweep_fields)
     project_stage = numba.njit(**_options)(_project_stage)
+    winding_numbers = numba.njit(**_options)(_winding_numbers)
+    _closest_distance2 = numba.njit(**_options)(_closest_distance2)
+    surface_distances = numba.njit(**_options)(_surface_distances)
 else:  # pragma: no cover
     cell_forces = cylinder_forces = multirate_step = worst_step_ratio2 = None
     rigid_velocities = rigid_points = body_resultants = lu_solve = None
     project_volumes = project_contacts = near_contacts = near_among = None
-    project_fields = field_gaps = field_near = field_list_holds = pose_ahead = None
-    project_stage = moved_beyond = None
+    project_fields = field_gaps = field_cut = field_list_holds = pose_ahead = None
+    project_stage = moved_beyond = slab_allowance = winding_numbers = surface_distances = None

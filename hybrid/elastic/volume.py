@@ -308,9 +308,13 @@ class VolumeConstraint:
         one of each kind, all numba), in one call of
         :func:`hybrid.elastic.kernels.project_stage` (the same numbers as the
         calls one by one, without their ~10 us each); False where it cannot."""
-        slots = [getattr(c, "STAGE_SLOT", None) for c in touch]
-        if (any(getattr(c, "backend", None) != "numba" for c in touch)
-                or sorted(slots) not in (["triangles"], ["fields"], ["fields", "triangles"])):
+        slots = stage.get("slots")
+        if slots is None:  # which slot each contact takes, once
+            slots = stage["slots"] = [getattr(c, "STAGE_SLOT", None) for c in touch]
+            if (any(getattr(c, "backend", None) != "numba" for c in touch)
+                    or sorted(slots) not in (["triangles"], ["fields"], ["fields", "triangles"])):
+                stage["slots"] = slots = ()
+        if not slots:
             return False
         args = {slot: c.kernel_args() for slot, c in zip(slots, touch)}
         m = self.model
