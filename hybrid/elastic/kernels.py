@@ -1011,7 +1011,8 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
     """One Jacobi sweep of :class:`hybrid.elastic.contact.FieldContact`'s pairs
     (the numpy reference's formulas and order): each violating pair's ``dl``
     and unit normal from the sweep's start positions into ``scratch (npair,
-    4)``, divided by its vertex's count of violating pairs, then applied
+    4)``, divided by its vertex's count of violating pairs, then applied (the
+    violating ones alone visited again)
     (``pair_d``: how far out each pair keeps its vertex).
     ``count (nvert,)`` zero on entry and exit; ``stat`` = (pairs violating,
     deepest ``-phi``). A pair whose last reading (``ref_phi`` at ``ref_y``)
@@ -1020,8 +1021,9 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
     npair = pair_v.shape[0]
     s = np.empty(4)
     y = np.empty(3)
+    hit = np.empty(npair, np.int64)  # the violating pairs, in order
+    nhit = 0
     for p in range(npair):
-        scratch[p, 0] = 0.0
         v, f = pair_v[p], pair_f[p]
         w = inv_mass[v]
         if not w > 0.0:
@@ -1045,12 +1047,13 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         scratch[p, 0] = (-(s[0] - pair_d[p]) - alpha * lam[p]) / (w + alpha)
         scratch[p, 1], scratch[p, 2], scratch[p, 3] = gx / norm, gy / norm, gz / norm
         count[v] += 1
+        hit[nhit] = p
+        nhit += 1
         stat[0] += 1.0
         if -s[0] > stat[1]:
             stat[1] = -s[0]
-    for p in range(npair):
-        if scratch[p, 0] == 0.0:
-            continue
+    for k in range(nhit):
+        p = hit[k]
         v = pair_v[p]
         dl = scratch[p, 0] / count[v]
         lam[p] += dl
@@ -1059,8 +1062,8 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
             pos[v, d] += g * inv_mass[v]
             impulse[v, d] += g
             reaction[p, d] -= g
-    for p in range(npair):
-        count[pair_v[p]] = 0
+    for k in range(nhit):
+        count[pair_v[hit[k]]] = 0
 
 
 def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clearance, slack,
