@@ -792,11 +792,11 @@ def _near_contacts(pos, verts, tris, reach_out, reach_in, excl_adr, excl_tri, ex
     return out // ntri, out % ntri
 
 
-def _slab_move(pos, v, ref, i, u, b):
+def _slab_move2(pos, v, ref, i, u, b):
     """How far vertex ``v`` moved from ``ref[i]`` besides its slab ``b``'s mean
-    move ``u[b]``."""
-    return np.sqrt((pos[v, 0] - ref[i, 0] - u[b, 0]) ** 2 + (pos[v, 1] - ref[i, 1] - u[b, 1]) ** 2
-                   + (pos[v, 2] - ref[i, 2] - u[b, 2]) ** 2)
+    move ``u[b]``, squared."""
+    return ((pos[v, 0] - ref[i, 0] - u[b, 0]) ** 2 + (pos[v, 1] - ref[i, 1] - u[b, 1]) ** 2
+            + (pos[v, 2] - ref[i, 2] - u[b, 2]) ** 2)
 
 
 def _moved_beyond(pos, idx, ref, block, cand, tri_adr, tri_corner, allow):
@@ -825,12 +825,15 @@ def _moved_beyond(pos, idx, ref, block, cand, tri_adr, tri_corner, allow):
     for i in range(idx.shape[0]):
         if cand[i]:
             b = block[i]
-            dv[b] = max(dv[b], _slab_move(pos, idx[i], ref, i, u, b))
+            dv[b] = max(dv[b], _slab_move2(pos, idx[i], ref, i, u, b))
     dt = np.full(nb, -np.inf)
     for b in range(nb):
         for k in range(tri_adr[b], tri_adr[b + 1]):
             i = tri_corner[k]
-            dt[b] = max(dt[b], _slab_move(pos, idx[i], ref, i, u, b))
+            dt[b] = max(dt[b], _slab_move2(pos, idx[i], ref, i, u, b))
+    for b in range(nb):  # the largest moves, from their squares
+        dv[b] = np.sqrt(dv[b]) if dv[b] >= 0.0 else -np.inf
+        dt[b] = np.sqrt(dt[b]) if dt[b] >= 0.0 else -np.inf
     for a in range(nb):
         if dv[a] == -np.inf:
             continue
@@ -1439,7 +1442,7 @@ if _AVAILABLE:
     _project_volumes = project_volumes = numba.njit(**_options)(_project_volumes)
     _project_contacts = project_contacts = numba.njit(**_options)(_project_contacts)
     near_contacts = numba.njit(**_options)(_near_contacts)
-    _slab_move = numba.njit(inline="always", **_options)(_slab_move)
+    _slab_move2 = numba.njit(inline="always", **_options)(_slab_move2)
     moved_beyond = numba.njit(**_options)(_moved_beyond)
     slab_allowance = numba.njit(**_options)(_slab_allowance)
     near_among = numba.njit(**_options)(_near_among)
