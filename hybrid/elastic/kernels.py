@@ -582,8 +582,8 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
     # tol (a count of the updates): a cell none of whose vertices moved since
     # needs no second look
     clock = 0
-    moved_at = np.zeros(pos.shape[0], np.int64)
-    checked_at = np.full(cells.shape[0], -1, np.int64)
+    moved_at = np.zeros(pos.shape[0] if tol > 0.0 else 0, np.int64)  # (read only with tol)
+    checked_at = np.full(cells.shape[0] if tol > 0.0 else 0, -1, np.int64)
     for _ in range(iterations):
         moved = False
         for j in range(cells.shape[0]):
