@@ -7,7 +7,7 @@ interpolation: the obstacle of :class:`hybrid.elastic.contact.FieldContact`,
 which keeps tissue vertices outside the bones at O(1) per query whatever the
 mesh.
 
-Built once (:meth:`DistanceField.from_surface`, 0.05-1 s for a bone of a
+Built once (:meth:`DistanceField.from_surface`, 0.05-1.5 s for a bone of a
 few hundred triangles at 3 mm): the surface sampled densely (a barycentric
 lattice of half the grid spacing on every triangle) and the voxels its
 samples fall in marked; every grid point's distance is then the exact one to
