@@ -31,7 +31,6 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import kernels
-from .kernels import local_triangles, resolve_backend
 from .model import CellModel
 
 
@@ -205,7 +204,7 @@ class VolumeConstraint:
             raise ValueError(f"volume relaxation must be in (0, 2), got {relaxation!r}")
         #: the over-relaxation of each cell's correction (1: Gauss-Seidel)
         self.omega = float(relaxation)
-        self.backend = resolve_backend(backend)
+        self.backend = kernels.resolve_backend(backend)
         colour = colour_cells(model, cells)
         order = np.lexsort((cells, colour))
         self.cells = cells[order]
@@ -214,7 +213,7 @@ class VolumeConstraint:
         self.counts = counts[order]
         self.v0 = np.ascontiguousarray(model.cell_volume[self.cells])
         self.inv_mass = model.vert_inv_mass
-        self._tri_local, self._tri_adr = local_triangles(model)
+        self._tri_local, self._tri_adr = kernels.local_triangles(model)
         # stages: runs of sweeps over the same cells (those with count > k), each
         # with its cells and rest volumes (numba) and its colours' gathers (numpy)
         self._stages = []
