@@ -159,13 +159,22 @@ class MaterialSettings:
     # frame); one nearer a bone at rest is kept as far out as it was, one
     # deeper inside than contact_bone_exclude at rest is left to the cells. 1 cm
     # stands for the soft tissue round a bone the anatomy lacks (the popliteal
-    # fat pad, the tendons): on the knee held at 125 deg the crease's apex then
-    # stays out of the gap between the bones (README, issue 13: 9-12 mm keep the
-    # deepest skin vertex within 4.4 mm of the skin; below 9 mm it may sink ~20 mm)
+    # fat pad, the tendons): on the knee held at 125 deg, with the capsule
+    # below, 8-12 mm keep every skin vertex out of the skin (README, issue 13)
     contact_bones: bool = _f(True, Flag())
     contact_bone_distance: float = _f(0.01, Number(0.0, 0.05, unit="m"))
     contact_bone_spacing: float = _f(0.003, Number(0.0005, 0.02, unit="m"))
     contact_bone_exclude: float = _f(0.005, Number(0.0, 0.1, unit="m"))
+    # with the bones' contact, a joint's capsule (hybrid.skeleton.wrap.capsule_mesh):
+    # a cylinder of contact_capsule_radius round contact_capsule_joint's axis,
+    # contact_capsule_half_length each way from its point, fixed on the joint's
+    # parent bone, that the fat is kept off as off the bones: the capsule,
+    # cruciates and menisci that bridge the femur's intercondylar notch and the
+    # gap between femur and tibia behind a flexed knee. 0 = none (the knee
+    # scenes set 1.5 cm: without it the crease's apex row sinks into that gap)
+    contact_capsule_joint: str = _f("knee", Text(100, min_len=1))
+    contact_capsule_radius: float = _f(0.0, Number(0.0, 0.1, unit="m"))
+    contact_capsule_half_length: float = _f(0.035, Number(0.0, 0.3, lo_open=True, unit="m"))
     # soft volume term (a penalty) of muscle cells, relative to their shape
     # stiffness; 0: none (the default: the constraint above keeps the volume;
     # the paper-model scene uses 2)
@@ -416,6 +425,10 @@ def check_scene(scene: Scene, source: str) -> None:
     if b.wrap_radius > 0 and b.wrap_joint not in known:
         bad("body", "wrap_joint", f"= {b.wrap_joint!r} names no joint of the "
             f"{scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
+    mat = scene.materials
+    if mat.contact_capsule_radius > 0 and mat.contact_capsule_joint not in known:
+        bad("materials", "contact_capsule_joint", f"= {mat.contact_capsule_joint!r} names no "
+            f"joint of the {scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
     for name, j in scene.moving_joints():
         # the one-joint form's keys are [body]'s
         sec, key = ("joints." + name, lambda k: k) if scene.joints else (

@@ -79,6 +79,7 @@ from .elastic.forces import SlotForces
 from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
 from .elastic.partition import stiff_cells
 from .muscles.motions import MovingPoints
+from .skeleton.wrap import joint_axis
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -112,7 +113,7 @@ class SimulatorBase(abc.ABC):
         contacts = [c for c in (self.tissue_contact, self.bone_contact) if c is not None]
         settings["volume"] = self._volume_constraint(sm, contacts or None)
         if self.bone_contact is not None:
-            self._field_body = np.array([b for b, _ in self._bone_meshes(sm)], np.int64)
+            self._field_body = np.array([b for b, _ in self._obstacles(sm)], np.int64)
         self._field_load = None  # the last step's bone-contact loads: (body, point, force)
         # the contact's stiffness is capped at what the step moving each vertex holds
         contact_cap = np.full(sm.cell.nvert, 1.0 / h)
@@ -123,18 +124,14 @@ class SimulatorBase(abc.ABC):
         self.wrapping = None
         b = sm.scene.body
         # the wrapping cylinder: on the wrap joint's axis, fixed on its parent body
-        wrap_at = next((k for k, d in enumerate(sm.body_defs) if d.joint is not None
-                        and d.joint.name == b.wrap_joint), None)
+        wrap_at = joint_axis(sm.body_defs, sm.body_names, b.wrap_joint)
         if b.wrap_radius > 0 and wrap_at is not None:
             from .skeleton.wrap import WrapCylinder, wrapping
-            d = sm.body_defs[wrap_at]
-            self._wrap_body = sm.body_names.index(d.parent)
-            self._wrap_local = (np.asarray(d.origin, float) - sm.body_origin[self._wrap_body],
-                                np.asarray(d.joint.axis, float) / np.linalg.norm(d.joint.axis))
+            self._wrap_body, point, axis = wrap_at
+            self._wrap_local = (point - sm.body_origin[self._wrap_body], axis)
             self._wrap_moves = any(h.distal[self._wrap_body] for h in sm.hinges)
             self.wrapping = wrapping(
-                WrapCylinder(np.asarray(d.origin, float), self._wrap_local[1], b.wrap_radius,
-                             b.wrap_half_length, b.wrap_frequency),
+                WrapCylinder(point, axis, b.wrap_radius, b.wrap_half_length, b.wrap_frequency),
                 sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
                 sim.backend)
             self._wrap_bodies = np.full(len(self.wrapping.verts), self._wrap_body, np.int64)
@@ -247,9 +244,11 @@ class SimulatorBase(abc.ABC):
         cm, sim = sm.cell, sm.scene.simulation
         quads = np.array([cm.cell_vertices(c)[SKIN_QUAD] for c in fat], np.int64)
         tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-        return TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
-                             mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
-                             sim.dt / sim.substeps, backend=sim.backend)
+        contact = TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
+                                mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
+                                sim.dt / sim.substeps, backend=sim.backend)
+        contact.cells = fat  # swept after the fat's volume sweeps
+        return contact
 
     @staticmethod
     def _bone_meshes(sm: SceneModel) -> list:
@@ -259,26 +258,47 @@ class SimulatorBase(abc.ABC):
                 if name in sm.tissue.bone_meshes]
 
     @classmethod
+    def _obstacles(cls, sm: SceneModel) -> list:
+        """``[(body, mesh), ...]``: the bones' contact's rigid surfaces, each on
+        its body: the bones' meshes (:meth:`_bone_meshes`) and, with ``[materials]
+        contact_capsule_radius``, the capsule of ``contact_capsule_joint`` on that
+        joint's parent (:func:`hybrid.skeleton.wrap.capsule_mesh`)."""
+        out = [(b, sm.tissue.bone_meshes[n]) for b, n in cls._bone_meshes(sm)]
+        mat = sm.scene.materials
+        at = joint_axis(sm.body_defs, sm.body_names, mat.contact_capsule_joint)
+        if mat.contact_capsule_radius > 0 and at is not None:
+            from .skeleton.wrap import capsule_mesh
+            body, point, axis = at
+            out.append((body, capsule_mesh(point, axis, mat.contact_capsule_radius,
+                                           mat.contact_capsule_half_length)))
+        return out
+
+    @classmethod
     def _bone_contact(cls, sm: SceneModel):
         """The scene's :class:`~hybrid.elastic.contact.FieldContact` (the fat
-        cells' free vertices, the skin's among them, kept off the bones), or
-        None (``tissue_contact`` or ``contact_bones`` off, or no fat)."""
+        cells' free vertices, the skin's among them, kept off the bones and the
+        joint's capsule, :meth:`_obstacles`), or None (``tissue_contact`` or
+        ``contact_bones`` off, or no fat)."""
         mat = sm.scene.materials
         fat = np.flatnonzero(sm.cell_kind == "fat")
         if not (mat.tissue_contact and mat.contact_bones) or not fat.size:
             return None
         cm, sim = sm.cell, sm.scene.simulation
-        bones = cls._bone_meshes(sm)
+        obstacles = cls._obstacles(sm)
         # the grids' reach: wide enough that no candidate outside one is listed
         reach = (mat.contact_bone_distance + FieldContact.SLACK + FieldContact.MARGIN
                  + 2 * mat.contact_bone_spacing)
-        fields = [bone_field(sm.tissue.bone_meshes[n], mat.contact_bone_spacing, reach)
-                  for _, n in bones]
+        fields = [bone_field(mesh, mat.contact_bone_spacing, reach) for _, mesh in obstacles]
         verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
         verts = verts[cm.vert_inv_mass[verts] > 0]
-        return FieldContact(fields, sm.body_origin[[b for b, _ in bones]], cm.vert_rest, verts,
-                            mat.contact_bone_distance, mat.contact_bone_exclude,
-                            mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
+        contact = FieldContact(fields, sm.body_origin[[b for b, _ in obstacles]], cm.vert_rest,
+                               verts, mat.contact_bone_distance, mat.contact_bone_exclude,
+                               mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
+        # swept after the fat's volume sweeps, not after the muscles' alone (whose
+        # cells share the fat's inner vertices: swept there too it cost 2 more
+        # sweeps a step; README)
+        contact.cells = fat
+        return contact
 
     @classmethod
     def from_scene(cls, scene):

@@ -239,14 +239,15 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     2.5 cm above the joint line 2.4 cm behind the axis (0.6 cm before it).
     Without contact no skin vertex lies deeper than 10 mm inside the skin
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
-    joint); with the skin's contact (the scene's 6-cm exclusion) none lies
-    more than 1 mm inside it (measured 0; the skin-only crease is bimodal, 0 or
-    ~25 mm with the contact's details: README); with the fat kept 1 cm off the
-    bones too, none lies inside a bone (without: 3-4 vertices of the apex row
-    up to 9 mm inside the tibia) and none deeper than 5 mm inside the skin
-    (measured 2 vertices, 4.3 mm; kept 3 mm off the bones the apex row sank 20
-    mm into the fold); every way none inside a muscle, no cell inverted, the
-    fat's J within [0.85, 1.2]."""
+    joint); with the skin's contact (4-cm exclusion) none lies more than 1 mm
+    inside it (measured 0; the skin-only crease is bimodal, 0 or ~25 mm with
+    the contact's details: README); with the fat kept 1 cm off the bones and
+    off the knee's 1.5-cm capsule too, issue 13's target: none more than 1 mm
+    inside the skin or a bone (measured 0 and 0; without the capsule 2
+    vertices 4.2 mm inside the skin at a 6-cm exclusion, or the apex row 22.6
+    mm into the gap between the bones at 4 cm; without the bones' contact 3-4
+    vertices of the apex row up to 9 mm inside the tibia); every way none
+    inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
     from hybrid.assembly import assemble
     from hybrid.report.crease import held_scene, measure_held
     sm = assemble(held_scene("knee_flexion", 125.0, "off"))
@@ -254,6 +255,7 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     skin = (sm.tissue.vert_class[sm.vert_index] & SKIN) > 0
     above = skin & (np.abs(rest[:, 2] - 0.545) < 0.01)  # the slice 2.5 cm above the axis
     assert rest[above, 1].min() < -0.02  # its posterior skin, m behind the axis (y = 0)
+    assert sm.scene.materials.contact_capsule_radius > 0  # the scene's capsule
     off, on, bones = (measure_held("knee_flexion", (125.0, c))
                       for c in ("off", "skin", "skin+bones"))
     for r in (off, on, bones):
@@ -262,7 +264,43 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
         assert 0.85 <= r["fat_j_min"] and r["fat_j_max"] <= 1.2
     assert off["skin_in_skin_mm"] < 10.0 and on["skin_in_skin"] == 0, (off, on)
     assert off["skin_in_bone"] > 0 and bones["skin_in_bone"] == 0, (off, bones)
-    assert bones["skin_in_skin_mm"] < 5.0, bones
+    assert bones["skin_in_skin"] == 0, bones
+
+
+def test_knee_capsule_is_a_cylinder_on_the_femur():
+    """``contact_capsule_radius``: the bones' contact gets one more obstacle,
+    on the knee's parent body (the femur), whose field is the cylinder's
+    signed distance round the knee axis (the radial distance less R, within
+    the facets' and the grid's error, off the axis' ridge, where the trilinear
+    field rounds it); a joint the anatomy lacks is refused by name."""
+    from hybrid.assembly import assemble
+    from hybrid.rules import InvalidValue
+    from hybrid.scene import load_scene, parse_scene
+    from hybrid.simulation import SimulatorBase
+    sc = load_scene("knee_flexion")
+    sm = assemble(sc)
+    bones = SimulatorBase._bone_meshes(sm)
+    obstacles = SimulatorBase._obstacles(sm)
+    assert len(obstacles) == len(bones) + 1
+    body, mesh = obstacles[-1]
+    h = sm.hinge
+    assert sm.body_names[body] == sm.body_names[h.parent] and mesh.is_watertight
+    from hybrid.elastic.distance import bone_field
+    field = bone_field(mesh, 0.003, 0.02)
+    r = sc.materials.contact_capsule_radius
+    side = np.cross(h.axis, [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    pts = h.point + np.outer([0.5 * r, 0.8 * r, 1.5 * r, r + 0.01], side)
+    phi, _ = field.sample(pts)
+    assert np.allclose(phi, [-0.5 * r, -0.2 * r, 0.5 * r, 0.01], atol=3e-4), phi
+    off = dataclasses.replace(sc.materials, contact_capsule_radius=0.0)
+    assert len(SimulatorBase._obstacles(assemble(dataclasses.replace(sc, materials=off)))) \
+        == len(bones)
+    with pytest.raises(InvalidValue, match=r"\[materials\] contact_capsule_joint = 'elbow' "
+                       r"names no joint of the myoleg anatomy"):
+        parse_scene({"name": "capsule", "anatomy": {"source": "myoleg"},
+                     "materials": {"contact_capsule_joint": "elbow",
+                                   "contact_capsule_radius": 0.015}})
 
 
 def test_crease_probe_depth_inside_a_closed_surface():
@@ -471,7 +509,8 @@ def test_field_contact_backends_agree():
 
 def test_bone_contact_loads_reach_the_bones():
     """knee_flexion with the skin's contact and the bones' (``contact_bones``),
-    free, to 0.35 s: the fat touches the bones (pairs within the contact
+    free, to 0.35 s (the bones and the knee's capsule as obstacles): the fat
+    touches the bones (pairs within the contact
     distance), the knee still passes 90 deg (at 0.18 s, as without), and the
     joint's torque parts, the bone contact's reaction among the constraints',
     sum to what MuJoCo received."""
@@ -481,7 +520,7 @@ def test_bone_contact_loads_reach_the_bones():
     sc = dataclasses.replace(sc, materials=dataclasses.replace(
         sc.materials, tissue_contact=True, contact_bones=True))
     sim = make_simulator(sc)
-    assert sim.bone_contact is not None and len(sim.bone_contact.fields) == 6
+    assert sim.bone_contact is not None and len(sim.bone_contact.fields) == 7  # 6 bones, capsule
     touched, passed = 0, None
     for i in range(350):
         sim.step()

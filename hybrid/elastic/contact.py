@@ -211,6 +211,9 @@ class TissueContact:
         self._ref = self._coarse_ref = None
         self._coarse = (np.zeros(0, np.int64), np.zeros(0, np.int64))
         self.rebuilds = 0  # coarse pair lists made so far
+        #: the cells whose volume sweeps this contact's follow
+        #: (:class:`~hybrid.elastic.volume.VolumeConstraint`; None: those holding its vertices)
+        self.cells = None
         self.active_v = self.active_t = np.zeros(0, np.int64)  # the pairs the sweeps look at
         #: after the last sweep: pairs closer than ``distance``, the deepest
         #: ``-s`` among them (m; -inf: none)
@@ -605,6 +608,8 @@ class FieldContact:
         self._lam = np.zeros(0)
         self._local = None  # the candidates in the fields' frames when the list was made
         self.rebuilds = 0  # pair lists made so far
+        #: the cells whose volume sweeps this contact's follow (as :class:`TissueContact`'s)
+        self.cells = None
         #: after the last sweep: pairs closer than ``distance``, the deepest ``-phi`` (m)
         self.touching, self.deepest = 0, -np.inf
 

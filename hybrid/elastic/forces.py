@@ -99,8 +99,10 @@ class ForceEvaluator:
         self.volume = vt if vt.active else None
 
     def _init_numba(self, model: CellModel) -> None:
-        self.local_triangles = kernels.local_triangles(model)
-        self._tri_local, self._tri_adr = self.local_triangles
+        #: every cell's boundary triangles paired, for the compiled volume term
+        #: (:func:`~hybrid.elastic.kernels.local_quads`)
+        self.local_quads = kernels.local_quads(model)
+        self._quad_local, self._quad_adr = self.local_quads
         self._cells = np.arange(model.ncell)
         self.volume = None
 
@@ -116,7 +118,7 @@ class ForceEvaluator:
                             m.cell_adr, m.cell_nvert, m.cell_k,
                             np.ascontiguousarray(slot_rest, dtype=float),
                             np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
-                            self._tri_local, self._tri_adr, m.cell_kvol, m.cell_volume,
+                            self._quad_local, self._quad_adr, m.cell_kvol, m.cell_volume,
                             bool(goal_only), force, rot, cov)
         return CellForces(force, rot, cov)
 

@@ -460,12 +460,12 @@ class MultirateSymplectic(SymplecticEuler):
             raise ValueError("the numba backend handles cylinder contacts only; use "
                              "backend = 'numpy' for another kind of contact")
         sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
-        tri_local, tri_adr = self._eval.local_triangles  # the whole model's, built once
+        quad_local, quad_adr = self._eval.local_quads  # the whole model's, built once
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
             no_damping_vel=np.zeros((m.nvert, 3)),
-            tri_local=tri_local, tri_adr=tri_adr,
+            quad_local=quad_local, quad_adr=quad_adr,
             cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
             slow_cells=self.slow.cells, fast_cells=self.fast.cells, fast_verts=self.fast.verts,
             drift_verts=self._drift, kin=self.fast.verts[self.fast.model.kin_vert],
@@ -500,7 +500,7 @@ class MultirateSymplectic(SymplecticEuler):
             np.ascontiguousarray(control.damping_vel, dtype=float),
             self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
             m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
-            k["tri_local"], k["tri_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
+            k["quad_local"], k["quad_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
             k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
             np.ascontiguousarray(control.kin_pos, dtype=float),
             np.ascontiguousarray(control.kin_vel, dtype=float),

@@ -84,46 +84,70 @@ def _gather_centred(pos, slot_vert, s0, n, loc):
         loc[i, 2] = pos[v, 2] - cz
 
 
-def _volume_gradient(loc, n, tri_local, t0, t1, grad):
-    """Six times the volume of a cell whose boundary triangles are rows
-    ``t0:t1`` of ``tri_local`` (corners in the cell's own numbering), at the
-    positions ``loc[:n]``; ``grad[:n]`` is set to six times ``dV/dx_i``
-    (each triangle gives each corner the cross product of the other two)."""
+def _gather_relative(pos, slot_vert, s0, n, loc):
+    """``loc[:n]``: the positions of slots ``s0:s0+n`` less the first one's (a
+    cell's volume and its gradient are the same about any origin; one near
+    the cell keeps their products as small as the cell, one pass)."""
+    v = slot_vert[s0]
+    ox, oy, oz = pos[v, 0], pos[v, 1], pos[v, 2]
+    for i in range(n):
+        v = slot_vert[s0 + i]
+        loc[i, 0] = pos[v, 0] - ox
+        loc[i, 1] = pos[v, 1] - oy
+        loc[i, 2] = pos[v, 2] - oz
+
+
+def _volume_gradient(loc, n, quad_local, q0, q1, grad):
+    """Six times the volume of a cell whose boundary is rows ``q0:q1`` of
+    ``quad_local`` (:func:`local_quads`: pairs of its triangles, corners in
+    the cell's own numbering), at the positions ``loc[:n]``; ``grad[:n]`` is set
+    to six times ``dV/dx_i``. A pair ``(a, b, c, d)`` is the triangles ``(a, b,
+    c)`` and ``(a, c, d)``, whose six volumes sum to ``a . (c x (d - b))``: its
+    gradient ``c x e``, ``-a x c``, ``e x a``, ``a x c`` at ``a, b, c, d`` (``e =
+    d - b``), three cross products where the two triangles take six."""
     for i in range(n):
         grad[i, 0] = 0.0
         grad[i, 1] = 0.0
         grad[i, 2] = 0.0
     six = 0.0
-    for t in range(t0, t1):
-        i0 = tri_local[t, 0]
-        i1 = tri_local[t, 1]
-        i2 = tri_local[t, 2]
-        ax, ay, az = loc[i0, 0], loc[i0, 1], loc[i0, 2]
-        bx, by, bz = loc[i1, 0], loc[i1, 1], loc[i1, 2]
-        qx, qy, qz = loc[i2, 0], loc[i2, 1], loc[i2, 2]
-        gx = by * qz - bz * qy
-        gy = bz * qx - bx * qz
-        gz = bx * qy - by * qx
-        grad[i0, 0] += gx
-        grad[i0, 1] += gy
-        grad[i0, 2] += gz
-        grad[i1, 0] += qy * az - qz * ay
-        grad[i1, 1] += qz * ax - qx * az
-        grad[i1, 2] += qx * ay - qy * ax
-        grad[i2, 0] += ay * bz - az * by
-        grad[i2, 1] += az * bx - ax * bz
-        grad[i2, 2] += ax * by - ay * bx
+    for t in range(q0, q1):
+        ia = quad_local[t, 0]
+        ib = quad_local[t, 1]
+        ic = quad_local[t, 2]
+        id_ = quad_local[t, 3]
+        ax, ay, az = loc[ia, 0], loc[ia, 1], loc[ia, 2]
+        cx, cy, cz = loc[ic, 0], loc[ic, 1], loc[ic, 2]
+        ex, ey, ez = loc[id_, 0] - loc[ib, 0], loc[id_, 1] - loc[ib, 1], loc[id_, 2] - loc[ib, 2]
+        gx = cy * ez - cz * ey  # c x e, at a
+        gy = cz * ex - cx * ez
+        gz = cx * ey - cy * ex
+        hx = ay * cz - az * cy  # a x c, at d (and minus it at b)
+        hy = az * cx - ax * cz
+        hz = ax * cy - ay * cx
+        grad[ia, 0] += gx
+        grad[ia, 1] += gy
+        grad[ia, 2] += gz
+        grad[ib, 0] -= hx
+        grad[ib, 1] -= hy
+        grad[ib, 2] -= hz
+        grad[ic, 0] += ey * az - ez * ay  # e x a
+        grad[ic, 1] += ez * ax - ex * az
+        grad[ic, 2] += ex * ay - ey * ax
+        grad[id_, 0] += hx
+        grad[id_, 1] += hy
+        grad[id_, 2] += hz
         six += ax * gx + ay * gy + az * gz
     return six
 
 
 def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot, iterations,
-                 tri_local, tri_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
+                 quad_local, quad_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
     """Forces of the cells ``cells`` (ids), added to ``force (nvert, 3)``; their
     rotations (warm-started from ``rot``) and covariances into ``rot_out`` and
     ``cov_out`` (all ``(3, 3, ncell)``; ``rot_out`` may be ``rot``). The volume
-    term's boundary triangles of cell ``c`` are rows ``tri_adr[c]:tri_adr[c+1]``
-    of ``tri_local``, in slot-local vertex numbers (:func:`local_triangles`).
+    term's boundary of cell ``c`` is rows ``quad_adr[c]:quad_adr[c+1]`` of
+    ``quad_local``, its triangles paired, in slot-local vertex numbers
+    (:func:`local_quads`).
 
     ``goal_only``: the force is ``sum k Q R0_i`` (the implicit integrator's
     local step) plus the volume term, as in the numpy backend.
@@ -229,7 +253,7 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
         kv = cell_kvol[c]
         coef = 0.0
         if kv > 0.0:
-            six = _volume_gradient(loc, n, tri_local, tri_adr[c], tri_adr[c + 1], grad)
+            six = _volume_gradient(loc, n, quad_local, quad_adr[c], quad_adr[c + 1], grad)
             coef = -kv * (six / 6.0 - cell_v0[c]) / 6.0
         k = cell_k[c]
         for i in range(n):
@@ -273,6 +297,61 @@ def local_triangles(model) -> tuple[np.ndarray, np.ndarray]:
     # where they fit keeps the sweeps' reads in fewer cache lines
     small = np.int8 if local.max(initial=0) < 128 else np.int32
     return np.ascontiguousarray(local, small), tri_adr
+
+
+def local_quads(model) -> tuple[np.ndarray, np.ndarray]:
+    """``(quad_local (nquad, 4), quad_adr (ncell + 1,))``: every cell's boundary
+    triangles (:func:`local_triangles`) paired, what the compiled volume
+    gradient reads (:func:`_volume_gradient`: three cross products a pair
+    where its two triangles take six). A row ``(a, b, c, d)`` is the
+    triangles ``(a, b, c)`` and ``(a, c, d)``, two that share the edge ``a-c``
+    (crossed the other way by the second: a closed, oriented surface); a
+    triangle left without a partner is the row ``(a, b, c, c)``, the same
+    sum. Paired greedily, in row order (each triangle with the first later
+    one it shares an edge with); cells whose triangles read alike share one
+    pairing, found once (the lattice's cells are a few patterns)."""
+    tri_local, tri_adr = local_triangles(model)
+    patterns: dict = {}
+    rows, counts = [], np.zeros(model.ncell, np.int64)
+    for c in range(model.ncell):  # setup: a dictionary look-up per cell
+        block = tri_local[tri_adr[c]:tri_adr[c + 1]]
+        key = block.tobytes()
+        if key not in patterns:
+            patterns[key] = _pair_triangles(block)
+        rows.append(patterns[key])
+        counts[c] = len(patterns[key])
+    quad_adr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    quads = np.concatenate(rows) if rows else np.zeros((0, 4), np.int64)
+    return np.ascontiguousarray(quads, tri_local.dtype), quad_adr
+
+
+def _pair_triangles(tris: np.ndarray) -> np.ndarray:
+    """``(nquad, 4)``: the triangles ``tris (m, 3)`` paired (:func:`local_quads`)."""
+    tris = [tuple(int(v) for v in t) for t in tris]
+    used = [False] * len(tris)
+    out = []
+    for i, t in enumerate(tris):  # a cell's dozen triangles
+        if used[i]:
+            continue
+        used[i] = True
+        for j in range(i + 1, len(tris)):
+            if used[j]:
+                continue
+            u = tris[j]
+            # an edge p -> q of t that u crosses q -> p: t as (a, b, c) with
+            # c -> a that edge, u as (a, c, d)
+            for r in range(3):
+                a, b, c = t[r], t[(r + 1) % 3], t[(r + 2) % 3]
+                if (a, c) in ((u[0], u[1]), (u[1], u[2]), (u[2], u[0])):
+                    k = (u.index(c) + 1) % 3
+                    out.append((a, b, c, u[k]))
+                    used[j] = True
+                    break
+            if used[j]:
+                break
+        else:
+            out.append((t[0], t[1], t[2], t[2]))
+    return np.array(out, np.int64).reshape(-1, 4)
 
 
 def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
@@ -432,7 +511,7 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
 def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping,
                     damping_vel, h,
                     substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                    tri_local, tri_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
+                    quad_local, quad_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
                     drift_verts, kin, kin_row, kin_end, kin_vel,
                     sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k, target, tvel,
                     sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius,
@@ -455,7 +534,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     force[:] = 0.0
     # 1. kick by the soft part
     _cell_forces_jit(pos, slow_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
-                     iterations, tri_local, tri_adr, cell_kvol, cell_v0, False, force, rot, cov)
+                     iterations, quad_local, quad_adr, cell_kvol, cell_v0, False, force, rot, cov)
     fa = np.empty((sa_ids.shape[0], 3))
     _anchor_forces(pos, sa_adr, sa_vert, sa_k, target, tvel, sa_ids, 0.0, force, fa)
     for a in range(sa_ids.shape[0]):
@@ -495,7 +574,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
         # later substeps start from the rotation of the last one, 1/n of a step
         # old: one refinement pass is enough there
         _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                         rot, iterations if i == 0 else 1, tri_local, tri_adr, cell_kvol, cell_v0,
+                         rot, iterations if i == 0 else 1, quad_local, quad_adr, cell_kvol, cell_v0,
                          False, fast, rot, cov)
         _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, fast, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
@@ -558,7 +637,7 @@ def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, in
     return worst
 
 
-def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
+def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local, quad_adr,
                      v0, tol, iterations, impulse, omega, relax_below):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
     cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
@@ -596,20 +675,24 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_
                     latest = max(latest, moved_at[slot_vert[s0 + i]])
                 if latest <= checked_at[j]:
                     continue
-            _gather_centred(pos, slot_vert, s0, n, loc)
+            _gather_relative(pos, slot_vert, s0, n, loc)
             if tol > 0.0:  # the volume alone first: a cell within tol needs no update
                 six = 0.0
-                for t in range(tri_adr[c], tri_adr[c + 1]):
-                    a0, a1, a2 = tri_local[t, 0], tri_local[t, 1], tri_local[t, 2]
-                    six += (loc[a0, 0] * (loc[a1, 1] * loc[a2, 2] - loc[a1, 2] * loc[a2, 1])
-                            + loc[a0, 1] * (loc[a1, 2] * loc[a2, 0] - loc[a1, 0] * loc[a2, 2])
-                            + loc[a0, 2] * (loc[a1, 0] * loc[a2, 1] - loc[a1, 1] * loc[a2, 0]))
+                for t in range(quad_adr[c], quad_adr[c + 1]):  # a . (c x (d - b)) a pair
+                    a0, a2 = quad_local[t, 0], quad_local[t, 2]
+                    a1, a3 = quad_local[t, 1], quad_local[t, 3]
+                    ex = loc[a3, 0] - loc[a1, 0]
+                    ey = loc[a3, 1] - loc[a1, 1]
+                    ez = loc[a3, 2] - loc[a1, 2]
+                    six += (loc[a0, 0] * (loc[a2, 1] * ez - loc[a2, 2] * ey)
+                            + loc[a0, 1] * (loc[a2, 2] * ex - loc[a2, 0] * ez)
+                            + loc[a0, 2] * (loc[a2, 0] * ey - loc[a2, 1] * ex))
                 if abs(six / 6.0 - v0[j]) <= tol * v0[j]:
                     checked_at[j] = clock
                     continue
             for i in range(n):
                 w[i] = inv_mass[slot_vert[s0 + i]]
-            six = _volume_gradient(loc, n, tri_local, tri_adr[c], tri_adr[c + 1], grad)
+            six = _volume_gradient(loc, n, quad_local, quad_adr[c], quad_adr[c + 1], grad)
             denom = 0.0
             for i in range(n):
                 denom += w[i] * (grad[i, 0] * grad[i, 0] + grad[i, 1] * grad[i, 1]
@@ -1286,7 +1369,7 @@ def _sweep_fields(pos, inv_mass, args, impulse):
                     slope)
 
 
-def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local, tri_adr,
+def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local, quad_adr,
                    v0, tol, sweeps, impulse, omega, relax_below, triangles, fields,
                    triangles_first):
     """A volume stage's ``sweeps`` with the contacts swept after each, in one
@@ -1297,8 +1380,8 @@ def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_lo
     sweep, in that order or, ``triangles_first`` false, the other (a contact
     with no pairs changes nothing)."""
     for _ in range(sweeps):
-        _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, tri_local,
-                         tri_adr, v0, tol, 1, impulse, omega, relax_below)
+        _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local,
+                         quad_adr, v0, tol, 1, impulse, omega, relax_below)
         if triangles_first:
             _sweep_triangles(pos, inv_mass, triangles, impulse)
             _sweep_fields(pos, inv_mass, fields, impulse)
@@ -1425,6 +1508,7 @@ if _AVAILABLE:
     _volume_gradient = numba.njit(inline="always", **_options)(_volume_gradient)
     _centroid = numba.njit(inline="always", **_options)(_centroid)
     _gather_centred = numba.njit(inline="always", **_options)(_gather_centred)
+    _gather_relative = numba.njit(inline="always", **_options)(_gather_relative)
     _triangle_frame = numba.njit(**_options)(_triangle_frame)
     _on_triangle = numba.njit(**_options)(_on_triangle)
     _edge_lengths = numba.njit(**_options)(_edge_lengths)

@@ -167,7 +167,10 @@ class VolumeConstraint:
             ``"numba"`` (one compiled sweep in the same order).
         contact: a :class:`~hybrid.elastic.contact.TissueContact` or
             :class:`~hybrid.elastic.contact.FieldContact` whose sweeps alternate
-            with the cells' (or a sequence of them, swept in order, or None).
+            with the cells' (or a sequence of them, swept in order, or None):
+            after each sweep of a stage that visits the contact's ``cells``
+            (where it names them, as the simulators' do: the fat cells whose
+            vertices it keeps), or else of one whose cells hold a vertex of it.
         relaxation: successive over-relaxation, in (0, 2): each cell's ``dl``
             times it (1, the default: Gauss-Seidel), on cells within
             :data:`RELAX_BELOW` of their volume. On soft tissue stepped in
@@ -213,7 +216,9 @@ class VolumeConstraint:
         self.counts = counts[order]
         self.v0 = np.ascontiguousarray(model.cell_volume[self.cells])
         self.inv_mass = model.vert_inv_mass
+        # the cells' boundary triangles (the numpy sweep's), and paired (the compiled one's)
         self._tri_local, self._tri_adr = kernels.local_triangles(model)
+        self._quad_local, self._quad_adr = kernels.local_quads(model)
         # stages: runs of sweeps over the same cells (those with count > k), each
         # with its cells and rest volumes (numba) and its colours' gathers (numpy)
         self._stages = []
@@ -294,12 +299,19 @@ class VolumeConstraint:
         return impulse
 
     def _touches(self, stage: dict, contact) -> bool:
-        """Whether some of the stage's cells hold a vertex of ``contact`` (cached)."""
+        """Whether ``contact`` is swept after the stage's sweeps (cached): where
+        it names its ``cells`` (the cells it was made for), when the stage
+        sweeps some of them; otherwise when some of the stage's cells hold a
+        vertex of it."""
         touches = stage.setdefault("touches", {})
         if id(contact) not in touches:
             m = self.model
-            slots = np.isin(m.slot_cell, stage["cells"])
-            touches[id(contact)] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
+            own = getattr(contact, "cells", None)
+            if own is not None:
+                touches[id(contact)] = bool(np.isin(stage["cells"], own).any())
+            else:
+                slots = np.isin(m.slot_cell, stage["cells"])
+                touches[id(contact)] = bool(np.isin(m.slot_vert[slots], contact.verts).any())
         return touches[id(contact)]
 
     def _stage_call(self, vert_pos, impulse, stage: dict, touch) -> bool:
@@ -318,7 +330,7 @@ class VolumeConstraint:
         args = {slot: c.kernel_args() for slot, c in zip(slots, touch)}
         m = self.model
         kernels.project_stage(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
-                              m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"], self.tol,
+                              m.cell_nvert, self._quad_local, self._quad_adr, stage["v0"], self.tol,
                               stage["sweeps"], impulse, self.omega, RELAX_BELOW,
                               args.get("triangles") or kernels.idle_triangle_args(),
                               args.get("fields") or kernels.idle_field_args(),
@@ -330,7 +342,7 @@ class VolumeConstraint:
     def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
         m = self.model
         kernels.project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
-                                m.cell_nvert, self._tri_local, self._tri_adr, stage["v0"],
+                                m.cell_nvert, self._quad_local, self._quad_adr, stage["v0"],
                                 self.tol, sweeps, impulse, self.omega, RELAX_BELOW)
 
     @staticmethod

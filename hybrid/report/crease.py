@@ -3,7 +3,8 @@
 The targets of a flexed knee's soft tissue, measured at each angle (120 and
 125 degrees by default) with the tissue contact off, on the skin alone
 (``skin``), and on the skin with the fat kept off the bones too (``skin+bones``,
-``contact_bones``; :data:`CONTACTS`): the knee is
+``contact_bones``, and off the knee's capsule where the scene sets
+``contact_capsule_radius``; :data:`CONTACTS`): the knee is
 driven passively (no muscle active) to the angle over 0.5 s along a smooth
 ramp and held to 0.7 s (:func:`hybrid.report.moment_arms.sweep_scene`), and
 the final pose is probed:
@@ -22,8 +23,9 @@ the final pose is probed:
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
 contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
 ``crease_section.png`` (needs matplotlib, the ``report`` extra): the skin
-and the bones cut by the sagittal plane through the knee
-(:data:`SECTION_X`) at the deepest angle, one panel per contact setting.
+and the bones (and the capsule, grey) cut by the sagittal plane through
+the knee (:data:`SECTION_X`) at the deepest angle, one panel per contact
+setting.
 Six runs of 0.7 s, ~15 s on 2 cores.
 """
 
@@ -130,6 +132,11 @@ def probe(sim, section_x: float | None = None) -> dict:
         in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
         if x0 is not None:
             bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
+    capsule_cut = []  # the bones' contact's other obstacles (the joint's capsule)
+    if x0 is not None and sm.scene.materials.contact_bones:
+        for b, mesh in SimulatorBase._obstacles(sm)[len(bone_cut):]:
+            v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
+            capsule_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     j = sm.cell.volumes(pos) / sm.cell.cell_volume
     fat = sm.cell_kind == "fat"
     out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()), "skin_in_skin_mm": 1e3 * in_skin.max(),
@@ -140,8 +147,9 @@ def probe(sim, section_x: float | None = None) -> dict:
     out.update(fat_j_min=float(j[fat].min()) if fat.any() else np.nan,
                fat_j_max=float(j[fat].max()) if fat.any() else np.nan)
     if x0 is not None:
-        out["section"] = {"skin": _cut(pos, contact.tris, x0),
-                          "bones": np.concatenate(bone_cut) if bone_cut else np.zeros((0, 2, 2))}
+        out["section"] = {name: np.concatenate(cut) if cut else np.zeros((0, 2, 2))
+                          for name, cut in (("bones", bone_cut), ("capsule", capsule_cut))}
+        out["section"]["skin"] = _cut(pos, contact.tris, x0)
     return out
 
 
@@ -200,6 +208,7 @@ def _plot_sections(path, rows) -> None:
     for ax, r in zip(axes[0], rows):
         sec = r["section"]
         ax.add_collection(LineCollection(1e2 * sec["bones"], colors="tab:blue", linewidths=1))
+        ax.add_collection(LineCollection(1e2 * sec["capsule"], colors="tab:gray", linewidths=1))
         ax.add_collection(LineCollection(1e2 * sec["skin"], colors="black", linewidths=1.2))
         ax.set_xlim(-15, 10)
         ax.set_ylim(40, 66)
@@ -210,7 +219,8 @@ def _plot_sections(path, rows) -> None:
                      f"{r['skin_in_bone_mm']:.1f} mm", fontsize=9)
     axes[0][0].set_ylabel("z (cm)")
     fig.suptitle(f"sagittal section {SECTION_X * 1e3:g} mm from the knee's centre: skin "
-                 f"(black), bones (blue)", fontsize=10)
+                 f"(black), bones (blue), the knee's capsule where the bones' contact "
+                 f"keeps the fat off it (grey)", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.savefig(path, dpi=100)
     plt.close(fig)
