@@ -170,8 +170,8 @@ class MaterialSettings:
     # contact_capsule_half_length each way from its point, fixed on the joint's
     # parent bone, that the fat is kept off as off the bones: the capsule,
     # cruciates and menisci that bridge the femur's intercondylar notch and the
-    # gap between femur and tibia behind a flexed knee. 0 = none (the knee
-    # scenes set 1.5 cm: without it the crease's apex row sinks into that gap)
+    # gap between femur and tibia behind a flexed knee. 0 = none (knee_flexion
+    # sets 1.5 cm: without it the crease's apex row sinks into that gap)
     contact_capsule_joint: str = _f("knee", Text(100, min_len=1))
     contact_capsule_radius: float = _f(0.0, Number(0.0, 0.1, unit="m"))
     contact_capsule_half_length: float = _f(0.035, Number(0.0, 0.3, lo_open=True, unit="m"))
