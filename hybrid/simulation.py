@@ -79,7 +79,7 @@ from .elastic.forces import SlotForces
 from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
 from .elastic.partition import stiff_cells
 from .muscles.motions import MovingPoints
-from .skeleton.wrap import joint_axis
+from .skeleton.wrap import WrapCylinder, capsule_mesh, joint_axis, wrapping
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -126,7 +126,6 @@ class SimulatorBase(abc.ABC):
         # the wrapping cylinder: on the wrap joint's axis, fixed on its parent body
         wrap_at = joint_axis(sm.body_defs, sm.body_names, b.wrap_joint)
         if b.wrap_radius > 0 and wrap_at is not None:
-            from .skeleton.wrap import WrapCylinder, wrapping
             self._wrap_body, point, axis = wrap_at
             self._wrap_local = (point - sm.body_origin[self._wrap_body], axis)
             self._wrap_moves = any(h.distal[self._wrap_body] for h in sm.hinges)
@@ -267,7 +266,6 @@ class SimulatorBase(abc.ABC):
         mat = sm.scene.materials
         at = joint_axis(sm.body_defs, sm.body_names, mat.contact_capsule_joint)
         if mat.contact_capsule_radius > 0 and at is not None:
-            from .skeleton.wrap import capsule_mesh
             body, point, axis = at
             out.append((body, capsule_mesh(point, axis, mat.contact_capsule_radius,
                                            mat.contact_capsule_half_length)))
