@@ -2,9 +2,13 @@
 
 Pipeline, one subpackage per stage::
 
-    anatomy   slice label volumes -> polygons -> tissue cells   (issue 3)
-    elastic   polyhedral elastic layer: cells, forces, integrators
-    ...       muscles/fat, MuJoCo coupling, results, rendering (later issues)
+    anatomy    slice label volumes -> polygons -> tissue cells
+    elastic    the polyhedral elastic layer: cells, forces, integrators
+    muscles    Hill-type fibre force, tendons, activation; the fat follows
+    skeleton   segment inertia and the MJCF skeleton
+    coupling   the elastic layer on MuJoCo (pure: the reference solver)
+    results, render, formats, export, report   what a run leaves behind
+    data       the shipped phantoms, skeleton and scenes (importlib.resources)
 
 SI units everywhere in code (m, kg, s, N, rad); degrees only at user-facing
 interfaces, where they are named so.

@@ -147,9 +147,19 @@ def _cmd_simulate(args) -> int:
 
 def _cmd_export(args) -> int:
     from .export import export_opensim
-    paths = export_opensim(args.results, args.opensim)
+    paths = export_opensim(args.results, args.opensim, model=args.opensim_model)
     for p in paths:
         print(f"wrote {p}")
+    return 0
+
+
+def _cmd_files(args) -> int:
+    from . import data
+    if args.name:
+        print(data.path(args.name))
+        return 0
+    for name in data.shipped():
+        print(f"{data.path(name)}  {data.FILES.get(name, 'a shipped scene')}")
     return 0
 
 
@@ -161,14 +171,15 @@ def _cmd_render(args) -> int:
                                      args.frames, progress=not args.quiet)
         print(f"wrote {len(paths)} meshes to {out}")
         return 0
-    if out.lower().endswith(".glb"):
+    from .render.draw import ANIMATION_SUFFIXES
+    if pathlib.Path(out).suffix.lower() in ANIMATION_SUFFIXES:
         from .render import export_animation
-        print(f"wrote {export_animation(args.results, out, args.frames)}")
+        print(f"wrote {export_animation(args.results, out, args.frames, fps=args.fps)}")
         return 0
     from .render import render_results
     path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,
-                          frames=args.frames, width=args.width, height=args.height, fps=args.fps,
-                          progress=not args.quiet)
+                          frames=args.frames, width=args.width, height=args.height,
+                          fps=args.fps or 30, progress=not args.quiet)
     print(f"wrote {path}")
     return 0
 
@@ -220,9 +231,17 @@ def build_parser() -> argparse.ArgumentParser:
     build = {k: _option(r) for k, r in rules_of(BuildSettings).items()}
     p = _Parser(prog="hybrid", description="Muscle-driven motion with elastic "
                                 "muscle and fat. SI units; angles on the command line in degrees.")
+    from . import __version__
+    p.add_argument("--version", action="version", version=f"hybrid {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     sc = sub.add_parser("scenes", help="list the shipped scenes")
     sc.set_defaults(func=_cmd_scenes)
+    fl = sub.add_parser("files", help="where the package's own files are installed",
+                        description="List the files the package ships (phantoms, tissue "
+                        "tables, the MJCF skeleton, the scenes, NOTICE) with their installed "
+                        "paths, or print the path of one: hybrid files leg.xml.")
+    fl.add_argument("name", nargs="?", help="one file, e.g. leg.xml or scenes/knee_flexion.toml")
+    fl.set_defaults(func=_cmd_files)
     sm = sub.add_parser("simulate", help="run a scene",
                         description="Run a scene (a shipped name or a .toml file); show progress; "
                         "print a summary. Exit 1 if the simulation diverged.")
@@ -253,16 +272,21 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Draw a results file again: a video (.mp4, every frame or "
                         "--frames), a sheet of stills (.png, --frames, default 100 200 300), an "
                         "animated glTF scene for Blender (.glb: skin and muscles as morph "
-                        "targets, bones as moving nodes), or with --mesh-sequence one mesh file "
-                        "per frame into the directory --out.")
+                        "targets, bones as moving nodes), a USD stage for long runs and the "
+                        "film tools (.usdc, .usda, .usdz: time-sampled points; needs the 'usd' "
+                        "extra), or with --mesh-sequence one mesh file per frame into the "
+                        "directory --out.")
     rd.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
-    rd.add_argument("--out", required=True, help="FILE.mp4, FILE.png, FILE.glb, or a directory")
+    rd.add_argument("--out", required=True,
+                    help="FILE.mp4, FILE.png, FILE.glb, FILE.usdc|usda|usdz, or a directory")
     rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
     rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
     rd.add_argument("--camera", default="side", choices=("side", "knee"))
     rd.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
     rd.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
-    rd.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
+    rd.add_argument("--fps", type=_option(Number(1, 1000, integer=True, unit="frames/s")),
+                    help="frames per second: of the video (1-240, default 30), or the rate a "
+                    ".glb/USD animation is resampled to (1-1000, default: the run's own)")
     rd.add_argument("--mesh-sequence", action="store_true",
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))
@@ -274,6 +298,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "arm (.sto, OpenSim's names where they exist) into a directory.")
     ex.add_argument("results", help="results file (.h5) from 'hybrid simulate --out'")
     ex.add_argument("--opensim", required=True, metavar="DIR", help="output directory")
+    ex.add_argument("--opensim-model", metavar="MODEL.osim",
+                    help="check names and ranges against this OpenSim model: muscles it lacks "
+                    "are left out of the states and controls, coordinates leaving its ranges "
+                    "reported (default: Rajagopal 2016's ranges)")
     ex.set_defaults(func=_cmd_export)
     rp = sub.add_parser("report", help="error against run time; stability map; isometric torque; "
                         "moment arms against MyoLeg; co-contraction stiffness; deep flexion",
@@ -346,6 +374,9 @@ def main(argv=None) -> int:
             command = args.command
             setup_cli_logging(quiet=getattr(args, "quiet", False))
             return args.func(args)
+        except BrokenPipeError:  # the reader went away (| head): nothing left to say
+            sys.stderr.close()
+            return 0
         except (CliError, ValueError, KeyError, OSError) as e:
             msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
             print(f"hybrid {command}: error: {msg}", file=sys.stderr)

@@ -30,9 +30,22 @@ def each(items, desc: str, unit: str = "it", enabled: bool = True):
             pb.update()
 
 
+class _Stderr(logging.StreamHandler):
+    """A handler writing to whatever ``sys.stderr`` is when a record comes (a
+    notebook or a test that swaps it keeps getting the lines)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
 def setup_cli_logging(quiet: bool = False) -> None:
     """Log records of ``hybrid`` to stderr as plain lines (``hybrid: message``)."""
-    handler = logging.StreamHandler(sys.stderr)
+    handler = _Stderr()
     handler.setFormatter(logging.Formatter("hybrid: %(message)s"))
     log.handlers[:] = [handler]
     log.setLevel(logging.WARNING if quiet else logging.INFO)

@@ -64,7 +64,9 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    where no excitation drives the muscle)
 ``/muscles/<name>/fibre_length``   (F,) m, path through the centroids of
                                    the cells' cross-sections; attributes
-                                   ``rest_length`` (m), ``opensim_name``
+                                   ``rest_length`` (m), ``opensim_name``,
+                                   ``optimal_fibre_length`` (m, the Hill
+                                   model's; 0 for ``paper``)
 ``/muscles/<name>/fibre_length_norm`` (F,) the Hill model's normalised fibre
                                    length (``paper`` model: length / rest
                                    length); ``fibre_velocity_norm``: its rate in
@@ -211,8 +213,10 @@ class ResultsWriter:
             for q in MUSCLE_JOINT_FIELDS:
                 for j in sm.joint_names:
                     series(f"muscles/{m}/{q}/{j}")
-            f[f"muscles/{m}"].attrs.update(opensim_name=opensim.get(m) or "",
-                                           rest_length=float(sm.muscles.rest_length[i]))
+            hill = sm.muscles.hill
+            f[f"muscles/{m}"].attrs.update(
+                opensim_name=opensim.get(m) or "", rest_length=float(sm.muscles.rest_length[i]),
+                optimal_fibre_length=float(hill.l_opt[i]) if hill is not None else 0.0)
         series("tissue/vert_pos", (nv, 3), "f4")
         series("bodies/pos", (nb, 3))
         series("bodies/rot", (nb, 3, 3))
@@ -424,6 +428,10 @@ class Run:
                                   for m in self.muscle_names}
             self.rest_length = {m: float(f[f"muscles/{m}"].attrs.get("rest_length", np.nan))
                                 for m in self.muscle_names}
+            #: the Hill model's optimal fibre length, m (0 without one: the paper's model)
+            self.optimal_fibre_length = {
+                m: float(f[f"muscles/{m}"].attrs.get("optimal_fibre_length", 0.0))
+                for m in self.muscle_names}
             self.joint_opensim_names = {j: str(f[f"joints/{j}"].attrs.get("opensim_name", j))
                                         for j in self.joints}
             self.nframe = len(self.time)

@@ -300,3 +300,41 @@ def check_fields(cls, data: dict, where: str):
         raise InvalidValue(f"{where} {unknown[0]}", f"{where}: unknown keys {unknown}; "
                                                     f"known: {', '.join(rules)}")
     return cls(**{k: rules[k].check(v, f"{where} {k}") for k, v in data.items()})
+
+
+def field_docs(cls) -> dict[str, str]:
+    """Field name -> the comment written beside it in ``cls``'s source (the
+    ``#`` lines just above the field and an inline ``#`` after it), so a
+    generated reference says what the code says."""
+    import inspect
+    import re
+    docs, above = {}, []
+    for line in inspect.getsource(cls).splitlines()[1:]:
+        s = line.strip()
+        if s.startswith("#"):
+            above.append(s.lstrip("#").strip())
+            continue
+        m = re.match(r"(\w+)\s*:\s*[^=]+=", s)
+        if m:
+            inline = s.split("  # ", 1)[1].strip() if "  # " in s else ""
+            docs[m.group(1)] = " ".join(above + ([inline] if inline else []))
+        above = []
+    return docs
+
+
+def reference_rows(cls) -> list[tuple[str, str, str, str]]:
+    """``(key, default, rule, comment)`` per field of a dataclass declared
+    with :func:`field`: one table of a generated reference."""
+    docs = field_docs(cls)
+    rows = []
+    for f in dataclasses.fields(cls):
+        if "rule" not in f.metadata:
+            continue
+        default = f.default
+        shown = ("inf" if default == math.inf else
+                 f'"{default}"' if isinstance(default, str) else
+                 str(list(default)).replace("(", "[").replace(")", "]")
+                 if isinstance(default, tuple) else str(default).lower()
+                 if isinstance(default, bool) else str(default))
+        rows.append((f.name, shown, f.metadata["rule"].describe(), docs.get(f.name, "")))
+    return rows

@@ -61,13 +61,15 @@ import math
 import pathlib
 import tomllib
 
+from . import data
 from .elastic.integrators import INTEGRATORS
 from .solvers import SOLVERS
 from .rules import (Choice, Flag, InvalidValue, Maybe, Names, Number, Points, Text, Vector,
-                    check_fields)
+                    check_fields, reference_rows)
 from .rules import field as _f
 
-SCENE_DIR = pathlib.Path(__file__).resolve().parent / "scenes"
+#: the shipped scenes (:mod:`hybrid.data`)
+SCENE_DIR = data.root() / "scenes"
 
 #: bounds on the work a scene can ask for (the message names the limit)
 MAX_STEPS = 10_000_000          # duration / dt
@@ -88,12 +90,16 @@ class AnatomySettings:
     # phantom: the drawn one; myoleg: MyoLeg's bones and paths in it
     # (hybrid.anatomy.myoleg, the shipped scenes' default); single_muscle: one muscle
     source: str = _f("phantom", Choice("phantom", "myoleg", "single_muscle"))
+    # use every K-th slice of the label volume (5: ~25 mm apart, as the paper)
     slice_step: int = _f(5, _count(1, 50))
+    # rays of the fat ring round the limb in each slice
     fat_rays: int = _f(12, _count(3, 64))
     muscles: object = _f("all", Names(("all", "none")))  # "all", "none" or a list of names
+    # build the subcutaneous fat (and the skin, its outer surface)
     fat: bool = _f(True, Flag())
     # shared | bone (every inner fat vertex rides on a bone)
     fat_inner: str = _f("shared", Choice("shared", "bone"))
+    # m: vertices of neighbouring tissues closer than this become one shared vertex
     merge_distance: float = _f(0.006, Number(0.0, 0.05, unit="m"))
     # m: bone-shared vertices this close to the hinge's level do not ride
     joint_release: float = _f(0.03, Number(0.0, 0.5, unit="m"))
@@ -106,11 +112,16 @@ class AnatomySettings:
 
 @dataclasses.dataclass(frozen=True)
 class MaterialSettings:
+    # physical: moduli and densities from the literature (REFERENCE_DATA.md);
+    # paper: the paper's spring constants and node masses (paper_* below)
     preset: str = _f("physical", Choice("physical", "paper"))
     # hill: Hill-type fibre force on passive cells (hybrid.muscles.fibres);
     # paper: eq. (4), the contracting cells' rest shapes shrink
     muscle_model: str = _f("hill", Choice("hill", "paper"))
+    # the paper model's contracting-cell modulus; calibrate: sized so that the
+    # muscle reaches its maximum isometric force
     active_modulus_pa: object = _f("calibrate", Choice("calibrate") | _POSITIVE_PA)
+    # shape stiffness of passive muscle cells and of fat cells
     passive_modulus_pa: float = _f(3e4, _POSITIVE_PA)
     fat_modulus_pa: float = _f(1e4, _POSITIVE_PA)
     muscle_density: float = _f(1060.0, Number(100.0, 20000.0, unit="kg/m^3"))
@@ -144,7 +155,7 @@ class MaterialSettings:
     # vertices kept contact_distance off the skin where they were apart at rest
     # (farther than contact_exclude): the back of the thigh on the calf;
     # projected with the volume constraint's sweeps. Off by default: on the
-    # phantom's 25 x 33 mm skin quads it leaves folds at the crease (README)
+    # phantom's 25 x 33 mm skin quads it leaves folds at the crease
     tissue_contact: bool = _f(False, Flag())
     contact_distance: float = _f(0.003, Number(0.0, 0.05, unit="m"))
     contact_exclude: float = _f(0.04, Number(0.0, 0.5, unit="m"))
@@ -160,7 +171,7 @@ class MaterialSettings:
     # deeper inside than contact_bone_exclude at rest is left to the cells. 1 cm
     # stands for the soft tissue round a bone the anatomy lacks (the popliteal
     # fat pad, the tendons): on the knee held at 125 deg, with the capsule
-    # below, 8-12 mm keep every skin vertex out of the skin (README, issue 13)
+    # below, 8-12 mm keep every skin vertex out of the skin
     contact_bones: bool = _f(True, Flag())
     contact_bone_distance: float = _f(0.01, Number(0.0, 0.05, unit="m"))
     contact_bone_spacing: float = _f(0.003, Number(0.0005, 0.02, unit="m"))
@@ -183,6 +194,7 @@ class MaterialSettings:
     # inverting (posterior fat J ~0.85) at ~11 % of a step; with the implicit
     # integrator the term is explicit: a large ratio needs a smaller dt
     fat_volume_ratio: float = _f(0.0, Number(0.0, 100.0))
+    # preset = "paper": the paper's spring constants and node mass (Table 2)
     paper_muscle_k: float = _f(1e6, Number(0.0, 1e12, lo_open=True, unit="N/m"))
     paper_fat_k: float = _f(5e5, Number(0.0, 1e12, lo_open=True, unit="N/m"))
     paper_node_mass: float = _f(1.0, Number(0.0, 1e3, lo_open=True, unit="kg"))
@@ -190,14 +202,17 @@ class MaterialSettings:
 
 @dataclasses.dataclass(frozen=True)
 class BodySettings:
+    # body mass: the segments' mass and inertia (de Leva 1996) scale with it
     mass_kg: float = _f(75.0, Number(20.0, 300.0, unit="kg"))
+    # the one-joint form (the knee); [joints] replaces these
     knee_range_deg: tuple = _f((-5.0, 135.0), Vector(_ANGLE, 2, increasing=True))
-    knee_damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))
+    knee_damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))  # passive joint damping
     initial_knee_deg: float = _f(0.0, _ANGLE)  # inside knee_range_deg
+    # dynamic: the muscles and gravity move the knee; kinematic: it follows drive_deg
     drive: str = _f("dynamic", Choice("dynamic", "kinematic"))
     # kinematic: (t s, angle deg) points, angles inside knee_range_deg
     drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
-    gravity: bool = _f(True, Flag())
+    gravity: bool = _f(True, Flag())  # 9.81 m/s^2 on bones and tissue
     # the direction of gravity in the leg's frame (z up, y anterior): a posture
     # of the whole leg without moving the hip; (0, -1, 0) is seated (the thigh
     # forward, horizontal; a knee at 90 deg hangs the shank down)
@@ -218,7 +233,7 @@ class JointSettings:
 
     # deg; left out: the skeleton's (hybrid.skeleton.JOINT_RANGES_DEG)
     range_deg: object = _f(None, Maybe(Vector(_ANGLE, 2, increasing=True)))
-    damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))
+    damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))  # passive joint damping
     initial_deg: float = _f(0.0, _ANGLE)  # inside range_deg
     # dynamic: the tissue's and gravity's torques move it; kinematic: it follows
     # drive_deg, (t s, angle deg) points (every joint of a scene, or none)
@@ -238,12 +253,17 @@ MAX_JOINTS = 8
 
 @dataclasses.dataclass(frozen=True)
 class ActivationSettings:
-    # "contractile", "none" or a list of names
+    # the muscles the schedule excites: "contractile" (the tissue table's
+    # contractile ones), "none" or a list of names
     muscles: object = _f("contractile", Names(("contractile", "none")))
+    # the schedule: excitation 0 until start, up to 1 over ramp, held for hold,
+    # back to 0 over release
     start: float = _f(0.0, _SECONDS)
     ramp: float = _f(0.05, _SECONDS)
     hold: float = _f(math.inf, Number(0.0, 3600.0, unit="s", inf_ok=True))
     release: float = _f(0.05, _SECONDS)
+    # muscle_model = "paper": eq. (4)'s shrink factor per period, down to floor
+    # of the rest length
     c: float = _f(0.998, Number(0.0, 1.0, lo_open=True))
     period: float = _f(0.001, Number(1e-6, 10.0, unit="s"))
     floor: float = _f(0.6, Number(0.0, 1.0, lo_open=True))
@@ -257,22 +277,28 @@ class ActivationSettings:
 
 @dataclasses.dataclass(frozen=True)
 class SimulationSettings:
+    # hybrid: bones in MuJoCo; pure: the pure elastic reference solver
     solver: str = _f("hybrid", Choice(*SOLVERS))
+    # the elastic layer's step: paper (explicit Euler, as the paper),
+    # symplectic (semi-implicit Euler) or implicit (backward Euler by projective dynamics)
     integrator: str = _f("symplectic", Choice(*INTEGRATORS))
-    dt: float = _f(1e-3, Number(1e-7, 0.1, unit="s"))
+    dt: float = _f(1e-3, Number(1e-7, 0.1, unit="s"))  # the coupled step
     duration: float = _f(1.0, Number(0.0, 3600.0, lo_open=True, unit="s"))
-    substeps: int = _f(1, _count(1, 1000))
+    substeps: int = _f(1, _count(1, 1000))  # elastic steps per coupled step
     # > 1: symplectic only; the stiff cells are subcycled (multirate)
     stiff_substeps: int = _f(1, _count(1, 1000))
+    # the implicit integrator's iterations a step, and its stop: no vertex moved
+    # more than implicit_tol (m) in the last one
     implicit_iterations: int = _f(10, _count(1, 1000))
     implicit_tol: float = _f(1e-9, Number(0.0, 1.0, lo_open=True, hi_open=True))
+    # iterations of each cell's best-fit rotation (eq. 3) per step
     rotation_iterations: int = _f(2, _count(1, 20))
     # the bones' motion the tissue's riding vertices follow over a step:
     # "extrapolated" (2 v_n - v_n-1, the velocity the bones' semi-implicit
     # Euler step will have; hybrid.simulation), "start" (the step's start
     # velocity: the tissue's inertia then reacts one step late), or "auto"
     # (extrapolated with the explicit integrators, start with the implicit
-    # one, whose lag the start velocity's lead offsets: README)
+    # one, whose lag the start velocity's lead offsets)
     riding_velocity: str = _f("auto", Choice("auto", "extrapolated", "start"))
     # force evaluation: auto (numba where installed) | numpy | numba
     backend: str = _f("auto", Choice("auto", "numpy", "numba"))
@@ -287,7 +313,7 @@ class SimulationSettings:
 
 @dataclasses.dataclass(frozen=True)
 class OutputSettings:
-    frame_every: int = _f(10, _count(1, 1_000_000))
+    frame_every: int = _f(10, _count(1, 1_000_000))  # a results frame every K steps
 
 
 SECTIONS = {"anatomy": AnatomySettings, "materials": MaterialSettings, "body": BodySettings,
@@ -526,7 +552,7 @@ def _joints(data, source: str) -> tuple:
 def list_scenes() -> dict[str, str]:
     """Shipped scene name -> one-line description."""
     out = {}
-    for p in sorted(SCENE_DIR.glob("*.toml")):
+    for p in sorted(data.scene_dir().glob("*.toml")):
         out[p.stem] = load_scene(p).description
     return out
 
@@ -535,9 +561,10 @@ def load_scene(name_or_path) -> Scene:
     """A shipped scene by name, or a scene file by path."""
     p = pathlib.Path(name_or_path)
     if p.suffix != ".toml":
-        shipped = SCENE_DIR / f"{name_or_path}.toml"
+        scenes = data.scene_dir()
+        shipped = scenes / f"{name_or_path}.toml"
         if not shipped.exists():
-            names = ", ".join(sorted(q.stem for q in SCENE_DIR.glob("*.toml")))
+            names = ", ".join(sorted(q.stem for q in scenes.glob("*.toml")))
             raise ValueError(f"unknown scene {name_or_path!r}; shipped scenes: {names} "
                              f"(or give a path to a .toml file)")
         p = shipped
@@ -546,11 +573,42 @@ def load_scene(name_or_path) -> Scene:
     if not p.is_file():
         raise ValueError(f"scene file {p} is not a file")
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        table = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"scene file {p} is not valid TOML text: {e}") from None
-    scene = parse_scene(data, str(p))
+    scene = parse_scene(table, str(p))
     ex = scene.activation.excitations
     if ex and not pathlib.Path(ex).is_absolute():  # relative to the scene file
         scene = scene.with_excitations(p.parent / ex)
     return scene
+
+
+def scene_reference() -> str:
+    """The scene-file key reference (markdown), generated from the rules and
+    comments of the settings' fields, so it cannot drift from the code
+    (``python scripts/scene_reference.py`` writes ``docs/scene_keys.md``)."""
+    def table(cls) -> list[str]:
+        out = ["| key | default | must be | what it is |", "|---|---|---|---|"]
+        for key, default, rule, doc in reference_rows(cls):
+            cells = (f"`{key}`", f"`{default}`", rule, doc)
+            out.append("| " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
+        return out
+
+    lines = ["# Scene files: every key", "",
+             "Generated from `hybrid/scene.py` by `python scripts/scene_reference.py` "
+             "(a test checks that this file is current). A scene is a TOML file; every "
+             "key is optional and checked when it is read (`hybrid/rules.py`): an "
+             "unknown key or a value outside its rule is refused with one line naming "
+             "it. Angles are in degrees (keys ending `_deg`), everything else SI.", "",
+             "Top level: " + ", ".join(f"`{k}` ({r.describe()})" for k, r in TOP_LEVEL.items())
+             + ".", ""]
+    for name, cls in SECTIONS.items():
+        lines += [f"## [{name}]", "", *table(cls), ""]
+    lines += ["## [joints.NAME]", "", (JointSettings.__doc__ or "").split("\n\n")[0]
+              .replace("\n   ", "").replace("\n", " ").strip(), "", *table(JointSettings), "",
+              "## [excitations]", "",
+              f"`MUSCLE = [[t, u], ...]` per muscle (ours or OpenSim's name), at most "
+              f"{MAX_EXCITED} muscles: {EXCITATION_CURVE.describe()}. The named muscles "
+              f"follow these excitations through activation dynamics "
+              f"(`[activation] tau_act`, `tau_deact`).", ""]
+    return "\n".join(lines)

@@ -56,7 +56,7 @@ step's: the limb starts as if lighter and runs ahead of the converged
 answer (the knee 0.38 deg at 1 ms). ``[simulation] riding_velocity =
 "extrapolated"`` moves them with ``2 v_n - v_n-1`` instead, the bones'
 velocity over the step to first order: the knee 0.09 deg at 1 ms, 0.36 at
-2 ms (README, "Which setting for what"). The default, ``"auto"``, does so
+2 ms (docs/reports.md, "Which setting for what"). The default, ``"auto"``, does so
 with the explicit integrators and keeps the start velocity with the
 implicit one, whose own lag that lead offsets (0.42 against 0.14 deg at 1
 ms). Under kinematic drives (the bones' motion given, the tissue's reaction
@@ -294,7 +294,7 @@ class SimulatorBase(abc.ABC):
                                mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
         # swept after the fat's volume sweeps, not after the muscles' alone (whose
         # cells share the fat's inner vertices: swept there too it cost 2 more
-        # sweeps a step; README)
+        # sweeps a step; docs/elastic.md)
         contact.cells = fat
         return contact
 

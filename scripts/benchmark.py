@@ -1,24 +1,36 @@
-"""Speed and memory of the elastic layer (a benchmark, not a test).
+"""Speed, memory and file sizes (a benchmark, not a test).
 
-Builds the synthetic limb lattice (:mod:`hybrid.elastic.lattice`) at the
-paper's scale (832 cells, ~7,500 slots) and at 4x and 16x, and prints per-step
-times of each integrator, the force evaluation alone, one implicit
-(projective-dynamics) iteration, and the peak resident memory so far.
+Suites:
+
+* ``summary``: the main job's speed as a ratio to MyoLeg (myo-sim, the
+  peer model without soft tissue) stepped in the same process, rounds
+  alternating so that the machine's drift hits both alike; the main job
+  through ``run_scene`` with its results file; its export sizes (glTF,
+  USD, OpenSim) for the whole 1.5-s run; build and peak memory.
+  ``--markdown docs/benchmarks.md`` writes these as one table with the
+  machine and the date;
+* ``elastic``: the synthetic limb lattice (:mod:`hybrid.elastic.lattice`) at
+  the paper's scale (832 cells, ~7,500 slots) and at 4x and 16x: per-step
+  times of each integrator, the force evaluation alone, one implicit
+  (projective-dynamics) iteration, and the peak resident memory so far;
+* ``build``, ``knee`` (settings, largest stable steps, the contacts' parts),
+  ``joints``, ``render``.
 
 Usage::
 
-    python scripts/benchmark.py            # table
-    python scripts/benchmark.py --json     # {"scales": [...]} for comparisons over time
-    python scripts/benchmark.py --scales 1 4
+    taskset -c 0 python scripts/benchmark.py --suite summary --markdown docs/benchmarks.md
+    python scripts/benchmark.py --json     # every suite as JSON
+    python scripts/benchmark.py --suite elastic --scales 1 4
 
-Run it on one core (``taskset -c 0``) for the figures the issues ask for;
-numpy/scipy here do not multi-thread these small operations anyway.
+Run it on one core (``taskset -c 0``): the figures are per core; numpy/scipy
+here do not multi-thread these small operations anyway.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import sys
 import time
@@ -33,7 +45,8 @@ from hybrid.elastic.lattice import limb_lattice
 
 BACKENDS = ("numpy", "numba") if numba_available() else ("numpy",)
 #: knee_flexion at 2 ms (0.36 deg off the converged reference): the [materials]
-#: that keep its volumes within issue 10's bounds at that step (9 muscle and 6
+#: that keep its volumes within their bounds at that step (every muscle 1 %,
+#: muscle cells 3 %, fat cells 5 %) (9 muscle and 6
 #: fat sweeps, cells within 0.1 % of their volume skipped; 1.5 s: every muscle
 #: within 0.11 %, muscle cell 2.3 %, fat cell 2.2 %; the scene's 5 and 3 sweeps:
 #: 0.62 / 10.6 / 16 %)
@@ -106,7 +119,7 @@ def rotation_error(steps: int = 300) -> float:
     return float(np.abs(s.rotations() - polar_rotation_svd(cov)).max())
 
 
-def bench_build() -> dict:
+def bench_build(generate: bool = True) -> dict:
     """Seconds to build the phantom's tissue model at paper scale and from all
     slices; the MyoLeg-based phantom's build at paper scale and its generation
     from myo-sim (where myo-sim is installed)."""
@@ -124,6 +137,8 @@ def bench_build() -> dict:
             tm = build_tissues(volume, table, BuildSettings(slice_step=step))
             out[f"{key}_s"] = time.perf_counter() - t
             out[f"{key}_cells"] = tm.ncell
+    if not generate:
+        return out
     try:
         from hybrid.anatomy.myoleg import make_myoleg_phantom
         t = time.perf_counter()
@@ -201,7 +216,7 @@ def bench_knee(duration: float = 1.0, repeat: int = 5) -> dict:
     two = dataclasses.replace(sc, materials=dataclasses.replace(
         sc.materials, volume_iterations=2, fat_volume_iterations=2))  # every cell twice
     paper = load_scene("knee_flexion_paper_model").with_overrides(duration=duration)
-    # what the fat's volume and the tissue contact cost (issue 13): the muscles'
+    # what the fat's volume and the tissue contact cost: the muscles'
     # volume alone, and the default plus the contact
     muscle_only = dataclasses.replace(sc, materials=dataclasses.replace(
         sc.materials, volume_constraint="muscle"))
@@ -209,8 +224,8 @@ def bench_knee(duration: float = 1.0, repeat: int = 5) -> dict:
         sc.materials, tissue_contact=True, contact_bones=False))  # the skin on the skin
     bones = dataclasses.replace(contact, materials=dataclasses.replace(contact.materials,
                                                                        contact_bones=True))
-    # the step that meets issue 10's angle target (0.36 deg off at 2 ms), with
-    # the volume sweeps that step needs (README, "Which setting for what")
+    # the step that keeps the angle within 0.5 deg (0.36 deg off at 2 ms), with
+    # the volume sweeps that step needs (docs/reports.md, "Which setting for what")
     fast = dataclasses.replace(sc.with_overrides(dt=0.002),
                                materials=dataclasses.replace(sc.materials, **FAST))
     variants = {"default": sc, "numpy_backend": sc.with_overrides(backend="numpy"),
@@ -402,13 +417,159 @@ def bench_render(nframes: int = 60) -> dict:
     return out
 
 
+def _myoleg_seconds(duration: float) -> float:
+    """Wall seconds of ``duration`` simulated s of MyoLeg (myo-sim: 80 muscles,
+    no soft tissue) at dt 1 ms, every muscle excited at 0.5."""
+    import mujoco
+    from hybrid.anatomy.myoleg import myoleg_model
+    m, d = myoleg_model()
+    m.opt.timestep = 1e-3
+    d.ctrl[:] = 0.5
+    n = int(round(duration / m.opt.timestep))
+    t = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(m, d)
+    return time.perf_counter() - t
+
+
+def _knee_seconds(scene, duration: float) -> float:
+    """Wall seconds of ``duration`` simulated s of ``scene`` stepped (no results file)."""
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(scene)
+    n = int(round(duration / sim.dt))
+    t = time.perf_counter()
+    for _ in range(n):
+        sim.step()
+    return time.perf_counter() - t
+
+
+def bench_summary(rounds: int = 3, duration: float = 1.0) -> dict:
+    """The main job against MyoLeg in the same process (alternating rounds,
+    best of each), the main job with its results file, its export sizes,
+    build time and peak memory."""
+    import dataclasses
+    import os
+    import tempfile
+    from hybrid.export import export_opensim
+    from hybrid.render import export_animation
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    knee = load_scene("knee_flexion")
+    fast = dataclasses.replace(knee.with_overrides(dt=0.002),
+                               materials=dataclasses.replace(knee.materials, **FAST))
+    out = {"duration": duration}
+    _knee_seconds(knee.with_overrides(duration=0.01), 0.01)  # numba compiled, caches warm
+    _myoleg_seconds(0.01)
+    walls = {"myoleg": [], "knee_1ms": [], "knee_2ms": []}
+    for _ in range(rounds):
+        walls["myoleg"].append(_myoleg_seconds(duration))
+        walls["knee_1ms"].append(_knee_seconds(knee, duration))
+        walls["knee_2ms"].append(_knee_seconds(fast, duration))
+    for k, v in walls.items():
+        out[k] = {"wall_per_sim_s": min(v) / duration, "runs": v}
+    full = knee.simulation.duration
+    with tempfile.TemporaryDirectory() as d:
+        s = run_scene(knee, out=f"{d}/knee_flexion.h5", progress=False)
+        out["main_job"] = {"simulated_s": s["simulated_s"], "wall_s": s["wall_time_s"],
+                           "frames": s["frames"], "results_mb": os.path.getsize(
+                               f"{d}/knee_flexion.h5") / 2**20}
+        sizes = {}
+        for suffix in (".glb", ".usdc", ".usdz"):
+            t = time.perf_counter()
+            try:
+                path = export_animation(f"{d}/knee_flexion.h5", f"{d}/knee_flexion{suffix}")
+            except ValueError:  # usd-core missing
+                continue
+            sizes[suffix] = {"mb": path.stat().st_size / 2**20,
+                             "write_s": time.perf_counter() - t}
+        paths = export_opensim(f"{d}/knee_flexion.h5", f"{d}/opensim")
+        sizes["opensim"] = {"mb": sum(p.stat().st_size for p in paths) / 2**20,
+                            "files": len(paths)}
+        out["exports"] = sizes
+        out["peak_rss_mb"] = _peak_rss_of_run(full, f"{d}/m.h5")["peak_rss_mb"]
+    out["full_duration"] = full
+    out["build"] = bench_build(generate=False)
+    return out
+
+
+def _machine() -> str:
+    import platform
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = platform.processor() or "unknown CPU"
+    import mujoco
+    import numba
+    return (f"{cpu}, {os.cpu_count()} cores ({len(os.sched_getaffinity(0))} used), "
+            f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, "
+            f"numpy {np.__version__}, numba {numba.__version__}")
+
+
+def summary_markdown(s: dict) -> str:
+    """``docs/benchmarks.md``: today's figures, one table, with machine and date."""
+    import datetime
+    my = s["myoleg"]["wall_per_sim_s"]
+    rows = [("MyoLeg (myo-sim, 80 muscles, no soft tissue), dt 1 ms, stepping",
+             f"{my:.3f} s", f"{1 / my:.1f}x", "1 (yardstick)")]
+    for key, label in (("knee_1ms", "`knee_flexion` as shipped (dt 1 ms), stepping"),
+                       ("knee_2ms", "`knee_flexion` at dt 2 ms with 9 + 6 volume sweeps, "
+                                    "stepping")):
+        w = s[key]["wall_per_sim_s"]
+        rows.append((label, f"{w:.3f} s", f"{1 / w:.2f}x", f"{w / my:.1f}"))
+    mj = s["main_job"]
+    w = mj["wall_s"] / mj["simulated_s"]
+    rows.append((f"the main job (`hybrid simulate knee_flexion`, {mj['simulated_s']:g} s, "
+                 f"build and results file included)", f"{w:.3f} s", f"{1 / w:.2f}x",
+                 f"{w / my:.1f}"))
+    lines = ["# Benchmarks", "",
+             f"Measured {datetime.date.today().isoformat()} on {_machine()}, by "
+             "`taskset -c 0 python scripts/benchmark.py --suite summary --markdown "
+             "docs/benchmarks.md`, which wrote this file. This machine's speed drifts by "
+             "20-100 % from run to run, so each speed is the best of "
+             f"{len(s['myoleg']['runs'])} rounds that alternate with MyoLeg in the same "
+             "process, and the ratio to MyoLeg is the figure to compare.", "",
+             "| what | wall time per simulated second | real-time factor | wall time / MyoLeg's |",
+             "|---|---|---|---|"]
+    lines += [f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    ex = s["exports"]
+    lines += ["", f"Files of the whole {s['full_duration']:g}-s `knee_flexion` run "
+              f"({mj['frames']} frames):", "", "| file | size | written in |", "|---|---|---|",
+              f"| results (`--out run.h5`) | {mj['results_mb']:.1f} MB | (with the run) |"]
+    for suffix, label in ((".glb", "glTF (`hybrid render run.h5 --out run.glb`)"),
+                          (".usdc", "USD (`--out run.usdc`)"), (".usdz", "USD zipped "
+                                                                         "(`--out run.usdz`)")):
+        if suffix in ex:
+            lines.append(f"| {label} | {ex[suffix]['mb']:.1f} MB | {ex[suffix]['write_s']:.1f} s |")
+    lines.append(f"| OpenSim (`hybrid export run.h5 --opensim DIR`, {ex['opensim']['files']} "
+                 f"files) | {ex['opensim']['mb']:.2f} MB | |")
+    b = s["build"]
+    lines += ["", f"Peak memory of the main job in a fresh process: {s['peak_rss_mb']:.0f} MB. "
+              f"Tissue build at paper scale: the MyoLeg-based phantom "
+              f"({b.get('myoleg_paper_scale_cells', 0)} cells) "
+              f"{b.get('myoleg_paper_scale_s', float('nan')):.2f} s, the drawn phantom "
+              f"({b['paper_scale_cells']} cells) {b['paper_scale_s']:.2f} s.", ""]
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--suite", choices=("all", "elastic", "build", "knee", "joints", "render"),
-                   default="all")
+    p.add_argument("--suite", choices=("all", "summary", "elastic", "build", "knee", "joints",
+                                       "render"), default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.add_argument("--markdown", metavar="PATH",
+                   help="write the summary suite's table (docs/benchmarks.md)")
     args = p.parse_args(argv)
+    if args.suite == "summary" or args.markdown:
+        summary = bench_summary()
+        text = summary_markdown(summary)
+        if args.markdown:
+            with open(args.markdown, "w", encoding="utf-8") as f:
+                f.write(text)
+        print(json.dumps(summary, indent=1) if args.json else text)
+        if args.suite == "summary":
+            return 0
     do_elastic = args.suite in ("all", "elastic")
     rows = [bench_scale(s) for s in args.scales] if do_elastic else []
     rot_err = rotation_error() if do_elastic else None

@@ -1,6 +1,6 @@
 """The elastic layer's own demo: a limb-like lattice whose muscles contract.
 
-Until the knee-flexion scene lands, this is the README's main job. It builds
+The elastic layer alone, without bones or MuJoCo. It builds
 the paper-scale lattice (:mod:`hybrid.elastic.lattice`), shortens every muscle
 cell along the limb axis per eq. (4) at the paper's rate (c = 0.998 per 1 ms,
 down to a floor of 0.7), integrates with the chosen integrator and writes the

@@ -1,4 +1,4 @@
-"""Generate the shipped lower-limb phantoms into assets/ (deterministic).
+"""Generate the shipped lower-limb phantoms into hybrid/data/ (deterministic).
 
     python scripts/make_phantom.py [--out DIR] [--myoleg]
 
@@ -17,7 +17,7 @@ from hybrid.anatomy.phantom import make_phantom
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parents[1] / "assets"))
+    p.add_argument("--out", default=str(pathlib.Path(__file__).resolve().parents[1] / "hybrid" / "data"))
     p.add_argument("--myoleg", action="store_true", help="also the MyoLeg-based phantom")
     args = p.parse_args(argv)
     out = pathlib.Path(args.out)

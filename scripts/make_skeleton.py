@@ -1,8 +1,8 @@
-"""Write the leg's MJCF model (models/leg.xml, bone meshes inline) from
+"""Write the leg's MJCF model (hybrid/data/leg.xml, bone meshes inline) from
 the default anatomy (MyoLeg-based): bones, joint centres, de Leva inertia with the knee_flexion
-scene's soft-tissue split. Open it with ``python -m mujoco.viewer --mjcf=models/leg.xml``.
+scene's soft-tissue split. Open it with ``python -m mujoco.viewer --mjcf=hybrid/data/leg.xml``.
 
-    python scripts/make_skeleton.py [--out models/leg.xml]
+    python scripts/make_skeleton.py [--out hybrid/data/leg.xml]
 """
 
 import argparse
@@ -16,7 +16,7 @@ from hybrid.skeleton import build_spec, write_model
 def main(argv=None) -> int:
     root = pathlib.Path(__file__).resolve().parents[1]
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--out", default=str(root / "models" / "leg.xml"))
+    p.add_argument("--out", default=str(root / "hybrid" / "data" / "leg.xml"))
     args = p.parse_args(argv)
     sm = assemble(load_scene("knee_flexion"))
     spec = build_spec(sm.body_defs, sm.tissue.bone_meshes)

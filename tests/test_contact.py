@@ -241,8 +241,8 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     (measured 6.3 mm; before the fill that skin was dragged 26.9 mm into the
     joint); with the skin's contact (4-cm exclusion) none lies more than 1 mm
     inside it (measured 0; the skin-only crease is bimodal, 0 or ~25 mm with
-    the contact's details: README); with the fat kept 1 cm off the bones and
-    off the knee's 1.5-cm capsule too, issue 13's target: none more than 1 mm
+    the contact's details); with the fat kept 1 cm off the bones and
+    off the knee's 1.5-cm capsule too, the target: none more than 1 mm
     inside the skin or a bone (measured 0 and 0; without the capsule 2
     vertices 4.2 mm inside the skin at a 6-cm exclusion, or the apex row 22.6
     mm into the gap between the bones at 4 cm; without the bones' contact 3-4

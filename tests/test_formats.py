@@ -79,6 +79,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     assert names == ["knee.mot", "knee_MuscleAnalysis_FiberLength.sto",
                      "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto",
                      "knee_MuscleAnalysis_NormFiberVelocity.sto",
+                     "knee_MuscleAnalysis_NormalizedFiberLength.sto",
                      "knee_MuscleAnalysis_TendonForce.sto", "knee_controls.sto", "knee_states.sto"]
     run = open_results(knee_run)
     labels, data, t, header = _load_with_opensim_or_parser(tmp_path / "knee.mot")
@@ -89,9 +90,22 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     assert "semiten_r" in labels and "bflh_r" in labels and "pectineus" in labels
     assert np.allclose(data[:, labels.index("semiten_r")],
                        run.muscles["excitation"]["semitendinosus"])
-    labels, data, _, _ = _load_with_opensim_or_parser(tmp_path / "knee_states.sto")
+    labels, data, _, header = _load_with_opensim_or_parser(tmp_path / "knee_states.sto")
     assert "/forceset/semimem_r/activation" in labels
-    nfl = data[:, labels.index("/forceset/semimem_r/normalized_fiber_length")]
+    assert not any("=" in k for k in header)  # the comment line is no metadata key
+    # OpenSim's fibre length state, m: the Hill model's normalised length x optimal length
+    fl = data[:, labels.index("/forceset/semimem_r/fiber_length")]
+    l_opt = run.optimal_fibre_length["semimembranosus"]
+    assert 0.05 < l_opt < 0.2 and fl[0] == pytest.approx(l_opt, rel=1e-3) and fl[-1] < l_opt
+    assert np.allclose(fl, l_opt * run.muscles["fibre_length_norm"]["semimembranosus"],
+                       atol=1e-8)
+    q = data[:, labels.index("/jointset/walker_knee_r/knee_angle_r/value")]
+    u = data[:, labels.index("/jointset/walker_knee_r/knee_angle_r/speed")]
+    assert np.allclose(q, run.joints["knee"]["angle"], atol=1e-8)  # radians
+    assert np.allclose(u, run.joints["knee"]["velocity"], atol=1e-7)
+    labels, data, _, _ = _load_with_opensim_or_parser(
+        tmp_path / "knee_MuscleAnalysis_NormalizedFiberLength.sto")
+    nfl = data[:, labels.index("semimem_r")]
     assert nfl[0] == pytest.approx(1.0, abs=1e-3) and nfl[-1] < 1.0
     assert np.allclose(nfl, run.muscles["fibre_length_norm"]["semimembranosus"], atol=1e-6)
     labels, data, _, _ = _load_with_opensim_or_parser(
@@ -106,7 +120,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
 
 def test_cli_export_and_refusals(knee_run, tmp_path, capsys):
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "osim")]) == 0
-    assert len(list((tmp_path / "osim").iterdir())) == 7
+    assert len(list((tmp_path / "osim").iterdir())) == 8
     (tmp_path / "file").write_text("x")
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "file")]) == 2
     assert "is a file; give a directory" in capsys.readouterr().err
@@ -277,7 +291,8 @@ def test_glb_animation_reads_back_with_frames_and_motion(knee_run, tmp_path):
     def read(acc_id, comps):
         acc = g.accessors[acc_id]
         view = g.bufferViews[acc.bufferView]
-        a = np.frombuffer(blob, np.float32, acc.count * comps, view.byteOffset)
+        a = np.frombuffer(blob, np.float32, acc.count * comps,
+                          view.byteOffset + (acc.byteOffset or 0))
         return a.reshape(acc.count, comps) if comps > 1 else a
     anim = g.animations[0]
     assert all(g.accessors[s.input].count == 3 for s in anim.samplers)
@@ -286,9 +301,9 @@ def test_glb_animation_reads_back_with_frames_and_motion(knee_run, tmp_path):
     assert "skin" in names and "semitendinosus" in names and "bone_tibia" in names
     # the semitendinosus' last morph target is its motion from frame 0 to 40
     prim = g.meshes[names.index("semitendinosus")].primitives[0]
-    assert len(prim.targets) == 3
+    assert len(prim.targets) == 2  # frames 20 and 40; frame 0 is the base shape
     base = read(prim.attributes.POSITION, 3)
-    moved = base + read(prim.targets[2]["POSITION"], 3)
+    moved = base + read(prim.targets[1]["POSITION"], 3)
     x0, x40 = run.positions(0), run.positions(40)
     # each glTF vertex is a tissue vertex (or a cap centre): its motion is the run's
     d = np.linalg.norm(moved - base, axis=1)

@@ -289,9 +289,9 @@ def test_de_leva_thigh_inertia_matches_reference_data():
 
 
 def test_shipped_mjcf_model_loads_and_matches_the_scene():
-    import pathlib
     import mujoco
-    path = pathlib.Path(__file__).resolve().parents[1] / "models" / "leg.xml"
+    from hybrid import data
+    path = data.path("leg.xml")
     m = mujoco.MjModel.from_xml_path(str(path))
     assert [m.joint(i).name for i in range(m.njnt)] == ["hip", "knee", "ankle"]
     # the file stores 6 significant digits

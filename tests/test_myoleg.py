@@ -187,14 +187,12 @@ def test_tendon_paths_are_myolegs_sites(posed):
 
 
 def test_coupled_motions_put_myolegs_points_on_our_hinge(posed):
-    """Turned by the skeleton's hinged knee (``models/leg.xml`` in MuJoCo), a
+    """Turned by the skeleton's hinged knee (``hybrid/data/leg.xml`` in MuJoCo), a
     point of MyoLeg's tibia or patella on its motion lands where MyoLeg's
     coupled knee puts it, and a femur point on ``knee_femur`` sits relative
     to our tibia where MyoLeg's femur sits relative to its tibia: < 0.02 mm
     at angles between the 5-degree samples, over 0-133 deg (MyoLeg's range
     0-120, its polynomials beyond)."""
-    import pathlib
-
     import mujoco
 
     from hybrid.anatomy import load_table
@@ -202,8 +200,8 @@ def test_coupled_motions_put_myolegs_points_on_our_hinge(posed):
     model, data = posed
     motions = load_table(M.myoleg_phantom_paths()[1]).coupled_motions
     assert set(motions) == {*M.KNEE_MOTIONS, M.FEMUR_MOTION}
-    leg = mujoco.MjModel.from_xml_path(str(pathlib.Path(__file__).parents[1] / "models"
-                                           / "leg.xml"))
+    from hybrid import data as package
+    leg = mujoco.MjModel.from_xml_path(str(package.path("leg.xml")))
     ld = mujoco.MjData(leg)
     tib = leg.body("tibia").id
     mujoco.mj_kinematics(leg, ld)
@@ -268,7 +266,7 @@ def test_the_shipped_myoleg_phantom_is_what_the_generator_makes(shipped):
 
 
 def test_myoleg_phantom_muscles_are_sized_to_their_targets(shipped, posed):
-    """Every muscle MyoLeg has within 15 % of F0 L_opt / 60 N/cm^2 (issue 11's
+    """Every muscle MyoLeg has within 15 % of F0 L_opt / 60 N/cm^2 (the
     bound), on MyoLeg's own long bones and patella (Dice > 0.95: pixels peeled
     where a cross-section is not star-shaped, the femur's neck: 0.97); the
     pelvis and the foot lose more to that (Dice 0.81 and 0.69)."""

@@ -12,7 +12,7 @@ MyoLeg's knee (the ``tibia_r`` body's origin, where its knee coordinate
 turns) on the phantom's.
 
 From it the default anatomy is generated (:func:`make_myoleg_phantom`,
-committed as ``assets/myoleg_labels.h5`` / ``myoleg_tissues.json``): the
+shipped as ``hybrid/data/myoleg_labels.h5`` / ``myoleg_tissues.json``): the
 bones (:func:`bone_meshes`, :func:`slice_bones`), each muscle's belly
 painted round its path (:func:`muscle_paths`, as MuJoCo wraps it) and sized
 to its architecture (:func:`volume_targets`, :func:`hill_architecture`),
@@ -54,8 +54,8 @@ def myoleg_model():
     try:
         import myo_sim
     except ImportError:
-        raise ValueError("MyoLeg needs myo-sim: pip install -e '.[myoleg]' "
-                         "(or pip install myo-sim)") from None
+        raise ValueError("MyoLeg needs myo-sim: pip install myo-sim "
+                         "(the 'myoleg' extra)") from None
     import logging
     import warnings
 
@@ -672,11 +672,11 @@ def joint_axes(model=None, data=None) -> dict:
             for k, j in COORDINATES.items()}
 
 
-def myoleg_phantom_paths(directory=None):
-    """Paths of the MyoLeg-based label volume and table (``assets/`` by
-    default), generated on first use (needs myo-sim, ~45 s)."""
+def myoleg_phantom_paths():
+    """Paths of the shipped MyoLeg-based label volume and table
+    (:mod:`hybrid.data`; :func:`make_myoleg_phantom` makes them, myo-sim needed)."""
     from .phantom import shipped_paths
-    return shipped_paths("myoleg", make_myoleg_phantom, directory)
+    return shipped_paths("myoleg")
 
 
 #: how far each painting moves a muscle's size towards its target (the exponent

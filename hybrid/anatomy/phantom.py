@@ -351,21 +351,13 @@ def make_phantom() -> tuple[LabelVolume, TissueTable]:
     return volume, table
 
 
-def shipped_paths(stem: str, make, directory=None) -> tuple[pathlib.Path, pathlib.Path]:
-    """Paths ``STEM_labels.h5`` and ``STEM_tissues.json`` of a shipped label
-    volume and table, made by ``make()`` (``(LabelVolume, TissueTable)``) on
-    first use. Default directory: the repository's ``assets/`` (where the
-    generated files are committed)."""
-    d = pathlib.Path(directory) if directory else pathlib.Path(__file__).resolve().parents[2] / "assets"
-    vol, tab = d / f"{stem}_labels.h5", d / f"{stem}_tissues.json"
-    if not (vol.exists() and tab.exists()):
-        d.mkdir(parents=True, exist_ok=True)
-        volume, table = make()
-        volume.save(vol)
-        table.save(tab)
-    return vol, tab
+def shipped_paths(stem: str) -> tuple[pathlib.Path, pathlib.Path]:
+    """Paths of the installed ``STEM_labels.h5`` and ``STEM_tissues.json``
+    (:mod:`hybrid.data`; ``scripts/make_phantom.py`` regenerates them)."""
+    from .. import data
+    return data.path(f"{stem}_labels.h5"), data.path(f"{stem}_tissues.json")
 
 
-def phantom_paths(directory=None) -> tuple[pathlib.Path, pathlib.Path]:
-    """Paths of the phantom volume and table, generating them on first use."""
-    return shipped_paths("phantom", make_phantom, directory)
+def phantom_paths() -> tuple[pathlib.Path, pathlib.Path]:
+    """Paths of the shipped drawn phantom's volume and table."""
+    return shipped_paths("phantom")

@@ -20,11 +20,10 @@ so its border is outside), inside otherwise; on the shell by the surface's
 generalized winding number (above 1/2: inside). So the grid holds the exact
 signed distance (tests/test_contact.py: a thin box turned off the axes, to
 1e-12 at every grid point; the slope between neighbouring points at most 1,
-:attr:`DistanceField.slope`). Until the eleventh session the shell took the
-sign of the offset from the nearest triangle along that triangle's normal,
-which is wrong at edges and corners (five of the knee's six bone fields
-had 38-995 edges within 5 mm of the surface jumping by up to 1.7 cm), and
-the distance was exact only within 4 spacings. Without numba the distance
+:attr:`DistanceField.slope`). The sign of the offset from the nearest
+triangle along that triangle's normal would be wrong at edges and corners
+(five of the knee's six bone fields would have 38-995 edges within 5 mm of
+the surface jumping by up to 1.7 cm). Without numba the distance
 still is that (:func:`_near_distances`: within 4 spacings the nearest of the
 triangles of the 8 nearest samples, farther out the nearest voxel's
 triangle's, off by up to half a spacing); the sign is the winding number's

@@ -23,7 +23,7 @@ the same thing:
   reactions); each is deterministic (no fastmath, no threads).
 
 numba is a dependency because this is what lets an explicit step of the knee
-run faster than real time on one core (issue 4); it compiles on first use
+run at about real time on one core; it compiles on first use
 (a few seconds) and caches the machine code beside this file. Where numba is
 missing, ``backend = "auto"`` falls back to numpy.
 """

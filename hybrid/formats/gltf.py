@@ -1,16 +1,21 @@
 """glTF 2.0 binary (``.glb``) with animation: deforming meshes and moving nodes.
 
 One file, one scene, that Blender (File > Import > glTF 2.0) and other
-viewers open as an animation:
+viewers open as an animation (:class:`hybrid.formats.animation.Animation`):
 
 * a deforming mesh (:class:`MorphMesh`) stores its first frame as the base
-  shape and every frame as a morph target (a displacement per vertex); its
-  node's ``weights`` are animated so that frame k has target k at weight 1,
-  linearly blended in between;
+  shape and every later frame as a morph target (a displacement per
+  vertex, in one buffer view a mesh); its node's ``weights`` are animated
+  so that frame k > 0 has target k - 1 at weight 1, linearly blended in
+  between. Every mesh has one target per later frame, so all of them share
+  one weights accessor, and it is sparse (the F x (F - 1) weight matrix
+  holds F - 1 ones): the file grows linearly with the frames, the vertex
+  positions being nearly all of it (JSON bounds of each target beside);
 * a rigid mesh (:class:`RigidMesh`) stays as it is and its node moves:
   ``translation`` and ``rotation`` tracks;
-* everything hangs under one root node that turns our Z-up world into
-  glTF's Y-up (so the limb stands upright after import).
+* every track shares one time accessor; everything hangs under one root
+  node that turns our Z-up world into glTF's Y-up (so the limb stands
+  upright after import).
 
 Written with numpy and the standard library (the format is a JSON chunk and
 a binary chunk); units metres and seconds, as glTF's are.
@@ -18,41 +23,20 @@ a binary chunk); units metres and seconds, as glTF's are.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import struct
 
 import numpy as np
 
 from ..outputs import AtomicFile
+from .animation import Animation, MorphMesh, RigidMesh
 
 _FLOAT, _UINT = 5126, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 #: Z-up (ours) to Y-up (glTF): -90 degrees about x, as a quaternion (x, y, z, w)
 Z_UP_TO_Y_UP = (-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
 
-
-@dataclasses.dataclass
-class MorphMesh:
-    """``frames (F, V, 3)`` positions of ``V`` vertices; ``faces (T, 3)``."""
-
-    name: str
-    frames: np.ndarray
-    faces: np.ndarray
-    rgba: tuple = (0.8, 0.8, 0.8, 1.0)
-
-
-@dataclasses.dataclass
-class RigidMesh:
-    """``vertices (V, 3)`` and ``faces`` moved by ``translation (F, 3)`` and
-    ``rotation (F, 3, 3)``: ``x -> R x + t`` at frame k."""
-
-    name: str
-    vertices: np.ndarray
-    faces: np.ndarray
-    translation: np.ndarray
-    rotation: np.ndarray
-    rgba: tuple = (0.9, 0.9, 0.85, 1.0)
+__all__ = ["MorphMesh", "RigidMesh", "Z_UP_TO_Y_UP", "mat_to_quat", "write_animated_glb"]
 
 
 def mat_to_quat(r: np.ndarray) -> np.ndarray:
@@ -66,8 +50,8 @@ class _Builder:
         self.bin = bytearray()
         self.views, self.accessors = [], []
 
-    def add(self, array: np.ndarray, kind: str, target=None, minmax: bool = False) -> int:
-        a = np.ascontiguousarray(array, np.uint32 if kind == "SCALAR_UINT" else np.float32)
+    def view(self, a: np.ndarray, target=None) -> int:
+        """A buffer view holding ``a``'s bytes."""
         while len(self.bin) % 4:
             self.bin.append(0)
         view = {"buffer": 0, "byteOffset": len(self.bin), "byteLength": a.nbytes}
@@ -75,28 +59,67 @@ class _Builder:
             view["target"] = target
         self.bin += a.tobytes()
         self.views.append(view)
+        return len(self.views) - 1
+
+    def one_hot_frames(self, nframe: int) -> int:
+        """The weights of ``F - 1`` targets over F frames as a sparse
+        accessor (zeros, F - 1 ones): frame 0 shows none (the base shape),
+        frame k target k - 1."""
+        k = np.arange(1, nframe, dtype=np.uint32)
+        self.accessors.append({
+            "componentType": _FLOAT, "count": nframe * (nframe - 1), "type": "SCALAR",
+            "sparse": {"count": nframe - 1,
+                       "indices": {"bufferView": self.view(k * np.uint32(nframe) - 1),
+                                   "componentType": _UINT},
+                       "values": {"bufferView": self.view(np.ones(nframe - 1, np.float32))}}})
+        return len(self.accessors) - 1
+
+    def add(self, array: np.ndarray, kind: str, target=None, minmax: bool = False) -> int:
+        a = np.ascontiguousarray(array, np.uint32 if kind == "SCALAR_UINT" else np.float32)
+        self.view(a, target)
         gl_type = "SCALAR" if kind == "SCALAR_UINT" else kind
         comps = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[gl_type]
         acc = {"bufferView": len(self.views) - 1, "componentType":
                _UINT if kind == "SCALAR_UINT" else _FLOAT,
                "count": int(a.size // comps), "type": gl_type}
         if minmax:
-            flat = a.reshape(-1, comps)
-            acc["min"] = flat.min(axis=0).astype(float).tolist()
-            acc["max"] = flat.max(axis=0).astype(float).tolist()
+            acc.update(_bounds(a.reshape(-1, comps)))
         self.accessors.append(acc)
         return len(self.accessors) - 1
 
+    def add_frames(self, frames: np.ndarray) -> list[int]:
+        """``(F, V, 3)`` vertex displacements as F VEC3 accessors into one buffer view."""
+        a = np.ascontiguousarray(frames, np.float32)
+        view = self.view(a, _ARRAY_BUFFER)
+        self.views[view]["byteStride"] = 12  # shared by the F accessors
+        step = a.shape[1] * 12
+        for k in range(len(a)):
+            self.accessors.append({"bufferView": view, "byteOffset": k * step,
+                                   "componentType": _FLOAT, "count": a.shape[1], "type": "VEC3",
+                                   **_bounds(a[k])})
+        return list(range(len(self.accessors) - len(a), len(self.accessors)))
 
-def write_animated_glb(path, times, morphs=(), rigids=(), name: str = "hybrid"):
-    """Write ``morphs`` and ``rigids`` animated over ``times (F,)`` s into ``path``."""
-    times = np.asarray(times, float)
+
+def _short(values: np.ndarray) -> list[float]:
+    """float32 values as the shortest decimals that read back as the same
+    float32 (the JSON stays small; the bounds stay exact)."""
+    return [float(np.format_float_positional(v, unique=True, trim="0")) for v in values]
+
+
+def _bounds(flat: np.ndarray) -> dict:
+    """An accessor's ``min`` and ``max`` (every POSITION accessor needs them)."""
+    return {"min": _short(flat.min(axis=0)), "max": _short(flat.max(axis=0))}
+
+
+def write_animated_glb(path, anim: Animation):
+    """Write ``anim`` into ``path`` (``.glb``)."""
+    anim.check()
+    times = np.asarray(anim.times, float)
     nframe = len(times)
-    if nframe < 1 or np.any(np.diff(times) <= 0) or not np.isfinite(times).all():
-        raise ValueError("an animation needs strictly increasing, finite frame times")
     b = _Builder()
     meshes, nodes, materials, channels, samplers = [], [], [], [], []
     t_acc = b.add(times, "SCALAR", minmax=True)
+    weights = b.one_hot_frames(nframe) if nframe > 1 and anim.morphs else None
 
     def material(rgba):
         materials.append({"pbrMetallicRoughness": {"baseColorFactor": [float(c) for c in rgba],
@@ -110,25 +133,21 @@ def write_animated_glb(path, times, morphs=(), rigids=(), name: str = "hybrid"):
         samplers.append({"input": t_acc, "output": output, "interpolation": interpolation})
         return len(samplers) - 1
 
-    for m in morphs:
+    for m in anim.morphs:
         f = np.asarray(m.frames, float)
-        if f.ndim != 3 or f.shape[0] != nframe or f.shape[2] != 3 or not np.isfinite(f).all():
-            raise ValueError(f"mesh {m.name!r}: frames must be finite, ({nframe}, V, 3)")
         base = f[0]
         prim = {"attributes": {"POSITION": b.add(base, "VEC3", _ARRAY_BUFFER, minmax=True)},
                 "indices": b.add(np.asarray(m.faces).ravel(), "SCALAR_UINT",
                                  _ELEMENT_ARRAY_BUFFER),
                 "material": material(m.rgba)}
         if nframe > 1:
-            prim["targets"] = [{"POSITION": b.add(f[k] - base, "VEC3", _ARRAY_BUFFER,
-                                                  minmax=True)} for k in range(nframe)]
-        meshes.append({"name": m.name, "primitives": [prim],
-                       **({"weights": [0.0] * nframe} if nframe > 1 else {})})
+            prim["targets"] = [{"POSITION": a} for a in b.add_frames(f[1:] - base)]
+        meshes.append({"name": m.name, "primitives": [prim]})  # default weights: zeros
         nodes.append({"name": m.name, "mesh": len(meshes) - 1})
         if nframe > 1:
-            channels.append({"sampler": sampler(b.add(np.eye(nframe).ravel(), "SCALAR")),
+            channels.append({"sampler": sampler(weights),
                              "target": {"node": len(nodes) - 1, "path": "weights"}})
-    for r in rigids:
+    for r in anim.rigids:
         prim = {"attributes": {"POSITION": b.add(r.vertices, "VEC3", _ARRAY_BUFFER,
                                                  minmax=True)},
                 "indices": b.add(np.asarray(r.faces).ravel(), "SCALAR_UINT",
@@ -144,6 +163,7 @@ def write_animated_glb(path, times, morphs=(), rigids=(), name: str = "hybrid"):
                          "target": {"node": n, "path": "translation"}})
         channels.append({"sampler": sampler(b.add(q, "VEC4")),
                          "target": {"node": n, "path": "rotation"}})
+    name = anim.name
     nodes.append({"name": name, "rotation": list(Z_UP_TO_Y_UP),
                   "children": list(range(len(nodes)))})
     doc = {"asset": {"version": "2.0", "generator": "hybrid"},

@@ -38,6 +38,9 @@ def write_storage(path, time, columns: dict, name: str = "hybrid", in_degrees: b
     bad = [k for k in labels if not k or any(c in k for c in "\t\n\r")]
     if bad:
         raise ValueError(f"{path}: column labels must be non-empty without tabs: {bad}")
+    bad = [c for c in comments if "=" in c or "\n" in c or c.strip().lower() == "endheader"]
+    if bad:  # OpenSim reads a header line with '=' as a metadata key
+        raise ValueError(f"{path}: header comments must be one line without '=': {bad}")
     head = [name, "version=1", f"nRows={len(time)}", f"nColumns={len(labels) + 1}",
             f"inDegrees={'yes' if in_degrees else 'no'}", *comments, "endheader",
             "\t".join(["time"] + labels)]

@@ -1,6 +1,6 @@
 """Hill-type fibre force on the cells: the muscle's path, its length, its tension.
 
-How the force lives in the cells (the design, issue 10). Each muscle is a
+How the force lives in the cells (the design). Each muscle is a
 chain of prism cells between slices; its *path* runs through the centroids
 of their cross-sections (each cell's bottom and top polygon), from belly end
 to belly end, and its length ``L`` is the fibre length (pennation ignored:

@@ -139,17 +139,32 @@ def _compact(faces: np.ndarray):
     return used, inv.reshape(faces.shape)
 
 
-def export_animation(path, out, frames=None) -> pathlib.Path:
-    """One animated ``.glb`` of a run (glTF 2.0, :mod:`hybrid.formats.gltf`):
-    the skin (one triangle pair per fat cell) and every muscle as meshes
-    whose frames are morph targets, the bones as nodes moving with their
-    bodies. Blender imports it as one animated scene; ``frames`` (default
-    all) picks results frames. Colour maps are not animated (glTF's morph
-    targets move vertices, not colours)."""
-    from ..formats.gltf import MorphMesh, RigidMesh, write_animated_glb
+#: the animation formats :func:`export_animation` writes, by suffix
+ANIMATION_SUFFIXES = (".glb", ".usd", ".usda", ".usdc", ".usdz")
+#: frame rates an export may be resampled to, frames per second
+FPS_RANGE = (1, 1000)
+
+
+def export_animation(path, out, frames=None, fps=None) -> pathlib.Path:
+    """One animated scene of a run: glTF 2.0 (``.glb``,
+    :mod:`hybrid.formats.gltf`) for Blender, or USD (``.usdc``, ``.usda``,
+    ``.usdz``, :mod:`hybrid.formats.usd`) for long runs and the film tools.
+    The skin (one triangle pair per fat cell) and every muscle deform, the
+    bones move with their bodies. ``frames`` (default all) picks results
+    frames; ``fps`` resamples them to that rate (default: the run's own, one
+    frame per results frame). Colour maps are not animated."""
+    from ..formats.animation import Animation, MorphMesh, RigidMesh, frame_rate, resample
     out = pathlib.Path(out)
-    if out.suffix.lower() != ".glb":
-        raise ValueError(f"an animation is written as .glb, got {out.name!r}")
+    suffix = out.suffix.lower()
+    if suffix not in ANIMATION_SUFFIXES:
+        raise ValueError(f"an animation is written as {', '.join(ANIMATION_SUFFIXES)}, "
+                         f"got {out.name!r}")
+    if fps is not None and not (FPS_RANGE[0] <= fps <= FPS_RANGE[1]):
+        raise ValueError(f"--fps must be {FPS_RANGE[0]}-{FPS_RANGE[1]} frames per second, "
+                         f"got {fps}")
+    if suffix != ".glb":
+        from ..formats.usd import require
+        require()  # before anything is read or written
     check_paths({"results file": path}, {"--out": out})
     with _open_run(path) as (f, topo, n):
         frames = _check_frames(range(n) if frames is None else frames, n)
@@ -158,6 +173,9 @@ def export_animation(path, out, frames=None) -> pathlib.Path:
         times = f["time"][frames]
         x = f["tissue/vert_pos"][frames].astype(float)  # (F, nvert, 3)
         body_pos, body_rot = f["bodies/pos"][frames], f["bodies/rot"][frames]
+    if not (np.isfinite(x).all() and np.isfinite(body_pos).all()
+            and np.isfinite(body_rot).all()):
+        raise ValueError(f"{path} holds non-finite positions (a damaged results file)")
     morphs = []
     quads = topo.skin_quads()
     if len(quads):
@@ -177,7 +195,15 @@ def export_animation(path, out, frames=None) -> pathlib.Path:
         r = body_rot[:, bi]
         t = body_pos[:, bi] - r @ topo.body_origin[bi]
         rigids.append(RigidMesh(f"bone_{bone}", np.asarray(v, float), fc, t, r))
-    return write_animated_glb(out, times, morphs, rigids, name=pathlib.Path(path).stem)
+    anim = Animation(pathlib.Path(path).stem, np.asarray(times, float), frame_rate(times),
+                     morphs, rigids)
+    if fps is not None:
+        anim = resample(anim, fps)
+    if suffix == ".glb":
+        from ..formats.gltf import write_animated_glb
+        return write_animated_glb(out, anim)
+    from ..formats.usd import write_usd
+    return write_usd(out, anim)
 
 
 class LiveVideo:

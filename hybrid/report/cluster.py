@@ -5,7 +5,7 @@ Every report takes any :class:`concurrent.futures.Executor`
 With ``scheduler`` (a Dask scheduler address such as
 ``tcp://10.0.0.5:8786``, or a ``dask.distributed.Client``), runs go to that
 cluster through ``Client.get_executor()``; its workers need this package
-installed (``pip install -e '.[cluster]'`` on each). Results do not depend
+installed (``pip install 'dask[distributed]'``, the ``cluster`` extra, on each). Results do not depend
 on where a run ran: each run is deterministic and carries its own inputs.
 """
 
@@ -28,7 +28,7 @@ def executor(scheduler=None, workers: int | None = None, timeout: float = 30.0):
     try:
         from dask.distributed import Client
     except ImportError:
-        raise ValueError("--scheduler needs dask.distributed: pip install -e '.[cluster]'") \
+        raise ValueError("--scheduler needs dask.distributed: pip install 'dask[distributed]' (the 'cluster' extra)") \
             from None
     if isinstance(scheduler, Client):
         yield scheduler.get_executor()

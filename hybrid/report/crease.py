@@ -192,7 +192,7 @@ def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_
         _plot_sections(out / "crease_section.png", [r for r in rows
                                                     if r["angle_deg"] == max(angles)])
     except ImportError:
-        log.warning("matplotlib not installed (pip install -e '.[report]'): no "
+        log.warning("matplotlib not installed (pip install matplotlib): no "
                     "crease_section.png")
     log.info("crease %s: wrote %s", scene, out)
     return rows

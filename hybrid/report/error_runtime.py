@@ -167,7 +167,7 @@ def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_ru
         _plot(out / "error_vs_runtime.png", rows)
         summary["plot"] = str(out / "error_vs_runtime.png")
     except ImportError:
-        summary["plot"] = "matplotlib not installed (pip install -e '.[report]')"
+        summary["plot"] = "matplotlib not installed (pip install matplotlib)"
     summary["csv"] = str(out / "runs.csv")
     return summary
 

@@ -126,7 +126,7 @@ def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=A
     try:
         _plot(out / "isometric.png", rows, mass)
     except ImportError:
-        log.warning("matplotlib not installed (pip install -e '.[report]'): no isometric.png")
+        log.warning("matplotlib not installed (pip install matplotlib): no isometric.png")
     return rows
 
 

@@ -172,7 +172,7 @@ def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
             _plot(out / f"moment_arms_{joint}.png", [r for r in rows if r["joint"] == joint],
                   joint)
         except ImportError:
-            log.warning("matplotlib not installed (pip install -e '.[report]'): no plots")
+            log.warning("matplotlib not installed (pip install matplotlib): no plots")
             break
     return rows
 

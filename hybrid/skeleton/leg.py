@@ -38,6 +38,12 @@ ANKLE_RANGE_DEG = (-50.0, 30.0)
 JOINT_RANGES_DEG = {"hip": HIP_RANGE_DEG, "knee": KNEE_RANGE_DEG, "ankle": ANKLE_RANGE_DEG}
 #: what a positive angle of each is (OpenSim's signs)
 JOINT_POSITIVE = {"hip": "flexion", "knee": "flexion", "ankle": "dorsiflexion"}
+#: the coordinates our hinges export as, with Rajagopal 2016's joint of each
+#: (``/jointset/J/C``) and its range, degrees (MyoLeg's, which are Rajagopal's):
+#: what an OpenSim export is checked against when no model is given
+RAJAGOPAL_COORDINATES = {"hip_flexion_r": ("hip_r", (-30.0, 120.0)),
+                         "knee_angle_r": ("walker_knee_r", (0.0, 120.0)),
+                         "ankle_angle_r": ("ankle_r", (-40.0, 30.0))}
 
 def source_joints(source: str) -> dict:
     """Joint name -> default range (deg) of the skeleton an anatomy source

@@ -1,0 +1,81 @@
+"""The files shipped inside the package, found the same way in an editable
+install, a non-editable one and a wheel (``importlib.resources``):
+
+* ``phantom_labels.h5``, ``phantom_tissues.json``: the drawn phantom
+  (:mod:`hybrid.anatomy.phantom`);
+* ``myoleg_labels.h5``, ``myoleg_tissues.json``: the MyoLeg-based phantom
+  (:mod:`hybrid.anatomy.myoleg`; the shipped scenes' anatomy);
+* ``leg.xml``: the MJCF skeleton at MyoLeg's joint centres and axes
+  (``python -m mujoco.viewer --mjcf=$(hybrid files leg.xml)``);
+* ``scenes/*.toml``: the shipped scenes (:mod:`hybrid.scene`);
+* ``NOTICE``: where the MyoLeg-derived files come from, and their licence.
+
+A file that is missing (a damaged install) is a :class:`MissingPackageFile`
+naming it and the reinstall command; nothing is generated in its place
+(``scripts/make_phantom.py`` regenerates the phantoms in a source checkout).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import pathlib
+from importlib import resources
+
+#: every file a run may read, with what it is (``hybrid files`` lists them)
+FILES = {
+    "phantom_labels.h5": "the drawn phantom's label volume",
+    "phantom_tissues.json": "the drawn phantom's tissue table",
+    "myoleg_labels.h5": "the MyoLeg-based phantom's label volume",
+    "myoleg_tissues.json": "the MyoLeg-based phantom's tissue table",
+    "leg.xml": "the MJCF skeleton (MuJoCo)",
+    "NOTICE": "the MyoLeg-derived files' origin and licence",
+}
+
+REINSTALL = ("python -m pip install --force-reinstall --no-deps WHEEL_OR_CHECKOUT (the "
+             "wheel or source folder hybrid was installed from)")
+
+_files = contextlib.ExitStack()
+atexit.register(_files.close)
+
+
+class MissingPackageFile(ValueError):
+    """A file the package ships is not where it was installed."""
+
+
+def root() -> pathlib.Path:
+    """The installed folder of the package's files."""
+    root = resources.files(__name__)
+    if isinstance(root, pathlib.Path):
+        return root
+    # a zipped install: extract once, for the life of the process
+    return pathlib.Path(_files.enter_context(resources.as_file(root)))
+
+
+def path(name: str) -> pathlib.Path:
+    """The installed file ``name`` (a name of :data:`FILES`, or
+    ``scenes/NAME.toml``), or :class:`MissingPackageFile`."""
+    if name not in FILES and not (name.startswith("scenes/") and name.endswith(".toml")):
+        raise ValueError(f"{name!r} is not a file of the package; its files: "
+                         f"{', '.join(FILES)} and scenes/NAME.toml")
+    p = root() / name
+    if not p.is_file():
+        raise MissingPackageFile(
+            f"the package file hybrid/data/{name} is missing from {root()} "
+            f"(a damaged install): reinstall with {REINSTALL}")
+    return p
+
+
+def scene_dir() -> pathlib.Path:
+    """The folder of the shipped scenes."""
+    d = root() / "scenes"
+    if not d.is_dir():
+        raise MissingPackageFile(f"the package folder hybrid/data/scenes is missing from "
+                                 f"{root()} (a damaged install): reinstall with {REINSTALL}")
+    return d
+
+
+def shipped() -> list[str]:
+    """Every file a shipped scene may read, relative to this package
+    (:data:`FILES` and the scenes), for the install checks."""
+    return sorted(FILES) + [f"scenes/{p.name}" for p in sorted(scene_dir().glob("*.toml"))]
