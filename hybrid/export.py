@@ -36,12 +36,14 @@ Motion for the ``.mot``, on a Rajagopal 2016 model), or load the states with
 ``opensim.StatesTrajectory.createFromStatesStorage(model, opensim.Storage(path),
 True, False)`` (missing columns allowed, extra ones not).
 
-The states' joints and the range check come from the user's model when one
-is given (``model``, an ``.osim`` file: :mod:`hybrid.formats.osim`): its
-joint of each coordinate, its muscles (those it lacks are left out of the
-states and controls, with one warning naming them) and its coordinate
-ranges; without one, from Rajagopal 2016
-(:data:`hybrid.skeleton.leg.RAJAGOPAL_COORDINATES`). A coordinate that
+The states' joints and muscles and the range check come from the user's
+model when one is given (``model``, an ``.osim`` file:
+:mod:`hybrid.formats.osim`): its joint of each coordinate, its muscles
+(those it lacks are left out of the states and controls, with one warning
+naming them) and its coordinate ranges; without one, from Rajagopal 2016
+(:data:`hybrid.skeleton.leg.RAJAGOPAL_COORDINATES`; the states and controls
+then hold the muscles that have an OpenSim name, so that they load into
+Rajagopal's model; the others are in the MuscleAnalysis files). A coordinate that
 leaves the range is a warning naming it, the frames outside and the range:
 OpenSim would clamp it without a word.
 """
@@ -127,8 +129,14 @@ def export_opensim(results, out_dir, model=None) -> list[pathlib.Path]:
     coords = _coordinates(run, osim)
     source = f"the model {osim.name}" if osim else "Rajagopal 2016"
     _check_ranges(run, coords, source)
-    in_model = names
-    if osim is not None:
+    if osim is None:  # Rajagopal's: the muscles with an OpenSim name
+        in_model = [m for m in names if run.opensim_names.get(m)]
+        unnamed = [m for m in names if not run.opensim_names.get(m)]
+        if unnamed:
+            log.info("%d muscles have no OpenSim name (Rajagopal 2016 splits or lacks them) "
+                     "and are left out of the states and controls, kept in the "
+                     "MuscleAnalysis files: %s", len(unnamed), ", ".join(unnamed))
+    else:
         in_model = [m for m in names if labels[m] in osim.muscles]
         lacking = [labels[m] for m in names if labels[m] not in osim.muscles]
         if lacking:

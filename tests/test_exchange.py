@@ -97,43 +97,67 @@ def test_full_knee_run_past_rajagopals_range_is_reported(tmp_path, caplog):
         "deg): OpenSim clamps it there"]
 
 
-def test_states_load_into_an_opensim_model_built_in_code(knee_run, tmp_path):
-    """``createFromStatesStorage`` (missing columns allowed, extra ones not)
-    takes the exported states for a model with our names."""
-    osim = pytest.importorskip("opensim")
+def _opensim_leg(osim, muscles, path):
+    """A model in Rajagopal 2016's names, built in code: femur, tibia and
+    foot on the pin joints ``hip_r``, ``walker_knee_r``, ``ankle_r``
+    (coordinates ``hip_flexion_r``, ``knee_angle_r``, ``ankle_angle_r``) and
+    a Millard muscle of each name from the femur to the tibia; written to
+    ``path`` and read back, systems initialised."""
     model = osim.Model()
-    model.setName("knee_test")
-    tibia = osim.Body("tibia_r", 3.0, osim.Vec3(0, -0.2, 0), osim.Inertia(0.05, 0.005, 0.05))
-    model.addBody(tibia)
-    knee = osim.PinJoint("walker_knee_r", model.getGround(), osim.Vec3(0), osim.Vec3(0),
-                         tibia, osim.Vec3(0, 0.2, 0), osim.Vec3(0))
-    q = knee.updCoordinate()
-    q.setName("knee_angle_r")
-    q.setRangeMin(0.0)
-    q.setRangeMax(2.0944)
-    model.addJoint(knee)
-    for name in ("semiten_r", "bflh_r"):
-        m = osim.Millard2012EquilibriumMuscle(name, 500.0, 0.2, 0.2, 0.0)
-        m.addNewPathPoint("origin", model.getGround(), osim.Vec3(0.0, 0.3, -0.03))
-        m.addNewPathPoint("insertion", tibia, osim.Vec3(0.0, 0.1, -0.03))
+    model.setName("rajagopal_names")
+    parent, bodies = model.getGround(), {}
+    for body, joint, coord, (lo, hi) in (("femur_r", "hip_r", "hip_flexion_r", (-0.52, 2.09)),
+                                         ("tibia_r", "walker_knee_r", "knee_angle_r", (0, 2.09)),
+                                         ("talus_r", "ankle_r", "ankle_angle_r", (-0.7, 0.52))):
+        b = osim.Body(body, 3.0, osim.Vec3(0, -0.2, 0), osim.Inertia(0.05, 0.005, 0.05))
+        model.addBody(b)
+        j = osim.PinJoint(joint, parent, osim.Vec3(0, -0.4 if bodies else 0, 0), osim.Vec3(0),
+                          b, osim.Vec3(0), osim.Vec3(0))
+        q = j.updCoordinate()
+        q.setName(coord)
+        q.setRangeMin(lo)
+        q.setRangeMax(hi)
+        model.addJoint(j)
+        parent = bodies[body] = b
+    for name in muscles:
+        m = osim.Millard2012EquilibriumMuscle(name, 500.0, 0.1, 0.2, 0.0)
+        m.addNewPathPoint("origin", bodies["femur_r"], osim.Vec3(0.0, -0.1, -0.03))
+        m.addNewPathPoint("insertion", bodies["tibia_r"], osim.Vec3(0.0, -0.1, -0.03))
         model.addForce(m)
     model.finalizeConnections()
-    model.printToXML(str(tmp_path / "knee_test.osim"))
-    export_opensim(knee_run, tmp_path / "out", model=tmp_path / "knee_test.osim")
-    loaded = osim.Model(str(tmp_path / "knee_test.osim"))
+    model.printToXML(str(path))
+    loaded = osim.Model(str(path))
     loaded.initSystem()
-    traj = osim.StatesTrajectory.createFromStatesStorage(
-        loaded, osim.Storage(str(tmp_path / "out" / "knee_states.sto")), True, False)
+    return loaded
+
+
+@pytest.mark.parametrize("given", [False, True], ids=["rajagopal", "opensim-model"])
+def test_states_load_into_an_opensim_model_built_in_code(knee_run, tmp_path, given):
+    """``createFromStatesStorage`` (missing columns allowed, extra ones not)
+    takes the exported states: without a model for one with Rajagopal's
+    names (every muscle that has an OpenSim name), and with
+    ``--opensim-model`` for a two-muscle model that lacks the rest."""
+    osim = pytest.importorskip("opensim")
     run = open_results(knee_run)
+    names = ["semiten_r", "bflh_r"] if given else [n for n in run.opensim_names.values() if n]
+    assert given or len(names) == 22
+    model = _opensim_leg(osim, names, tmp_path / "leg.osim")
+    export_opensim(knee_run, tmp_path / "out", model=tmp_path / "leg.osim" if given else None)
+    traj = osim.StatesTrajectory.createFromStatesStorage(
+        model, osim.Storage(str(tmp_path / "out" / "knee_states.sto")), True, False)
     assert traj.getSize() == run.nframe
     last = traj.get(run.nframe - 1)
     assert last.getTime() == pytest.approx(run.time[-1])
-    assert loaded.getStateVariableValue(last, "/jointset/walker_knee_r/knee_angle_r/value") == \
+    assert model.getStateVariableValue(last, "/jointset/walker_knee_r/knee_angle_r/value") == \
         pytest.approx(run.joints["knee"]["angle"][-1], abs=1e-8)
-    fl = loaded.getStateVariableValue(last, "/forceset/semiten_r/fiber_length")
+    assert model.getStateVariableValue(last, "/jointset/walker_knee_r/knee_angle_r/speed") == \
+        pytest.approx(run.joints["knee"]["velocity"][-1], abs=1e-7)
+    fl = model.getStateVariableValue(last, "/forceset/semiten_r/fiber_length")
     assert fl == pytest.approx(run.optimal_fibre_length["semitendinosus"]
                                * run.muscles["fibre_length_norm"]["semitendinosus"][-1],
                                rel=1e-7)
+    a = model.getStateVariableValue(last, "/forceset/bflh_r/activation")
+    assert a == pytest.approx(run.muscles["activation"]["biceps_femoris_long"][-1], abs=1e-8)
 
 
 @pytest.mark.parametrize("name, text, message", [

@@ -87,7 +87,8 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     assert np.allclose(t, run.time)
     assert np.allclose(data[:, 0], run.joints["knee"]["angle_deg"], atol=1e-6)
     labels, data, _, _ = _load_with_opensim_or_parser(tmp_path / "knee_controls.sto")
-    assert "semiten_r" in labels and "bflh_r" in labels and "pectineus" in labels
+    assert "semiten_r" in labels and "bflh_r" in labels
+    assert "pectineus" not in labels  # no OpenSim name: not in Rajagopal's model
     assert np.allclose(data[:, labels.index("semiten_r")],
                        run.muscles["excitation"]["semitendinosus"])
     labels, data, _, header = _load_with_opensim_or_parser(tmp_path / "knee_states.sto")
