@@ -482,6 +482,10 @@ def bench_summary(rounds: int = 3, duration: float = 1.0) -> dict:
                 continue
             sizes[suffix] = {"mb": path.stat().st_size / 2**20,
                              "write_s": time.perf_counter() - t}
+            if suffix == ".glb":
+                from hybrid.formats.gltf import morph_position_bytes, read_glb_json
+                sizes[suffix]["over_vertex_data"] = (path.stat().st_size
+                                                     / morph_position_bytes(read_glb_json(path)))
         paths = export_opensim(f"{d}/knee_flexion.h5", f"{d}/opensim")
         sizes["opensim"] = {"mb": sum(p.stat().st_size for p in paths) / 2**20,
                             "files": len(paths)}
@@ -536,7 +540,9 @@ def summary_markdown(s: dict) -> str:
     lines += ["", f"Files of the whole {s['full_duration']:g}-s `knee_flexion` run "
               f"({mj['frames']} frames):", "", "| file | size | written in |", "|---|---|---|",
               f"| results (`--out run.h5`) | {mj['results_mb']:.1f} MB | (with the run) |"]
-    for suffix, label in ((".glb", "glTF (`hybrid render run.h5 --out run.glb`)"),
+    glb = ex.get(".glb", {}).get("over_vertex_data")
+    for suffix, label in ((".glb", "glTF (`hybrid render run.h5 --out run.glb`"
+                                   + (f"; {glb:.2f}x its vertex positions)" if glb else ")")),
                           (".usdc", "USD (`--out run.usdc`)"), (".usdz", "USD zipped "
                                                                          "(`--out run.usdz`)")):
         if suffix in ex:

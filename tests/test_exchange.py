@@ -3,9 +3,7 @@ model, glTF that grows linearly with the frames, USD that plays the run."""
 
 from __future__ import annotations
 
-import json
 import logging
-import struct
 
 import h5py
 import numpy as np
@@ -14,6 +12,7 @@ import pytest
 from hybrid.cli import main
 from hybrid.export import export_opensim
 from hybrid.formats.animation import resample_weights
+from hybrid.formats.gltf import morph_position_bytes, read_glb_json
 from hybrid.formats.osim import read_osim
 from hybrid.results import open_results
 
@@ -178,24 +177,6 @@ def test_bad_opensim_model_is_one_line_and_writes_nothing(knee_run, tmp_path, ca
 
 
 # -- glTF ------------------------------------------------------------------------
-def _glb(path):
-    data = path.read_bytes()
-    n = struct.unpack("<I", data[12:16])[0]
-    return json.loads(data[20:20 + n]), len(data)
-
-
-def _vertex_bytes(doc) -> int:
-    """The positions a deforming scene must carry: each morph mesh's vertices
-    at every frame (base + targets), float32."""
-    total = 0
-    for m in doc["meshes"]:
-        p = m["primitives"][0]
-        if "targets" in p:
-            n = doc["accessors"][p["attributes"]["POSITION"]]["count"]
-            total += 12 * n * (1 + len(p["targets"]))
-    return total
-
-
 def test_glb_grows_linearly_with_the_frames(knee_run, tmp_path):
     """Each frame costs its vertex positions and at most 30 % more (its
     targets' bounds in the JSON); nothing grows with the square of the frames."""
@@ -204,8 +185,8 @@ def test_glb_grows_linearly_with_the_frames(knee_run, tmp_path):
         out = tmp_path / f"run{nf}.glb"
         frames = [str(k) for k in range(nf)]
         assert main(["render", str(knee_run), "--out", str(out), "--frames", *frames]) == 0
-        doc, sizes[nf] = _glb(out)
-        vertex[nf] = _vertex_bytes(doc)
+        doc, sizes[nf] = read_glb_json(out), out.stat().st_size
+        vertex[nf] = morph_position_bytes(doc)
         # one sparse weights accessor for every mesh: F - 1 ones, no dense F x F matrix
         outputs = {s["output"] for s in doc["animations"][0]["samplers"]}
         weights = [doc["accessors"][a] for a in outputs if "sparse" in doc["accessors"][a]]

@@ -17,8 +17,6 @@ naming it and the reinstall command; nothing is generated in its place
 
 from __future__ import annotations
 
-import atexit
-import contextlib
 import pathlib
 from importlib import resources
 
@@ -35,21 +33,20 @@ FILES = {
 REINSTALL = ("python -m pip install --force-reinstall --no-deps WHEEL_OR_CHECKOUT (the "
              "wheel or source folder hybrid was installed from)")
 
-_files = contextlib.ExitStack()
-atexit.register(_files.close)
-
 
 class MissingPackageFile(ValueError):
     """A file the package ships is not where it was installed."""
 
 
 def root() -> pathlib.Path:
-    """The installed folder of the package's files."""
+    """The installed folder of the package's files (a folder on disk: an
+    editable install, a non-editable one or an unpacked wheel; a zipped
+    install, whose files HDF5 and MuJoCo cannot open, is refused)."""
     root = resources.files(__name__)
-    if isinstance(root, pathlib.Path):
-        return root
-    # a zipped install: extract once, for the life of the process
-    return pathlib.Path(_files.enter_context(resources.as_file(root)))
+    if not isinstance(root, pathlib.Path):
+        raise MissingPackageFile(f"hybrid's files are inside an archive ({root}); install it "
+                                 f"as files: {REINSTALL}")
+    return root
 
 
 def path(name: str) -> pathlib.Path:

@@ -36,7 +36,8 @@ _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
 #: Z-up (ours) to Y-up (glTF): -90 degrees about x, as a quaternion (x, y, z, w)
 Z_UP_TO_Y_UP = (-np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5))
 
-__all__ = ["MorphMesh", "RigidMesh", "Z_UP_TO_Y_UP", "mat_to_quat", "write_animated_glb"]
+__all__ = ["MorphMesh", "RigidMesh", "Z_UP_TO_Y_UP", "mat_to_quat", "morph_position_bytes",
+           "read_glb_json", "write_animated_glb"]
 
 
 def mat_to_quat(r: np.ndarray) -> np.ndarray:
@@ -183,3 +184,25 @@ def write_animated_glb(path, anim: Animation):
             fh.write(struct.pack("<I4s", len(js), b"JSON") + js)
             fh.write(struct.pack("<I4s", len(binary), b"BIN\0") + binary)
     return out.path
+
+
+def read_glb_json(path) -> dict:
+    """The JSON chunk of a ``.glb`` file."""
+    with open(path, "rb") as fh:
+        head = fh.read(20)
+        n = struct.unpack("<I", head[12:16])[0]
+        return json.loads(fh.read(n))
+
+
+def morph_position_bytes(doc: dict) -> int:
+    """The vertex positions a glTF animation must carry: each deforming
+    mesh's vertices at every frame (base shape and targets), float32 bytes;
+    what its file size is compared with."""
+    total = 0
+    for m in doc["meshes"]:
+        prim = m["primitives"][0]
+        if "targets" in prim:
+            n = doc["accessors"][prim["attributes"]["POSITION"]]["count"]
+            total += 12 * n * (1 + len(prim["targets"]))
+    return total
+
