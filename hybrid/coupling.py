@@ -65,6 +65,13 @@ class HybridSimulator(SimulatorBase):
     def velocities(self) -> np.ndarray:
         return self.data.qvel[self._dadr].copy()
 
+    def _bones_state(self):
+        import copy
+        return copy.copy(self.data)  # every field: the derived ones a frame reads too
+
+    def _set_bones_state(self, bones) -> None:
+        mujoco.mj_copyData(self.data, self.model, bones)
+
     def set_joint_state(self, angles, velocities) -> None:
         self._last_motion = None  # no extrapolation across the jump
         self.data.qpos[self._qadr] = angles

@@ -80,6 +80,12 @@ class PureSimulator(SimulatorBase):
         self.q, self.qd = q, qd
         self.settle()
 
+    def _bones_state(self):
+        return None  # the joints' q, qd are plain arrays among the parts
+
+    def _set_bones_state(self, bones) -> None:
+        pass
+
     def set_joint_state(self, angles, velocities) -> None:
         self._last_motion = None  # no extrapolation across the jump
         self.q = np.array(angles, float)

@@ -303,6 +303,40 @@ class SimulatorBase(abc.ABC):
         from .assembly import assemble
         return cls(assemble(scene))
 
+    # -- the whole dynamic state (hybrid.simstate) -------------------------
+    def get_state(self):
+        """An independent copy of everything a step changes
+        (:class:`hybrid.simstate.SimState`; it pickles)."""
+        from .simstate import SimState, capture
+        return SimState(self.solver, self.sm.scene.name, self.time, self.steps,
+                        self._bones_state(), capture(self))
+
+    def set_state(self, state) -> None:
+        """Continue from ``state`` (taken from this simulator or one built from
+        the same scene): the run goes on as it went from there, bit for bit."""
+        from .simstate import SimState, restore
+        if not isinstance(state, SimState):
+            raise TypeError(f"set_state takes a SimState (from get_state), got "
+                            f"{type(state).__name__}")
+        if (state.solver, state.scene) != (self.solver, self.sm.scene.name):
+            raise ValueError(f"a state of the {state.solver} solver on scene {state.scene!r} "
+                             f"does not fit this {self.solver} simulator of "
+                             f"{self.sm.scene.name!r}")
+        try:
+            restore(self, state.parts)
+        except (AttributeError, IndexError, TypeError) as e:
+            raise ValueError(f"the state does not fit this simulator (taken from one built "
+                             f"from other settings): {e}") from None
+        self._set_bones_state(state.bones)
+
+    @abc.abstractmethod
+    def _bones_state(self):
+        """A copy of the bones' own state (what :meth:`get_state` keeps beside the parts)."""
+
+    @abc.abstractmethod
+    def _set_bones_state(self, bones) -> None:
+        """Write :meth:`_bones_state`'s copy back."""
+
     # -- to be provided by the subclasses --------------------------------
     @abc.abstractmethod
     def body_poses(self):
@@ -649,7 +683,7 @@ class SimulatorBase(abc.ABC):
         excitation, activation = m.levels(self.time)
         length = m.path_lengths(self.state.vert_pos, tendon)
         if m.hill is not None:
-            norm_length, norm_velocity = m.last_norm_length, m.last_norm_velocity
+            norm_length, norm_velocity = m.last_norm_length.copy(), m.last_norm_velocity.copy()
         else:
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
         meas.update(excitation=excitation, activation=activation, fibre_length=length,

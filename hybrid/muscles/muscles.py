@@ -508,7 +508,7 @@ class MuscleSet:
         at_origin, at_insertion = np.zeros(n), np.zeros(n)
         ins_torque = np.zeros((n, nj))
         if self.hill is not None:  # the fibre force, the same through every cross-section
-            tension = self.last_tension
+            tension = self.last_tension.copy()  # a frame keeps its own (the set's is updated)
             t_end = np.stack([tension, tension], axis=1)
             # the loads on the bones, insertion and origin side: fibre and cells
             side = []
