@@ -41,19 +41,20 @@ def test_explicit_past_the_predicted_limit_diverges_with_the_typed_error(integra
     spec = dataclasses.replace(cell_spec("single_muscle", integrator, k, 5 * limit, 200),
                                check_dt=True)
     r = measure(spec)
-    assert r["status"] == "refused" and "stable step" in r["error"] or "unstable" in r["error"]
+    assert r["status"] == "refused" and "past what the" in r["error"]
+    assert ("its stable step is" if integrator == "symplectic" else
+            "forward Euler is unstable") in r["error"]
 
 
-def test_paper_parameters_scene_runs_or_refuses_clearly():
+def test_paper_parameters_scene_stops_with_the_typed_error():
     """Table 2 taken literally puts 1 kg on every node: ~7 t of tissue on a
     1 kg shank. The tissue alone is stable at 1 ms (limit 1.6 ms), but its
     reaction reaches the light bone explicitly (first-order splitting) and the
     coupled system blows up within a few steps: the typed error says so."""
     r = outcome(RunSpec("paper_parameters", "hybrid", "symplectic", 1e-3, steps=30,
                         duration=0.03))
-    assert r["status"] in ("ok", "diverged"), r["error"]
-    if r["status"] == "diverged":
-        assert "simulation diverged" in r["error"] and "at step" in r["error"]
+    assert r["status"] == "diverged", r
+    assert "simulation diverged (runaway) at step" in r["error"] and "cells [" in r["error"]
     with pytest.raises(ValueError, match="forward Euler is unstable|past what the paper"):
         sc = load_scene("paper_parameters").with_overrides(integrator="paper")
         sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials, damping=0.0))
@@ -70,15 +71,15 @@ def extreme(**activation):
     {"ramp": 0.0},  # full activation switched on in one step
     {"ramp": 0.0, "c": 0.99, "floor": 0.5},  # both, ten times the paper's rate
 ])
-def test_extreme_contractions_run_or_stop_clearly(activation):
+def test_extreme_contractions_hold(activation):
+    """Each runs its 0.3 s to the end stop (~130 deg) with finite tissue (a
+    divergence would raise the typed error and fail the test)."""
     from hybrid.solvers import make_simulator
     sim = make_simulator(extreme(**activation).with_overrides(duration=0.3))
-    try:
-        for _ in range(300):
-            sim.step()
-        assert np.all(np.isfinite(sim.state.vert_pos)) and np.isfinite(sim.angle)
-    except DivergenceError as e:
-        assert "simulation diverged" in str(e)
+    for _ in range(300):
+        sim.step()
+    assert np.all(np.isfinite(sim.state.vert_pos))
+    assert np.radians(120.0) < sim.angle < np.radians(140.0)
 
 
 def test_knee_driven_into_its_limit_at_high_speed():
