@@ -24,7 +24,7 @@ from .scene import Scene
 from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
 from .skeleton.inertia import split_mass
 
-SPECIFIC_TENSION = 61e4  # N/m^2 (Arnold 2010), F0 = PCSA x this where no F0 is tabulated
+SPECIFIC_TENSION = 61e4  # Pa (61 N/cm^2, Arnold 2010): F0 = PCSA x this where no F0 is tabulated
 GRAVITY = 9.81  # m/s^2
 
 
@@ -612,7 +612,7 @@ def check_time_step(sm: SceneModel, integrator=None) -> None:
         w_soft, w_stiff = parts()
         h = sub_dt / integrator.stiff_substeps
         for w, step, what, fix in (
-                (w_soft, sub_dt, f"its soft part ({integrator.slow.cells.size} cells)",
+                (w_soft, sub_dt, f"its soft part ({integrator.soft_part.cells.size} cells)",
                  "more substeps"),
                 (w_stiff, h, f"its stiff part ({integrator.stiff.sum()} cells, "
                  f"{integrator.stiff_substeps} stiff substeps)", "more stiff_substeps")):

@@ -152,6 +152,7 @@ def test_phantom_counts_are_near_table_1():
     assert skin.is_watertight and skin.volume > 0.005  # m^3: a leg, not a sliver
 
 
+@pytest.mark.slow
 def test_phantom_is_generated_identically():
     a, ta = make_phantom()
     b, tb = make_phantom()

@@ -515,6 +515,7 @@ def _start(tmp_path, *extra):
     return proc
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig, group", [(signal.SIGINT, True), (signal.SIGTERM, False)])
 def test_signals_stop_a_run_with_one_line_and_the_frames_so_far(tmp_path, sig, group):
     """SIGINT to the whole process group (a Ctrl-C at the terminal: ffmpeg

@@ -205,6 +205,7 @@ def _held(angle: float, contact: bool):
     return dataclasses.replace(sc, materials=mat).with_overrides(duration=0.7)
 
 
+@pytest.mark.slow
 def test_deep_flexion_contact_keeps_skin_off_skin():
     """Driven to 125 deg and held: with contact, no cell inverts, every fat cell
     keeps J in [0.85, 1.2], and far fewer skin vertices lie more than 1 mm below
@@ -233,6 +234,7 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
     assert deep[False] >= 10 and deep[True] <= deep[False] // 3, deep
 
 
+@pytest.mark.slow
 def test_filled_knee_keeps_its_skin_out_of_the_joint():
     """The MyoLeg-based default, driven to 125 deg and held (``hybrid report
     crease``'s runs): the knee's fill (``KNEE_FILL``) puts the posterior skin
@@ -432,6 +434,7 @@ def test_field_contact_pushes_vertices_out_of_a_moved_body(backend):
     assert c.touching == 0 or c.deepest < 0  # the last sweep: none left inside
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_field_contact_list_follows_a_moving_body(backend):
     """The bones' pair list is kept while the vertices and the body stay put,
@@ -481,6 +484,7 @@ def test_field_contact_keeps_near_vertices_where_they_were():
     assert p[1, 0] == pytest.approx(0.016)
 
 
+@pytest.mark.slow
 def test_field_contact_backends_agree():
     if len(BACKENDS) < 2:
         pytest.skip("numba is not installed")
@@ -534,6 +538,7 @@ def test_bone_contact_loads_reach_the_bones():
     assert touched > 0 and passed is not None and passed < 0.19
 
 
+@pytest.mark.slow
 def test_pair_lists_do_not_change_the_run():
     """The contacts' Verlet lists (the skin's coarse and fine slacks, the
     bones' margin) set only how often the pairs are listed, and the bones'
@@ -578,6 +583,7 @@ def test_crease_section_cuts_a_box_into_its_outline():
     assert len(_cut(np.asarray(box.vertices), np.asarray(box.faces), 0.2)) == 0  # misses it
 
 
+@pytest.mark.slow
 def test_one_call_stage_and_dense_exclusion_change_nothing():
     """Two shortcuts of the numba backend are exact: a volume stage swept with
     its contacts in one call (:func:`hybrid.elastic.kernels.project_stage`)

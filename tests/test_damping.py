@@ -18,6 +18,7 @@ def _rigid_field(x, omega, v0, centre):
     return v0 + cross_rows(np.broadcast_to(omega, x.shape), x - centre)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("integrator, extra", [
     ("symplectic", {}), ("symplectic", {"backend": "numba", "stiff_substeps": 3}),
     ("symplectic", {"backend": "numpy", "stiff_substeps": 3}), ("implicit", {}),

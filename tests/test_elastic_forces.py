@@ -1,6 +1,7 @@
 """Eq. (3): restoring forces and the rotation, anchored to analytic truth."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings, strategies as st
 
 from conftest import prism_points, single_cell_model, tet_points
@@ -32,6 +33,7 @@ def forces_at(model, pos, iterations=3):
 cells = st.tuples(st.sampled_from([2, 3, 4, 5, 6, 7, 8]), st.integers(0, 2**31 - 1))
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(cells)
 def test_rigid_motion_gives_zero_force(cell):

@@ -198,6 +198,7 @@ def test_fibre_implicit_step_backends_agree():
     np.testing.assert_allclose(a[0], b[0], rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_isometric_force_reaches_both_bones_and_follows_force_length():
     """Knee held at 0 and 30 deg, hamstrings fully active: each muscle's force
     on its insertion bones equals its origin's within 5 % and its fibre force
@@ -234,6 +235,7 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
         assert fr["tension"][m.active].sum() > (3000 if angle == 0.0 else 1500)
 
 
+@pytest.mark.slow
 def test_knee_keeps_muscle_and_fat_volumes():
     """Flexing to the end stop (0.4 s): every muscle's volume within 1 % of
     its rest volume, every muscle cell within 3 %, every fat cell within 5 %
@@ -326,6 +328,7 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     assert not m.crosses[m.names.index("soleus"), 0]
 
 
+@pytest.mark.slow
 def test_rest_fibre_length_from_the_table(tmp_path):
     """``rest_fibre_length_norm`` sets the operating point at the volume's pose
     (the phantom leaves it at 1); a bad value is refused naming the key."""

@@ -198,6 +198,7 @@ def test_an_activations_file_is_followed_as_it_is(tmp_path, capsys):
     assert rc == 2 and len(err) == 1 and "mixes activation and excitation columns" in err[0]
 
 
+@pytest.mark.slow
 def test_fast_activation_dynamics_reproduce_the_schedule(tmp_path):
     """A file holding the schedule's own ramp-and-hold: as the time constants
     (and the step, 0.01 ms: a held excitation lags by half a step) shrink, the
@@ -321,6 +322,7 @@ def test_glb_animation_reads_back_with_frames_and_motion(knee_run, tmp_path):
 
 
 # -- Dask cluster ----------------------------------------------------------------
+@pytest.mark.slow
 def test_quick_sweep_on_a_dask_cluster_equals_the_process_pool(tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     from hybrid.report.cluster import executor
@@ -354,6 +356,7 @@ def test_unreachable_scheduler_is_a_clear_error():
 
 
 # -- progress and logs --------------------------------------------------------------
+@pytest.mark.slow
 def test_no_progress_bar_off_a_terminal_and_logs_on_stderr(tmp_path, capsys):
     rc = main(["report", "error-vs-runtime", "--quick", "--scenes", "single_muscle", "--out",
                str(tmp_path)])
@@ -369,6 +372,7 @@ def test_no_progress_bar_off_a_terminal_and_logs_on_stderr(tmp_path, capsys):
     logging.getLogger("hybrid").handlers.clear()
 
 
+@pytest.mark.slow
 def test_progress_bar_shows_on_a_terminal(tmp_path):
     """Under a pseudo-terminal (100 columns) the bar is drawn: tqdm's carriage
     returns and the step count."""
@@ -401,6 +405,7 @@ def test_progress_bar_shows_on_a_terminal(tmp_path):
 
 
 # -- isometric report ------------------------------------------------------------
+@pytest.mark.slow
 def test_isometric_report_rows_and_refusals(tmp_path):
     from hybrid.report.cluster import executor
     from hybrid.report.isometric import run_isometric
@@ -454,6 +459,7 @@ def test_myoleg_knee_coordinates_satisfy_its_own_constraints():
     assert all(-0.05 < a < -0.015 for a in arms["vaslat_r_tendon"])  # an extensor
 
 
+@pytest.mark.slow
 def test_moment_arm_report_rows(tmp_path):
     pytest.importorskip("myo_sim")
     from hybrid.report.moment_arms import run_moment_arms, worst_differences
@@ -476,6 +482,7 @@ def test_moment_arm_report_rows(tmp_path):
         run_moment_arms("knee_flexion", tmp_path / "bad", joints=("elbow",))
 
 
+@pytest.mark.slow
 def test_moment_arm_report_at_the_ankle(tmp_path):
     """The ankle swept -40 to 20 deg: the muscles crossing it, their tendons
     over the ankle, against MyoLeg's; the triceps surae and the tibialis

@@ -40,6 +40,7 @@ def _scene_files(name: str) -> set[str]:
     return files
 
 
+@pytest.mark.slow
 def test_wheel_holds_every_file_a_shipped_scene_reads(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     needed = set().union(*(_scene_files(n) for n in list_scenes()))
@@ -56,6 +57,7 @@ def test_notice_in_the_package_is_the_repositorys():
     assert data.path("NOTICE").read_text() == (ROOT / "NOTICE").read_text()
 
 
+@pytest.mark.slow
 def test_wheel_installed_in_a_fresh_environment_runs_the_knee_elsewhere(wheel, tmp_path):
     """The wheel into a new virtual environment (its dependencies from this
     interpreter's site-packages, the package itself only from the wheel),

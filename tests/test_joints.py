@@ -72,6 +72,7 @@ def test_tree_dynamics_equal_mujocos():
     np.testing.assert_allclose(p._invweight0, m.dof_invweight0[h._dadr], rtol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, steps", [("plantarflexion", 60), ("leg_swing", 100)])
 def test_several_free_joints_coupled_equals_pure(name, steps):
     """Knee and ankle free (plantarflexion), hip, knee and ankle free
@@ -173,6 +174,7 @@ def test_results_per_joint_and_older_files_read(tmp_path):
                                   run.muscles["torque/knee"]["gastrocnemius_medial"])
 
 
+@pytest.mark.slow
 def test_co_contraction_stiffness_rises_with_activation(tmp_path):
     """The pair holds the knee near 45 deg, and the pulse deflects it less
     when both are excited more (hybrid report stiffness)."""
@@ -203,6 +205,7 @@ def test_leg_swing_scene():
     assert np.ptp(ankle) > 5.0
 
 
+@pytest.mark.slow
 def test_an_external_torque_acts_alike_in_both_solvers():
     sc = load_scene("co_contraction").with_overrides(duration=0.05)
     (name, knee), = sc.joints

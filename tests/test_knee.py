@@ -47,6 +47,7 @@ def test_coupled_equals_pure_reference_at_the_same_dt(name, steps):
     np.testing.assert_allclose(th, tp, rtol=1e-7, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_coupled_converges_at_first_order_to_a_fine_reference():
     """Lie splitting and semi-implicit Euler are both first order: halving dt
     halves the difference to a fine reference (pure solver, dt/16)."""
@@ -157,6 +158,7 @@ def test_contracting_muscle_keeps_its_volume_within_the_stated_bound():
     assert worst < 0.15
 
 
+@pytest.mark.slow
 def test_scenes_build_only_what_they_need():
     single = assemble(scene("single_muscle"))
     assert "fat" not in set(single.cell_kind)
@@ -209,6 +211,7 @@ def test_explicit_step_past_the_limit_is_refused_at_build():
                                damping=0.0))
 
 
+@pytest.mark.slow
 def test_multirate_step_past_either_part_is_refused_at_build():
     with pytest.raises(ValueError, match=r"stiff part \(154 cells, 2 stiff substeps\)"):
         HybridSimulator.from_scene(scene("knee_flexion_paper_model", stiff_substeps=2))
@@ -218,6 +221,7 @@ def test_multirate_step_past_either_part_is_refused_at_build():
     assert sim.integrator.stiff.sum() > 154 and w_soft * 0.004 < 2 and w_stiff * 1e-4 < 2
 
 
+@pytest.mark.slow
 def test_multirate_knee_follows_the_uniformly_substepped_knee():
     """Subcycling only the 58 hamstring cells (the paper-model scene) against
     subcycling all cells: both are first-order schemes at dt = 1 ms, the
@@ -236,6 +240,7 @@ def test_multirate_knee_follows_the_uniformly_substepped_knee():
     assert np.abs(ta - tb).max() < 0.05 * ta.max()
 
 
+@pytest.mark.slow
 def test_numpy_and_numba_backends_run_the_same_knee():
     from hybrid.elastic.kernels import available
     if not available():
@@ -318,6 +323,7 @@ def test_runs_are_deterministic_bit_for_bit(tmp_path):
             assert np.array_equal(a[key][()], b[key][()])
 
 
+@pytest.mark.slow
 def test_multirate_knee_is_deterministic_bit_for_bit():
     runs = []
     for _ in range(2):
@@ -329,6 +335,7 @@ def test_multirate_knee_is_deterministic_bit_for_bit():
     assert np.array_equal(runs[0][2], runs[1][2])
 
 
+@pytest.mark.slow
 def test_default_scene_flexes_past_90_degrees_within_a_second_and_holds():
     """The paper's experiment, as shipped (Hill-type hamstrings, symplectic,
     dt 1 ms): the knee passes 90 deg at ~0.2 s, swings on to the 135 deg
@@ -348,6 +355,7 @@ def test_default_scene_flexes_past_90_degrees_within_a_second_and_holds():
     assert 80 < np.degrees(sim.angle) < 110
 
 
+@pytest.mark.slow
 def test_multirate_knee_at_2_ms_runs_the_whole_scene():
     """Regression: with a stiff-cell threshold of 2 an adductor cell sat at 1.97
     of its limit in the soft part and the run diverged at 0.47 s (large
@@ -358,6 +366,7 @@ def test_multirate_knee_at_2_ms_runs_the_whole_scene():
     assert 80 < np.degrees(sim.angle) < 110
 
 
+@pytest.mark.slow
 def test_fat_volume_term_keeps_the_fat_from_inverting():
     """Flexing to the end stop (0.5 s), the fat with no volume term has cells
     turned inside out (J <= 0); with fat_volume_ratio = 10 none, and the

@@ -151,6 +151,7 @@ def test_multirate_with_one_substep_is_symplectic_euler(backend):
     np.testing.assert_allclose(b.kin_force, a.kin_force, rtol=1e-10, atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
 def test_multirate_holds_past_the_uniform_limit_without_energy_drift(backend):
     model = two_stiffness_column(gravity=(0, 0, 0))
@@ -175,6 +176,7 @@ def test_multirate_holds_past_the_uniform_limit_without_energy_drift(backend):
     assert energy.max() < 1.3 * energy[0] and energy[-5:].mean() < 1.1 * energy[:5].mean()
 
 
+@pytest.mark.slow
 def test_multirate_converges_at_first_order_to_the_fine_uniform_step():
     model = two_stiffness_column()
     duration = 0.02
@@ -222,6 +224,7 @@ def test_multirate_backends_agree_with_anchors_contact_and_moving_kinematics():
         np.testing.assert_allclose(b, a, rtol=0, atol=1e-8 * np.abs(a).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["numpy", pytest.param("numba", marks=needs_numba)])
 def test_multirate_free_body_conserves_momentum(backend):
     model = two_stiffness_column(fixed_bottom=False, gravity=(0, 0, 0))

@@ -257,6 +257,7 @@ def shipped():
     return load_volume(vol), load_table(tab)
 
 
+@pytest.mark.slow
 def test_the_shipped_myoleg_phantom_is_what_the_generator_makes(shipped):
     """Deterministic, and the committed files are its output (~45 s)."""
     vol, table = M.make_myoleg_phantom()
@@ -304,6 +305,7 @@ def test_its_free_ends_need_the_hill_model():
         assemble(paper)
 
 
+@pytest.mark.slow
 def test_its_moment_arms_are_myolegs(tmp_path):
     """The knee swept 0-120 deg and the ankle -40-20 with no activation: the
     excursion moment arms of the hamstrings (their tendons from their
@@ -368,6 +370,7 @@ def test_cylinder_wraps_give_myolegs_lengths(posed):
     assert checked > 500 and wrapped > 250
 
 
+@pytest.mark.slow
 def test_paths_lengthen_as_their_moment_arms_say():
     """The knee swept passively 0-90 deg: every muscle with a tendon changes
     its path's length (belly and tendons, through the free ends and the

@@ -126,6 +126,7 @@ def hybrid_cli(*args):
                           text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_cli_end_to_end(tmp_path):
     res = hybrid_cli("simulate", "single_muscle", "--duration", "0.02", "--out",
                      str(tmp_path / "r.h5"), "--video", str(tmp_path / "r.mp4"), "--quiet")
@@ -204,6 +205,7 @@ def test_side_camera_follows_the_limb(knee_run, angle_deg):
         f.close()
 
 
+@pytest.mark.slow
 def test_seated_scenes_render_with_gravity_down(tmp_path):
     """The view turns the leg's frame so its gravity points down; a
     multi-joint, seated run renders and films."""

@@ -18,6 +18,7 @@ def run(*args, check=True):
     return res
 
 
+@pytest.mark.slow
 def test_build_json_counts():
     res = run("-m", "hybrid", "build", "--json")
     counts = json.loads(res.stdout)
@@ -25,6 +26,7 @@ def test_build_json_counts():
                            "fat_nodes", "shared_vertices"}
 
 
+@pytest.mark.slow
 def test_build_writes_meshes_and_overlay(tmp_path):
     run("scripts/build_tissues.py", "--out", str(tmp_path), "--format", "obj")
     assert (tmp_path / "slices.png").stat().st_size > 1000
@@ -43,6 +45,7 @@ def test_build_bad_input_is_one_line(args, message):
     assert len(res.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_make_phantom_script(tmp_path):
     run("scripts/make_phantom.py", "--out", str(tmp_path))
     assert (tmp_path / "phantom_labels.h5").exists()
@@ -53,6 +56,7 @@ def test_elastic_demo_script(tmp_path):
     assert (tmp_path / "d.h5").exists()
 
 
+@pytest.mark.slow
 def test_benchmark_script_json():
     res = run("scripts/benchmark.py", "--scales", "1", "--suite", "elastic", "--json")
     data = json.loads(res.stdout)
@@ -61,6 +65,7 @@ def test_benchmark_script_json():
     assert {"paper", "symplectic", "implicit_iteration"} <= set(row["step_ms"])
 
 
+@pytest.mark.slow
 def test_knee_flexion_and_render_scripts(tmp_path):
     run("scripts/knee_flexion.py", "--scene", "single_muscle", "--duration", "0.01",
         "--out", str(tmp_path / "k.h5"), "--video", str(tmp_path / "k.mp4"))
@@ -70,6 +75,7 @@ def test_knee_flexion_and_render_scripts(tmp_path):
     assert (tmp_path / "k.png").exists()
 
 
+@pytest.mark.slow
 def test_report_scripts_on_tiny_cases(tmp_path):
     run("scripts/report_error_vs_runtime.py", "--scenes", "single_muscle", "--quick", "--quiet",
         "--out", str(tmp_path / "evr"))
@@ -81,6 +87,7 @@ def test_report_scripts_on_tiny_cases(tmp_path):
     assert "single_muscle, implicit" in table
 
 
+@pytest.mark.slow
 def test_make_skeleton_script(tmp_path):
     import mujoco
     run("scripts/make_skeleton.py", "--out", str(tmp_path / "leg.xml"))

@@ -139,6 +139,7 @@ def test_stiffness_1e10_with_dt_1e2():
         check_time_step(assemble(sc))
 
 
+@pytest.mark.slow
 def test_very_long_run_does_not_gain_energy():
     model = column_model(ncell=3, n_gon=4)
     state, ctrl = make_state(model), make_control(model)
@@ -196,6 +197,7 @@ def test_report_times_fall_between_steps_that_do_not_divide_them():
     assert times[-1] == pytest.approx(0.22)
 
 
+@pytest.mark.slow
 def test_multirate_knee_at_rest_undamped_keeps_its_energy():
     """The knee with its calibrated (stiff) hamstrings held, no damping, no
     gravity, perturbed: a symplectic step keeps the energy bounded. Without the
@@ -238,6 +240,7 @@ def _knee_angles(dt: float, riding: str, until: float = 0.15) -> np.ndarray:
     return np.degrees(out)
 
 
+@pytest.mark.slow
 def test_extrapolated_riding_velocity_removes_the_coupling_lead():
     """The knee's first 0.15 s at 1 ms against the same at 0.125 ms: with the
     riding vertices on the bones' start velocities the tissue's inertia

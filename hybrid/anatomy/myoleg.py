@@ -41,8 +41,11 @@ SPLIT_MUSCLES = {"adductor_magnus": ("addmagDist_r", "addmagIsch_r", "addmagMid_
                  "gluteus_minimus": ("glmin1_r", "glmin2_r", "glmin3_r"),
                  "iliopsoas": ("iliacus_r", "psoas_r"),
                  "pectineus": ()}
-#: specific tension, Pa (60 N/cm^2: Arnold 2010, Rajagopal 2016; REFERENCE_DATA.md)
-SPECIFIC_TENSION = 6e5
+#: the specific tension MyoLeg's bellies are sized by, Pa: 60 N/cm^2, Rajagopal
+#: 2016's (REFERENCE_DATA.md); a muscle's volume target is F0 L_opt / this. (The
+#: force a muscle without a tabulated F0 gets is another constant, PCSA times
+#: :data:`hybrid.assembly.SPECIFIC_TENSION`, Arnold 2010's 61 N/cm^2.)
+SIZING_SPECIFIC_TENSION = 6e5
 #: MyoLeg's body whose origin is its knee, and its knee coordinate
 KNEE_BODY, KNEE_JOINT = "tibia_r", "knee_angle_r"
 #: the half turn about z from MyoLeg's frame to the phantom's
@@ -571,7 +574,7 @@ def hill_architecture(table, model=None, data=None) -> dict:
     return out
 
 
-def volume_targets(table, model=None, sigma: float = SPECIFIC_TENSION) -> dict:
+def volume_targets(table, model=None, sigma: float = SIZING_SPECIFIC_TENSION) -> dict:
     """``{muscle: m^3}``: each of the table's muscles' volume from MyoLeg's
     architecture, ``V = sum over its parts of F0 L_opt / sigma`` (PCSA times
     optimal fibre length); muscles MyoLeg lacks are left out."""

@@ -366,7 +366,7 @@ class MultirateSymplectic(SymplecticEuler):
     method a soft force coupled to a stiff mode whose half period is a
     multiple of ``dt`` can resonate (none seen: tests/test_multirate.py runs
     1e4 undamped steps 4x past the uniform limit without energy growth; the
-    knee scene runs 3 s). The numba backend runs the whole step in one call
+    paper-model knee runs 3 s). The numba backend runs the whole step in one call
     (:func:`hybrid.elastic.kernels.multirate_step`), the numpy one in array
     operations on the two parts' sub-models; they agree to round-off.
 
@@ -393,53 +393,53 @@ class MultirateSymplectic(SymplecticEuler):
         self.stiff = stiff
         touched = np.zeros(model.nvert, bool)
         touched[model.slot_vert[stiff[model.slot_cell]]] = True
-        fast_anchor = np.zeros(0, bool)
+        stiff_anchor = np.zeros(0, bool)
         if anchors is not None:
-            fast_anchor = np.array([touched[g].any() for g in anchors.groups], bool)
-            for i in np.flatnonzero(fast_anchor):
+            stiff_anchor = np.array([touched[g].any() for g in anchors.groups], bool)
+            for i in np.flatnonzero(stiff_anchor):
                 touched[anchors.groups[i]] = True
-        self._fast_anchor = np.flatnonzero(fast_anchor)
-        self._slow_anchor = np.flatnonzero(~fast_anchor)
-        extra_fast = np.flatnonzero(touched)
-        fast_cand = np.zeros(0, bool)
-        extra_slow = np.zeros(0, np.int64)
+        self._stiff_anchor = np.flatnonzero(stiff_anchor)
+        self._soft_anchor = np.flatnonzero(~stiff_anchor)
+        extra_stiff = np.flatnonzero(touched)
+        stiff_cand = np.zeros(0, bool)
+        extra_soft = np.zeros(0, np.int64)
         if contact is not None:
-            fast_cand = touched[contact.verts]
-            extra_slow = contact.verts[~fast_cand]
-        if anchors is not None and self._slow_anchor.size:
-            extra_slow = np.concatenate([extra_slow] + [anchors.groups[i]
-                                                        for i in self._slow_anchor])
+            stiff_cand = touched[contact.verts]
+            extra_soft = contact.verts[~stiff_cand]
+        if anchors is not None and self._soft_anchor.size:
+            extra_soft = np.concatenate([extra_soft] + [anchors.groups[i]
+                                                        for i in self._soft_anchor])
         # free vertices of no cell still take the kick and the drift
-        self.fast = submodel(model, stiff, extra_fast)
-        self.slow = submodel(model, ~stiff, extra_slow)
-        fm, sm = self.fast.model, self.slow.model
+        self.stiff_part = submodel(model, stiff, extra_stiff)
+        self.soft_part = submodel(model, ~stiff, extra_soft)
+        stiff_model, soft_model = self.stiff_part.model, self.soft_part.model
         if self.backend == "numpy":  # the numba step works on whole-model arrays
-            self._slow_eval = ForceEvaluator(sm, "numpy", self.slow.slots)
-            self._fast_eval = ForceEvaluator(fm, "numpy", self.fast.slots)
-        self._fast_inv_mass = self._inv_mass[self.fast.verts]
-        self._drift = np.setdiff1d(np.arange(model.nvert), self.fast.verts)
+            self._soft_eval = ForceEvaluator(soft_model, "numpy", self.soft_part.slots)
+            self._stiff_eval = ForceEvaluator(stiff_model, "numpy", self.stiff_part.slots)
+        self._stiff_inv_mass = self._inv_mass[self.stiff_part.verts]
+        self._drift = np.setdiff1d(np.arange(model.nvert), self.stiff_part.verts)
         kin_index = np.full(model.nvert, -1, np.int64)
         kin_index[model.kin_vert] = np.arange(model.nkin)
-        self._fast_kin = kin_index[self.fast.verts[fm.kin_vert]]
-        self._anchor_fast = self._anchor_slow = None
+        self._stiff_kin = kin_index[self.stiff_part.verts[stiff_model.kin_vert]]
+        self._anchor_stiff = self._anchor_soft = None
         if anchors is not None:
-            if self._fast_anchor.size:
-                self._anchor_fast = anchors.subset(self._fast_anchor, self.fast.vert_map,
-                                                   fm.nvert)
-            if self._slow_anchor.size:
-                self._anchor_slow = anchors.subset(self._slow_anchor, self.slow.vert_map,
-                                                   sm.nvert)
-        self._contact_fast = self._contact_slow = None
-        self._fast_cand = self._slow_cand = np.zeros(0, np.int64)
-        self._fast_cand_mask = fast_cand
+            if self._stiff_anchor.size:
+                self._anchor_stiff = anchors.subset(self._stiff_anchor, self.stiff_part.vert_map,
+                                                   stiff_model.nvert)
+            if self._soft_anchor.size:
+                self._anchor_soft = anchors.subset(self._soft_anchor, self.soft_part.vert_map,
+                                                   soft_model.nvert)
+        self._contact_stiff = self._contact_soft = None
+        self._stiff_cand = self._soft_cand = np.zeros(0, np.int64)
+        self._stiff_cand_mask = stiff_cand
         if contact is not None:
-            self._fast_cand = np.flatnonzero(fast_cand)
-            self._slow_cand = np.flatnonzero(~fast_cand)
-            if self._fast_cand.size:
-                self._contact_fast = contact.subset(fast_cand, self.fast.vert_map)
-            if self._slow_cand.size:
-                self._contact_slow = contact.subset(~fast_cand, self.slow.vert_map)
-                self._slow_cand_verts = contact.verts[~fast_cand]
+            self._stiff_cand = np.flatnonzero(stiff_cand)
+            self._soft_cand = np.flatnonzero(~stiff_cand)
+            if self._stiff_cand.size:
+                self._contact_stiff = contact.subset(stiff_cand, self.stiff_part.vert_map)
+            if self._soft_cand.size:
+                self._contact_soft = contact.subset(~stiff_cand, self.soft_part.vert_map)
+                self._soft_cand_verts = contact.verts[~stiff_cand]
         self._cov = np.zeros((3, 3, model.ncell))
         if self.backend == "numba":
             self._kernel = self._kernel_inputs()
@@ -447,7 +447,7 @@ class MultirateSymplectic(SymplecticEuler):
     def _kernel_inputs(self) -> dict:
         """The static arrays of the compiled step (whole-model vertex and cell ids)."""
         m, a, c = self.model, self.anchors, self.contact
-        fast_cand = self._fast_cand_mask
+        stiff_cand = self._stiff_cand_mask
 
         def groups(ids):
             g = [] if a is None else [a.groups[i] for i in ids]
@@ -459,7 +459,7 @@ class MultirateSymplectic(SymplecticEuler):
         if c is not None and not isinstance(c, CylinderContact):
             raise ValueError("the numba backend handles cylinder contacts only; use "
                              "backend = 'numpy' for another kind of contact")
-        sa, fa = groups(self._slow_anchor), groups(self._fast_anchor)
+        sa, fa = groups(self._soft_anchor), groups(self._stiff_anchor)
         quad_local, quad_adr = self._eval.local_quads  # the whole model's, built once
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
@@ -467,13 +467,13 @@ class MultirateSymplectic(SymplecticEuler):
             no_damping_vel=np.zeros((m.nvert, 3)),
             quad_local=quad_local, quad_adr=quad_adr,
             cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
-            slow_cells=self.slow.cells, fast_cells=self.fast.cells, fast_verts=self.fast.verts,
-            drift_verts=self._drift, kin=self.fast.verts[self.fast.model.kin_vert],
+            soft_cell_ids=self.soft_part.cells, stiff_cell_ids=self.stiff_part.cells, stiff_verts=self.stiff_part.verts,
+            drift_verts=self._drift, kin=self.stiff_part.verts[self.stiff_part.model.kin_vert],
             sa_adr=sa[0], sa_vert=sa[1], sa_k=sa[2], fa_adr=fa[0], fa_vert=fa[1], fa_k=fa[2],
-            sc_verts=empty_i if c is None else c.verts[~fast_cand],
-            sc_k=empty_f if c is None else c.k[~fast_cand],
-            fc_verts=empty_i if c is None else c.verts[fast_cand],
-            fc_k=empty_f if c is None else c.k[fast_cand],
+            sc_verts=empty_i if c is None else c.verts[~stiff_cand],
+            sc_k=empty_f if c is None else c.k[~stiff_cand],
+            fc_verts=empty_i if c is None else c.verts[stiff_cand],
+            fc_k=empty_f if c is None else c.k[stiff_cand],
             c_point=np.zeros(3) if c is None else c.point,
             c_axis=np.array([1.0, 0.0, 0.0]) if c is None else c.axis,
             c_radius=0.0 if c is None else c.radius,
@@ -500,13 +500,13 @@ class MultirateSymplectic(SymplecticEuler):
             np.ascontiguousarray(control.damping_vel, dtype=float),
             self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
             m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
-            k["quad_local"], k["quad_adr"], m.cell_kvol, m.cell_volume, k["slow_cells"],
-            k["fast_cells"], k["fast_verts"], k["drift_verts"], k["kin"], self._fast_kin,
+            k["quad_local"], k["quad_adr"], m.cell_kvol, m.cell_volume, k["soft_cell_ids"],
+            k["stiff_cell_ids"], k["stiff_verts"], k["drift_verts"], k["kin"], self._stiff_kin,
             np.ascontiguousarray(control.kin_pos, dtype=float),
             np.ascontiguousarray(control.kin_vel, dtype=float),
-            self._slow_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
-            self._fast_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
-            self._slow_cand, k["sc_verts"], k["sc_k"], self._fast_cand, k["fc_verts"],
+            self._soft_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
+            self._stiff_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
+            self._soft_cand, k["sc_verts"], k["sc_k"], self._stiff_cand, k["fc_verts"],
             k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"], k["c_half"],
             anchor_out, contact_out)
         self._last_cov = self._cov
@@ -529,8 +529,8 @@ class MultirateSymplectic(SymplecticEuler):
         """``(w_soft, w_stiff)`` rad/s: the highest linear modes of the two parts
         (each on its own vertices, with their whole lumped masses)."""
         from .diagnostics import max_frequency
-        return (max_frequency(self.slow.model, exact, self._anchor_slow),
-                max_frequency(self.fast.model, exact, self._anchor_fast))
+        return (max_frequency(self.soft_part.model, exact, self._anchor_soft),
+                max_frequency(self.stiff_part.model, exact, self._anchor_stiff))
 
     def step(self, state: State, control: Control) -> None:
         if self.backend == "numba":
@@ -539,64 +539,64 @@ class MultirateSymplectic(SymplecticEuler):
         h, n = self.dt, self.stiff_substeps
         model = self.model
         old = state.vert_pos.copy()
-        slow, fast = self.slow, self.fast
+        soft, stiff = self.soft_part, self.stiff_part
         rest = control.slot_rest  # each part picks its own slots
         # 1. kick by the soft part at the start positions
-        xs = old[slow.verts]
-        res = self._slow_eval.evaluate(xs, rest, state.cell_rot[:, :, slow.cells],
+        xs = old[soft.verts]
+        res = self._soft_eval.evaluate(xs, rest, state.cell_rot[:, :, soft.cells],
                                        self.rotation_iterations, control.rest_version)
         fs = res.vert_force
-        if self._anchor_slow is not None:
-            fa_slow = self._anchor_slow.spring_force(xs, control.anchor_target[self._slow_anchor])
-            fs = fs + self._anchor_slow.share @ fa_slow
+        if self._anchor_soft is not None:
+            fa_slow = self._anchor_soft.spring_force(xs, control.anchor_target[self._soft_anchor])
+            fs = fs + self._anchor_soft.share @ fa_slow
         force = np.zeros((model.nvert, 3))
-        force[slow.verts] = fs
+        force[soft.verts] = fs
         acc = force * self._inv_mass
         acc += self._external_accel(control)
-        if self._contact_slow is not None:
-            fc_slow = self._contact_slow.forces(xs)
-            cv = self._slow_cand_verts
+        if self._contact_soft is not None:
+            fc_slow = self._contact_soft.forces(xs)
+            cv = self._soft_cand_verts
             acc[cv] += fc_slow * self._inv_mass[cv]
         if self.damping:
             acc += self._damping_accel(state, control)
         state.vert_vel += h * acc
-        self._cov[:, :, slow.cells] = res.cell_cov
-        state.cell_rot[:, :, slow.cells] = res.cell_rot
+        self._cov[:, :, soft.cells] = res.cell_cov
+        state.cell_rot[:, :, soft.cells] = res.cell_rot
         # 2. the stiff part, subcycled
-        xf = old[fast.verts]
-        vf = state.vert_vel[fast.verts]
-        rot = np.ascontiguousarray(state.cell_rot[:, :, fast.cells])
-        kin_start = xf[fast.model.kin_vert]
-        kin_step = control.kin_pos[self._fast_kin] - kin_start
-        kin_vel = control.kin_vel[self._fast_kin]
-        na = 0 if self._anchor_fast is None else self._anchor_fast.n
+        xf = old[stiff.verts]
+        vf = state.vert_vel[stiff.verts]
+        rot = np.ascontiguousarray(state.cell_rot[:, :, stiff.cells])
+        kin_start = xf[stiff.model.kin_vert]
+        kin_step = control.kin_pos[self._stiff_kin] - kin_start
+        kin_vel = control.kin_vel[self._stiff_kin]
+        na = 0 if self._anchor_stiff is None else self._anchor_stiff.n
         target = vtarget = np.zeros((na, 3))
         if na:
-            target = control.anchor_target[self._fast_anchor]
+            target = control.anchor_target[self._stiff_anchor]
             if control.anchor_vel is not None:
-                vtarget = control.anchor_vel[self._fast_anchor]
+                vtarget = control.anchor_vel[self._stiff_anchor]
         fsum, asum, csum, cov = self._subcycle(xf, vf, rot, control, kin_start, kin_step,
                                                kin_vel, target, vtarget)
         # 3. everything else drifts
         d = self._drift
         state.vert_pos[d] += h * state.vert_vel[d]
-        state.vert_pos[fast.verts] = xf
-        state.vert_vel[fast.verts] = vf
-        state.cell_rot[:, :, fast.cells] = rot
-        self._cov[:, :, fast.cells] = cov
+        state.vert_pos[stiff.verts] = xf
+        state.vert_vel[stiff.verts] = vf
+        state.cell_rot[:, :, stiff.cells] = rot
+        self._cov[:, :, stiff.cells] = cov
         self._last_cov = self._cov
-        force[fast.verts] += fsum / n
+        force[stiff.verts] += fsum / n
         if self.anchors is not None:
             out = np.zeros((self.anchors.n, 3))
-            out[self._fast_anchor] = asum / n
-            if self._anchor_slow is not None:
-                out[self._slow_anchor] = -fa_slow
+            out[self._stiff_anchor] = asum / n
+            if self._anchor_soft is not None:
+                out[self._soft_anchor] = -fa_slow
             state.anchor_force = out
         if self.contact is not None:
             out = np.zeros((len(self.contact.verts), 3))
-            out[self._fast_cand] = csum / n
-            if self._contact_slow is not None:
-                out[self._slow_cand] = -fc_slow
+            out[self._stiff_cand] = csum / n
+            if self._contact_soft is not None:
+                out[self._soft_cand] = -fc_slow
             state.contact_force = out
         self._finish(state, control, old, force)
 
@@ -606,14 +606,14 @@ class MultirateSymplectic(SymplecticEuler):
         obstacle, and the last covariances."""
         n = self.stiff_substeps
         hs = self.dt / n
-        af, cf = self._anchor_fast, self._contact_fast
+        af, cf = self._anchor_stiff, self._contact_stiff
         fsum = np.zeros_like(xf)
         asum = np.zeros((len(target), 3))
         ncand = 0 if cf is None else len(cf.verts)
         csum = np.zeros((ncand, 3))
-        kin = self.fast.model.kin_vert
+        kin = self.stiff_part.model.kin_vert
         for i in range(n):
-            r = self._fast_eval.evaluate(xf, control.slot_rest, rot,
+            r = self._stiff_eval.evaluate(xf, control.slot_rest, rot,
                                          self.rotation_iterations if i == 0 else 1,
                                          control.rest_version)
             rot[:] = r.cell_rot
@@ -623,10 +623,10 @@ class MultirateSymplectic(SymplecticEuler):
                 f += af.share @ fa
                 asum -= fa
             fsum += f
-            a = f * self._fast_inv_mass
+            a = f * self._stiff_inv_mass
             if cf is not None:
                 fc = cf.forces(xf)
-                a[cf.verts] += fc * self._fast_inv_mass[cf.verts]
+                a[cf.verts] += fc * self._stiff_inv_mass[cf.verts]
                 csum -= fc
             vf += hs * a
             xf += hs * vf

@@ -511,7 +511,7 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
 def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping,
                     damping_vel, h,
                     substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                    quad_local, quad_adr, cell_kvol, cell_v0, slow_cells, fast_cells, fast_verts,
+                    quad_local, quad_adr, cell_kvol, cell_v0, soft_cell_ids, stiff_cell_ids, stiff_verts,
                     drift_verts, kin, kin_row, kin_end, kin_vel,
                     sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k, target, tvel,
                     sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius,
@@ -533,7 +533,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     nv = pos.shape[0]
     force[:] = 0.0
     # 1. kick by the soft part
-    _cell_forces_jit(pos, slow_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
+    _cell_forces_jit(pos, soft_cell_ids, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
                      iterations, quad_local, quad_adr, cell_kvol, cell_v0, False, force, rot, cov)
     fa = np.empty((sa_ids.shape[0], 3))
     _anchor_forces(pos, sa_adr, sa_vert, sa_k, target, tvel, sa_ids, 0.0, force, fa)
@@ -553,7 +553,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
             contact_out[sc_ids[c], j] = -fc[c, j]
     # 2. the stiff part, subcycled on its vertices
     hs = h / substeps
-    fast = np.zeros((nv, 3))
+    stiff_force = np.zeros((nv, 3))
     fa = np.empty((fa_ids.shape[0], 3))
     fc = np.empty((fc_verts.shape[0], 3))
     kin_start = np.empty((kin.shape[0], 3))
@@ -567,21 +567,21 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
         for j in range(3):
             contact_out[fc_ids[c], j] = 0.0
     for i in range(substeps):
-        for v in fast_verts:
-            fast[v, 0] = 0.0
-            fast[v, 1] = 0.0
-            fast[v, 2] = 0.0
+        for v in stiff_verts:
+            stiff_force[v, 0] = 0.0
+            stiff_force[v, 1] = 0.0
+            stiff_force[v, 2] = 0.0
         # later substeps start from the rotation of the last one, 1/n of a step
         # old: one refinement pass is enough there
-        _cell_forces_jit(pos, fast_cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
+        _cell_forces_jit(pos, stiff_cell_ids, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
                          rot, iterations if i == 0 else 1, quad_local, quad_adr, cell_kvol, cell_v0,
-                         False, fast, rot, cov)
-        _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, fast, fa)
+                         False, stiff_force, rot, cov)
+        _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, stiff_force, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
-        for v in fast_verts:
+        for v in stiff_verts:
             for j in range(3):
-                force[v, j] += fast[v, j] / substeps
-                vel[v, j] += hs * fast[v, j] * inv_mass[v]
+                force[v, j] += stiff_force[v, j] / substeps
+                vel[v, j] += hs * stiff_force[v, j] * inv_mass[v]
         for c in range(fc_verts.shape[0]):
             v = fc_verts[c]
             for j in range(3):
@@ -590,7 +590,7 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
         for a in range(fa_ids.shape[0]):
             for j in range(3):
                 anchor_out[fa_ids[a], j] -= fa[a, j] / substeps
-        for v in fast_verts:
+        for v in stiff_verts:
             for j in range(3):
                 pos[v, j] += hs * vel[v, j]
         frac = (i + 1) / substeps

@@ -1,7 +1,9 @@
 """Splitting a cell model into stiff and soft parts (for multirate stepping).
 
-A tissue model is rarely uniformly stiff: in the knee scene the four
-contracting hamstrings (58 of 760 cells) have elastic modes near 7,500 rad/s,
+A tissue model is rarely uniformly stiff: in the paper-model knee
+(``knee_flexion_paper_model``: the drawn phantom, the paper's muscle model,
+whose contracting cells carry the force) the four hamstrings (58 of 760
+cells) have elastic modes near 7,500 rad/s,
 everything else stays below 600 rad/s. An explicit step has to resolve the
 fastest mode, so a uniform step pays for the few stiff cells on every cell.
 :class:`~hybrid.elastic.integrators.MultirateSymplectic` instead subcycles
@@ -154,7 +156,7 @@ def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD,
     large flexion (0.47 s) although the exact check at rest passed; 1.5 keeps
     a 25 % margin and runs the whole scene. The exact highest modes of both
     parts are checked before a run (``hybrid.assembly.check_time_step``). On
-    the knee scene at dt = 1 ms the threshold picks exactly the 58 cells of
+    the paper-model knee at dt = 1 ms the threshold picks exactly the 58 cells of
     the four contracting hamstrings (bounds 4,800-12,100 rad/s; every other
     cell is below 1,200), the ring 96 more: 154 stiff cells.
     """
