@@ -14,15 +14,14 @@ import dataclasses
 
 import numpy as np
 
-from .anatomy import BuildSettings, TissueModel, build_tissues, load_phantom
+from .anatomy import BuildSettings, TissueModel, source
 from .anatomy import tissue as T
 from .elastic import CellModel, max_frequency
 from .muscles import Activation, Contraction, Excitations, MuscleSet
 from .muscles.fibres import HillParameters
 from .muscles.hill import ActivationDynamics
 from .scene import Scene
-from .skeleton import BONE_BODY, BodyDef, JointDef, SegmentInertia, combine, leg_bodies
-from .skeleton.inertia import split_mass
+from .skeleton import combine
 
 SPECIFIC_TENSION = 61e4  # Pa (61 N/cm^2, Arnold 2010): F0 = PCSA x this where no F0 is tabulated
 GRAVITY = 9.81  # m/s^2
@@ -134,21 +133,13 @@ class SceneModel:
         return [h.name for h in self.hinges]
 
 
-def _tissues(scene: Scene) -> tuple[TissueModel, dict, object, dict | None]:
-    """``(tissue model, landmarks, joint name -> its landmark's key, joint
-    axes or None for the skeleton's)``."""
+def _tissues(scene: Scene):
+    """``(anatomy source, tissue model)`` of a scene (:mod:`hybrid.anatomy.sources`)."""
     a = scene.anatomy
+    src = source(a.source)
     settings = BuildSettings(slice_step=a.slice_step, fat_rays=a.fat_rays,
                              merge_distance=a.merge_distance)
-    if a.source == "phantom":
-        from .anatomy.phantom import LANDMARKS
-        return load_phantom(settings), LANDMARKS, lambda joint: joint, None
-    if a.source == "myoleg":
-        from .anatomy.myoleg import AXES, LANDMARKS
-        return load_phantom(settings, "myoleg"), LANDMARKS, lambda joint: joint, AXES
-    from .anatomy.synthetic import LANDMARKS, single_muscle_volume
-    vol, table = single_muscle_volume()
-    return build_tissues(vol, table, settings), LANDMARKS, lambda joint: "hinge", None
+    return src, src.tissues(settings)
 
 
 def _choose(selection, every_word: str, every: list, scene: Scene, what: str) -> list:
@@ -385,7 +376,7 @@ def load_excitations(path, table, chosen, scene: Scene) -> Excitations:
 
 def assemble(scene: Scene) -> SceneModel:
     """Build the :class:`SceneModel` of a scene (see the module docstring)."""
-    tm, landmarks, landmark_of, axes = _tissues(scene)
+    src, tm = _tissues(scene)
     joints = scene.moving_joints()
     cells, chosen = _select_cells(tm, scene)
     act = scene.activation
@@ -404,7 +395,7 @@ def assemble(scene: Scene) -> SceneModel:
     if scene.anatomy.fat_inner == "bone" and scene.anatomy.fat:
         vert_bone = _fat_on_bones(tm, vert_bone)
     for name, _ in joints:
-        vert_bone = _release_near_joint(tm, vert_bone, landmarks[landmark_of(name)][2],
+        vert_bone = _release_near_joint(tm, vert_bone, src.joint_landmark(name)[2],
                                         scene.anatomy.joint_release)
     pin_faces = []  # (muscle name, tissue-model face vertex ids, bone name, end)
     ends = scene.anatomy.muscle_ends
@@ -432,39 +423,11 @@ def assemble(scene: Scene) -> SceneModel:
     cm, vert_index, cell_index = tm_ride.to_cell_model(k, rho, gravity, cells, kvol)
 
     # bodies and the soft tissue's share of the segment masses
+    skeleton = src.skeleton(tm, cm.vert_rest, cm.free_vert, cm.vert_mass, joints, scene.body)
+    body_defs, body_of_bone, frame_body_name = (skeleton.body_defs, skeleton.body_of_bone,
+                                                skeleton.frame_body)
+    info.update(skeleton.info)
     bone_names = [b.name for b in tm.table.bones]
-    free = cm.free_vert
-    fz = cm.vert_rest[free, 2]
-    if scene.anatomy.source in ("phantom", "myoleg"):  # a leg
-        from .skeleton import SEGMENT_BODY, segment_of
-        seg = segment_of(fz, landmarks)
-        frame_body_name = np.array(SEGMENT_BODY)[segment_of(cm.vert_rest[:, 2], landmarks)]
-        soft_mass = np.array([cm.vert_mass[free][seg == s].sum() for s in range(3)])
-        soft_com = np.array([cm.vert_mass[free][seg == s] @ cm.vert_rest[free][seg == s]
-                             / max(soft_mass[s], 1e-12) for s in range(3)])
-        b = scene.body
-        body_defs, seg_info = leg_bodies(tm.bone_meshes, b.mass_kg,
-                                         {n: (j.range_deg, j.damping) for n, j in joints},
-                                         soft_mass, soft_com, landmarks, axes)
-        body_of_bone = BONE_BODY
-        info["segments_kg"] = {k2: v.mass for k2, v in seg_info["segments"].items()}
-        info["bone_bodies_kg"] = {k2: v.mass for k2, v in seg_info["bones"].items()}
-        info["soft_tissue_kg"] = dict(zip(("thigh", "shank", "foot"), soft_mass.tolist()))
-    else:
-        from .anatomy.synthetic import LOWER_LENGTH, LOWER_MASS
-        hp = np.asarray(landmarks["hinge"], float)
-        lower = free[fz < hp[2]]
-        frame_body_name = np.where(cm.vert_rest[:, 2] < hp[2], "lower", "upper")
-        seg = SegmentInertia(LOWER_MASS, hp - [0, 0, LOWER_LENGTH / 2],
-                             np.diag([1, 1, 0.05]) * LOWER_MASS * LOWER_LENGTH**2 / 12)
-        sm = cm.vert_mass[lower].sum()
-        sc = cm.vert_mass[lower] @ cm.vert_rest[lower] / max(sm, 1e-12)
-        lower_body = split_mass(seg, sm, sc)
-        (name, j), = joints  # the model has one hinge
-        body_defs = [BodyDef("upper", None, tuple(hp), ("upper",), None),
-                     BodyDef("lower", "upper", tuple(hp), ("lower",), lower_body,
-                             JointDef(name, (-1.0, 0.0, 0.0), tuple(j.range_deg), j.damping))]
-        body_of_bone = {"upper": "upper", "lower": "lower"}
     body_names = [d.name for d in body_defs]
     body_origin = np.array([d.origin for d in body_defs], float)
     bidx = {n: i for i, n in enumerate(body_names)}

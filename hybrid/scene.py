@@ -62,6 +62,8 @@ import pathlib
 import tomllib
 
 from . import data
+from .anatomy.sources import SOURCES
+from .anatomy.sources import source as anatomy_source
 from .elastic.integrators import INTEGRATORS
 from .solvers import SOLVERS
 from .rules import (Choice, Flag, InvalidValue, Maybe, Names, Number, Points, Text, Vector,
@@ -89,7 +91,7 @@ def _count(lo, hi):
 class AnatomySettings:
     # phantom: the drawn one; myoleg: MyoLeg's bones and paths in it
     # (hybrid.anatomy.myoleg, the shipped scenes' default); single_muscle: one muscle
-    source: str = _f("phantom", Choice("phantom", "myoleg", "single_muscle"))
+    source: str = _f("phantom", Choice(*SOURCES))
     # use every K-th slice of the label volume (5: ~25 mm apart, as the paper)
     slice_step: int = _f(5, _count(1, 50))
     # rays of the fat ring round the limb in each slice
@@ -347,8 +349,7 @@ class Scene:
         """``((name, JointSettings), ...)`` of every joint the scene moves, each
         range filled in (the skeleton's default where the scene leaves it out),
         in the skeleton's order (parents first)."""
-        from .skeleton import source_joints
-        known = source_joints(self.anatomy.source)
+        known = anatomy_source(self.anatomy.source).joints
         if self.joints:
             given = dict(self.joints)
         else:  # the one-joint form: the knee from [body]
@@ -438,8 +439,7 @@ def check_scene(scene: Scene, source: str) -> None:
         if unknown:
             bad("excitations", unknown[0], f"names no muscle of the {scene.anatomy.source} "
                 f"anatomy; muscles (or their OpenSim names): {', '.join(sorted(known))}")
-    from .skeleton import source_joints
-    known = source_joints(scene.anatomy.source)
+    known = anatomy_source(scene.anatomy.source).joints
     unknown = [n for n, _ in scene.joints if n not in known]
     if unknown:
         raise InvalidValue(f"[joints.{unknown[0]}]", f"{source}: [joints.{unknown[0]}] names no "

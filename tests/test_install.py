@@ -14,7 +14,7 @@ import zipfile
 import pytest
 
 from hybrid import __version__, data
-from hybrid.anatomy import source_paths
+from hybrid.anatomy import source
 from hybrid.cli import main
 from hybrid.scene import list_scenes, load_scene
 
@@ -34,10 +34,8 @@ def wheel(tmp_path_factory) -> pathlib.Path:
 def _scene_files(name: str) -> set[str]:
     """The package files a shipped scene reads, relative to ``hybrid/data``."""
     scene = load_scene(name)
-    files = {f"scenes/{name}.toml"}
-    if scene.anatomy.source in ("phantom", "myoleg"):
-        files |= {str(p.relative_to(data.root())) for p in source_paths(scene.anatomy.source)}
-    return files
+    return {f"scenes/{name}.toml"} | {str(p.relative_to(data.root()))
+                                      for p in source(scene.anatomy.source).paths()}
 
 
 @pytest.mark.slow

@@ -9,41 +9,35 @@ from .build import BuildSettings, build_tissues, stack_mesh
 from .phantom import make_phantom, phantom_paths
 from .polygon import PolygonError
 from .table import Tissue, TissueTable, load_table, parse_table
+from .sources import SOURCES, AnatomySource, source
 from .tissue import PAPER_COUNTS, TissueModel
 from .volume import LabelVolume, load_volume
 
 
-def source_paths(source: str):
-    """``(label volume, tissue table)`` paths of a shipped anatomy source:
-    ``phantom`` (drawn) or ``myoleg`` (:mod:`hybrid.anatomy.myoleg`)."""
-    if source == "myoleg":
-        from .myoleg import myoleg_phantom_paths
-        return myoleg_phantom_paths()
-    return phantom_paths()
+def source_paths(name: str):
+    """``(label volume, tissue table)`` paths of a shipped anatomy source
+    (``phantom``, ``myoleg``; ``()`` for one built in code: :mod:`.sources`)."""
+    return source(name).paths()
 
 
-def load_phantom(settings: BuildSettings = BuildSettings(), source: str = "phantom") -> TissueModel:
-    """Build the tissue model of a shipped phantom (generated on first use)."""
-    vol, tab = source_paths(source)
-    return build_tissues(load_volume(vol), load_table(tab), settings)
+def load_phantom(settings: BuildSettings = BuildSettings(), name: str = "phantom") -> TissueModel:
+    """Build the tissue model of a shipped phantom."""
+    return source(name).tissues(settings)
 
 
-__all__ = ["BuildSettings", "LabelVolume", "PAPER_COUNTS", "PolygonError", "Tissue",
-           "TissueModel", "TissueTable", "build_tissues", "load_phantom", "load_table",
-           "load_volume", "make_phantom", "parse_table", "phantom_paths", "source_muscles",
-           "source_paths", "source_table", "stack_mesh"]
+__all__ = ["AnatomySource", "BuildSettings", "LabelVolume", "PAPER_COUNTS", "PolygonError",
+           "SOURCES", "Tissue", "TissueModel", "TissueTable", "build_tissues", "load_phantom",
+           "load_table", "load_volume", "make_phantom", "parse_table", "phantom_paths", "source",
+           "source_muscles", "source_paths", "source_table", "stack_mesh"]
 
 
-def source_table(source: str) -> TissueTable:
+def source_table(name: str) -> TissueTable:
     """The tissue table of a scene's anatomy source (nothing built)."""
-    if source in ("phantom", "myoleg"):
-        return load_table(source_paths(source)[1])
-    from .synthetic import single_muscle_volume
-    return single_muscle_volume()[1]
+    return source(name).table()
 
 
-def source_muscles(source: str) -> set:
+def source_muscles(name: str) -> set:
     """The muscle names (and OpenSim names) of a scene's anatomy source,
     from its tissue table alone (nothing built)."""
-    table = source_table(source)
+    table = source_table(name)
     return {t.name for t in table.muscles} | {t.opensim for t in table.muscles if t.opensim}

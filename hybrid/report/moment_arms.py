@@ -123,15 +123,14 @@ def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
     """Both sides for each of ``joints`` (``angles``: deg, one list for all;
     default :data:`JOINT_ANGLES_DEG`), the CSV, tables and plots; returns the
     rows."""
-    from ..anatomy import source_table
+    from ..anatomy import source, source_table
     from ..outputs import AtomicFile
     from ..scene import load_scene
-    from ..skeleton import source_joints
     out = pathlib.Path(out_dir)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; give a directory")
     sc = load_scene(scene)
-    known = source_joints(sc.anatomy.source)
+    known = source(sc.anatomy.source).joints
     ranges = dict(sc.moving_joints())
     sweeps = {}
     for joint in joints:

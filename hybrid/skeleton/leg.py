@@ -45,19 +45,13 @@ RAJAGOPAL_COORDINATES = {"hip_flexion_r": ("hip_r", (-30.0, 120.0)),
                          "knee_angle_r": ("walker_knee_r", (0.0, 120.0)),
                          "ankle_angle_r": ("ankle_r", (-40.0, 30.0))}
 
-def source_joints(source: str) -> dict:
-    """Joint name -> default range (deg) of the skeleton an anatomy source
-    gets: the leg's three hinges; the single-muscle model's one hinge."""
-    return dict(JOINT_RANGES_DEG) if source in ("phantom", "myoleg") else {
-        "knee": KNEE_RANGE_DEG}
-
-
 #: which body each phantom bone's mesh and riding vertices belong to
 BONE_BODY = {"hip_bone": "hip_bone", "femur": "femur", "patella": "patella",
              "tibia": "tibia", "fibula": "tibia", "foot": "foot"}
 
 
-#: the body of each segment of :func:`segment_of` (thigh, shank, foot)
+#: the leg's segments (:func:`segment_of`'s 0, 1, 2) and the body of each
+SEGMENTS = ("thigh", "shank", "foot")
 SEGMENT_BODY = ("femur", "tibia", "foot")
 
 
@@ -118,7 +112,7 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, so
         BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
                 joint("ankle", x, "ankle_angle_r")),
     ]
-    info = {"segments": dict(zip(("thigh", "shank", "foot"), segs)),
-            "bones": dict(zip(("thigh", "shank", "foot"), bone)),
+    info = {"segments": dict(zip(SEGMENTS, segs)),
+            "bones": dict(zip(SEGMENTS, bone)),
             "soft_mass": soft_mass}
     return bodies, info

@@ -1,0 +1,185 @@
+"""Where a scene's anatomy comes from: one registry, :data:`SOURCES`.
+
+A source (``[anatomy] source`` in a scene) gives what the assembly needs of
+an anatomy and nothing about any other: its tissue table and tissue model
+(from slice images), its landmarks (joint centres) and joint axes, the
+joints its skeleton has with their default ranges, and the skeleton itself
+(bodies, which bone rides on which body, the segment each free vertex moves
+with, the inertia split between bones and soft tissue). The assembly asks
+the source; it never branches on the source's name.
+
+* ``phantom``: the drawn leg (:mod:`hybrid.anatomy.phantom`);
+* ``myoleg``: MyoLeg's bones and paths in it (:mod:`hybrid.anatomy.myoleg`,
+  the shipped scenes' default);
+* ``single_muscle``: two rods and one muscle on one hinge
+  (:mod:`hybrid.anatomy.synthetic`).
+
+The leg's sources share :class:`LegSource` (hip, knee, ankle; thigh, shank
+and foot segments, de Leva inertia); ``single_muscle`` is
+:class:`SingleMuscleSource`. A new source is a subclass of
+:class:`AnatomySource` added to :data:`SOURCES`.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+
+import numpy as np
+
+from .build import BuildSettings, build_tissues
+from .table import TissueTable, load_table
+from .tissue import TissueModel
+from .volume import load_volume
+
+
+@dataclasses.dataclass(frozen=True)
+class Skeleton:
+    """A source's skeleton for one scene: ``body_defs``
+    (:class:`hybrid.skeleton.BodyDef`), ``body_of_bone`` (bone name -> body
+    name), ``frame_body`` (``(nvert,)`` the body name each vertex's damping
+    and segment follow) and ``info`` (masses for the record)."""
+
+    body_defs: list
+    body_of_bone: dict
+    frame_body: np.ndarray
+    info: dict
+
+
+class AnatomySource(abc.ABC):
+    """What a scene's anatomy gives the assembly (module docstring)."""
+
+    #: joint name -> default range, degrees (the joints the skeleton can move)
+    joints: dict
+    #: landmark name -> ``(x, y, z)`` m
+    landmarks: dict
+    #: joint name -> world axis, or None for the skeleton's own
+    axes: dict | None = None
+
+    def paths(self) -> tuple:
+        """The shipped files it reads (label volume, tissue table), or ``()``
+        for an anatomy made in code."""
+        return ()
+
+    @abc.abstractmethod
+    def table(self) -> TissueTable:
+        """The tissue table (nothing built)."""
+
+    @abc.abstractmethod
+    def tissues(self, settings: BuildSettings) -> TissueModel:
+        """The tissue model built from the slices at ``settings``."""
+
+    def joint_landmark(self, joint: str) -> tuple:
+        """The centre ``(x, y, z)`` (m) of ``joint``."""
+        return self.landmarks[joint]
+
+    @abc.abstractmethod
+    def skeleton(self, tm: TissueModel, vert_rest: np.ndarray, free: np.ndarray,
+                 vert_mass: np.ndarray, joints: list, body) -> Skeleton:
+        """The skeleton for a scene: ``vert_rest``/``vert_mass`` the cell
+        model's vertices, ``free`` the free ones (whose mass the bones give
+        up), ``joints`` the scene's ``[(name, JointSettings)]``, ``body`` its
+        ``[body]`` settings."""
+
+
+class LegSource(AnatomySource):
+    """A lower limb: hip, knee and ankle hinges; thigh, shank and foot."""
+
+    def __init__(self, stem: str, landmarks: dict, axes: dict | None = None):
+        from ..skeleton.leg import JOINT_RANGES_DEG
+        self.stem = stem
+        self.landmarks = landmarks
+        self.axes = axes
+        self.joints = dict(JOINT_RANGES_DEG)
+
+    def paths(self):
+        """The shipped label volume and tissue table (:mod:`hybrid.data`)."""
+        from .phantom import shipped_paths
+        return shipped_paths(self.stem)
+
+    def table(self) -> TissueTable:
+        return load_table(self.paths()[1])
+
+    def tissues(self, settings: BuildSettings) -> TissueModel:
+        vol, tab = self.paths()
+        return build_tissues(load_volume(vol), load_table(tab), settings)
+
+    def skeleton(self, tm, vert_rest, free, vert_mass, joints, body) -> Skeleton:
+        from ..skeleton import BONE_BODY, SEGMENT_BODY, leg_bodies, segment_of
+        from ..skeleton.leg import SEGMENTS
+        seg = segment_of(vert_rest[free, 2], self.landmarks)
+        frame_body = np.array(SEGMENT_BODY)[segment_of(vert_rest[:, 2], self.landmarks)]
+        mass, pos = vert_mass[free], vert_rest[free]
+        soft_mass = np.array([mass[seg == s].sum() for s in range(len(SEGMENTS))])
+        soft_com = np.array([mass[seg == s] @ pos[seg == s] / max(soft_mass[s], 1e-12)
+                             for s in range(len(SEGMENTS))])
+        body_defs, seg_info = leg_bodies(tm.bone_meshes, body.mass_kg,
+                                         {n: (j.range_deg, j.damping) for n, j in joints},
+                                         soft_mass, soft_com, self.landmarks, self.axes)
+        info = {"segments_kg": {k: v.mass for k, v in seg_info["segments"].items()},
+                "bone_bodies_kg": {k: v.mass for k, v in seg_info["bones"].items()},
+                "soft_tissue_kg": dict(zip(SEGMENTS, soft_mass.tolist()))}
+        return Skeleton(body_defs, BONE_BODY, frame_body, info)
+
+
+class SingleMuscleSource(AnatomySource):
+    """Two rods on one hinge and one muscle across it (:mod:`.synthetic`)."""
+
+    def __init__(self):
+        from ..skeleton.leg import KNEE_RANGE_DEG
+        from .synthetic import LANDMARKS
+        self.landmarks = LANDMARKS
+        self.joints = {"knee": KNEE_RANGE_DEG}  # the one hinge, named as the leg's knee
+
+    def table(self) -> TissueTable:
+        from .synthetic import single_muscle_volume
+        return single_muscle_volume()[1]
+
+    def tissues(self, settings: BuildSettings) -> TissueModel:
+        from .synthetic import single_muscle_volume
+        vol, table = single_muscle_volume()
+        return build_tissues(vol, table, settings)
+
+    def joint_landmark(self, joint: str) -> tuple:
+        return self.landmarks["hinge"]
+
+    def skeleton(self, tm, vert_rest, free, vert_mass, joints, body) -> Skeleton:
+        from ..skeleton import BodyDef, JointDef, SegmentInertia
+        from ..skeleton.inertia import split_mass
+        from .synthetic import LOWER_LENGTH, LOWER_MASS
+        hp = np.asarray(self.landmarks["hinge"], float)
+        lower = free[vert_rest[free, 2] < hp[2]]
+        frame_body = np.where(vert_rest[:, 2] < hp[2], "lower", "upper")
+        seg = SegmentInertia(LOWER_MASS, hp - [0, 0, LOWER_LENGTH / 2],
+                             np.diag([1, 1, 0.05]) * LOWER_MASS * LOWER_LENGTH**2 / 12)
+        soft = vert_mass[lower].sum()
+        com = vert_mass[lower] @ vert_rest[lower] / max(soft, 1e-12)
+        (name, j), = joints  # the model has one hinge
+        body_defs = [BodyDef("upper", None, tuple(hp), ("upper",), None),
+                     BodyDef("lower", "upper", tuple(hp), ("lower",), split_mass(seg, soft, com),
+                             JointDef(name, (-1.0, 0.0, 0.0), tuple(j.range_deg), j.damping))]
+        return Skeleton(body_defs, {"upper": "upper", "lower": "lower"}, frame_body, {})
+
+
+def _phantom() -> AnatomySource:
+    from .phantom import LANDMARKS
+    return LegSource("phantom", LANDMARKS)
+
+
+def _myoleg() -> AnatomySource:
+    from .myoleg import AXES, LANDMARKS
+    return LegSource("myoleg", LANDMARKS, AXES)
+
+
+#: the registry: source name (``[anatomy] source``) -> what makes it
+SOURCES = {"phantom": _phantom, "myoleg": _myoleg, "single_muscle": SingleMuscleSource}
+_MADE: dict = {}
+
+
+def source(name: str) -> AnatomySource:
+    """The registered source ``name`` (made once per process)."""
+    if name not in SOURCES:
+        raise ValueError(f"unknown anatomy source {name!r}; the sources: {', '.join(SOURCES)}")
+    if name not in _MADE:
+        _MADE[name] = SOURCES[name]()
+    return _MADE[name]
