@@ -243,11 +243,10 @@ class SimulatorBase(abc.ABC):
         cm, sim = sm.cell, sm.scene.simulation
         quads = np.array([cm.cell_vertices(c)[SKIN_QUAD] for c in fat], np.int64)
         tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-        contact = TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
-                                mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
-                                sim.dt / sim.substeps, backend=sim.backend)
-        contact.cells = fat  # swept after the fat's volume sweeps
-        return contact
+        return TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
+                             mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
+                             sim.dt / sim.substeps, backend=sim.backend,
+                             cells=fat)  # swept after the fat's volume sweeps
 
     @staticmethod
     def _bone_meshes(sm: SceneModel) -> list:
@@ -289,14 +288,13 @@ class SimulatorBase(abc.ABC):
         fields = [bone_field(mesh, mat.contact_bone_spacing, reach) for _, mesh in obstacles]
         verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
         verts = verts[cm.vert_inv_mass[verts] > 0]
-        contact = FieldContact(fields, sm.body_origin[[b for b, _ in obstacles]], cm.vert_rest,
-                               verts, mat.contact_bone_distance, mat.contact_bone_exclude,
-                               mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend)
         # swept after the fat's volume sweeps, not after the muscles' alone (whose
         # cells share the fat's inner vertices: swept there too it cost 2 more
         # sweeps a step; docs/elastic.md)
-        contact.cells = fat
-        return contact
+        return FieldContact(fields, sm.body_origin[[b for b, _ in obstacles]], cm.vert_rest,
+                            verts, mat.contact_bone_distance, mat.contact_bone_exclude,
+                            mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend,
+                            cells=fat)
 
     @classmethod
     def from_scene(cls, scene):

@@ -21,6 +21,8 @@ distance fields (:mod:`hybrid.elastic.distance`: the bones).
 
 from __future__ import annotations
 
+import typing
+
 import numpy as np
 
 from . import kernels
@@ -95,6 +97,34 @@ class CylinderContact:
 
 
 # -- tissue against tissue ----------------------------------------------------
+class ProjectionStage(typing.Protocol):
+    """A position constraint swept with the volume constraint's sweeps
+    (:class:`~hybrid.elastic.volume.VolumeConstraint` takes any number of
+    them): :class:`TissueContact` and :class:`FieldContact`."""
+
+    #: the candidate vertices it moves
+    verts: np.ndarray
+    #: the cells whose volume sweeps it follows (None: the cells holding its vertices)
+    cells: np.ndarray | None
+    #: ``"numpy"`` or ``"numba"``
+    backend: str
+    #: the slot of :func:`hybrid.elastic.kernels.project_stage` it takes in the
+    #: compiled one-call stage (``"triangles"`` or ``"fields"``)
+    stage_slot: str
+
+    def begin(self, vert_pos: np.ndarray) -> None:
+        """Before a projection: its pairs for the positions now."""
+
+    def sweep(self, vert_pos: np.ndarray, inv_mass: np.ndarray, impulse: np.ndarray) -> None:
+        """One sweep over its pairs, in place."""
+
+    def kernel_args(self) -> tuple:
+        """Its arrays for the compiled stage's slot."""
+
+    def took_sweeps(self) -> None:
+        """After the compiled stage swept it: its statistics brought up to date."""
+
+
 class TissueContact:
     """Contact between parts of the body that were apart at rest, as
     position constraints projected with the volume constraint.
@@ -177,7 +207,7 @@ class TissueContact:
 
     def __init__(self, vert_rest, verts, tris, distance: float = 0.003, exclude: float = 0.04,
                  depth: float = 0.01, frequency: float = 2000.0, dt: float = 1e-3,
-                 backend: str = "auto"):
+                 backend: str = "auto", cells=None):
         self.backend = kernels.resolve_backend(backend)
         self.verts = np.ascontiguousarray(verts, np.int64)
         self.tris = np.ascontiguousarray(tris, np.int64).reshape(-1, 3)
@@ -213,7 +243,7 @@ class TissueContact:
         self.rebuilds = 0  # coarse pair lists made so far
         #: the cells whose volume sweeps this contact's follow
         #: (:class:`~hybrid.elastic.volume.VolumeConstraint`; None: those holding its vertices)
-        self.cells = None
+        self.cells = None if cells is None else np.asarray(cells, np.int64)
         self.active_v = self.active_t = np.zeros(0, np.int64)  # the pairs the sweeps look at
         #: after the last sweep: pairs closer than ``distance``, the deepest
         #: ``-s`` among them (m; -inf: none)
@@ -449,7 +479,7 @@ class TissueContact:
         self.touching, self.deepest = int(stat[0]), float(stat[1])
 
     #: the slot of :func:`hybrid.elastic.kernels.project_stage` its sweeps take
-    STAGE_SLOT = "triangles"
+    stage_slot = "triangles"
 
     def kernel_args(self) -> tuple:
         """A projection's sweeps as :func:`hybrid.elastic.kernels.project_stage`
@@ -562,7 +592,7 @@ class FieldContact:
 
     def __init__(self, fields, rest_origin, vert_rest, verts, distance: float = 0.003,
                  exclude: float = 0.005, frequency: float = 2000.0, dt: float = 1e-3,
-                 backend: str = "auto"):
+                 backend: str = "auto", cells=None):
         self.backend = kernels.resolve_backend(backend)
         if not (distance >= 0 and exclude >= 0 and frequency > 0 and dt > 0):
             raise ValueError("field contact: distance and exclude must be >= 0; frequency "
@@ -609,7 +639,7 @@ class FieldContact:
         self._local = None  # the candidates in the fields' frames when the list was made
         self.rebuilds = 0  # pair lists made so far
         #: the cells whose volume sweeps this contact's follow (as :class:`TissueContact`'s)
-        self.cells = None
+        self.cells = None if cells is None else np.asarray(cells, np.int64)
         #: after the last sweep: pairs closer than ``distance``, the deepest ``-phi`` (m)
         self.touching, self.deepest = 0, -np.inf
 
@@ -760,7 +790,7 @@ class FieldContact:
         self.touching, self.deepest = int(stat[0]), float(stat[1])
 
     #: the slot of :func:`hybrid.elastic.kernels.project_stage` its sweeps take
-    STAGE_SLOT = "fields"
+    stage_slot = "fields"
 
     def kernel_args(self) -> tuple:
         """A projection's sweeps as :func:`hybrid.elastic.kernels.project_stage`

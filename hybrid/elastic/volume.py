@@ -165,8 +165,9 @@ class VolumeConstraint:
             step (tests/test_fibres.py).
         backend: ``"auto"``, ``"numpy"`` (colours as vector operations) or
             ``"numba"`` (one compiled sweep in the same order).
-        contact: a :class:`~hybrid.elastic.contact.TissueContact` or
-            :class:`~hybrid.elastic.contact.FieldContact` whose sweeps alternate
+        contact: a :class:`~hybrid.elastic.contact.ProjectionStage` (a
+            :class:`~hybrid.elastic.contact.TissueContact` or
+            :class:`~hybrid.elastic.contact.FieldContact`), or a list of them, whose sweeps alternate
             with the cells' (or a sequence of them, swept in order, or None):
             after each sweep of a stage that visits the contact's ``cells``
             (where it names them, as the simulators' do: the fat cells whose
@@ -306,7 +307,7 @@ class VolumeConstraint:
         touches = stage.setdefault("touches", {})
         if id(contact) not in touches:
             m = self.model
-            own = getattr(contact, "cells", None)
+            own = contact.cells
             if own is not None:
                 touches[id(contact)] = bool(np.isin(stage["cells"], own).any())
             else:
@@ -321,8 +322,8 @@ class VolumeConstraint:
         calls one by one, without their ~10 us each); False where it cannot."""
         slots = stage.get("slots")
         if slots is None:  # which slot each contact takes, once
-            slots = stage["slots"] = [getattr(c, "STAGE_SLOT", None) for c in touch]
-            if (any(getattr(c, "backend", None) != "numba" for c in touch)
+            slots = stage["slots"] = [c.stage_slot for c in touch]
+            if (any(c.backend != "numba" for c in touch)
                     or sorted(slots) not in (["triangles"], ["fields"], ["fields", "triangles"])):
                 stage["slots"] = slots = ()
         if not slots:
