@@ -58,6 +58,7 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel
 from ..elastic.kernels import resolve_backend
+from ..elastic.kernels.jit import jit
 from .hill import (active_force_length_and_slope, fibre_force_kernel, force_velocity,
                    force_velocity_slope, passive_force_length_and_slope)
 
@@ -229,14 +230,10 @@ def _spread_kernel(ring_adr, ring_vert, ring_w, node_force, out):
                 out[v, p] += w * node_force[n, p]
 
 
-try:  # pragma: no cover - exercised by whichever is installed
-    import numba as _numba
-    _opts = dict(cache=True, nogil=True, error_model="numpy")
-    implicit_kernel = _numba.njit(**_opts)(_implicit_kernel)
-    geometry_kernel = _numba.njit(**_opts)(_geometry_kernel)
-    spread_kernel = _numba.njit(**_opts)(_spread_kernel)
-except ImportError:  # pragma: no cover
-    implicit_kernel = geometry_kernel = spread_kernel = None
+# compiled (None without numba: hybrid.elastic.kernels.jit)
+implicit_kernel = jit(_implicit_kernel)
+geometry_kernel = jit(_geometry_kernel)
+spread_kernel = jit(_spread_kernel)
 
 
 def _own_vertices(node_verts, node_muscle, solved):

@@ -33,6 +33,8 @@ import dataclasses
 import numpy as np
 from scipy.special import lambertw
 
+from ..elastic.kernels.jit import jit
+
 #: De Groote 2016 active force-length constants (b1i, b2i, b3i, b4i), i = 1..3,
 #: with OpenSim's digits
 B = np.array([[0.8150671134243542, 1.055033428970575, 0.162384573599574, 0.063303448465465],
@@ -192,9 +194,5 @@ def _fibre_force_kernel(f0, l_opt, l_rest, norm_rest, v_max, activation, length,
         v_out[m] = v
 
 
-try:  # pragma: no cover - exercised by whichever is installed
-    import numba as _numba
-    fibre_force_kernel = _numba.njit(cache=True, nogil=True, error_model="numpy")(
-        _fibre_force_kernel)
-except ImportError:  # pragma: no cover
-    fibre_force_kernel = None
+#: compiled (None without numba: :mod:`hybrid.elastic.kernels.jit`)
+fibre_force_kernel = jit(_fibre_force_kernel)

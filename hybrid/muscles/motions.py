@@ -28,6 +28,8 @@ import bisect
 
 import numpy as np
 
+from ..elastic.kernels.jit import jit
+
 
 class MovingPoints:
     """The tendon points on coupled motions.
@@ -141,8 +143,5 @@ def _moving_local(knot_adr, knot_val, joint, angles, coef, motion, rest, origin,
                           + dv[m, 3 * r + 2] * rest[i, 2] + dv[m, 9 + r])
 
 
-try:  # pragma: no cover - exercised by whichever is installed
-    import numba as _numba
-    moving_local = _numba.njit(cache=True, nogil=True, error_model="numpy")(_moving_local)
-except ImportError:  # pragma: no cover
-    moving_local = None
+#: compiled (None without numba: :mod:`hybrid.elastic.kernels.jit`)
+moving_local = jit(_moving_local)

@@ -51,6 +51,7 @@ import numpy as np
 
 from ..elastic.geometry import across_axis, cross_rows
 from ..elastic.kernels import resolve_backend
+from ..elastic.kernels.jit import jit
 
 
 class Tendons:
@@ -527,12 +528,7 @@ def _tendon_paths(knots, kvel, frames, fvel, with_rate, seg_start, seg_end, seg_
             rate[t] += q
 
 
-try:  # pragma: no cover - exercised by whichever is installed
-    import numba as _numba
-
-    _opts = dict(cache=True, nogil=True, error_model="numpy")
-    _winding2 = _numba.njit(**_opts)(_winding2)
-    _crossing2 = _numba.njit(**_opts)(_crossing2)
-    tendon_paths = _numba.njit(**_opts)(_tendon_paths)
-except ImportError:  # pragma: no cover
-    tendon_paths = None
+# compiled (None without numba: hybrid.elastic.kernels.jit); a callee before its callers
+_winding2 = jit(_winding2)
+_crossing2 = jit(_crossing2)
+tendon_paths = jit(_tendon_paths)

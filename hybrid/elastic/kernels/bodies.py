@@ -1,0 +1,111 @@
+"""Points on rigid bodies: riding vertices and their velocities, per-body
+resultants, anchors, the wrapping cylinder's penalty (compiled with numba;
+:mod:`hybrid.elastic.kernels`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .jit import jit
+
+
+def _cylinder_forces(pos, verts, k, point, axis, radius, half_length, out):
+    """:meth:`hybrid.elastic.contact.CylinderContact.forces` into ``out (ncand, 3)``."""
+    for i in range(verts.shape[0]):
+        v = verts[i]
+        r0 = pos[v, 0] - point[0]
+        r1 = pos[v, 1] - point[1]
+        r2 = pos[v, 2] - point[2]
+        al = r0 * axis[0] + r1 * axis[1] + r2 * axis[2]
+        q0 = r0 - al * axis[0]
+        q1 = r1 - al * axis[1]
+        q2 = r2 - al * axis[2]
+        r = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        depth = radius - r
+        if depth > 0.0 and abs(al) <= half_length and r > 0.0:
+            s = k[i] * depth / r
+            out[i, 0] = s * q0
+            out[i, 1] = s * q1
+            out[i, 2] = s * q2
+        else:
+            out[i, 0] = 0.0
+            out[i, 1] = 0.0
+            out[i, 2] = 0.0
+
+
+def _rigid_velocities(pos, body, vel, omega, origin, out):
+    """``out[v] = vel[b] + omega[b] x (pos[v] - origin[b])``, ``b = body[v]``
+    (:func:`hybrid.elastic.geometry.rigid_velocities` compiled)."""
+    for v in range(pos.shape[0]):
+        b = body[v]
+        r0 = pos[v, 0] - origin[b, 0]
+        r1 = pos[v, 1] - origin[b, 1]
+        r2 = pos[v, 2] - origin[b, 2]
+        out[v, 0] = vel[b, 0] + omega[b, 1] * r2 - omega[b, 2] * r1
+        out[v, 1] = vel[b, 1] + omega[b, 2] * r0 - omega[b, 0] * r2
+        out[v, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
+
+
+def _rigid_points(body, local, rot, origin, omega, vel, out_x, out_v):
+    """:func:`hybrid.elastic.geometry.rigid_points` compiled, into ``out_x``
+    and ``out_v``."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        l0, l1, l2 = local[i, 0], local[i, 1], local[i, 2]
+        r0 = rot[b, 0, 0] * l0 + rot[b, 0, 1] * l1 + rot[b, 0, 2] * l2
+        r1 = rot[b, 1, 0] * l0 + rot[b, 1, 1] * l1 + rot[b, 1, 2] * l2
+        r2 = rot[b, 2, 0] * l0 + rot[b, 2, 1] * l1 + rot[b, 2, 2] * l2
+        out_x[i, 0] = origin[b, 0] + r0
+        out_x[i, 1] = origin[b, 1] + r1
+        out_x[i, 2] = origin[b, 2] + r2
+        out_v[i, 0] = vel[b, 0] + omega[b, 1] * r2 - omega[b, 2] * r1
+        out_v[i, 1] = vel[b, 1] + omega[b, 2] * r0 - omega[b, 0] * r2
+        out_v[i, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
+
+
+def _body_resultants(body, x, load, out):
+    """:func:`hybrid.elastic.geometry.body_resultants` compiled, into the zeroed
+    ``out (nbody, 6)``."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        f0, f1, f2 = load[i, 0], load[i, 1], load[i, 2]
+        out[b, 0] += f0
+        out[b, 1] += f1
+        out[b, 2] += f2
+        out[b, 3] += x[i, 1] * f2 - x[i, 2] * f1
+        out[b, 4] += x[i, 2] * f0 - x[i, 0] * f2
+        out[b, 5] += x[i, 0] * f1 - x[i, 1] * f0
+
+
+def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
+    """Springs of the anchors ``ids`` (rows of ``target``/``tvel``, groups in CSR
+    ``adr``/``verts``): ``-k (mean(x_group) - (target + t tvel))`` into ``out
+    (len(ids), 3)``, each group vertex's share ``/ n`` added to ``force``."""
+    for a in range(ids.shape[0]):
+        row = ids[a]
+        n = adr[a + 1] - adr[a]
+        m0 = 0.0
+        m1 = 0.0
+        m2 = 0.0
+        for s in range(adr[a], adr[a + 1]):
+            m0 += pos[verts[s], 0]
+            m1 += pos[verts[s], 1]
+            m2 += pos[verts[s], 2]
+        f0 = -k[a] * (m0 / n - (target[row, 0] + t * tvel[row, 0]))
+        f1 = -k[a] * (m1 / n - (target[row, 1] + t * tvel[row, 1]))
+        f2 = -k[a] * (m2 / n - (target[row, 2] + t * tvel[row, 2]))
+        out[a, 0] = f0
+        out[a, 1] = f1
+        out[a, 2] = f2
+        for s in range(adr[a], adr[a + 1]):
+            force[verts[s], 0] += f0 / n
+            force[verts[s], 1] += f1 / n
+            force[verts[s], 2] += f2 / n
+
+
+# compiled (None without numba); a callee before its callers
+_cylinder_forces_jit = cylinder_forces = jit(_cylinder_forces)
+rigid_velocities = jit(_rigid_velocities)
+rigid_points = jit(_rigid_points)
+body_resultants = jit(_body_resultants)
+_anchor_forces = jit(_anchor_forces)
