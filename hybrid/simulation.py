@@ -80,6 +80,7 @@ from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_v
 from .elastic.partition import stiff_cells
 from .muscles.motions import MovingPoints
 from .skeleton.wrap import WrapCylinder, capsule_mesh, joint_axis, wrapping
+from .stages import Step, stages_of
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -112,8 +113,8 @@ class SimulatorBase(abc.ABC):
         self.bone_contact = self._bone_contact(sm)
         contacts = [c for c in (self.tissue_contact, self.bone_contact) if c is not None]
         settings["volume"] = self._volume_constraint(sm, contacts or None)
-        if self.bone_contact is not None:
-            self._field_body = np.array([b for b, _ in self._obstacles(sm)], np.int64)
+        field_body = (np.array([b for b, _ in self._obstacles(sm)], np.int64)
+                      if self.bone_contact is not None else None)
         self._field_load = None  # the last step's bone-contact loads: (body, point, force)
         # the contact's stiffness is capped at what the step moving each vertex holds
         contact_cap = np.full(sm.cell.nvert, 1.0 / h)
@@ -125,15 +126,15 @@ class SimulatorBase(abc.ABC):
         b = sm.scene.body
         # the wrapping cylinder: on the wrap joint's axis, fixed on its parent body
         wrap_at = joint_axis(sm.body_defs, sm.body_names, b.wrap_joint)
+        wrap = None
         if b.wrap_radius > 0 and wrap_at is not None:
-            self._wrap_body, point, axis = wrap_at
-            self._wrap_local = (point - sm.body_origin[self._wrap_body], axis)
-            self._wrap_moves = any(h.distal[self._wrap_body] for h in sm.hinges)
+            wrap_body, point, axis = wrap_at
+            wrap = (wrap_body, (point - sm.body_origin[wrap_body], axis),
+                    any(h.distal[wrap_body] for h in sm.hinges))
             self.wrapping = wrapping(
                 WrapCylinder(point, axis, b.wrap_radius, b.wrap_half_length, b.wrap_frequency),
                 sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
                 sim.backend)
-            self._wrap_bodies = np.full(len(self.wrapping.verts), self._wrap_body, np.int64)
             settings["contact"] = self.wrapping
         self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
@@ -211,6 +212,8 @@ class SimulatorBase(abc.ABC):
         on_distal = self._vert_joint.any(axis=0)
         fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
         self._fat_slot_forces = SlotForces(cm, fat_slots, self.integrator.backend)
+        #: the step's parts, in the order their loads are summed (:mod:`hybrid.stages`)
+        self.stages = stages_of(self, wrap, field_body)
 
     @staticmethod
     def _volume_constraint(sm: SceneModel, contact=None):
@@ -508,22 +511,16 @@ class SimulatorBase(abc.ABC):
         bones' contact), the moment about the world origin."""
         self._poses = self.body_poses()  # as they are (the bones' own dynamics reads them)
         poses = self._riding_motion(self._poses, extrapolate)
-        if self.wrapping is not None and self._wrap_moves:  # the cylinder moves with its bone
-            rot, origin, _, _ = poses
-            r = rot[self._wrap_body]
-            self.wrapping.place(origin[self._wrap_body] + r @ self._wrap_local[0],
-                                r @ self._wrap_local[1])
         # riding vertices, pin and tendon points: one set of points on bodies
         along = self._moving_along = self._place_moving(poses)
         x, xv = self.attached_points(self._att_body, self._att_local, poses)
         if along is not None:
             self._add_moving_velocity(xv, self._moving_at, along)
         nkin = self.sm.cell.nkin
-        p, v = x[:nkin], xv[:nkin]
         st, ctrl = self.state, self.control
         kin = self.sm.cell.kin_vert
-        st.vert_pos[kin] = p
-        st.vert_vel[kin] = v
+        st.vert_pos[kin] = x[:nkin]
+        st.vert_vel[kin] = xv[:nkin]
         if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
             # at the step's start, as the free vertices' velocities are (not
             # the extrapolated motion the riding vertices follow over the step)
@@ -536,73 +533,28 @@ class SimulatorBase(abc.ABC):
                                                ctrl.damping_vel)
             else:
                 ctrl.damping_vel = rigid_velocities(st.vert_pos, b, vel, omega, origin)
-        pins, wrap = self.sm.pins, self.wrapping
-        # the loads on the attached points (riding vertices, then pins), summed
-        # over the substeps
-        load = self._att_load
-        load[:] = 0.0
-        constraint = np.zeros((nkin, 3))
-        if pins is not None:
-            npin = len(pins.body)
-            pp, pv = x[nkin:nkin + npin], xv[nkin:nkin + npin]
-            ctrl.anchor_vel = pv
-        tp, tv = x[self._tendon_at], xv[self._tendon_at]
-        if wrap is not None:
-            wrap_reaction = np.zeros((len(wrap.verts), 3))
-        h = self.dt / self.substeps
-        bc = self.bone_contact
-        field_loads = []  # per substep: the bone contact's (body, point, force)
-        muscles = self.sm.muscles
+        # the loads on the attached points, summed over the substeps
+        self._att_load[:] = 0.0
+        step = Step(poses, x, xv, self._att_load, self.dt / self.substeps, nkin)
         # rest shapes for the step, once, at its start time (they change by a
         # factor c^(dt/1 ms) per step: the substeps share them)
-        muscles.apply_contraction(ctrl, self.time)
+        self.sm.muscles.apply_contraction(ctrl, self.time)
+        for stage in self.stages:
+            stage.begin(step)
         for s in range(self.substeps):
-            if pins is not None:  # the targets at the substep's start, moving on
-                ctrl.anchor_target = pp + (s * h) * pv
-            ctrl.kin_pos[:] = p + ((s + 1) * h) * v
-            self._load_pos[:] = st.vert_pos
-            ctrl.kin_vel[:] = v
-            if bc is not None:  # the bones where the substep ends (its projection's pose)
-                bc.place_ahead(poses, self._field_body, (s + 1) * h)
-            if muscles.hill is not None:  # the fibre force at the substep's start
-                # (activation: the step's, advanced once per step as it is recorded)
-                ctrl.vert_force = muscles.fibre_forces(st, self.time, (tp + (s * h) * tv, tv))
-                # its stiff parts implicit, at the step's end before the volume projection
-                ctrl.after_step = self._fibre_implicit
+            for stage in self.stages:
+                stage.before(step, s)
             self.integrator.step(st, ctrl)
-            if muscles.hill is not None:  # the integrators leave kinematic vertices' out
-                load[:nkin] += (ctrl.vert_force + self._fibre_extra)[kin]
-            load[:nkin] += st.kin_force
-            if st.constraint_force is not None:
-                constraint += st.constraint_force
-            if pins is not None:
-                load[nkin:nkin + npin] += st.anchor_force
-            if muscles.tendons is not None:
-                load[self._tendon_at] += muscles.last_tendon_loads
-            if wrap is not None:
-                wrap_reaction += st.contact_force
-            if bc is not None and len(bc.pair_v):  # the bones' share of their contact
-                field_loads.append((self._field_body[bc.pair_f], st.vert_pos[bc.pair_v],
-                                    bc.reaction * (1.0 / (h * h * self.substeps))))
-        load /= self.substeps
-        self._constraint_load = constraint / self.substeps
+            for stage in self.stages:
+                stage.after(step, s)
+        step.load /= self.substeps
         if along is not None:
-            self._moving_torque = self._moving.joint_torques(load[self._moving_at], along,
+            self._moving_torque = self._moving.joint_torques(step.load[self._moving_at], along,
                                                              len(self.sm.hinges))
-        if pins is not None:
-            self.last_pin_force = load[nkin:nkin + npin].copy()
-            self.last_pin_point = pp
-        # per-body resultants over the attached points, and the wrapping
-        # body's from its contacts (the candidates not in contact add zero)
-        fm = self._resultants(self._att_body, x, load)
-        if wrap is not None:
-            fm += self._resultants(self._wrap_bodies, st.vert_pos[wrap.verts],
-                                   wrap_reaction / self.substeps)
-        # the bone contact's loads over the substeps (each substep's share)
-        self._field_load = (None if not field_loads else field_loads[0] if len(field_loads) == 1
-                            else tuple(np.concatenate(part) for part in zip(*field_loads)))
-        if self._field_load is not None:
-            fm += self._resultants(*self._field_load)
+        # per-body resultants over the attached points, then each stage's
+        fm = self._resultants(self._att_body, x, step.load)
+        for stage in self.stages:
+            stage.end(step, fm)
         return fm[:, :3], fm[:, 3:]
 
     def _riding_motion(self, poses, extrapolate: bool):
