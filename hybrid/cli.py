@@ -110,7 +110,7 @@ def _cmd_simulate(args) -> int:
     from .outputs import check_paths
     from .run import format_summary, run_scene
     from .scene import load_scene, strict_json
-    if args.video and not args.video.endswith(".mp4"):
+    if args.video and not args.video.lower().endswith(".mp4"):
         raise CliError(f"--video must name an .mp4 file, got {args.video!r}")
     # (run_scene checks the video settings before it builds or writes anything)
     check_paths({"scene file": _scene_input(args.scene)}, {"--out": args.out,

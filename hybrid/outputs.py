@@ -10,14 +10,17 @@ file); a process killed outright (SIGKILL) can leave only the ``.partial``
 file behind.
 
 :func:`check_paths` refuses, before anything is written, an output that is
-one of the inputs, two outputs that are the same path, and an output that is
-an existing directory.
+one of the inputs, two outputs that are the same path, an output that is an
+existing directory or special file (a FIFO, a device, a socket: writing the
+temporary file and renaming it over one would replace it), and an input that
+is not a regular file (a FIFO would block the read forever).
 """
 
 from __future__ import annotations
 
 import os
 import pathlib
+import stat
 
 
 def _same(a: pathlib.Path, b: pathlib.Path) -> bool:
@@ -26,13 +29,41 @@ def _same(a: pathlib.Path, b: pathlib.Path) -> bool:
     return a.resolve() == b.resolve()
 
 
+def _special(p: pathlib.Path) -> str | None:
+    """What ``p`` is if it exists and is neither a regular file nor a directory."""
+    try:
+        mode = p.stat().st_mode
+    except OSError:
+        return None
+    for test, what in ((stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return what
+    return None
+
+
+def check_input(p, label: str) -> pathlib.Path:
+    """``p`` if it is a regular file to read, else a ``ValueError`` naming ``label``."""
+    p = pathlib.Path(p)
+    what = _special(p)
+    if what is not None:
+        raise ValueError(f"{label} {p} is {what}, not a file: give a regular file")
+    return p
+
+
 def check_paths(inputs: dict, outputs: dict) -> None:
     """Refuse unsafe outputs. ``inputs``/``outputs``: label (``"--out"``) -> path or None."""
     ins = {k: pathlib.Path(v) for k, v in inputs.items() if v is not None}
     outs = {k: pathlib.Path(v) for k, v in outputs.items() if v is not None}
+    for k, p in ins.items():
+        check_input(p, k)
     for k, p in outs.items():
         if p.is_dir():
             raise ValueError(f"{k} {p} is an existing directory; give a file name")
+        what = _special(p)
+        if what is not None:
+            raise ValueError(f"{k} {p} is {what}; writing would replace it: give a regular "
+                             f"file name")
         for ki, pi in ins.items():
             if _same(p, pi):
                 raise ValueError(f"{k} {p} is the {ki} being read; writing it would destroy "

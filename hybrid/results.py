@@ -314,7 +314,8 @@ def _append(dset, start: int, data: np.ndarray) -> None:
 
 def open_file(path) -> h5py.File:
     """Open a results file for reading, checking that it is one of ours."""
-    p = pathlib.Path(path)
+    from .outputs import check_input
+    p = check_input(path, "results file")
     if not p.exists():
         raise ValueError(f"results file {p} does not exist")
     try:

@@ -9,6 +9,7 @@ for.
 from __future__ import annotations
 
 import contextlib
+import pathlib
 import time
 
 import numpy as np
@@ -21,7 +22,9 @@ from .solvers import make_simulator
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
               height: int = 480, fps: int = 30, progress: bool = True,
               colormap: str = "none", handle_signals: bool = True) -> dict:
-    """Simulate ``scene``; write results (``out``) and a video (``video``) if given.
+    """Simulate ``scene`` (a :class:`hybrid.scene.Scene`, or a shipped scene's
+    name or a scene file's path); write results (``out``) and a video
+    (``video``) if given.
 
     The video settings and both paths are checked before anything is built
     or written. With ``handle_signals`` (in the main thread), SIGINT (Ctrl-C)
@@ -38,6 +41,12 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
     """
     from .interrupt import StopSignals
     from .outputs import check_paths
+    from .scene import Scene, load_scene
+    if isinstance(scene, (str, pathlib.Path)):
+        scene = load_scene(scene)
+    if not isinstance(scene, Scene):
+        raise TypeError(f"run_scene takes a Scene (hybrid.scene.load_scene) or a scene name "
+                        f"or path, got {type(scene).__name__}")
     if video is not None:
         from .render.video import video_settings
         video_settings(video, width=width, height=height, fps=fps, camera=camera,

@@ -490,6 +490,10 @@ def check_scene(scene: Scene, source: str) -> None:
     if steps > MAX_STEPS:
         bad("simulation", "duration", f"/ dt = {steps:.3g} steps is more than the limit of "
             f"{MAX_STEPS:,}; shorten the run or take a larger dt")
+    if (s.duration + s.settle) / s.dt > MAX_STEPS:  # the settling steps before t = 0 too
+        bad("simulation", "settle", f"+ duration over dt = {(s.duration + s.settle) / s.dt:.3g} "
+            f"steps is more than the limit of {MAX_STEPS:,}; shorten settle or take a "
+            f"larger dt")
     if steps * s.substeps * s.stiff_substeps > MAX_ELASTIC_STEPS:
         bad("simulation", "substeps", f"x stiff_substeps x duration / dt = "
             f"{steps * s.substeps * s.stiff_substeps:.3g} elastic steps is more than the limit "

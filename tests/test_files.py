@@ -1,0 +1,68 @@
+"""Where files meet the program: special files refused before anything is
+opened or replaced, the settling steps inside the work bound, the Python
+API's scene argument, suffixes in any case."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import stat
+
+import pytest
+
+from hybrid.cli import main
+from hybrid.outputs import check_paths
+from hybrid.rules import InvalidValue
+from hybrid.run import run_scene
+from hybrid.scene import check_scene, load_scene
+
+
+def test_an_output_that_is_a_fifo_or_a_device_is_refused(tmp_path, capsys):
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    assert main(["simulate", "single_muscle", "--duration", "0.01", "--out", str(fifo)]) == 2
+    err = capsys.readouterr().err
+    assert "is a FIFO (named pipe); writing would replace it" in err
+    assert stat.S_ISFIFO(fifo.stat().st_mode)  # still the user's pipe
+    with pytest.raises(ValueError, match="is a character device; writing would replace it"):
+        check_paths({}, {"--out": "/dev/null"})  # refused before anything is written
+
+
+def test_an_input_that_is_a_fifo_is_refused_without_reading_it(tmp_path, capsys):
+    """A FIFO would block the read forever: refused by name, at once."""
+    fifo = tmp_path / "run.h5"
+    os.mkfifo(fifo)
+    for args in (["render", str(fifo), "--out", str(tmp_path / "a.png")],
+                 ["export", str(fifo), "--opensim", str(tmp_path / "os")],
+                 ["render", str(fifo), "--out", str(tmp_path / "a.glb")]):
+        assert main(args) == 2
+        err = capsys.readouterr().err
+        assert f"results file {fifo} is a FIFO (named pipe), not a file" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]
+
+
+def test_the_settling_steps_count_in_the_work_bound():
+    sc = load_scene("single_muscle")
+    sim = dataclasses.replace(sc.simulation, settle=60.0, dt=1e-7, duration=0.5)
+    with pytest.raises(InvalidValue, match=r"\[simulation\] settle \+ duration over dt = "
+                                           r"6\.05e\+08 steps is more than the limit"):
+        check_scene(dataclasses.replace(sc, simulation=sim), "s.toml")
+
+
+def test_run_scene_takes_a_scene_or_its_name(tmp_path):
+    by_name = run_scene("single_muscle", progress=False, handle_signals=False)
+    assert by_name["steps"] == 500  # the shipped scene's 0.5 s at 1 ms
+    path = tmp_path / "s.toml"
+    path.write_text('[anatomy]\nsource = "single_muscle"\nfat = false\n'
+                    '[simulation]\nduration = 0.01\n')
+    summary = run_scene(str(path), progress=False, handle_signals=False)
+    assert summary["steps"] == 10
+    with pytest.raises(TypeError, match="run_scene takes a Scene"):
+        run_scene(42)
+
+
+def test_a_video_suffix_in_capitals_is_a_video(tmp_path, capsys):
+    out = tmp_path / "V.MP4"
+    assert main(["simulate", "single_muscle", "--duration", "0.02", "--video", str(out),
+                 "--width", "64", "--height", "48", "--quiet"]) == 0
+    assert out.stat().st_size > 0
