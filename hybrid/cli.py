@@ -61,7 +61,7 @@ def _option(rule: Rule):
 
 def _scene_input(name) -> str | None:
     """The scene file a ``simulate`` argument names (None for a shipped name)."""
-    return name if str(name).endswith(".toml") else None
+    return name if str(name).lower().endswith(".toml") else None
 
 
 def _cmd_build(args) -> int:
@@ -186,6 +186,8 @@ def _cmd_render(args) -> int:
 
 def _cmd_report(args) -> int:
     from .report.cluster import executor
+    if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
+        raise CliError(f"--out {args.out} is a file; a report goes into a directory")
     scenes = args.scenes or ("single_muscle", "knee_flexion")
     with executor(args.scheduler) as ex:
         if args.which == "moment-arms":

@@ -564,7 +564,7 @@ def list_scenes() -> dict[str, str]:
 def load_scene(name_or_path) -> Scene:
     """A shipped scene by name, or a scene file by path."""
     p = pathlib.Path(name_or_path)
-    if p.suffix != ".toml":
+    if p.suffix.lower() != ".toml":
         scenes = data.scene_dir()
         shipped = scenes / f"{name_or_path}.toml"
         if not shipped.exists():
@@ -572,6 +572,8 @@ def load_scene(name_or_path) -> Scene:
             raise ValueError(f"unknown scene {name_or_path!r}; shipped scenes: {names} "
                              f"(or give a path to a .toml file)")
         p = shipped
+    from .outputs import check_input
+    check_input(p, "scene file")
     if not p.exists():
         raise ValueError(f"scene file {p} does not exist")
     if not p.is_file():

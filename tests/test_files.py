@@ -66,3 +66,22 @@ def test_a_video_suffix_in_capitals_is_a_video(tmp_path, capsys):
     assert main(["simulate", "single_muscle", "--duration", "0.02", "--video", str(out),
                  "--width", "64", "--height", "48", "--quiet"]) == 0
     assert out.stat().st_size > 0
+
+
+def test_messages_name_the_right_thing(tmp_path, capsys):
+    """A scene file's suffix in capitals, a CSV with a byte-order mark, a key
+    written twice in a tissue table, a report's --out that is a file."""
+    (tmp_path / "S.TOML").write_text('[anatomy]\nsource = "single_muscle"\nfat = false\n')
+    assert load_scene(tmp_path / "S.TOML").anatomy.source == "single_muscle"
+    from hybrid.formats.storage import read_table
+    (tmp_path / "u.csv").write_text("\ufefftime,muscle\n0,0.5\n1,1\n", encoding="utf-8")
+    t, cols, _ = read_table(tmp_path / "u.csv")
+    assert list(cols) == ["muscle"] and t.tolist() == [0.0, 1.0]
+    from hybrid.anatomy import load_table
+    (tmp_path / "t.json").write_text('{"spacing_m": [0.005, 0.001, 0.001], '
+                                     '"spacing_m": [0.005, 0.001, 0.001], "tissues": []}')
+    with pytest.raises(ValueError, match=r"key\(s\) \['spacing_m'\] written twice"):
+        load_table(tmp_path / "t.json")
+    (tmp_path / "file").write_text("x")
+    assert main(["report", "stability", "--out", str(tmp_path / "file"), "--quick"]) == 2
+    assert "is a file; a report goes into a directory" in capsys.readouterr().err

@@ -367,9 +367,18 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
 
 
 def load_table(path) -> TissueTable:
-    path = pathlib.Path(path)
+    from ..outputs import check_input
+    path = check_input(path, "tissue table")
+
+    def unique(pairs):  # a key written twice is a mistake, not the last one winning
+        keys = [k for k, _ in pairs]
+        twice = sorted({k for k in keys if keys.count(k) > 1})
+        if twice:
+            raise ValueError(f"tissue table {path}: key(s) {twice} written twice in one object; "
+                             f"give each once")
+        return dict(pairs)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = json.loads(path.read_text(encoding="utf-8"), object_pairs_hook=unique)
     except FileNotFoundError:
         raise ValueError(f"tissue table {path} does not exist") from None
     except IsADirectoryError:

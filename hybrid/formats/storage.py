@@ -60,11 +60,12 @@ def _numbers(line: str, sep, where: str) -> list[float]:
 
 def read_table(path):
     """``(time, columns, header)`` from a ``.sto``, ``.mot`` or ``.csv`` file."""
-    path = pathlib.Path(path)
+    from ..outputs import check_input
+    path = check_input(path, "table")
     if not path.is_file():
         raise ValueError(f"table {path} does not exist or is not a file")
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        lines = path.read_text(encoding="utf-8-sig").splitlines()  # a byte-order mark allowed
     except UnicodeDecodeError:
         raise ValueError(f"table {path} is not a text file") from None
     header = {}
