@@ -71,9 +71,12 @@ class FibreForce(Stage):
     def __init__(self, sim):
         self.sim = sim
 
+    def begin(self, step):
+        self.tendon = step.x[self.sim._tendon_at], step.xv[self.sim._tendon_at]
+
     def before(self, step, s):
         sim = self.sim
-        tp, tv = step.x[sim._tendon_at], step.xv[sim._tendon_at]
+        tp, tv = self.tendon
         # at the substep's start (activation: the step's, advanced once per
         # step as it is recorded); its stiff parts implicit at the substep's
         # end, before the volume projection
