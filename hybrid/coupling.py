@@ -23,7 +23,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from .assembly import SceneModel
+from .build import SceneModel
 from .skeleton import build_spec, reduced
 from .elastic.geometry import cross_rows
 from .progress import log

@@ -36,7 +36,7 @@ import itertools
 
 import numpy as np
 
-from .assembly import SceneModel
+from .build import SceneModel
 from .simulation import SimulatorBase, rotation_about
 from .skeleton.mjcf import LIMIT_DAMPRATIO, LIMIT_IMPEDANCE, LIMIT_TIMECONST
 

@@ -69,18 +69,16 @@ import abc
 
 import numpy as np
 
-from .anatomy.surface import SKIN_QUAD
-from .assembly import SceneModel, check_time_step
-from .elastic import (DivergenceCheck, DivergenceError, VolumeConstraint, make_control,
-                      make_integrator, make_state)
-from .elastic.contact import FieldContact, TissueContact
-from .elastic.distance import bone_field
-from .elastic.forces import SlotForces
+import weakref
+
+from .build import SceneModel
+from .elastic import DivergenceError, make_control, make_state
 from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
-from .elastic.partition import stiff_cells
-from .muscles.motions import MovingPoints
-from .skeleton.wrap import WrapCylinder, capsule_mesh, joint_axis, wrapping
 from .stages import Step, stages_of
+
+
+#: the models that serve a simulator (one each: :class:`hybrid.build.SceneModel`)
+_CLAIMED: "weakref.WeakSet[SceneModel]" = weakref.WeakSet()
 
 
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -95,48 +93,20 @@ class SimulatorBase(abc.ABC):
     solver = "base"
 
     def __init__(self, sm: SceneModel):
+        if sm in _CLAIMED:
+            raise ValueError(f"the model of scene {sm.scene.name!r} already serves a simulator "
+                             f"(its components keep that run's memory); build one model per "
+                             f"simulator: hybrid.build.assemble(scene)")
+        _CLAIMED.add(sm)
         self.sm = sm
         sim = sm.scene.simulation
         self.dt = sim.dt
         self.substeps = sim.substeps
-        h = self.dt / self.substeps
-        settings = dict(damping=sm.scene.materials.damping,
-                        rotation_iterations=sim.rotation_iterations, backend=sim.backend,
-                        check=DivergenceCheck(allow_inverted=sim.allow_inverted))
-        if sim.integrator == "implicit":
-            settings.update(max_iterations=sim.implicit_iterations, tol=sim.implicit_tol)
-        if sm.pins is not None:
-            settings["anchors"] = sm.pins.anchors
-        #: tissue against tissue (swept with the volume constraint), or None
-        self.tissue_contact = self._tissue_contact(sm)
-        #: the fat kept off the bones (swept with it too), or None
-        self.bone_contact = self._bone_contact(sm)
-        contacts = [c for c in (self.tissue_contact, self.bone_contact) if c is not None]
-        settings["volume"] = self._volume_constraint(sm, contacts or None)
-        field_body = (np.array([b for b, _ in self._obstacles(sm)], np.int64)
-                      if self.bone_contact is not None else None)
+        #: the model's parts a step uses (see :class:`hybrid.build.SceneModel`)
+        self.integrator = sm.integrator
+        self.tissue_contact, self.bone_contact = sm.tissue_contact, sm.bone_contact
+        self.wrapping = sm.wrapping
         self._field_load = None  # the last step's bone-contact loads: (body, point, force)
-        # the contact's stiffness is capped at what the step moving each vertex holds
-        contact_cap = np.full(sm.cell.nvert, 1.0 / h)
-        if sim.stiff_substeps > 1:
-            stiff = stiff_cells(sm.cell, h)
-            settings.update(stiff_substeps=sim.stiff_substeps, stiff=stiff)
-            contact_cap[sm.cell.slot_vert[stiff[sm.cell.slot_cell]]] *= sim.stiff_substeps
-        self.wrapping = None
-        b = sm.scene.body
-        # the wrapping cylinder: on the wrap joint's axis, fixed on its parent body
-        wrap_at = joint_axis(sm.body_defs, sm.body_names, b.wrap_joint)
-        wrap = None
-        if b.wrap_radius > 0 and wrap_at is not None:
-            wrap_body, point, axis = wrap_at
-            wrap = (wrap_body, (point - sm.body_origin[wrap_body], axis),
-                    any(h.distal[wrap_body] for h in sm.hinges))
-            self.wrapping = wrapping(
-                WrapCylinder(point, axis, b.wrap_radius, b.wrap_half_length, b.wrap_frequency),
-                sm.cell.vert_rest, ~sm.cell.vert_kinematic, sm.cell.vert_mass, contact_cap,
-                sim.backend)
-            settings["contact"] = self.wrapping
-        self.integrator = make_integrator(sim.integrator, sm.cell, h, **settings)
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
         self._extrapolate = (sim.riding_velocity == "extrapolated"
                              or (sim.riding_velocity == "auto" and sim.integrator != "implicit"))
@@ -148,16 +118,13 @@ class SimulatorBase(abc.ABC):
         if self.integrator.backend == "numba":
             from .elastic import kernels
             self._kernels = kernels
-        if sim.check_dt:
-            check_time_step(sm, self.integrator)
         self.state = make_state(sm.cell)
         self.control = make_control(sm.cell, self.state)
         if sm.pins is not None:  # pins at their rest points until the first step
             self.control.anchor_target = sm.pins.anchors.mean @ sm.cell.vert_rest
         self.integrator.warm_up(self.state, self.control)
-        kin = sm.cell.kin_vert
-        self._kin_body = sm.vert_body[kin]
-        self._kin_local = sm.vert_local[kin]
+        pts = sm.points
+        self._kin_body, self._kin_local = pts.body[:pts.nkin], pts.local[:pts.nkin]
         #: the moving joints' names, and whether they follow kinematic drives
         #: (every one or none: the scene's check)
         self.joint_names = sm.joint_names
@@ -175,133 +142,28 @@ class SimulatorBase(abc.ABC):
         self._no_external = np.zeros(len(sm.hinges))
         #: ``(njoint,)`` the external torques applied in the last step, N m
         self.last_external_torques = self._no_external
-        # points fixed on bodies: the riding vertices, then the pins, then the
-        # tendons' points
-        bodies, local = [self._kin_body], [self._kin_local]
-        if sm.pins is not None:
-            bodies.append(sm.pins.body)
-            local.append(sm.pins.local)
-        start = sum(len(b) for b in bodies)
-        td = sm.muscles.tendons
-        if td is not None:
-            bodies.append(td.point_body)
-            local.append(td.point_rest - sm.body_origin[td.point_body])
-        self._att_body, self._att_local = np.concatenate(bodies), np.concatenate(local)
-        self._tendon_at = slice(start, len(self._att_body))
+        # the points on the bodies (riding vertices, pins, tendons); the moving
+        # ones' places in the body frames change with their joints' angles
+        self._att_body, self._att_local = pts.body, pts.local.copy()
+        self._tendon_at = pts.tendons
         self._att_load = np.zeros((len(self._att_body), 3))
         # tendon points that move on their bones as a joint turns (coupled
         # motions), and their generalized force through that motion in the
         # last step (N m per joint, part of the tissue's)
-        self._moving = None
-        if td is not None and (td.point_motion >= 0).any():
-            self._moving = MovingPoints(sm.muscles.motions, td.point_motion, td.point_rest,
-                                        sm.body_origin[td.point_body], self.integrator.backend)
-            self._moving_at = start + self._moving.index
+        self._moving, self._moving_at = pts.moving, pts.moving_at
         self._moving_torque = np.zeros(len(sm.hinges))
         self._moving_along = None
         # the last step's loads on the distal bones, kept to split its hinge
         # torque by tissue (:meth:`torque_parts`): where they acted (the start
         # of its last substep) and the projected constraints' share
-        cm = sm.cell
         self._load_pos = self.state.vert_pos.copy()
-        self._constraint_load = np.zeros((cm.nkin, 3))
-        vb = sm.vert_body
-        #: ``(njoint, nvert)`` vertices riding on the bodies each joint moves
-        self._vert_joint = np.array([(vb >= 0) & h.distal[np.maximum(vb, 0)]
-                                     for h in sm.hinges])
-        on_distal = self._vert_joint.any(axis=0)
-        fat_slots = np.flatnonzero((sm.cell_kind[cm.slot_cell] == "fat") & on_distal[cm.slot_vert])
-        self._fat_slot_forces = SlotForces(cm, fat_slots, self.integrator.backend)
+        self._constraint_load = np.zeros((sm.cell.nkin, 3))
         #: the step's parts, in the order their loads are summed (:mod:`hybrid.stages`)
-        self.stages = stages_of(self, wrap, field_body)
-
-    @staticmethod
-    def _volume_constraint(sm: SceneModel, contact=None):
-        """The scene's :class:`~hybrid.elastic.volume.VolumeConstraint` (with the
-        tissue contact's sweeps, if any), or None."""
-        mat, sim = sm.scene.materials, sm.scene.simulation
-        kinds = {"none": (), "muscle": ("muscle",), "fat": ("fat",),
-                 "all": ("muscle", "fat")}[mat.volume_constraint]
-        cells = np.flatnonzero(np.isin(sm.cell_kind, kinds))
-        if not cells.size and contact is None:
-            return None
-        sweeps = np.where(sm.cell_kind[cells] == "fat", mat.fat_volume_iterations,
-                          mat.volume_iterations) if cells.size else mat.volume_iterations
-        return VolumeConstraint(sm.cell, cells, sweeps, sim.backend, mat.volume_tolerance,
-                                contact, mat.volume_relaxation)
-
-    @staticmethod
-    def _tissue_contact(sm: SceneModel):
-        """The scene's :class:`~hybrid.elastic.contact.TissueContact` (the skin's
-        vertices against the skin), or None.
-
-        The skin only: with the muscles' sides as obstacles too, the calf's
-        skin pressed onto the hamstrings' and gastrocnemius' bellies crushed
-        between the bones behind the flexed knee, and the knee scene diverged
-        at 0.41 s (125 degrees)."""
-        mat = sm.scene.materials
-        fat = np.flatnonzero(sm.cell_kind == "fat")
-        if not mat.tissue_contact or not fat.size:
-            return None
-        cm, sim = sm.cell, sm.scene.simulation
-        quads = np.array([cm.cell_vertices(c)[SKIN_QUAD] for c in fat], np.int64)
-        tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
-        return TissueContact(cm.vert_rest, np.unique(quads), tris, mat.contact_distance,
-                             mat.contact_exclude, mat.contact_depth, mat.contact_frequency,
-                             sim.dt / sim.substeps, backend=sim.backend,
-                             cells=fat)  # swept after the fat's volume sweeps
-
-    @staticmethod
-    def _bone_meshes(sm: SceneModel) -> list:
-        """``[(body, mesh name), ...]``: the bones' meshes, body by body (the
-        bone contact's fields, in order)."""
-        return [(b, name) for b, d in enumerate(sm.body_defs) for name in d.meshes
-                if name in sm.tissue.bone_meshes]
-
-    @classmethod
-    def _obstacles(cls, sm: SceneModel) -> list:
-        """``[(body, mesh), ...]``: the bones' contact's rigid surfaces, each on
-        its body: the bones' meshes (:meth:`_bone_meshes`) and, with ``[materials]
-        contact_capsule_radius``, the capsule of ``contact_capsule_joint`` on that
-        joint's parent (:func:`hybrid.skeleton.wrap.capsule_mesh`)."""
-        out = [(b, sm.tissue.bone_meshes[n]) for b, n in cls._bone_meshes(sm)]
-        mat = sm.scene.materials
-        at = joint_axis(sm.body_defs, sm.body_names, mat.contact_capsule_joint)
-        if mat.contact_capsule_radius > 0 and at is not None:
-            body, point, axis = at
-            out.append((body, capsule_mesh(point, axis, mat.contact_capsule_radius,
-                                           mat.contact_capsule_half_length)))
-        return out
-
-    @classmethod
-    def _bone_contact(cls, sm: SceneModel):
-        """The scene's :class:`~hybrid.elastic.contact.FieldContact` (the fat
-        cells' free vertices, the skin's among them, kept off the bones and the
-        joint's capsule, :meth:`_obstacles`), or None (``tissue_contact`` or
-        ``contact_bones`` off, or no fat)."""
-        mat = sm.scene.materials
-        fat = np.flatnonzero(sm.cell_kind == "fat")
-        if not (mat.tissue_contact and mat.contact_bones) or not fat.size:
-            return None
-        cm, sim = sm.cell, sm.scene.simulation
-        obstacles = cls._obstacles(sm)
-        # the grids' reach: wide enough that no candidate outside one is listed
-        reach = (mat.contact_bone_distance + FieldContact.SLACK + FieldContact.MARGIN
-                 + 2 * mat.contact_bone_spacing)
-        fields = [bone_field(mesh, mat.contact_bone_spacing, reach) for _, mesh in obstacles]
-        verts = np.unique(cm.slot_vert[np.isin(cm.slot_cell, fat)])
-        verts = verts[cm.vert_inv_mass[verts] > 0]
-        # swept after the fat's volume sweeps, not after the muscles' alone (whose
-        # cells share the fat's inner vertices: swept there too it cost 2 more
-        # sweeps a step; docs/elastic.md)
-        return FieldContact(fields, sm.body_origin[[b for b, _ in obstacles]], cm.vert_rest,
-                            verts, mat.contact_bone_distance, mat.contact_bone_exclude,
-                            mat.contact_frequency, sim.dt / sim.substeps, backend=sim.backend,
-                            cells=fat)
+        self.stages = stages_of(self)
 
     @classmethod
     def from_scene(cls, scene):
-        from .assembly import assemble
+        from .build import assemble
         return cls(assemble(scene))
 
     # -- the whole dynamic state (hybrid.simstate) -------------------------
@@ -673,16 +535,16 @@ class SimulatorBase(abc.ABC):
         points, axes = self.joint_frames() if frames is None else frames
         x = self._load_pos
         cm = self.sm.cell
-        fs = self._fat_slot_forces
+        fs = self.sm.fat_slot_forces
         f = fs(x, self.state.cell_rot, self.control.slot_rest)
         fv = cm.slot_vert[fs.slots]
         kin = cm.kin_vert
         nj = len(points)
         fat, cons = np.zeros(nj), np.zeros(nj)
         for j in range(nj):  # a handful of joints
-            on = self._vert_joint[j][fv]
+            on = self.sm.vert_joint[j][fv]
             fat[j] = np.sum(cross_rows(x[fv[on]] - points[j], f[on]) @ axes[j])
-            kd = self._vert_joint[j][kin]
+            kd = self.sm.vert_joint[j][kin]
             cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
                              @ axes[j])
             if self._field_load is not None:  # the bone contact's reaction

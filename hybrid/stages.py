@@ -122,8 +122,7 @@ class Pins(Stage):
 
     def __init__(self, sim):
         self.sim = sim
-        n = sim.sm.cell.nkin
-        self.at = slice(n, n + len(sim.sm.pins.body))
+        self.at = sim.sm.points.pins
 
     def begin(self, step):
         self.sim.control.anchor_vel = step.xv[self.at]
@@ -152,15 +151,16 @@ class Tendons(Stage):
 class Wrapping(Stage):
     """The condyle wrapping cylinder (:mod:`hybrid.skeleton.wrap`), fixed on its bone."""
 
-    def __init__(self, sim, body: int, local: tuple, moves: bool):
-        self.sim, self.body, self.local, self.moves = sim, body, local, moves
-        self.bodies = np.full(len(sim.wrapping.verts), body, np.int64)
+    def __init__(self, sim, at):
+        self.sim, self.at = sim, at  # at: a hybrid.build.contacts.WrapPlacement
+        self.bodies = np.full(len(sim.wrapping.verts), at.body, np.int64)
 
     def begin(self, step):
-        if self.moves:  # the cylinder moves with its bone
+        at = self.at
+        if at.moves:  # the cylinder moves with its bone
             rot, origin, _, _ = step.poses
-            r = rot[self.body]
-            self.sim.wrapping.place(origin[self.body] + r @ self.local[0], r @ self.local[1])
+            r = rot[at.body]
+            self.sim.wrapping.place(origin[at.body] + r @ at.point, r @ at.axis)
         self.reaction = np.zeros((len(self.sim.wrapping.verts), 3))
 
     def after(self, step, s):
@@ -198,19 +198,18 @@ class BoneContact(Stage):
             fm += self.sim._resultants(*self.sim._field_load)
 
 
-def stages_of(sim, wrap=None, field_body=None) -> list:
-    """The stages of ``sim``'s scene, in their order (module docstring);
-    ``wrap``: ``(body, local point and axis, moves)`` of the wrapping
-    cylinder; ``field_body``: the bone contact's body of each field."""
-    muscles = sim.sm.muscles
-    out = [FibreForce(sim)] if muscles.hill is not None else []
+def stages_of(sim) -> list:
+    """The stages of ``sim``'s model (:class:`hybrid.build.SceneModel`), in
+    their order (module docstring)."""
+    sm = sim.sm
+    out = [FibreForce(sim)] if sm.muscles.hill is not None else []
     out.append(RidingVertices(sim))
-    if sim.sm.pins is not None:
+    if sm.pins is not None:
         out.append(Pins(sim))
-    if muscles.tendons is not None:
+    if sm.muscles.tendons is not None:
         out.append(Tendons(sim))
-    if sim.wrapping is not None:
-        out.append(Wrapping(sim, *wrap))
-    if sim.bone_contact is not None:
-        out.append(BoneContact(sim, field_body))
+    if sm.wrapping is not None:
+        out.append(Wrapping(sim, sm.wrap))
+    if sm.bone_contact is not None:
+        out.append(BoneContact(sim, sm.field_body))
     return out

@@ -8,7 +8,7 @@ scene's soft-tissue split. Open it with ``python -m mujoco.viewer --mjcf=hybrid/
 import argparse
 import pathlib
 
-from hybrid.assembly import assemble
+from hybrid.build import assemble
 from hybrid.scene import load_scene
 from hybrid.skeleton import build_spec, write_model
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hybrid.anatomy.tissue import SKIN
+from hybrid.build import contacts
 from hybrid.elastic.contact import TissueContact
 from hybrid.elastic.geometry import closest_on_triangles, winding_numbers
 from hybrid.elastic.kernels import available
@@ -212,7 +213,6 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
     another part of the skin than without (measured: 6 against 32, the
     deepest 16.4 mm against 39: the crease's apex row sinking into the fold;
     see the README)."""
-    from hybrid.simulation import SimulatorBase
     from hybrid.solvers import make_simulator
     deep = {}
     for contact in (False, True):
@@ -228,8 +228,8 @@ def test_deep_flexion_contact_keeps_skin_off_skin():
             probe = sim.tissue_contact
         else:
             on = dataclasses.replace(sim.sm.scene.materials, tissue_contact=True)
-            probe = SimulatorBase._tissue_contact(
-                dataclasses.replace(sim.sm, scene=dataclasses.replace(sim.sm.scene, materials=on)))
+            probe = contacts.tissue_contact(sim.sm.cell, sim.sm.cell_kind, on,
+                                            sim.dt / sim.substeps, sim.sm.scene.simulation.backend)
         deep[contact] = int((probe.penetration(pos) > 1e-3).sum())
     assert deep[False] >= 10 and deep[True] <= deep[False] // 3, deep
 
@@ -250,7 +250,7 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     mm into the gap between the bones at 4 cm; without the bones' contact 3-4
     vertices of the apex row up to 9 mm inside the tibia); every way none
     inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     from hybrid.report.crease import held_scene, measure_held
     sm = assemble(held_scene("knee_flexion", 125.0, "off"))
     rest = sm.cell.vert_rest
@@ -275,14 +275,14 @@ def test_knee_capsule_is_a_cylinder_on_the_femur():
     signed distance round the knee axis (the radial distance less R, within
     the facets' and the grid's error, off the axis' ridge, where the trilinear
     field rounds it); a joint the anatomy lacks is refused by name."""
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     from hybrid.rules import InvalidValue
     from hybrid.scene import load_scene, parse_scene
-    from hybrid.simulation import SimulatorBase
     sc = load_scene("knee_flexion")
     sm = assemble(sc)
-    bones = SimulatorBase._bone_meshes(sm)
-    obstacles = SimulatorBase._obstacles(sm)
+    bones = contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes)
+    obstacles = contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
+                                   sc.materials)
     assert len(obstacles) == len(bones) + 1
     body, mesh = obstacles[-1]
     h = sm.hinge
@@ -296,8 +296,8 @@ def test_knee_capsule_is_a_cylinder_on_the_femur():
     phi, _ = field.sample(pts)
     assert np.allclose(phi, [-0.5 * r, -0.2 * r, 0.5 * r, 0.01], atol=3e-4), phi
     off = dataclasses.replace(sc.materials, contact_capsule_radius=0.0)
-    assert len(SimulatorBase._obstacles(assemble(dataclasses.replace(sc, materials=off)))) \
-        == len(bones)
+    assert len(contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
+                                  off)) == len(bones)
     with pytest.raises(InvalidValue, match=r"\[materials\] contact_capsule_joint = 'elbow' "
                        r"names no joint of the myoleg anatomy"):
         parse_scene({"name": "capsule", "anatomy": {"source": "myoleg"},

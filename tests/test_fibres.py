@@ -277,7 +277,7 @@ def test_without_the_constraint_the_volumes_drift():
 
 
 def test_hill_parameters_come_from_the_table():
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     from hybrid.scene import load_scene
     sm = assemble(load_scene("knee_flexion_drawn"))  # the drawn table's Rajagopal/Ward values
     m = sm.muscles
@@ -335,7 +335,7 @@ def test_rest_fibre_length_from_the_table(tmp_path):
     import json
     from hybrid.anatomy import parse_table
     from hybrid.anatomy.phantom import phantom_paths
-    from hybrid.assembly import hill_parameters
+    from hybrid.build import hill_parameters
     data = json.loads(phantom_paths()[1].read_text())
     row = next(r for r in data["tissues"] if r["name"] == "biceps_femoris_short")
     row["rest_fibre_length_norm"] = 1.2
@@ -345,7 +345,7 @@ def test_rest_fibre_length_from_the_table(tmp_path):
     with pytest.raises(ValueError, match="rest_fibre_length_norm"):
         parse_table(data)
     from hybrid.scene import load_scene
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     sm = assemble(load_scene("knee_flexion_drawn"))  # on the drawn phantom's table
     m = sm.muscles
     assert (m.hill.norm_rest == 1.0).all()
@@ -399,7 +399,7 @@ def test_compiled_path_fibre_force_and_slot_forces_agree_with_numpy():
     act = rng.uniform(0.0, 1.0, n)
     for a, b in zip(hill.evaluate(act, length, rate, "numba"), hill.evaluate(act, length, rate)):
         np.testing.assert_allclose(a, b, rtol=1e-13, atol=0)
-    for sf in (m._slot_forces, sim._fat_slot_forces):
+    for sf in (m._slot_forces, sim.sm.fat_slot_forces):
         got_f = sf(st.vert_pos, st.cell_rot, sim.control.slot_rest)
         kernels, sf._kernels = sf._kernels, None
         try:

@@ -204,7 +204,7 @@ def test_fast_activation_dynamics_reproduce_the_schedule(tmp_path):
     (and the step, 0.01 ms: a held excitation lags by half a step) shrink, the
     rest lengths converge to the schedule's (eq. 4's rate), about tenfold per
     tenfold in the time constants."""
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     from hybrid.muscles.hill import ActivationDynamics
     import dataclasses
     sc = load_scene("single_muscle")  # eq. (4)'s rest lengths: the paper's model

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from hybrid.assembly import assemble
+from hybrid.build import assemble
 from hybrid.coupling import HybridSimulator
 from hybrid.muscles import Activation, Contraction
 from hybrid.pure import PureSimulator
@@ -257,7 +257,7 @@ def test_numpy_and_numba_backends_run_the_same_knee():
 
 
 def assemble_check(sc):
-    from hybrid.assembly import check_time_step
+    from hybrid.build import check_time_step
     check_time_step(assemble(sc))
 
 

@@ -296,7 +296,7 @@ def test_the_knee_scene_runs_on_it():
 def test_its_free_ends_need_the_hill_model():
     import dataclasses
 
-    from hybrid.assembly import assemble
+    from hybrid.build import assemble
     from hybrid.scene import load_scene
     sc = load_scene("knee_flexion")
     paper = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
@@ -408,17 +408,18 @@ def test_a_motion_on_a_joint_the_skeleton_lacks_is_refused():
     naming the motion."""
     import dataclasses
 
-    from hybrid.assembly import _coupled_motions, assemble
+    from hybrid.build import assemble
+    from hybrid.build.joints import coupled_motions
     from hybrid.scene import load_scene
     from hybrid.skeleton import BONE_BODY as bone_body
     sm = assemble(load_scene("knee_flexion"))
     table = sm.tissue.table
     bidx = {n: i for i, n in enumerate(sm.body_names)}
-    names, motions = _coupled_motions(table, sm.body_defs, sm.hinges, bone_body, bidx)
+    names, motions = coupled_motions(table, sm.body_defs, sm.hinges, bone_body, bidx)
     assert names == list(table.coupled_motions) and {m[1] for m in motions} == {0}
-    welded = _coupled_motions(table, sm.body_defs, [], bone_body, bidx)[1]
+    welded = coupled_motions(table, sm.body_defs, [], bone_body, bidx)[1]
     assert {m[1] for m in welded} == {-1}
     elbow = dataclasses.replace(table.coupled_motions["knee_tibia"], joint="elbow")
     bad = dataclasses.replace(table, coupled_motions={"knee_tibia": elbow})
     with pytest.raises(ValueError, match="coupled_motions knee_tibia: joint 'elbow'"):
-        _coupled_motions(bad, sm.body_defs, sm.hinges, bone_body, bidx)
+        coupled_motions(bad, sm.body_defs, sm.hinges, bone_body, bidx)

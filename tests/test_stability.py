@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import column_model
-from hybrid.assembly import assemble, check_time_step
+from hybrid.build import assemble, check_time_step
 from hybrid.elastic import (
     CellModelBuilder, DivergenceError, elastic_energy, kinetic_energy, make_control,
     make_integrator, make_state, stable_dt,

@@ -44,7 +44,7 @@ SPLIT_MUSCLES = {"adductor_magnus": ("addmagDist_r", "addmagIsch_r", "addmagMid_
 #: the specific tension MyoLeg's bellies are sized by, Pa: 60 N/cm^2, Rajagopal
 #: 2016's (REFERENCE_DATA.md); a muscle's volume target is F0 L_opt / this. (The
 #: force a muscle without a tabulated F0 gets is another constant, PCSA times
-#: :data:`hybrid.assembly.SPECIFIC_TENSION`, Arnold 2010's 61 N/cm^2.)
+#: :data:`hybrid.build.SPECIFIC_TENSION`, Arnold 2010's 61 N/cm^2.)
 SIZING_SPECIFIC_TENSION = 6e5
 #: MyoLeg's body whose origin is its knee, and its knee coordinate
 KNEE_BODY, KNEE_JOINT = "tibia_r", "knee_angle_r"

@@ -1,11 +1,11 @@
 """Where a scene's anatomy comes from: one registry, :data:`SOURCES`.
 
-A source (``[anatomy] source`` in a scene) gives what the assembly needs of
+A source (``[anatomy] source`` in a scene) gives what the builders (:mod:`hybrid.build`) need of
 an anatomy and nothing about any other: its tissue table and tissue model
 (from slice images), its landmarks (joint centres) and joint axes, the
 joints its skeleton has with their default ranges, and the skeleton itself
 (bodies, which bone rides on which body, the segment each free vertex moves
-with, the inertia split between bones and soft tissue). The assembly asks
+with, the inertia split between bones and soft tissue). The builders ask
 the source; it never branches on the source's name.
 
 * ``phantom``: the drawn leg (:mod:`hybrid.anatomy.phantom`);
@@ -47,7 +47,7 @@ class Skeleton:
 
 
 class AnatomySource(abc.ABC):
-    """What a scene's anatomy gives the assembly (module docstring)."""
+    """What a scene's anatomy gives the builders (module docstring)."""
 
     #: joint name -> default range, degrees (the joints the skeleton can move)
     joints: dict

@@ -90,6 +90,8 @@ class Integrator(abc.ABC):
     """
 
     name = "base"
+    #: a multirate step (stiff cells subcycled): its time step is checked part by part
+    multirate = False
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
@@ -359,7 +361,7 @@ class MultirateSymplectic(SymplecticEuler):
     it is exactly :class:`SymplecticEuler`. The soft part must satisfy
     ``w_soft dt < 2``, the stiff part ``w_stiff h < 2``
     (:func:`hybrid.elastic.partition.stiff_cells` picks the stiff cells
-    from their own frequency; ``hybrid.assembly.check_time_step`` checks both
+    from their own frequency; ``hybrid.build.check_time_step`` checks both
     limits with exact eigenvalues). The price of the speed: the soft forces
     on the stiff cells' vertices are held over the step (an O(dt) splitting
     error of the same order as the scheme's own), and as for every impulse
@@ -377,6 +379,7 @@ class MultirateSymplectic(SymplecticEuler):
     """
 
     name = "symplectic"
+    multirate = True
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,
                  rotation_iterations: int = 2, check: DivergenceCheck | None = DivergenceCheck(),
@@ -641,7 +644,7 @@ class CompiledSymplectic(MultirateSymplectic):
     with no stiff part (which is exactly symplectic Euler). It checks and
     reports its step as the uniform scheme does."""
 
-    frequencies = None  # the build check treats it as the uniform step
+    multirate = False  # no stiff part: the build check treats it as the uniform step
     _remedy = None
 
     def __init__(self, model: CellModel, dt: float, damping: float = 0.0,

@@ -155,7 +155,7 @@ def stiff_cells(model: CellModel, dt: float, threshold: float = STIFF_THRESHOLD,
     2 left an adductor cell at 1.97 in the soft part, and the run diverged at
     large flexion (0.47 s) although the exact check at rest passed; 1.5 keeps
     a 25 % margin and runs the whole scene. The exact highest modes of both
-    parts are checked before a run (``hybrid.assembly.check_time_step``). On
+    parts are checked before a run (``hybrid.build.check_time_step``). On
     the paper-model knee at dt = 1 ms the threshold picks exactly the 58 cells of
     the four contracting hamstrings (bounds 4,800-12,100 rad/s; every other
     cell is below 1,200), the ring 96 more: 154 stiff cells.

@@ -74,7 +74,7 @@ class MuscleSet:
         cell_axis: ``(ncell, 3)`` unit long axis per cell.
         active: names of the contracting muscles.
         vert_body: ``(nvert,)`` body index of riding vertices, -1 for free ones.
-        hinges: the moving joints (:class:`hybrid.assembly.Hinge`: ``distal``,
+        hinges: the moving joints (:class:`hybrid.build.Hinge`: ``distal``,
             bodies each moves; ``point``/``axis``, its line at the reference pose).
         muscle_bodies: ``(nmuscle, 2)`` body of each muscle's origin and
             insertion (-1: unknown), to split its two sides.

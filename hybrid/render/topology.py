@@ -80,7 +80,7 @@ def from_results(f) -> Topology:
 
 
 def from_scene_model(sm) -> Topology:
-    """Topology of a simulator's :class:`~hybrid.assembly.SceneModel`."""
+    """Topology of a simulator's :class:`~hybrid.build.SceneModel`."""
     from ..skeleton.leg import BONE_BODY
     cm = sm.cell
     names = sm.muscles.names

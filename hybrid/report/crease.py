@@ -107,13 +107,14 @@ def probe(sim, section_x: float | None = None) -> dict:
     ``section_x``, m from the first joint's point, also ``section``: the skin's
     and the posed bones' cut by that sagittal plane, :func:`_cut`)."""
     from ..anatomy.tissue import SKIN
-    from ..simulation import SimulatorBase
+    from ..build import contacts
     sm, pos = sim.sm, sim.state.vert_pos
     skin = np.flatnonzero((sm.tissue.vert_class[sm.vert_index] & SKIN) > 0)
     mat = dataclasses.replace(sm.scene.materials, tissue_contact=True,
                               contact_exclude=PROBE_EXCLUDE)
-    contact = SimulatorBase._tissue_contact(
-        dataclasses.replace(sm, scene=dataclasses.replace(sm.scene, materials=mat)))
+    sim_settings = sm.scene.simulation
+    contact = contacts.tissue_contact(sm.cell, sm.cell_kind, mat,
+                                      sim_settings.dt / sim_settings.substeps, sim_settings.backend)
     in_skin = contact.penetration(pos)
     m = sm.muscles
     in_muscle = np.zeros(len(skin))
@@ -126,7 +127,7 @@ def probe(sim, section_x: float | None = None) -> dict:
     in_bone = np.zeros(len(skin))
     bone_cut = []
     x0 = None if section_x is None else float(sm.hinge.point[0]) + section_x
-    for b, name in SimulatorBase._bone_meshes(sm):  # a handful of bones
+    for b, name in contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes):  # a few
         mesh = sm.tissue.bone_meshes[name]
         v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
         in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
@@ -134,7 +135,8 @@ def probe(sim, section_x: float | None = None) -> dict:
             bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     capsule_cut = []  # the bones' contact's other obstacles (the joint's capsule)
     if x0 is not None and sm.scene.materials.contact_bones:
-        for b, mesh in SimulatorBase._obstacles(sm)[len(bone_cut):]:
+        for b, mesh in contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
+                                          sm.scene.materials)[len(bone_cut):]:
             v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
             capsule_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     j = sm.cell.volumes(pos) / sm.cell.cell_volume

@@ -176,7 +176,7 @@ def _paper_extrapolation(scene: str, rows: list[dict], best: dict) -> dict:
     """The paper's scheme is refused or diverges at every step tried; what it
     would cost at its predicted stable step, from the measured cost of one
     explicit step (the symplectic runs'), and how much faster the best run is."""
-    from ..assembly import assemble
+    from ..build import assemble
     from ..elastic import stable_dt
     from ..scene import load_scene
     sc = load_scene(scene)

@@ -47,7 +47,7 @@ def cell_spec(scene: str, integrator: str, k: float, dt: float, steps: int) -> R
 
 
 def predicted_limit(scene: str, integrator: str, k: float) -> float:
-    from ..assembly import assemble
+    from ..build import assemble
     from ..elastic import stable_dt
     sm = assemble(build_scene(cell_spec(scene, integrator, k, 1e-3, 1)))
     return stable_dt(sm.cell, integrator, 0.0, exact=True)
