@@ -26,6 +26,7 @@ import typing
 import numpy as np
 
 from . import kernels
+from .kernels.bundles import FieldCandidates, FieldGrids, FieldPairs
 from .geometry import closest_on_triangles, solid_angles
 
 
@@ -628,6 +629,7 @@ class FieldContact:
         #: per field, the bound on its change over a move's L1 norm
         #: (:attr:`~hybrid.elastic.distance.DistanceField.slope`)
         self._slope = np.array([f.slope for f in self.fields], float)
+        self._grids = FieldGrids(self._values, self._grid, self._shape, self._offset, self._slope)
         # every pair's last reading of its field (numba): where, in the field's
         # frame, and what (NaN: none yet)
         self._pair_ref_y = np.zeros((len(self.verts), nf, 3))
@@ -698,9 +700,9 @@ class FieldContact:
         # the projection's pairs: those of the list now within SLACK
         if self.backend == "numba":
             b = self._cut
-            k = kernels.field_cut(pos, *self._listed, self.pose, self._values, self._grid,
-                                  self._shape, self._offset, self.SLACK, self._ref_y,
-                                  self._ref_phi, self._slope, *b)
+            k = kernels.field_cut(pos, FieldPairs(*self._listed, self._ref_y, self._ref_phi),
+                                  self._grids, self.pose, self.SLACK, FieldPairs(*b[:5]), b[5],
+                                  b[6])
             # views of the list's buffers (:attr:`reaction` is one: copy it to keep it)
             self.pair_v, self.pair_f, self.pair_d = b[0][:k], b[1][:k], b[2][:k]
             self._sweep_ref = (b[3][:k], b[4][:k])  # which the sweeps go on updating
@@ -722,10 +724,11 @@ class FieldContact:
         gap, local = np.empty((nc, nf)), np.empty((nc, nf, 3))
         if self.backend == "numba":
             listed, min_gap = np.empty((nc, nf), np.bool_), np.empty(nc)
+            cands = FieldCandidates(self.verts, self.free, self.keep, self._clearance,
+                                    float(self.SLACK), float(self.MARGIN))
             lv, lf, ld, self._ref_y, self._ref_phi = kernels.field_gaps(
-                pos, self.verts, self.free, self.keep, self.pose, self._values, self._grid,
-                self._shape, self._offset, self._clearance, self.SLACK, self.MARGIN, self._slope,
-                self._pair_ref_y, self._pair_ref_phi, gap, local, listed, min_gap)
+                pos, cands, self._grids, self.pose, self._pair_ref_y, self._pair_ref_phi, gap,
+                local, listed, min_gap)
             #: the list: its pairs' vertices, fields and keeping distances; and
             #: (``_ref_y``, ``_ref_phi``) each one's last reading, where (field
             #: frame) and what (NaN: none, outside the grid): with the field's
@@ -780,11 +783,9 @@ class FieldContact:
         gets each move's ``n dl`` (kg m), :attr:`reaction` its opposite."""
         stat = np.array([0.0, -np.inf])
         if self.backend == "numba":
-            kernels.project_fields(vert_pos, inv_mass, self.pair_v, self.pair_f, self.pose,
-                                   self._values, self._grid, self._shape, self._offset,
-                                   self.pair_d, self.compliance, self._lam, self._count,
-                                   self._scratch, impulse, self.reaction, stat, *self._sweep_ref,
-                                   self._slope)
+            kernels.project_fields(vert_pos, inv_mass, self._pairs(), self._grids, self.pose,
+                                   self.compliance, self._lam, self._count, self._scratch,
+                                   impulse, self.reaction, stat)
         else:
             self._sweep_numpy(vert_pos, inv_mass, impulse, stat)
         self.touching, self.deepest = int(stat[0]), float(stat[1])
@@ -797,9 +798,12 @@ class FieldContact:
         runs them (numba backend; after :meth:`begin`): what :meth:`sweep`
         passes its kernel, the last sweep's counts left for :meth:`took_sweeps`."""
         self._stat = np.array([0.0, -np.inf])
-        return (self.pair_v, self.pair_f, self.pose, self._values, self._grid, self._shape,
-                self._offset, self.pair_d, float(self.compliance), self._lam, self._count,
-                self._scratch, self.reaction, self._stat, *self._sweep_ref, self._slope)
+        return (self._pairs(), self._grids, self.pose, float(self.compliance), self._lam,
+                self._count, self._scratch, self.reaction, self._stat)
+
+    def _pairs(self):
+        """The projection's pairs as the kernels take them (numba; after :meth:`begin`)."""
+        return FieldPairs(self.pair_v, self.pair_f, self.pair_d, *self._sweep_ref)
 
     def took_sweeps(self) -> None:
         """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import kernels
+from .kernels.bundles import cell_arrays
 from .model import CellModel
 from .rotation import refine_rotations_t
 
@@ -102,7 +103,8 @@ class ForceEvaluator:
         #: every cell's boundary triangles paired, for the compiled volume term
         #: (:func:`~hybrid.elastic.kernels.local_quads`)
         self.local_quads = kernels.local_quads(model)
-        self._quad_local, self._quad_adr = self.local_quads
+        #: the model's arrays as the kernels take them
+        self.cell_arrays = cell_arrays(model, self.local_quads)
         self._cells = np.arange(model.ncell)
         self.volume = None
 
@@ -114,11 +116,9 @@ class ForceEvaluator:
         rot = np.empty((3, 3, m.ncell))
         cov = np.empty((3, 3, m.ncell))
         # a blown-up state overflows quietly; the step's divergence check names it
-        kernels.cell_forces(np.ascontiguousarray(vert_pos, dtype=float), self._cells, m.slot_vert,
-                            m.cell_adr, m.cell_nvert, m.cell_k,
-                            np.ascontiguousarray(slot_rest, dtype=float),
+        kernels.cell_forces(np.ascontiguousarray(vert_pos, dtype=float), self._cells,
+                            self.cell_arrays, np.ascontiguousarray(slot_rest, dtype=float),
                             np.ascontiguousarray(cell_rot, dtype=float), int(rotation_iterations),
-                            self._quad_local, self._quad_adr, m.cell_kvol, m.cell_volume,
                             bool(goal_only), force, rot, cov)
         return CellForces(force, rot, cov)
 

@@ -62,6 +62,7 @@ from .contact import CylinderContact
 from .diagnostics import DivergenceCheck, DivergenceError, check_step, stiffness_matrix
 from .forces import ForceEvaluator
 from .kernels import resolve_backend
+from .kernels.bundles import AnchorSplit, CylinderSplit, MultirateParts, StepInputs, StepState
 from .model import CellModel
 from .partition import stiff_cells, submodel
 from .state import Control, State
@@ -448,7 +449,7 @@ class MultirateSymplectic(SymplecticEuler):
             self._kernel = self._kernel_inputs()
 
     def _kernel_inputs(self) -> dict:
-        """The static arrays of the compiled step (whole-model vertex and cell ids)."""
+        """The compiled step's static bundles (whole-model vertex and cell ids)."""
         m, a, c = self.model, self.anchors, self.contact
         stiff_cand = self._stiff_cand_mask
 
@@ -463,27 +464,27 @@ class MultirateSymplectic(SymplecticEuler):
             raise ValueError("the numba backend handles cylinder contacts only; use "
                              "backend = 'numpy' for another kind of contact")
         sa, fa = groups(self._soft_anchor), groups(self._stiff_anchor)
-        quad_local, quad_adr = self._eval.local_quads  # the whole model's, built once
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
         return dict(
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
             no_damping_vel=np.zeros((m.nvert, 3)),
-            quad_local=quad_local, quad_adr=quad_adr,
-            cell_kvol=m.cell_kvol, cell_v0=m.cell_volume,
-            soft_cell_ids=self.soft_part.cells, stiff_cell_ids=self.stiff_part.cells, stiff_verts=self.stiff_part.verts,
-            drift_verts=self._drift, kin=self.stiff_part.verts[self.stiff_part.model.kin_vert],
-            sa_adr=sa[0], sa_vert=sa[1], sa_k=sa[2], fa_adr=fa[0], fa_vert=fa[1], fa_k=fa[2],
-            sc_verts=empty_i if c is None else c.verts[~stiff_cand],
-            sc_k=empty_f if c is None else c.k[~stiff_cand],
-            fc_verts=empty_i if c is None else c.verts[stiff_cand],
-            fc_k=empty_f if c is None else c.k[stiff_cand],
-            c_point=np.zeros(3) if c is None else c.point,
-            c_axis=np.array([1.0, 0.0, 0.0]) if c is None else c.axis,
-            c_radius=0.0 if c is None else c.radius,
-            c_half=0.0 if c is None else c.half_length)
+            cells=self._eval.cell_arrays,  # the whole model's, built once
+            parts=MultirateParts(self.stiff_substeps, self.soft_part.cells, self.stiff_part.cells,
+                                 self.stiff_part.verts, self._drift,
+                                 self.stiff_part.verts[self.stiff_part.model.kin_vert],
+                                 self._stiff_kin),
+            anchors=AnchorSplit(self._soft_anchor, *sa, self._stiff_anchor, *fa),
+            cylinder=CylinderSplit(
+                self._soft_cand, empty_i if c is None else c.verts[~stiff_cand],
+                empty_f if c is None else c.k[~stiff_cand],
+                self._stiff_cand, empty_i if c is None else c.verts[stiff_cand],
+                empty_f if c is None else c.k[stiff_cand],
+                np.zeros(3) if c is None else c.point,
+                np.array([1.0, 0.0, 0.0]) if c is None else c.axis,
+                0.0 if c is None else float(c.radius), 0.0 if c is None else float(c.half_length)))
 
     def _step_numba(self, state: State, control: Control) -> None:
-        k, m = self._kernel, self.model
+        k = self._kernel
         old = state.vert_pos.copy()
         na = 0 if self.anchors is None else self.anchors.n
         target, tvel = k["no_target"], k["no_target"]
@@ -496,22 +497,16 @@ class MultirateSymplectic(SymplecticEuler):
         anchor_out = np.empty((na, 3))
         contact_out = np.empty((0 if self.contact is None else len(self.contact.verts), 3))
         force = np.empty_like(old)
-        kernels.multirate_step(
-            state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force, k["inv_mass"],
-            self._gravity, np.ascontiguousarray(control.vert_force, dtype=float), self.damping,
-            k["no_damping_vel"] if control.damping_vel is None else
-            np.ascontiguousarray(control.damping_vel, dtype=float),
-            self.dt, self.stiff_substeps, self.rotation_iterations, m.slot_vert, m.cell_adr,
-            m.cell_nvert, m.cell_k, np.ascontiguousarray(control.slot_rest, dtype=float),
-            k["quad_local"], k["quad_adr"], m.cell_kvol, m.cell_volume, k["soft_cell_ids"],
-            k["stiff_cell_ids"], k["stiff_verts"], k["drift_verts"], k["kin"], self._stiff_kin,
+        inputs = StepInputs(
+            k["inv_mass"], self._gravity, np.ascontiguousarray(control.vert_force, dtype=float),
+            float(self.damping), k["no_damping_vel"] if control.damping_vel is None else
+            np.ascontiguousarray(control.damping_vel, dtype=float), float(self.dt),
+            int(self.rotation_iterations), np.ascontiguousarray(control.slot_rest, dtype=float),
             np.ascontiguousarray(control.kin_pos, dtype=float),
-            np.ascontiguousarray(control.kin_vel, dtype=float),
-            self._soft_anchor, k["sa_adr"], k["sa_vert"], k["sa_k"],
-            self._stiff_anchor, k["fa_adr"], k["fa_vert"], k["fa_k"], target, tvel,
-            self._soft_cand, k["sc_verts"], k["sc_k"], self._stiff_cand, k["fc_verts"],
-            k["fc_k"], k["c_point"], k["c_axis"], k["c_radius"], k["c_half"],
-            anchor_out, contact_out)
+            np.ascontiguousarray(control.kin_vel, dtype=float), target, tvel)
+        kernels.multirate_step(
+            StepState(state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force), inputs,
+            k["cells"], k["parts"], k["anchors"], k["cylinder"], anchor_out, contact_out)
         self._last_cov = self._cov
         if na:
             state.anchor_force = anchor_out

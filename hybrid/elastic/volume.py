@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import kernels
+from .kernels.bundles import VolumeCells, cell_arrays
 from .model import CellModel
 
 
@@ -219,7 +220,7 @@ class VolumeConstraint:
         self.inv_mass = model.vert_inv_mass
         # the cells' boundary triangles (the numpy sweep's), and paired (the compiled one's)
         self._tri_local, self._tri_adr = kernels.local_triangles(model)
-        self._quad_local, self._quad_adr = kernels.local_quads(model)
+        self._cell_arrays = cell_arrays(model, kernels.local_quads(model))
         # stages: runs of sweeps over the same cells (those with count > k), each
         # with its cells and rest volumes (numba) and its colours' gathers (numpy)
         self._stages = []
@@ -232,6 +233,9 @@ class VolumeConstraint:
             self._stages.append(dict(
                 rows=rows, sweeps=1, cells=np.ascontiguousarray(self.cells[rows]),
                 v0=np.ascontiguousarray(self.v0[rows]),
+                sweep=VolumeCells(np.ascontiguousarray(self.cells[rows]),
+                                  np.ascontiguousarray(self.v0[rows]), self.tol, self.omega,
+                                  RELAX_BELOW),
                 colours=[self._colour_arrays(self.cells[rows[col == c]], rows[col == c])
                          for c in np.unique(col)]))
 
@@ -329,10 +333,8 @@ class VolumeConstraint:
         if not slots:
             return False
         args = {slot: c.kernel_args() for slot, c in zip(slots, touch)}
-        m = self.model
-        kernels.project_stage(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
-                              m.cell_nvert, self._quad_local, self._quad_adr, stage["v0"], self.tol,
-                              stage["sweeps"], impulse, self.omega, RELAX_BELOW,
+        kernels.project_stage(vert_pos, self.inv_mass, self._cell_arrays, stage["sweep"],
+                              stage["sweeps"], impulse,
                               args.get("triangles") or kernels.idle_triangle_args(),
                               args.get("fields") or kernels.idle_field_args(),
                               slots[0] == "triangles")
@@ -341,10 +343,8 @@ class VolumeConstraint:
         return True
 
     def _sweep_numba(self, vert_pos, impulse, stage: dict, sweeps: int) -> None:
-        m = self.model
-        kernels.project_volumes(vert_pos, self.inv_mass, stage["cells"], m.slot_vert, m.cell_adr,
-                                m.cell_nvert, self._quad_local, self._quad_adr, stage["v0"],
-                                self.tol, sweeps, impulse, self.omega, RELAX_BELOW)
+        kernels.project_volumes(vert_pos, self.inv_mass, self._cell_arrays, stage["sweep"],
+                                sweeps, impulse)
 
     @staticmethod
     def _sweep_colour(pos, impulse, tol, omega, verts, owner, n, corner, tri_owner, gather, w, v0,

@@ -88,9 +88,10 @@ def _volume_gradient(loc, n, quad_local, q0, q1, grad):
     return six
 
 
-def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot, iterations,
-                 quad_local, quad_adr, cell_kvol, cell_v0, goal_only, force, rot_out, cov_out):
-    """Forces of the cells ``cells`` (ids), added to ``force (nvert, 3)``; their
+def _cell_forces(pos, cells, model, slot_rest, rot, iterations, goal_only, force, rot_out,
+                 cov_out):
+    """Forces of the cells ``cells`` (ids) of ``model`` (a
+    :class:`~.bundles.CellArrays`), added to ``force (nvert, 3)``; their
     rotations (warm-started from ``rot``) and covariances into ``rot_out`` and
     ``cov_out`` (all ``(3, 3, ncell)``; ``rot_out`` may be ``rot``). The volume
     term's boundary of cell ``c`` is rows ``quad_adr[c]:quad_adr[c+1]`` of
@@ -100,6 +101,10 @@ def _cell_forces(pos, cells, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
     ``goal_only``: the force is ``sum k Q R0_i`` (the implicit integrator's
     local step) plus the volume term, as in the numpy backend.
     """
+    slot_vert, cell_adr, cell_nvert, cell_k = (model.slot_vert, model.cell_adr, model.cell_nvert,
+                                               model.cell_k)
+    quad_local, quad_adr, cell_kvol, cell_v0 = (model.quad_local, model.quad_adr, model.cell_kvol,
+                                                model.cell_v0)
     q = np.empty((3, 3))
     a = np.empty((3, 3))
     r = np.empty((3, 3))

@@ -60,10 +60,10 @@ def _moved_bound(y, r0, r1, r2, slope):
     return slope * m * (1.0 + 1e-9) + 1e-15
 
 
-def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
-                    compliance, lam, count, scratch, impulse, reaction, stat, ref_y, ref_phi,
-                    slope):
+def _project_fields(pos, inv_mass, pairs, grids, pose, compliance, lam, count, scratch, impulse,
+                    reaction, stat):
     """One Jacobi sweep of :class:`hybrid.elastic.contact.FieldContact`'s pairs
+    (``pairs``, :class:`~.bundles.FieldPairs`, on ``grids``, :class:`~.bundles.FieldGrids`)
     (the numpy reference's formulas and order): each violating pair's ``dl``
     and unit normal from the sweep's start positions into ``scratch (npair,
     4)``, divided by its vertex's count of violating pairs, then applied (the
@@ -73,6 +73,9 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
     deepest ``-phi``). A pair whose last reading (``ref_phi`` at ``ref_y``)
     less :func:`_moved_bound` stays at or beyond ``pair_d`` cannot violate and
     is not read (the same outcome as reading it); a read updates them."""
+    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs.v, pairs.f, pairs.d, pairs.ref_y, pairs.ref_phi
+    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
+                                          grids.slope)
     npair = pair_v.shape[0]
     s = np.empty(4)
     y = np.empty(3)
@@ -121,9 +124,9 @@ def _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, of
         count[pair_v[hit[k]]] = 0
 
 
-def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clearance, slack,
-                margin, slope, ref_y, ref_phi, gap, local, listed, min_gap):
-    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s list, made anew:
+def _field_gaps(pos, cands, grids, pose, ref_y, ref_phi, gap, local, listed, min_gap):
+    """:meth:`hybrid.elastic.contact.FieldContact.begin`'s list of ``cands``
+    (:class:`~.bundles.FieldCandidates`) on ``grids``, made anew:
     ``gap (ncand, nfield)`` a lower bound on each pair's ``phi - keep -
     slack`` (``phi`` read where the candidate lies inside the field's grid,
     else the field's ``clearance``; ``inf`` where the pair is not ``free``),
@@ -136,6 +139,10 @@ def _field_gaps(pos, verts, free, keep, pose, values, grid, shape, offset, clear
     without one (most of the pairs: the fat moves little in its bones'
     frames); a read updates them. Returns the list: ``(vertices, fields, keeping
     distances, last readings' places, their phi)``, field by field."""
+    verts, free, keep, clearance = cands.verts, cands.free, cands.keep, cands.clearance
+    slack, margin = cands.slack, cands.margin
+    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
+                                          grids.slope)
     nf, nc = free.shape[1], verts.shape[0]
     y = np.empty(3)
     s = np.empty(4)
@@ -228,16 +235,19 @@ def _pose_ahead(rot, origin, omega, vel, bodies, ahead, rest_origin, pose):
             pose[f, 3, i] = t
 
 
-def _field_cut(pos, pair_v, pair_f, pair_d, pose, values, grid, shape, offset, slack, ref_y,
-               ref_phi, slope, cut_v, cut_f, cut_d, cut_y, cut_phi, lam, reaction):
-    """The pairs :meth:`hybrid.elastic.contact.FieldContact.begin` cuts from its
+def _field_cut(pos, pairs, grids, pose, slack, cut, lam, reaction):
+    """The pairs (of ``pairs``, :class:`~.bundles.FieldPairs`, on ``grids``)
+    :meth:`hybrid.elastic.contact.FieldContact.begin` cuts from its
     list for a projection's sweeps, those whose vertex lies less than ``slack``
     farther out than ``pair_d`` (``phi < pair_d + slack``; the field clamped to
-    its grid), in list order into ``cut_v``, ``cut_f``, ``cut_d`` and their
-    last readings into ``cut_y``, ``cut_phi`` (their ``lam`` and ``reaction``
-    zeroed); returns how many. Where a pair's last reading (``ref_phi`` at
+    its grid), in list order into ``cut`` (a :class:`~.bundles.FieldPairs`
+    of buffers; their ``lam`` and ``reaction`` zeroed); returns how many. Where a pair's last reading (``ref_phi`` at
     ``ref_y``) and :func:`_moved_bound` decide it, it is not read; a read
     updates them."""
+    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs.v, pairs.f, pairs.d, pairs.ref_y, pairs.ref_phi
+    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
+                                          grids.slope)
+    cut_v, cut_f, cut_d, cut_y, cut_phi = cut.v, cut.f, cut.d, cut.ref_y, cut.ref_phi
     y = np.empty(3)
     s = np.empty(4)
     k = 0

@@ -10,16 +10,12 @@ from .cells import _cell_forces_jit
 from .jit import jit
 
 
-def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, damping,
-                    damping_vel, h,
-                    substeps, iterations, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                    quad_local, quad_adr, cell_kvol, cell_v0, soft_cell_ids, stiff_cell_ids, stiff_verts,
-                    drift_verts, kin, kin_row, kin_end, kin_vel,
-                    sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k, target, tvel,
-                    sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius,
-                    c_half, anchor_out, contact_out):
+def _multirate_step(st, inp, cells, parts, anchors, cyl, anchor_out, contact_out):
     """One step of :class:`~hybrid.elastic.integrators.MultirateSymplectic`, in place on
-    the whole model's ``pos``/``vel (nvert, 3)``, ``rot``/``cov (3, 3, ncell)``.
+    the whole model's ``st`` (:class:`~.bundles.StepState`), from ``inp``
+    (:class:`~.bundles.StepInputs`), over ``cells`` (:class:`~.bundles.CellArrays`)
+    split by ``parts`` (:class:`~.bundles.MultirateParts`), with ``anchors``
+    and ``cyl`` (:class:`~.bundles.AnchorSplit`, :class:`~.bundles.CylinderSplit`).
 
     ``damping_vel (nvert, 3)``: the velocity the damping acts against (zeros:
     absolute damping). ``force`` gets the step's cell and anchor force per vertex (soft part at the
@@ -32,11 +28,23 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
     ``contact_out``. ``anchor_out``/``contact_out`` get the reactions on the
     anchors' targets and on the obstacle (stiff part: mean over the substeps).
     """
+    pos, vel, rot, cov, force = st.pos, st.vel, st.rot, st.cov, st.force
+    inv_mass, gravity, ext_force, damping = inp.inv_mass, inp.gravity, inp.ext_force, inp.damping
+    damping_vel, h, iterations, slot_rest = inp.damping_vel, inp.h, inp.iterations, inp.slot_rest
+    kin_end, kin_vel, target, tvel = inp.kin_end, inp.kin_vel, inp.target, inp.tvel
+    substeps, soft_cell_ids, stiff_cell_ids = parts.substeps, parts.soft_cells, parts.stiff_cells
+    stiff_verts, drift_verts, kin, kin_row = (parts.stiff_verts, parts.drift_verts, parts.kin,
+                                              parts.kin_row)
+    sa_ids, sa_adr, sa_vert, sa_k = anchors.s_ids, anchors.s_adr, anchors.s_vert, anchors.s_k
+    fa_ids, fa_adr, fa_vert, fa_k = anchors.f_ids, anchors.f_adr, anchors.f_vert, anchors.f_k
+    sc_ids, sc_verts, sc_k = cyl.s_ids, cyl.s_verts, cyl.s_k
+    fc_ids, fc_verts, fc_k = cyl.f_ids, cyl.f_verts, cyl.f_k
+    c_point, c_axis, c_radius, c_half = cyl.point, cyl.axis, cyl.radius, cyl.half
     nv = pos.shape[0]
     force[:] = 0.0
     # 1. kick by the soft part
-    _cell_forces_jit(pos, soft_cell_ids, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest, rot,
-                     iterations, quad_local, quad_adr, cell_kvol, cell_v0, False, force, rot, cov)
+    _cell_forces_jit(pos, soft_cell_ids, cells, slot_rest, rot, iterations, False, force, rot,
+                     cov)
     fa = np.empty((sa_ids.shape[0], 3))
     _anchor_forces(pos, sa_adr, sa_vert, sa_k, target, tvel, sa_ids, 0.0, force, fa)
     for a in range(sa_ids.shape[0]):
@@ -75,9 +83,8 @@ def _multirate_step(pos, vel, rot, cov, force, inv_mass, gravity, ext_force, dam
             stiff_force[v, 2] = 0.0
         # later substeps start from the rotation of the last one, 1/n of a step
         # old: one refinement pass is enough there
-        _cell_forces_jit(pos, stiff_cell_ids, slot_vert, cell_adr, cell_nvert, cell_k, slot_rest,
-                         rot, iterations if i == 0 else 1, quad_local, quad_adr, cell_kvol, cell_v0,
-                         False, stiff_force, rot, cov)
+        _cell_forces_jit(pos, stiff_cell_ids, cells, slot_rest, rot,
+                         iterations if i == 0 else 1, False, stiff_force, rot, cov)
         _anchor_forces(pos, fa_adr, fa_vert, fa_k, target, tvel, fa_ids, i * hs, stiff_force, fa)
         _cylinder_forces_jit(pos, fc_verts, fc_k, c_point, c_axis, c_radius, c_half, fc)
         for v in stiff_verts:

@@ -7,6 +7,7 @@ import numpy as np
 
 from .contacts import _project_contacts
 from .fields import _project_fields
+from .bundles import FieldGrids, FieldPairs
 from .jit import jit
 from .volume import _project_volumes
 
@@ -26,28 +27,26 @@ def _sweep_triangles(pos, inv_mass, args, impulse):
 def _sweep_fields(pos, inv_mass, args, impulse):
     """One :func:`_project_fields` sweep of a bone contact's ``args``
     (:meth:`hybrid.elastic.contact.FieldContact.kernel_args`), ``stat`` reset."""
-    pair_v, pair_f, pose, values, grid, shape, offset, pair_d, compliance, lam, count, \
-        scratch, reaction, stat, ref_y, ref_phi, slope = args
+    pairs, grids, pose, compliance, lam, count, scratch, reaction, stat = args
     stat[0] = 0.0
     stat[1] = -np.inf
-    _project_fields(pos, inv_mass, pair_v, pair_f, pose, values, grid, shape, offset, pair_d,
-                    compliance, lam, count, scratch, impulse, reaction, stat, ref_y, ref_phi,
-                    slope)
+    _project_fields(pos, inv_mass, pairs, grids, pose, compliance, lam, count, scratch, impulse,
+                    reaction, stat)
 
 
-def _project_stage(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local, quad_adr,
-                   v0, tol, sweeps, impulse, omega, relax_below, triangles, fields,
+def _project_stage(pos, inv_mass, model, sweep, sweeps, impulse, triangles, fields,
                    triangles_first):
     """A volume stage's ``sweeps`` with the contacts swept after each, in one
     call (what :meth:`hybrid.elastic.volume.VolumeConstraint.project` does
     call by call otherwise, the same operations in the same order, so the same
-    numbers): per sweep one :func:`_project_volumes` sweep of the cells, then
+    numbers): per sweep one :func:`_project_volumes` sweep of the cells
+    (``model``, ``sweep``: its :class:`~.bundles.CellArrays` and
+    :class:`~.bundles.VolumeCells`), then
     the tissue contact's (``triangles``) and the bone contact's (``fields``)
     sweep, in that order or, ``triangles_first`` false, the other (a contact
     with no pairs changes nothing)."""
     for _ in range(sweeps):
-        _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local,
-                         quad_adr, v0, tol, 1, impulse, omega, relax_below)
+        _project_volumes(pos, inv_mass, model, sweep, 1, impulse)
         if triangles_first:
             _sweep_triangles(pos, inv_mass, triangles, impulse)
             _sweep_fields(pos, inv_mass, fields, impulse)
@@ -72,10 +71,12 @@ _IDLE_TRIANGLES = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)
                    0.0, 0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
 
 
-_IDLE_FIELDS = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 4, 3)), np.zeros(0),
-                np.zeros((0, 4)), np.zeros((0, 3), np.int64), np.zeros(0, np.int64), np.zeros(0),
-                0.0, np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros((0, 3)),
-                np.zeros(2), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+_IDLE_FIELDS = (FieldPairs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                           np.zeros((0, 3)), np.zeros(0)),
+                FieldGrids(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 3), np.int64),
+                           np.zeros(0, np.int64), np.zeros(0)),
+                np.zeros((0, 4, 3)), 0.0, np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)),
+                np.zeros((0, 3)), np.zeros(2))
 
 
 # compiled (None without numba); a callee before its callers

@@ -9,10 +9,10 @@ from .cells import _gather_relative, _volume_gradient
 from .jit import jit
 
 
-def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad_local, quad_adr,
-                     v0, tol, iterations, impulse, omega, relax_below):
+def _project_volumes(pos, inv_mass, model, sweep, iterations, impulse):
     """Gauss-Seidel projection of the volume constraints ``V_c(x) = v0[j]`` of the
-    cells ``cells[j]``, in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
+    cells ``cells[j]`` of ``sweep`` (:class:`~.bundles.VolumeCells`) over
+    ``model`` (:class:`~.bundles.CellArrays`), in that order (:class:`hybrid.elastic.volume.VolumeConstraint`
     orders them by colour, so this is its numpy sweep to round-off). Each
     cell: ``dl = -(V - V0) / sum_i w_i |g_i|^2``, ``x_i += w_i g_i dl``
     (``g_i = dV/dx_i``, ``w_i = inv_mass[v]``, 0 on kinematic vertices);
@@ -23,6 +23,10 @@ def _project_volumes(pos, inv_mass, cells, slot_vert, cell_adr, cell_nvert, quad
     skipped (they would change nothing). ``omega``: the over-relaxation, ``dl`` times
     it (1: plain Gauss-Seidel), for cells within ``relax_below`` of their
     volume (relative; the others plain)."""
+    slot_vert, cell_adr, cell_nvert = model.slot_vert, model.cell_adr, model.cell_nvert
+    quad_local, quad_adr = model.quad_local, model.quad_adr
+    cells, v0, tol, omega, relax_below = (sweep.cells, sweep.v0, sweep.tol, sweep.omega,
+                                          sweep.relax_below)
     nmax = 1
     for j in range(cells.shape[0]):
         nmax = max(nmax, cell_nvert[cells[j]])
