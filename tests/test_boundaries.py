@@ -511,7 +511,7 @@ def _start(tmp_path, *extra):
         if proc.poll() is not None:
             pytest.fail(f"simulate ended early: {proc.communicate()}")
         time.sleep(0.1)
-    time.sleep(1.0)
+    time.sleep(3.0)  # the first steps taken, even on a loaded machine
     return proc
 
 

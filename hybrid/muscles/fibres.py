@@ -52,6 +52,7 @@ tension.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,15 +71,70 @@ THETA = 0.5
 SEGMENT_EPS = 0.2
 
 
-def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr,
-                     ring_vert, ring_w, move_w, g, u, soft, rate_ref, tension, damping, stiffness,
-                     h, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k, anchor_vel):
-    """:meth:`FibrePaths.implicit_step` compiled: the same equations, muscle by
+class FibreLayout(NamedTuple):
+    """The solved muscles' paths as :func:`implicit_kernel` takes them (module
+    docstring of :func:`_implicit_kernel`)."""
+
+    order: np.ndarray
+    node_adr: np.ndarray
+    nodes: np.ndarray
+    seg_adr: np.ndarray
+    seg_la: np.ndarray
+    seg_lb: np.ndarray
+    node_mass: np.ndarray
+    ring_adr: np.ndarray
+    ring_vert: np.ndarray
+    ring_w: np.ndarray
+    move_w: np.ndarray
+
+
+class FibreLoads(NamedTuple):
+    """A step's fibre forces per muscle: the path's rate at the step's start
+    ``rate_ref`` m/s, its ``tension`` N and its slopes ``damping`` N s/m and
+    ``stiffness`` N/m; the path's directions ``g`` per node, ``u`` and regularised
+    lengths ``soft`` per solved segment."""
+
+    g: np.ndarray
+    u: np.ndarray
+    soft: np.ndarray
+    rate_ref: np.ndarray
+    tension: np.ndarray
+    damping: np.ndarray
+    stiffness: np.ndarray
+
+
+class PathGraph(NamedTuple):
+    """The fibre paths' graph as :func:`geometry_kernel` takes it: the ring
+    (node from vertices) and the incidence (node from segments) in CSR, each
+    segment's ends and muscle, each node's muscle."""
+
+    ring_adr: np.ndarray
+    ring_vert: np.ndarray
+    ring_w: np.ndarray
+    inc_adr: np.ndarray
+    inc_seg: np.ndarray
+    inc_w: np.ndarray
+    seg_a: np.ndarray
+    seg_b: np.ndarray
+    seg_muscle: np.ndarray
+    node_muscle: np.ndarray
+
+
+def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k,
+                     anchor_vel):
+    """:meth:`FibrePaths.implicit_step` compiled (``layout``: a
+    :class:`FibreLayout`, ``loads``: a :class:`FibreLoads`): the same equations, muscle by
     muscle in ``order``; CSR layouts: a muscle's nodes ``nodes[node_adr[j]:
     node_adr[j+1]]``, its segments' local node numbers ``seg_la/lb[seg_adr[j]:
     ...]`` (with ``u``/``soft`` rows in the same layout), a node's vertices
     ``ring_vert[ring_adr[n]:ring_adr[n+1]]`` with weights ``ring_w`` (``move_w``:
     the velocity share of each, 0 on kinematic vertices)."""
+    order, node_adr, nodes, seg_adr = layout.order, layout.node_adr, layout.nodes, layout.seg_adr
+    seg_la, seg_lb, node_mass = layout.seg_la, layout.seg_lb, layout.node_mass
+    ring_adr, ring_vert, ring_w, move_w = (layout.ring_adr, layout.ring_vert, layout.ring_w,
+                                           layout.move_w)
+    g, u, soft, rate_ref = loads.g, loads.u, loads.soft, loads.rate_ref
+    tension, damping, stiffness = loads.tension, loads.damping, loads.stiffness
     for j in range(order.shape[0]):
         m = order[j]
         n0, n1 = node_adr[j], node_adr[j + 1]
@@ -168,10 +224,10 @@ def _implicit_kernel(order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass,
                         vert_pos[v, p] += h * dv
 
 
-def _geometry_kernel(ring_adr, ring_vert, ring_w, inc_adr, inc_seg, inc_w, seg_a, seg_b,
-                     seg_eps, seg_muscle, node_muscle, vert_pos, vert_vel, with_vel, node_pos,
-                     node_vel, u, soft, g, length, rate):
-    """:meth:`FibrePaths.geometry` (``seg_eps`` the regularisation) and
+def _geometry_kernel(graph, seg_eps, vert_pos, vert_vel, with_vel, node_pos, node_vel, u, soft,
+                     g, length, rate):
+    """:meth:`FibrePaths.geometry` over ``graph`` (a :class:`PathGraph`;
+    ``seg_eps`` the regularisation) and
     :meth:`FibrePaths.gradient` (``seg_eps`` zeros) compiled, its sparse
     products walking the same CSR rows in the same order (the numpy version's
     ``einsum`` may pair a row's three products otherwise: the same numbers to
@@ -181,6 +237,10 @@ def _geometry_kernel(ring_adr, ring_vert, ring_w, inc_adr, inc_seg, inc_w, seg_a
     their lengths, 1 where 0), ``g`` from the incidence's CSR rows, and per
     muscle (zeroed here) the path's ``length`` and, ``with_vel``, its ``rate``
     (``node_pos``/``node_vel`` come in zeroed)."""
+    ring_adr, ring_vert, ring_w = graph.ring_adr, graph.ring_vert, graph.ring_w
+    inc_adr, inc_seg, inc_w = graph.inc_adr, graph.inc_seg, graph.inc_w
+    seg_a, seg_b, seg_muscle, node_muscle = (graph.seg_a, graph.seg_b, graph.seg_muscle,
+                                             graph.node_muscle)
     nnode = ring_adr.shape[0] - 1
     for n in range(nnode):
         for e in range(ring_adr[n], ring_adr[n + 1]):
@@ -369,6 +429,10 @@ class FibrePaths:
             segs=cat("segs", np.int64), seg_la=cat("la", np.int64), seg_lb=cat("lb", np.int64),
             ring_adr=ring.indptr.astype(np.int64), ring_vert=ring.indices.astype(np.int64),
             ring_w=ring.data.astype(float), move_w=move_w)
+        kk = self._kernel
+        kk["layout"] = FibreLayout(kk["order"], kk["node_adr"], kk["nodes"], kk["seg_adr"],
+                                   kk["seg_la"], kk["seg_lb"], self.node_mass, kk["ring_adr"],
+                                   kk["ring_vert"], kk["ring_w"], kk["move_w"])
 
     def _segments(self, vert_pos):
         """``(node positions (nnode, 3), segment vectors (nseg, 3))``."""
@@ -403,9 +467,9 @@ class FibrePaths:
         pos, vel = np.zeros((nnode, 3)), np.zeros((nnode, 3))
         u, soft, g = np.empty((nseg, 3)), np.empty(nseg), np.empty((nnode, 3))
         length, rate = np.empty(self.nmuscle), np.empty(self.nmuscle)
-        geometry_kernel(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices, inc.data,
-                        self.seg_a, self.seg_b, eps, self.seg_muscle, self.node_muscle,
-                        np.ascontiguousarray(vert_pos, float),
+        graph = PathGraph(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices,
+                          inc.data, self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle)
+        geometry_kernel(graph, eps, np.ascontiguousarray(vert_pos, float),
                         np.ascontiguousarray(vert_vel if with_vel else vert_pos, float),
                         with_vel, pos, vel, u, soft, g, length, rate)
         return length, rate, dict(g=g, u=u, length=soft, pos=pos, vel=vel)
@@ -494,15 +558,12 @@ class FibrePaths:
             return extra_f, extra_t, rate1  # blown up: the step's divergence check names it
         if self.backend == "numba":
             kk = self._kernel
-            implicit_kernel(kk["order"], kk["node_adr"], kk["nodes"], kk["seg_adr"], kk["seg_la"],
-                            kk["seg_lb"], self.node_mass, kk["ring_adr"], kk["ring_vert"],
-                            kk["ring_w"], kk["move_w"], path["g"],
-                            np.ascontiguousarray(path["u"][kk["segs"]]),
-                            np.ascontiguousarray(path["length"][kk["segs"]]),
-                            np.asarray(rate_ref, float),
-                            np.asarray(tension, float), np.asarray(damping, float),
-                            np.asarray(stiffness, float), float(h), vert_pos, vert_vel,
-                            extra_f, extra_t, rate1, anchor_k, anchor_vel)
+            loads = FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),
+                               np.ascontiguousarray(path["length"][kk["segs"]]),
+                               np.asarray(rate_ref, float), np.asarray(tension, float),
+                               np.asarray(damping, float), np.asarray(stiffness, float))
+            implicit_kernel(kk["layout"], loads, float(h), vert_pos, vert_vel, extra_f, extra_t,
+                            rate1, anchor_k, anchor_vel)
             return extra_f, extra_t, rate1
         with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is skipped below
             self._implicit_numpy(path, tension, damping, stiffness, h, vert_pos, vert_vel,

@@ -47,6 +47,8 @@ tendons are handled as flat arrays (one ``bincount`` per quantity).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from ..elastic.geometry import across_axis, cross_rows
@@ -195,8 +197,9 @@ class Tendons:
                      np.ascontiguousarray(kvel if with_rate else knots, float),
                      np.ascontiguousarray(frames, float),
                      np.ascontiguousarray(fvel if with_rate else frames, float), with_rate,
-                     self._seg_start, self._seg_end, self._seg_tendon, self._wrap_span,
-                     self._wrap_radius, self._wrap_tendon, length, rate, pull, frame_pull, on, w1)
+                     TendonLayout(self._seg_start, self._seg_end, self._seg_tendon,
+                                  self._wrap_span, self._wrap_radius, self._wrap_tendon),
+                     length, rate, pull, frame_pull, on, w1)
         return length, rate if with_rate else None, pull, frame_pull, (on, w1)
 
     def _wrap_geometry(self, knots, frames):
@@ -411,12 +414,28 @@ def _crossing2(px, py, qx, qy, rx, ry, sx, sy):
     return a >= 0.0 and a <= 1.0 and b >= 0.0 and b <= 1.0
 
 
-def _tendon_paths(knots, kvel, frames, fvel, with_rate, seg_start, seg_end, seg_tendon,
-                  wrap_span, wrap_radius, wrap_tendon, length, rate, pull, frame_pull, on, w1):
-    """:meth:`Tendons._paths` in one pass (into the zeroed outputs ``length``,
+class TendonLayout(NamedTuple):
+    """The tendons' straight segments (their first and last knot, their
+    tendon) and wrapping cylinders (their span of knots, radius m, tendon),
+    as :func:`tendon_paths` takes them."""
+
+    seg_start: np.ndarray
+    seg_end: np.ndarray
+    seg_tendon: np.ndarray
+    wrap_span: np.ndarray
+    wrap_radius: np.ndarray
+    wrap_tendon: np.ndarray
+
+
+def _tendon_paths(knots, kvel, frames, fvel, with_rate, layout, length, rate, pull, frame_pull,
+                  on, w1):
+    """:meth:`Tendons._paths` over ``layout`` (a :class:`TendonLayout`) in one
+    pass (into the zeroed outputs ``length``,
     ``rate``, ``pull``, ``frame_pull``, ``on``, ``w1``): the straight segments,
     then each cylinder's wrap by :func:`circle_wraps`' rule with the side point
     on its ``e1`` (the same formulas, scalar)."""
+    seg_start, seg_end, seg_tendon = layout.seg_start, layout.seg_end, layout.seg_tendon
+    wrap_span, wrap_radius, wrap_tendon = layout.wrap_span, layout.wrap_radius, layout.wrap_tendon
     for s in range(seg_start.shape[0]):
         i, j, t = seg_start[s], seg_end[s], seg_tendon[s]
         dx, dy, dz = knots[j, 0] - knots[i, 0], knots[j, 1] - knots[i, 1], knots[j, 2] - knots[i, 2]
