@@ -25,6 +25,10 @@ from .interrupt import Interrupted, StopSignals, exit_status
 from .progress import setup_cli_logging
 from .rules import Number, Rule, rules_of
 
+#: the --camera choices (checked against the scene's joints: hybrid.render.stage.check_camera)
+CAMERA_HELP = ("side (the whole model, the default), close (the first moving joint close "
+               "up) or the name of a moving joint to frame close up")
+
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit status 2."""
@@ -261,7 +265,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "by muscle or OpenSim name) instead of the scene's schedule")
     sm.add_argument("--out", help="results file (.h5)")
     sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
-    sm.add_argument("--camera", default="side", choices=("side", "knee"))
+    sm.add_argument("--camera", default="side", help=CAMERA_HELP)
     sm.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
                     help="colour map on the skin of the video")
     sm.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
@@ -283,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="FILE.mp4, FILE.png, FILE.glb, FILE.usdc|usda|usdz, or a directory")
     rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
     rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
-    rd.add_argument("--camera", default="side", choices=("side", "knee"))
+    rd.add_argument("--camera", default="side", help=CAMERA_HELP)
     rd.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
     rd.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
     rd.add_argument("--fps", type=_option(Number(1, 1000, integer=True, unit="frames/s")),

@@ -51,6 +51,8 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         from .render.video import video_settings
         video_settings(video, width=width, height=height, fps=fps, camera=camera,
                        colormap=colormap)
+        from .render.stage import check_camera
+        check_camera(camera, [name for name, _ in scene.moving_joints()])
     check_paths({}, {"results file": out, "video": video})
     sim = make_simulator(scene)
     sc = scene.simulation

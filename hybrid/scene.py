@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import pathlib
 import tomllib
 
@@ -184,8 +185,9 @@ class MaterialSettings:
     # parent bone, that the fat is kept off as off the bones: the capsule,
     # cruciates and menisci that bridge the femur's intercondylar notch and the
     # gap between femur and tibia behind a flexed knee. 0 = none (knee_flexion
-    # sets 1.5 cm: without it the crease's apex row sinks into that gap)
-    contact_capsule_joint: str = _f("knee", Text(100, min_len=1))
+    # sets 1.5 cm: without it the crease's apex row sinks into that gap). The
+    # joint: empty for the anatomy's main joint (the knee on the leg)
+    contact_capsule_joint: str = _f("", Text(100))
     contact_capsule_radius: float = _f(0.0, Number(0.0, 0.1, unit="m"))
     contact_capsule_half_length: float = _f(0.035, Number(0.0, 0.3, lo_open=True, unit="m"))
     # soft volume term (a penalty) of muscle cells, relative to their shape
@@ -206,21 +208,14 @@ class MaterialSettings:
 class BodySettings:
     # body mass: the segments' mass and inertia (de Leva 1996) scale with it
     mass_kg: float = _f(75.0, Number(20.0, 300.0, unit="kg"))
-    # the one-joint form (the knee); [joints] replaces these
-    knee_range_deg: tuple = _f((-5.0, 135.0), Vector(_ANGLE, 2, increasing=True))
-    knee_damping: float = _f(0.0, Number(0.0, 1e4, unit="N m s/rad"))  # passive joint damping
-    initial_knee_deg: float = _f(0.0, _ANGLE)  # inside knee_range_deg
-    # dynamic: the muscles and gravity move the knee; kinematic: it follows drive_deg
-    drive: str = _f("dynamic", Choice("dynamic", "kinematic"))
-    # kinematic: (t s, angle deg) points, angles inside knee_range_deg
-    drive_deg: tuple = _f(((0.0, 0.0), (1.0, 90.0)), Points(_SECONDS, _ANGLE))
     gravity: bool = _f(True, Flag())  # 9.81 m/s^2 on bones and tissue
     # the direction of gravity in the leg's frame (z up, y anterior): a posture
     # of the whole leg without moving the hip; (0, -1, 0) is seated (the thigh
     # forward, horizontal; a knee at 90 deg hangs the shank down)
     gravity_direction: tuple = _f((0.0, 0.0, -1.0), Vector(Number(-1.0, 1.0), 3))
-    # the joint whose axis carries the condyle wrapping cylinder (on its parent bone)
-    wrap_joint: str = _f("knee", Text(100, min_len=1))
+    # the joint whose axis carries the condyle wrapping cylinder (on its parent
+    # bone; empty: the anatomy's main joint, the knee on the leg)
+    wrap_joint: str = _f("", Text(100))
     # m, condyle wrapping cylinder on the wrap joint's axis; 0 = none
     wrap_radius: float = _f(0.045, Number(0.0, 0.2, unit="m"))
     wrap_half_length: float = _f(0.05, Number(0.0, 0.5, lo_open=True, unit="m"))  # along the axis
@@ -247,9 +242,11 @@ class JointSettings:
     torque: tuple = _f((), Points(_SECONDS, Number(-1e4, 1e4, unit="N m")))
 
 
-#: the ``[body]`` keys of the one-joint form (the knee) that ``[joints]`` replaces
-BODY_JOINT_KEYS = {"knee_range_deg": "range_deg", "knee_damping": "damping",
-                   "initial_knee_deg": "initial_deg", "drive": "drive", "drive_deg": "drive_deg"}
+#: ``[body]`` keys that name a joint's setting, given per joint in ``[joints.<name>]``:
+#: the key's pattern (the joint's name as ``J``, where the key has it) -> the setting
+MOVED_BODY_KEYS = {r"(?P<J>[a-z]+)_range_deg": "range_deg", r"(?P<J>[a-z]+)_damping": "damping",
+                   r"initial_(?P<J>[a-z]+)_deg": "initial_deg", r"drive": "drive",
+                   r"drive_deg": "drive_deg"}
 MAX_JOINTS = 8
 
 
@@ -342,22 +339,37 @@ class Scene:
     #: (``[excitations]``), driving those muscles through activation dynamics
     excitations: tuple = ()
     #: ``((name, JointSettings), ...)``: the ``[joints]`` the scene moves; empty:
-    #: the knee alone, from ``[body]``'s ``knee_*`` and ``drive*`` keys
+    #: the anatomy's main joint (:attr:`hybrid.anatomy.sources.AnatomySource.main_joint`)
+    #: with the default settings
     joints: tuple = ()
 
     def moving_joints(self) -> tuple:
         """``((name, JointSettings), ...)`` of every joint the scene moves, each
         range filled in (the skeleton's default where the scene leaves it out),
         in the skeleton's order (parents first)."""
-        known = anatomy_source(self.anatomy.source).joints
-        if self.joints:
-            given = dict(self.joints)
-        else:  # the one-joint form: the knee from [body]
-            given = {"knee": JointSettings(**{key: getattr(self.body, k)
-                                              for k, key in BODY_JOINT_KEYS.items()})}
+        src = anatomy_source(self.anatomy.source)
+        known = src.joints
+        given = dict(self.joints) if self.joints else {src.main_joint: JointSettings()}
         return tuple((n, given[n] if given[n].range_deg is not None
                       else dataclasses.replace(given[n], range_deg=tuple(known[n])))
                      for n in known if n in given)
+
+    def with_joint(self, name: str, **settings) -> "Scene":
+        """A copy with joint ``name``'s settings replaced (it moves from then
+        on; the scene's other moving joints as they were), checked by the
+        scene's rules."""
+        joints = dict(self.moving_joints() if not self.joints else self.joints)
+        checked = check_fields(JointSettings, settings, f"scene {self.name!r}: [joints.{name}]")
+        joints[name] = dataclasses.replace(joints.get(name, JointSettings()),
+                                           **{k: getattr(checked, k) for k in settings})
+        scene = dataclasses.replace(self, joints=tuple(joints.items()))
+        check_scene(scene, f"scene {self.name!r}")
+        return scene
+
+    def joint_or_main(self, name: str) -> str:
+        """``name``, or the anatomy's main joint where it is empty (the default
+        of ``[body] wrap_joint`` and ``[materials] contact_capsule_joint``)."""
+        return name or anatomy_source(self.anatomy.source).main_joint
 
     def with_overrides(self, source: str = "command line", **sim) -> "Scene":
         """A copy with ``simulation`` settings replaced (None values ignored),
@@ -448,28 +460,26 @@ def check_scene(scene: Scene, source: str) -> None:
     if sum(v * v for v in b.gravity_direction) < 0.25:
         bad("body", "gravity_direction", f"= {list(b.gravity_direction)} is not a direction; "
             f"give a unit vector, e.g. [0, 0, -1]")
-    if b.wrap_radius > 0 and b.wrap_joint not in known:
+    if b.wrap_radius > 0 and scene.joint_or_main(b.wrap_joint) not in known:
         bad("body", "wrap_joint", f"= {b.wrap_joint!r} names no joint of the "
             f"{scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
     mat = scene.materials
-    if mat.contact_capsule_radius > 0 and mat.contact_capsule_joint not in known:
+    if (mat.contact_capsule_radius > 0
+            and scene.joint_or_main(mat.contact_capsule_joint) not in known):
         bad("materials", "contact_capsule_joint", f"= {mat.contact_capsule_joint!r} names no "
             f"joint of the {scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
     for name, j in scene.moving_joints():
-        # the one-joint form's keys are [body]'s
-        sec, key = ("joints." + name, lambda k: k) if scene.joints else (
-            "body", lambda k: next(b for b, v in BODY_JOINT_KEYS.items() if v == k))
+        sec = "joints." + name
         lo, hi = j.range_deg
         if not lo <= j.initial_deg <= hi:
-            bad(sec, key("initial_deg"), f"= {j.initial_deg:g} is outside {key('range_deg')} "
+            bad(sec, "initial_deg", f"= {j.initial_deg:g} is outside range_deg "
                 f"[{lo:g}, {hi:g}]; move it inside the range")
         if j.drive == "kinematic" and j.torque:
             bad(sec, "torque", "acts on a dynamic joint only; this one is driven kinematically")
         if j.drive == "kinematic":
             out = [q for _, q in j.drive_deg if not lo <= q <= hi]
             if out:
-                bad(sec, key("drive_deg"), f"has angles {out} outside {key('range_deg')} "
-                    f"[{lo:g}, {hi:g}]")
+                bad(sec, "drive_deg", f"has angles {out} outside range_deg [{lo:g}, {hi:g}]")
     drives = {j.drive for _, j in scene.moving_joints()}
     if len(drives) > 1:
         raise InvalidValue("[joints]", f"{source}: [joints] mixes kinematic and dynamic drives; "
@@ -515,12 +525,7 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     if unknown:
         raise InvalidValue(unknown[0], f"{source}: unknown section(s) {unknown}; known: "
                                        f"{', '.join(list(SECTIONS) + ['joints', 'excitations'] + list(TOP_LEVEL))}")
-    body = data.get("body", {})
-    both = [k for k in BODY_JOINT_KEYS if joints and isinstance(body, dict) and k in body]
-    if both:
-        raise InvalidValue(f"[body] {both[0]}", f"{source}: [body] {both[0]} and [joints] are "
-                           f"both given; with [joints], give it as [joints.knee] "
-                           f"{BODY_JOINT_KEYS[both[0]]}")
+    _moved_body_keys(data, source)
     parts = {sec: check_fields(SECTIONS[sec], value, f"{source}: [{sec}]")
              for sec, value in data.items()}
     scene = Scene(name=top.get("name", pathlib.Path(source).stem),
@@ -528,6 +533,29 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
                   **parts)
     check_scene(scene, source)
     return scene
+
+
+def _moved_body_keys(data: dict, source: str) -> None:
+    """Refuse a joint's setting given in ``[body]`` (:data:`MOVED_BODY_KEYS`),
+    saying where it goes."""
+    body = data.get("body", {})
+    if not isinstance(body, dict):
+        return
+    for key in body:
+        for pattern, setting in MOVED_BODY_KEYS.items():
+            m = re.fullmatch(pattern, str(key))
+            if m is None:
+                continue
+            joint = m.groupdict().get("J")
+            if joint is None:
+                anatomy = data.get("anatomy", {})
+                name = anatomy.get("source") if isinstance(anatomy, dict) else None
+                try:
+                    joint = anatomy_source(name or AnatomySettings().source).main_joint
+                except ValueError:
+                    joint = "<name>"
+            raise InvalidValue(f"[body] {key}", f"{source}: [body] {key} is a joint's setting: "
+                               f"give it as {setting} in [joints.{joint}]")
 
 
 def _excitation_curves(data, source: str) -> tuple:
@@ -546,7 +574,7 @@ def _joints(data, source: str) -> tuple:
     """``[joints]`` checked: a table of joint name -> ``[joints.<name>]`` table."""
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
         raise InvalidValue("[joints]", f"{source}: [joints] must hold one [joints.<name>] table "
-                                       f"per moving joint (e.g. [joints.knee])")
+                                       f"per moving joint ([joints.<name>])")
     if len(data) > MAX_JOINTS:
         raise InvalidValue("[joints]", f"{source}: [joints]: at most {MAX_JOINTS} joints")
     return tuple((name, check_fields(JointSettings, value, f"{source}: [joints.{name}]"))

@@ -28,7 +28,7 @@ from hypothesis import strategies as st
 
 from hybrid.cli import main
 from hybrid.rules import rules_of
-from hybrid.scene import BODY_JOINT_KEYS, SCENE_DIR, SECTIONS, JointSettings, load_scene, parse_scene
+from hybrid.scene import SCENE_DIR, SECTIONS, JointSettings, load_scene, parse_scene
 
 BASE = tomllib.loads((SCENE_DIR / "single_muscle.toml").read_text())
 #: examples per fuzz test: 40, the same ones every run (CI); set
@@ -107,12 +107,11 @@ KEYS = sorted((sec, key) for sec in TABLES for key in defaults(sec))
 
 
 def set_value(scene: dict, sec: str, key: str, value) -> None:
-    """``scene[sec][key] = value``; a ``[joints.knee]`` key takes the knee's
-    ``[body]`` keys along into ``[joints.knee]`` (the file may not have both)."""
-    if sec.startswith("joints.") and sec not in scene:
-        body = scene.get("body", {})
-        scene[sec] = {BODY_JOINT_KEYS[k]: body.pop(k) for k in list(body) if k in BODY_JOINT_KEYS}
-    scene.setdefault(sec, {})[key] = value
+    """``scene[sec][key] = value`` (``sec`` ``joints.knee``: into ``scene["joints"]["knee"]``)."""
+    if sec.startswith("joints."):
+        scene.setdefault("joints", {}).setdefault(sec.split(".", 1)[1], {})[key] = value
+    else:
+        scene.setdefault(sec, {})[key] = value
 
 
 def wrong_values(default):
@@ -139,7 +138,7 @@ def plausible_values(section: str, key: str):
         return scaled
     if hasattr(rule, "options"):
         return st.sampled_from(rule.options)
-    if key in ("knee_range_deg", "range_deg"):
+    if key == "range_deg":
         return st.sampled_from([(-10.0, 150.0), (0.0, 90.0), (-5.0, 0.0)])
     if isinstance(d, tuple):
         return st.sampled_from([((0.0, 0.0),), ((0.0, 0.0), (0.002, 30.0)), ((0.0, 10.0),)])
@@ -183,9 +182,7 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
     if rc == 2:
         assert len(err) == 1 and "Traceback" not in err[0], err
         if any(changed.values()):  # a value no rule admits: that key is named
-            # (a [body] knee key moved into [joints.knee] goes by that table's name)
-            assert any(k in err[0] for _, key in changed
-                       for k in (key, BODY_JOINT_KEYS.get(key, key))), (changed, err)
+            assert any(key in err[0] for _, key in changed), (changed, err)
         else:  # a refusal from further in (a step past its limit): it names a setting
             assert re.search(r"\b(" + "|".join(k for _, k in KEYS) + r")\b", err[0]), err
         assert not out.exists()
@@ -200,10 +197,10 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
     ("simulation", "dt", math.nan, "[simulation] dt must be a number in [1e-07, 0.1] s, got nan"),
     ("simulation", "duration", math.inf, "[simulation] duration must be a number in (0, 3600]"),
     ("simulation", "duration", 3000.0, "6e+05 frames, more than the limit of 100,000"),
-    ("body", "knee_range_deg", 5.0, "[body] knee_range_deg must be a list of 2 numbers"),
-    ("body", "knee_range_deg", [90.0, 10.0], "in increasing order"),
-    ("body", "initial_knee_deg", 150.0, "outside knee_range_deg [-5, 135]"),
-    ("body", "drive_deg", [[0.0, 0.0], [0.0, 10.0]], "x increasing"),
+    ("joints.knee", "range_deg", 5.0, "[joints.knee] range_deg must be left out or a list of 2"),
+    ("joints.knee", "range_deg", [90.0, 10.0], "in increasing order"),
+    ("joints.knee", "initial_deg", 150.0, "outside range_deg [-5, 135]"),
+    ("joints.knee", "drive_deg", [[0.0, 0.0], [0.0, 10.0]], "x increasing"),
     ("activation", "floor", "0.5", "[activation] floor must be a number in (0, 1], got '0.5'"),
     ("anatomy", "slice_step", 1000, "[anatomy] slice_step must be an integer in [1, 50]"),
     ("anatomy", "fat_rays", 10**6, "in [3, 64]"),
@@ -216,7 +213,7 @@ def test_fuzzed_scene_files_end_cleanly(tmp_path, capsys, data):
 ])
 def test_scene_values_are_refused_with_the_key_named(section, key, value, message):
     data = json.loads(json.dumps(BASE))
-    data.setdefault(section, {})[key] = value
+    set_value(data, section, key, value)
     with pytest.raises(ValueError) as e:
         parse_scene(data, "s.toml")
     assert message in str(e.value)

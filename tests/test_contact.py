@@ -282,7 +282,7 @@ def test_knee_capsule_is_a_cylinder_on_the_femur():
     sm = assemble(sc)
     bones = contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes)
     obstacles = contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
-                                   sc.materials)
+                                   sc.materials, "knee")
     assert len(obstacles) == len(bones) + 1
     body, mesh = obstacles[-1]
     h = sm.hinge
@@ -297,7 +297,7 @@ def test_knee_capsule_is_a_cylinder_on_the_femur():
     assert np.allclose(phi, [-0.5 * r, -0.2 * r, 0.5 * r, 0.01], atol=3e-4), phi
     off = dataclasses.replace(sc.materials, contact_capsule_radius=0.0)
     assert len(contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
-                                  off)) == len(bones)
+                                  off, "knee")) == len(bones)
     with pytest.raises(InvalidValue, match=r"\[materials\] contact_capsule_joint = 'elbow' "
                        r"names no joint of the myoleg anatomy"):
         parse_scene({"name": "capsule", "anatomy": {"source": "myoleg"},

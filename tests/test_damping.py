@@ -80,9 +80,8 @@ def test_a_rigidly_driven_shank_is_not_dragged_by_the_tissue_damping():
     phantom)."""
     sc = load_scene("knee_flexion_drawn")
     sc = dataclasses.replace(
-        sc, activation=dataclasses.replace(sc.activation, muscles="none"),
-        body=dataclasses.replace(sc.body, drive="kinematic",
-                                 drive_deg=((0.0, 0.0), (0.25, 90.0), (1.0, 90.0))))
+        sc, activation=dataclasses.replace(sc.activation, muscles="none")).with_joint(
+        "knee", drive="kinematic", drive_deg=((0.0, 0.0), (0.25, 90.0), (1.0, 90.0)))
     sim = make_simulator(sc.with_overrides(duration=0.25))
     sm, st = sim.sm, sim.state
     alpha = sim.integrator.damping

@@ -34,8 +34,14 @@ def test_scene_joints_are_checked():
     for joints, message in bad:
         with pytest.raises(InvalidValue, match=message.replace("[", r"\[").replace("]", r"\]")):
             leg_scene(joints)
-    with pytest.raises(InvalidValue, match=r"\[body\] knee_damping and \[joints\] are both"):
-        leg_scene({"knee": {}}, knee_damping=1.0)
+    for key, setting in (("knee_damping", "damping"), ("initial_hip_deg", "initial_deg"),
+                         ("ankle_range_deg", "range_deg")):
+        joint = key.replace("initial_", "").split("_")[0]
+        with pytest.raises(InvalidValue, match=rf"\[body\] {key} is a joint's setting: give it "
+                                               rf"as {setting} in \[joints.{joint}\]"):
+            leg_scene({"knee": {}}, **{key: 1.0})
+    with pytest.raises(InvalidValue, match=r"\[body\] drive_deg .* in \[joints.knee\]"):
+        leg_scene({}, drive_deg=[[0.0, 0.0]])  # no joint in the key: the anatomy's main one
     with pytest.raises(InvalidValue, match="gravity_direction"):
         leg_scene({"knee": {}}, gravity_direction=[0.0, 0.0, 0.0])
 

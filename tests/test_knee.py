@@ -132,7 +132,7 @@ def test_joint_limit_holds_and_both_solvers_share_the_limit_law():
     limit (time constant 5 ms) lets it in by a little at impact: we allow 2
     degrees. MuJoCo's constraint and the reference's re-implementation of its
     law agree to 1e-6 rad through the impact."""
-    sc = replace(scene("single_muscle", duration=0.4), "body", knee_range_deg=(-5.0, 30.0))
+    sc = scene("single_muscle", duration=0.4).with_joint("knee", range_deg=(-5.0, 30.0))
     h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
     worst, diff = -np.inf, 0.0
     for _ in range(400):

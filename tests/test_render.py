@@ -205,6 +205,30 @@ def test_side_camera_follows_the_limb(knee_run, angle_deg):
         f.close()
 
 
+def test_close_up_cameras_are_named_by_the_scenes_joints(knee_run, tmp_path):
+    """``close`` frames the first moving joint, a joint's name that joint (the
+    same view here: the knee is the only one); a camera that is neither is
+    refused naming the scene's joints, before anything is drawn or built."""
+    f, topo, st = stage_for(knee_run, "none")
+    try:
+        st.update(*_flexed(topo, f, np.radians(60.0)))
+        close, knee, side = st.render("close"), st.render("knee"), st.render("side")
+        assert np.array_equal(close, knee) and not np.array_equal(close, side)
+        with pytest.raises(ValueError, match=r"camera 'elbow'.*joint.*: knee$"):
+            st.render("elbow")
+    finally:
+        st.close()
+        f.close()
+    out = tmp_path / "x.png"
+    res = hybrid_cli("render", str(knee_run), "--out", str(out), "--camera", "hip", "--frames", "0")
+    assert res.returncode == 2 and "--camera 'hip'" in res.stderr and "knee" in res.stderr
+    assert not out.exists()
+    from hybrid.run import run_scene
+    with pytest.raises(ValueError, match=r"--camera 'ankle'.*: knee$"):
+        run_scene("knee_flexion", video=tmp_path / "v.mp4", camera="ankle", progress=False)
+    assert not list(tmp_path.glob("v*"))
+
+
 @pytest.mark.slow
 def test_seated_scenes_render_with_gravity_down(tmp_path):
     """The view turns the leg's frame so its gravity points down; a

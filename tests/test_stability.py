@@ -85,7 +85,7 @@ def test_extreme_contractions_hold(activation):
 def test_knee_driven_into_its_limit_at_high_speed():
     from hybrid.solvers import make_simulator
     sc = extreme(ramp=0.0, c=0.99)
-    sc = dataclasses.replace(sc, body=dataclasses.replace(sc.body, knee_range_deg=(-5.0, 20.0)))
+    sc = sc.with_joint("knee", range_deg=(-5.0, 20.0))
     sim = make_simulator(sc.with_overrides(duration=0.3))
     peak, speed = -np.inf, 0.0
     for _ in range(300):
@@ -211,7 +211,7 @@ def test_multirate_knee_at_rest_undamped_keeps_its_energy():
     sc = dataclasses.replace(
         sc, materials=dataclasses.replace(sc.materials, damping=0.0),
         activation=dataclasses.replace(sc.activation, start=1e3),  # stiff, not contracting
-        body=dataclasses.replace(sc.body, gravity=False, knee_damping=0.0))
+        body=dataclasses.replace(sc.body, gravity=False)).with_joint("knee", damping=0.0)
     sim = HybridSimulator.from_scene(sc)
     assert sim.integrator.stiff.sum() > 58  # the hamstrings and their ring
     free = sim.sm.cell.free_vert

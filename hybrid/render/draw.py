@@ -15,7 +15,7 @@ from ..outputs import AtomicFile, check_paths
 from ..progress import each
 from ..results import open_file
 from . import colormap as cmap
-from .stage import Stage
+from .stage import Stage, check_camera
 from .topology import Topology, from_results, from_scene_model
 from .video import VideoSink, video_settings, write_sheet
 
@@ -58,6 +58,7 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
         if frames is None:
             frames = range(n) if out.suffix.lower() == ".mp4" else [100, 200, 300]
         frames = _check_frames(frames, n)
+        check_camera(camera, list(topo.joint_body))
         stage = Stage(topo, width, height, colormap)
         try:
             def image(k):

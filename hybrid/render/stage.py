@@ -25,11 +25,21 @@ import scipy.sparse as sp
 from . import colormap as cmap
 from .topology import Topology
 
-#: cameras, looking from the lateral side (Figs. 6, 7): name -> (azimuth deg,
-#: elevation deg); ``side`` frames the whole model, ``knee`` the knee
-CAMERAS = {"side": (180.0, -5.0), "knee": (160.0, -10.0)}
-#: the joint a close-up camera frames (it follows the joint as it moves)
-CAMERA_JOINT = {"knee": "knee"}
+#: the views, looking from the lateral side (Figs. 6, 7): name -> (azimuth deg,
+#: elevation deg); ``side`` frames the whole model, ``close`` a joint close up
+#: (the camera named after a moving joint frames that one; ``close``, the first)
+CAMERAS = {"side": (180.0, -5.0), "close": (160.0, -10.0)}
+
+
+def check_camera(name: str, joints, where: str = "--camera") -> str:
+    """``name`` if it is a camera of a scene whose moving joints are ``joints``
+    (:data:`CAMERAS`, or a joint's name: that joint close up); else
+    ValueError naming the choices."""
+    if name in CAMERAS or name in joints:
+        return name
+    raise ValueError(f"{where} {name!r}: choose side (the whole model), close (the first moving "
+                     f"joint close up) or a moving joint of the scene to frame close up: "
+                     f"{', '.join(joints) or 'none'}")
 FAT_RGBA = (0.96, 0.82, 0.62, 0.16)
 
 
@@ -234,7 +244,7 @@ class Stage:
             self.renderer = None
 
     #: a close-up camera frames what lies within this distance of its joint, m
-    KNEE_RADIUS = 0.2
+    CLOSE_RADIUS = 0.2
 
     def _frame_points(self, vert_pos: np.ndarray, bone_corners: dict,
                       body_pos: np.ndarray) -> None:
@@ -243,21 +253,24 @@ class Stage:
         ``body_pos (nbody, 3)``; the file's first joint where it names none)."""
         pts = np.concatenate([vert_pos] + list(bone_corners.values()))
         self._framed = {"side": pts}
-        for cam, joint in CAMERA_JOINT.items():
-            body = self.topo.joint_body.get(joint)
-            centre = (body_pos[self.topo.body_names.index(body)] if body is not None
+        joints = self.topo.joint_body
+        names = self.topo.body_names
+        # the first moving joint: the one whose body is first (parents first)
+        first = min(joints, key=lambda j: names.index(joints[j])) if joints else None
+        for joint in [None] if first is None else joints:
+            centre = (body_pos[names.index(joints[joint])] if joint is not None
                       else self.topo.hinge_point if self.view is None
                       else self.view @ self.topo.hinge_point)
-            near = pts[np.linalg.norm(pts - centre, axis=1) < self.KNEE_RADIUS]
-            self._framed[cam] = near if len(near) >= 4 else pts
+            near = pts[np.linalg.norm(pts - centre, axis=1) < self.CLOSE_RADIUS]
+            self._framed[joint] = near if len(near) >= 4 else pts
+        self._framed["close"] = self._framed[first]
 
     def set_camera(self, name: str) -> None:
         """Aim camera ``name`` (its azimuth and elevation fixed) at the current
         frame's points and back off until their bounding box fills the image
         with a 10 % margin: the camera follows the moving limb."""
-        if name not in CAMERAS:
-            raise ValueError(f"unknown camera {name!r}; choose one of {', '.join(CAMERAS)}")
-        az, el = CAMERAS[name]
+        check_camera(name, list(self.topo.joint_body), "camera")
+        az, el = CAMERAS["side" if name == "side" else "close"]
         pts = self._framed[name]
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         centre = 0.5 * (lo + hi)

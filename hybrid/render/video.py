@@ -19,10 +19,10 @@ import mediapy
 import numpy as np
 
 from ..outputs import AtomicFile
-from ..rules import Choice, InvalidValue, Number, rules_of
+from ..rules import Choice, InvalidValue, Number, Text, rules_of
 from ..rules import field as _f
 from .colormap import COLORMAPS
-from .stage import CAMERAS
+
 
 #: the largest image side: MuJoCo's offscreen buffer is made this large
 MAX_SIDE = 4096
@@ -35,7 +35,9 @@ class VideoSettings:
     width: int = _f(640, Number(16, MAX_SIDE, integer=True, unit="pixels"))
     height: int = _f(480, Number(16, MAX_SIDE, integer=True, unit="pixels"))
     fps: int = _f(30, Number(1, 240, integer=True, unit="frames/s"))
-    camera: str = _f("side", Choice(*CAMERAS))
+    # side, close or a moving joint's name (checked against the scene's joints:
+    # hybrid.render.stage.check_camera)
+    camera: str = _f("side", Text(100, min_len=1))
     colormap: str = _f("none", Choice(*COLORMAPS))
 
 

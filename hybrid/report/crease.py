@@ -135,8 +135,10 @@ def probe(sim, section_x: float | None = None) -> dict:
             bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     capsule_cut = []  # the bones' contact's other obstacles (the joint's capsule)
     if x0 is not None and sm.scene.materials.contact_bones:
+        given = sm.scene.materials
         for b, mesh in contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
-                                          sm.scene.materials)[len(bone_cut):]:
+                                          given, sm.scene.joint_or_main(given.contact_capsule_joint)
+                                          )[len(bone_cut):]:
             v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
             capsule_cut.append(_cut(v, np.asarray(mesh.faces), x0))
     j = sm.cell.volumes(pos) / sm.cell.cell_volume

@@ -42,18 +42,20 @@ LITERATURE_NM_PER_KG = (0.85, 1.6)
 
 
 def hold_scene(scene: str, angle_deg: float, settle: float, hold: float):
-    """The scene with its knee driven to ``angle_deg`` over ``settle`` s and held,
-    its contracting muscles active from the start (inactive, today's stiff
-    contracting muscles buckle when the knee is bent into them)."""
+    """The scene with its main joint (the knee) driven to ``angle_deg`` over
+    ``settle`` s and held, its contracting muscles active from the start
+    (inactive, stiff contracting muscles buckle when the knee is bent into
+    them)."""
     from ..scene import load_scene
     sc = load_scene(scene)
-    lo, hi = sc.body.knee_range_deg
+    main = sc.joint_or_main("")
+    lo, hi = dict(sc.moving_joints())[main].range_deg
     if not lo <= angle_deg <= hi:
-        raise ValueError(f"angle {angle_deg:g} deg is outside {scene}'s knee range "
+        raise ValueError(f"angle {angle_deg:g} deg is outside {scene}'s {main} range "
                          f"[{lo:g}, {hi:g}]")
-    body = smooth_drive(sc.body, angle_deg, 0.8 * settle, settle + hold + 1.0)
+    sc = smooth_drive(sc, angle_deg, 0.8 * settle, settle + hold + 1.0)
     act = dataclasses.replace(sc.activation, start=0.0)
-    return dataclasses.replace(sc, body=body, activation=act).with_overrides(
+    return dataclasses.replace(sc, activation=act).with_overrides(
         duration=settle + hold, source=f"isometric {scene}")
 
 

@@ -39,11 +39,6 @@ from ..anatomy.myoleg import myoleg_model, set_coupled
 from ..progress import log
 from .runs import smooth_points
 
-ANGLES_DEG = tuple(range(0, 121, 15))
-#: the report angles of each joint, deg (knee flexion, hip flexion, ankle
-#: dorsiflexion positive)
-JOINT_ANGLES_DEG = {"knee": ANGLES_DEG, "hip": tuple(range(-15, 91, 15)),
-                    "ankle": tuple(range(-40, 21, 10))}
 #: a moment arm smaller than this everywhere: the muscle does not cross the joint, m
 CROSSES_M = 1e-3
 
@@ -70,13 +65,24 @@ def myoleg_moment_arms(tendons, angles_deg, joint: str, step: float = 1e-4) -> d
     return out
 
 
-def sweep_scene(scene: str, max_deg: float, ramp_s: float = 1.2, joint: str = "knee",
+def report_angles(joint: str, range_deg) -> list:
+    """The angles (deg) a joint's moment arms are reported at: the leg's
+    (:data:`hybrid.skeleton.leg.REPORT_ANGLES_DEG`) where it is one of them,
+    else seven evenly over its range."""
+    from ..skeleton.leg import REPORT_ANGLES_DEG
+    if joint in REPORT_ANGLES_DEG:
+        return [float(x) for x in REPORT_ANGLES_DEG[joint]]
+    return np.linspace(*range_deg, 7).tolist()
+
+
+def sweep_scene(scene: str, max_deg: float, ramp_s: float = 1.2, joint: str | None = None,
                 min_deg: float = 0.0):
     """The scene with ``joint`` alone moving, driven passively from ``min_deg``
-    (settled there before t = 0) to ``max_deg``; its range and damping the
-    scene's."""
+    (settled there before t = 0) to ``max_deg`` (``joint`` None: the
+    anatomy's main joint); its range and damping the scene's."""
     from ..scene import JointSettings, load_scene
     sc = load_scene(scene)
+    joint = joint or sc.joint_or_main("")
     given = dict(sc.moving_joints())
     base = given.get(joint, JointSettings())
     drive = JointSettings(range_deg=base.range_deg, damping=base.damping, initial_deg=min_deg,
@@ -88,7 +94,7 @@ def sweep_scene(scene: str, max_deg: float, ramp_s: float = 1.2, joint: str = "k
         duration=ramp_s + 0.05, source=f"moment-arm sweep {scene} {joint}")
 
 
-def hybrid_moment_arms(scene: str, angles_deg, joint: str = "knee"
+def hybrid_moment_arms(scene: str, angles_deg, joint: str | None = None
                        ) -> tuple[object, list, dict, tuple]:
     """``(the swept joint's JointDef, muscle names, {muscle: (len(angles),) m},
     (lowest, highest) angle reached, deg)`` from a passive sweep; a sweep
@@ -119,10 +125,10 @@ def hybrid_moment_arms(scene: str, angles_deg, joint: str = "knee"
 
 
 def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
-                    angles=None, joints=("knee",)) -> list[dict]:
-    """Both sides for each of ``joints`` (``angles``: deg, one list for all;
-    default :data:`JOINT_ANGLES_DEG`), the CSV, tables and plots; returns the
-    rows."""
+                    angles=None, joints=None) -> list[dict]:
+    """Both sides for each of ``joints`` (None: the anatomy's main joint;
+    ``angles``: deg, one list for all; default :func:`report_angles`), the
+    CSV, tables and plots; returns the rows."""
     from ..anatomy import source, source_table
     from ..outputs import AtomicFile
     from ..scene import load_scene
@@ -133,12 +139,12 @@ def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
     known = source(sc.anatomy.source).joints
     ranges = dict(sc.moving_joints())
     sweeps = {}
-    for joint in joints:
+    for joint in joints or (sc.joint_or_main(""),):
         if joint not in known:
             raise ValueError(f"{scene}'s anatomy has no joint {joint!r}; its joints: "
                              f"{', '.join(known)}")
-        a = [float(x) for x in (angles if angles is not None else JOINT_ANGLES_DEG[joint])]
         lo, hi = ranges[joint].range_deg if joint in ranges else known[joint]
+        a = [float(x) for x in angles] if angles is not None else report_angles(joint, (lo, hi))
         if min(a) < lo or max(a) > hi:
             raise ValueError(f"angles must lie in [{lo:g}, {hi:g}] deg ({scene}'s {joint} "
                              f"range)")
@@ -212,7 +218,7 @@ def _markdown(path, rows, scene: str, reached: dict) -> None:
         pathlib.Path(f.tmp).write_text("\n".join(lines))
 
 
-def _plot(path, rows, joint: str = "knee") -> None:
+def _plot(path, rows, joint: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

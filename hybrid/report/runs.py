@@ -35,7 +35,7 @@ class RunSpec:
     duration: float = 0.3
     sample_dt: float = 0.01
     materials: tuple = ()  # (key, value) overrides of [materials]
-    body: tuple = ()  # (key, value) overrides of [body]
+    joint: tuple = ()  # (key, value) overrides of the main joint's [joints.<name>] settings
     check_dt: bool = True
     steps: int | None = None  # if set, run this many steps instead of the duration
     riding_velocity: str = "auto"  # [simulation] riding_velocity
@@ -73,11 +73,12 @@ def smooth_points(from_deg: float, to_deg: float, ramp_s: float, hold_until: flo
     return ramp + ((float(hold_until), float(to_deg)),)
 
 
-def smooth_drive(body, angle_deg: float, ramp_s: float, hold_until: float):
-    """``body`` (BodySettings, the knee's one-joint form) driven kinematically
-    from 0 to ``angle_deg`` (:func:`smooth_points`)."""
-    return dataclasses.replace(body, drive="kinematic", initial_knee_deg=0.0,
-                               drive_deg=smooth_points(0.0, angle_deg, ramp_s, hold_until))
+def smooth_drive(scene, angle_deg: float, ramp_s: float, hold_until: float):
+    """``scene`` with its main joint (the anatomy's,
+    :meth:`hybrid.scene.Scene.joint_or_main`) driven kinematically from 0 to
+    ``angle_deg`` (:func:`smooth_points`)."""
+    return scene.with_joint(scene.joint_or_main(""), drive="kinematic", initial_deg=0.0,
+                            drive_deg=smooth_points(0.0, angle_deg, ramp_s, hold_until))
 
 
 def build_scene(spec: RunSpec):
@@ -88,8 +89,8 @@ def build_scene(spec: RunSpec):
                               implicit_iterations=spec.iterations, implicit_tol=0.0,
                               check_dt=spec.check_dt, riding_velocity=spec.riding_velocity)
     mat = dataclasses.replace(sc.materials, **dict(spec.materials))
-    body = dataclasses.replace(sc.body, **dict(spec.body))
-    return dataclasses.replace(sc, simulation=sim, materials=mat, body=body)
+    sc = dataclasses.replace(sc, simulation=sim, materials=mat)
+    return sc.with_joint(sc.joint_or_main(""), **dict(spec.joint)) if spec.joint else sc
 
 
 def _report_steps(nsteps: int, dt: float, sample_dt: float):

@@ -42,7 +42,7 @@ KINEMATIC = {"single_muscle": (("drive", "kinematic"), ("drive_deg", ((0.0, 0.0)
 def cell_spec(scene: str, integrator: str, k: float, dt: float, steps: int) -> RunSpec:
     mats = (("preset", "paper"), ("paper_muscle_k", k), ("paper_fat_k", k / 2), ("damping", 0.0))
     return RunSpec(scene, "hybrid", integrator, dt, iterations=10, duration=steps * dt,
-                   sample_dt=steps * dt, materials=mats, body=KINEMATIC.get(scene, ()),
+                   sample_dt=steps * dt, materials=mats, joint=KINEMATIC.get(scene, ()),
                    check_dt=False, steps=steps)
 
 

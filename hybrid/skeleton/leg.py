@@ -36,6 +36,13 @@ ANKLE_RANGE_DEG = (-50.0, 30.0)
 #: the leg's hinges and their default ranges, degrees (a scene's ``[joints]``
 #: names some of them and may narrow or widen the range)
 JOINT_RANGES_DEG = {"hip": HIP_RANGE_DEG, "knee": KNEE_RANGE_DEG, "ankle": ANKLE_RANGE_DEG}
+#: the angles each joint's moment arms are reported at, deg (knee flexion, hip
+#: flexion, ankle dorsiflexion positive; ``hybrid report moment-arms``)
+REPORT_ANGLES_DEG = {"knee": tuple(range(0, 121, 15)), "hip": tuple(range(-15, 91, 15)),
+                     "ankle": tuple(range(-40, 21, 10))}
+#: the joint a scene moves when it names none, and where the condyles' wrapping
+#: cylinder and the joint capsule sit unless the scene says otherwise
+MAIN_JOINT = "knee"
 #: what a positive angle of each is (OpenSim's signs)
 JOINT_POSITIVE = {"hip": "flexion", "knee": "flexion", "ankle": "dorsiflexion"}
 #: the coordinates our hinges export as, with Rajagopal 2016's joint of each
