@@ -21,6 +21,7 @@ import argparse
 import pathlib
 import sys
 
+from . import data
 from .interrupt import Interrupted, StopSignals, exit_status
 from .progress import setup_cli_logging
 from .rules import Number, Rule, rules_of
@@ -158,7 +159,6 @@ def _cmd_export(args) -> int:
 
 
 def _cmd_files(args) -> int:
-    from . import data
     if args.name:
         print(data.path(args.name))
         return 0
@@ -192,21 +192,24 @@ def _cmd_report(args) -> int:
     from .report.cluster import executor
     if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
         raise CliError(f"--out {args.out} is a file; a report goes into a directory")
-    scenes = args.scenes or ("single_muscle", "knee_flexion")
+    scenes = args.scenes or data.REPORT_SCENES
     with executor(args.scheduler) as ex:
         if args.which == "moment-arms":
+            from .anatomy import source
             from .report.moment_arms import run_moment_arms
-            run_moment_arms(args.scenes[0] if args.scenes else "knee_flexion", args.out,
-                            joints=args.joints)
+            from .scene import load_scene
+            scene = args.scenes[0] if args.scenes else data.MAIN_SCENE
+            run_moment_arms(scene, args.out, joints=args.joints or list(
+                source(load_scene(scene).anatomy.source).joints))
             print(open(f"{args.out}/moment_arms.md").read())
         elif args.which == "isometric":
             from .report.isometric import run_isometric
-            run_isometric(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+            run_isometric(args.scenes[0] if args.scenes else data.MAIN_SCENE, args.out,
                           executor=ex, progress=not args.quiet)
             print(open(f"{args.out}/isometric.md").read())
         elif args.which == "crease":
             from .report.crease import run_crease
-            run_crease(args.scenes[0] if args.scenes else "knee_flexion", args.out,
+            run_crease(args.scenes[0] if args.scenes else data.MAIN_SCENE, args.out,
                        executor=ex, progress=not args.quiet)
             print(open(f"{args.out}/crease.md").read())
         elif args.which == "stiffness":
@@ -248,32 +251,32 @@ def build_parser() -> argparse.ArgumentParser:
                         "paths, or print the path of one: hybrid files leg.xml.")
     fl.add_argument("name", nargs="?", help="one file, e.g. leg.xml or scenes/knee_flexion.toml")
     fl.set_defaults(func=_cmd_files)
-    sm = sub.add_parser("simulate", help="run a scene",
-                        description="Run a scene (a shipped name or a .toml file); show progress; "
-                        "print a summary. Exit 1 if the simulation diverged.")
-    sm.add_argument("scene", help="scene name (see 'hybrid scenes') or path to a .toml file")
-    sm.add_argument("--solver", choices=("hybrid", "pure"))
-    sm.add_argument("--integrator", choices=("paper", "symplectic", "implicit"))
-    sm.add_argument("--dt", type=sim["dt"], help="time step, s")
-    sm.add_argument("--substeps", type=sim["substeps"], help="elastic substeps per step")
-    sm.add_argument("--stiff-substeps", type=sim["stiff_substeps"],
+    simulate = sub.add_parser("simulate", help="run a scene",
+                              description="Run a scene (a shipped name or a .toml file); show "
+                              "progress; print a summary. Exit 1 if the simulation diverged.")
+    simulate.add_argument("scene", help="scene name (see 'hybrid scenes') or path to a .toml file")
+    simulate.add_argument("--solver", choices=("hybrid", "pure"))
+    simulate.add_argument("--integrator", choices=("paper", "symplectic", "implicit"))
+    simulate.add_argument("--dt", type=sim["dt"], help="time step, s")
+    simulate.add_argument("--substeps", type=sim["substeps"], help="elastic substeps per step")
+    simulate.add_argument("--stiff-substeps", type=sim["stiff_substeps"],
                     help="substeps of the stiff cells only (multirate symplectic)")
-    sm.add_argument("--backend", choices=("auto", "numpy", "numba"),
+    simulate.add_argument("--backend", choices=("auto", "numpy", "numba"),
                     help="force evaluation: numba kernels or the numpy reference")
-    sm.add_argument("--duration", type=sim["duration"], help="simulated time, s")
-    sm.add_argument("--excitations", help="per-muscle excitations (.sto, .mot or .csv; columns "
+    simulate.add_argument("--duration", type=sim["duration"], help="simulated time, s")
+    simulate.add_argument("--excitations", help="per-muscle excitations (.sto, .mot or .csv; columns "
                     "by muscle or OpenSim name) instead of the scene's schedule")
-    sm.add_argument("--out", help="results file (.h5)")
-    sm.add_argument("--video", help="video file (.mp4), rendered while simulating")
-    sm.add_argument("--camera", default="side", help=CAMERA_HELP)
-    sm.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
+    simulate.add_argument("--out", help="results file (.h5)")
+    simulate.add_argument("--video", help="video file (.mp4), rendered while simulating")
+    simulate.add_argument("--camera", default="side", help=CAMERA_HELP)
+    simulate.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
                     help="colour map on the skin of the video")
-    sm.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
-    sm.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
-    sm.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
-    sm.add_argument("--quiet", action="store_true", help="no progress bar")
-    sm.add_argument("--json", action="store_true", help="print the summary as JSON")
-    sm.set_defaults(func=_cmd_simulate)
+    simulate.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
+    simulate.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
+    simulate.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
+    simulate.add_argument("--quiet", action="store_true", help="no progress bar")
+    simulate.add_argument("--json", action="store_true", help="print the summary as JSON")
+    simulate.set_defaults(func=_cmd_simulate)
     rd = sub.add_parser("render", help="draw a results file",
                         description="Draw a results file again: a video (.mp4, every frame or "
                         "--frames), a sheet of stills (.png, --frames, default 100 200 300), an "
@@ -331,10 +334,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")
-    from .skeleton import JOINT_RANGES_DEG
-    rp.add_argument("--joints", nargs="+", default=list(JOINT_RANGES_DEG),
-                    choices=tuple(JOINT_RANGES_DEG),
-                    help="moment-arms: the joints to sweep, one at a time (default: all three)")
+    rp.add_argument("--joints", nargs="+",
+                    help="moment-arms: the joints to sweep, one at a time (default: every joint "
+                         "of the scene's anatomy)")
     rp.add_argument("--steps", type=_option(Number(1, 100_000, integer=True)), default=100,
                     help="steps per stability-map cell (1-100000)")
     rp.add_argument("--scheduler", metavar="ADDRESS",

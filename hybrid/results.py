@@ -177,7 +177,7 @@ class ResultsWriter:
             g.attrs["body"] = BONE_BODY.get(name, name)
         f["bodies/names"] = np.array(sm.body_names, dtype="S")
         f["bodies/origin"] = sm.body_origin
-        f["bodies"].attrs["hinge_point"] = sm.hinge.point  # the first joint's (cameras)
+        f["bodies"].attrs["hinge_point"] = sm.first_joint.point  # the first joint's (cameras)
         nv, nb = cm.nvert, len(sm.body_names)
         self._series = {}
         from h5py import h5d, h5p, h5s, h5t

@@ -43,8 +43,9 @@ Material presets:
   integrators' step limit is a CFL bound, ``dt < ~h / sqrt(E / rho)``, about
   0.45 ms for the calibrated hamstrings (0.66 MPa would be the most a 1 ms
   explicit step holds, a fifth of the force). Only those few cells are that
-  stiff (58 of the drawn knee's 760; the rest stay below 700 rad/s), so the
+  stiff (58 of the drawn knee's 760; the rest stay below 1,200 rad/s), so the
   paper-model knee scene subcycles just them and the ring of cells sharing their vertices
+  (154 cells in all)
   (``[simulation] stiff_substeps``, a multirate symplectic step:
   :class:`hybrid.elastic.integrators.MultirateSymplectic`; the choice of cells:
   :func:`hybrid.elastic.partition.stiff_cells`); ``substeps`` subdivides the

@@ -128,7 +128,7 @@ class SimulatorBase(abc.ABC):
         #: the moving joints' names, and whether they follow kinematic drives
         #: (every one or none: the scene's check)
         self.joint_names = sm.joint_names
-        self.kinematic = sm.hinge.drive is not None
+        self.kinematic = sm.first_joint.drive is not None
         self.last_pin_force = self.last_pin_point = None
         self.time = 0.0
         self.steps = 0
@@ -228,7 +228,7 @@ class SimulatorBase(abc.ABC):
     @property
     def drive(self):
         """The first joint's kinematic drive, or None."""
-        return self.sm.hinge.drive
+        return self.sm.first_joint.drive
 
     @property
     def last_tissue_torque(self) -> float:
@@ -471,7 +471,7 @@ class SimulatorBase(abc.ABC):
 
     def distal_rotation(self) -> np.ndarray:
         """The first joint's body's rotation (world)."""
-        return self.body_poses()[0][self.sm.hinge.body]
+        return self.body_poses()[0][self.sm.first_joint.body]
 
     # -- measurements -------------------------------------------------------
     def frame(self, with_positions: bool = True) -> dict:

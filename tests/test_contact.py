@@ -285,7 +285,7 @@ def test_knee_capsule_is_a_cylinder_on_the_femur():
                                    sc.materials, "knee")
     assert len(obstacles) == len(bones) + 1
     body, mesh = obstacles[-1]
-    h = sm.hinge
+    h = sm.first_joint
     assert sm.body_names[body] == sm.body_names[h.parent] and mesh.is_watertight
     from hybrid.elastic.distance import bone_field
     field = bone_field(mesh, 0.003, 0.02)

@@ -91,11 +91,11 @@ def test_a_rigidly_driven_shank_is_not_dragged_by_the_tissue_damping():
     for _ in range(240):
         sim.step()
         if sim.time > 0.1:
-            r = st.vert_pos[free] - sm.hinge.point
+            r = st.vert_pos[free] - sm.first_joint.point
             ref = sim.control.damping_vel[free]
             for out, f in ((relative, -alpha * m * (st.vert_vel[free] - ref)),
                            (absolute, -alpha * m * st.vert_vel[free])):
-                out.append(cross_rows(r, f).sum(axis=0) @ sm.hinge.axis)
+                out.append(cross_rows(r, f).sum(axis=0) @ sm.first_joint.axis)
     relative, absolute = np.abs(relative).mean(), np.abs(absolute).mean()
     print(f"damping moment {relative:.3f} N m; absolute damping {absolute:.2f} N m")
     assert absolute > 5.0

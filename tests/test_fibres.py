@@ -304,11 +304,11 @@ def test_excursion_arm_is_minus_dl_dtheta_of_the_path():
     fr = sim.frame(with_positions=False)["muscle"]
     sm, m = sim.sm, sim.sm.muscles
     x = sim.state.vert_pos
-    distal = np.flatnonzero(sm.hinge.distal[sm.vert_frame_body])
+    distal = np.flatnonzero(sm.first_joint.distal[sm.vert_frame_body])
     (p,), (axis,) = sim.joint_frames()
     td = m.tendons
     pts, _, own = sim.tendon_points()
-    moved = sm.hinge.distal[td.point_body]
+    moved = sm.first_joint.distal[td.point_body]
     own_at, own_rate = own[0]
     assert len(own_at) > 20  # the knee-crossing paths' far-side points
     e = 1e-6

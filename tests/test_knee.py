@@ -119,10 +119,10 @@ def test_riding_vertices_stay_on_their_bones(cls):
     sm = sim.sm
     kin = sm.cell.kin_vert
     body = sm.vert_body[kin]
-    distal = sm.hinge.distal[body]
+    distal = sm.first_joint.distal[body]
     rest = sm.cell.vert_rest[kin]
-    r = rotation_about(sm.hinge.axis, sim.angle)
-    expect = np.where(distal[:, None], sm.hinge.point + (rest - sm.hinge.point) @ r.T, rest)
+    r = rotation_about(sm.first_joint.axis, sim.angle)
+    expect = np.where(distal[:, None], sm.first_joint.point + (rest - sm.first_joint.point) @ r.T, rest)
     p, _ = sim.riding_vertices()
     np.testing.assert_allclose(p, expect, atol=1e-12)
 
@@ -404,13 +404,13 @@ def test_attachment_forces_and_the_insertion_line_of_action():
     fr = sim.frame(with_positions=False)["muscle"]
     pins, m = sim.sm.pins, sim.sm.muscles
     f, p = sim.last_pin_force, sim.last_pin_point
-    axis = sim.distal_rotation() @ sim.sm.hinge.axis
+    axis = sim.distal_rotation() @ sim.sm.first_joint.axis
     for i in m.active:
         (o,) = np.flatnonzero((pins.muscle == i) & (pins.end == pins.ORIGIN))
         (n,) = np.flatnonzero((pins.muscle == i) & (pins.end == pins.INSERTION))
         assert fr["force_at_origin"][i] == pytest.approx(np.linalg.norm(f[o]), rel=1e-12)
         assert fr["force_at_insertion"][i] == pytest.approx(np.linalg.norm(f[n]), rel=1e-12)
-        moment = cross_rows(p[n:n + 1] - sim.sm.hinge.point, f[n:n + 1])[0] @ axis
+        moment = cross_rows(p[n:n + 1] - sim.sm.first_joint.point, f[n:n + 1])[0] @ axis
         arm = fr["insertion_arm"][i, 0]
         assert arm * fr["force_at_insertion"][i] == pytest.approx(moment, rel=1e-9)
         assert fr["force_at_origin"][i] > 50 and 0.01 < arm < 0.08

@@ -175,7 +175,7 @@ def _flexed(topo, f, angle):
     x = f["tissue/vert_pos"][0].astype(float)
     pos, rot = f["bodies/pos"][0].copy(), f["bodies/rot"][0].copy()
     r = rotation_about(np.array([-1.0, 0.0, 0.0]), angle)
-    p = topo.hinge_point
+    p = topo.first_joint_point
     below = x[:, 2] < p[2]
     x[below] = (x[below] - p) @ r.T + p
     for i, name in enumerate(topo.body_names):

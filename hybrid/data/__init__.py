@@ -20,6 +20,11 @@ from __future__ import annotations
 import pathlib
 from importlib import resources
 
+#: the main job's scene (the README's first command; the reports' default scene)
+MAIN_SCENE = "knee_flexion"
+#: the scenes the error-vs-runtime and stability reports sweep by default
+REPORT_SCENES = ("single_muscle", MAIN_SCENE)
+
 #: every file a run may read, with what it is (``hybrid files`` lists them)
 FILES = {
     "phantom_labels.h5": "the drawn phantom's label volume",

@@ -3,8 +3,8 @@
 A tissue model is rarely uniformly stiff: in the paper-model knee
 (``knee_flexion_paper_model``: the drawn phantom, the paper's muscle model,
 whose contracting cells carry the force) the four hamstrings (58 of 760
-cells) have elastic modes near 7,500 rad/s,
-everything else stays below 600 rad/s. An explicit step has to resolve the
+cells) have elastic modes of 4,800-12,100 rad/s (each cell's Gershgorin
+bound, :func:`cell_frequencies`), everything else stays below 1,200 rad/s. An explicit step has to resolve the
 fastest mode, so a uniform step pays for the few stiff cells on every cell.
 :class:`~hybrid.elastic.integrators.MultirateSymplectic` instead subcycles
 only the stiff cells; this module says which cells those are and cuts out the

@@ -259,8 +259,8 @@ class Stage:
         first = min(joints, key=lambda j: names.index(joints[j])) if joints else None
         for joint in [None] if first is None else joints:
             centre = (body_pos[names.index(joints[joint])] if joint is not None
-                      else self.topo.hinge_point if self.view is None
-                      else self.view @ self.topo.hinge_point)
+                      else self.topo.first_joint_point if self.view is None
+                      else self.view @ self.topo.first_joint_point)
             near = pts[np.linalg.norm(pts - centre, axis=1) < self.CLOSE_RADIUS]
             self._framed[joint] = near if len(near) >= 4 else pts
         self._framed["close"] = self._framed[first]

@@ -33,7 +33,7 @@ class Topology:
     bones: dict  # name -> (vertices (n, 3), faces (f, 3), body name)
     body_names: list
     body_origin: np.ndarray  # (nbody, 3) body frame origins at the reference pose
-    hinge_point: np.ndarray  # (3,) the first moving joint's centre, m
+    first_joint_point: np.ndarray  # (3,) the first moving joint's centre, m
     #: moving joint -> the body it moves (its origin is the joint's centre)
     joint_body: dict = dataclasses.field(default_factory=dict)
     #: (3,) the direction of gravity in the leg's frame (the scene's
@@ -72,7 +72,7 @@ def from_results(f) -> Topology:
                     muscle_cells=cells, bones=bones,
                     body_names=[n.decode() for n in f["bodies/names"][()]],
                     body_origin=f["bodies/origin"][()],
-                    hinge_point=np.asarray(f["bodies"].attrs["hinge_point"]),
+                    first_joint_point=np.asarray(f["bodies"].attrs["hinge_point"]),
                     joint_body={j: str(g.attrs["body"]) for j, g in f["joints"].items()
                                 if "body" in g.attrs},
                     down=np.asarray(json.loads(f.attrs["scene_json"])["body"].get(
@@ -92,6 +92,6 @@ def from_scene_model(sm) -> Topology:
                     fat_cells=np.flatnonzero(sm.cell_kind == "fat"), muscle_names=names,
                     active={names[i] for i in sm.muscles.active}, muscle_cells=cells,
                     bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin,
-                    hinge_point=sm.hinge.point,
+                    first_joint_point=sm.first_joint.point,
                     joint_body={h.name: sm.body_names[h.body] for h in sm.hinges},
                     down=np.asarray(sm.scene.body.gravity_direction, float))

@@ -37,6 +37,7 @@ import pathlib
 
 import numpy as np
 
+from ..data import MAIN_SCENE
 from ..progress import log
 from .cluster import each_run
 
@@ -126,7 +127,7 @@ def probe(sim, section_x: float | None = None) -> dict:
     rot, origin, _, _ = sim.body_poses()
     in_bone = np.zeros(len(skin))
     bone_cut = []
-    x0 = None if section_x is None else float(sm.hinge.point[0]) + section_x
+    x0 = None if section_x is None else float(sm.first_joint.point[0]) + section_x
     for b, name in contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes):  # a few
         mesh = sm.tissue.bone_meshes[name]
         v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
@@ -168,7 +169,7 @@ def measure_held(scene: str, setting) -> dict:
                 reached_deg=float(np.degrees(sim.angle)), **probe(sim, SECTION_X))
 
 
-def run_crease(scene: str = "knee_flexion", out_dir="out/crease", angles=ANGLES_DEG,
+def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
                executor=None, progress: bool = True) -> list[dict]:
     """The runs of the module docstring, written to ``out_dir``."""
     out = pathlib.Path(out_dir)

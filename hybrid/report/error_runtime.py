@@ -36,6 +36,7 @@ import pathlib
 
 import numpy as np
 
+from ..data import REPORT_SCENES
 from ..progress import bar, log
 from .cluster import given_or_pool
 from .runs import RIDING_LABELS, RunSpec, errors_against, measure, variant
@@ -127,7 +128,7 @@ def _row(run: dict, ref: dict) -> dict:
     return row
 
 
-def run_sweep(scenes=("single_muscle", "knee_flexion"), out_dir="out/error_vs_runtime",
+def run_sweep(scenes=REPORT_SCENES, out_dir="out/error_vs_runtime",
               executor: cf.Executor | None = None, quick: bool = False,
               progress: bool = True) -> dict:
     """Run the sweep, write the CSV, plot and table; return the summary.

@@ -32,6 +32,7 @@ import pathlib
 
 import numpy as np
 
+from ..data import MAIN_SCENE
 from ..progress import log
 from .cluster import each_run
 from .runs import smooth_drive
@@ -98,7 +99,7 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
     return rows
 
 
-def run_isometric(scene: str = "knee_flexion", out_dir="out/isometric", angles=ANGLES_DEG,
+def run_isometric(scene: str = MAIN_SCENE, out_dir="out/isometric", angles=ANGLES_DEG,
                   executor: cf.Executor | None = None, progress: bool = True) -> list[dict]:
     """Hold every angle (through ``executor``, a process pool by default); write
     the CSV, plot and table; return the rows."""

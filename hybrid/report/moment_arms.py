@@ -35,6 +35,7 @@ import pathlib
 
 import numpy as np
 
+from ..data import MAIN_SCENE
 from ..anatomy.myoleg import myoleg_model, set_coupled
 from ..progress import log
 from .runs import smooth_points
@@ -104,7 +105,7 @@ def hybrid_moment_arms(scene: str, angles_deg, joint: str | None = None
     sim = make_simulator(sweep_scene(scene, max(angles_deg), joint=joint,
                                      min_deg=min(min(angles_deg), 0.0)))
     m = sim.sm.muscles
-    jdef = sim.sm.body_defs[sim.sm.hinge.body].joint
+    jdef = sim.sm.body_defs[sim.sm.first_joint.body].joint
     nstep = int(round(sim.sm.scene.simulation.duration / sim.dt))
     theta, arms = [np.degrees(sim.angle)], [sim.frame(False)["muscle"]["excursion_arm"][:, 0]]
     try:
@@ -124,7 +125,7 @@ def hybrid_moment_arms(scene: str, angles_deg, joint: str | None = None
                            for i, n in enumerate(m.names)}, (theta.min(), theta.max())
 
 
-def run_moment_arms(scene: str = "knee_flexion", out_dir="out/moment_arms",
+def run_moment_arms(scene: str = MAIN_SCENE, out_dir="out/moment_arms",
                     angles=None, joints=None) -> list[dict]:
     """Both sides for each of ``joints`` (None: the anatomy's main joint;
     ``angles``: deg, one list for all; default :func:`report_angles`), the

@@ -25,6 +25,7 @@ import pathlib
 
 import numpy as np
 
+from ..data import REPORT_SCENES
 from ..progress import bar
 from .cluster import given_or_pool
 from .runs import RunSpec, build_scene, measure
@@ -53,7 +54,7 @@ def predicted_limit(scene: str, integrator: str, k: float) -> float:
     return stable_dt(sm.cell, integrator, 0.0, exact=True)
 
 
-def run_map(scenes=("single_muscle", "knee_flexion"), out_dir="out/stability",
+def run_map(scenes=REPORT_SCENES, out_dir="out/stability",
             stiffness=STIFFNESS, steps_dt=STEPS, steps: int = 100,
             executor: cf.Executor | None = None, progress: bool = True) -> list[dict]:
     if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
