@@ -46,9 +46,11 @@ class HybridSimulator(SimulatorBase):
         self.data = mujoco.MjData(self.model)
         self._bodies = np.array([self.model.body(n).id for n in sm.body_names])
         ids = [self.model.joint(n).id for n in self.joint_names]
-        self._qadr = np.array([self.model.jnt_qposadr[i] for i in ids], np.int64)
-        self._dadr = np.array([self.model.jnt_dofadr[i] for i in ids], np.int64)
-        self.data.qpos[self._qadr] = self.initial_angles()
+        #: ``(njoint,)`` the moving joints' addresses in ``data.qpos`` and in
+        #: ``data.qvel`` (and every dof array: ``qfrc_applied``, ``qfrc_bias``, ...)
+        self.qpos_adr = np.array([self.model.jnt_qposadr[i] for i in ids], np.int64)
+        self.dof_adr = np.array([self.model.jnt_dofadr[i] for i in ids], np.int64)
+        self.data.qpos[self.qpos_adr] = self.initial_angles()
         mujoco.mj_forward(self.model, self.data)
         self._vel6 = np.zeros(6)
         #: ``(njoint,)`` generalized force the tissues applied to each joint in the
@@ -59,11 +61,11 @@ class HybridSimulator(SimulatorBase):
 
     @property
     def angles(self) -> np.ndarray:
-        return self.data.qpos[self._qadr].copy()
+        return self.data.qpos[self.qpos_adr].copy()
 
     @property
     def velocities(self) -> np.ndarray:
-        return self.data.qvel[self._dadr].copy()
+        return self.data.qvel[self.dof_adr].copy()
 
     def _bones_state(self):
         import copy
@@ -74,8 +76,8 @@ class HybridSimulator(SimulatorBase):
 
     def set_joint_state(self, angles, velocities) -> None:
         self._last_motion = None  # no extrapolation across the jump
-        self.data.qpos[self._qadr] = angles
-        self.data.qvel[self._dadr] = velocities
+        self.data.qpos[self.qpos_adr] = angles
+        self.data.qvel[self.dof_adr] = velocities
         mujoco.mj_forward(self.model, self.data)
 
     def body_poses(self):
@@ -103,8 +105,8 @@ class HybridSimulator(SimulatorBase):
         for i, bid in enumerate(self._bodies):  # a handful of bodies
             mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)
         # the tendon points' loads through their own (coupled) motion
-        d.qfrc_applied[self._dadr] += self._moving_torque
-        self.joint_qfrc = d.qfrc_applied[self._dadr].copy()
+        d.qfrc_applied[self.dof_adr] += self._moving_torque
+        self.joint_qfrc = d.qfrc_applied[self.dof_adr].copy()
 
     def _before_tissue(self, prescribed) -> None:
         if prescribed is None:
@@ -115,10 +117,10 @@ class HybridSimulator(SimulatorBase):
     def _advance_bones(self, force_b, moment_b, prescribed) -> None:
         self.apply_tissue_forces(force_b, moment_b)  # step 3
         if prescribed is None:  # step 4: forces, constraint and Euler integration
-            self.data.qfrc_applied[self._dadr] += self.last_external_torques
+            self.data.qfrc_applied[self.dof_adr] += self.last_external_torques
             mujoco.mj_step2(self.model, self.data)
         else:
-            self.data.qpos[self._qadr], self.data.qvel[self._dadr] = prescribed
+            self.data.qpos[self.qpos_adr], self.data.qvel[self.dof_adr] = prescribed
             self.data.time = self.time + self.dt
             mujoco.mj_forward(self.model, self.data)
 
@@ -126,7 +128,7 @@ class HybridSimulator(SimulatorBase):
         # MuJoCo resets an unstable state and only warns (as dm_control's
         # check_invalid_state does, turn that into the typed error)
         bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self._qadr]).all():
+        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self.qpos_adr]).all():
             from .elastic import DivergenceError
             said = f" ({_MUJOCO_SAID.pop()})" if _MUJOCO_SAID else ""
             _MUJOCO_SAID.clear()

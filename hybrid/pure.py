@@ -76,7 +76,7 @@ class PureSimulator(SimulatorBase):
         q, qd = self.q, self.qd
         self.q, self.qd = np.zeros(len(hs)), np.zeros(len(hs))
         #: ``diag(M(0)^-1)``: the limits' regularisation scale (MuJoCo's dof_invweight0)
-        self._invweight0 = np.diag(np.linalg.inv(self.mass_matrix()))
+        self.invweight0 = np.diag(np.linalg.inv(self.mass_matrix()))
         self.q, self.qd = q, qd
         self.settle()
 
@@ -194,7 +194,7 @@ class PureSimulator(SimulatorBase):
         b = 2.0 / (d * LIMIT_TIMECONST)
         k = 1.0 / (d * d * LIMIT_TIMECONST**2 * LIMIT_DAMPRATIO**2)
         a = sgn[:, None] * minv[np.ix_(idx, idx)] * sgn[None, :]
-        reg = (1.0 - d) / d * self._invweight0[idx]
+        reg = (1.0 - d) / d * self.invweight0[idx]
         aref = -b * sgn * self.qd[idx] - k * d * dist
         rhs = aref - sgn * a0[idx]
         ar = a + np.diag(reg)

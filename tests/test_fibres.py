@@ -220,7 +220,7 @@ def test_isometric_force_reaches_both_bones_and_follows_force_length():
         if m.tendons is not None:  # and the tendons' paths past the bellies
             td = m.tendons
             pts = sim.tendon_points()[0]
-            length += np.bincount(td.muscle, td.lengths(m._tendon_ring @ sim.state.vert_pos, pts)
+            length += np.bincount(td.muscle, td.lengths(m.tendon_ring @ sim.state.vert_pos, pts)
                                   - td.rest_length, m.nmuscle)
         for i in m.active:
             f = fr["tension"][i]

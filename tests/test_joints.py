@@ -66,16 +66,16 @@ def test_tree_dynamics_equal_mujocos():
         mujoco.mj_fullM(m, d, full)
         poses = p.body_poses()
         mm = p.mass_matrix(poses)
-        np.testing.assert_allclose(mm, full[np.ix_(h._dadr, h._dadr)], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(mm, full[np.ix_(h.dof_adr, h.dof_adr)], rtol=1e-9, atol=1e-12)
         bias = p.bias(poses)
-        np.testing.assert_allclose(bias, d.qfrc_bias[h._dadr], rtol=1e-9, atol=1e-10)
-        tau = -bias - p._damping * qd
+        np.testing.assert_allclose(bias, d.qfrc_bias[h.dof_adr], rtol=1e-9, atol=1e-10)
+        tau = -bias - np.array([j.damping for j in p.sm.hinges]) * qd
         minv = np.linalg.inv(mm)
         fc = p.limit_forces(minv @ tau, minv)
-        np.testing.assert_allclose(fc, d.qfrc_constraint[h._dadr], rtol=1e-7, atol=1e-8)
+        np.testing.assert_allclose(fc, d.qfrc_constraint[h.dof_adr], rtol=1e-7, atol=1e-8)
         if trial >= 4:
             assert (fc != 0).sum() == 2
-    np.testing.assert_allclose(p._invweight0, m.dof_invweight0[h._dadr], rtol=1e-9)
+    np.testing.assert_allclose(p.invweight0, m.dof_invweight0[h.dof_adr], rtol=1e-9)
 
 
 @pytest.mark.slow

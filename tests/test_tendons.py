@@ -249,7 +249,7 @@ def test_compiled_paths_are_the_numpy_paths_on_the_knee():
     from hybrid.scene import load_scene
     sim = HybridSimulator.from_scene(load_scene("knee_flexion"))
     m = sim.sm.muscles
-    td, ring = m.tendons, m._tendon_ring
+    td, ring = m.tendons, m.tendon_ring
     rng = np.random.default_rng(3)
     wrapped = []
     for i in range(300):

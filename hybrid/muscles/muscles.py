@@ -245,7 +245,7 @@ class MuscleSet:
         npt = 0 if self.tendons is None else len(self.tendons.point_body)
         #: ``(ntendon, nvert)`` the tendons' end nodes from the vertices; and
         #: whether any tendon carries a force (its muscle has an F0)
-        self._tendon_ring = None if self.tendons is None else \
+        self.tendon_ring = None if self.tendons is None else \
             self.fibres.ring[self.tendons.end_node].tocsr()
         self._tendons_pull = (self.tendons is not None and hill is not None
                               and bool((hill.f0[self.tendons.muscle] > 0).any()))
@@ -473,7 +473,7 @@ class MuscleSet:
         grad = self.fibres.gradient(state.vert_pos)
         td = self.tendons
         if td is not None:  # the tendons' unit pulls now, and their last loads
-            node = self._tendon_ring @ state.vert_pos
+            node = self.tendon_ring @ state.vert_pos
             pull_node, pull_pts = td.pulls(node, tendon_points)
             grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
         for j in range(nj):  # the moving joints (a handful)
@@ -561,7 +561,7 @@ class MuscleSet:
         out = self.fibres.lengths(vert_pos)
         td = self.tendons
         if td is not None and tendon_points is not None:
-            node = self._tendon_ring @ vert_pos
+            node = self.tendon_ring @ vert_pos
             np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
         return out
 
