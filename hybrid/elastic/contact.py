@@ -629,7 +629,8 @@ class FieldContact:
         #: per field, the bound on its change over a move's L1 norm
         #: (:attr:`~hybrid.elastic.distance.DistanceField.slope`)
         self._slope = np.array([f.slope for f in self.fields], float)
-        self._grids = FieldGrids(self._values, self._grid, self._shape, self._offset, self._slope)
+        self._grids = tuple(FieldGrids(self._values, self._grid, self._shape, self._offset,
+                                       self._slope))
         # every pair's last reading of its field (numba): where, in the field's
         # frame, and what (NaN: none yet)
         self._pair_ref_y = np.zeros((len(self.verts), nf, 3))
@@ -700,9 +701,10 @@ class FieldContact:
         # the projection's pairs: those of the list now within SLACK
         if self.backend == "numba":
             b = self._cut
-            k = kernels.field_cut(pos, FieldPairs(*self._listed, self._ref_y, self._ref_phi),
-                                  self._grids, self.pose, self.SLACK, FieldPairs(*b[:5]), b[5],
-                                  b[6])
+            k = kernels.field_cut(pos, tuple(FieldPairs(*self._listed, self._ref_y,
+                                                        self._ref_phi)),
+                                  self._grids, self.pose, self.SLACK, tuple(FieldPairs(*b[:5])),
+                                  b[5], b[6])
             # views of the list's buffers (:attr:`reaction` is one: copy it to keep it)
             self.pair_v, self.pair_f, self.pair_d = b[0][:k], b[1][:k], b[2][:k]
             self._sweep_ref = (b[3][:k], b[4][:k])  # which the sweeps go on updating
@@ -724,8 +726,8 @@ class FieldContact:
         gap, local = np.empty((nc, nf)), np.empty((nc, nf, 3))
         if self.backend == "numba":
             listed, min_gap = np.empty((nc, nf), np.bool_), np.empty(nc)
-            cands = FieldCandidates(self.verts, self.free, self.keep, self._clearance,
-                                    float(self.SLACK), float(self.MARGIN))
+            cands = tuple(FieldCandidates(self.verts, self.free, self.keep, self._clearance,
+                                    float(self.SLACK), float(self.MARGIN)))
             lv, lf, ld, self._ref_y, self._ref_phi = kernels.field_gaps(
                 pos, cands, self._grids, self.pose, self._pair_ref_y, self._pair_ref_phi, gap,
                 local, listed, min_gap)
@@ -803,7 +805,7 @@ class FieldContact:
 
     def _pairs(self):
         """The projection's pairs as the kernels take them (numba; after :meth:`begin`)."""
-        return FieldPairs(self.pair_v, self.pair_f, self.pair_d, *self._sweep_ref)
+        return tuple(FieldPairs(self.pair_v, self.pair_f, self.pair_d, *self._sweep_ref))
 
     def took_sweeps(self) -> None:
         """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`

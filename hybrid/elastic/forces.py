@@ -104,7 +104,7 @@ class ForceEvaluator:
         #: (:func:`~hybrid.elastic.kernels.local_quads`)
         self.local_quads = kernels.local_quads(model)
         #: the model's arrays as the kernels take them
-        self.cell_arrays = cell_arrays(model, self.local_quads)
+        self.cell_arrays = tuple(cell_arrays(model, self.local_quads))
         self._cells = np.arange(model.ncell)
         self.volume = None
 

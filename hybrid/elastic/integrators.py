@@ -469,19 +469,19 @@ class MultirateSymplectic(SymplecticEuler):
             inv_mass=np.ascontiguousarray(self._inv_mass[:, 0]), no_target=np.zeros((0, 3)),
             no_damping_vel=np.zeros((m.nvert, 3)),
             cells=self._eval.cell_arrays,  # the whole model's, built once
-            parts=MultirateParts(self.stiff_substeps, self.soft_part.cells, self.stiff_part.cells,
-                                 self.stiff_part.verts, self._drift,
-                                 self.stiff_part.verts[self.stiff_part.model.kin_vert],
-                                 self._stiff_kin),
-            anchors=AnchorSplit(self._soft_anchor, *sa, self._stiff_anchor, *fa),
-            cylinder=CylinderSplit(
+            parts=tuple(MultirateParts(self.stiff_substeps, self.soft_part.cells,
+                                       self.stiff_part.cells, self.stiff_part.verts, self._drift,
+                                       self.stiff_part.verts[self.stiff_part.model.kin_vert],
+                                       self._stiff_kin)),
+            anchors=tuple(AnchorSplit(self._soft_anchor, *sa, self._stiff_anchor, *fa)),
+            cylinder=tuple(CylinderSplit(
                 self._soft_cand, empty_i if c is None else c.verts[~stiff_cand],
                 empty_f if c is None else c.k[~stiff_cand],
                 self._stiff_cand, empty_i if c is None else c.verts[stiff_cand],
                 empty_f if c is None else c.k[stiff_cand],
                 np.zeros(3) if c is None else c.point,
                 np.array([1.0, 0.0, 0.0]) if c is None else c.axis,
-                0.0 if c is None else float(c.radius), 0.0 if c is None else float(c.half_length)))
+                0.0 if c is None else float(c.radius), 0.0 if c is None else float(c.half_length))))
 
     def _step_numba(self, state: State, control: Control) -> None:
         k = self._kernel
@@ -497,15 +497,16 @@ class MultirateSymplectic(SymplecticEuler):
         anchor_out = np.empty((na, 3))
         contact_out = np.empty((0 if self.contact is None else len(self.contact.verts), 3))
         force = np.empty_like(old)
-        inputs = StepInputs(
+        inputs = tuple(StepInputs(
             k["inv_mass"], self._gravity, np.ascontiguousarray(control.vert_force, dtype=float),
             float(self.damping), k["no_damping_vel"] if control.damping_vel is None else
             np.ascontiguousarray(control.damping_vel, dtype=float), float(self.dt),
             int(self.rotation_iterations), np.ascontiguousarray(control.slot_rest, dtype=float),
             np.ascontiguousarray(control.kin_pos, dtype=float),
-            np.ascontiguousarray(control.kin_vel, dtype=float), target, tvel)
+            np.ascontiguousarray(control.kin_vel, dtype=float), target, tvel))
         kernels.multirate_step(
-            StepState(state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force), inputs,
+            tuple(StepState(state.vert_pos, state.vert_vel, state.cell_rot, self._cov, force)),
+            inputs,
             k["cells"], k["parts"], k["anchors"], k["cylinder"], anchor_out, contact_out)
         self._last_cov = self._cov
         if na:

@@ -220,7 +220,7 @@ class VolumeConstraint:
         self.inv_mass = model.vert_inv_mass
         # the cells' boundary triangles (the numpy sweep's), and paired (the compiled one's)
         self._tri_local, self._tri_adr = kernels.local_triangles(model)
-        self._cell_arrays = cell_arrays(model, kernels.local_quads(model))
+        self._cell_arrays = tuple(cell_arrays(model, kernels.local_quads(model)))
         # stages: runs of sweeps over the same cells (those with count > k), each
         # with its cells and rest volumes (numba) and its colours' gathers (numpy)
         self._stages = []
@@ -233,9 +233,9 @@ class VolumeConstraint:
             self._stages.append(dict(
                 rows=rows, sweeps=1, cells=np.ascontiguousarray(self.cells[rows]),
                 v0=np.ascontiguousarray(self.v0[rows]),
-                sweep=VolumeCells(np.ascontiguousarray(self.cells[rows]),
+                sweep=tuple(VolumeCells(np.ascontiguousarray(self.cells[rows]),
                                   np.ascontiguousarray(self.v0[rows]), self.tol, self.omega,
-                                  RELAX_BELOW),
+                                  RELAX_BELOW)),
                 colours=[self._colour_arrays(self.cells[rows[col == c]], rows[col == c])
                          for c in np.unique(col)]))
 

@@ -129,12 +129,9 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
     ...]`` (with ``u``/``soft`` rows in the same layout), a node's vertices
     ``ring_vert[ring_adr[n]:ring_adr[n+1]]`` with weights ``ring_w`` (``move_w``:
     the velocity share of each, 0 on kinematic vertices)."""
-    order, node_adr, nodes, seg_adr = layout.order, layout.node_adr, layout.nodes, layout.seg_adr
-    seg_la, seg_lb, node_mass = layout.seg_la, layout.seg_lb, layout.node_mass
-    ring_adr, ring_vert, ring_w, move_w = (layout.ring_adr, layout.ring_vert, layout.ring_w,
-                                           layout.move_w)
-    g, u, soft, rate_ref = loads.g, loads.u, loads.soft, loads.rate_ref
-    tension, damping, stiffness = loads.tension, loads.damping, loads.stiffness
+    (order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr, ring_vert, ring_w,
+     move_w) = layout
+    g, u, soft, rate_ref, tension, damping, stiffness = loads
     for j in range(order.shape[0]):
         m = order[j]
         n0, n1 = node_adr[j], node_adr[j + 1]
@@ -237,10 +234,8 @@ def _geometry_kernel(graph, seg_eps, vert_pos, vert_vel, with_vel, node_pos, nod
     their lengths, 1 where 0), ``g`` from the incidence's CSR rows, and per
     muscle (zeroed here) the path's ``length`` and, ``with_vel``, its ``rate``
     (``node_pos``/``node_vel`` come in zeroed)."""
-    ring_adr, ring_vert, ring_w = graph.ring_adr, graph.ring_vert, graph.ring_w
-    inc_adr, inc_seg, inc_w = graph.inc_adr, graph.inc_seg, graph.inc_w
-    seg_a, seg_b, seg_muscle, node_muscle = (graph.seg_a, graph.seg_b, graph.seg_muscle,
-                                             graph.node_muscle)
+    (ring_adr, ring_vert, ring_w, inc_adr, inc_seg, inc_w, seg_a, seg_b, seg_muscle,
+     node_muscle) = graph
     nnode = ring_adr.shape[0] - 1
     for n in range(nnode):
         for e in range(ring_adr[n], ring_adr[n + 1]):
@@ -430,9 +425,9 @@ class FibrePaths:
             ring_adr=ring.indptr.astype(np.int64), ring_vert=ring.indices.astype(np.int64),
             ring_w=ring.data.astype(float), move_w=move_w)
         kk = self._kernel
-        kk["layout"] = FibreLayout(kk["order"], kk["node_adr"], kk["nodes"], kk["seg_adr"],
+        kk["layout"] = tuple(FibreLayout(kk["order"], kk["node_adr"], kk["nodes"], kk["seg_adr"],
                                    kk["seg_la"], kk["seg_lb"], self.node_mass, kk["ring_adr"],
-                                   kk["ring_vert"], kk["ring_w"], kk["move_w"])
+                                   kk["ring_vert"], kk["ring_w"], kk["move_w"]))
 
     def _segments(self, vert_pos):
         """``(node positions (nnode, 3), segment vectors (nseg, 3))``."""
@@ -467,8 +462,8 @@ class FibrePaths:
         pos, vel = np.zeros((nnode, 3)), np.zeros((nnode, 3))
         u, soft, g = np.empty((nseg, 3)), np.empty(nseg), np.empty((nnode, 3))
         length, rate = np.empty(self.nmuscle), np.empty(self.nmuscle)
-        graph = PathGraph(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices,
-                          inc.data, self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle)
+        graph = tuple(PathGraph(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices,
+                          inc.data, self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle))
         geometry_kernel(graph, eps, np.ascontiguousarray(vert_pos, float),
                         np.ascontiguousarray(vert_vel if with_vel else vert_pos, float),
                         with_vel, pos, vel, u, soft, g, length, rate)
@@ -558,10 +553,10 @@ class FibrePaths:
             return extra_f, extra_t, rate1  # blown up: the step's divergence check names it
         if self.backend == "numba":
             kk = self._kernel
-            loads = FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),
+            loads = tuple(FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),
                                np.ascontiguousarray(path["length"][kk["segs"]]),
                                np.asarray(rate_ref, float), np.asarray(tension, float),
-                               np.asarray(damping, float), np.asarray(stiffness, float))
+                               np.asarray(damping, float), np.asarray(stiffness, float)))
             implicit_kernel(kk["layout"], loads, float(h), vert_pos, vert_vel, extra_f, extra_t,
                             rate1, anchor_k, anchor_vel)
             return extra_f, extra_t, rate1

@@ -197,8 +197,8 @@ class Tendons:
                      np.ascontiguousarray(kvel if with_rate else knots, float),
                      np.ascontiguousarray(frames, float),
                      np.ascontiguousarray(fvel if with_rate else frames, float), with_rate,
-                     TendonLayout(self._seg_start, self._seg_end, self._seg_tendon,
-                                  self._wrap_span, self._wrap_radius, self._wrap_tendon),
+                     tuple(TendonLayout(self._seg_start, self._seg_end, self._seg_tendon,
+                                  self._wrap_span, self._wrap_radius, self._wrap_tendon)),
                      length, rate, pull, frame_pull, on, w1)
         return length, rate if with_rate else None, pull, frame_pull, (on, w1)
 
@@ -434,8 +434,7 @@ def _tendon_paths(knots, kvel, frames, fvel, with_rate, layout, length, rate, pu
     ``rate``, ``pull``, ``frame_pull``, ``on``, ``w1``): the straight segments,
     then each cylinder's wrap by :func:`circle_wraps`' rule with the side point
     on its ``e1`` (the same formulas, scalar)."""
-    seg_start, seg_end, seg_tendon = layout.seg_start, layout.seg_end, layout.seg_tendon
-    wrap_span, wrap_radius, wrap_tendon = layout.wrap_span, layout.wrap_radius, layout.wrap_tendon
+    seg_start, seg_end, seg_tendon, wrap_span, wrap_radius, wrap_tendon = layout
     for s in range(seg_start.shape[0]):
         i, j, t = seg_start[s], seg_end[s], seg_tendon[s]
         dx, dy, dz = knots[j, 0] - knots[i, 0], knots[j, 1] - knots[i, 1], knots[j, 2] - knots[i, 2]

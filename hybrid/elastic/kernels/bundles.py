@@ -1,7 +1,11 @@
-"""The named bundles of arrays the compiled kernels take (``typing.NamedTuple``:
-numba reads their fields by name at no cost), so no kernel takes a long row
-of positional arrays. A bundle of a model's static arrays is built once;
-one of a step's inputs, each call."""
+"""The bundles of arrays the compiled kernels take, so that no kernel takes a
+long row of positional arrays. Each is named here (a ``typing.NamedTuple``:
+its fields, their order and meaning); a kernel unpacks it by position
+(``pos, vel, rot, cov, force = st``), and callers pass it as a plain tuple
+(``tuple(StepState(...))``): numba dispatches a plain tuple in half the time
+of a named one (about 2 against 4 us a call, measured here), which over the
+~30 kernel calls of a step is 5 % of it. A bundle of a model's static
+arrays is built once; one of a step's inputs, each call."""
 
 from __future__ import annotations
 

@@ -101,10 +101,7 @@ def _cell_forces(pos, cells, model, slot_rest, rot, iterations, goal_only, force
     ``goal_only``: the force is ``sum k Q R0_i`` (the implicit integrator's
     local step) plus the volume term, as in the numpy backend.
     """
-    slot_vert, cell_adr, cell_nvert, cell_k = (model.slot_vert, model.cell_adr, model.cell_nvert,
-                                               model.cell_k)
-    quad_local, quad_adr, cell_kvol, cell_v0 = (model.quad_local, model.quad_adr, model.cell_kvol,
-                                                model.cell_v0)
+    slot_vert, cell_adr, cell_nvert, cell_k, quad_local, quad_adr, cell_kvol, cell_v0 = model
     q = np.empty((3, 3))
     a = np.empty((3, 3))
     r = np.empty((3, 3))

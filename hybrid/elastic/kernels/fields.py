@@ -73,9 +73,8 @@ def _project_fields(pos, inv_mass, pairs, grids, pose, compliance, lam, count, s
     deepest ``-phi``). A pair whose last reading (``ref_phi`` at ``ref_y``)
     less :func:`_moved_bound` stays at or beyond ``pair_d`` cannot violate and
     is not read (the same outcome as reading it); a read updates them."""
-    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs.v, pairs.f, pairs.d, pairs.ref_y, pairs.ref_phi
-    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
-                                          grids.slope)
+    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs
+    values, grid, shape, offset, slope = grids
     npair = pair_v.shape[0]
     s = np.empty(4)
     y = np.empty(3)
@@ -139,10 +138,8 @@ def _field_gaps(pos, cands, grids, pose, ref_y, ref_phi, gap, local, listed, min
     without one (most of the pairs: the fat moves little in its bones'
     frames); a read updates them. Returns the list: ``(vertices, fields, keeping
     distances, last readings' places, their phi)``, field by field."""
-    verts, free, keep, clearance = cands.verts, cands.free, cands.keep, cands.clearance
-    slack, margin = cands.slack, cands.margin
-    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
-                                          grids.slope)
+    verts, free, keep, clearance, slack, margin = cands
+    values, grid, shape, offset, slope = grids
     nf, nc = free.shape[1], verts.shape[0]
     y = np.empty(3)
     s = np.empty(4)
@@ -244,10 +241,9 @@ def _field_cut(pos, pairs, grids, pose, slack, cut, lam, reaction):
     of buffers; their ``lam`` and ``reaction`` zeroed); returns how many. Where a pair's last reading (``ref_phi`` at
     ``ref_y``) and :func:`_moved_bound` decide it, it is not read; a read
     updates them."""
-    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs.v, pairs.f, pairs.d, pairs.ref_y, pairs.ref_phi
-    values, grid, shape, offset, slope = (grids.values, grids.grid, grids.shape, grids.offset,
-                                          grids.slope)
-    cut_v, cut_f, cut_d, cut_y, cut_phi = cut.v, cut.f, cut.d, cut.ref_y, cut.ref_phi
+    pair_v, pair_f, pair_d, ref_y, ref_phi = pairs
+    values, grid, shape, offset, slope = grids
+    cut_v, cut_f, cut_d, cut_y, cut_phi = cut
     y = np.empty(3)
     s = np.empty(4)
     k = 0

@@ -28,18 +28,12 @@ def _multirate_step(st, inp, cells, parts, anchors, cyl, anchor_out, contact_out
     ``contact_out``. ``anchor_out``/``contact_out`` get the reactions on the
     anchors' targets and on the obstacle (stiff part: mean over the substeps).
     """
-    pos, vel, rot, cov, force = st.pos, st.vel, st.rot, st.cov, st.force
-    inv_mass, gravity, ext_force, damping = inp.inv_mass, inp.gravity, inp.ext_force, inp.damping
-    damping_vel, h, iterations, slot_rest = inp.damping_vel, inp.h, inp.iterations, inp.slot_rest
-    kin_end, kin_vel, target, tvel = inp.kin_end, inp.kin_vel, inp.target, inp.tvel
-    substeps, soft_cell_ids, stiff_cell_ids = parts.substeps, parts.soft_cells, parts.stiff_cells
-    stiff_verts, drift_verts, kin, kin_row = (parts.stiff_verts, parts.drift_verts, parts.kin,
-                                              parts.kin_row)
-    sa_ids, sa_adr, sa_vert, sa_k = anchors.s_ids, anchors.s_adr, anchors.s_vert, anchors.s_k
-    fa_ids, fa_adr, fa_vert, fa_k = anchors.f_ids, anchors.f_adr, anchors.f_vert, anchors.f_k
-    sc_ids, sc_verts, sc_k = cyl.s_ids, cyl.s_verts, cyl.s_k
-    fc_ids, fc_verts, fc_k = cyl.f_ids, cyl.f_verts, cyl.f_k
-    c_point, c_axis, c_radius, c_half = cyl.point, cyl.axis, cyl.radius, cyl.half
+    pos, vel, rot, cov, force = st
+    (inv_mass, gravity, ext_force, damping, damping_vel, h, iterations, slot_rest, kin_end, kin_vel,
+     target, tvel) = inp
+    substeps, soft_cell_ids, stiff_cell_ids, stiff_verts, drift_verts, kin, kin_row = parts
+    sa_ids, sa_adr, sa_vert, sa_k, fa_ids, fa_adr, fa_vert, fa_k = anchors
+    sc_ids, sc_verts, sc_k, fc_ids, fc_verts, fc_k, c_point, c_axis, c_radius, c_half = cyl
     nv = pos.shape[0]
     force[:] = 0.0
     # 1. kick by the soft part

@@ -71,10 +71,10 @@ _IDLE_TRIANGLES = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3)
                    0.0, 0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
 
 
-_IDLE_FIELDS = (FieldPairs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
-                           np.zeros((0, 3)), np.zeros(0)),
-                FieldGrids(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 3), np.int64),
-                           np.zeros(0, np.int64), np.zeros(0)),
+_IDLE_FIELDS = (tuple(FieldPairs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
+                           np.zeros((0, 3)), np.zeros(0))),
+                tuple(FieldGrids(np.zeros(0), np.zeros((0, 4)), np.zeros((0, 3), np.int64),
+                           np.zeros(0, np.int64), np.zeros(0))),
                 np.zeros((0, 4, 3)), 0.0, np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 4)),
                 np.zeros((0, 3)), np.zeros(2))
 

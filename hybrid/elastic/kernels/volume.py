@@ -23,10 +23,8 @@ def _project_volumes(pos, inv_mass, model, sweep, iterations, impulse):
     skipped (they would change nothing). ``omega``: the over-relaxation, ``dl`` times
     it (1: plain Gauss-Seidel), for cells within ``relax_below`` of their
     volume (relative; the others plain)."""
-    slot_vert, cell_adr, cell_nvert = model.slot_vert, model.cell_adr, model.cell_nvert
-    quad_local, quad_adr = model.quad_local, model.quad_adr
-    cells, v0, tol, omega, relax_below = (sweep.cells, sweep.v0, sweep.tol, sweep.omega,
-                                          sweep.relax_below)
+    slot_vert, cell_adr, cell_nvert, _, quad_local, quad_adr, _, _ = model
+    cells, v0, tol, omega, relax_below = sweep
     nmax = 1
     for j in range(cells.shape[0]):
         nmax = max(nmax, cell_nvert[cells[j]])
