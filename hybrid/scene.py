@@ -305,7 +305,8 @@ class SimulationSettings:
     # s before t = 0 in which joints starting away from 0 are brought to their
     # initial angles (hybrid.simulation.SimulatorBase.settle; 0: none)
     settle: float = _f(0.3, Number(0.0, 60.0, unit="s"))
-    # True: a cell turned inside out does not stop the run
+    # True: a cell turned inside out (its best fit to its rest shape a
+    # reflection and its signed volume not positive) does not stop the run
     allow_inverted: bool = _f(False, Flag())
     # refuse an explicit step past the predicted limit at build time
     check_dt: bool = _f(True, Flag())

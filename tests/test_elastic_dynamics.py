@@ -5,7 +5,8 @@ import pytest
 
 from conftest import column_model, prism_points, tet_points
 from hybrid.elastic import (
-    INTEGRATORS, CellModelBuilder, DivergenceError, angular_momentum, elastic_energy,
+    INTEGRATORS, CellModelBuilder, DivergenceCheck, DivergenceError, angular_momentum,
+    elastic_energy,
     kinetic_energy, linear_momentum, make_control, make_integrator, make_state,
     max_frequency, stable_dt,
 )
@@ -244,3 +245,32 @@ def test_implicit_solve_backends_agree():
         out.append(state.vert_pos.copy())
     assert np.abs(out[0] - model.vert_rest).max() > 1e-3  # it moved
     np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-12)
+
+
+def test_inside_out_is_a_reflected_fit_without_volume():
+    """The inversion check refuses a cell turned inside out (mirrored: its
+    fit a reflection, its volume negative) and lets one whose fit flipped
+    while it kept its volume go on (shape matching still pulls that one to
+    the nearest rotation: the deep-flexion crease shears fat cells so)."""
+    from hybrid.elastic.diagnostics import check_step
+    from hybrid.elastic.forces import ForceEvaluator
+    model = column_model(ncell=3, n_gon=4)
+    state, ctrl = make_state(model), make_control(model)
+    ev = ForceEvaluator(model, "numpy")
+    check = DivergenceCheck(every=1)
+
+    def cov_at(pos):
+        return ev.evaluate(pos, ctrl.slot_rest, state.cell_rot, 2).cell_cov
+
+    rest = model.vert_rest.copy()
+    state.vert_pos[:] = rest
+    check_step(model, check, state, rest, cov_at(rest), "implicit", 1e-3)  # at rest: fine
+    flipped = -cov_at(rest)  # every fit a reflection, every volume as at rest
+    check_step(model, check, state, rest, flipped, "implicit", 1e-3)
+    mirrored = rest * np.array([-1.0, 1.0, 1.0])  # inside out: reflected and negative
+    state.vert_pos[:] = mirrored
+    with pytest.raises(DivergenceError) as err:
+        check_step(model, check, state, mirrored, cov_at(mirrored), "implicit", 1e-3)
+    assert err.value.reason == "inverted" and len(err.value.cells) == model.ncell
+    check_step(model, DivergenceCheck(every=1, allow_inverted=True), state, mirrored,
+               cov_at(mirrored), "implicit", 1e-3)

@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import kernels
+from .geometry import signed_volumes
 from .model import CellModel
 from .state import State
 
@@ -74,8 +75,11 @@ class DivergenceCheck:
         max_step_ratio: a free vertex that moves, relative to its cell's
             centroid, farther than this multiple of its smallest cell's size
             (rms radius) in one step counts as a runaway (energy blow-up).
-        allow_inverted: if False, a cell whose best linear fit to its rest
-            shape is inverted (``det A <= 0``) raises.
+        allow_inverted: if False, a cell turned inside out raises: its best
+            linear fit to its rest shape is a reflection (``det A <= 0``)
+            and its signed volume is not positive (a sheared cell whose fit
+            flips while it keeps its volume is not inside out: shape
+            matching still pulls it to the nearest rotation).
         every: run the runaway and inversion checks every this many steps;
             non-finite values are looked for after every step.
     """
@@ -256,10 +260,19 @@ def check_step(model: CellModel, settings: DivergenceCheck, state: State,
     _check_inverted(model, settings, state, cell_cov, remedy)
 
 
+def _volumes_of(model: CellModel, vert_pos: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """``(len(cells),)`` the signed volumes of ``cells`` (sorted ids), m^3."""
+    on = np.isin(model.tri_cell, cells)
+    return signed_volumes(vert_pos, model.tri_vert[on],
+                          np.searchsorted(cells, model.tri_cell[on]), len(cells))
+
+
 def _check_inverted(model, settings, state, cell_cov, remedy) -> None:
     if cell_cov is not None and not settings.allow_inverted and model.ncell:
         det = _det3_t(cell_cov)
         bad = np.flatnonzero(det <= 0.0)
+        if bad.size:  # of those whose fit flipped, the ones whose volume did too
+            bad = bad[_volumes_of(model, state.vert_pos, bad) <= 0.0]
         if bad.size:
             order = bad[np.argsort(det[bad])][:5]
             raise DivergenceError(
