@@ -33,3 +33,20 @@ def test_readme_starts_with_the_two_commands_ci_runs():
     assert blocks[0].startswith("python -m pip install . && hybrid simulate knee_flexion")
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
     assert blocks[1] == ci
+
+
+def test_shipped_scenes_keep_the_inversion_check_or_say_why():
+    """A shipped scene runs with the inside-out check on; one that turns it off
+    says on that line why (a cell that truly folds)."""
+    import re
+
+    from hybrid import data
+    from hybrid.scene import list_scenes, load_scene
+    off = []
+    for name in list_scenes():
+        if load_scene(name).simulation.allow_inverted:
+            line = next(x for x in data.path(f"scenes/{name}.toml").read_text().splitlines()
+                        if x.startswith("allow_inverted"))
+            assert re.search(r"#\s*\S.{20,}", line), (name, line)
+            off.append(name)
+    assert off == ["knee_flexion_paper_model"], off
