@@ -26,7 +26,7 @@ import typing
 import numpy as np
 
 from . import kernels
-from .kernels.bundles import FieldCandidates, FieldGrids, FieldPairs
+from .kernels.bundles import ContactLaw, FieldCandidates, FieldGrids, FieldPairs, TrianglePairs
 from .geometry import closest_on_triangles, solid_angles
 
 
@@ -468,9 +468,8 @@ class TissueContact:
         ``impulse`` (``(nvert, 3)``, kg m) gets each move's ``n dl`` terms."""
         stat = np.array([0.0, -np.inf])
         if self.backend == "numba":
-            kernels.project_contacts(vert_pos, inv_mass, self.active_v, self.active_t, self.tris,
-                                     self.distance, self.depth, self.FACE_TOL, self.max_push,
-                                     self.compliance, self._count, self._scratch, impulse, stat)
+            kernels.project_contacts(vert_pos, inv_mass, *self._pairs_and_law(), self._count,
+                                     self._scratch, impulse, stat)
         else:
             lam = self._scratch[:, 7].copy()
             _project_contacts_numpy(vert_pos, inv_mass, self.active_v, self.tris[self.active_t],
@@ -487,9 +486,13 @@ class TissueContact:
         runs them (numba backend; after :meth:`begin`): what :meth:`sweep`
         passes its kernel, the last sweep's counts left for :meth:`took_sweeps`."""
         self._stat = np.array([0.0, -np.inf])
-        return (self.active_v, self.active_t, self.tris, float(self.distance),
-                float(self.depth), float(self.FACE_TOL), float(self.max_push),
-                float(self.compliance), self._count, self._scratch, self._stat)
+        return (*self._pairs_and_law(), self._count, self._scratch, self._stat)
+
+    def _pairs_and_law(self) -> tuple:
+        """The active pairs and the contact's law as the kernels take them (numba)."""
+        return (tuple(TrianglePairs(self.active_v, self.active_t, self.tris)),
+                tuple(ContactLaw(float(self.distance), float(self.depth), float(self.FACE_TOL),
+                                 float(self.max_push), float(self.compliance))))
 
     def took_sweeps(self) -> None:
         """After :func:`~hybrid.elastic.kernels.project_stage`: :attr:`touching`

@@ -131,6 +131,28 @@ class VolumeCells(NamedTuple):
     relax_below: float
 
 
+class TrianglePairs(NamedTuple):
+    """The tissue contact's pairs (:class:`hybrid.elastic.contact.TissueContact`):
+    each pair's vertex ``v`` and triangle ``t`` (a row of ``tris (ntri, 3)``)."""
+
+    v: np.ndarray
+    t: np.ndarray
+    tris: np.ndarray
+
+
+class ContactLaw(NamedTuple):
+    """How the tissue contact keeps a vertex off a triangle: ``distance`` and
+    ``depth`` m (the band it acts in), the face's tolerance on the barycentric
+    weights ``face_tol``, the most a step opens ``max_push`` m and the XPBD
+    ``compliance`` (``1 / (k h^2)`` per unit inverse mass)."""
+
+    distance: float
+    depth: float
+    face_tol: float
+    max_push: float
+    compliance: float
+
+
 class FieldGrids(NamedTuple):
     """Distance fields on grids, one after another (:class:`hybrid.elastic.contact.FieldContact`):
     ``values`` all fields' samples flat (field ``f`` from ``offset[f]``, its

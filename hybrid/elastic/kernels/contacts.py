@@ -259,10 +259,11 @@ def _slab_allowance(surface, block, cand, tri_adr, tri_corner, tris, slack, reac
             allow[a, b] = max(slack, np.sqrt(g2) - reach)
 
 
-def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol,
-                      max_push, compliance, count, scratch, impulse, stat):
+def _project_contacts(pos, inv_mass, pairs, law, count, scratch, impulse, stat):
     """One Jacobi sweep of :class:`hybrid.elastic.contact.TissueContact`'s
-    constraints over the pairs ``(pair_v, tris[pair_t])`` (the same formulas and
+    constraints over the pairs ``(pair_v, tris[pair_t])`` (``pairs``, a
+    :class:`~.bundles.TrianglePairs`; ``law``, its :class:`~.bundles.ContactLaw`;
+    the same formulas and
     order of sums as its numpy reference): a pair violates where its vertex
     lies ``-depth < s < distance`` off the triangle with its projection
     inside the face, each barycentric weight ``>= -face_tol``; each violating pair's ``dl`` from
@@ -272,6 +273,8 @@ def _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face
     unit inverse mass), the pairs' multipliers accumulated in ``scratch[:, 7]``
     (zero at a step's first sweep). ``count (nvert,)`` zero on entry and exit,
     ``scratch (npair, 8)``; ``stat`` = (pairs violating, deepest ``-s``)."""
+    pair_v, pair_t, tris = pairs
+    distance, depth, face_tol, max_push, compliance = law
     npair = pair_v.shape[0]
     for i in range(npair):
         scratch[i, 0] = 0.0  # dl (0: not violating)

@@ -16,12 +16,10 @@ def _sweep_triangles(pos, inv_mass, args, impulse):
     """One :func:`_project_contacts` sweep of a tissue contact's ``args``
     (:meth:`hybrid.elastic.contact.TissueContact.kernel_args`), its ``stat``
     reset first as each of the contact's own sweeps has it."""
-    pair_v, pair_t, tris, distance, depth, face_tol, max_push, compliance, count, scratch, \
-        stat = args
+    pairs, law, count, scratch, stat = args
     stat[0] = 0.0
     stat[1] = -np.inf
-    _project_contacts(pos, inv_mass, pair_v, pair_t, tris, distance, depth, face_tol, max_push,
-                      compliance, count, scratch, impulse, stat)
+    _project_contacts(pos, inv_mass, pairs, law, count, scratch, impulse, stat)
 
 
 def _sweep_fields(pos, inv_mass, args, impulse):
@@ -67,8 +65,9 @@ def idle_field_args():
     return _IDLE_FIELDS
 
 
-_IDLE_TRIANGLES = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64), 0.0,
-                   0.0, 0.0, 0.0, 0.0, np.zeros(0, np.int64), np.zeros((0, 8)), np.zeros(2))
+_IDLE_TRIANGLES = ((np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64)),
+                   (0.0, 0.0, 0.0, 0.0, 0.0), np.zeros(0, np.int64), np.zeros((0, 8)),
+                   np.zeros(2))
 
 
 _IDLE_FIELDS = (tuple(FieldPairs(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0),
