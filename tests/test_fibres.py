@@ -263,7 +263,9 @@ def test_without_the_constraint_the_volumes_drift():
     """The same run with ``volume_constraint = "none"``: the test above can fail."""
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
-    sc = load_scene("knee_flexion").with_overrides(duration=0.3)
+    # without the constraint some cells turn inside out by 0.27 s: part of the
+    # drift this shows, so the run goes on through them
+    sc = load_scene("knee_flexion").with_overrides(duration=0.3, allow_inverted=True)
     sc = dataclasses.replace(sc, materials=dataclasses.replace(sc.materials,
                                                                volume_constraint="none"))
     sim = HybridSimulator.from_scene(sc)
