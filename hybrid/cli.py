@@ -150,6 +150,22 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _cmd_batch(args) -> int:
+    from .batch import run_many
+    from .scene import strict_json
+    summaries = run_many(args.scenes, out_dir=args.out_dir, workers=args.workers,
+                         progress=not args.quiet)
+    if args.json:
+        print(strict_json(summaries, non_finite="null"))
+    for s in summaries if not args.json else ():
+        angles = ", ".join(f"{j} {v:.1f}" for j, v in s["peak_deg"].items())
+        print(f"{s['scene']}: {s['simulated_s']:.3f} s simulated, real-time factor "
+              f"{s['real_time_factor']:.2f}, peak {angles} deg"
+              + (f", results {s['results']}" if s["results"] else "")
+              + (f"; {s['error']}" if s["error"] else ""))
+    return 1 if any(s["error"] for s in summaries) else 0
+
+
 def _cmd_export(args) -> int:
     from .export import export_opensim
     paths = export_opensim(args.results, args.opensim, model=args.opensim_model)
@@ -277,6 +293,17 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--quiet", action="store_true", help="no progress bar")
     simulate.add_argument("--json", action="store_true", help="print the summary as JSON")
     simulate.set_defaults(func=_cmd_simulate)
+    bt = sub.add_parser("batch", help="run many scenes at once, one process each",
+                        description="Run independent scenes at once over this machine's cores "
+                        "(hybrid.batch.run_many): one line per run, in the order given. Exit 1 "
+                        "if any diverged.")
+    bt.add_argument("scenes", nargs="+", help="scene names or .toml files")
+    bt.add_argument("--out-dir", help="results files NNN_<scene>.h5 here (default: none)")
+    bt.add_argument("--workers", type=_option(Number(1, 1024, integer=True)),
+                    help="processes (default: the cores)")
+    bt.add_argument("--quiet", action="store_true", help="no progress bar")
+    bt.add_argument("--json", action="store_true", help="print the summaries as JSON")
+    bt.set_defaults(func=_cmd_batch)
     rd = sub.add_parser("render", help="draw a results file",
                         description="Draw a results file again: a video (.mp4, every frame or "
                         "--frames), a sheet of stills (.png, --frames, default 100 200 300), an "

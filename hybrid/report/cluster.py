@@ -22,7 +22,7 @@ def executor(scheduler=None, workers: int | None = None, timeout: float = 30.0):
     (default: the cores) without ``scheduler``, else the Dask cluster's
     (``timeout``: seconds to wait for the scheduler)."""
     if scheduler is None:
-        with _pool(workers) as pool:
+        with local_pool(workers) as pool:
             yield pool
         return
     try:
@@ -60,10 +60,10 @@ def each_run(fn, scene: str, values, what: str, unit: str, executor=None,
 def given_or_pool(executor=None):
     """A context manager yielding ``executor``, or a process pool of this
     machine's cores (shut down on exit) when it is None."""
-    return contextlib.nullcontext(executor) if executor is not None else _pool()
+    return contextlib.nullcontext(executor) if executor is not None else local_pool()
 
 
 @contextlib.contextmanager
-def _pool(workers: int | None = None):
+def local_pool(workers: int | None = None):
     with cf.ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
         yield pool
