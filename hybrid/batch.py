@@ -32,6 +32,28 @@ def _load(scene, index: int):
     return scene
 
 
+#: the kinds of scene this process has stepped (:func:`_warm`)
+_WARMED: set = set()
+
+
+def _warm(scene) -> None:
+    """Two steps of ``scene`` here, before the workers are forked from this
+    process: they inherit the compiled kernels instead of each loading them
+    from numba's cache (measured: 4 short knee runs on 2 workers 1.9x one
+    worker's speed after, 1.1x without). Once per kind of scene (its
+    integrator, backend, muscle model, anatomy) in a process."""
+    from .solvers import make_simulator
+    s, kind = scene.simulation, scene.anatomy.source
+    key = (s.solver, s.integrator, s.stiff_substeps > 1, s.backend,
+           scene.materials.muscle_model, kind)
+    if key in _WARMED:
+        return
+    sim = make_simulator(scene.with_overrides(duration=2 * s.dt))
+    for _ in range(2):
+        sim.step()
+    _WARMED.add(key)
+
+
 def _run_one(scene, out) -> dict:
     """One run in a worker: :func:`hybrid.run.run_scene`'s summary and its file."""
     from .run import run_scene
@@ -71,8 +93,10 @@ def run_many(scenes, out_dir=None, workers: int | None = None, executor=None,
         out_dir.mkdir(parents=True, exist_ok=True)
     if not loaded:
         return []
-    pool = (given_or_pool(executor) if executor is not None
-            else local_pool(min(workers or os.cpu_count() or 1, len(loaded))))
+    nworker = min(workers or os.cpu_count() or 1, len(loaded))
+    if executor is None and nworker > 1:
+        _warm(loaded[0])
+    pool = (given_or_pool(executor) if executor is not None else local_pool(nworker))
     summaries = [None] * len(loaded)
     with pool as ex, bar(len(loaded), "runs", "run", enabled=progress) as pb:
         jobs = {ex.submit(_run_one, s, o): i for i, (s, o) in enumerate(zip(loaded, outs))}

@@ -13,12 +13,19 @@ Suites:
   the paper's scale (832 cells, ~7,500 slots) and at 4x and 16x: per-step
   times of each integrator, the force evaluation alone, one implicit
   (projective-dynamics) iteration, and the peak resident memory so far;
+* ``speed`` (:mod:`speed`, beside this script): where the speed stands, in
+  one run: the main job with its results file, MyoLeg alternating with it,
+  the knee's error against a reference at a quarter of its step, every
+  shipped scene, the step by part and the results frames' share;
+* ``batch`` (every core, not one): :func:`hybrid.batch.run_many`'s
+  throughput, one worker against one a core;
 * ``build``, ``knee`` (settings, largest stable steps, the contacts' parts),
   ``joints``, ``render``.
 
 Usage::
 
     taskset -c 0 python scripts/benchmark.py --suite summary --markdown docs/benchmarks.md
+    taskset -c 0 python scripts/benchmark.py --suite speed
     python scripts/benchmark.py --json     # every suite as JSON
     python scripts/benchmark.py --suite elastic --scales 1 4
 
@@ -561,12 +568,18 @@ def summary_markdown(s: dict) -> str:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scales", type=int, nargs="+", default=[1, 4, 16])
-    p.add_argument("--suite", choices=("all", "summary", "elastic", "build", "knee", "joints",
-                                       "render"), default="all")
+    p.add_argument("--suite", choices=("all", "summary", "speed", "batch", "elastic", "build",
+                                       "knee", "joints", "render"), default="all")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--markdown", metavar="PATH",
                    help="write the summary suite's table (docs/benchmarks.md)")
     args = p.parse_args(argv)
+    if args.suite in ("speed", "batch"):
+        import speed
+        result = speed.bench_speed() if args.suite == "speed" else speed.bench_batch()
+        text = (speed.speed_text if args.suite == "speed" else speed.batch_text)(result)
+        print(json.dumps(result, indent=1) if args.json else text)
+        return 0
     if args.suite == "summary" or args.markdown:
         summary = bench_summary()
         text = summary_markdown(summary)
