@@ -1,7 +1,13 @@
 """Shared test helpers: small cells built by hand."""
 
+import os
+import tempfile
+
 import numpy as np
 import pytest
+
+# the tests' tissue-model cache: their own, never the user's (hybrid.anatomy.cache)
+os.environ.setdefault("HYBRID_CACHE_DIR", tempfile.mkdtemp(prefix="hybrid-test-cache-"))
 
 from hybrid.elastic import CellModelBuilder
 

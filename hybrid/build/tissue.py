@@ -7,18 +7,20 @@ from __future__ import annotations
 import numpy as np
 
 from ..anatomy import BuildSettings, TissueModel, source
+from ..anatomy import cache
 from ..anatomy import tissue as T
 from ..scene import Scene
 from .muscles import SPECIFIC_TENSION
 
 
 def tissues(scene: Scene):
-    """``(anatomy source, tissue model)`` of a scene (:mod:`hybrid.anatomy.sources`)."""
+    """``(anatomy source, tissue model)`` of a scene (:mod:`hybrid.anatomy.sources`;
+    the model from the cache where it has it, :mod:`hybrid.anatomy.cache`)."""
     a = scene.anatomy
     src = source(a.source)
     settings = BuildSettings(slice_step=a.slice_step, fat_rays=a.fat_rays,
                              merge_distance=a.merge_distance)
-    return src, src.tissues(settings)
+    return src, cache.tissues(src, settings)
 
 
 def choose(selection, every_word: str, every: list, scene: Scene, what: str) -> list:
@@ -101,18 +103,24 @@ def materials(tm, scene, cells, chosen, active):
 
 
 def grad_norm2(tm: TissueModel, cells) -> np.ndarray:
-    """``(len(cells),)`` ``sum_i |dV/dx_i|^2`` of each cell at rest, m^4."""
+    """``(len(cells),)`` ``sum_i |dV/dx_i|^2`` of each cell at rest, m^4 (the
+    cells of one size at once: the same sums in the same order as cell by
+    cell)."""
     from ..elastic.geometry import local_boundary_triangles
     out = np.empty(len(cells))
-    for i, c in enumerate(cells):  # build time only
-        p = tm.vert_pos[tm.cell_verts[c]]
-        tri = local_boundary_triangles(len(p))
-        a, b, cc = p[tri[:, 0]], p[tri[:, 1]], p[tri[:, 2]]
+    sizes = np.array([len(tm.cell_verts[c]) for c in cells], np.int64)
+    for n in np.unique(sizes):  # a few cell sizes
+        rows = np.flatnonzero(sizes == n)
+        p = tm.vert_pos[np.array([tm.cell_verts[cells[i]] for i in rows])]  # (m, n, 3)
+        tri = local_boundary_triangles(int(n))
+        a, b, cc = p[:, tri[:, 0]], p[:, tri[:, 1]], p[:, tri[:, 2]]
         g = np.zeros_like(p)
-        np.add.at(g, tri[:, 0], np.cross(b, cc))
-        np.add.at(g, tri[:, 1], np.cross(cc, a))
-        np.add.at(g, tri[:, 2], np.cross(a, b))
-        out[i] = float((g / 6.0) ** 2 @ np.ones(3) @ np.ones(len(p)))
+        np.add.at(g, (slice(None), tri[:, 0]), np.cross(b, cc))
+        np.add.at(g, (slice(None), tri[:, 1]), np.cross(cc, a))
+        np.add.at(g, (slice(None), tri[:, 2]), np.cross(a, b))
+        ones3, ones_n = np.ones(3), np.ones(int(n))
+        for k, i in enumerate(rows):  # the reduction as it was, cell by cell
+            out[i] = float((g[k] / 6.0) ** 2 @ ones3 @ ones_n)
     return out
 
 
