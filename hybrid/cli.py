@@ -120,7 +120,13 @@ def _cmd_simulate(args) -> int:
     # (run_scene checks the video settings before it builds or writes anything)
     check_paths({"scene file": _scene_input(args.scene)}, {"--out": args.out,
                                                           "--video": args.video})
-    scene = load_scene(args.scene).with_overrides(
+    scene = load_scene(args.scene)
+    if args.motion:
+        check_paths({"--motion": args.motion}, {"--out": args.out, "--video": args.video})
+        scene = scene.with_motion(args.motion, args.motion_convention)
+    elif args.motion_convention:
+        raise CliError("--motion-convention needs --motion FILE")
+    scene = scene.with_overrides(
         solver=args.solver, integrator=args.integrator, dt=args.dt, duration=args.duration,
         substeps=args.substeps, stiff_substeps=args.stiff_substeps, backend=args.backend)
     if args.excitations:
@@ -279,7 +285,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="substeps of the stiff cells only (multirate symplectic)")
     simulate.add_argument("--backend", choices=("auto", "numpy", "numba"),
                     help="force evaluation: numba kernels or the numpy reference")
-    simulate.add_argument("--duration", type=sim["duration"], help="simulated time, s")
+    simulate.add_argument("--duration", type=sim["duration"],
+                          help="simulated time, s (with --motion: the file's time range)")
+    simulate.add_argument("--motion", help="recorded kinematics (.mot, .sto or .csv) driving the "
+                          "joints whose OpenSim coordinates it names (hip_flexion_r, "
+                          "knee_angle_r, ...), kinematically")
+    simulate.add_argument("--motion-convention", choices=("rajagopal", "gait2392"),
+                          help="the motion's signs: rajagopal (knee flexion positive, the "
+                          "default) or gait2392 (negative)")
     simulate.add_argument("--excitations", help="per-muscle excitations (.sto, .mot or .csv; columns "
                     "by muscle or OpenSim name) instead of the scene's schedule")
     simulate.add_argument("--out", help="results file (.h5)")

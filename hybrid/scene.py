@@ -58,6 +58,7 @@ Material presets:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import re
 import pathlib
@@ -317,9 +318,22 @@ class OutputSettings:
     frame_every: int = _f(10, _count(1, 1_000_000))  # a results frame every K steps
 
 
+@dataclasses.dataclass(frozen=True)
+class MotionSettings:
+    # a recorded motion whose coordinates drive the joints they name,
+    # kinematically (hybrid.motion): an OpenSim .mot/.sto (degrees or radians as
+    # its header says) or a .csv in degrees; a path relative to the scene file;
+    # empty: none. The run covers the file's time range unless [simulation]
+    # duration is given
+    file: str = _f("", Text(1000))
+    # the file's signs: rajagopal (knee flexion positive, MyoLeg's) or gait2392
+    # (knee flexion negative: gait2392, gait2354, Gait10dof18musc, Hamner's)
+    convention: str = _f("rajagopal", Choice("rajagopal", "gait2392"))
+
+
 SECTIONS = {"anatomy": AnatomySettings, "materials": MaterialSettings, "body": BodySettings,
             "activation": ActivationSettings, "simulation": SimulationSettings,
-            "output": OutputSettings}
+            "output": OutputSettings, "motion": MotionSettings}
 #: the scene file's top-level keys other than sections
 TOP_LEVEL = {"name": Text(100, min_len=1), "description": Text(2000)}
 #: ``[excitations]``: muscle name (ours or OpenSim's) -> ``[[t s, u], ...]``, u in [0, 1]
@@ -337,6 +351,7 @@ class Scene:
     activation: ActivationSettings = ActivationSettings()
     simulation: SimulationSettings = SimulationSettings()
     output: OutputSettings = OutputSettings()
+    motion: MotionSettings = MotionSettings()
     #: ``((muscle, ((t, u), ...)), ...)``: per-muscle excitation curves
     #: (``[excitations]``), driving those muscles through activation dynamics
     excitations: tuple = ()
@@ -351,10 +366,49 @@ class Scene:
         in the skeleton's order (parents first)."""
         src = anatomy_source(self.anatomy.source)
         known = src.joints
-        given = dict(self.joints) if self.joints else {src.main_joint: JointSettings()}
+        given = (dict(self.joints) if self.joints else
+                 {} if self.motion.file else {src.main_joint: JointSettings()})
+        for name, q in self.motion_angles().items():  # driven by the recorded motion
+            given[name] = dataclasses.replace(given.get(name, JointSettings()),
+                                              drive="kinematic",
+                                              initial_deg=float(math.degrees(q[0])))
         return tuple((n, given[n] if given[n].range_deg is not None
                       else dataclasses.replace(given[n], range_deg=tuple(known[n])))
                      for n in known if n in given)
+
+    def recorded_motion(self):
+        """The ``[motion]`` file's :class:`hybrid.motion.Motion`, or None."""
+        if not self.motion.file:
+            return None
+        return _read_motion(self.motion.file, self.motion.convention)
+
+    def motion_angles(self) -> dict:
+        """``{joint: (n,) rad}`` the recorded motion drives (empty without one),
+        each checked inside its joint's range (:func:`hybrid.motion.joint_motions`)."""
+        motion = self.recorded_motion()
+        if motion is None:
+            return {}
+        from .motion import joint_motions
+        src = anatomy_source(self.anatomy.source)
+        scene_ranges = {n: j.range_deg for n, j in self.joints if j.range_deg is not None}
+        ranges = {n: scene_ranges.get(n, tuple(r)) for n, r in src.joints.items()}
+        return joint_motions(motion, src.coordinates, ranges,
+                             f"scene {self.name!r}: [motion] file")
+
+    def with_motion(self, path, convention: str | None = None,
+                    keep_duration: bool = False) -> "Scene":
+        """A copy driven by the motion in ``path`` (its joints kinematically,
+        :mod:`hybrid.motion`), over the file's time range unless
+        ``keep_duration``; checked (the file read) by the scene's rules."""
+        motion = dataclasses.replace(self.motion, file=str(pathlib.Path(path).resolve()),
+                                     **({"convention": convention} if convention else {}))
+        check_fields(MotionSettings, dataclasses.asdict(motion), f"scene {self.name!r}: [motion]")
+        scene = dataclasses.replace(self, motion=motion)
+        if not keep_duration:
+            scene = scene.with_overrides(source=f"scene {self.name!r}: [motion]",
+                                         duration=scene.recorded_motion().duration)
+        check_scene(scene, f"scene {self.name!r}")
+        return scene
 
     def with_joint(self, name: str, **settings) -> "Scene":
         """A copy with joint ``name``'s settings replaced (it moves from then
@@ -470,9 +524,14 @@ def check_scene(scene: Scene, source: str) -> None:
             and scene.joint_or_main(mat.contact_capsule_joint) not in known):
         bad("materials", "contact_capsule_joint", f"= {mat.contact_capsule_joint!r} names no "
             f"joint of the {scene.anatomy.source} anatomy; its joints: {', '.join(known)}")
+    recorded = scene.motion_angles()  # (its own checks: in range, naming a joint)
     for name, j in scene.moving_joints():
         sec = "joints." + name
         lo, hi = j.range_deg
+        if name in recorded:
+            if j.torque:
+                bad(sec, "torque", "acts on a dynamic joint only; the [motion] drives this one")
+            continue
         if not lo <= j.initial_deg <= hi:
             bad(sec, "initial_deg", f"= {j.initial_deg:g} is outside range_deg "
                 f"[{lo:g}, {hi:g}]; move it inside the range")
@@ -483,6 +542,13 @@ def check_scene(scene: Scene, source: str) -> None:
             if out:
                 bad(sec, "drive_deg", f"has angles {out} outside range_deg [{lo:g}, {hi:g}]")
     drives = {j.drive for _, j in scene.moving_joints()}
+    if recorded and len(drives) > 1:
+        free = [n for n, j in scene.moving_joints() if j.drive == "dynamic"]
+        raise InvalidValue("[motion] file", f"{source}: the motion drives "
+                           f"{', '.join(recorded)} kinematically, and [joints.{free[0]}] is "
+                           f"dynamic: a free joint among driven ones is not supported; drive "
+                           f"it too (a column for it in the file), or leave it out of [joints] "
+                           f"(welded at 0)")
     if len(drives) > 1:
         raise InvalidValue("[joints]", f"{source}: [joints] mixes kinematic and dynamic drives; "
                            f"drive every joint kinematically or none (a kinematic joint among "
@@ -516,8 +582,9 @@ def check_scene(scene: Scene, source: str) -> None:
             f"more than the limit of {MAX_FRAMES:,}; raise frame_every")
 
 
-def parse_scene(data: dict, source: str = "scene") -> Scene:
-    """A :class:`Scene` from decoded TOML; every key checked (:mod:`hybrid.rules`)."""
+def parse_scene(data: dict, source: str = "scene", base_dir=None) -> Scene:
+    """A :class:`Scene` from decoded TOML; every key checked (:mod:`hybrid.rules`);
+    a relative ``[motion] file`` is found in ``base_dir`` (default: here)."""
     data = dict(data)
     top = {k: TOP_LEVEL[k].check(data.pop(k), f"{source}: {k}") for k in list(data)
            if k in TOP_LEVEL}
@@ -530,10 +597,22 @@ def parse_scene(data: dict, source: str = "scene") -> Scene:
     _moved_body_keys(data, source)
     parts = {sec: check_fields(SECTIONS[sec], value, f"{source}: [{sec}]")
              for sec, value in data.items()}
+    motion = parts.pop("motion", MotionSettings())
     scene = Scene(name=top.get("name", pathlib.Path(source).stem),
                   description=top.get("description", ""), excitations=curves, joints=joints,
                   **parts)
     check_scene(scene, source)
+    if motion.file:
+        path = pathlib.Path(motion.file)
+        if not path.is_absolute():
+            path = pathlib.Path(base_dir or ".") / path
+        given = data.get("simulation", {})
+        try:
+            scene = scene.with_motion(path, motion.convention,
+                                      keep_duration=isinstance(given, dict) and "duration" in given)
+        except ValueError as e:
+            raise InvalidValue("[motion] file", f"{source}: {str(e).split(': ', 1)[-1]}") \
+                from None
     return scene
 
 
@@ -583,6 +662,23 @@ def _joints(data, source: str) -> tuple:
                  for name, value in data.items())
 
 
+def _read_motion(path: str, convention: str):
+    """:func:`hybrid.motion.read_motion`, read once per file version and convention."""
+    p = pathlib.Path(path)
+    try:
+        st = p.stat()
+        stamp = (st.st_mtime_ns, st.st_size)
+    except OSError:
+        stamp = None
+    return _read_motion_cached(str(p), convention, stamp)
+
+
+@functools.lru_cache(maxsize=16)
+def _read_motion_cached(path: str, convention: str, stamp):
+    from .motion import read_motion
+    return read_motion(path, convention, "[motion] file")
+
+
 def list_scenes() -> dict[str, str]:
     """Shipped scene name -> one-line description."""
     out = {}
@@ -612,7 +708,7 @@ def load_scene(name_or_path) -> Scene:
         table = tomllib.loads(p.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"scene file {p} is not valid TOML text: {e}") from None
-    scene = parse_scene(table, str(p))
+    scene = parse_scene(table, str(p), base_dir=p.parent)
     ex = scene.activation.excitations
     if ex and not pathlib.Path(ex).is_absolute():  # relative to the scene file
         scene = scene.with_excitations(p.parent / ex)

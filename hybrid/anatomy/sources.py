@@ -54,6 +54,8 @@ class AnatomySource(abc.ABC):
     #: the joint a scene moves when it has no ``[joints]``, and the default of
     #: ``[body] wrap_joint`` and ``[materials] contact_capsule_joint``
     main_joint: str
+    #: joint name -> its OpenSim coordinate (a motion file's column, :mod:`hybrid.motion`)
+    coordinates: dict
     #: landmark name -> ``(x, y, z)`` m
     landmarks: dict
     #: joint name -> world axis, or None for the skeleton's own
@@ -89,12 +91,13 @@ class LegSource(AnatomySource):
     """A lower limb: hip, knee and ankle hinges; thigh, shank and foot."""
 
     def __init__(self, stem: str, landmarks: dict, axes: dict | None = None):
-        from ..skeleton.leg import JOINT_RANGES_DEG, MAIN_JOINT
+        from ..skeleton.leg import JOINT_COORDINATES, JOINT_RANGES_DEG, MAIN_JOINT
         self.stem = stem
         self.landmarks = landmarks
         self.axes = axes
         self.joints = dict(JOINT_RANGES_DEG)
         self.main_joint = MAIN_JOINT
+        self.coordinates = dict(JOINT_COORDINATES)
 
     def paths(self):
         """The shipped label volume and tissue table (:mod:`hybrid.data`)."""
@@ -130,12 +133,13 @@ class SingleMuscleSource(AnatomySource):
     """Two rods on one hinge and one muscle across it (:mod:`.synthetic`)."""
 
     def __init__(self):
-        from ..skeleton.leg import JOINT_RANGES_DEG, MAIN_JOINT
+        from ..skeleton.leg import JOINT_COORDINATES, JOINT_RANGES_DEG, MAIN_JOINT
         from .synthetic import LANDMARKS
         self.landmarks = LANDMARKS
         # the one hinge, named as the leg's main joint, with its range
         self.main_joint = MAIN_JOINT
         self.joints = {MAIN_JOINT: JOINT_RANGES_DEG[MAIN_JOINT]}
+        self.coordinates = {MAIN_JOINT: JOINT_COORDINATES[MAIN_JOINT]}
 
     def table(self) -> TissueTable:
         from .synthetic import single_muscle_volume

@@ -8,6 +8,7 @@ import numpy as np
 
 from ..elastic import max_frequency
 from ..elastic.forces import SlotForces
+from ..motion import MotionDrive
 from ..scene import Scene
 from . import contacts, joints, layer, muscles, points, tissue
 from .excitations import active_muscles
@@ -56,7 +57,10 @@ def assemble(scene: Scene) -> SceneModel:
     # for riding vertices, its segment's for free ones
     vert_frame_body = np.where(vert_body >= 0, vert_body,
                                np.array([bidx[n] for n in skeleton.frame_body], np.int64))
-    hinges = joints.hinges(body_defs, dict(moving))
+    motion = scene.recorded_motion()
+    drives = ({name: MotionDrive(motion.time, q) for name, q in scene.motion_angles().items()}
+              if motion is not None else None)
+    hinges = joints.hinges(body_defs, dict(moving), drives)
 
     # muscles
     pins = muscles.pins(pin_faces, tm, cm, vert_index, cell_index, chosen, body_of_bone, bidx,

@@ -81,9 +81,11 @@ def coupled_motions(table, body_defs: list, hinges: list, body_of_bone: dict, bi
     return names, out
 
 
-def hinges(body_defs: list, settings: dict) -> list[Hinge]:
+def hinges(body_defs: list, settings: dict, drives: dict | None = None) -> list[Hinge]:
     """The moving joints (``settings``: name -> :class:`~hybrid.scene.JointSettings`),
-    in the skeleton's order, each with the bodies below it."""
+    in the skeleton's order, each with the bodies below it; ``drives``: joint
+    -> a drive that replaces the settings' (a recorded motion's,
+    :class:`hybrid.motion.MotionDrive`)."""
     names = [d.name for d in body_defs]
     out = []
     for i, d in enumerate(body_defs):
@@ -97,7 +99,8 @@ def hinges(body_defs: list, settings: dict) -> list[Hinge]:
         j, js = d.joint, settings[d.joint.name]
         axis = np.asarray(j.axis, float) / np.linalg.norm(j.axis)
         point = np.asarray(d.origin, float)
-        drive = KinematicDrive(js.drive_deg) if js.drive == "kinematic" else None
+        drive = ((drives or {}).get(j.name) or
+                 (KinematicDrive(js.drive_deg) if js.drive == "kinematic" else None))
         out.append(Hinge(name=j.name, body=i, parent=names.index(d.parent), point=point,
                          axis=axis, range_rad=np.radians(j.range_deg), damping=j.damping,
                          initial=drive.angle(0.0) if drive else float(np.radians(js.initial_deg)),

@@ -36,6 +36,13 @@ ANKLE_RANGE_DEG = (-50.0, 30.0)
 #: the leg's hinges and their default ranges, degrees (a scene's ``[joints]``
 #: names some of them and may narrow or widen the range)
 JOINT_RANGES_DEG = {"hip": HIP_RANGE_DEG, "knee": KNEE_RANGE_DEG, "ankle": ANKLE_RANGE_DEG}
+#: each hinge's OpenSim coordinate (its name in motion files and exports)
+JOINT_COORDINATES = {"hip": "hip_flexion_r", "knee": "knee_angle_r", "ankle": "ankle_angle_r"}
+#: motion files' sign conventions: coordinate -> the factor that turns the
+#: file's angle into ours (``rajagopal``: Rajagopal 2016's and MyoLeg's, knee
+#: flexion positive; ``gait2392``: gait2392, gait2354, Gait10dof18musc and
+#: Hamner 2010's, knee flexion negative)
+MOTION_CONVENTIONS = {"rajagopal": {}, "gait2392": {"knee_angle_r": -1.0, "knee_angle_l": -1.0}}
 #: the angles each joint's moment arms are reported at, deg (knee flexion, hip
 #: flexion, ankle dorsiflexion positive; ``hybrid report moment-arms``)
 REPORT_ANGLES_DEG = {"knee": tuple(range(0, 121, 15)), "hip": tuple(range(-15, 91, 15)),
@@ -102,22 +109,23 @@ def leg_bodies(bone_names, body_mass: float = DEFAULT_BODY_MASS, joints=None, so
     if unknown:
         raise ValueError(f"unknown joint(s) {unknown}; the leg has {', '.join(JOINT_RANGES_DEG)}")
 
-    def joint(name, axis, opensim):
+    def joint(name, axis):
         rng, damping = given.get(name, (JOINT_RANGES_DEG[name], 0.0))
         axis = tuple(float(v) for v in (axes or {}).get(name, axis))
-        return JointDef(name, axis, tuple(rng), float(damping), opensim=opensim)
+        return JointDef(name, axis, tuple(rng), float(damping),
+                        opensim=JOINT_COORDINATES[name])
 
     x = (1.0, 0.0, 0.0)
     bodies = [
         BodyDef("hip_bone", None, tuple(hip), meshes("hip_bone"), None),
         BodyDef("femur", "hip_bone", tuple(hip), meshes("femur"), bone[0],
-                joint("hip", x, "hip_flexion_r")),
+                joint("hip", x)),
         BodyDef("tibia", "femur", tuple(knee), meshes("tibia"), bone[1],
-                joint("knee", (-1.0, 0.0, 0.0), "knee_angle_r")),
+                joint("knee", (-1.0, 0.0, 0.0))),
         BodyDef("patella", "femur", tuple(knee), meshes("patella"),
                 SegmentInertia(1e-4, knee + [0, 0.04, 0.03], 1e-9 * np.eye(3))),
         BodyDef("foot", "tibia", tuple(ankle), meshes("foot"), bone[2],
-                joint("ankle", x, "ankle_angle_r")),
+                joint("ankle", x)),
     ]
     info = {"segments": dict(zip(SEGMENTS, segs)),
             "bones": dict(zip(SEGMENTS, bone)),

@@ -1,0 +1,139 @@
+"""Recorded kinematics as the drive (hybrid.motion, --motion, [motion])."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hybrid.rules import InvalidValue
+from hybrid.scene import load_scene, parse_scene
+from hybrid.solvers import make_simulator
+
+T = np.arange(0.0, 0.3001, 0.01)
+
+
+def knee_deg(t):
+    return 40.0 + 30.0 * np.sin(2 * np.pi * 2 * t)
+
+
+def hip_deg(t):
+    return 10.0 * np.sin(2 * np.pi * t)
+
+
+def write_mot(path, columns: dict, degrees=True, time=T):
+    """An OpenSim Storage file of ``columns`` (name -> values) over ``time``."""
+    lines = ["Coordinates", "version=1", f"nRows={len(time)}", f"nColumns={len(columns) + 1}",
+             f"inDegrees={'yes' if degrees else 'no'}", "endheader",
+             "\t".join(["time", *columns])]
+    lines += ["\t".join(f"{v:.10f}" for v in row)
+              for row in zip(time, *columns.values())]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def sine_file(tmp_path, **kw):
+    return write_mot(tmp_path / "sine.mot", {"hip_flexion_r": hip_deg(T),
+                                             "knee_angle_r": knee_deg(T),
+                                             "pelvis_tx": 0.5 * T}, **kw)
+
+
+def follow(scene):
+    """The simulator's angles and velocities (deg, deg/s) after each step."""
+    sim = make_simulator(scene)
+    t, q, qd = [], [], []
+    for _ in range(int(round(scene.simulation.duration / sim.dt))):
+        sim.step()
+        t.append(sim.time)
+        q.append(np.degrees(sim.angles))
+        qd.append(np.degrees(sim.velocities))
+    return sim, np.array(t), np.array(q), np.array(qd)
+
+
+def test_a_recorded_motion_is_followed_with_its_splines_velocities(tmp_path):
+    sc = load_scene("single_muscle").with_motion(sine_file(tmp_path))
+    assert sc.simulation.duration == pytest.approx(0.3)  # the file's time range
+    sim, t, q, qd = follow(sc)
+    assert sim.joint_names == ["knee"] and sim.kinematic  # the one hinge the anatomy has
+    np.testing.assert_allclose(q[:, 0], knee_deg(t), atol=1e-3)
+    inside = t < T[-1] - 1e-9  # past the last sample the angle is held
+    np.testing.assert_allclose(qd[inside, 0], (30.0 * 4 * np.pi * np.cos(4 * np.pi * t))[inside],
+                               atol=0.5)  # deg/s of a 377 deg/s amplitude: the spline's ends
+    # the leg: every joint the file names moves, in the skeleton's order
+    leg = load_scene("knee_flexion").with_motion(sine_file(tmp_path)).with_overrides(
+        duration=0.05)
+    assert [n for n, _ in leg.moving_joints()] == ["hip", "knee"]
+    assert dict(leg.moving_joints())["knee"].initial_deg == pytest.approx(40.0)
+
+
+def test_units_and_conventions(tmp_path):
+    base = load_scene("single_muscle")
+    deg = base.with_motion(sine_file(tmp_path)).motion_angles()["knee"]
+    rad = write_mot(tmp_path / "rad.mot", {"knee_angle_r": np.radians(knee_deg(T))},
+                    degrees=False)
+    np.testing.assert_allclose(base.with_motion(rad).motion_angles()["knee"], deg, rtol=0,
+                               atol=1e-10)  # the file's ten decimals
+    csv = tmp_path / "m.csv"  # a CSV is in degrees
+    csv.write_text("time,knee_angle_r\n" + "".join(f"{a},{b}\n" for a, b in
+                                                     zip(T, knee_deg(T))))
+    np.testing.assert_allclose(base.with_motion(csv).motion_angles()["knee"], deg, rtol=0,
+                               atol=1e-11)  # the .mot's ten decimals of a degree
+    neg = write_mot(tmp_path / "g.mot", {"knee_angle_r": -knee_deg(T)})  # gait2392: flexion < 0
+    np.testing.assert_allclose(base.with_motion(neg, "gait2392").motion_angles()["knee"], deg,
+                               rtol=1e-12)
+    with pytest.raises(ValueError, match=r"knee_angle_r = -40.000 deg at 0 s is outside "
+                                         r"the knee's range \[-5, 135\].*limit -5.*convention"):
+        base.with_motion(neg)  # read as Rajagopal's: refused at the first bad sample
+
+
+def test_bad_motions_are_refused_in_one_line(tmp_path):
+    base = load_scene("single_muscle")
+    only_pelvis = write_mot(tmp_path / "p.mot", {"pelvis_tx": T})
+    with pytest.raises(ValueError, match="no column names a coordinate of this anatomy's joints "
+                                         r"\(knee_angle_r\); its columns: pelvis_tx"):
+        base.with_motion(only_pelvis)
+    back = write_mot(tmp_path / "b.mot", {"knee_angle_r": knee_deg(T)},
+                     time=np.array([0.0, 0.1, 0.1, *T[3:]]))
+    with pytest.raises(ValueError, match=r"times must increase; row 3 \(0.1 s\)"):
+        base.with_motion(back)
+    nan = sine_file(tmp_path)
+    nan.write_text(nan.read_text().replace("40.0000000000", "nan", 1))
+    with pytest.raises(ValueError, match="knee_angle_r is not finite"):
+        base.with_motion(nan)
+    with pytest.raises(ValueError, match="does not exist"):
+        base.with_motion(tmp_path / "none.mot")
+    hip_only = write_mot(tmp_path / "h.mot", {"hip_flexion_r": hip_deg(T)})
+    with pytest.raises(InvalidValue, match=r"the motion drives hip kinematically, and "
+                                           r"\[joints.knee\] is dynamic"):
+        load_scene("co_contraction").with_motion(hip_only)
+
+
+def test_a_scene_file_names_its_motion_relative_to_itself(tmp_path):
+    sine_file(tmp_path)
+    data = {"name": "walks", "anatomy": {"source": "phantom", "muscles": ["semitendinosus"],
+                                         "fat": False},
+            "motion": {"file": "sine.mot"}}
+    sc = parse_scene(data, str(tmp_path / "w.toml"), base_dir=tmp_path)
+    assert sc.simulation.duration == pytest.approx(0.3) and sc.motion.file.endswith("sine.mot")
+    data["simulation"] = {"duration": 0.1}  # given: kept
+    assert parse_scene(data, "w.toml", base_dir=tmp_path).simulation.duration == 0.1
+    data["motion"] = {"file": "missing.mot"}
+    with pytest.raises(InvalidValue, match=r"w.toml: .*missing.mot does not exist"):
+        parse_scene(data, "w.toml", base_dir=tmp_path)
+    data["motion"] = {"file": "sine.mot", "convention": "opensim"}
+    with pytest.raises(InvalidValue, match="convention must be one of 'rajagopal', 'gait2392'"):
+        parse_scene(data, "w.toml", base_dir=tmp_path)
+
+
+def test_the_command_line_takes_a_motion(tmp_path):
+    def cli(*args):
+        return subprocess.run([sys.executable, "-m", "hybrid", "simulate", "single_muscle",
+                               "--quiet", *args], capture_output=True, text=True, timeout=300)
+    path = sine_file(tmp_path)
+    r = cli("--motion", str(path), "--duration", "0.02")
+    assert r.returncode == 0, r.stderr
+    assert "0.020 s simulated" in r.stdout
+    r = cli("--motion-convention", "gait2392")
+    assert r.returncode == 2 and "--motion-convention needs --motion FILE" in r.stderr
+    r = cli("--motion", str(path), "--out", str(path))
+    assert r.returncode == 2 and "is the --motion being read" in r.stderr
