@@ -137,3 +137,56 @@ def test_the_command_line_takes_a_motion(tmp_path):
     assert r.returncode == 2 and "--motion-convention needs --motion FILE" in r.stderr
     r = cli("--motion", str(path), "--out", str(path))
     assert r.returncode == 2 and "is the --motion being read" in r.stderr
+
+
+def write_controls(path, columns: dict, time=T):
+    lines = ["controls", "version=1", f"nRows={len(time)}", f"nColumns={len(columns) + 1}",
+             "inDegrees=no", "endheader", "\t".join(["time", *columns])]
+    lines += ["\t".join(f"{v:.10f}" for v in row) for row in zip(time, *columns.values())]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_controls_by_the_fields_names(tmp_path, caplog):
+    """Gait10dof18musc's lumped names drive each of their muscles, gait2392's
+    split muscles drive ours with their mean; reserves, residuals and the
+    left leg are left out with one line; a name we cannot map is refused."""
+    from hybrid.build import assemble
+    u = 0.2 + 0.3 * T
+    path = write_controls(tmp_path / "c.sto", {
+        "hamstrings_r": u, "vasti_r": 0.5 * u, "glut_max1_r": u, "glut_max2_r": 0.5 * u,
+        "hamstrings_l": u, "FX": 100 * u, "knee_angle_r_reserve": u, "quad_fem_r": u})
+    sc = load_scene("knee_flexion").with_excitations(path)
+    with caplog.at_level("WARNING", logger="hybrid"):
+        ex = assemble(sc).muscles.excitations
+    got = dict(zip(ex.names, ex.values.T))
+    tol = dict(rtol=0, atol=1e-10)  # the file's ten decimals
+    for m in ("semimembranosus", "semitendinosus", "biceps_femoris_long"):
+        np.testing.assert_allclose(got[m], u, **tol)
+    for m in ("vastus_lateralis", "vastus_medialis", "vastus_intermedius"):
+        np.testing.assert_allclose(got[m], 0.5 * u, **tol)
+    np.testing.assert_allclose(got["gluteus_maximus"], 0.75 * u, **tol)
+    assert len(got) == 7
+    note, = [r.getMessage() for r in caplog.records if "left out" in r.getMessage()]
+    assert ("actuators (2: FX, knee_angle_r_reserve)" in note and "the left leg (1: "
+            "hamstrings_l)" in note and "no counterpart here (1: quad_fem_r)" in note)
+    bad = write_controls(tmp_path / "b.sto", {"hamstrings_r": u, "hamstrung_r": u})
+    with pytest.raises(ValueError, match=r"column 'hamstrung_r' names no muscle.*gait10dof18musc "
+                                         r"names: bifemsh_r, gastroc_r, glut_max_r"):
+        assemble(load_scene("knee_flexion").with_excitations(bad))
+    narrow = write_controls(tmp_path / "n.sto", {"vasti_r": u})
+    with pytest.raises(ValueError, match=r"'vasti_r' \(gait10dof18musc\) drives "
+                                         r"'vastus_lateralis', which is not one of the scene's"):
+        assemble(load_scene("single_muscle").with_excitations(narrow))
+
+
+def test_controls_share_the_motions_time_base(tmp_path):
+    """An IK file starting at 0.5 s and a controls file over the same times:
+    the run's t = 0 is 0.5 s in both."""
+    from hybrid.build import assemble
+    late = T + 0.5
+    motion = write_mot(tmp_path / "m.mot", {"knee_angle_r": knee_deg(T)}, time=late)
+    controls = write_controls(tmp_path / "c.sto", {"semiten_r": 0.1 + T}, time=late)
+    sc = load_scene("knee_flexion").with_motion(motion).with_excitations(controls)
+    ex = assemble(sc).muscles.excitations
+    np.testing.assert_allclose(ex.times, T, atol=1e-12)

@@ -8,6 +8,8 @@ install, a non-editable one and a wheel (``importlib.resources``):
 * ``leg.xml``: the MJCF skeleton at MyoLeg's joint centres and axes
   (``python -m mujoco.viewer --mjcf=$(hybrid files leg.xml)``);
 * ``scenes/*.toml``: the shipped scenes (:mod:`hybrid.scene`);
+* ``muscle_names.json``: the muscle names of OpenSim's gait2392 and
+  Gait10dof18musc families, mapped to ours (:mod:`hybrid.build.excitations`);
 * ``NOTICE``: where the MyoLeg-derived files come from, and their licence.
 
 A file that is missing (a damaged install) is a :class:`MissingPackageFile`
@@ -32,6 +34,7 @@ FILES = {
     "myoleg_labels.h5": "the MyoLeg-based phantom's label volume",
     "myoleg_tissues.json": "the MyoLeg-based phantom's tissue table",
     "leg.xml": "the MJCF skeleton (MuJoCo)",
+    "muscle_names.json": "OpenSim model families' muscle names, mapped to ours",
     "NOTICE": "the MyoLeg-derived files' origin and licence",
 }
 
