@@ -215,6 +215,17 @@ def _cmd_report(args) -> int:
     if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
         raise CliError(f"--out {args.out} is a file; a report goes into a directory")
     scenes = args.scenes or data.REPORT_SCENES
+    if args.which == "gait":
+        from .report.gait import run_gait
+        if not args.motion:
+            raise CliError("report gait needs --motion FILE (recorded kinematics)")
+        run_gait(args.motion, args.out, excitations=args.excitations,
+                 convention=args.motion_convention,
+                 scene=args.scenes[0] if args.scenes else data.MAIN_SCENE,
+                 progress=not args.quiet)
+        print(open(f"{args.out}/gait.md").read())
+        print(f"wrote {args.out}")
+        return 0
     with executor(args.scheduler) as ex:
         if args.which == "moment-arms":
             from .anatomy import source
@@ -368,9 +379,17 @@ def build_parser() -> argparse.ArgumentParser:
                         "with the tissue contact off, on the skin, and on the skin and the "
                         "bones, its skin probed for vertices "
                         "inside the skin, a muscle or a bone (crease.csv, table; --scenes "
-                        "takes one scene). Runs go through a process pool or --scheduler.")
+                        "takes one scene). gait: a recorded motion (--motion, --excitations, "
+                        "--motion-convention) run through the scene, each muscle's "
+                        "musculotendon length beside MyoLeg's and the tissue's health per frame "
+                        "(gait.csv, health.csv, gait.md, gait.png). Runs go through a process "
+                        "pool or --scheduler.")
     rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",
-                                      "moment-arms", "stiffness", "crease"))
+                                      "moment-arms", "stiffness", "crease", "gait"))
+    rp.add_argument("--motion", help="gait: the recorded kinematics (.mot, .sto, .csv)")
+    rp.add_argument("--excitations", help="gait: its controls (.sto, .mot, .csv)")
+    rp.add_argument("--motion-convention", choices=("rajagopal", "gait2392"),
+                    default="rajagopal", help="gait: the motion's signs")
     rp.add_argument("--scenes", nargs="+", help="scenes (default: single_muscle knee_flexion)")
     rp.add_argument("--out", default="out/report", help="output directory")
     rp.add_argument("--quick", action="store_true", help="a small sweep (seconds, for tests)")

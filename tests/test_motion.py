@@ -190,3 +190,28 @@ def test_controls_share_the_motions_time_base(tmp_path):
     sc = load_scene("knee_flexion").with_motion(motion).with_excitations(controls)
     ex = assemble(sc).muscles.excitations
     np.testing.assert_allclose(ex.times, T, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_gait_report_writes_lengths_beside_myolegs_and_the_tissues_health(tmp_path):
+    """``hybrid report gait`` on a synthetic hip-and-knee motion: the files
+    and their columns; the hamstrings' musculotendon lengths follow MyoLeg's
+    (shape and size: their moment arms do); the tissue stays whole."""
+    pytest.importorskip("myo_sim")
+    from hybrid.report.gait import run_gait
+    t = np.arange(0.0, 0.4001, 0.01)
+    motion = write_mot(tmp_path / "m.mot", {"hip_flexion_r": 20 * np.sin(2 * np.pi * t / 0.4),
+                                            "knee_angle_r": 30 - 30 * np.cos(2 * np.pi * t / 0.4)},
+                       time=t)
+    s = run_gait(motion, tmp_path / "gait", every=20, progress=False)
+    out = tmp_path / "gait"
+    assert {p.name for p in out.iterdir()} >= {"gait.csv", "health.csv", "gait.md", "gait.png"}
+    header = (out / "gait.csv").read_text().splitlines()[0]
+    assert header == "time,muscle,hybrid_mtu_m,myoleg_mtu_m,hybrid_fibre_norm,activation"
+    assert s["frames"] == 21
+    for m in ("semitendinosus", "biceps_femoris_long"):
+        r = s["muscles"][m]
+        assert r["rms_cm"] < 1.0 and r["correlation"] > 0.95, (m, r)
+    h = s["health"]
+    assert h["inverted_cells"] == 0 and h["muscle_volume_change"] < 0.01
+    assert "| semitendinosus |" in (out / "gait.md").read_text()

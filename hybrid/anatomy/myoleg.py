@@ -75,12 +75,14 @@ def myoleg_model():
         logger.removeFilter(quiet)
 
 
-def set_coupled(model, data, joint: str, angle: float) -> None:
+def set_coupled(model, data, joint: str, angle: float, reset: bool = True) -> None:
     """``qpos`` with ``joint`` at ``angle`` (rad), every joint-equality that
     follows it set by its polynomial (MuJoCo's ``y - y0 = sum_k c_k (x -
-    x0)^k``), everything else at ``qpos0``."""
+    x0)^k``), everything else at ``qpos0`` (``reset`` False: as it was, to
+    pose several coordinates one after another)."""
     import mujoco
-    data.qpos[:] = model.qpos0
+    if reset:
+        data.qpos[:] = model.qpos0
     j = model.joint(joint).id
     adr = model.jnt_qposadr[j]
     data.qpos[adr] = angle

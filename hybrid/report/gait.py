@@ -1,0 +1,232 @@
+"""Muscles and tissue through a recorded motion: ``hybrid report gait``.
+
+The scene (``knee_flexion`` by default) is driven by a recorded motion
+(:mod:`hybrid.motion`; its controls file, if given, excites the muscles)
+and, every ``every`` steps, records per muscle its musculotendon length
+(the belly's path plus its tendons', m), its normalised fibre length and
+its activation, beside MyoLeg's musculotendon length with the same
+coordinates (myo-sim, its coupled knee posed by
+:func:`hybrid.anatomy.myoleg.set_coupled`; left empty where myo-sim is not
+installed or the muscle has no MyoLeg counterpart). Writes into ``out``:
+
+* ``gait.csv``: ``time, muscle, hybrid_mtu_m, myoleg_mtu_m,
+  hybrid_fibre_norm, activation``;
+* ``health.csv``: per frame the worst muscle volume change, the muscle and
+  fat cells' lowest and highest volume ratio J, the cells with J <= 0;
+* ``gait.md``: per muscle the RMS difference of the two musculotendon
+  lengths and their correlation (where MyoLeg's range passes 1 cm), and the
+  tissue's health over the whole motion;
+* ``gait.png``: the joint angles, and the lengths and activations of the
+  muscle groups Gait10dof18musc lumps (``hybrid/data/muscle_names.json``).
+"""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+
+import numpy as np
+
+from ..data import MAIN_SCENE
+from ..progress import bar, log
+
+#: a musculotendon length range below this: too flat for a correlation, m
+FLAT_M = 0.01
+
+
+class MyoLegLengths:
+    """MyoLeg's musculotendon lengths at given coordinates (None-valued where
+    myo-sim is missing)."""
+
+    def __init__(self, muscles: list, opensim: dict):
+        from ..anatomy.myoleg import myoleg_model
+        self.model, self.data = myoleg_model()
+        self.tendon = {}
+        for m in muscles:
+            name = opensim.get(m)
+            if name:
+                try:
+                    self.tendon[m] = self.model.tendon(f"{name}_tendon").id
+                except KeyError:
+                    continue
+
+    def lengths(self, coordinates: dict) -> dict:
+        """``{muscle: m}`` with the coordinates (name -> rad) set, the knee's
+        coupled ones following it."""
+        import mujoco
+
+        from ..anatomy.myoleg import set_coupled
+        m, d = self.model, self.data
+        d.qpos[:] = m.qpos0
+        for name, q in coordinates.items():
+            set_coupled(m, d, name, q, reset=False)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_tendon(m, d)
+        return {mus: float(d.ten_length[t]) for mus, t in self.tendon.items()}
+
+
+def mtu_lengths(sim) -> np.ndarray:
+    """``(nmuscle,)`` each muscle's musculotendon length now: its belly's path
+    and its tendons' paths, m."""
+    m = sim.sm.muscles
+    points, _, _ = sim.tendon_points()
+    out = m.path_lengths(sim.state.vert_pos, points)
+    if m.tendons is not None:  # path_lengths adds the tendons' excess: add their rest
+        np.add.at(out, m.tendons.muscle, m.tendons.rest_length)
+    return out
+
+
+def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
+             scene: str = MAIN_SCENE, every: int = 10, progress: bool = True) -> dict:
+    """Run ``scene`` driven by ``motion`` and write the report (module
+    docstring); returns its summary (``muscles``: per muscle RMS cm and
+    correlation; ``health``: the worst figures)."""
+    from ..anatomy import source, source_table
+    from ..outputs import AtomicFile, check_paths
+    from ..scene import load_scene
+    from ..solvers import make_simulator
+    out = pathlib.Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; a report goes into a directory")
+    check_paths({"--motion": motion, **({"--excitations": excitations} if excitations else {})},
+                {})
+    sc = load_scene(scene).with_motion(motion, convention)
+    if excitations:
+        sc = sc.with_excitations(excitations)
+    sim = make_simulator(sc)
+    muscles = sim.sm.muscles
+    names = muscles.names
+    table = {t.name: t.opensim for t in source_table(sc.anatomy.source).muscles}
+    coords = source(sc.anatomy.source).coordinates
+    try:
+        theirs = MyoLegLengths(names, table)
+    except ValueError as e:  # myo-sim missing: our side only
+        log.warning("%s: MyoLeg's lengths left out", e)
+        theirs = None
+    cm, kinds = sim.sm.cell, sim.sm.cell_kind
+    v0 = muscles.volumes(cm.vert_rest)
+    rows, health = [], []
+    nstep = int(round(sc.simulation.duration / sim.dt))
+    with bar(nstep, "gait", "step", enabled=progress) as pb:
+        for i in range(nstep + 1):
+            if i % every == 0 or i == nstep:
+                f = sim.frame(with_positions=False)["muscle"]
+                mtu = mtu_lengths(sim)
+                mine = dict(zip(sim.joint_names, sim.angles))
+                ref = (theirs.lengths({coords[j]: q for j, q in mine.items() if j in coords})
+                       if theirs is not None else {})
+                for k, n in enumerate(names):
+                    rows.append({"time": sim.time, "muscle": n, "hybrid_mtu_m": float(mtu[k]),
+                                 "myoleg_mtu_m": ref.get(n, ""),
+                                 "hybrid_fibre_norm": float(f["fibre_length_norm"][k]),
+                                 "activation": float(f["activation"][k])})
+                j = cm.volumes(sim.state.vert_pos) / cm.cell_volume
+                mus, fat = j[kinds == "muscle"], j[kinds == "fat"]
+                health.append({
+                    "time": sim.time, **{f"{joint}_deg": float(np.degrees(q))
+                                         for joint, q in mine.items()},
+                    "muscle_volume_change": float(np.abs(muscles.volumes(sim.state.vert_pos)
+                                                         / v0 - 1).max()),
+                    "muscle_j_min": float(mus.min()) if mus.size else "",
+                    "muscle_j_max": float(mus.max()) if mus.size else "",
+                    "fat_j_min": float(fat.min()) if fat.size else "",
+                    "fat_j_max": float(fat.max()) if fat.size else "",
+                    "inverted_cells": int((j <= 0).sum())})
+            if i == nstep:
+                break
+            sim.step()
+            pb.update()
+    summary = _summary(rows, health, names)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, data in (("gait.csv", rows), ("health.csv", health)):
+        with AtomicFile(out / name) as fa:
+            with open(fa.tmp, "w", newline="") as fh:
+                w = csv.DictWriter(fh, list(data[0]))
+                w.writeheader()
+                w.writerows(data)
+    with AtomicFile(out / "gait.md") as fa:
+        pathlib.Path(fa.tmp).write_text(_markdown(summary, sc, motion))
+    try:
+        _plot(out / "gait.png", rows, health, sim.joint_names)
+    except ImportError:
+        log.warning("matplotlib not installed (pip install matplotlib): no plot")
+    return summary
+
+
+def _summary(rows, health, names) -> dict:
+    muscles = {}
+    for n in names:
+        mine = [r for r in rows if r["muscle"] == n and r["myoleg_mtu_m"] != ""]
+        if not mine:
+            continue
+        h = np.array([r["hybrid_mtu_m"] for r in mine])
+        y = np.array([r["myoleg_mtu_m"] for r in mine])
+        span = float(y.max() - y.min())
+        corr = float(np.corrcoef(h, y)[0, 1]) if span >= FLAT_M and h.std() > 0 else None
+        muscles[n] = {"rms_cm": float(100 * np.sqrt(np.mean((h - y) ** 2))),
+                      "range_cm": 100 * span, "correlation": corr}
+
+    def worst(key, fn):
+        vals = [r[key] for r in health if r[key] != ""]
+        return fn(vals) if vals else None
+    return {"muscles": muscles, "frames": len(health), "health": {
+        "muscle_volume_change": worst("muscle_volume_change", max),
+        "muscle_j": (worst("muscle_j_min", min), worst("muscle_j_max", max)),
+        "fat_j": (worst("fat_j_min", min), worst("fat_j_max", max)),
+        "inverted_cells": worst("inverted_cells", max)}}
+
+
+def _markdown(s: dict, scene, motion) -> str:
+    h = s["health"]
+    lines = [f"Gait: {scene.name} driven by {pathlib.Path(str(motion)).name} "
+             f"({scene.motion.convention} convention, {scene.simulation.duration:g} s, "
+             f"{s['frames']} frames).", "",
+             "| muscle | MTU RMS difference to MyoLeg, cm | MyoLeg's range, cm | correlation |",
+             "|---|---|---|---|"]
+    for n, r in s["muscles"].items():
+        corr = f"{r['correlation']:.3f}" if r["correlation"] is not None else "-"
+        lines.append(f"| {n} | {r['rms_cm']:.2f} | {r['range_cm']:.2f} | {corr} |")
+    mj, fj = h["muscle_j"], h["fat_j"]
+    lines += ["", "Tissue over the whole motion: every muscle's volume within "
+              f"{100 * h['muscle_volume_change']:.3f} %; muscle cells' J in "
+              f"[{mj[0]:.4f}, {mj[1]:.4f}]" + (f"; fat cells' J in [{fj[0]:.4f}, {fj[1]:.4f}]"
+                                              if fj[0] is not None else "")
+              + f"; cells with J <= 0: {h['inverted_cells']}.", ""]
+    return "\n".join(lines)
+
+
+def _plot(path, rows, health, joints) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..build.excitations import field_names
+    from ..outputs import AtomicFile
+    groups = {name: ours for name, (family, ours) in field_names()[0].items()
+              if family == "gait10dof18musc" and len(ours) and name in
+              ("hamstrings_r", "vasti_r", "gastroc_r", "tib_ant_r")}
+    fig, axes = plt.subplots(1 + len(groups), 1, figsize=(7, 2.2 * (1 + len(groups))),
+                             sharex=True)
+    t = [r["time"] for r in health]
+    for j in joints:
+        axes[0].plot(t, [r[f"{j}_deg"] for r in health], label=j)
+    axes[0].set_ylabel("angle, deg")
+    axes[0].legend(fontsize=7)
+    for ax, (group, muscles) in zip(axes[1:], groups.items()):
+        for m in muscles:
+            mine = [r for r in rows if r["muscle"] == m]
+            if not mine:
+                continue
+            tt = [r["time"] for r in mine]
+            line, = ax.plot(tt, [100 * r["hybrid_mtu_m"] for r in mine], label=m)
+            if mine[0]["myoleg_mtu_m"] != "":
+                ax.plot(tt, [100 * r["myoleg_mtu_m"] for r in mine], "--",
+                        color=line.get_color())
+        ax.set_ylabel(f"{group}\nMTU, cm")
+        ax.legend(fontsize=6)
+    axes[-1].set_xlabel("time, s (dashed: MyoLeg)")
+    fig.tight_layout()
+    with AtomicFile(path) as fa:
+        fig.savefig(fa.tmp, dpi=100, format="png")
+    plt.close(fig)
