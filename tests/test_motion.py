@@ -147,7 +147,7 @@ def write_controls(path, columns: dict, time=T):
     return path
 
 
-def test_controls_by_the_fields_names(tmp_path, caplog):
+def test_controls_by_the_fields_names(tmp_path):
     """Gait10dof18musc's lumped names drive each of their muscles, gait2392's
     split muscles drive ours with their mean; reserves, residuals and the
     left leg are left out with one line; a name we cannot map is refused."""
@@ -156,9 +156,20 @@ def test_controls_by_the_fields_names(tmp_path, caplog):
     path = write_controls(tmp_path / "c.sto", {
         "hamstrings_r": u, "vasti_r": 0.5 * u, "glut_max1_r": u, "glut_max2_r": 0.5 * u,
         "hamstrings_l": u, "FX": 100 * u, "knee_angle_r_reserve": u, "quad_fem_r": u})
-    sc = load_scene("knee_flexion").with_excitations(path)
-    with caplog.at_level("WARNING", logger="hybrid"):
-        ex = assemble(sc).muscles.excitations
+    import logging
+
+    from hybrid.progress import log
+    notes = []  # the package's logger (the command line may have stopped its propagation)
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            notes.append(record.getMessage())
+    keep = Keep(logging.WARNING)
+    log.addHandler(keep)
+    try:
+        ex = assemble(load_scene("knee_flexion").with_excitations(path)).muscles.excitations
+    finally:
+        log.removeHandler(keep)
     got = dict(zip(ex.names, ex.values.T))
     tol = dict(rtol=0, atol=1e-10)  # the file's ten decimals
     for m in ("semimembranosus", "semitendinosus", "biceps_femoris_long"):
@@ -167,7 +178,7 @@ def test_controls_by_the_fields_names(tmp_path, caplog):
         np.testing.assert_allclose(got[m], 0.5 * u, **tol)
     np.testing.assert_allclose(got["gluteus_maximus"], 0.75 * u, **tol)
     assert len(got) == 7
-    note, = [r.getMessage() for r in caplog.records if "left out" in r.getMessage()]
+    note, = [n for n in notes if "left out" in n]
     assert ("actuators (2: FX, knee_angle_r_reserve)" in note and "the left leg (1: "
             "hamstrings_l)" in note and "no counterpart here (1: quad_fem_r)" in note)
     bad = write_controls(tmp_path / "b.sto", {"hamstrings_r": u, "hamstrung_r": u})
