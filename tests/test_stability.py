@@ -10,7 +10,7 @@ import pytest
 from conftest import column_model
 from hybrid.build import assemble, check_time_step
 from hybrid.elastic import (
-    CellModelBuilder, DivergenceError, elastic_energy, kinetic_energy, make_control,
+    CellModelBuilder, elastic_energy, kinetic_energy, make_control,
     make_integrator, make_state, stable_dt,
 )
 from hybrid.report.runs import RunSpec, measure

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..anatomy import TissueModel
 from ..muscles import Activation, Contraction, Excitations, MuscleSet
 from ..muscles.fibres import FibrePaths, HillParameters
 from ..muscles.hill import ActivationDynamics
