@@ -325,12 +325,90 @@ def open_file(path) -> h5py.File:
     if f.attrs.get("schema") != SCHEMA:
         f.close()
         raise ValueError(f"{p} is not a hybrid results file (no schema '{SCHEMA}')")
-    v = int(f.attrs.get("schema_version", -1))
+    raw = f.attrs.get("schema_version", -1)
+    try:
+        v = int(raw)
+    except (TypeError, ValueError):
+        f.close()
+        raise ValueError(f"results file {p} is damaged: its schema_version is {raw!r}, not a "
+                         f"number; simulate the scene again") from None
     if v not in READS:
         f.close()
         raise ValueError(f"{p} has results schema version {v}; this hybrid {__version__} reads "
                          f"versions {', '.join(map(str, READS))}: simulate the scene again")
+    try:
+        check_layout(f)
+    except ValueError as e:
+        f.close()
+        raise ValueError(f"results file {p} is damaged: {e}; simulate the scene again") from None
     return f
+
+
+def _json(f_or_group, key: str, kind: type):
+    try:
+        value = json.loads(f_or_group.attrs[key])
+    except KeyError:
+        raise ValueError(f"its {key} attribute is missing") from None
+    except (TypeError, ValueError):
+        raise ValueError(f"its {key} attribute is not JSON") from None
+    if not isinstance(value, kind):
+        raise ValueError(f"its {key} attribute is not a JSON {kind.__name__}")
+    return value
+
+
+def check_layout(f: h5py.File) -> None:
+    """ValueError, naming what, where an open results file's layout does not
+    hold together: the datasets every reader uses present, their frame counts
+    and shapes agreeing, the cells' vertex indices inside the vertices, the
+    muscle and scene attributes well-formed JSON, the stored positions and
+    poses finite. (The writer never stores a non-finite frame: one here is
+    damage.)"""
+    need = ("time", "tissue/vert_pos", "tissue/vert_rest", "tissue/slot_vert",
+            "tissue/cell_adr", "tissue/cell_nvert", "bodies/pos", "bodies/rot", "bodies/names",
+            "bodies/origin")
+    missing = [k for k in need if k not in f or not isinstance(f[k], h5py.Dataset)]
+    if missing or "joints" not in f:
+        raise ValueError(f"it has no {(missing or ['joints'])[0]}")
+    scene = _json(f, "scene_json", dict)
+    if not isinstance(scene.get("body", {}), dict):
+        raise ValueError("its scene_json has no [body] table")
+    names = _json(f["tissue"], "muscle_names", list)
+    if not all(isinstance(n, str) for n in names):
+        raise ValueError("its muscle_names are not all names")
+    nframe = f["time"].shape[0] if f["time"].ndim == 1 else -1
+    if nframe < 0:
+        raise ValueError(f"its time has shape {f['time'].shape}, not (frames,)")
+    nvert = f["tissue/vert_rest"].shape[0]
+    nbody = f["bodies/names"].shape[0]
+    shapes = {"tissue/vert_rest": (nvert, 3), "tissue/vert_pos": (nframe, nvert, 3),
+              "bodies/pos": (nframe, nbody, 3), "bodies/rot": (nframe, nbody, 3, 3),
+              "bodies/origin": (nbody, 3)}
+    for key, want in shapes.items():
+        if f[key].shape != want:
+            raise ValueError(f"its {key} has shape {f[key].shape}, not {want} "
+                             f"({nframe} frames, {nvert} vertices, {nbody} bodies)")
+    for name, g in f["joints"].items():
+        for q, d in g.items():
+            if isinstance(d, h5py.Dataset) and d.shape[:1] != (nframe,):
+                raise ValueError(f"its joints/{name}/{q} has {d.shape[:1]} frames, not {nframe}")
+    for m in names:
+        if f"muscles/{m}" not in f:
+            raise ValueError(f"muscle {m!r} of its muscle_names has no group muscles/{m}")
+    slot_vert = f["tissue/slot_vert"][()]
+    if slot_vert.size and (slot_vert.min() < 0 or slot_vert.max() >= nvert):
+        raise ValueError(f"its tissue/slot_vert indexes vertex {int(slot_vert.max())} of "
+                         f"{nvert}")
+    adr, count = f["tissue/cell_adr"][()], f["tissue/cell_nvert"][()]
+    if adr.shape != count.shape or (adr.size and (adr + count).max() > slot_vert.size):
+        raise ValueError("its cells' slot ranges pass the end of tissue/slot_vert")
+    for key in ("tissue/vert_pos", "bodies/pos", "bodies/rot"):
+        d = f[key]
+        for start in range(0, nframe, 256):  # a block of frames at a time
+            block = d[start:start + 256]
+            if not np.isfinite(block).all():
+                bad = (~np.isfinite(block)).reshape(len(block), -1).any(axis=1)
+                k = start + int(np.flatnonzero(bad)[0])
+                raise ValueError(f"its {key} is not finite at frame {k}")
 
 
 class Table:

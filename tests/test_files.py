@@ -85,3 +85,66 @@ def test_messages_name_the_right_thing(tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     assert main(["report", "stability", "--out", str(tmp_path / "file"), "--quick"]) == 2
     assert "is a file; a report goes into a directory" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def good_results(tmp_path_factory):
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    path = tmp_path_factory.mktemp("good") / "r.h5"
+    run_scene(load_scene("single_muscle").with_overrides(duration=0.02), out=path,
+              progress=False)
+    return path
+
+
+def _damaged(src, dst, how):
+    import shutil
+
+    import h5py
+    shutil.copy(src, dst)
+    with h5py.File(dst, "r+") as f:
+        if how == "vertex count":
+            d = f["tissue/vert_pos"][()]
+            del f["tissue/vert_pos"]
+            f["tissue/vert_pos"] = d[:, :-1]
+        elif how == "slot index":
+            f["tissue/slot_vert"][0] = 10**6
+        elif how == "bodies":
+            d = f["bodies/pos"][()]
+            del f["bodies/pos"]
+            f["bodies/pos"] = d[:-1]
+        elif how == "version text":
+            f.attrs["schema_version"] = "five"
+        elif how == "scene json":
+            f.attrs["scene_json"] = "{not json"
+        elif how == "muscle names":
+            f["tissue"].attrs["muscle_names"] = "[1, 2]"
+        elif how == "nan frame":
+            f["tissue/vert_pos"][1, 3, 0] = float("nan")
+        elif how == "no joints":
+            del f["joints"]
+    return dst
+
+
+@pytest.mark.parametrize("how, says", [
+    ("vertex count", r"its tissue/vert_pos has shape \(5, 77, 3\), not \(5, 78, 3\)"),
+    ("slot index", "its tissue/slot_vert indexes vertex 1000000 of 78"),
+    ("bodies", r"its bodies/pos has shape \(4, 2, 3\), not \(5, 2, 3\)"),
+    ("version text", "its schema_version is 'five', not a number"),
+    ("scene json", "its scene_json attribute is not JSON"),
+    ("muscle names", "its muscle_names are not all names"),
+    ("nan frame", "its tissue/vert_pos is not finite at frame 1"),
+    ("no joints", "it has no joints")])
+def test_damaged_results_files_are_named_not_drawn(good_results, tmp_path, how, says):
+    """A results file whose layout does not hold together is refused by every
+    reader with one line naming the damage (issue: damaged results files)."""
+    from hybrid.export import export_opensim
+    from hybrid.render.draw import render_results
+    from hybrid.results import open_results
+    bad = _damaged(good_results, tmp_path / "bad.h5", how)
+    for read in (lambda: open_results(bad), lambda: export_opensim(bad, tmp_path / "os"),
+                 lambda: render_results(bad, tmp_path / "x.png", frames=[0], width=64,
+                                        height=48)):
+        with pytest.raises(ValueError, match=r"results file .*bad.h5 is damaged: " + says):
+            read()
+    assert not (tmp_path / "x.png").exists() and not (tmp_path / "os").exists()
