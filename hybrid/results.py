@@ -312,8 +312,10 @@ def _append(dset, start: int, data: np.ndarray) -> None:
     dset.id.write(h5s.create_simple(data.shape), fspace, data)
 
 
-def open_file(path) -> h5py.File:
-    """Open a results file for reading, checking that it is one of ours."""
+def open_file(path, check: bool = True) -> h5py.File:
+    """Open a results file for reading, checking that it is one of ours and
+    (``check``) that its layout holds together (:func:`check_layout`; ~50 ms
+    for a 16 MB file: a reader that has checked it once passes False)."""
     from .outputs import check_input
     p = check_input(path, "results file")
     if not p.exists():
@@ -337,7 +339,8 @@ def open_file(path) -> h5py.File:
         raise ValueError(f"{p} has results schema version {v}; this hybrid {__version__} reads "
                          f"versions {', '.join(map(str, READS))}: simulate the scene again")
     try:
-        check_layout(f)
+        if check:
+            check_layout(f)
     except ValueError as e:
         f.close()
         raise ValueError(f"results file {p} is damaged: {e}; simulate the scene again") from None
@@ -529,12 +532,12 @@ class Run:
 
     def positions(self, k: int) -> np.ndarray:
         """``(nvert, 3)`` tissue vertex positions of frame ``k``, m."""
-        with open_file(self.path) as f:
+        with open_file(self.path, check=False) as f:  # checked when the Run was made
             return f["tissue/vert_pos"][self._frame(k)].astype(float)
 
     def body_poses(self, k: int) -> dict:
         """Body name -> ``(origin (3,), rotation (3, 3))`` at frame ``k``."""
-        with open_file(self.path) as f:
+        with open_file(self.path, check=False) as f:  # checked when the Run was made
             k = self._frame(k)
             names = [n.decode() for n in f["bodies/names"][()]]
             pos, rot = f["bodies/pos"][k], f["bodies/rot"][k]
