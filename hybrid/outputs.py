@@ -75,6 +75,25 @@ def check_paths(inputs: dict, outputs: dict) -> None:
                 raise ValueError(f"{a} and {b} are the same file {outs[a]}; give each its own")
 
 
+#: the longest file name most file systems take, bytes
+NAME_MAX = 255
+
+
+def temporary_name(name: str) -> str:
+    """``.NAME.PID.partial``, the name a file is written under beside its
+    target; for a name near the file system's limit, NAME shortened and a
+    digest of it kept, so that any legal target name has a legal temporary."""
+    out = f".{name}.{os.getpid()}.partial"
+    if len(out.encode()) <= NAME_MAX:
+        return out
+    import hashlib
+    digest = hashlib.sha256(name.encode()).hexdigest()[:12]
+    tail = f"~{digest}.{os.getpid()}.partial"
+    room = NAME_MAX - 1 - len(tail.encode())
+    head = name.encode()[:room].decode("utf-8", "ignore")
+    return f".{head}{tail}"
+
+
 class AtomicFile:
     """A target path and the temporary path it is written under.
 
@@ -87,7 +106,7 @@ class AtomicFile:
         if self.path.is_dir():
             raise ValueError(f"{self.path} is an existing directory; give a file name")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
+        self.tmp = self.path.with_name(temporary_name(self.path.name))
         self.done = False
 
     def commit(self) -> pathlib.Path:

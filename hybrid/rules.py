@@ -170,6 +170,24 @@ class Text(Rule):
 
 
 @dataclasses.dataclass(frozen=True)
+class Word(Text):
+    """A name that is also a file name everywhere: letters, digits, ``_``,
+    ``-`` and ``.``, starting with a letter or digit (tissues name exported
+    mesh files)."""
+
+    def describe(self) -> str:
+        return (f"a name of {self.min_len} to {self.max_len} letters, digits, '_', '-' or '.' "
+                f"(starting with a letter or digit)")
+
+    def __call__(self, value):
+        import re
+        value = super().__call__(value)
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.\-]*", value):
+            raise ValueError("")
+        return value
+
+
+@dataclasses.dataclass(frozen=True)
 class Names(Rule):
     """One of the ``special`` words, or a list of distinct names (at most ``max_len``)."""
 

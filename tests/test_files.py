@@ -8,6 +8,7 @@ import dataclasses
 import os
 import stat
 
+import numpy as np
 import pytest
 
 from hybrid.cli import main
@@ -120,7 +121,7 @@ def _damaged(src, dst, how):
         elif how == "muscle names":
             f["tissue"].attrs["muscle_names"] = "[1, 2]"
         elif how == "nan frame":
-            f["tissue/vert_pos"][1, 3, 0] = float("nan")
+            f["tissue/vert_pos"][1, 3, 0] = np.nan
         elif how == "no joints":
             del f["joints"]
     return dst
@@ -148,3 +149,73 @@ def test_damaged_results_files_are_named_not_drawn(good_results, tmp_path, how, 
         with pytest.raises(ValueError, match=r"results file .*bad.h5 is damaged: " + says):
             read()
     assert not (tmp_path / "x.png").exists() and not (tmp_path / "os").exists()
+
+
+def test_a_name_at_the_file_systems_limit_has_a_legal_temporary(tmp_path):
+    from hybrid.outputs import AtomicFile, temporary_name
+    name = "r" * 250 + ".h5"  # 253 bytes: legal, its plain temporary would not be
+    tmp = temporary_name(name)
+    assert len(tmp.encode()) <= 255 and tmp.startswith(".rrr") and tmp.endswith(".partial")
+    assert temporary_name("short.h5") == f".short.h5.{os.getpid()}.partial"
+    with AtomicFile(tmp_path / name) as f:
+        f.tmp.write_text("x")
+    assert (tmp_path / name).read_text() == "x" and len(list(tmp_path.iterdir())) == 1
+
+
+def test_tissue_names_are_file_names(tmp_path):
+    import json
+
+    from hybrid.anatomy import load_table
+    from hybrid.data import path
+    table = json.loads(path("phantom_tissues.json").read_text())
+    table["tissues"][-1]["name"] = "m2/deep"
+    bad = tmp_path / "t.json"
+    bad.write_text(json.dumps(table))
+    with pytest.raises(ValueError, match=r"name must be a name of 1 to 100 letters, digits, "
+                                         r"'_', '-' or '.'.*got 'm2/deep'"):
+        load_table(bad)
+
+
+@pytest.mark.parametrize("what", ["zero voxel", "nan affine", "truncated", "1 km voxels",
+                                  "1e-12 m voxels"])
+def test_label_volume_geometry_is_checked(tmp_path, what):
+    """A NIfTI with a voxel size of 0, a non-finite affine, its data cut short,
+    or voxels outside 10 um to 1 m is refused in one line (not nibabel's
+    traceback, not a build at 1 km)."""
+    nib = pytest.importorskip("nibabel")
+    from hybrid.anatomy import load_volume
+    labels = np.zeros((8, 8, 8), np.int16)
+    labels[2:6, 2:6, 2:6] = 1
+    affine = np.diag([1.0, 1.0, 5.0, 1.0])
+    if what == "zero voxel":
+        affine[0, 0] = 0.0
+    elif what == "nan affine":
+        affine[1, 1] = np.nan
+    elif what == "1 km voxels":
+        affine[:3, :3] *= 1e6
+    elif what == "1e-12 m voxels":
+        affine[:3, :3] *= 1e-9
+    img = nib.Nifti1Image(labels, affine if what not in ("zero voxel", "nan affine")
+                          else np.diag([1.0, 1.0, 5.0, 1.0]))
+    img.header.set_xyzt_units("mm")
+    p = tmp_path / ("v.nii.gz" if what == "truncated" else "v.nii")
+    nib.save(img, str(p))
+    if what == "truncated":
+        blob = p.read_bytes()
+        p.write_bytes(blob[: len(blob) - 40])
+    if what in ("zero voxel", "nan affine"):  # a header nibabel itself would not write
+        import struct
+        blob = bytearray(p.read_bytes())
+        if what == "zero voxel":  # pixdim[1] and the sform's x scale
+            struct.pack_into("<f", blob, 80, 0.0)
+            struct.pack_into("<f", blob, 280, 0.0)
+        else:  # the sform's y scale
+            struct.pack_into("<f", blob, 300, float("nan"))
+        p.write_bytes(bytes(blob))
+    says = {"zero voxel": "singular|not a readable|cannot be read",
+            "nan affine": "not finite|not a readable|cannot be read",
+            "truncated": "truncated or damaged|not a readable",
+            "1 km voxels": r"spacing must be 3 numbers in \[1e-05, 1\] m",
+            "1e-12 m voxels": r"spacing must be 3 numbers in \[1e-05, 1\] m"}[what]
+    with pytest.raises(ValueError, match=says):
+        load_volume(p)

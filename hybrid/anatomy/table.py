@@ -65,7 +65,7 @@ import numpy as np
 
 from ..elastic.geometry import across_axis
 
-from ..rules import (Choice, Flag, InvalidValue, Maybe, Number, Rule, Text, Vector, check_fields,
+from ..rules import (Choice, Flag, InvalidValue, Maybe, Number, Rule, Vector, Word, check_fields,
                      show)
 from ..rules import field as _f
 
@@ -74,7 +74,7 @@ KINDS = ("bone", "muscle", "fat")
 MAX_RAYS = 64
 #: most tissues in one table
 MAX_TISSUES = 256
-_NAME = Text(100, min_len=1)
+_NAME = Word(100, min_len=1)  # tissue, bone and joint names: also file names
 #: most points of one tendon path
 MAX_TENDON_POINTS = 16
 
@@ -231,8 +231,11 @@ class Tissue:
         return self.origin_tendon[-1][0] if self.origin_tendon else self.origin
 
 
+#: the voxel sizes a label volume may have, m (10 um to 1 m): the table's
+#: ``spacing_m`` and every volume's (:class:`hybrid.anatomy.volume.LabelVolume`)
+SPACING_RANGE_M = (1e-5, 1.0)
 #: the table's own keys besides ``tissues``
-GEOMETRY = {"spacing_m": Vector(Number(1e-5, 1.0, unit="m"), 3),
+GEOMETRY = {"spacing_m": Vector(Number(*SPACING_RANGE_M, unit="m"), 3),
             "origin_m": Vector(Number(-100.0, 100.0, unit="m"), 3)}
 
 

@@ -25,7 +25,7 @@ import pathlib
 import h5py
 import numpy as np
 
-from .table import TissueTable
+from .table import SPACING_RANGE_M, TissueTable
 
 #: bounds on a label volume (each axis; all voxels), so one file cannot make a
 #: build run for minutes or fill the memory
@@ -53,9 +53,11 @@ class LabelVolume:
         if self.labels.min() < 0:
             raise ValueError(f"labels must be >= 0 (0 is background), found {self.labels.min()}")
         sp = np.asarray(self.spacing, float)
-        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or np.any(sp <= 0):
-            raise ValueError(f"spacing must be 3 positive numbers in metres (slice, row, col), "
-                             f"got {self.spacing!r}")
+        lo, hi = SPACING_RANGE_M
+        if sp.shape != (3,) or not np.all(np.isfinite(sp)) or np.any(sp < lo) or np.any(sp > hi):
+            raise ValueError(f"spacing must be 3 numbers in [{lo:g}, {hi:g}] m (slice, row, "
+                             f"col), got {np.asarray(self.spacing).tolist()!r}: check the "
+                             f"file's voxel size and unit")
         og = np.asarray(self.origin, float)
         if og.shape != (3,) or not np.all(np.isfinite(og)):
             raise ValueError(f"origin must be 3 finite numbers in metres, got {self.origin!r}")

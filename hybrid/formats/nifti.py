@@ -63,7 +63,17 @@ def read_nifti_labels(path, spacing=None, max_voxels: int | None = None):
         raise ValueError(f"{path}: a label map must be 3-D, got shape {img.shape}")
     if max_voxels is not None and int(np.prod(img.shape)) > max_voxels:
         raise ValueError(f"{path}: at most {max_voxels:,} voxels, got shape {img.shape}")
-    canon = nib.as_closest_canonical(img)
+    if not np.all(np.isfinite(img.affine)):
+        raise ValueError(f"{path}: the image's affine is not finite "
+                         f"({np.round(img.affine, 4).tolist()}); fix its header (qform/sform)")
+    if np.any(np.abs(np.linalg.det(img.affine[:3, :3])) == 0):
+        raise ValueError(f"{path}: the image's affine is singular (a voxel size of 0); fix its "
+                         f"header's pixdim")
+    try:
+        canon = nib.as_closest_canonical(img)
+    except Exception as e:  # nibabel's own, for an affine it cannot orient
+        raise ValueError(f"{path}: the image's orientation cannot be read ({e}); fix its "
+                         f"header (qform/sform)") from None
     a = canon.affine[:3, :3]
     diag = np.diag(a)
     off = a - np.diag(diag)
@@ -80,7 +90,11 @@ def read_nifti_labels(path, spacing=None, max_voxels: int | None = None):
             f"(nibabel: img.header.set_xyzt_units('mm'); the tools above write mm) or give "
             f"spacing_m (slice, row, col) in metres in the tissue table")
     scale = UNITS.get(unit, 1e-3)
-    data = np.asanyarray(canon.dataobj)
+    try:
+        data = np.asanyarray(canon.dataobj)
+    except Exception as e:  # a truncated or damaged file: zlib's, gzip's, nibabel's errors
+        raise ValueError(f"{path}: its voxel data cannot be read ({type(e).__name__}: {e}); "
+                         f"the file is truncated or damaged: write it again") from None
     if not np.issubdtype(data.dtype, np.integer):
         if not np.issubdtype(data.dtype, np.floating) or not np.all(np.isfinite(data)) \
                 or np.any(data != np.round(data)):
