@@ -32,11 +32,11 @@ def _load(scene, index: int):
     return scene
 
 
-#: the kinds of scene this process has stepped (:func:`_warm`)
+#: the kinds of scene this process has stepped (:func:`warm`)
 _WARMED: set = set()
 
 
-def _warm(scene) -> None:
+def warm(scene) -> None:
     """Two steps of ``scene`` here, before the workers are forked from this
     process: they inherit the compiled kernels instead of each loading them
     from numba's cache (measured: 4 short knee runs on 2 workers 1.9x one
@@ -95,7 +95,7 @@ def run_many(scenes, out_dir=None, workers: int | None = None, executor=None,
         return []
     nworker = min(workers or os.cpu_count() or 1, len(loaded))
     if executor is None and nworker > 1:
-        _warm(loaded[0])
+        warm(loaded[0])
     pool = (given_or_pool(executor) if executor is not None else local_pool(nworker))
     summaries = [None] * len(loaded)
     with pool as ex, bar(len(loaded), "runs", "run", enabled=progress) as pb:

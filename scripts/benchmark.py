@@ -49,6 +49,7 @@ from hybrid.elastic import (
 )
 from hybrid.elastic.kernels import available as numba_available
 from hybrid.elastic.lattice import limb_lattice
+import speed  # beside this script: the speed suite and the timers both suites use
 
 BACKENDS = ("numpy", "numba") if numba_available() else ("numpy",)
 #: knee_flexion at 2 ms (0.36 deg off the converged reference): the [materials]
@@ -424,32 +425,6 @@ def bench_render(nframes: int = 60) -> dict:
     return out
 
 
-def _myoleg_seconds(duration: float) -> float:
-    """Wall seconds of ``duration`` simulated s of MyoLeg (myo-sim: 80 muscles,
-    no soft tissue) at dt 1 ms, every muscle excited at 0.5."""
-    import mujoco
-    from hybrid.anatomy.myoleg import myoleg_model
-    m, d = myoleg_model()
-    m.opt.timestep = 1e-3
-    d.ctrl[:] = 0.5
-    n = int(round(duration / m.opt.timestep))
-    t = time.perf_counter()
-    for _ in range(n):
-        mujoco.mj_step(m, d)
-    return time.perf_counter() - t
-
-
-def _knee_seconds(scene, duration: float) -> float:
-    """Wall seconds of ``duration`` simulated s of ``scene`` stepped (no results file)."""
-    from hybrid.solvers import make_simulator
-    sim = make_simulator(scene)
-    n = int(round(duration / sim.dt))
-    t = time.perf_counter()
-    for _ in range(n):
-        sim.step()
-    return time.perf_counter() - t
-
-
 def bench_summary(rounds: int = 3, duration: float = 1.0) -> dict:
     """The main job against MyoLeg in the same process (alternating rounds,
     best of each), the main job with its results file, its export sizes,
@@ -465,13 +440,13 @@ def bench_summary(rounds: int = 3, duration: float = 1.0) -> dict:
     fast = dataclasses.replace(knee.with_overrides(dt=0.002),
                                materials=dataclasses.replace(knee.materials, **FAST))
     out = {"duration": duration}
-    _knee_seconds(knee.with_overrides(duration=0.01), 0.01)  # numba compiled, caches warm
-    _myoleg_seconds(0.01)
+    speed.stepping_seconds(knee.with_overrides(duration=0.01), 0.01)  # numba compiled, caches warm
+    speed.myoleg_seconds(0.01)
     walls = {"myoleg": [], "knee_1ms": [], "knee_2ms": []}
     for _ in range(rounds):
-        walls["myoleg"].append(_myoleg_seconds(duration))
-        walls["knee_1ms"].append(_knee_seconds(knee, duration))
-        walls["knee_2ms"].append(_knee_seconds(fast, duration))
+        walls["myoleg"].append(speed.myoleg_seconds(duration))
+        walls["knee_1ms"].append(speed.stepping_seconds(knee, duration))
+        walls["knee_2ms"].append(speed.stepping_seconds(fast, duration))
     for k, v in walls.items():
         out[k] = {"wall_per_sim_s": min(v) / duration, "runs": v}
     full = knee.simulation.duration
@@ -575,7 +550,6 @@ def main(argv=None) -> int:
                    help="write the summary suite's table (docs/benchmarks.md)")
     args = p.parse_args(argv)
     if args.suite in ("speed", "batch"):
-        import speed
         result = speed.bench_speed() if args.suite == "speed" else speed.bench_batch()
         text = (speed.speed_text if args.suite == "speed" else speed.batch_text)(result)
         print(json.dumps(result, indent=1) if args.json else text)

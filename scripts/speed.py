@@ -187,10 +187,10 @@ def bench_batch(runs: int = 4, duration: float = 0.3, rounds: int = 2) -> dict:
     makes it before it forks more than one worker)."""
     import os
 
-    from hybrid.batch import _warm, run_many
+    from hybrid.batch import warm, run_many
     from hybrid.scene import load_scene
     scenes = [load_scene("knee_flexion").with_overrides(duration=duration)] * runs
-    _warm(scenes[0])
+    warm(scenes[0])
     cores = os.cpu_count() or 1
     out = {"runs": runs, "duration": duration, "cores": cores}
     walls = {1: [], cores: []}
