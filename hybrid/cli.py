@@ -29,6 +29,8 @@ from .rules import Number, Rule, rules_of
 #: the --camera choices (checked against the scene's joints: hybrid.render.stage.check_camera)
 CAMERA_HELP = ("side (the whole model, the default), close (the first moving joint close "
                "up) or the name of a moving joint to frame close up")
+SURFACE_HELP = ("what the skin and muscles are drawn as: smooth (the label volume's smooth "
+                "surfaces carried by the cells, the default) or cells (the simulation mesh)")
 
 
 class CliError(Exception):
@@ -134,7 +136,7 @@ def _cmd_simulate(args) -> int:
                                                           "--video": args.video})
         scene = scene.with_excitations(args.excitations)
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
-                        colormap=args.colormap,
+                        colormap=args.colormap, surface=args.surface,
                         width=args.width, height=args.height, fps=args.fps,
                         progress=not args.quiet)
     if summary["stopped_by"]:
@@ -204,7 +206,8 @@ def _cmd_render(args) -> int:
         return 0
     from .render import render_results
     path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,
-                          frames=args.frames, width=args.width, height=args.height,
+                          surface=args.surface, frames=args.frames, width=args.width,
+                          height=args.height,
                           fps=args.fps or 30, progress=not args.quiet)
     print(f"wrote {path}")
     return 0
@@ -266,7 +269,7 @@ def _cmd_report(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     from .anatomy.build import BuildSettings
-    from .render.video import VideoSettings
+    from .render.video import SURFACES, VideoSettings
     from .scene import SimulationSettings
     sim = {k: _option(r) for k, r in rules_of(SimulationSettings).items()}
     video = {k: _option(r) for k, r in rules_of(VideoSettings).items()}
@@ -311,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--camera", default="side", help=CAMERA_HELP)
     simulate.add_argument("--colormap", default="none", choices=("none", "area", "deformation"),
                     help="colour map on the skin of the video")
+    simulate.add_argument("--surface", default="smooth", choices=SURFACES, help=SURFACE_HELP)
     simulate.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
     simulate.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
     simulate.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
@@ -340,6 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--out", required=True,
                     help="FILE.mp4, FILE.png, FILE.glb, FILE.usdc|usda|usdz, or a directory")
     rd.add_argument("--colormap", default="none", choices=("none", "area", "deformation"))
+    rd.add_argument("--surface", default="smooth", choices=SURFACES, help=SURFACE_HELP)
     rd.add_argument("--frames", type=int, nargs="+", help="frame numbers (0-based)")
     rd.add_argument("--camera", default="side", help=CAMERA_HELP)
     rd.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")

@@ -85,6 +85,10 @@ static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
                                    ``vert_body``, ``fat_cells``
 static ``/bones/<name>/``          ``vertices`` (reference pose, m),
                                    ``faces``, attribute ``body``
+static ``/surfaces/<name>/``       the smooth render surfaces (``skin`` and
+                                   each muscle; :mod:`hybrid.anatomy.render_surfaces`):
+                                   ``vertices`` (rest, m), ``faces``; files
+                                   without them are drawn as their cells
 ``/bodies/names``, ``origin``      body names; (nbody, 3) frame origins at
                                    the reference pose, m
 =================================  ==========================================
@@ -175,6 +179,13 @@ class ResultsWriter:
             g["vertices"] = np.asarray(mesh.vertices)
             g["faces"] = np.asarray(mesh.faces)
             g.attrs["body"] = BONE_BODY.get(name, name)
+        from .render.topology import scene_surfaces
+        fat = bool(np.any(sm.cell_kind == "fat"))
+        for name, surf in scene_surfaces(scene, sm.muscles.names, fat).items():
+            g = f.create_group(f"surfaces/{name}")
+            g.create_dataset("vertices", data=surf.vertices, compression="gzip",
+                             compression_opts=1)
+            g.create_dataset("faces", data=surf.faces, compression="gzip", compression_opts=1)
         f["bodies/names"] = np.array(sm.body_names, dtype="S")
         f["bodies/origin"] = sm.body_origin
         f["bodies"].attrs["hinge_point"] = sm.first_joint.point  # the first joint's (cameras)
@@ -404,6 +415,23 @@ def check_layout(f: h5py.File) -> None:
     adr, count = f["tissue/cell_adr"][()], f["tissue/cell_nvert"][()]
     if adr.shape != count.shape or (adr.size and (adr + count).max() > slot_vert.size):
         raise ValueError("its cells' slot ranges pass the end of tissue/slot_vert")
+    for name, g in f.get("surfaces", {}).items():
+        if name != "skin" and name not in names:
+            raise ValueError(f"its surfaces/{name} is neither the skin nor a muscle of its "
+                             f"muscle_names")
+        v, fc = g.get("vertices"), g.get("faces")
+        if not (isinstance(v, h5py.Dataset) and isinstance(fc, h5py.Dataset)):
+            raise ValueError(f"its surfaces/{name} lacks vertices or faces")
+        if v.ndim != 2 or v.shape[1] != 3 or fc.ndim != 2 or fc.shape[1] != 3 \
+                or not np.issubdtype(fc.dtype, np.integer):
+            raise ValueError(f"its surfaces/{name} vertices {v.shape} and faces {fc.shape} "
+                             f"are not (n, 3) points and (f, 3) vertex indices")
+        faces = fc[()]
+        if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
+            raise ValueError(f"its surfaces/{name}/faces index vertex {int(faces.max())} "
+                             f"of {len(v)}")
+        if not np.isfinite(v[()]).all():
+            raise ValueError(f"its surfaces/{name}/vertices are not finite")
     for key in ("tissue/vert_pos", "bodies/pos", "bodies/rot"):
         d = f[key]
         for start in range(0, nframe, 256):  # a block of frames at a time

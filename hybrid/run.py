@@ -21,10 +21,12 @@ from .solvers import make_simulator
 
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
               height: int = 480, fps: int = 30, progress: bool = True,
-              colormap: str = "none", handle_signals: bool = True) -> dict:
+              colormap: str = "none", handle_signals: bool = True,
+              surface: str = "smooth") -> dict:
     """Simulate ``scene`` (a :class:`hybrid.scene.Scene`, or a shipped scene's
     name or a scene file's path); write results (``out``) and a video
-    (``video``) if given.
+    (``video``, its skin and muscles drawn as ``surface``: ``smooth`` or
+    ``cells``, :mod:`hybrid.render.stage`) if given.
 
     The video settings and both paths are checked before anything is built
     or written. With ``handle_signals`` (in the main thread), SIGINT (Ctrl-C)
@@ -50,7 +52,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
     if video is not None:
         from .render.video import video_settings
         video_settings(video, width=width, height=height, fps=fps, camera=camera,
-                       colormap=colormap)
+                       colormap=colormap, surface=surface)
         from .render.stage import check_camera
         check_camera(camera, [name for name, _ in scene.moving_joints()])
     check_paths({}, {"results file": out, "video": video})
@@ -73,7 +75,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         if video is not None:
             from .render import LiveVideo
             live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
-                             height=height, fps=fps)
+                             height=height, fps=fps, surface=surface)
         prog = bar(nstep, scene.name, "step", enabled=progress)
         t0 = time.perf_counter()
         with (signals if handle_signals else contextlib.nullcontext()), signals.deferred():

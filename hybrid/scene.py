@@ -65,12 +65,13 @@ import pathlib
 import tomllib
 
 from . import data
+from .anatomy.render_surfaces import SurfaceSettings
 from .anatomy.sources import SOURCES
 from .anatomy.sources import source as anatomy_source
 from .elastic.integrators import INTEGRATORS
 from .solvers import SOLVERS
 from .rules import (Choice, Flag, InvalidValue, Maybe, Names, Number, Points, Text, Vector,
-                    check_fields, reference_rows)
+                    check_fields, reference_rows, rules_of)
 from .rules import field as _f
 
 #: the shipped scenes (:mod:`hybrid.data`)
@@ -88,6 +89,10 @@ _POSITIVE_PA = Number(0.0, 1e9, lo_open=True, unit="Pa")
 
 def _count(lo, hi):
     return Number(lo, hi, integer=True)
+
+
+#: the render surfaces' rules, one owner (:class:`~hybrid.anatomy.render_surfaces.SurfaceSettings`)
+_SURFACE_RULES = rules_of(SurfaceSettings)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,6 +118,11 @@ class AnatomySettings:
     # hill muscle model (a pin as soft as a passive cell would stretch under F0),
     # pin for the paper's
     muscle_ends: str = _f("auto", Choice("auto", "pin", "rigid"))
+    # the smooth render surfaces drawn and exported (hybrid.anatomy.render_surfaces):
+    # the skin's and each muscle's triangle budgets, and Taubin smoothing passes
+    skin_triangles: int = _f(40_000, _SURFACE_RULES["skin_triangles"])
+    muscle_triangles: int = _f(2_000, _SURFACE_RULES["muscle_triangles"])
+    surface_smoothing: int = _f(10, _SURFACE_RULES["smoothing"])
 
 
 @dataclasses.dataclass(frozen=True)

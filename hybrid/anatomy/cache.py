@@ -1,21 +1,23 @@
-"""Tissue models built once: a cache on disk, keyed by what they are built from.
+"""What is built from slices, built once: a cache on disk, keyed by what it is built from.
 
 Building an anatomy's tissue model from its slices (ray polygons, prisms,
 rings, merging: :func:`hybrid.anatomy.build.build_tissues`) is most of a
-scene's build (1.0 of 1.2 s for the MyoLeg-based knee). :func:`tissues`
-keeps each model it builds in the cache directory and reads it back the
-next time the same model is asked for.
+scene's build (1.0 of 1.2 s for the MyoLeg-based knee), and its smooth
+render surfaces (:mod:`hybrid.anatomy.render_surfaces`) take ~4 s more.
+:func:`tissues` and :func:`surfaces` keep what they build in the cache
+directory and read it back the next time the same thing is asked for
+(:func:`fetch`, the one mechanism).
 
 * **Where**: ``$HYBRID_CACHE_DIR``, else ``$XDG_CACHE_HOME/hybrid``, else
   ``~/.cache/hybrid`` (the XDG base-directory rule; no extra dependency).
   ``HYBRID_CACHE=off`` turns it off. A directory that cannot be written
   leaves the build as it was, uncached (a warning once).
-* **Key**: a SHA-256 of the package's version, this cache's format, the
+* **Key**: a SHA-256 of the package's version, the entry's kind and format, the
   build settings and the bytes of the label volume and the tissue table: a
   changed file, setting or release is a different entry, never a stale one.
 * **Never trusted**: an entry holds its key and the SHA-256 of its payload;
   one that does not match (truncated, damaged, written by another version)
-  or does not unpickle to a tissue model is built again and replaced. An
+  or does not unpickle to what it should hold is built again and replaced. An
   entry is written under a temporary name and renamed, so readers see a
   whole one or none.
 
@@ -33,9 +35,12 @@ import tempfile
 
 from ..progress import log
 
-#: the entries' format (a change makes every older entry a different key)
+#: the entries' formats by kind (a change makes every older entry a different key)
 FORMAT = "tissue-model-1"
-_MAGIC = b"hybrid tissue model\n"
+SURFACE_FORMAT = "render-surfaces-1"
+#: an entry's file suffix by format
+SUFFIX = {FORMAT: "tissues", SURFACE_FORMAT: "surfaces"}
+_MAGIC = b"hybrid cache entry\n"
 _warned = False
 
 
@@ -50,12 +55,14 @@ def cache_dir() -> pathlib.Path | None:
     return (pathlib.Path(xdg) if xdg else pathlib.Path.home() / ".cache") / "hybrid"
 
 
-def key(paths, settings) -> str:
-    """The entry's key for a model built from ``paths`` (label volume, tissue
-    table) at ``settings`` (:class:`~hybrid.anatomy.build.BuildSettings`)."""
+def key(paths, settings, fmt: str = FORMAT) -> str:
+    """The entry's key for what is built in format ``fmt`` from ``paths``
+    (label volume, tissue table) at ``settings`` (a frozen dataclass:
+    :class:`~hybrid.anatomy.build.BuildSettings`,
+    :class:`~hybrid.anatomy.render_surfaces.SurfaceSettings`)."""
     from .. import __version__
     h = hashlib.sha256()
-    for part in (__version__, FORMAT, repr(settings)):
+    for part in (__version__, fmt, repr(settings)):
         h.update(part.encode() + b"\0")
     for p in paths:
         h.update(pathlib.Path(p).read_bytes())
@@ -63,8 +70,9 @@ def key(paths, settings) -> str:
     return h.hexdigest()
 
 
-def _read(path: pathlib.Path, want: str):
-    """The model in entry ``path``, or None where it is missing or not to be trusted."""
+def _read(path: pathlib.Path, want: str, valid):
+    """What entry ``path`` holds, or None where it is missing, not to be
+    trusted or not ``valid(obj)``."""
     try:
         blob = path.read_bytes()
     except OSError:
@@ -77,12 +85,11 @@ def _read(path: pathlib.Path, want: str):
     payload = blob[head:]
     if stored_key != want or hashlib.sha256(payload).hexdigest() != digest:
         return None
-    from .tissue import TissueModel
     try:
-        model = pickle.loads(payload)
+        obj = pickle.loads(payload)
     except Exception:  # a damaged payload whose digest still matched: rebuild
         return None
-    return model if isinstance(model, TissueModel) else None
+    return obj if valid(obj) else None
 
 
 def _write(path: pathlib.Path, want: str, model) -> None:
@@ -99,26 +106,45 @@ def _write(path: pathlib.Path, want: str, model) -> None:
         raise
 
 
+def fetch(paths, settings, fmt: str, make, valid):
+    """What ``make()`` builds from ``paths`` at ``settings`` (format ``fmt``),
+    from the cache where it holds a ``valid`` entry, else built and kept
+    there. Without files (a source made in code) it is built every time."""
+    global _warned
+    where = cache_dir()
+    if not paths or where is None:
+        return make()
+    want = key(paths, settings, fmt)
+    entry = where / f"{want}.{SUFFIX[fmt]}"
+    obj = _read(entry, want, valid)
+    if obj is not None:
+        return obj
+    obj = make()
+    try:
+        _write(entry, want, obj)
+    except OSError as e:
+        if not _warned:
+            log.warning("model cache %s not written (%s); building every time", where, e)
+            _warned = True
+    return obj
+
+
 def tissues(source, settings):
     """``source``'s tissue model at ``settings`` (an
     :class:`~hybrid.anatomy.sources.AnatomySource`), from the cache where it
-    holds it, else built (and kept there). A source made in code (no files)
-    is built every time."""
-    global _warned
-    paths = source.paths()
-    where = cache_dir()
-    if not paths or where is None:
-        return source.tissues(settings)
-    want = key(paths, settings)
-    entry = where / f"{want}.tissues"
-    model = _read(entry, want)
-    if model is not None:
-        return model
-    model = source.tissues(settings)
-    try:
-        _write(entry, want, model)
-    except OSError as e:
-        if not _warned:
-            log.warning("tissue cache %s not written (%s); building every time", where, e)
-            _warned = True
-    return model
+    holds it, else built (and kept there)."""
+    from .tissue import TissueModel
+    return fetch(source.paths(), settings, FORMAT, lambda: source.tissues(settings),
+                 lambda m: isinstance(m, TissueModel))
+
+
+def surfaces(source, settings):
+    """``source``'s render surfaces at ``settings``
+    (:class:`~hybrid.anatomy.render_surfaces.SurfaceSettings`), cached as
+    :func:`tissues`."""
+    from .render_surfaces import RenderSurface
+
+    def valid(d):
+        return isinstance(d, dict) and all(isinstance(v, RenderSurface) for v in d.values())
+    return fetch(source.paths(), settings, SURFACE_FORMAT, lambda: source.surfaces(settings),
+                 valid)

@@ -71,8 +71,18 @@ class AnatomySource(abc.ABC):
         """The tissue table (nothing built)."""
 
     @abc.abstractmethod
+    def slices(self) -> tuple:
+        """``(LabelVolume, TissueTable)``: the slice images and their table."""
+
     def tissues(self, settings: BuildSettings) -> TissueModel:
         """The tissue model built from the slices at ``settings``."""
+        return build_tissues(*self.slices(), settings)
+
+    def surfaces(self, settings) -> dict:
+        """The smooth render surfaces of the slices at ``settings``
+        (:func:`hybrid.anatomy.render_surfaces.extract`)."""
+        from .render_surfaces import extract
+        return extract(*self.slices(), settings)
 
     def joint_landmark(self, joint: str) -> tuple:
         """The centre ``(x, y, z)`` (m) of ``joint``."""
@@ -107,9 +117,9 @@ class LegSource(AnatomySource):
     def table(self) -> TissueTable:
         return load_table(self.paths()[1])
 
-    def tissues(self, settings: BuildSettings) -> TissueModel:
+    def slices(self) -> tuple:
         vol, tab = self.paths()
-        return build_tissues(load_volume(vol), load_table(tab), settings)
+        return load_volume(vol), load_table(tab)
 
     def skeleton(self, tm, vert_rest, free, vert_mass, joints, body) -> Skeleton:
         from ..skeleton import BONE_BODY, SEGMENT_BODY, leg_bodies, segment_of
@@ -145,10 +155,9 @@ class SingleMuscleSource(AnatomySource):
         from .synthetic import single_muscle_volume
         return single_muscle_volume()[1]
 
-    def tissues(self, settings: BuildSettings) -> TissueModel:
+    def slices(self) -> tuple:
         from .synthetic import single_muscle_volume
-        vol, table = single_muscle_volume()
-        return build_tissues(vol, table, settings)
+        return single_muscle_volume()
 
     def joint_landmark(self, joint: str) -> tuple:
         return self.landmarks["hinge"]

@@ -45,21 +45,23 @@ def _check_frames(frames, n: int) -> list[int]:
 
 def render_results(path, out, camera: str = "side", colormap: str = "none", frames=None,
                    width: int = 640, height: int = 480, fps: int = 30,
-                   progress: bool = False) -> pathlib.Path:
+                   progress: bool = False, surface: str = "smooth") -> pathlib.Path:
     """Draw a results file into ``out``: ``.mp4`` (every frame, or ``frames``) or
-    ``.png`` (a sheet of ``frames``, default 100 200 300 as in the paper)."""
+    ``.png`` (a sheet of ``frames``, default 100 200 300 as in the paper);
+    ``surface`` ``smooth`` (the render surfaces, where the file has them) or
+    ``cells``."""
     out = pathlib.Path(out)
     if out.suffix.lower() not in (".mp4", ".png"):
         raise ValueError(f"output must be .mp4 or .png, got {out.name!r}")
     video_settings(out, width=width, height=height, fps=fps, camera=camera,
-                   colormap=colormap)
+                   colormap=colormap, surface=surface)
     check_paths({"results file": path}, {"--out": out})
     with _open_run(path) as (f, topo, n):
         if frames is None:
             frames = range(n) if out.suffix.lower() == ".mp4" else [100, 200, 300]
         frames = _check_frames(frames, n)
         check_camera(camera, list(topo.joint_body))
-        stage = Stage(topo, width, height, colormap)
+        stage = Stage(topo, width, height, colormap, surface=surface)
         try:
             def image(k):
                 stage.update(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
@@ -211,11 +213,11 @@ class LiveVideo:
     """Renders a running simulation frame by frame into an MP4 (streamed)."""
 
     def __init__(self, sim, path, camera: str = "side", colormap: str = "none",
-                 width: int = 640, height: int = 480, fps: int = 30):
+                 width: int = 640, height: int = 480, fps: int = 30, surface: str = "smooth"):
         video_settings(path, width=width, height=height, fps=fps, camera=camera,
-                       colormap=colormap)
-        self.topo: Topology = from_scene_model(sim.sm)
-        self.stage = Stage(self.topo, width, height, colormap)
+                       colormap=colormap, surface=surface)
+        self.topo: Topology = from_scene_model(sim.sm, surfaces=surface == "smooth")
+        self.stage = Stage(self.topo, width, height, colormap, surface=surface)
         self.stage.set_camera(camera)  # validates the name now, not at the first frame
         self.camera = camera
         self.colormap = colormap

@@ -5,10 +5,16 @@ Built with ``MjSpec`` from a :class:`~hybrid.render.topology.Topology`:
 * every bone as its mesh on a mocap body posed from the frame;
 * every muscle as a closed mesh on the world body, opaque, in its own colour
   (contracting muscles in saturated reds, passive ones in muted tones);
-* the skin as one mesh with four vertices of its own per fat cell, so each
-  cell's skin face can carry a flat colour; semi-transparent (alpha 0.16,
-  which MuJoCo's two-pass blending shows as ~0.3) without a colour map, opaque
-  with one (a 256x1 texture indexed by per-vertex texture coordinates).
+* the skin semi-transparent (alpha 0.16, which MuJoCo's two-pass blending
+  shows as ~0.3) without a colour map, opaque with one (a 256x1 texture
+  indexed by per-vertex texture coordinates).
+
+Two looks (``surface``): ``smooth`` (the default where the topology has
+render surfaces) draws the skin and the muscles as the smooth surfaces of
+the label volume carried by the cells (:mod:`hybrid.render.binding`), the
+colour maps interpolated onto them from the cells; ``cells`` draws the
+simulation mesh itself: each muscle's prism stack, and the skin with four
+vertices of its own per fat cell, so each cell's face carries a flat colour.
 
 Each frame writes the deformed vertices and fresh area-weighted normals into
 ``model.mesh_vert``/``mesh_normal`` (converted into each geom's compiled
@@ -20,10 +26,11 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-import scipy.sparse as sp
 
 from . import colormap as cmap
-from .topology import Topology
+from .binding import normals
+from .topology import SKIN, Topology
+from .video import MAX_SIDE, SURFACES
 
 #: the views, looking from the lateral side (Figs. 6, 7): name -> (azimuth deg,
 #: elevation deg); ``side`` frames the whole model, ``close`` a joint close up
@@ -41,6 +48,12 @@ def check_camera(name: str, joints, where: str = "--camera") -> str:
                      f"joint close up) or a moving joint of the scene to frame close up: "
                      f"{', '.join(joints) or 'none'}")
 FAT_RGBA = (0.96, 0.82, 0.62, 0.16)
+def check_surface(name: str, where: str = "--surface") -> str:
+    """``name`` if it is one of :data:`SURFACES`; else ValueError naming them."""
+    if name not in SURFACES:
+        raise ValueError(f"{where} {name!r}: choose smooth (the render surfaces carried by the "
+                         f"cells) or cells (the simulation mesh)")
+    return name
 
 
 def _muscle_rgba(i: int, active: bool) -> list:
@@ -66,11 +79,15 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
 
 
 class _Mesh:
-    """One deforming mesh: vertex gather, faces, its ids in the compiled model."""
+    """One deforming mesh: where its vertices come from (``src``, ids into the
+    frame's vertices, or ``binding``, a render surface's), its faces, its ids
+    in the compiled model."""
 
-    def __init__(self, name: str, faces: np.ndarray):
+    def __init__(self, name: str, faces: np.ndarray, src=None, binding=None):
         self.name = name
-        self.faces = faces
+        self.faces = np.ascontiguousarray(faces, np.int64)
+        self.src = src
+        self.binding = binding
         self.mesh_id = -1
         self.geom_id = -1
 
@@ -83,13 +100,16 @@ class _Mesh:
         self.tadr = int(model.mesh_texcoordadr[self.mesh_id])
         if self.n != nvert or int(model.mesh_normalnum[self.mesh_id]) != nvert:
             raise RuntimeError(f"mesh {self.name}: the compiler changed its vertex count")
-        # face-vertex incidence for area-weighted normals
-        f = self.faces
-        rows = f.ravel()
-        cols = np.repeat(np.arange(len(f)), 3)
-        self.vf = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(nvert, len(f)))
         self.pos = model.geom_pos[self.geom_id].copy()
         self.rot = _quat_to_mat(model.geom_quat[self.geom_id])
+        self.buf = np.empty((nvert, 3))
+        self.nrm = np.empty((nvert, 3))
+
+    def points(self, vert_pos: np.ndarray) -> np.ndarray:
+        """This mesh's vertices at the frame ``vert_pos``."""
+        if self.binding is not None:
+            return self.binding.deform(vert_pos, self.buf)
+        return vert_pos[self.src]
 
 
 def view_rotation(down) -> np.ndarray | None:
@@ -115,17 +135,20 @@ class Stage:
         width, height: image size, pixels.
         colormap: ``none``, ``area`` or ``deformation``.
         shadows: draw shadows (slow on a CPU).
+        surface: ``smooth`` or ``cells`` (module docstring); a topology
+            without render surfaces is drawn as its cells.
     """
 
     def __init__(self, topo: Topology, width: int = 640, height: int = 480,
-                 colormap: str = "none", shadows: bool = False):
+                 colormap: str = "none", shadows: bool = False, surface: str = "smooth"):
         if colormap not in cmap.COLORMAPS:
             raise ValueError(f"unknown colour map {colormap!r}; choose one of "
                              f"{', '.join(cmap.COLORMAPS)}")
+        check_surface(surface, "surface")
         self.topo = topo
         self.colormap = colormap
+        self.smooth = surface == "smooth" and bool(topo.surfaces)
         self.width, self.height = int(width), int(height)
-        from .video import MAX_SIDE
         if not (16 <= self.width <= MAX_SIDE and 16 <= self.height <= MAX_SIDE):
             raise ValueError(f"width and height must be 16 to {MAX_SIDE} pixels, got "
                              f"{self.width} x {self.height}")
@@ -155,16 +178,22 @@ class Stage:
         self._muscles = []
         x0 = np.asarray(topo.vert_rest, float)
         for i, name in enumerate(topo.muscle_names):
-            faces, rings = topo.muscle_surface(name)
-            used = np.unique(faces[faces < nv])
-            local = np.full(nv + 2, -1, np.int64)
-            local[used] = np.arange(len(used))
-            local[nv], local[nv + 1] = len(used), len(used) + 1
-            mesh = _Mesh(f"muscle_{name}", local[faces])
-            mesh.src = used
-            mesh.rings = (rings[0], rings[-1])
-            pts = np.concatenate([x0[used], x0[rings[0]].mean(0, keepdims=True),
-                                  x0[rings[-1]].mean(0, keepdims=True)])
+            if self.smooth and name in topo.surfaces:
+                mesh = _Mesh(f"muscle_{name}", topo.surfaces[name].faces,
+                             binding=topo.binding(name))
+                pts = topo.surfaces[name].vertices
+            else:
+                faces, rings = topo.muscle_surface(name)
+                used = np.unique(faces[faces < nv])
+                local = np.full(nv + 2, -1, np.int64)
+                local[used] = np.arange(len(used))
+                local[nv], local[nv + 1] = len(used), len(used) + 1
+                # the prism stack and its two cap centres (appended to the frame)
+                mesh = _Mesh(f"muscle_{name}", local[faces],
+                             src=np.concatenate([used, [nv, nv + 1]]))
+                mesh.rings = (rings[0], rings[-1])
+                pts = np.concatenate([x0[used], x0[rings[0]].mean(0, keepdims=True),
+                                      x0[rings[-1]].mean(0, keepdims=True)])
             spec.add_mesh(name=mesh.name, uservert=pts.ravel(),
                           userface=mesh.faces.astype(np.int32).ravel(),
                           inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
@@ -178,13 +207,16 @@ class Stage:
             quads = topo.skin_quads()
             self._quads = quads
             self._rest_area = cmap.quad_areas(x0, quads)
-            nq = len(quads)
-            faces = np.concatenate([np.stack([4 * np.arange(nq), 4 * np.arange(nq) + 1,
-                                              4 * np.arange(nq) + 2], 1),
-                                    np.stack([4 * np.arange(nq), 4 * np.arange(nq) + 2,
-                                              4 * np.arange(nq) + 3], 1)])
-            skin = _Mesh("skin", faces)
-            skin.src = quads.ravel()
+            if self.smooth and SKIN in topo.surfaces:
+                skin = _Mesh("skin", topo.surfaces[SKIN].faces, binding=topo.binding(SKIN))
+                skin_rest = topo.surfaces[SKIN].vertices
+            else:
+                nq = len(quads)
+                b = 4 * np.arange(nq)
+                skin = _Mesh("skin", np.concatenate([np.stack([b, b + 1, b + 2], 1),
+                                                     np.stack([b, b + 2, b + 3], 1)]),
+                             src=quads.ravel())
+                skin_rest = x0[skin.src]
             kw = {}
             if colormap != "none":
                 tex = spec.add_texture(name="cmap", type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -196,19 +228,17 @@ class Stage:
                 kw = dict(material="cmap", rgba=[1, 1, 1, 1])
             else:
                 kw = dict(rgba=list(FAT_RGBA))
-            spec.add_mesh(name="skin", uservert=x0[skin.src].ravel(),
-                          userface=faces.astype(np.int32).ravel(),
-                          usertexcoord=np.full((4 * nq, 2), 0.5).ravel(),
+            spec.add_mesh(name="skin", uservert=skin_rest.ravel(),
+                          userface=skin.faces.astype(np.int32).ravel(),
+                          usertexcoord=np.full((len(skin_rest), 2), 0.5).ravel(),
                           inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
             spec.worldbody.add_geom(name="skin", type=mujoco.mjtGeom.mjGEOM_MESH,
                                     meshname="skin", contype=0, conaffinity=0, **kw)
             self._skin = skin
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
-        for m in self._muscles:
-            m.finish(self.model, len(m.src) + 2)
-        if self._skin is not None:
-            self._skin.finish(self.model, len(self._skin.src))
+        for m in self._muscles + ([self._skin] if self._skin is not None else []):
+            m.finish(self.model, len(m.binding.base) if m.binding is not None else len(m.src))
         self._mocap = {name: self.model.body(f"bone_{name}").mocapid[0] for name in topo.bones}
         self._bone_rest = {name: np.asarray(v, float).mean(axis=0)
                            for name, (v, _, _) in topo.bones.items()}
@@ -294,15 +324,21 @@ class Stage:
         m = self.model
         local = (pts - mesh.pos) @ mesh.rot  # R^T (p - pos), row vectors
         m.mesh_vert[mesh.adr:mesh.adr + mesh.n] = local
-        f = mesh.faces
-        fn = np.cross(local[f[:, 1]] - local[f[:, 0]], local[f[:, 2]] - local[f[:, 0]])
-        vn = mesh.vf @ fn
-        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
-        m.mesh_normal[mesh.nadr:mesh.nadr + mesh.n] = vn
+        m.mesh_normal[mesh.nadr:mesh.nadr + mesh.n] = normals(local, mesh.faces, mesh.nrm)
         if u is not None and mesh.tadr >= 0:
             m.mesh_texcoord[mesh.tadr:mesh.tadr + mesh.n, 0] = u
         self.renderer._gl_context.make_current()
         mujoco.mjr_uploadMesh(m, self.renderer._mjr_context, mesh.mesh_id)
+
+    def skin_u(self, values: np.ndarray) -> np.ndarray:
+        """Texture coordinates of the skin mesh's vertices for per-fat-cell
+        ``values``: flat per cell on the cells, interpolated onto the smooth
+        skin (cell values averaged to their vertices, then carried as the
+        surface is)."""
+        if self._skin.binding is None:
+            return np.repeat(cmap.to_u(values, self.colormap), 4)
+        return cmap.to_u(self._skin.binding.values(self.topo.fat_vertex_mean @ values),
+                         self.colormap)
 
     def colour_values(self, vert_pos: np.ndarray) -> np.ndarray | None:
         """Per-fat-cell values of the colour map at ``vert_pos`` (None for ``none``)."""
@@ -343,14 +379,19 @@ class Stage:
             corners[bone] = (c - self._origin_of(self._bone_body[bone])) @ body_rot[b].T \
                 + body_pos[b]
         self._frame_points(vert_pos, corners, body_pos)
+        ext = None
         for mesh in self._muscles:
-            pts = np.concatenate([vert_pos[mesh.src], vert_pos[mesh.rings[0]].mean(0, keepdims=True),
-                                  vert_pos[mesh.rings[1]].mean(0, keepdims=True)])
-            self._upload(mesh, pts)
+            if mesh.binding is None:  # the prism stack: its cap centres appended
+                if ext is None:
+                    ext = np.concatenate([vert_pos, np.zeros((2, 3))])
+                ext[-2:] = vert_pos[mesh.rings[0]].mean(0), vert_pos[mesh.rings[1]].mean(0)
+                self._upload(mesh, ext[mesh.src])
+            else:
+                self._upload(mesh, mesh.points(vert_pos))
         if self._skin is not None:
             self.values = self.colour_values(vert_pos)
-            u = None if self.values is None else np.repeat(cmap.to_u(self.values, self.colormap), 4)
-            self._upload(self._skin, vert_pos[self._skin.src], u)
+            u = None if self.values is None else self.skin_u(self.values)
+            self._upload(self._skin, self._skin.points(vert_pos), u)
         self.mesh_seconds += time.perf_counter() - t
 
     def _origin_of(self, body: str) -> np.ndarray:

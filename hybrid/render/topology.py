@@ -5,16 +5,24 @@ muscle, rest shapes, bone meshes); a frame is ``vert_pos (nvert, 3)`` plus the
 bodies' poses. Both come from an HDF5 results file (:func:`from_results`) or
 from a running simulator (:func:`from_scene_model`), so stills, videos and
 mesh sequences are drawn by the same code either way.
+
+A topology may hold smooth render surfaces (:attr:`Topology.surfaces`, from
+:mod:`hybrid.anatomy.render_surfaces`): each is bound to its tissue's cell
+vertices once (:meth:`Topology.binding`, :mod:`hybrid.render.binding`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 
 import numpy as np
+import scipy.sparse as sp
 
+from ..anatomy.render_surfaces import SKIN, RenderSurface
 from ..anatomy.surface import SKIN_QUAD, prism_rings, tube_faces
+from .binding import Binding, bind
 
 
 @dataclasses.dataclass(eq=False)
@@ -39,6 +47,34 @@ class Topology:
     #: (3,) the direction of gravity in the leg's frame (the scene's
     #: ``[body] gravity_direction``): renders turn it to point down
     down: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    #: name (``skin`` or a muscle) -> its smooth render surface at rest (none:
+    #: only the cells can be drawn)
+    surfaces: dict = dataclasses.field(default_factory=dict)
+
+    def surface_cells(self, name: str) -> np.ndarray:
+        """The cells that carry render surface ``name``: the fat cells for the
+        skin, a muscle's own cells for it."""
+        return self.fat_cells if name == SKIN else self.muscle_cells[name]
+
+    _bindings: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def binding(self, name: str) -> Binding:
+        """Render surface ``name`` bound to its cells' vertices (made once)."""
+        if name not in self._bindings:
+            cells = self.surface_cells(name)
+            verts = np.unique(np.concatenate([self.cell_vertices(c) for c in cells]))
+            self._bindings[name] = bind(self.surfaces[name].vertices, self.vert_rest, verts)
+        return self._bindings[name]
+
+    @functools.cached_property
+    def fat_vertex_mean(self) -> sp.csr_matrix:
+        """``(nvert, nfat)``: a fat-cell value -> the mean over each vertex's fat cells."""
+        rows = np.concatenate([self.cell_vertices(c) for c in self.fat_cells])
+        cols = np.repeat(np.arange(len(self.fat_cells)), self.cell_nvert[self.fat_cells])
+        m = sp.csr_matrix((np.ones(len(rows)), (rows, cols)),
+                          shape=(len(self.vert_rest), len(self.fat_cells)))
+        n = np.asarray(m.sum(axis=1)).ravel()
+        return sp.diags(1.0 / np.maximum(n, 1.0)) @ m
 
     def cell_vertices(self, c: int) -> np.ndarray:
         a = self.cell_adr[c]
@@ -76,11 +112,28 @@ def from_results(f) -> Topology:
                     joint_body={j: str(g.attrs["body"]) for j, g in f["joints"].items()
                                 if "body" in g.attrs},
                     down=np.asarray(json.loads(f.attrs["scene_json"])["body"].get(
-                        "gravity_direction", (0.0, 0.0, -1.0)), float))
+                        "gravity_direction", (0.0, 0.0, -1.0)), float),
+                    surfaces={name: RenderSurface(name, g["vertices"][()], g["faces"][()])
+                              for name, g in f.get("surfaces", {}).items()})
 
 
-def from_scene_model(sm) -> Topology:
-    """Topology of a simulator's :class:`~hybrid.build.SceneModel`."""
+def scene_surfaces(scene, muscles, fat: bool) -> dict:
+    """The render surfaces of ``scene``'s anatomy (cached with the model,
+    :func:`hybrid.anatomy.cache.surfaces`) that its ``muscles`` and, with
+    ``fat``, its skin need."""
+    from ..anatomy import cache
+    from ..anatomy.render_surfaces import SurfaceSettings
+    from ..anatomy.sources import source
+    a = scene.anatomy
+    every = cache.surfaces(source(a.source), SurfaceSettings(
+        a.skin_triangles, a.muscle_triangles, a.surface_smoothing))
+    keep = set(muscles) | ({SKIN} if fat else set())
+    return {n: s for n, s in every.items() if n in keep}
+
+
+def from_scene_model(sm, surfaces: bool = True) -> Topology:
+    """Topology of a simulator's :class:`~hybrid.build.SceneModel` (with its
+    render surfaces unless ``surfaces`` is false)."""
     from ..skeleton.leg import BONE_BODY
     cm = sm.cell
     names = sm.muscles.names
@@ -94,4 +147,6 @@ def from_scene_model(sm) -> Topology:
                     bones=bones, body_names=list(sm.body_names), body_origin=sm.body_origin,
                     first_joint_point=sm.first_joint.point,
                     joint_body={h.name: sm.body_names[h.body] for h in sm.hinges},
-                    down=np.asarray(sm.scene.body.gravity_direction, float))
+                    down=np.asarray(sm.scene.body.gravity_direction, float),
+                    surfaces=scene_surfaces(sm.scene, names, bool(np.any(sm.cell_kind == "fat")))
+                    if surfaces else {})

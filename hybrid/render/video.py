@@ -26,6 +26,9 @@ from .colormap import COLORMAPS
 
 #: the largest image side: MuJoCo's offscreen buffer is made this large
 MAX_SIDE = 4096
+#: what the skin and muscles are drawn as: the smooth render surfaces carried
+#: by the cells, or the cells themselves (:mod:`hybrid.render.stage`)
+SURFACES = ("smooth", "cells")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +42,7 @@ class VideoSettings:
     # hybrid.render.stage.check_camera)
     camera: str = _f("side", Text(100, min_len=1))
     colormap: str = _f("none", Choice(*COLORMAPS))
+    surface: str = _f("smooth", Choice(*SURFACES))
 
 
 def video_settings(path=None, **given) -> VideoSettings:
