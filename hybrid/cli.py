@@ -202,7 +202,9 @@ def _cmd_render(args) -> int:
     from .render.draw import ANIMATION_SUFFIXES
     if pathlib.Path(out).suffix.lower() in ANIMATION_SUFFIXES:
         from .render import export_animation
-        print(f"wrote {export_animation(args.results, out, args.frames, fps=args.fps)}")
+        path = export_animation(args.results, out, args.frames, fps=args.fps,
+                                surface=args.surface)
+        print(f"wrote {path}")
         return 0
     from .render import render_results
     path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,

@@ -217,7 +217,7 @@ def test_usd_plays_the_run_and_reads_back(knee_run, tmp_path):
     pytest.importorskip("pxr")
     from pxr import Usd, UsdGeom
     out = tmp_path / "run.usdc"
-    assert main(["render", str(knee_run), "--out", str(out)]) == 0
+    assert main(["render", str(knee_run), "--out", str(out), "--surface", "cells"]) == 0
     stage = Usd.Stage.Open(str(out))
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0

@@ -285,7 +285,8 @@ def test_scene_file_names_its_excitations_relative_to_itself(tmp_path):
 def test_glb_animation_reads_back_with_frames_and_motion(knee_run, tmp_path):
     pygltflib = pytest.importorskip("pygltflib")
     out = tmp_path / "run.glb"
-    assert main(["render", str(knee_run), "--out", str(out), "--frames", "0", "20", "40"]) == 0
+    assert main(["render", str(knee_run), "--out", str(out), "--frames", "0", "20", "40",
+                 "--surface", "cells"]) == 0
     g = pygltflib.GLTF2().load(str(out))
     run = open_results(knee_run)
     blob = g.binary_blob()
@@ -499,3 +500,29 @@ def test_moment_arm_report_at_the_ankle(tmp_path):
     assert all(r["hybrid_cm"] < 0 for r in rows if r["muscle"] == "soleus")  # plantarflexor
     assert all(r["hybrid_cm"] > 0 for r in rows if r["muscle"] == "tibialis_anterior")
     assert "Ankle excursion moment arms" in (tmp_path / "moment_arms.md").read_text()
+
+
+def test_glb_animation_carries_the_render_surfaces(knee_run, tmp_path):
+    pygltflib = pytest.importorskip("pygltflib")
+    from hybrid.render.topology import from_results
+    from hybrid.results import open_file
+    out = tmp_path / "smooth.glb"
+    assert main(["render", str(knee_run), "--out", str(out), "--frames", "0", "40"]) == 0
+    g = pygltflib.GLTF2().load(str(out))
+    blob = g.binary_blob()
+
+    def read(acc_id):
+        acc = g.accessors[acc_id]
+        view = g.bufferViews[acc.bufferView]
+        return np.frombuffer(blob, np.float32, acc.count * 3,
+                             view.byteOffset + (acc.byteOffset or 0)).reshape(acc.count, 3)
+    with open_file(knee_run) as f:
+        topo = from_results(f)
+        x40 = f["tissue/vert_pos"][40].astype(float)
+    names = [m.name for m in g.meshes]
+    for name in ("skin", "semitendinosus"):
+        prim = g.meshes[names.index(name)].primitives[0]
+        base = read(prim.attributes.POSITION)
+        assert len(base) == len(topo.surfaces[name].vertices)
+        moved = base + read(prim.targets[0]["POSITION"])
+        assert np.allclose(moved, topo.binding(name).deform(x40), atol=1e-5)

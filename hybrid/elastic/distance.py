@@ -106,7 +106,7 @@ class DistanceField:
         outside = np.isin(regions.ravel(), border[border > 0])
         sign = np.where(outside, 1.0, -1.0)
         on = np.flatnonzero(shell.ravel())
-        sign[on] = np.where(_winding(grid[on], corners) > 0.5, -1.0, 1.0)
+        sign[on] = np.where(winding(grid[on], corners) > 0.5, -1.0, 1.0)
         return cls(lo, float(spacing), np.ascontiguousarray((sign * d).reshape(n)))
 
     @functools.cached_property
@@ -201,7 +201,7 @@ def _surface_samples(corners: np.ndarray, step: float) -> tuple[np.ndarray, np.n
     return np.concatenate(points), np.concatenate(owner)
 
 
-def _winding(points: np.ndarray, corners: np.ndarray, budget: int = 2_000_000) -> np.ndarray:
+def winding(points: np.ndarray, corners: np.ndarray, budget: int = 2_000_000) -> np.ndarray:
     """:func:`~hybrid.elastic.geometry.winding_numbers` of ``points`` about
     ``corners`` (compiled where numba is; else a block of points at a time,
     ``budget`` point-triangle pairs each: bounded memory)."""

@@ -16,7 +16,7 @@ from ..progress import each
 from ..results import open_file
 from . import colormap as cmap
 from .stage import Stage, check_camera
-from .topology import Topology, from_results, from_scene_model
+from .topology import SKIN, Topology, from_results, from_scene_model
 from .video import VideoSink, video_settings, write_sheet
 
 
@@ -148,15 +148,20 @@ ANIMATION_SUFFIXES = (".glb", ".usd", ".usda", ".usdc", ".usdz")
 FPS_RANGE = (1, 1000)
 
 
-def export_animation(path, out, frames=None, fps=None) -> pathlib.Path:
+def export_animation(path, out, frames=None, fps=None, surface: str = "smooth") -> pathlib.Path:
     """One animated scene of a run: glTF 2.0 (``.glb``,
     :mod:`hybrid.formats.gltf`) for Blender, or USD (``.usdc``, ``.usda``,
     ``.usdz``, :mod:`hybrid.formats.usd`) for long runs and the film tools.
     The skin (one triangle pair per fat cell) and every muscle deform, the
     bones move with their bodies. ``frames`` (default all) picks results
     frames; ``fps`` resamples them to that rate (default: the run's own, one
-    frame per results frame). Colour maps are not animated."""
+    frame per results frame). Colour maps are not animated. ``surface``
+    ``smooth`` writes the render surfaces where the file has them (each
+    deformed per frame, :mod:`hybrid.render.binding`: ~0.6 MB a frame for
+    the leg's ~48k vertices), ``cells`` the simulation mesh."""
     from ..formats.animation import Animation, MorphMesh, RigidMesh, frame_rate, resample
+    from .stage import check_surface
+    check_surface(surface)
     out = pathlib.Path(out)
     suffix = out.suffix.lower()
     if suffix not in ANIMATION_SUFFIXES:
@@ -180,17 +185,28 @@ def export_animation(path, out, frames=None, fps=None) -> pathlib.Path:
             and np.isfinite(body_rot).all()):
         raise ValueError(f"{path} holds non-finite positions (a damaged results file)")
     morphs = []
+    smooth = topo.surfaces if surface == "smooth" else {}
+
+    def carried(name):  # (F, n, 3) a render surface over the frames
+        b = topo.binding(name)
+        return np.stack([b.deform(xk) for xk in x])
     quads = topo.skin_quads()
-    if len(quads):
+    skin_rgba = (0.96, 0.82, 0.62, 0.35)
+    if SKIN in smooth:
+        morphs.append(MorphMesh("skin", carried(SKIN), smooth[SKIN].faces, skin_rgba))
+    elif len(quads):
         tri = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
         used, faces = _compact(tri)
-        morphs.append(MorphMesh("skin", x[:, used], faces, (0.96, 0.82, 0.62, 0.35)))
+        morphs.append(MorphMesh("skin", x[:, used], faces, skin_rgba))
     for name in topo.muscle_names:
+        rgba = (0.8, 0.1, 0.1, 1.0) if name in topo.active else (0.7, 0.47, 0.43, 1.0)
+        if name in smooth:
+            morphs.append(MorphMesh(name, carried(name), smooth[name].faces, rgba))
+            continue
         faces, rings = topo.muscle_surface(name)
         pts = np.concatenate([x, x[:, rings[0]].mean(1, keepdims=True),
                               x[:, rings[-1]].mean(1, keepdims=True)], axis=1)
         used, faces = _compact(faces)
-        rgba = (0.8, 0.1, 0.1, 1.0) if name in topo.active else (0.7, 0.47, 0.43, 1.0)
         morphs.append(MorphMesh(name, pts[:, used], faces, rgba))
     rigids = []
     for bone, (v, fc, body) in topo.bones.items():

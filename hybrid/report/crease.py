@@ -229,3 +229,68 @@ def _plot_sections(path, rows) -> None:
     fig.tight_layout(rect=(0, 0, 1, 0.94))
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+#: m: the render probe looks at the render skin within this distance of the joint
+RENDER_RADIUS = 0.15
+#: m: a render skin vertex is tested this far outside itself (along its
+#: normal): inside the skin there means another part of the skin covers it
+RENDER_OFFSET = 5e-4
+
+
+def _depth_to(points: np.ndarray, corners: np.ndarray, block: int = 64) -> np.ndarray:
+    """``(n,)`` each point's distance to the triangles ``corners (m, 3, 3)``
+    (a block of points at a time: bounded memory)."""
+    from ..elastic.geometry import closest_on_triangles
+    out = np.zeros(len(points))
+    for i in range(0, len(points), block):
+        p = points[i:i + block, None]
+        q = closest_on_triangles(p, corners[None, :, 0], corners[None, :, 1],
+                                 corners[None, :, 2])
+        out[i:i + block] = np.linalg.norm(p - q, axis=2).min(axis=1)
+    return out
+
+
+def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
+                 radius: float = RENDER_RADIUS) -> dict:
+    """Whether the smooth render skin (:mod:`hybrid.render.binding`, carried
+    by the frame ``vert_pos``) passes through itself or through the muscles'
+    render surfaces within ``radius`` of ``centre`` (the flexed joint's
+    centre now): ``render_skin_in_skin`` (render skin vertices more than
+    :data:`DEPTH_TOL` inside another part of the skin: tested
+    :data:`RENDER_OFFSET` outside themselves, generalized winding number
+    above 1/2, the depth the distance to the skin's triangles that were more
+    than :data:`PROBE_EXCLUDE` away at rest) and ``render_skin_in_muscle``
+    (inside a muscle's render surface), each with its deepest (``_mm``)."""
+    from ..anatomy.render_surfaces import SKIN
+    from ..elastic.distance import winding
+    from ..render.binding import normals
+    skin = topo.surfaces[SKIN]
+    y = topo.binding(SKIN).deform(vert_pos)
+    near = np.flatnonzero(np.linalg.norm(y - centre, axis=1) < radius)
+    corners = y[skin.faces]
+    q = y[near] + RENDER_OFFSET * normals(y, skin.faces)[near]
+    flagged = near[winding(q, corners) > 0.5]
+    depth = np.zeros(len(flagged))
+    rest_centre = skin.vertices[skin.faces].mean(axis=1)
+    for k, v in enumerate(flagged):  # the flagged vertices, a few where any
+        away = np.linalg.norm(rest_centre - skin.vertices[v], axis=1) > PROBE_EXCLUDE
+        depth[k] = _depth_to(y[v][None], corners[away])[0]
+    in_muscle = np.zeros(len(near))
+    for name in topo.muscle_names:  # a few dozen muscles
+        if name not in topo.surfaces:
+            continue
+        m = topo.surfaces[name]
+        mc = topo.binding(name).deform(vert_pos)[m.faces]
+        lo, hi = mc.reshape(-1, 3).min(0), mc.reshape(-1, 3).max(0)
+        box = np.flatnonzero(np.all((y[near] >= lo) & (y[near] <= hi), axis=1))
+        if not len(box):
+            continue
+        inside = box[winding(y[near][box], mc) > 0.5]
+        if len(inside):
+            in_muscle[inside] = np.maximum(in_muscle[inside], _depth_to(y[near][inside], mc))
+    return {"render_skin_vertices": int(len(near)),
+            "render_skin_in_skin": int((depth > DEPTH_TOL).sum()),
+            "render_skin_in_skin_mm": 1e3 * float(depth.max(initial=0.0)),
+            "render_skin_in_muscle": int((in_muscle > DEPTH_TOL).sum()),
+            "render_skin_in_muscle_mm": 1e3 * float(in_muscle.max(initial=0.0))}

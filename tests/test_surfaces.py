@@ -1,0 +1,207 @@
+"""Smooth render surfaces: extracted from the label volume, carried by the cells."""
+
+import dataclasses
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from hybrid.anatomy.render_surfaces import SKIN, SurfaceSettings, extract
+from hybrid.anatomy.sources import source
+from hybrid.render import binding as B
+from hybrid.rules import InvalidValue
+
+
+@pytest.fixture(scope="module")
+def knee_topology():
+    from hybrid.build import assemble
+    from hybrid.render.topology import from_scene_model
+    from hybrid.scene import load_scene
+    return from_scene_model(assemble(load_scene("knee_flexion")))
+
+
+def _rotation(axis, angle):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+def test_single_muscle_surface_is_closed_outward_and_within_budget():
+    import trimesh
+    vol, table = source("single_muscle").slices()
+    s = extract(vol, table, SurfaceSettings(muscle_triangles=800))
+    assert set(s) == {t.name for t in table.muscles} | ({SKIN} if table.fat else set())
+    for surf in s.values():
+        mesh = trimesh.Trimesh(surf.vertices, surf.faces, process=False)
+        assert len(surf.faces) <= 800 or surf.name == SKIN
+        assert mesh.is_watertight
+        assert mesh.volume > 0  # outward
+        # the surface encloses about the labelled voxels' volume
+    muscle = table.muscles[0]
+    voxels = np.count_nonzero(vol.labels == muscle.label) * np.prod(vol.spacing)
+    vol_mesh = trimesh.Trimesh(s[muscle.name].vertices, s[muscle.name].faces).volume
+    assert 0.85 < vol_mesh / voxels < 1.1
+
+
+def test_surface_settings_refused_out_of_range():
+    with pytest.raises(InvalidValue, match="skin_triangles"):
+        SurfaceSettings(skin_triangles=10)
+    with pytest.raises(InvalidValue, match="muscle_triangles"):
+        SurfaceSettings(muscle_triangles=10**7)
+
+
+def test_scene_refuses_a_bad_budget(tmp_path):
+    from hybrid.scene import load_scene
+    p = tmp_path / "s.toml"
+    p.write_text('name = "s"\n[anatomy]\nsource = "single_muscle"\nskin_triangles = 3\n')
+    with pytest.raises(InvalidValue, match=r"skin_triangles must be an integer in \[500"):
+        load_scene(p)
+
+
+def test_tissue_without_voxels_is_named():
+    vol, table = source("single_muscle").slices()
+    empty = dataclasses.replace(vol, labels=np.where(vol.labels == table.muscles[0].label, 0,
+                                                     vol.labels).astype(vol.labels.dtype))
+    with pytest.raises(ValueError, match=f"{table.muscles[0].name} yields no surface"):
+        extract(empty, table)
+
+
+def test_rest_pose_is_exact(knee_topology):
+    topo = knee_topology
+    assert SKIN in topo.surfaces and len(topo.surfaces) == len(topo.muscle_names) + 1
+    for name, surf in topo.surfaces.items():
+        y = topo.binding(name).deform(topo.vert_rest)
+        assert np.abs(y - surf.vertices).max() < 1e-9, name
+
+
+def test_rigid_motion_of_the_cells_moves_the_surfaces_rigidly(knee_topology):
+    topo = knee_topology
+    r = _rotation([0.3, -1.0, 0.2], 1.1)
+    t = np.array([0.2, -0.1, 0.4])
+    x = topo.vert_rest @ r.T + t
+    for name, surf in topo.surfaces.items():
+        y = topo.binding(name).deform(x)
+        assert np.abs(y - (surf.vertices @ r.T + t)).max() < 1e-8, name
+
+
+def _bent(topo, rng):
+    """A non-affine frame: the leg bent 60 deg about a knee-level axis (more
+    the lower the vertex), plus 2 mm of noise per vertex."""
+    x = topo.vert_rest.copy()
+    pivot = topo.first_joint_point
+    below = x[:, 2] < pivot[2]
+    ang = np.clip((pivot[2] - x[:, 2]) / 0.1, 0, 1) * np.radians(60)
+    for i in np.flatnonzero(below):
+        x[i] = _rotation([1, 0, 0], ang[i]) @ (x[i] - pivot) + pivot
+    return x + rng.normal(scale=2e-3, size=x.shape)
+
+
+def test_no_cracks_across_shared_cell_faces(knee_topology, rng):
+    """Points just either side of every face two cells share (muscle prisms
+    share their slice polygons; fat cells their side faces) land next to each
+    other on a deformed frame: the binding has no seams to open."""
+    topo = knee_topology
+    x = _bent(topo, rng)
+    eps = 1e-6
+    worst = 0.0
+    for name in topo.surfaces:
+        cells = topo.surface_cells(name)
+        verts = [set(topo.cell_vertices(c).tolist()) for c in cells]
+        pts_a, pts_b = [], []
+        for i in range(len(cells)):
+            for j in range(i + 1, len(cells)):
+                shared = sorted(verts[i] & verts[j])
+                if len(shared) < 3:
+                    continue
+                p = topo.vert_rest[shared]
+                c = p.mean(axis=0)
+                n = np.linalg.svd(p - c)[2][-1]  # the shared face's normal
+                pts_a.append(c + eps * n)
+                pts_b.append(c - eps * n)
+        if not pts_a:
+            continue
+        src = np.unique(np.concatenate([topo.cell_vertices(c) for c in cells]))
+        ya = B.bind(np.array(pts_a), topo.vert_rest, src).deform(x)
+        yb = B.bind(np.array(pts_b), topo.vert_rest, src).deform(x)
+        worst = max(worst, np.linalg.norm(ya - yb, axis=1).max())
+    # 2 mm of noise moves a render point by millimetres; a seam would open as much
+    assert worst < 1e-4
+
+
+def test_far_render_vertices_are_bound_and_counted():
+    rest = np.array([[x, y, z] for z in (0.0, 0.04) for x in (0, 0.02) for y in (0, 0.02)], float)
+    pts = np.array([[0.01, 0.01, 0.02], [1.0, 1.0, 0.02]])
+    b = B.bind(pts, rest, np.arange(len(rest)))
+    assert b.far == 1 and np.isfinite(b.weight).all()
+    assert np.allclose(b.deform(rest), pts, atol=1e-12)
+
+
+def test_compiled_and_numpy_kernels_agree(knee_topology, rng):
+    topo = knee_topology
+    b = topo.binding(SKIN)
+    x = _bent(topo, rng)
+    a = B.deform(b.base, b.index, b.weight, x, np.empty_like(b.base))
+    ref = B._deform_py(b.base, b.index, b.weight, x, np.empty_like(b.base))
+    assert np.allclose(a, ref, rtol=0, atol=1e-12)
+    f = topo.surfaces[SKIN].faces
+    assert np.allclose(B.normals(a, f), B._normals_py(a, f, np.empty_like(a)), atol=1e-9)
+
+
+def test_colour_maps_on_the_surface_agree_with_the_cells(knee_topology):
+    topo = knee_topology
+    b = topo.binding(SKIN)
+    nfat = len(topo.fat_cells)
+    const = b.values(topo.fat_vertex_mean @ np.full(nfat, 0.7))
+    assert np.abs(const - 0.7).max() < 1e-9
+    # a field that grows with height: the surface's values follow the cells'
+    centre = np.array([topo.vert_rest[topo.cell_vertices(c)].mean(axis=0) for c in topo.fat_cells])
+    v = b.values(topo.fat_vertex_mean @ centre[:, 2])
+    z = topo.surfaces[SKIN].vertices[:, 2]
+    inside = (z > centre[:, 2].min()) & (z < centre[:, 2].max())
+    assert np.corrcoef(v[inside], z[inside])[0, 1] > 0.99
+
+
+def test_stage_draws_smooth_and_cells(knee_topology):
+    from hybrid.render.stage import Stage
+    topo = knee_topology
+    nb = len(topo.body_names)
+    pos, rot = topo.body_origin, np.tile(np.eye(3), (nb, 1, 1))
+    images, nvert = {}, {}
+    for surf in ("smooth", "cells"):
+        st = Stage(topo, 320, 240, "none", surface=surf)
+        try:
+            st.update(topo.vert_rest, pos, rot)
+            images[surf] = st.render("close")
+            nvert[surf] = int(st.model.mesh_vertnum[st.model.mesh("skin").id])
+        finally:
+            st.close()
+    assert nvert["smooth"] == len(topo.surfaces[SKIN].vertices)
+    assert nvert["cells"] == 4 * len(topo.fat_cells)
+    assert all(im.std() > 5 for im in images.values())
+    differ = np.abs(images["smooth"].astype(int) - images["cells"]).max(axis=2) > 20
+    assert differ.mean() > 0.01, differ.mean()
+    with pytest.raises(ValueError, match="--surface 'mesh'"):
+        from hybrid.render.stage import check_surface
+        check_surface("mesh")
+
+
+def test_results_file_carries_the_surfaces(tmp_path):
+    import h5py
+    from hybrid.render.topology import from_results
+    from hybrid.results import open_file
+    from hybrid.run import run_scene
+    from hybrid.scene import load_scene
+    out = tmp_path / "r.h5"
+    run_scene(load_scene("single_muscle").with_overrides(duration=0.01), out=out, progress=False)
+    with open_file(out) as f:
+        topo = from_results(f)
+    assert set(topo.surfaces) == set(topo.muscle_names) | ({SKIN} if len(topo.fat_cells) else set())
+    name = next(iter(topo.surfaces))
+    with h5py.File(out, "a") as f:
+        faces = f[f"surfaces/{name}/faces"]
+        faces[0, 0] = 10**6
+    with pytest.raises(ValueError, match=f"surfaces/{name}/faces index vertex"):
+        with open_file(out):
+            pass
