@@ -389,9 +389,13 @@ def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
 
 
 def bench_render(nframes: int = 60) -> dict:
-    """640x480 frames of the paper-scale leg with every mesh updated: frames per
-    second with and without shadows, and the share spent updating meshes."""
+    """640x480 frames of the leg with every mesh updated, drawn as the smooth
+    render surfaces and as the cells: frames per second with and without
+    shadows and the share spent updating meshes; the render surfaces'
+    triangles and what carrying them costs a frame (deforming them and their
+    normals, compiled; best of 20)."""
     import tempfile
+    from hybrid.render.binding import normals
     from hybrid.render.stage import Stage
     from hybrid.render.topology import from_results
     from hybrid.results import open_file
@@ -406,22 +410,36 @@ def bench_render(nframes: int = 60) -> dict:
             topo = from_results(f)
             frames = [(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
                        f["bodies/rot"][k]) for k in range(f["time"].shape[0])]
-        for shadows in (False, True):
-            for cm in ("none", "area"):
-                st = Stage(topo, 640, 480, cm, shadows=shadows)
-                st.update(*frames[0])
-                st.render()  # warm up
-                st.mesh_seconds = 0.0
-                t = time.perf_counter()
-                for k in range(nframes):
-                    st.update(*frames[k % len(frames)])
-                    st.render()
-                wall = time.perf_counter() - t
-                out[f"{'shadows' if shadows else 'no_shadows'}_{cm}"] = {
-                    "fps": nframes / wall, "mesh_share": st.mesh_seconds / wall}
-                st.close()
+        for surface in ("smooth", "cells"):
+            for shadows in (False, True):
+                for cm in ("none", "area"):
+                    st = Stage(topo, 640, 480, cm, shadows=shadows, surface=surface)
+                    st.update(*frames[0])
+                    st.render()  # warm up
+                    st.mesh_seconds = 0.0
+                    t = time.perf_counter()
+                    for k in range(nframes):
+                        st.update(*frames[k % len(frames)])
+                        st.render()
+                    wall = time.perf_counter() - t
+                    out[f"{surface}_{'shadows' if shadows else 'no_shadows'}_{cm}"] = {
+                        "fps": nframes / wall, "mesh_share": st.mesh_seconds / wall}
+                    st.close()
     out["triangles"] = int(sum(len(topo.muscle_surface(n)[0]) for n in topo.muscle_names)
                            + 2 * len(topo.fat_cells))
+    surf = topo.surfaces
+    out["smooth_triangles"] = {"skin": len(surf["skin"].faces),
+                               "muscles": sum(len(v.faces) for k, v in surf.items() if k != "skin"),
+                               "vertices": sum(len(v.vertices) for v in surf.values())}
+    carried = [(topo.binding(n), s.faces) for n, s in surf.items()]
+    best = np.inf
+    for _ in range(20):
+        x = frames[_ % len(frames)][0]
+        t = time.perf_counter()
+        for b, faces in carried:
+            normals(b.deform(x), faces)
+        best = min(best, time.perf_counter() - t)
+    out["carry_ms"] = 1e3 * best
     return out
 
 
@@ -576,11 +594,14 @@ def main(argv=None) -> int:
         print()
         return 0
     if render:
-        print(f"rendering 640x480, paper-scale leg ({render['triangles']} deforming triangles), "
-              f"all meshes updated every frame:")
+        t = render["smooth_triangles"]
+        print(f"rendering 640x480, the leg as its render surfaces (skin {t['skin']} triangles, "
+              f"muscles {t['muscles']}, {t['vertices']} vertices; carried by the cells in "
+              f"{render['carry_ms']:.2f} ms a frame, surfaces and normals) or as its cells "
+              f"({render['triangles']} triangles), all meshes updated every frame:")
         for key, r in render.items():
-            if key != "triangles":
-                print(f"  {key:20s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
+            if isinstance(r, dict) and "fps" in r:
+                print(f"  {key:27s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
     if knee:
         d = knee["default"]
         print(f"knee_flexion, {d['duration']:g} s simulated, default scene (dt {d['dt']:g} s, "

@@ -18,7 +18,11 @@ the final pose is probed:
   out) or a bone's mesh posed by its body (generalized winding number above
   1/2; the depth the distance to that surface), and the deepest;
 * **cells**: the smallest volume ratio J of any cell, the fat cells' range,
-  and how many cells are inverted.
+  and how many cells are inverted;
+* **render skin**: the same questions of the smooth render surfaces
+  (:func:`render_probe`): render skin vertices within 15 cm of the joint
+  inside another part of the render skin, or inside a muscle's render
+  surface, and the deepest.
 
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
 contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
@@ -54,7 +58,8 @@ PROBE_EXCLUDE = 0.04
 SECTION_X = 0.005
 COLUMNS = ["angle_deg", "contact", "skin_in_skin", "skin_in_skin_mm", "skin_in_muscle",
            "skin_in_muscle_mm", "skin_in_bone", "skin_in_bone_mm", "min_j", "fat_j_min",
-           "fat_j_max", "inverted"]
+           "fat_j_max", "inverted", "render_skin_in_skin", "render_skin_in_skin_mm",
+           "render_skin_in_muscle", "render_skin_in_muscle_mm"]
 
 
 def held_scene(scene: str, angle_deg: float, contact: str):
@@ -165,8 +170,13 @@ def measure_held(scene: str, setting) -> dict:
     sim = make_simulator(held_scene(scene, angle, contact))
     for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
         sim.step()
+    from ..render.topology import from_scene_model
+    topo = from_scene_model(sim.sm)
+    _, origin, _, _ = sim.body_poses()
+    centre = origin[sim.sm.first_joint.body]
     return dict(angle_deg=float(angle), contact=contact,
-                reached_deg=float(np.degrees(sim.angle)), **probe(sim, SECTION_X))
+                reached_deg=float(np.degrees(sim.angle)), **probe(sim, SECTION_X),
+                **render_probe(topo, sim.state.vert_pos, centre))
 
 
 def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
@@ -185,13 +195,16 @@ def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
     lines = [f"# Skin and fat in deep flexion ({scene}, held; skin vertices more than "
              f"{DEPTH_TOL * 1e3:g} mm inside, and the deepest)", "",
              "| angle (deg) | contact | in skin | in a muscle | in a bone | min J | fat J | "
-             "inverted |", "|---|---|---|---|---|---|---|---|"]
+             "inverted | render skin in skin | render skin in a muscle |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['angle_deg']:g} | {r['contact']} | "
                      f"{r['skin_in_skin']} ({r['skin_in_skin_mm']:.1f} mm) | "
                      f"{r['skin_in_muscle']} ({r['skin_in_muscle_mm']:.1f} mm) | "
                      f"{r['skin_in_bone']} ({r['skin_in_bone_mm']:.1f} mm) | {r['min_j']:.3f} | "
-                     f"{r['fat_j_min']:.3f}-{r['fat_j_max']:.3f} | {r['inverted']} |")
+                     f"{r['fat_j_min']:.3f}-{r['fat_j_max']:.3f} | {r['inverted']} | "
+                     f"{r['render_skin_in_skin']} ({r['render_skin_in_skin_mm']:.1f} mm) | "
+                     f"{r['render_skin_in_muscle']} ({r['render_skin_in_muscle_mm']:.1f} mm) |")
     (out / "crease.md").write_text("\n".join(lines) + "\n")
     try:
         _plot_sections(out / "crease_section.png", [r for r in rows
