@@ -205,3 +205,26 @@ def test_results_file_carries_the_surfaces(tmp_path):
     with pytest.raises(ValueError, match=f"surfaces/{name}/faces index vertex"):
         with open_file(out):
             pass
+
+
+def test_self_intersections_finds_crossing_triangles_only():
+    import trimesh
+    from hybrid.elastic.geometry import self_intersections
+    box = trimesh.creation.icosphere(subdivisions=2, radius=0.05)
+    assert len(self_intersections(box.vertices, box.faces)[0]) == 0
+    pos = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0.2, 0.2, -0.5], [0.2, 0.2, 0.5],
+                    [0.9, 0.9, 0.0]], float)
+    i, j = self_intersections(pos, np.array([[0, 1, 2], [3, 4, 5]]))
+    assert (i.tolist(), j.tolist()) == ([0], [1])
+
+
+def test_extracted_skin_does_not_cross_itself_at_rest(knee_topology):
+    """Round the knee (the crease report's region) the rest skin is a clean
+    surface: whatever crosses there in flexion, the motion made it."""
+    from hybrid.elastic.geometry import self_intersections
+    skin = knee_topology.surfaces[SKIN]
+    centre = skin.vertices[skin.faces].mean(axis=1)
+    around = np.flatnonzero(np.linalg.norm(centre - knee_topology.first_joint_point, axis=1)
+                            < 0.15)
+    assert len(around) > 1000
+    assert len(self_intersections(skin.vertices, skin.faces, around)[0]) == 0

@@ -198,3 +198,46 @@ def winding_numbers(points, tri_pos) -> np.ndarray:
     outward-oriented triangle surface (``tri_pos (m, 3, 3)``): ~1 inside, ~0
     outside (Jacobson et al. 2013)."""
     return solid_angles(points, tri_pos).sum(axis=1)
+
+
+def _segments_cross(p0, p1, a, b, c) -> np.ndarray:
+    """``(n,)`` whether each segment ``p0 p1`` crosses its triangle ``a b c``
+    (Moeller-Trumbore; rows of ``(n, 3)`` arrays)."""
+    d, e1, e2 = p1 - p0, b - a, c - a
+    h = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, h)
+    scale = np.linalg.norm(d, axis=1) * np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1)
+    ok = np.abs(det) > 1e-9 * scale  # an edge in the triangle's plane does not cross it
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+    s = p0 - a
+    u = inv * np.einsum("ij,ij->i", s, h)
+    q = np.cross(s, e1)
+    v = inv * np.einsum("ij,ij->i", d, q)
+    t = inv * np.einsum("ij,ij->i", e2, q)
+    return ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0) & (t <= 1)
+
+
+def self_intersections(pos: np.ndarray, faces: np.ndarray, among=None):
+    """``(i, j)``: the pairs of triangles of ``faces`` (of the points ``pos``;
+    only those ``among``, ids, where given) that cut through each other,
+    triangles sharing a corner left out: an edge of one crosses the other.
+    Candidates: triangles whose bounding spheres overlap (a k-d tree)."""
+    from scipy.spatial import cKDTree
+    among = np.arange(len(faces)) if among is None else np.asarray(among, np.int64)
+    f = np.asarray(faces)[among]
+    if len(f) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    p = np.asarray(pos, float)[f]
+    centre = p.mean(axis=1)
+    r = np.linalg.norm(p - centre[:, None], axis=2).max(axis=1)
+    pairs = cKDTree(centre).query_pairs(2 * r.max(), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    near = np.linalg.norm(centre[i] - centre[j], axis=1) <= r[i] + r[j]
+    i, j = i[near], j[near]
+    keep = ~(f[i][:, :, None] == f[j][:, None, :]).any(axis=(1, 2))
+    i, j = i[keep], j[keep]
+    hit = np.zeros(len(i), bool)
+    for x, y in ((i, j), (j, i)):
+        for k in range(3):
+            hit |= _segments_cross(p[x, k], p[x, (k + 1) % 3], p[y, 0], p[y, 1], p[y, 2])
+    return among[i[hit]], among[j[hit]]

@@ -22,7 +22,8 @@ the final pose is probed:
 * **render skin**: the same questions of the smooth render surfaces
   (:func:`render_probe`): render skin vertices within 15 cm of the joint
   inside another part of the render skin, or inside a muscle's render
-  surface, and the deepest.
+  surface, and the deepest; and how many pairs of its triangles there cut
+  through each other.
 
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
 contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
@@ -59,7 +60,7 @@ SECTION_X = 0.005
 COLUMNS = ["angle_deg", "contact", "skin_in_skin", "skin_in_skin_mm", "skin_in_muscle",
            "skin_in_muscle_mm", "skin_in_bone", "skin_in_bone_mm", "min_j", "fat_j_min",
            "fat_j_max", "inverted", "render_skin_in_skin", "render_skin_in_skin_mm",
-           "render_skin_in_muscle", "render_skin_in_muscle_mm"]
+           "render_skin_in_muscle", "render_skin_in_muscle_mm", "render_skin_crossings"]
 
 
 def held_scene(scene: str, angle_deg: float, contact: str):
@@ -195,8 +196,8 @@ def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
     lines = [f"# Skin and fat in deep flexion ({scene}, held; skin vertices more than "
              f"{DEPTH_TOL * 1e3:g} mm inside, and the deepest)", "",
              "| angle (deg) | contact | in skin | in a muscle | in a bone | min J | fat J | "
-             "inverted | render skin in skin | render skin in a muscle |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "inverted | render skin in skin | render skin in a muscle | render skin "
+             "crossings |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['angle_deg']:g} | {r['contact']} | "
                      f"{r['skin_in_skin']} ({r['skin_in_skin_mm']:.1f} mm) | "
@@ -204,7 +205,8 @@ def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
                      f"{r['skin_in_bone']} ({r['skin_in_bone_mm']:.1f} mm) | {r['min_j']:.3f} | "
                      f"{r['fat_j_min']:.3f}-{r['fat_j_max']:.3f} | {r['inverted']} | "
                      f"{r['render_skin_in_skin']} ({r['render_skin_in_skin_mm']:.1f} mm) | "
-                     f"{r['render_skin_in_muscle']} ({r['render_skin_in_muscle_mm']:.1f} mm) |")
+                     f"{r['render_skin_in_muscle']} ({r['render_skin_in_muscle_mm']:.1f} mm) | "
+                     f"{r['render_skin_crossings']} |")
     (out / "crease.md").write_text("\n".join(lines) + "\n")
     try:
         _plot_sections(out / "crease_section.png", [r for r in rows
@@ -246,9 +248,6 @@ def _plot_sections(path, rows) -> None:
 
 #: m: the render probe looks at the render skin within this distance of the joint
 RENDER_RADIUS = 0.15
-#: m: a render skin vertex is tested this far outside itself (along its
-#: normal): inside the skin there means another part of the skin covers it
-RENDER_OFFSET = 5e-4
 
 
 def _depth_to(points: np.ndarray, corners: np.ndarray, block: int = 64) -> np.ndarray:
@@ -269,26 +268,41 @@ def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
     """Whether the smooth render skin (:mod:`hybrid.render.binding`, carried
     by the frame ``vert_pos``) passes through itself or through the muscles'
     render surfaces within ``radius`` of ``centre`` (the flexed joint's
-    centre now): ``render_skin_in_skin`` (render skin vertices more than
-    :data:`DEPTH_TOL` inside another part of the skin: tested
-    :data:`RENDER_OFFSET` outside themselves, generalized winding number
-    above 1/2, the depth the distance to the skin's triangles that were more
-    than :data:`PROBE_EXCLUDE` away at rest) and ``render_skin_in_muscle``
-    (inside a muscle's render surface), each with its deepest (``_mm``)."""
+    centre now), by the simulation mesh's own tests (:func:`probe`):
+    ``render_skin_in_skin``, render skin vertices more than
+    :data:`DEPTH_TOL` inside another part of the skin (of the triangles more
+    than :data:`PROBE_EXCLUDE` away at rest, their winding number about the
+    vertex above 3/4 and the vertex behind the nearest of them: the test of
+    :meth:`hybrid.elastic.contact.TissueContact.penetration`), and
+    ``render_skin_in_muscle``, inside a muscle's render surface (winding
+    number above 1/2), each with its deepest (``_mm``); and
+    ``render_skin_crossings``, the pairs of its triangles there that cut
+    through each other (:func:`hybrid.elastic.geometry.self_intersections`:
+    the surface passing through itself, its own neighbourhood included)."""
+    from scipy.spatial import cKDTree
     from ..anatomy.render_surfaces import SKIN
     from ..elastic.distance import winding
-    from ..render.binding import normals
+    from ..elastic.geometry import closest_on_triangles, self_intersections, solid_angles
     skin = topo.surfaces[SKIN]
     y = topo.binding(SKIN).deform(vert_pos)
     near = np.flatnonzero(np.linalg.norm(y - centre, axis=1) < radius)
     corners = y[skin.faces]
-    q = y[near] + RENDER_OFFSET * normals(y, skin.faces)[near]
-    flagged = near[winding(q, corners) > 0.5]
-    depth = np.zeros(len(flagged))
-    rest_centre = skin.vertices[skin.faces].mean(axis=1)
-    for k, v in enumerate(flagged):  # the flagged vertices, a few where any
-        away = np.linalg.norm(rest_centre - skin.vertices[v], axis=1) > PROBE_EXCLUDE
-        depth[k] = _depth_to(y[v][None], corners[away])[0]
+    rest = skin.vertices
+    excluded = cKDTree(rest[skin.faces].mean(axis=1)).query_ball_point(rest[near],
+                                                                         PROBE_EXCLUDE)
+    wind = winding(y[near], corners)
+    for k, tris in enumerate(excluded):  # a vertex's own stretch of skin, ~100 triangles
+        wind[k] -= solid_angles(y[near[k]][None], corners[tris]).sum()
+    depth = np.zeros(len(near))
+    for k in np.flatnonzero(wind > 0.75):  # the few surrounded by other skin
+        free = np.ones(len(corners), bool)
+        free[excluded[k]] = False
+        c = corners[free]
+        q = closest_on_triangles(y[near[k]][None], c[:, 0], c[:, 1], c[:, 2])
+        j = np.argmin(np.linalg.norm(q - y[near[k]], axis=1))
+        n = np.cross(c[j, 1] - c[j, 0], c[j, 2] - c[j, 0])
+        side = float((y[near[k]] - q[j]) @ n) / max(np.linalg.norm(n), 1e-300)
+        depth[k] = max(-side, 0.0)
     in_muscle = np.zeros(len(near))
     for name in topo.muscle_names:  # a few dozen muscles
         if name not in topo.surfaces:
@@ -302,7 +316,9 @@ def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
         inside = box[winding(y[near][box], mc) > 0.5]
         if len(inside):
             in_muscle[inside] = np.maximum(in_muscle[inside], _depth_to(y[near][inside], mc))
-    return {"render_skin_vertices": int(len(near)),
+    around = np.flatnonzero(np.linalg.norm(corners.mean(axis=1) - centre, axis=1) < radius)
+    crossings = len(self_intersections(y, skin.faces, around)[0])
+    return {"render_skin_vertices": int(len(near)), "render_skin_crossings": crossings,
             "render_skin_in_skin": int((depth > DEPTH_TOL).sum()),
             "render_skin_in_skin_mm": 1e3 * float(depth.max(initial=0.0)),
             "render_skin_in_muscle": int((in_muscle > DEPTH_TOL).sum()),
