@@ -228,3 +228,15 @@ def test_extracted_skin_does_not_cross_itself_at_rest(knee_topology):
                             < 0.15)
     assert len(around) > 1000
     assert len(self_intersections(skin.vertices, skin.faces, around)[0]) == 0
+
+
+def test_muscles_lie_inside_the_skin_at_rest(knee_topology):
+    """No belly shows through the skin: every muscle vertex lies inside the
+    skin's closed surface (generalized winding number about it)."""
+    from hybrid.elastic.distance import winding
+    topo = knee_topology
+    skin = topo.surfaces[SKIN]
+    corners = skin.vertices[skin.faces]
+    for name in topo.muscle_names:
+        w = winding(topo.surfaces[name].vertices, corners)
+        assert w.min() > 0.5, name

@@ -37,7 +37,7 @@ from ..progress import log
 
 #: the entries' formats by kind (a change makes every older entry a different key)
 FORMAT = "tissue-model-1"
-SURFACE_FORMAT = "render-surfaces-1"
+SURFACE_FORMAT = "render-surfaces-2"
 #: an entry's file suffix by format
 SUFFIX = {FORMAT: "tissues", SURFACE_FORMAT: "surfaces"}
 _MAGIC = b"hybrid cache entry\n"

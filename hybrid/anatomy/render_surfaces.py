@@ -12,7 +12,11 @@ resolution:
 2. decimated to the budget (quadric error, ``fast-simplification``);
 3. smoothed by Taubin's filter (lambda/mu: no shrinking; trimesh), and
    its vertex normals are those of the deformed surface, made per frame by
-   the renderer.
+   the renderer;
+4. a muscle is then kept :data:`MUSCLE_INSIDE` inside the skin, where the
+   anatomy has one (where a
+   belly reaches the labelled boundary, its blurred, decimated surface and
+   the skin's would cross by a millimetre or two and show through it).
 
 A surface is built once per anatomy and settings and kept in the model
 cache (:mod:`hybrid.anatomy.cache`). It is carried by the cells when drawn
@@ -36,6 +40,8 @@ from ..rules import field as _f
 SKIN = "skin"
 #: the blur before marching cubes, per axis (slice, row, column), mm
 BLUR_MM = (3.5, 1.2, 1.2)
+#: m: how far inside the skin every muscle surface is kept
+MUSCLE_INSIDE = 1.5e-3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,6 +112,29 @@ def _mesh_of(mask: np.ndarray, volume, target: int, passes: int, what: str) -> R
     return RenderSurface(what, mesh.vertices, mesh.faces)
 
 
+def _vertex_normals(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    fn = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    n = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+
+
+def keep_inside(surface: RenderSurface, skin: RenderSurface,
+                margin: float = MUSCLE_INSIDE) -> RenderSurface:
+    """``surface`` with every vertex at least ``margin`` inside ``skin``
+    (its depth judged against the nearest skin vertex and its normal: the
+    skin is fine, a few millimetres between vertices), moved along that
+    normal."""
+    from scipy.spatial import cKDTree
+    normal = _vertex_normals(skin.vertices, skin.faces)
+    _, j = cKDTree(skin.vertices).query(surface.vertices)
+    out = np.einsum("ij,ij->i", surface.vertices - skin.vertices[j], normal[j])
+    push = np.maximum(out + margin, 0.0)
+    return RenderSurface(surface.name, surface.vertices - push[:, None] * normal[j],
+                         surface.faces)
+
+
 def extract(volume, table, settings: SurfaceSettings = SurfaceSettings(),
             names=None) -> dict:
     """``{name: RenderSurface}``: the skin (where the table has fat) and each
@@ -117,7 +146,8 @@ def extract(volume, table, settings: SurfaceSettings = SurfaceSettings(),
     if any(t.kind == "fat" for t in table.tissues) and (names is None or SKIN in names):
         out[SKIN] = _mesh_of(labels > 0, volume, settings.skin_triangles, settings.smoothing,
                              SKIN)
-    for t in muscles:
-        out[t.name] = _mesh_of(labels == t.label, volume, settings.muscle_triangles,
-                               settings.smoothing, t.name)
+    for t in muscles:  # kept inside the skin where the anatomy has one (fat)
+        m = _mesh_of(labels == t.label, volume, settings.muscle_triangles, settings.smoothing,
+                     t.name)
+        out[t.name] = keep_inside(m, out[SKIN]) if SKIN in out else m
     return out
