@@ -196,7 +196,8 @@ def _cmd_render(args) -> int:
     if args.mesh_sequence:
         from .render import export_mesh_sequence
         paths = export_mesh_sequence(args.results, out, args.colormap, args.mesh_format,
-                                     args.frames, progress=not args.quiet)
+                                     args.frames, progress=not args.quiet,
+                                     surface=args.surface)
         print(f"wrote {len(paths)} meshes to {out}")
         return 0
     from .render.draw import ANIMATION_SUFFIXES

@@ -526,3 +526,23 @@ def test_glb_animation_carries_the_render_surfaces(knee_run, tmp_path):
         assert len(base) == len(topo.surfaces[name].vertices)
         moved = base + read(prim.targets[0]["POSITION"])
         assert np.allclose(moved, topo.binding(name).deform(x40), atol=1e-5)
+
+
+def test_mesh_sequence_carries_the_render_surfaces(knee_run, tmp_path):
+    import trimesh
+    from hybrid.render.topology import from_results
+    from hybrid.results import open_file
+    with open_file(knee_run) as f:
+        topo = from_results(f)
+        x = f["tissue/vert_pos"][3].astype(float)
+    assert main(["render", str(knee_run), "--out", str(tmp_path / "s"), "--mesh-sequence",
+                 "--frames", "3", "--quiet"]) == 0
+    assert main(["render", str(knee_run), "--out", str(tmp_path / "c"), "--mesh-sequence",
+                 "--frames", "3", "--surface", "cells", "--quiet"]) == 0
+    smooth = trimesh.load(tmp_path / "s" / "frame_00003.ply", process=False)
+    cells = trimesh.load(tmp_path / "c" / "frame_00003.ply", process=False)
+    bones = sum(len(v) for v, _, _ in topo.bones.values())
+    assert len(smooth.vertices) == sum(len(s.vertices) for s in topo.surfaces.values()) + bones
+    assert len(cells.vertices) < len(smooth.vertices) / 5
+    skin = topo.binding("skin").deform(x)  # the first part written: the skin, carried
+    assert np.allclose(np.asarray(smooth.vertices)[:len(skin)], skin, atol=1e-5)

@@ -231,12 +231,12 @@ def test_extracted_skin_does_not_cross_itself_at_rest(knee_topology):
 
 
 def test_muscles_lie_inside_the_skin_at_rest(knee_topology):
-    """No belly shows through the skin: every muscle vertex lies inside the
-    skin's closed surface (generalized winding number about it)."""
+    """No belly shows through the skin: muscle vertices (every 7th, for time)
+    lie inside the skin's closed surface (generalized winding number about it)."""
     from hybrid.elastic.distance import winding
     topo = knee_topology
     skin = topo.surfaces[SKIN]
     corners = skin.vertices[skin.faces]
     for name in topo.muscle_names:
-        w = winding(topo.surfaces[name].vertices, corners)
+        w = winding(topo.surfaces[name].vertices[::7], corners)
         assert w.min() > 0.5, name

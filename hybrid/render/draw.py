@@ -84,10 +84,16 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
 
 
 def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply",
-                         frames=None, progress: bool = False) -> list[pathlib.Path]:
+                         frames=None, progress: bool = False,
+                         surface: str = "smooth") -> list[pathlib.Path]:
     """One mesh file per frame (skin with the colour map as vertex colours,
-    muscles, bones posed) through trimesh, for Blender or MeshLab."""
+    muscles, bones posed) through trimesh, for Blender or MeshLab; the skin
+    and muscles as ``surface`` (``smooth``: the render surfaces where the
+    file has them, the colour map interpolated onto them; ``cells``: the
+    simulation mesh, a flat colour per fat cell)."""
     import trimesh
+    from .stage import check_surface
+    check_surface(surface)
     if fmt not in ("ply", "glb"):
         raise ValueError(f"mesh sequence format must be ply or glb, got {fmt!r}")
     out_dir = pathlib.Path(out_dir)
@@ -99,6 +105,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
         frames = _check_frames(range(n) if frames is None else frames, n)
         quads = topo.skin_quads()
         rest_area = cmap.quad_areas(topo.vert_rest, quads)
+        smooth = topo.surfaces if surface == "smooth" else {}
         for k in each(frames, "meshes", "frame", progress):
             x = f["tissue/vert_pos"][k].astype(float)
             parts = []
@@ -109,6 +116,13 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                     vals = cmap.deformation_degree(x, topo, topo.fat_cells)
                 else:
                     vals = None
+            if SKIN in smooth:
+                b = topo.binding(SKIN)
+                colours = (cmap.colour_of(b.values(topo.fat_vertex_mean @ vals), colormap)
+                           if vals is not None else np.tile([245, 210, 160], (len(b.base), 1)))
+                parts.append(trimesh.Trimesh(b.deform(x), smooth[SKIN].faces,
+                                             vertex_colors=colours, process=False))
+            elif len(quads):
                 verts = x[quads.ravel()]
                 nq = len(quads)
                 b = 4 * np.arange(nq)
@@ -117,11 +131,15 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                            else np.tile([245, 210, 160], (4 * nq, 1)))
                 parts.append(trimesh.Trimesh(verts, faces, vertex_colors=colours, process=False))
             for name in topo.muscle_names:
-                faces, rings = topo.muscle_surface(name)
-                pts = np.concatenate([x, x[rings[0]].mean(0, keepdims=True),
-                                      x[rings[-1]].mean(0, keepdims=True)])
-                m = trimesh.Trimesh(pts, faces, process=False)
-                m.remove_unreferenced_vertices()
+                if name in smooth:
+                    m = trimesh.Trimesh(topo.binding(name).deform(x), smooth[name].faces,
+                                        process=False)
+                else:
+                    faces, rings = topo.muscle_surface(name)
+                    pts = np.concatenate([x, x[rings[0]].mean(0, keepdims=True),
+                                          x[rings[-1]].mean(0, keepdims=True)])
+                    m = trimesh.Trimesh(pts, faces, process=False)
+                    m.remove_unreferenced_vertices()
                 m.visual.vertex_colors = [200, 40, 40, 255] if name in topo.active else [180, 120, 110, 255]
                 parts.append(m)
             for bone, (v, fc, body) in topo.bones.items():
