@@ -11,6 +11,10 @@ what is printed:
   (:mod:`hybrid.outputs`);
 * 1: the simulation diverged: the summary on stdout, the typed error's one
   line on stderr, the results file kept with ``complete = false``;
+* 3: an output could not be written: the device full, a quota exceeded, a
+  read-only file system (:data:`hybrid.outputs.EXIT_WRITE`); one line
+  naming the file; nothing is left under the output's name (a previous
+  file of that name stays as it was);
 * 130 / 143: stopped by SIGINT (Ctrl-C) / SIGTERM: one line on stderr; a
   running simulation first writes its frames so far (``complete = false``).
 """
@@ -18,11 +22,13 @@ what is printed:
 from __future__ import annotations
 
 import argparse
+import os
 import pathlib
 import sys
 
 from . import data
 from .interrupt import Interrupted, StopSignals, exit_status
+from .outputs import EXIT_WRITE, AtomicDir, final_name, write_failure
 from .progress import setup_cli_logging
 from .rules import Number, Rule, rules_of
 
@@ -123,6 +129,7 @@ def _cmd_simulate(args) -> int:
     check_paths({"scene file": _scene_input(args.scene)}, {"--out": args.out,
                                                           "--video": args.video})
     scene = load_scene(args.scene)
+    check_paths(scene.input_files(), {"--out": args.out, "--video": args.video})
     if args.motion:
         check_paths({"--motion": args.motion}, {"--out": args.out, "--video": args.video})
         scene = scene.with_motion(args.motion, args.motion_convention)
@@ -221,51 +228,54 @@ def _cmd_report(args) -> int:
     if pathlib.Path(args.out).exists() and not pathlib.Path(args.out).is_dir():
         raise CliError(f"--out {args.out} is a file; a report goes into a directory")
     scenes = args.scenes or data.REPORT_SCENES
-    if args.which == "gait":
-        from .report.gait import run_gait
-        if not args.motion:
-            raise CliError("report gait needs --motion FILE (recorded kinematics)")
-        run_gait(args.motion, args.out, excitations=args.excitations,
-                 convention=args.motion_convention,
-                 scene=args.scenes[0] if args.scenes else data.MAIN_SCENE,
-                 progress=not args.quiet)
-        print(open(f"{args.out}/gait.md").read())
-        print(f"wrote {args.out}")
-        return 0
-    with executor(args.scheduler) as ex:
-        if args.which == "moment-arms":
-            from .anatomy import source
-            from .report.moment_arms import run_moment_arms
-            from .scene import load_scene
-            scene = args.scenes[0] if args.scenes else data.MAIN_SCENE
-            run_moment_arms(scene, args.out, joints=args.joints or list(
-                source(load_scene(scene).anatomy.source).joints))
-            print(open(f"{args.out}/moment_arms.md").read())
-        elif args.which == "isometric":
-            from .report.isometric import run_isometric
-            run_isometric(args.scenes[0] if args.scenes else data.MAIN_SCENE, args.out,
-                          executor=ex, progress=not args.quiet)
-            print(open(f"{args.out}/isometric.md").read())
-        elif args.which == "crease":
-            from .report.crease import run_crease
-            run_crease(args.scenes[0] if args.scenes else data.MAIN_SCENE, args.out,
-                       executor=ex, progress=not args.quiet)
-            print(open(f"{args.out}/crease.md").read())
-        elif args.which == "stiffness":
-            from .report.stiffness import run_stiffness
-            run_stiffness(args.scenes[0] if args.scenes else "co_contraction", args.out,
-                          executor=ex, progress=not args.quiet)
-            print(open(f"{args.out}/stiffness.md").read())
-        elif args.which == "error-vs-runtime":
-            from .report.error_runtime import run_sweep
-            from .scene import strict_json
-            summary = run_sweep(scenes, args.out, executor=ex, quick=args.quick,
-                                progress=not args.quiet)
-            print(strict_json(summary, non_finite="null", indent=1))
+    # the report's files are written into a temporary directory beside --out
+    # and moved in whole when all are written (hybrid.outputs.AtomicDir)
+    with AtomicDir(args.out) as d:
+        out = str(d.tmp)
+        if args.which == "gait":
+            from .report.gait import run_gait
+            if not args.motion:
+                raise CliError("report gait needs --motion FILE (recorded kinematics)")
+            run_gait(args.motion, out, excitations=args.excitations,
+                     convention=args.motion_convention,
+                     scene=args.scenes[0] if args.scenes else data.MAIN_SCENE,
+                     progress=not args.quiet)
+            print(open(f"{out}/gait.md").read())
         else:
-            from .report.stability import run_map
-            run_map(scenes, args.out, steps=args.steps, executor=ex, progress=not args.quiet)
-            print(open(f"{args.out}/stability.md").read())
+            with executor(args.scheduler) as ex:
+                if args.which == "moment-arms":
+                    from .anatomy import source
+                    from .report.moment_arms import run_moment_arms
+                    from .scene import load_scene
+                    scene = args.scenes[0] if args.scenes else data.MAIN_SCENE
+                    run_moment_arms(scene, out, joints=args.joints or list(
+                        source(load_scene(scene).anatomy.source).joints))
+                    print(open(f"{out}/moment_arms.md").read())
+                elif args.which == "isometric":
+                    from .report.isometric import run_isometric
+                    run_isometric(args.scenes[0] if args.scenes else data.MAIN_SCENE, out,
+                                  executor=ex, progress=not args.quiet)
+                    print(open(f"{out}/isometric.md").read())
+                elif args.which == "crease":
+                    from .report.crease import run_crease
+                    run_crease(args.scenes[0] if args.scenes else data.MAIN_SCENE, out,
+                               executor=ex, progress=not args.quiet)
+                    print(open(f"{out}/crease.md").read())
+                elif args.which == "stiffness":
+                    from .report.stiffness import run_stiffness
+                    run_stiffness(args.scenes[0] if args.scenes else "co_contraction", out,
+                                  executor=ex, progress=not args.quiet)
+                    print(open(f"{out}/stiffness.md").read())
+                elif args.which == "error-vs-runtime":
+                    from .report.error_runtime import run_sweep
+                    from .scene import strict_json
+                    summary = run_sweep(scenes, out, executor=ex, quick=args.quick,
+                                        progress=not args.quiet)
+                    print(strict_json(summary, non_finite="null", indent=1))
+                else:
+                    from .report.stability import run_map
+                    run_map(scenes, out, steps=args.steps, executor=ex, progress=not args.quiet)
+                    print(open(f"{out}/stability.md").read())
     print(f"wrote {args.out}")
     return 0
 
@@ -435,6 +445,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _write_message(e: OSError) -> str:
+    """One line for an output the device would not take: which file, why, what to do."""
+    import re
+    name = e.filename or (re.search(r"filename = '([^']+)'", str(e)) or [None, None])[1]
+    where = f" {final_name(name)}" if name else ""
+    return (f"could not write{where}: {os.strerror(e.errno)}; nothing was left under the "
+            f"output's name: free space on the device or choose another output")
+
+
 def main(argv=None) -> int:
     """Run one command; returns its exit status (see the module docstring)."""
     from .elastic import DivergenceError
@@ -452,7 +471,13 @@ def main(argv=None) -> int:
         except BrokenPipeError:  # the reader went away (| head): nothing left to say
             sys.stderr.close()
             return 0
-        except (CliError, ValueError, KeyError, OSError) as e:
+        except OSError as e:
+            if not write_failure(e):
+                print(f"hybrid {command}: error: {e}", file=sys.stderr)
+                return 2
+            print(f"hybrid {command}: error: {_write_message(e)}", file=sys.stderr)
+            return EXIT_WRITE
+        except (CliError, ValueError, KeyError) as e:
             msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
             print(f"hybrid {command}: error: {msg}", file=sys.stderr)
             return 2

@@ -57,7 +57,7 @@ import numpy as np
 
 from .formats.osim import read_osim
 from .formats.storage import write_storage
-from .outputs import check_paths
+from .outputs import AtomicDir, check_paths
 from .results import Run, open_results
 from .skeleton.leg import RAJAGOPAL_COORDINATES
 
@@ -189,5 +189,7 @@ def export_opensim(results, out_dir, model=None) -> list[pathlib.Path]:
             raise ValueError(f"{run.path}: non-finite values in {', '.join(bad[:3])} "
                              f"(a damaged results file); nothing written")
         tables[fname] = (title, degrees, cols)
-    return [write_storage(out / fname, t, cols, name=title, in_degrees=degrees, comments=note)
-            for fname, (title, degrees, cols) in tables.items()]
+    with AtomicDir(out) as d:  # all written, then moved in together (hybrid.outputs)
+        for fname, (title, degrees, cols) in tables.items():
+            write_storage(d.tmp / fname, t, cols, name=title, in_degrees=degrees, comments=note)
+    return [out / fname for fname in tables]

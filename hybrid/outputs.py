@@ -14,13 +14,47 @@ one of the inputs, two outputs that are the same path, an output that is an
 existing directory or special file (a FIFO, a device, a socket: writing the
 temporary file and renaming it over one would replace it), and an input that
 is not a regular file (a FIFO would block the read forever).
+
+A file is synced to the disk before it is renamed. A command writing several
+files (an OpenSim export, a mesh sequence, a report) writes them into a
+temporary directory beside the target (:class:`AtomicDir`) and moves them in
+when all are written: a failure leaves none of them. A write that fails for
+the device (full, a quota, read-only: :func:`write_failure`) ends a command
+with exit status :data:`EXIT_WRITE` and one line naming the file.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import pathlib
+import shutil
 import stat
+
+#: the exit status of a command that could not write an output (the device
+#: full, a quota exceeded, a read-only file system, a file too large)
+EXIT_WRITE = 3
+#: the errors that mean the device would not take the output
+WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG})
+
+
+def write_failure(e: BaseException) -> bool:
+    """Whether ``e`` is a write the device refused (:data:`WRITE_ERRNOS`;
+    h5py's errors carry the errno too)."""
+    return isinstance(e, OSError) and e.errno in WRITE_ERRNOS
+
+
+def final_name(path) -> str:
+    """The target a temporary name (:func:`temporary_name`) is written for,
+    as far as it can be told (else ``path`` itself)."""
+    p = pathlib.Path(str(path))
+    name = p.name
+    if name.startswith(".") and name.endswith(".partial"):
+        stem = name[1:-len(".partial")]
+        head, _, pid = stem.rpartition(".")
+        if pid.isdigit() and head:
+            return str(p.with_name(head))
+    return str(p)
 
 
 def _same(a: pathlib.Path, b: pathlib.Path) -> bool:
@@ -111,6 +145,7 @@ class AtomicFile:
 
     def commit(self) -> pathlib.Path:
         if not self.done:
+            _sync(self.tmp)
             os.replace(self.tmp, self.path)
             self.done = True
         return self.path
@@ -121,6 +156,67 @@ class AtomicFile:
             self.done = True
 
     def __enter__(self) -> "AtomicFile":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+def _sync(path: pathlib.Path) -> None:
+    """Flush ``path``'s data to the device (a full disk fails here, before
+    the rename, not later)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except FileNotFoundError:
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class AtomicDir:
+    """A directory of outputs written whole: its files go into ``tmp`` (a
+    temporary directory beside ``path``) and :meth:`commit` moves them into
+    ``path`` (made if missing; a file of the same name there is replaced, the
+    others stay); :meth:`discard` removes ``tmp`` and what is in it. As a
+    context manager it commits on success and discards on an exception."""
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise ValueError(f"{self.path} is a file; give a directory")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tmp = self.path.with_name(temporary_name(self.path.name))
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        self.tmp.mkdir()
+        self.done = False
+
+    def commit(self) -> pathlib.Path:
+        if not self.done:
+            files = sorted(p for p in self.tmp.rglob("*") if p.is_file())
+            for f in files:
+                _sync(f)
+            if not self.path.exists():
+                os.replace(self.tmp, self.path)
+            else:
+                for f in files:
+                    target = self.path / f.relative_to(self.tmp)
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    os.replace(f, target)
+                shutil.rmtree(self.tmp, ignore_errors=True)
+            self.done = True
+        return self.path
+
+    def discard(self) -> None:
+        if not self.done:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            self.done = True
+
+    def __enter__(self) -> "AtomicDir":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

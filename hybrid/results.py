@@ -97,6 +97,7 @@ static ``/surfaces/<name>/``       the smooth render surfaces (``skin`` and
 from __future__ import annotations
 
 import json
+import os
 import pathlib
 
 import h5py
@@ -301,8 +302,16 @@ class ResultsWriter:
         return self.path
 
     def abort(self) -> None:
-        """Drop the unfinished file (a previous file of that name stays as it was)."""
+        """Drop the unfinished file (a previous file of that name stays as it
+        was). Its bytes are dropped first: on a full device HDF5's closing
+        flush then finds room, and the library is left in a state it can
+        shut down from (a failed close left it to crash at exit)."""
         if self.f:
+            self._series = {}
+            try:
+                os.truncate(self.file.tmp, 0)
+            except OSError:
+                pass
             try:
                 self.f.close()
             except Exception:

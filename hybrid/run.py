@@ -19,6 +19,21 @@ from .progress import bar
 from .solvers import make_simulator
 
 
+def _whole_steps(scene):
+    """``scene`` with its duration a whole number of steps: a duration that
+    is not one is rounded to the nearest (at least one step), with one line
+    saying so, and the results file records what runs."""
+    from .progress import log
+    sc = scene.simulation
+    nstep = max(1, int(round(sc.duration / sc.dt)))
+    ran = nstep * sc.dt
+    if abs(ran - sc.duration) > 1e-9 * sc.dt:
+        log.warning("duration %g s is not a whole number of steps of %g s: running %d steps, "
+                    "%.9g s", sc.duration, sc.dt, nstep, ran)
+        return scene.with_overrides(source="run_scene", duration=ran)
+    return scene
+
+
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
               height: int = 480, fps: int = 30, progress: bool = True,
               colormap: str = "none", handle_signals: bool = True,
@@ -55,7 +70,8 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
                        colormap=colormap, surface=surface)
         from .render.stage import check_camera
         check_camera(camera, [name for name, _ in scene.moving_joints()])
-    check_paths({}, {"results file": out, "video": video})
+    check_paths(scene.input_files(), {"results file": out, "video": video})
+    scene = _whole_steps(scene)
     sim = make_simulator(scene)
     sc = scene.simulation
     nstep = int(round(sc.duration / sc.dt))

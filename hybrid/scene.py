@@ -437,6 +437,14 @@ class Scene:
         of ``[body] wrap_joint`` and ``[materials] contact_capsule_joint``)."""
         return name or anatomy_source(self.anatomy.source).main_joint
 
+    def input_files(self) -> dict:
+        """What the scene reads besides itself: ``{"[activation] excitations":
+        path, "[motion] file": path}`` where it names them (for
+        :func:`hybrid.outputs.check_paths`: no output may be one of them)."""
+        named = {"[activation] excitations": self.activation.excitations,
+                 "[motion] file": self.motion.file}
+        return {k: v for k, v in named.items() if v}
+
     def with_overrides(self, source: str = "command line", **sim) -> "Scene":
         """A copy with ``simulation`` settings replaced (None values ignored),
         checked by the same rules as the file (messages name ``source``).

@@ -219,3 +219,98 @@ def test_label_volume_geometry_is_checked(tmp_path, what):
             "1e-12 m voxels": r"spacing must be 3 numbers in \[1e-05, 1\] m"}[what]
     with pytest.raises(ValueError, match=says):
         load_volume(p)
+
+
+# -- full disks, whole outputs, what runs ---------------------------------------
+import contextlib
+import subprocess
+import sys
+
+
+@contextlib.contextmanager
+def _small_tmpfs(tmp_path, size="200k"):
+    """A tmpfs of ``size`` mounted at a fresh directory (skips where this
+    machine does not let the tests mount one: not root, no mount)."""
+    where = tmp_path / "tmpfs"
+    where.mkdir()
+    if os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+                         capture_output=True, text=True)
+    if res.returncode:
+        pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "hybrid", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_full_disk_ends_with_its_own_status_and_leaves_nothing(tmp_path):
+    from hybrid.outputs import EXIT_WRITE
+    small = tmp_path / "small.h5"
+    assert run_scene(load_scene("single_muscle").with_overrides(duration=0.01), out=small,
+                     progress=False)["error"] == ""
+    with _small_tmpfs(tmp_path) as disk:
+        res = _cli("simulate", "single_muscle", "--duration", "0.5", "--out",
+                   str(disk / "r.h5"), "--quiet")
+        assert res.returncode == EXIT_WRITE, res.stderr
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "No space left on device" in lines[0] and "r.h5" in lines[0]
+        assert not any(disk.iterdir())  # no results file, no .partial
+        (disk / "fill").write_bytes(b"\0" * 190_000)
+        res = _cli("export", str(small), "--opensim", str(disk / "os"))
+        assert res.returncode == EXIT_WRITE, res.stderr
+        errors = [ln for ln in res.stderr.splitlines() if "error:" in ln]
+        assert len(errors) == 1 and "No space left on device" in errors[0]
+        assert sorted(p.name for p in disk.iterdir()) == ["fill"]  # no half export
+
+
+def test_duration_is_a_whole_number_of_steps_and_the_file_says_so(tmp_path, caplog):
+    import h5py
+    scene = load_scene("single_muscle").with_overrides(duration=0.0015, dt=0.001)
+    with caplog.at_level("WARNING", logger="hybrid"):
+        s = run_scene(scene, out=tmp_path / "r.h5", progress=False)
+    assert "not a whole number of steps" in caplog.text and "running 2 steps" in caplog.text
+    assert s["steps"] == 2
+    with h5py.File(tmp_path / "r.h5") as f:
+        assert f.attrs["duration"] == pytest.approx(0.002) and f["time"][-1] == pytest.approx(0.002)
+
+
+def test_an_output_that_the_scene_reads_is_refused(tmp_path, capsys):
+    ex = tmp_path / "ex.csv"
+    ex.write_text("time,muscle\n0,1\n1,1\n")
+    (tmp_path / "s.toml").write_text('[anatomy]\nsource = "single_muscle"\nfat = false\n'
+                                     '[activation]\nexcitations = "ex.csv"\n'
+                                     '[simulation]\nduration = 0.01\n')
+    before = ex.read_bytes()
+    assert main(["simulate", str(tmp_path / "s.toml"), "--out", str(ex), "--quiet"]) == 2
+    assert "--out" in capsys.readouterr().err and ex.read_bytes() == before
+    with pytest.raises(ValueError, match=r"\[activation\] excitations"):
+        run_scene(load_scene(tmp_path / "s.toml"), video=ex, progress=False)
+
+
+def test_a_report_or_export_that_fails_leaves_no_directory(tmp_path, monkeypatch):
+    from hybrid.export import export_opensim
+    small = tmp_path / "small.h5"
+    run_scene(load_scene("single_muscle").with_overrides(duration=0.01), out=small,
+              progress=False)
+    import hybrid.export as ex
+    calls = []
+
+    def failing(path, *a, **k):  # the third file fails to be written
+        calls.append(path)
+        if len(calls) == 3:
+            raise OSError(28, "No space left on device")
+        return real(path, *a, **k)
+    real = ex.write_storage
+    monkeypatch.setattr(ex, "write_storage", failing)
+    with pytest.raises(OSError):
+        export_opensim(small, tmp_path / "os")
+    assert not (tmp_path / "os").exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]

@@ -11,7 +11,7 @@ import pathlib
 
 import numpy as np
 
-from ..outputs import AtomicFile, check_paths
+from ..outputs import AtomicDir, check_paths
 from ..progress import each
 from ..results import open_file
 from . import colormap as cmap
@@ -99,9 +99,9 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
     out_dir = pathlib.Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {out_dir} is a file; a mesh sequence goes into a directory")
-    out_dir.mkdir(parents=True, exist_ok=True)
     written = []
-    with _open_run(path) as (f, topo, n):
+    # the meshes are written into a temporary directory and moved in together
+    with _open_run(path) as (f, topo, n), AtomicDir(out_dir) as whole:
         frames = _check_frames(range(n) if frames is None else frames, n)
         quads = topo.skin_quads()
         rest_area = cmap.quad_areas(topo.vert_rest, quads)
@@ -147,10 +147,9 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                 r, p = f["bodies/rot"][k][bi], f["bodies/pos"][k][bi]
                 parts.append(trimesh.Trimesh((v - topo.body_origin[bi]) @ r.T + p, fc,
                                              vertex_colors=[235, 228, 210, 255], process=False))
-            mesh = trimesh.util.concatenate(parts)
-            with AtomicFile(out_dir / f"frame_{k:05d}.{fmt}") as file:
-                mesh.export(file.tmp, file_type=fmt)
-            written.append(file.path)
+            name = f"frame_{k:05d}.{fmt}"
+            trimesh.util.concatenate(parts).export(whole.tmp / name, file_type=fmt)
+            written.append(out_dir / name)
     return written
 
 
