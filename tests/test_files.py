@@ -271,12 +271,20 @@ def test_full_disk_ends_with_its_own_status_and_leaves_nothing(tmp_path):
         assert sorted(p.name for p in disk.iterdir()) == ["fill"]  # no half export
 
 
-def test_duration_is_a_whole_number_of_steps_and_the_file_says_so(tmp_path, caplog):
+def test_duration_is_a_whole_number_of_steps_and_the_file_says_so(tmp_path):
+    import logging
     import h5py
-    scene = load_scene("single_muscle").with_overrides(duration=0.0015, dt=0.001)
-    with caplog.at_level("WARNING", logger="hybrid"):
+    from hybrid.progress import log
+    said = []
+    handler = logging.Handler()
+    handler.emit = lambda record: said.append(record.getMessage())
+    log.addHandler(handler)
+    try:
+        scene = load_scene("single_muscle").with_overrides(duration=0.0015, dt=0.001)
         s = run_scene(scene, out=tmp_path / "r.h5", progress=False)
-    assert "not a whole number of steps" in caplog.text and "running 2 steps" in caplog.text
+    finally:
+        log.removeHandler(handler)
+    assert any("not a whole number of steps" in m and "running 2 steps" in m for m in said)
     assert s["steps"] == 2
     with h5py.File(tmp_path / "r.h5") as f:
         assert f.attrs["duration"] == pytest.approx(0.002) and f["time"][-1] == pytest.approx(0.002)
