@@ -417,13 +417,47 @@ def check_layout(f: h5py.File) -> None:
     for m in names:
         if f"muscles/{m}" not in f:
             raise ValueError(f"muscle {m!r} of its muscle_names has no group muscles/{m}")
+    ints = ["tissue/slot_vert", "tissue/cell_adr", "tissue/cell_nvert"] + [
+        k for k in ("tissue/fat_cells", "tissue/cell_tissue", "tissue/cell_kind") if k in f]
+    for key in ints:
+        if not isinstance(f[key], h5py.Dataset) or f[key].dtype.kind not in "iu" \
+                or f[key].ndim != 1:
+            raise ValueError(f"its {key} is not a list of integers (cell and vertex indices)")
+    for key in ("time", "tissue/vert_pos", "tissue/vert_rest", "bodies/pos", "bodies/rot",
+                "bodies/origin"):
+        if f[key].dtype.kind != "f":
+            raise ValueError(f"its {key} holds {f[key].dtype}, not numbers")
+    for group in ("joints", "muscles"):
+        bad = []
+        f[group].visititems(lambda k, o: bad.append(k) if isinstance(o, h5py.Dataset)
+                            and o.dtype.kind not in "fiub" else None)
+        if bad:
+            raise ValueError(f"its {group}/{bad[0]} holds {f[group][bad[0]].dtype}, not numbers")
+    for name, g in f.get("bones", {}).items():
+        v, fc = g.get("vertices"), g.get("faces")
+        if not (isinstance(v, h5py.Dataset) and isinstance(fc, h5py.Dataset)) \
+                or v.ndim != 2 or v.shape[1:] != (3,) or fc.ndim != 2 or fc.shape[1:] != (3,) \
+                or v.dtype.kind != "f" or fc.dtype.kind not in "iu":
+            raise ValueError(f"its bones/{name} is not (n, 3) vertices and (f, 3) vertex "
+                             f"indices")
+        faces = fc[()]
+        if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
+            raise ValueError(f"its bones/{name}/faces index vertex {int(faces.max())} of "
+                             f"{len(v)}")
+        if not np.isfinite(v[()]).all():
+            raise ValueError(f"its bones/{name}/vertices are not finite")
     slot_vert = f["tissue/slot_vert"][()]
     if slot_vert.size and (slot_vert.min() < 0 or slot_vert.max() >= nvert):
         raise ValueError(f"its tissue/slot_vert indexes vertex {int(slot_vert.max())} of "
                          f"{nvert}")
     adr, count = f["tissue/cell_adr"][()], f["tissue/cell_nvert"][()]
-    if adr.shape != count.shape or (adr.size and (adr + count).max() > slot_vert.size):
+    if adr.shape != count.shape or (adr.size and (adr + count).max() > slot_vert.size) \
+            or (adr.size and min(adr.min(), count.min()) < 0):
         raise ValueError("its cells' slot ranges pass the end of tissue/slot_vert")
+    if "tissue/fat_cells" in f:
+        fat = f["tissue/fat_cells"][()]
+        if fat.size and (fat.min() < 0 or fat.max() >= adr.size):
+            raise ValueError(f"its tissue/fat_cells names cell {int(fat.max())} of {adr.size}")
     for name, g in f.get("surfaces", {}).items():
         if name != "skin" and name not in names:
             raise ValueError(f"its surfaces/{name} is neither the skin nor a muscle of its "

@@ -223,6 +223,7 @@ def test_label_volume_geometry_is_checked(tmp_path, what):
 
 # -- full disks, whole outputs, what runs ---------------------------------------
 import contextlib
+import pathlib
 import subprocess
 import sys
 
@@ -322,3 +323,83 @@ def test_a_report_or_export_that_fails_leaves_no_directory(tmp_path, monkeypatch
         export_opensim(small, tmp_path / "os")
     assert not (tmp_path / "os").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".partial")]
+
+
+# -- damaged results files, fuzzed -----------------------------------------------
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+MUTATIONS = ("drop", "shorten", "retype", "nan", "garbage_attr", "drop_attr", "truncate")
+
+
+@pytest.fixture(scope="module")
+def fuzz_source(tmp_path_factory):
+    import h5py
+    path = tmp_path_factory.mktemp("fuzz") / "run.h5"
+    run_scene(load_scene("single_muscle").with_overrides(duration=0.01), out=path,
+              progress=False)
+    keys, attrs = [], []
+    with h5py.File(path) as f:
+        f.visititems(lambda k, o: keys.append(k) if isinstance(o, h5py.Dataset) else None)
+        attrs = [("/", a) for a in f.attrs] + [("tissue", a) for a in f["tissue"].attrs]
+    return path, sorted(keys), attrs
+
+
+def _damage(path, mutation, key, attr):
+    import h5py
+    if mutation == "truncate":
+        data = path.read_bytes()
+        path.write_bytes(data[:len(data) // 2])
+        return
+    with h5py.File(path, "a") as f:
+        if mutation == "drop":
+            del f[key]
+        elif mutation in ("shorten", "retype", "nan"):
+            d = f[key][()]
+            del f[key]
+            if mutation == "shorten":
+                f[key] = d[:max(len(d) - 1, 0)] if d.ndim else d
+            elif mutation == "retype":
+                f[key] = np.array([b"x"] * max(d.size, 1))
+            else:
+                f[key] = np.full(d.shape, np.nan) if d.dtype.kind in "fiu" else d
+        else:
+            group, name = attr
+            if mutation == "drop_attr":
+                del f[group].attrs[name]
+            else:
+                f[group].attrs[name] = "{not json"
+
+
+@pytest.mark.slow
+@settings(max_examples=30, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data())
+def test_a_damaged_results_file_is_drawn_or_named(fuzz_source, tmp_path, data):
+    """Every damage (a dataset dropped, shortened, retyped or NaN; an
+    attribute dropped or garbage; the file truncated) ends in exit 0 with a
+    finite output or exit 2 with one line, never a traceback."""
+    import contextlib
+    import io
+    import shutil
+    src, keys, attrs = fuzz_source
+    mutation = data.draw(st.sampled_from(MUTATIONS))
+    key = data.draw(st.sampled_from(keys))
+    attr = data.draw(st.sampled_from(attrs))
+    import tempfile
+    case = pathlib.Path(tempfile.mkdtemp(dir=tmp_path))
+    path = case / "run.h5"
+    shutil.copy(src, path)
+    _damage(path, mutation, key, attr)
+    for cmd, out in ((["render", str(path), "--out", str(case / "s.png"), "--frames", "0",
+                       "--width", "64", "--height", "48", "--quiet"], case / "s.png"),
+                     (["export", str(path), "--opensim", str(case / "os")], case / "os")):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(cmd)
+        lines = [ln for ln in err.getvalue().splitlines() if not ln.startswith("hybrid: ")]
+        assert rc in (0, 2), (mutation, key, attr, cmd[0], err.getvalue())
+        if rc == 2:
+            assert len(lines) == 1 and "error:" in lines[0], (mutation, key, err.getvalue())
+        else:
+            assert out.exists(), (mutation, key, cmd[0])
