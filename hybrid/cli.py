@@ -79,7 +79,7 @@ def _scene_input(name) -> str | None:
 
 def _cmd_build(args) -> int:
     from .anatomy import BuildSettings, build_tissues, load_table, load_volume, source_paths
-    from .anatomy.export import export_meshes, slice_overlay
+    from .anatomy.export import export_meshes, export_names, slice_overlay
 
     if args.labels is None:
         vol_path, tab_path = source_paths(args.anatomy)
@@ -105,10 +105,16 @@ def _cmd_build(args) -> int:
     else:
         print(tm.counts_table())
     if args.out:
-        paths = export_meshes(tm, args.out, args.format)
-        overlay = slice_overlay(volume, tm, f"{args.out}/slices.png")
+        from .outputs import check_paths
+        out = pathlib.Path(args.out)
+        names = [p.name for p in export_names(tm, args.format)] + ["slices.png"]
+        check_paths({"label volume": vol_path, "tissue table": tab_path},
+                    {f"--out {n}": out / n for n in names})
+        with AtomicDir(out) as d:  # the meshes and the overlay moved in together
+            paths = export_meshes(tm, d.tmp, args.format)
+            slice_overlay(volume, tm, d.tmp / "slices.png")
         if not args.json:
-            print(f"wrote {len(paths)} meshes and {overlay} to {args.out}")
+            print(f"wrote {len(paths)} meshes and {out / 'slices.png'} to {args.out}")
     return 0
 
 

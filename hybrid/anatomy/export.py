@@ -21,13 +21,8 @@ from .volume import LabelVolume
 MESH_FORMATS = ("ply", "obj", "glb")
 
 
-def export_meshes(tm: TissueModel, out_dir, fmt: str = "ply") -> list[pathlib.Path]:
-    """Write ``bone_<name>``, ``muscle_<name>`` and ``skin`` meshes; returns the paths."""
-    if fmt not in MESH_FORMATS:
-        raise ValueError(f"mesh format must be one of {MESH_FORMATS}, got {fmt!r}")
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    written = []
+def _meshes(tm: TissueModel) -> dict:
+    """``{file stem: mesh}``: every bone, every muscle present and the skin."""
     meshes = {f"bone_{n}": m for n, m in tm.bone_meshes.items()}
     present = {tm.table.tissues[i].name for i in np.unique(tm.cell_tissue)}
     for m in tm.table.muscles:
@@ -35,7 +30,22 @@ def export_meshes(tm: TissueModel, out_dir, fmt: str = "ply") -> list[pathlib.Pa
             meshes[f"muscle_{m.name}"] = muscle_mesh(tm, m.name)
     if len(tm.kind_cells("fat")):
         meshes["skin"] = skin_mesh(tm)
-    for name, mesh in meshes.items():
+    return meshes
+
+
+def export_names(tm: TissueModel, fmt: str = "ply") -> list[pathlib.Path]:
+    """The file names :func:`export_meshes` writes (to check them first)."""
+    return [pathlib.Path(f"{name}.{fmt}") for name in _meshes(tm)]
+
+
+def export_meshes(tm: TissueModel, out_dir, fmt: str = "ply") -> list[pathlib.Path]:
+    """Write ``bone_<name>``, ``muscle_<name>`` and ``skin`` meshes; returns the paths."""
+    if fmt not in MESH_FORMATS:
+        raise ValueError(f"mesh format must be one of {MESH_FORMATS}, got {fmt!r}")
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, mesh in _meshes(tm).items():
         path = out / f"{name}.{fmt}"
         mesh.export(path)
         written.append(path)
