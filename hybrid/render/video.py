@@ -59,6 +59,18 @@ def video_settings(path=None, **given) -> VideoSettings:
     return s
 
 
+def _encoder_error(path, msg: str) -> OSError:
+    """The error of a failed encoder: one the device refused (ffmpeg says
+    which) carries its errno, so the command ends as a failed write
+    (:data:`hybrid.outputs.EXIT_WRITE`), not as bad input."""
+    import errno
+    import os
+    for code in (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG):
+        if os.strerror(code) in msg:
+            return OSError(code, os.strerror(code), str(path))
+    return OSError(f"the video encoder failed on {path}: {msg}")
+
+
 class VideoSink:
     """Streams RGB frames to an MP4 file: memory stays flat whatever the length.
 
@@ -88,8 +100,7 @@ class VideoSink:
         try:
             self._proc.stdin.write(image.tobytes())
         except BrokenPipeError:
-            raise OSError(f"the video encoder stopped while writing {self.path}: "
-                          f"{self._last_line(self._proc)}") from None
+            raise _encoder_error(self.path, self._last_line(self._proc)) from None
         self.frames += 1
 
     @staticmethod
@@ -111,7 +122,7 @@ class VideoSink:
         if proc.wait() != 0:
             msg = self._last_line(proc)
             self.file.discard()
-            raise OSError(f"the video encoder failed on {self.path}: {msg}")
+            raise _encoder_error(self.path, msg)
         proc.stderr.close()
         return self.file.commit()
 
