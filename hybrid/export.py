@@ -17,6 +17,9 @@ name otherwise):
                                               ``paper`` model: mean of origin and
                                               insertion)
 ``NAME_MuscleAnalysis_FiberLength.sto``       fibre length, m (the states' one)
+``NAME_MuscleAnalysis_Length.sto``            musculotendon length, m: the belly's
+                                              path and its tendons' (files with
+                                              ``mtu_length``)
 ``NAME_MuscleAnalysis_NormalizedFiberLength.sto`` fibre length over the
                                               optimal fibre length (Hill model; older
                                               files: over the rest length)
@@ -171,6 +174,9 @@ def export_opensim(results, out_dir, model=None) -> list[pathlib.Path]:
         labels[m]: run.muscles["tension"][m] for m in names})
     files[f"{stem}_MuscleAnalysis_FiberLength.sto"] = ("FiberLength", False, {
         labels[m]: _fiber_length(run, m) for m in names})
+    if "mtu_length" in run.muscles:  # MuscleAnalysis' Length: the musculotendon path
+        files[f"{stem}_MuscleAnalysis_Length.sto"] = ("Length", False, {
+            labels[m]: run.muscles["mtu_length"][m] for m in names})
     if "fibre_velocity_norm" in run.muscles:
         files[f"{stem}_MuscleAnalysis_NormFiberVelocity.sto"] = ("NormFiberVelocity", False, {
             labels[m]: run.muscles["fibre_velocity_norm"][m] for m in names})

@@ -67,6 +67,11 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
                                    ``rest_length`` (m), ``opensim_name``,
                                    ``optimal_fibre_length`` (m, the Hill
                                    model's; 0 for ``paper``)
+``/muscles/<name>/mtu_length``     (F,) m, the musculotendon length: the
+                                   belly's path (``fibre_length`` less its
+                                   tendons' stretch) and its tendons' paths,
+                                   as OpenSim's MuscleAnalysis ``Length``
+                                   (files before this field lack it)
 ``/muscles/<name>/fibre_length_norm`` (F,) the Hill model's normalised fibre
                                    length (``paper`` model: length / rest
                                    length); ``fibre_velocity_norm``: its rate in
@@ -121,7 +126,7 @@ JOINT_FIELDS = ("angle", "velocity", "tissue_torque", "external_torque", "fat_to
 MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion",
                  "force_at_origin", "force_at_insertion",
                  "excitation", "activation", "fibre_length", "fibre_length_norm",
-                 "fibre_velocity_norm")
+                 "fibre_velocity_norm", "mtu_length")
 #: per muscle, one series per joint (``/muscles/<name>/<quantity>/<joint>``)
 MUSCLE_JOINT_FIELDS = ("torque", "moment_arm", "insertion_arm", "excursion_arm")
 #: version <= 4 names of the per-joint series (the knee's)
@@ -528,7 +533,7 @@ UNITS = {"angle": "rad", "velocity": "rad/s", "tissue_torque": "N m", "fat_torqu
          "moment_arm": "m", "volume": "m^3", "excitation": "1", "activation": "1",
          "fibre_length": "m", "force_at_origin": "N", "force_at_insertion": "N",
          "insertion_arm": "m", "fibre_length_norm": "1", "fibre_velocity_norm": "1",
-         "excursion_arm": "m"}
+         "excursion_arm": "m", "mtu_length": "m"}
 
 
 class Run:

@@ -499,7 +499,8 @@ class SimulatorBase(abc.ABC):
         else:
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
         meas.update(excitation=excitation, activation=activation, fibre_length=length,
-                    fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity)
+                    fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity,
+                    mtu_length=length + m.tendon_rest_total)
         fat, constraint = self.torque_parts(frames)
         q, qd, tt = self.angles, self.velocities, self.last_tissue_torques
         muscles_torque = meas["torque"].sum(axis=0)

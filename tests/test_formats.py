@@ -77,6 +77,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     paths = export_opensim(knee_run, tmp_path)
     names = sorted(p.name for p in paths)
     assert names == ["knee.mot", "knee_MuscleAnalysis_FiberLength.sto",
+                     "knee_MuscleAnalysis_Length.sto",
                      "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto",
                      "knee_MuscleAnalysis_NormFiberVelocity.sto",
                      "knee_MuscleAnalysis_NormalizedFiberLength.sto",
@@ -117,11 +118,19 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
         tmp_path / "knee_MuscleAnalysis_TendonForce.sto")
     assert np.allclose(data[:, labels.index("bfsh_r")],
                        run.muscles["tension"]["biceps_femoris_short"], rtol=1e-8, atol=1e-6)
+    # the musculotendon length: the belly's path and its tendons' (longer than the belly)
+    labels, data, _, _ = _load_with_opensim_or_parser(
+        tmp_path / "knee_MuscleAnalysis_Length.sto")
+    mtu = run.muscles["mtu_length"]["semitendinosus"]
+    assert np.allclose(data[:, labels.index("semiten_r")], mtu, atol=1e-9)
+    belly = run.muscles["fibre_length"]["semitendinosus"]
+    assert (mtu > belly + 0.2).all()  # its long distal tendon
+    assert np.ptp(mtu - belly) < 1e-9  # rigid tendons: the difference is their rest length
 
 
 def test_cli_export_and_refusals(knee_run, tmp_path, capsys):
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "osim")]) == 0
-    assert len(list((tmp_path / "osim").iterdir())) == 8
+    assert len(list((tmp_path / "osim").iterdir())) == 9
     (tmp_path / "file").write_text("x")
     assert main(["export", str(knee_run), "--opensim", str(tmp_path / "file")]) == 2
     assert "is a file; give a directory" in capsys.readouterr().err

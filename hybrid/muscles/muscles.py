@@ -565,6 +565,14 @@ class MuscleSet:
             np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
         return out
 
+    @property
+    def tendon_rest_total(self) -> np.ndarray:
+        """``(nmuscle,)`` each muscle's tendons' rest path lengths summed, m (0 without)."""
+        out = np.zeros(self.nmuscle)
+        if self.tendons is not None:
+            np.add.at(out, self.tendons.muscle, self.tendons.rest_length)
+        return out
+
     def surface_triangles(self, muscle: int) -> np.ndarray:
         """``(m, 3)`` vertex ids of muscle ``muscle``'s boundary triangles
         (outward; the surface :meth:`volumes` integrates over)."""

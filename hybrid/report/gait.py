@@ -66,17 +66,6 @@ class MyoLegLengths:
         return {mus: float(d.ten_length[t]) for mus, t in self.tendon.items()}
 
 
-def mtu_lengths(sim) -> np.ndarray:
-    """``(nmuscle,)`` each muscle's musculotendon length now: its belly's path
-    and its tendons' paths, m."""
-    m = sim.sm.muscles
-    points, _, _ = sim.tendon_points()
-    out = m.path_lengths(sim.state.vert_pos, points)
-    if m.tendons is not None:  # path_lengths adds the tendons' excess: add their rest
-        np.add.at(out, m.tendons.muscle, m.tendons.rest_length)
-    return out
-
-
 def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
              scene: str = MAIN_SCENE, every: int = 10, progress: bool = True) -> dict:
     """Run ``scene`` driven by ``motion`` and write the report (module
@@ -112,7 +101,7 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
         for i in range(nstep + 1):
             if i % every == 0 or i == nstep:
                 f = sim.frame(with_positions=False)["muscle"]
-                mtu = mtu_lengths(sim)
+                mtu = f["mtu_length"]
                 mine = dict(zip(sim.joint_names, sim.angles))
                 ref = (theirs.lengths({coords[j]: q for j, q in mine.items() if j in coords})
                        if theirs is not None else {})
