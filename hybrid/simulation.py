@@ -66,6 +66,7 @@ not fed back) the start velocity is kept.
 from __future__ import annotations
 
 import abc
+import math
 
 import numpy as np
 
@@ -493,12 +494,12 @@ class SimulatorBase(abc.ABC):
         meas = m.measure(self.state, self.control, frames, pin, load_pos=self._load_pos,
                          tendon_points=tendon, tendon_own=own)
         excitation, activation = m.levels(self.time)
-        length = m.path_lengths(self.state.vert_pos, tendon)
+        length = meas["fibre_length"]
         if m.hill is not None:
             norm_length, norm_velocity = m.last_norm_length.copy(), m.last_norm_velocity.copy()
         else:
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
-        meas.update(excitation=excitation, activation=activation, fibre_length=length,
+        meas.update(excitation=excitation, activation=activation,
                     fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity,
                     mtu_length=length + m.tendon_rest_total)
         fat, constraint = self.torque_parts(frames)
@@ -557,6 +558,17 @@ class SimulatorBase(abc.ABC):
     def _check_finite(self, frame: dict) -> None:
         """The typed error, naming the quantities, if any value of ``frame`` is
         not finite: no NaN is ever stored or drawn."""
+        # one sum of everything (a NaN or an infinity anywhere makes it not
+        # finite; finite values that overflow it only send it to the naming)
+        total, tables = 0.0, [frame]
+        while tables:
+            for value in tables.pop().values():
+                if isinstance(value, dict):
+                    tables.append(value)
+                else:
+                    total += value if isinstance(value, float) else float(np.sum(value))
+        if math.isfinite(total):
+            return
         flat = {}
 
         def walk(key, value):
@@ -567,11 +579,6 @@ class SimulatorBase(abc.ABC):
                 flat[key] = value
         for key, value in frame.items():
             walk(key, value)
-        # one test of everything; the names only where it fails
-        scalars = [v for v in flat.values() if isinstance(v, float)]
-        arrays = [np.ravel(v) for v in flat.values() if not isinstance(v, float)]
-        if np.isfinite(np.concatenate(arrays + [np.array(scalars)])).all():
-            return
         bad = [k for k, v in flat.items() if not np.isfinite(v).all()]
         if bad:
             raise DivergenceError(

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import kernels
 from .kernels.bundles import ContactLaw, FieldCandidates, FieldGrids, FieldPairs, TrianglePairs
-from .geometry import closest_on_triangles, solid_angles
+from .geometry import closest_on_triangles, solid_angles, sum_rows
 
 
 class CylinderContact:
@@ -446,7 +446,7 @@ class TissueContact:
                                              self._slab_tri_corner, allow))
         nb = self._nslab
         d = pos[self._involved] - surface
-        u = np.stack([np.bincount(self._slab, d[:, k], nb) for k in range(3)], axis=1)
+        u = sum_rows(self._slab, d, nb)
         u /= np.maximum(np.bincount(self._slab, minlength=nb), 1)[:, None]
         e = np.linalg.norm(d - u[self._slab], axis=1)
         dv = np.full(nb, -np.inf)

@@ -36,6 +36,16 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
+def sum_rows(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``(n, k)``: the rows of ``values (m, k)`` summed by ``index (m,)`` (one
+    ``bincount`` over the flattened rows: the same sums, in the same order,
+    as one per column)."""
+    values = np.asarray(values, float)
+    k = values.shape[1]
+    flat = (np.asarray(index) * k)[:, None] + np.arange(k)
+    return np.bincount(flat.ravel(), values.ravel(), n * k).reshape(n, k)
+
+
 def across_axis(point, centre, axis) -> np.ndarray:
     """``(3,)`` the part of ``point - centre`` across the line through
     ``centre`` along ``axis`` (any length but zero)."""
@@ -70,7 +80,7 @@ def body_resultants(body, x, load, nbody: int) -> np.ndarray:
     ``sum x x load`` (the numpy reference of
     :func:`hybrid.elastic.kernels.body_resultants`)."""
     fm = np.concatenate([load, cross_rows(x, load)], axis=1)
-    return np.stack([np.bincount(body, fm[:, k], nbody) for k in range(6)], axis=1)
+    return sum_rows(body, fm, nbody)
 
 
 def cell_kind(nvert: int) -> str:

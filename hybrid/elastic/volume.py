@@ -31,6 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import kernels
+from .geometry import sum_rows
 from .kernels.bundles import VolumeCells, cell_arrays
 from .model import CellModel
 
@@ -351,7 +352,7 @@ class VolumeConstraint:
                       moved):
         x = pos[verts]
         ncell = len(v0)
-        centre = np.stack([np.bincount(owner, x[:, d], ncell) for d in range(3)], axis=1) / n[:, None]
+        centre = sum_rows(owner, x, ncell) / n[:, None]
         loc = x - centre[owner]
         a, b, c = (loc[corner[:, i]] for i in range(3))
         bc = np.cross(b, c)

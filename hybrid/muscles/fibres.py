@@ -469,15 +469,21 @@ class FibrePaths:
                         with_vel, pos, vel, u, soft, g, length, rate)
         return length, rate, dict(g=g, u=u, length=soft, pos=pos, vel=vel)
 
-    def gradient(self, vert_pos: np.ndarray) -> np.ndarray:
-        """``(nnode, 3)`` the exact ``dL/dP`` per node (unit segment directions,
-        no regularisation): for moment arms."""
+    def lengths_and_gradient(self, vert_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lengths (nmuscle,) m, dL/dP (nnode, 3))`` in one pass: the path
+        lengths and the exact gradient per node (unit segment directions, no
+        regularisation: for moment arms)."""
         if self.backend == "numba":
-            return self._geometry_numba(vert_pos, None, self._no_eps)[2]["g"]
+            length, _, path = self._geometry_numba(vert_pos, None, self._no_eps)
+            return length, path["g"]
         _, seg = self._segments(vert_pos)
         length = np.sqrt(np.einsum("ij,ij->i", seg, seg))
         u = seg / np.where(length > 0, length, 1.0)[:, None]
-        return self._incidence @ u
+        return np.bincount(self.seg_muscle, length, self.nmuscle), self._incidence @ u
+
+    def gradient(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nnode, 3)`` the exact ``dL/dP`` per node (:meth:`lengths_and_gradient`)."""
+        return self.lengths_and_gradient(vert_pos)[1]
 
     def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` path lengths, m."""

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.forces import SlotForces
-from ..elastic.geometry import cross_rows, signed_volumes
+from ..elastic.geometry import cross_rows, signed_volumes, sum_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .fibres import THETA, FibrePaths, HillParameters
 from .hill import ActivationDynamics
@@ -459,7 +459,8 @@ class MuscleSet:
         moves turn and carry their vertices, the riding ones with their bone,
         the free ones with their frame body, their segment by height: the
         path's own moment arm, as a musculoskeletal model's path points fixed
-        on segments give it).
+        on segments give it); and ``fibre_length`` (m, :meth:`path_lengths`
+        now, from the same pass over the paths).
         """
         x_load = state.vert_pos if load_pos is None else load_pos
         f = self.slot_forces(state, control, x_load)
@@ -470,12 +471,13 @@ class MuscleSet:
         torque = np.zeros((n, nj))
         excursion = np.zeros((n, nj))
         nm = self.fibres.node_muscle
-        grad = self.fibres.gradient(state.vert_pos)
+        length, grad = self.fibres.lengths_and_gradient(state.vert_pos)
         td = self.tendons
         if td is not None:  # the tendons' unit pulls now, and their last loads
             node = self.tendon_ring @ state.vert_pos
-            pull_node, pull_pts = td.pulls(node, tendon_points)
+            t_length, (pull_node, pull_pts) = td.lengths_and_pulls(node, tendon_points)
             grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
+            np.add.at(length, td.muscle, t_length - td.rest_length)  # as path_lengths
         for j in range(nj):  # the moving joints (a handful)
             w = self._riding_joint[j]
             tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
@@ -501,8 +503,7 @@ class MuscleSet:
                                            points[j], axes[j], moved, at_load)
         if self.hill is None:
             fe = f[self._pos_end]
-            ends = np.stack([np.bincount(self._end_owner, fe[:, j], 2 * self.nmuscle)
-                             for j in range(3)], axis=1)
+            ends = sum_rows(self._end_owner, fe, 2 * self.nmuscle)
             t_end = np.linalg.norm(ends, axis=1).reshape(self.nmuscle, 2)
             tension = t_end.mean(axis=1)
         at_origin, at_insertion = np.zeros(n), np.zeros(n)
@@ -521,12 +522,10 @@ class MuscleSet:
                 fn = self._node_force * node_share[:, None]
                 fs = f[pos]
                 owner = self.cell_muscle[self.model.slot_cell[self._slots[pos]]]
-                total = np.stack([np.bincount(nm, fn[:, j], n) + np.bincount(owner, fs[:, j], n)
-                                  for j in range(3)], axis=1)
+                total = sum_rows(nm, fn, n) + sum_rows(owner, fs, n)
                 if td is not None:
                     on = t_ins if k == 0 else ~t_ins
-                    total += np.stack([np.bincount(tm[on], self.last_tendon_loads[on, j], n)
-                                       for j in range(3)], axis=1)
+                    total += sum_rows(tm[on], self.last_tendon_loads[on], n)
                 side.append(np.linalg.norm(total, axis=1))
             at_insertion, at_origin = side
             ins_torque = torque.copy()
@@ -550,7 +549,7 @@ class MuscleSet:
         return {"tension": tension, "tension_origin": t_end[:, 0],
                 "tension_insertion": t_end[:, 1], "torque": torque, "moment_arm": arm,
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,
-                "insertion_arm": ins_arm, "excursion_arm": excursion}
+                "insertion_arm": ins_arm, "excursion_arm": excursion, "fibre_length": length}
 
     def path_lengths(self, vert_pos: np.ndarray, tendon_points=None) -> np.ndarray:
         """``(nmuscle,)`` length of each muscle's path through the centroids of

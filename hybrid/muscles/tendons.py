@@ -272,8 +272,13 @@ class Tendons:
     def pulls(self, node_pos, points):
         """``(node (ntendon, 3), points (npoint, 3))``: the unit-tension pulls,
         ``-dL/dx``, at these positions."""
-        _, _, pull, frame_pull, _ = self._paths(node_pos, points)
-        return self._split(pull, frame_pull)
+        return self.lengths_and_pulls(node_pos, points)[1]
+
+    def lengths_and_pulls(self, node_pos, points):
+        """``(lengths (ntendon,) m, pulls)``: :meth:`lengths` and :meth:`pulls`
+        from one pass over the paths."""
+        length, _, pull, frame_pull, _ = self._paths(node_pos, points)
+        return length, self._split(pull, frame_pull)
 
     def geometry(self, node_pos, node_vel, points, point_vel, anchors: bool = False):
         """``(excess (nmuscle,) m, rate (nmuscle,) m/s, pull)``: each muscle's
