@@ -40,17 +40,23 @@ class HybridSimulator(SimulatorBase):
         super().__init__(sm)
         gravity = sm.cell.gravity
         spec = build_spec(sm.body_defs, sm.tissue.bone_meshes, gravity=gravity,
-                          timestep=self.dt)
+                          timestep=self.dt, moving_root=sm.root is not None)
         self.spec = reduced(spec, self.joint_names)
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self._bodies = np.array([self.model.body(n).id for n in sm.body_names])
+        # a moving root (a recorded pelvis): the mocap body it places, and its
+        # motion at the time it was last placed (MuJoCo gives a mocap body no
+        # velocity: body_poses adds it to every body's)
+        self._mocap = int(self.model.body_mocapid[self._bodies[0]])
+        self._root_now = None
         ids = [self.model.joint(n).id for n in self.joint_names]
         #: ``(njoint,)`` the moving joints' addresses in ``data.qpos`` and in
         #: ``data.qvel`` (and every dof array: ``qfrc_applied``, ``qfrc_bias``, ...)
         self.qpos_adr = np.array([self.model.jnt_qposadr[i] for i in ids], np.int64)
         self.dof_adr = np.array([self.model.jnt_dofadr[i] for i in ids], np.int64)
         self.data.qpos[self.qpos_adr] = self.initial_angles()
+        self._place_root(0.0)
         mujoco.mj_forward(self.model, self.data)
         self._vel6 = np.zeros(6)
         #: ``(njoint,)`` generalized force the tissues applied to each joint in the
@@ -71,14 +77,26 @@ class HybridSimulator(SimulatorBase):
         import copy
         return copy.copy(self.data)  # every field: the derived ones a frame reads too
 
-    def _set_bones_state(self, bones) -> None:
-        mujoco.mj_copyData(self.data, self.model, bones)
-
     def set_joint_state(self, angles, velocities) -> None:
         self._last_motion = None  # no extrapolation across the jump
         self.data.qpos[self.qpos_adr] = angles
         self.data.qvel[self.dof_adr] = velocities
+        self._place_root(self.time)
         mujoco.mj_forward(self.model, self.data)
+
+    def _place_root(self, t: float) -> None:
+        """Put the moving root (if any) where its motion has it at ``t``."""
+        state = self.root_state(t)
+        self._root_now = state
+        if state is None:
+            return
+        rot, origin, _, _ = state
+        self.data.mocap_pos[self._mocap] = origin
+        mujoco.mju_mat2Quat(self.data.mocap_quat[self._mocap], np.ascontiguousarray(rot).ravel())
+
+    def _set_bones_state(self, bones) -> None:
+        mujoco.mj_copyData(self.data, self.model, bones)
+        self._place_root(self.time)
 
     def body_poses(self):
         d = self.data
@@ -92,6 +110,10 @@ class HybridSimulator(SimulatorBase):
                                      self._vel6, 0)
             omega[i] = self._vel6[:3]
             vel[i] = self._vel6[3:]
+        if self._root_now is not None:  # the moving root's motion carries every body
+            _, o, w, v = self._root_now
+            omega += w
+            vel += v + cross_rows(w, origin - o)
         return rot, origin, omega, vel
 
     def apply_tissue_forces(self, force_b: np.ndarray, moment_b: np.ndarray) -> None:
@@ -122,6 +144,7 @@ class HybridSimulator(SimulatorBase):
         else:
             self.data.qpos[self.qpos_adr], self.data.qvel[self.dof_adr] = prescribed
             self.data.time = self.time + self.dt
+            self._place_root(self.time + self.dt)
             mujoco.mj_forward(self.model, self.data)
 
     def _after_step(self) -> None:

@@ -14,6 +14,21 @@ A file's sign convention is named (:data:`hybrid.skeleton.leg.MOTION_CONVENTIONS
 positive) or ``gait2392`` (gait2392, gait2354, Gait10dof18musc, Hamner's
 model: knee flexion negative, flipped on reading).
 
+The pelvis' coordinates (``pelvis_tilt``, ``pelvis_list``,
+``pelvis_rotation``, ``pelvis_tx``, ``pelvis_ty``, ``pelvis_tz``, whichever
+the file has: the anatomy's :attr:`~hybrid.anatomy.sources.AnatomySource.root_coordinates`)
+move the skeleton's root kinematically (:class:`RootMotion`): the whole
+leg is carried through the gait, so the tissue feels its accelerations
+(gravity stays in the world frame). Translations are the coordinates named
+``*_tx``, ``*_ty``, ``*_tz`` (OpenSim's names for them in its gait models),
+in metres whatever the header says of angles. The root's translation is
+taken from the first sample on (the leg starts where it stands), its
+rotation as the file has it (at t = 0 the leg is turned about its hip by
+the pelvis' first angles, reached while settling). A moving root needs
+every moving joint driven kinematically (free joints under an
+accelerating root are not modelled) and the ``hybrid`` solver (the pure
+reference keeps its root fixed).
+
 Each coordinate is splined through its samples (:class:`MotionDrive`: a
 C2 cubic, not-a-knot ends), so its velocity and acceleration are smooth
 where the samples are; the spline interpolates them (it does not smooth a
@@ -28,17 +43,21 @@ import pathlib
 
 import numpy as np
 
+from .elastic.geometry import rotation_about
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Motion:
     """A recorded motion: ``time`` ``(n,)`` s from the file's first sample
     (``start`` s in the file), ``angles`` coordinate -> ``(n,)`` rad in this
-    project's convention."""
+    project's convention (m for the translations, :func:`is_translation`)."""
 
     path: str
     time: np.ndarray
     start: float
     angles: dict
+    #: the file's convention (:data:`hybrid.skeleton.leg.MOTION_CONVENTIONS`)
+    convention: str = "rajagopal"
 
     @property
     def duration(self) -> float:
@@ -73,6 +92,82 @@ class MotionDrive:
         return float(self._spline(t, 1))
 
 
+def is_translation(coordinate: str) -> bool:
+    """Whether ``coordinate`` is a translation (m): OpenSim's ``*_tx``,
+    ``*_ty``, ``*_tz``."""
+    return coordinate.endswith(("_tx", "_ty", "_tz"))
+
+
+class RootMotion:
+    """The skeleton's root following a motion's root coordinates (module
+    docstring): ``coordinates`` name -> ``(kind, axis)`` in the order they
+    apply (``"rotation"``: body-fixed, each about its axis turned by the
+    rotations before it; ``"translation"``: of the moving frame's origin,
+    in the world), ``offset`` the root body's origin in that moving frame
+    (m), ``origin`` the root body's origin at rest (m). A coordinate the
+    file lacks stays 0."""
+
+    def __init__(self, motion: Motion, coordinates: dict, offset, origin):
+        self.names = [n for n in coordinates if n in motion.angles]
+        self.kinds = [coordinates[n][0] for n in self.names]
+        self.axes = np.array([coordinates[n][1] for n in self.names], float).reshape(-1, 3)
+        self.axes /= np.linalg.norm(self.axes, axis=1, keepdims=True)
+        self.drives = [MotionDrive(motion.time, motion.angles[n]) for n in self.names]
+        self.offset = np.asarray(offset, float)
+        self.origin = np.asarray(origin, float)
+        q0, _ = self.coordinates(0.0)
+        self.start = q0
+        rot, p = self._place(q0)
+        self._anchor = p + rot @ self.offset  # where the root body's origin was at t = 0
+
+    @property
+    def turned_at_start(self) -> bool:
+        """Whether the root is turned at t = 0 (settling brings it there)."""
+        return any(k == "rotation" and v != 0.0 for k, v in zip(self.kinds, self.start))
+
+    def settling(self, blend: float, rate: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(values, rates)`` on the way to t = 0 from the rest pose: the
+        rotations ``blend`` (0 to 1, changing at ``rate`` per s) of their
+        first values, the translations at theirs."""
+        rot = np.array([k == "rotation" for k in self.kinds])
+        return (np.where(rot, self.start * blend, self.start),
+                np.where(rot, self.start * rate, 0.0))
+
+    def coordinates(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(values, rates)`` of :attr:`names` at ``t`` (rad or m; per s)."""
+        return (np.array([d.angle(t) for d in self.drives]),
+                np.array([d.velocity(t) for d in self.drives]))
+
+    def _place(self, q):
+        rot, p = np.eye(3), np.zeros(3)
+        for kind, axis, v in zip(self.kinds, self.axes, q):
+            if kind == "rotation":
+                rot = rot @ rotation_about(axis, v)
+            else:
+                p = p + v * axis
+        return rot, p
+
+    def pose(self, q: np.ndarray, qd: np.ndarray) -> tuple:
+        """``(rot (3, 3), origin (3,), omega (3,), vel (3,))``: the root body's
+        pose and its angular and linear velocity (at its origin, world) for
+        coordinates ``q`` moving at ``qd``."""
+        rot, p = np.eye(3), np.zeros(3)
+        omega, pd = np.zeros(3), np.zeros(3)
+        for kind, axis, v, vd in zip(self.kinds, self.axes, q, qd):
+            if kind == "rotation":
+                omega = omega + vd * (rot @ axis)
+                rot = rot @ rotation_about(axis, v)
+            else:
+                p = p + v * axis
+                pd = pd + vd * axis
+        arm = rot @ self.offset
+        return (rot, self.origin + p + arm - self._anchor, omega, pd + np.cross(omega, arm))
+
+    def state(self, t: float) -> tuple:
+        """:meth:`pose` at ``t``."""
+        return self.pose(*self.coordinates(t))
+
+
 def read_motion(path, convention: str = "rajagopal", where: str = "motion") -> Motion:
     """The motion in ``path`` (module docstring); ValueError, naming the file,
     for a table that is not one (times not increasing, no coordinate column)."""
@@ -91,17 +186,20 @@ def read_motion(path, convention: str = "rajagopal", where: str = "motion") -> M
                          f"does not follow row {i + 1} ({time[i]:g} s)")
     degrees = in_degrees(header) if pathlib.Path(path).suffix.lower() != ".csv" else True
     sign = MOTION_CONVENTIONS[convention]
-    angles = {name: (np.radians(v) if degrees else np.asarray(v, float)) * sign.get(name, 1.0)
+    angles = {name: (np.radians(v) if degrees and not is_translation(name)
+                     else np.asarray(v, float)) * sign.get(name, 1.0)
               for name, v in cols.items()}
-    return Motion(str(path), time - time[0], float(time[0]), angles)
+    return Motion(str(path), time - time[0], float(time[0]), angles, convention)
 
 
-def joint_motions(motion: Motion, coordinates: dict, ranges: dict, where: str) -> dict:
+def joint_motions(motion: Motion, coordinates: dict, ranges: dict, where: str,
+                  root: dict | tuple = ()) -> dict:
     """``{joint: (n,) rad}``: the motion's coordinates of the joints
     ``coordinates`` (joint -> OpenSim coordinate), each inside its joint's
     ``ranges`` (joint -> (lo, hi) deg). ValueError naming the file where it
-    names none of them, or where a coordinate leaves its range (the
-    coordinate, the first time and the limit)."""
+    names none of them nor of the ``root`` coordinates, or where a
+    coordinate leaves its range (the coordinate, the first time and the
+    limit)."""
     out = {}
     for joint, coord in coordinates.items():
         if coord not in motion.angles:
@@ -118,8 +216,8 @@ def joint_motions(motion: Motion, coordinates: dict, ranges: dict, where: str) -
                 f"widen [joints.{joint}] range_deg or check the file's convention "
                 f"(--motion-convention)")
         out[joint] = motion.angles[coord]
-    if not out:
+    if not out and not any(n in motion.angles for n in root):
         raise ValueError(f"{where} {motion.path}: no column names a coordinate of this "
-                         f"anatomy's joints ({', '.join(coordinates.values())}); its columns: "
-                         f"{', '.join(motion.angles) or 'none'}")
+                         f"anatomy's joints ({', '.join([*coordinates.values(), *root])}); "
+                         f"its columns: {', '.join(motion.angles) or 'none'}")
     return out

@@ -37,7 +37,8 @@ import itertools
 import numpy as np
 
 from .build import SceneModel
-from .simulation import SimulatorBase, rotation_about
+from .elastic.geometry import rotation_about
+from .simulation import SimulatorBase
 from .skeleton.mjcf import LIMIT_DAMPRATIO, LIMIT_IMPEDANCE, LIMIT_TIMECONST
 
 #: MuJoCo's inertia for a body given none (:func:`hybrid.skeleton.mjcf.build_spec`)

@@ -403,7 +403,14 @@ class Scene:
         scene_ranges = {n: j.range_deg for n, j in self.joints if j.range_deg is not None}
         ranges = {n: scene_ranges.get(n, tuple(r)) for n, r in src.joints.items()}
         return joint_motions(motion, src.coordinates, ranges,
-                             f"scene {self.name!r}: [motion] file")
+                             f"scene {self.name!r}: [motion] file", src.root_coordinates)
+
+    def moves_root(self) -> bool:
+        """Whether the recorded motion moves the skeleton's root (it has one
+        of the anatomy's root coordinates, the pelvis': :class:`hybrid.motion.RootMotion`)."""
+        motion = self.recorded_motion()
+        return motion is not None and any(
+            n in motion.angles for n in anatomy_source(self.anatomy.source).root_coordinates)
 
     def with_motion(self, path, convention: str | None = None,
                     keep_duration: bool = False) -> "Scene":
@@ -560,6 +567,17 @@ def check_scene(scene: Scene, source: str) -> None:
             if out:
                 bad(sec, "drive_deg", f"has angles {out} outside range_deg [{lo:g}, {hi:g}]")
     drives = {j.drive for _, j in scene.moving_joints()}
+    if scene.moves_root():
+        free = [n for n, j in scene.moving_joints() if j.drive == "dynamic"]
+        if free:
+            raise InvalidValue("[motion] file", f"{source}: the motion moves the pelvis, and "
+                               f"[joints.{free[0]}] is dynamic: a free joint under a moving "
+                               f"root is not supported; drive it too (a column for it in the "
+                               f"file), or leave it out of [joints] (welded at 0)")
+        if s.solver != "hybrid":
+            bad("simulation", "solver", f"= {s.solver!r} keeps the skeleton's root fixed, and "
+                f"the motion moves the pelvis; use solver = 'hybrid', or a motion file "
+                f"without pelvis columns")
     if recorded and len(drives) > 1:
         free = [n for n, j in scene.moving_joints() if j.drive == "dynamic"]
         raise InvalidValue("[motion] file", f"{source}: the motion drives "

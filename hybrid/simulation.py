@@ -74,18 +74,13 @@ import weakref
 
 from .build import SceneModel
 from .elastic import DivergenceError, make_control, make_state
-from .elastic.geometry import body_resultants, cross_rows, rigid_points, rigid_velocities
+from .elastic.geometry import (body_resultants, cross_rows, rigid_points,  # noqa: F401
+                               rigid_velocities, rotation_about)
 from .stages import Step, stages_of
 
 
 #: the models that serve a simulator (one each: :class:`hybrid.build.SceneModel`)
 _CLAIMED: "weakref.WeakSet[SceneModel]" = weakref.WeakSet()
-
-
-def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
-    """``(3, 3)`` rotation by ``angle`` (rad) about unit ``axis``."""
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
 
 
 class SimulatorBase(abc.ABC):
@@ -135,8 +130,11 @@ class SimulatorBase(abc.ABC):
         self.steps = 0
         #: ``(njoint,)`` the tissue's generalized force on each joint in the last step, N m
         self.last_tissue_torques = np.zeros(len(sm.hinges))
-        #: while settling: ``t -> (angles, velocities)`` the joints follow
-        self._prescribed = None
+        #: while settling: ``t -> (angles, velocities)`` the joints follow,
+        #: and ``t -> (blend, rate)`` the ramp from the rest pose
+        self._prescribed = self._settle_blend = None
+        #: the root's prescribed motion (a recorded pelvis), or None: fixed
+        self.root = sm.root
         # the external torques' curves (None: no joint has one)
         self._external = ([np.asarray(h.torque, float).reshape(-1, 2) for h in sm.hinges]
                           if any(h.torque for h in sm.hinges) else None)
@@ -259,6 +257,19 @@ class SimulatorBase(abc.ABC):
         return np.array([np.interp(t, c[:, 0], c[:, 1]) if len(c) else 0.0
                          for c in self._external])
 
+    def root_state(self, t: float):
+        """``(rot, origin, omega, vel)`` of the root body at ``t`` where a
+        recorded motion moves it (:class:`hybrid.motion.RootMotion`; while
+        settling, its rotations brought from 0 to their first values along
+        the joints' ramp, its translation held), else None."""
+        root = self.root
+        if root is None:
+            return None
+        if self._settle_blend is None:
+            return root.state(max(t, 0.0))
+        b, rate = self._settle_blend(t)
+        return root.pose(*root.settling(b, rate))
+
     def prescribed_state(self, t: float):
         """``(angles, velocities)`` at ``t`` where the joints follow a
         prescription (settling, or kinematic drives); None where they are free."""
@@ -278,15 +289,21 @@ class SimulatorBase(abc.ABC):
         after it, the joints at rest at their initial angles."""
         q1 = self.initial_angles()
         total = self.sm.scene.simulation.settle
-        if total <= 0 or not np.any(q1):
+        turned = self.root is not None and self.root.turned_at_start
+        if total <= 0 or not (np.any(q1) or turned):
             return
         n = int(round(total / self.dt))
         ramp = 0.7 * n * self.dt
 
-        def along(t):
+        def blend(t):  # the smoothstep from 0 to 1 and its rate
             x = min(1.0, max(0.0, (t + n * self.dt) / ramp))
-            return q1 * (x * x * (3 - 2 * x)), q1 * (6 * x * (1 - x) / ramp)
+            return x * x * (3 - 2 * x), 6 * x * (1 - x) / ramp
+
+        def along(t):
+            b, rate = blend(t)
+            return q1 * b, q1 * rate
         self._prescribed = along
+        self._settle_blend = blend
         self.time = -n * self.dt
         self.set_joint_state(*along(self.time))
         try:
@@ -299,7 +316,7 @@ class SimulatorBase(abc.ABC):
                 f"from -{total:g} s): {str(e).split(': ', 1)[-1]}", e.cells, e.verts,
                 hint=f"Lengthen [simulation] settle (now {total:g} s) or start nearer 0") from None
         finally:
-            self._prescribed = None
+            self._prescribed = self._settle_blend = None
         self.time, self.steps = 0.0, 0
         self.set_joint_state(*(self.drive_state(0.0) if self.kinematic
                                else (q1, np.zeros_like(q1))))

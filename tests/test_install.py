@@ -34,15 +34,17 @@ def wheel(tmp_path_factory) -> pathlib.Path:
 def _scene_files(name: str) -> set[str]:
     """The package files a shipped scene reads, relative to ``hybrid/data``."""
     scene = load_scene(name)
-    return {f"scenes/{name}.toml"} | {str(p.relative_to(data.root()))
-                                      for p in source(scene.anatomy.source).paths()}
+    read = [*source(scene.anatomy.source).paths(), *map(pathlib.Path, scene.input_files().values())]
+    return {f"scenes/{name}.toml"} | {str(p.resolve().relative_to(data.root().resolve()))
+                                      for p in read}
 
 
 @pytest.mark.slow
 def test_wheel_holds_every_file_a_shipped_scene_reads(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     needed = set().union(*(_scene_files(n) for n in list_scenes()))
-    assert {"scenes/knee_flexion.toml", "myoleg_labels.h5", "myoleg_tissues.json"} <= needed
+    assert {"scenes/knee_flexion.toml", "myoleg_labels.h5", "myoleg_tissues.json",
+            "motions/gait10dof18musc_walk_IK.mot"} <= needed
     needed |= set(data.shipped())  # the MJCF skeleton and NOTICE as well
     missing = sorted(f for f in needed if f"hybrid/data/{f}" not in names)
     assert not missing

@@ -226,3 +226,114 @@ def test_gait_report_writes_lengths_beside_myolegs_and_the_tissues_health(tmp_pa
     h = s["health"]
     assert h["inverted_cells"] == 0 and h["muscle_volume_change"] < 0.01
     assert "| semitendinosus |" in (out / "gait.md").read_text()
+
+
+def pelvis_file(tmp_path, time=np.arange(0.0, 0.2001, 0.01)):
+    """A walk-like motion: the pelvis tilting, moving forward and bouncing,
+    the hip and knee swinging (Gait10dof18musc's columns, gait2392's signs)."""
+    w = 2 * np.pi / 0.4
+    return write_mot(tmp_path / "walk.mot", {
+        "pelvis_tilt": 8.0 + 4.0 * np.sin(w * time), "pelvis_tx": 0.6 + 1.3 * time,
+        "pelvis_ty": 0.95 + 0.02 * np.sin(2 * w * time),
+        "hip_flexion_r": 10.0 * np.sin(w * time), "knee_angle_r": -20.0 - 10.0 * np.sin(w * time),
+        "lumbar_extension": -20.0 + 0 * time}, time=time)
+
+
+def test_the_pelvis_carries_the_leg(tmp_path):
+    """The root follows the file's pelvis: OpenSim's ground (X forward, Y up,
+    Z right) turned into ours (x right, y forward, z up), the tilt about the
+    right axis, the hip's centre offset from the pelvis origin as in
+    gait2392; the bodies' velocities are the derivatives of their poses, and
+    the riding vertices ride."""
+    from hybrid.elastic.geometry import rotation_about
+    from hybrid.skeleton.leg import ROOT_IN_PELVIS
+    path = pelvis_file(tmp_path)
+    sc = load_scene("knee_flexion").with_motion(path, "gait2392")
+    assert sc.moves_root() and [n for n, _ in sc.moving_joints()] == ["hip", "knee"]
+    sim = make_simulator(sc)
+    hip0 = sim.sm.body_origin[0].copy()
+    offset = np.array(ROOT_IN_PELVIS["gait2392"])  # (the hip in the pelvis, our axes)
+    x = np.array([1.0, 0.0, 0.0])
+    w = 2 * np.pi / 0.4
+
+    def expected(t):  # the hip bone's rotation and origin, from the file's own formulas
+        rot = rotation_about(x, np.radians(8.0 + 4.0 * np.sin(w * t)))
+        shift = np.array([0.0, 1.3 * t, 0.02 * np.sin(2 * w * t)])
+        rot0 = rotation_about(x, np.radians(8.0))
+        return rot, hip0 + shift + rot @ offset - rot0 @ offset
+
+    rot, origin, _, _ = sim.body_poses()  # t = 0: turned by the first tilt while settling
+    np.testing.assert_allclose(rot[0], expected(0.0)[0], atol=1e-12)
+    np.testing.assert_allclose(origin[0], hip0, atol=1e-12)
+    prev = None
+    for i in range(150):
+        sim.step()
+        poses = sim.body_poses()
+        if i % 30 == 29:
+            rot_e, origin_e = expected(sim.time)
+            np.testing.assert_allclose(poses[0][0], rot_e, atol=1e-6)  # the spline of 10-ms samples
+            np.testing.assert_allclose(poses[1][0], origin_e, atol=2e-5)
+            assert np.degrees(sim.angles[1]) == pytest.approx(20.0 + 10.0 * np.sin(w * sim.time),
+                                                              abs=1e-3)
+            # every body's velocity: the central difference of its poses
+            _, o1, om1, v1 = poses
+            sim.step()
+            _, o2, _, _ = sim.body_poses()
+            np.testing.assert_allclose((o2 - prev[1]) / (2 * sim.dt), v1, atol=5e-4)  # of ~1.5 m/s
+            poses = sim.body_poses()
+            # the riding vertices sit on their bodies
+            cm, pts = sim.sm.cell, sim.sm.points
+            r, o = poses[0], poses[1]
+            local = pts.local[:pts.nkin]
+            body = pts.body[:pts.nkin]
+            want = o[body] + np.einsum("nij,nj->ni", r[body], local)
+            np.testing.assert_allclose(sim.state.vert_pos[cm.kin_vert], want, atol=1e-4)
+        prev = poses
+    assert sim.body_poses()[1][0][1] > hip0[1] + 0.15  # it walked forward (1.3 m/s x 0.15 s)
+    m = sim.sm.muscles
+    change = m.volumes(sim.state.vert_pos) / m.volumes(sim.sm.cell.vert_rest) - 1
+    assert np.abs(change).max() < 0.01  # every muscle keeps its volume through it
+
+
+def test_a_moving_pelvis_needs_driven_joints_and_the_coupled_solver(tmp_path):
+    path = pelvis_file(tmp_path)
+    with pytest.raises(InvalidValue, match=r"solver = 'pure' keeps the skeleton's root fixed"):
+        load_scene("knee_flexion").with_overrides(solver="pure").with_motion(path, "gait2392")
+    only = write_mot(tmp_path / "p.mot", {"pelvis_tx": 0.5 * T})
+    with pytest.raises(InvalidValue, match=r"moves the pelvis, and \[joints.knee\] is dynamic"):
+        load_scene("knee_flexion").with_motion(only)
+    # no root coordinate in the anatomy (single_muscle): the pelvis is left out
+    assert not load_scene("single_muscle").with_motion(sine_file(tmp_path)).moves_root()
+
+
+@pytest.mark.slow
+def test_the_shipped_walk_scene_walks(tmp_path):
+    """``walk``: the development trial's right leg, its pelvis moving: the
+    results file's root body goes forward with the trial's pelvis, the
+    tissue keeps its volumes, and the video follows it."""
+    from hybrid.results import open_results
+    from hybrid.run import run_scene
+    sc = load_scene("walk")
+    assert sc.simulation.duration == pytest.approx(2.5) and sc.moves_root()
+    s = run_scene(sc.with_overrides(duration=0.4), out=tmp_path / "w.h5", progress=False,
+                  handle_signals=False)
+    assert not s["error"] and s["frames"] == 41
+    run = open_results(tmp_path / "w.h5")
+    from hybrid.elastic.geometry import rotation_about
+    from hybrid.skeleton.leg import ROOT_IN_PELVIS
+    first, last = run.body_poses(0), run.body_poses(run.nframe - 1)
+    moved = last["hip_bone"][0] - first["hip_bone"][0]  # (position, rotation) per body
+    q = sc.recorded_motion().angles  # a treadmill trial: the pelvis bobs, tilts, sways
+    k = 24  # 0.4 s at the file's 60 Hz
+    h = np.array(ROOT_IN_PELVIS["gait2392"])
+    x = np.array([1.0, 0.0, 0.0])
+    turn = rotation_about(x, q["pelvis_tilt"][k]) @ h - rotation_about(x, q["pelvis_tilt"][0]) @ h
+    want = np.array([0.0, q["pelvis_tx"][k] - q["pelvis_tx"][0],
+                     q["pelvis_ty"][k] - q["pelvis_ty"][0]]) + turn
+    np.testing.assert_allclose(moved, want, atol=1e-6)
+    assert np.abs(want).max() > 0.01
+    np.testing.assert_allclose(last["hip_bone"][1], rotation_about(x, q["pelvis_tilt"][k]),
+                               atol=1e-9)
+    volumes = run.muscles["volume"].columns
+    assert len(volumes) == 28
+    assert max(np.abs(v / v[0] - 1).max() for v in volumes.values()) < 0.01

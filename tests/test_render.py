@@ -140,7 +140,7 @@ def test_cli_end_to_end(tmp_path):
                      "--mesh-sequence", "--frames", "0", "1")
     assert res.returncode == 0 and len(list((tmp_path / "seq").glob("*.ply"))) == 2
     from hybrid.scene import list_scenes
-    assert hybrid_cli("scenes").stdout.count("\n") == len(list_scenes()) == 10
+    assert hybrid_cli("scenes").stdout.count("\n") == len(list_scenes()) == 11
 
 
 def fake_results(path, version):

@@ -60,6 +60,13 @@ class AnatomySource(abc.ABC):
     landmarks: dict
     #: joint name -> world axis, or None for the skeleton's own
     axes: dict | None = None
+    #: the root's coordinates in a motion file: name -> ``(kind, axis)``, in
+    #: the order they apply (:class:`hybrid.motion.RootMotion`); empty: the
+    #: root stays where it is
+    root_coordinates: dict = {}
+    #: motion convention -> the root body's origin in the moving frame the
+    #: root coordinates place (m)
+    root_offset: dict = {}
 
     def paths(self) -> tuple:
         """The shipped files it reads (label volume, tissue table), or ``()``
@@ -101,13 +108,16 @@ class LegSource(AnatomySource):
     """A lower limb: hip, knee and ankle hinges; thigh, shank and foot."""
 
     def __init__(self, stem: str, landmarks: dict, axes: dict | None = None):
-        from ..skeleton.leg import JOINT_COORDINATES, JOINT_RANGES_DEG, MAIN_JOINT
+        from ..skeleton.leg import (JOINT_COORDINATES, JOINT_RANGES_DEG, MAIN_JOINT,
+                                    ROOT_COORDINATES, ROOT_IN_PELVIS)
         self.stem = stem
         self.landmarks = landmarks
         self.axes = axes
         self.joints = dict(JOINT_RANGES_DEG)
         self.main_joint = MAIN_JOINT
         self.coordinates = dict(JOINT_COORDINATES)
+        self.root_coordinates = dict(ROOT_COORDINATES)
+        self.root_offset = dict(ROOT_IN_PELVIS)
 
     def paths(self):
         """The shipped label volume and tissue table (:mod:`hybrid.data`)."""

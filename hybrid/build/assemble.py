@@ -8,7 +8,7 @@ import numpy as np
 
 from ..elastic import max_frequency
 from ..elastic.forces import SlotForces
-from ..motion import MotionDrive
+from ..motion import MotionDrive, RootMotion
 from ..scene import Scene
 from . import contacts, joints, layer, muscles, points, tissue
 from .excitations import active_muscles
@@ -61,6 +61,8 @@ def assemble(scene: Scene) -> SceneModel:
     drives = ({name: MotionDrive(motion.time, q) for name, q in scene.motion_angles().items()}
               if motion is not None else None)
     hinges = joints.hinges(body_defs, dict(moving), drives)
+    root = (RootMotion(motion, src.root_coordinates, src.root_offset[motion.convention],
+                       body_origin[0]) if scene.moves_root() else None)
 
     # muscles
     pins = muscles.pins(pin_faces, tm, cm, vert_index, cell_index, chosen, body_of_bone, bidx,
@@ -111,7 +113,7 @@ def assemble(scene: Scene) -> SceneModel:
                                   body_origin, integrator.backend),
         vert_joint=vert_joint, tissue_contact=skin, bone_contact=bone, field_body=field_body,
         wrapping=wrapping, wrap=wrap, integrator=integrator,
-        fat_slot_forces=SlotForces(cm, fat_slots, integrator.backend), info=info)
+        fat_slot_forces=SlotForces(cm, fat_slots, integrator.backend), info=info, root=root)
     if sim.check_dt:
         layer.check_time_step(sm)
     return sm

@@ -57,6 +57,8 @@ class SceneModel:
         fat_slot_forces: the fat's cell forces on the joints' bodies (the
             frames' fat torque).
         info: build figures for the record (moduli, masses, step limits).
+        root: the root body's prescribed motion (:class:`hybrid.motion.RootMotion`:
+            a recorded motion's pelvis), or None: the root is fixed.
     """
 
     scene: Scene
@@ -84,6 +86,7 @@ class SceneModel:
     integrator: object
     fat_slot_forces: object
     info: dict
+    root: object = None
 
     @property
     def first_joint(self) -> Hinge:

@@ -8,9 +8,13 @@ install, a non-editable one and a wheel (``importlib.resources``):
 * ``leg.xml``: the MJCF skeleton at MyoLeg's joint centres and axes
   (``python -m mujoco.viewer --mjcf=$(hybrid files leg.xml)``);
 * ``scenes/*.toml``: the shipped scenes (:mod:`hybrid.scene`);
+* ``motions/``: the ``walk`` scene's recorded trial (OpenSim's
+  Gait10dof18musc example, CC BY 3.0): its inverse kinematics and its right
+  leg's Computed Muscle Control excitations;
 * ``muscle_names.json``: the muscle names of OpenSim's gait2392 and
   Gait10dof18musc families, mapped to ours (:mod:`hybrid.build.excitations`);
-* ``NOTICE``: where the MyoLeg-derived files come from, and their licence.
+* ``NOTICE``: where the MyoLeg-derived files and the gait data come from,
+  and their licences.
 
 A file that is missing (a damaged install) is a :class:`MissingPackageFile`
 naming it and the reinstall command; nothing is generated in its place
@@ -35,7 +39,11 @@ FILES = {
     "myoleg_tissues.json": "the MyoLeg-based phantom's tissue table",
     "leg.xml": "the MJCF skeleton (MuJoCo)",
     "muscle_names.json": "OpenSim model families' muscle names, mapped to ours",
-    "NOTICE": "the MyoLeg-derived files' origin and licence",
+    "motions/gait10dof18musc_walk_IK.mot": "the walk scene's kinematics (OpenSim's "
+                                           "Gait10dof18musc trial, CC BY 3.0)",
+    "motions/gait10dof18musc_walk_controls_r.sto": "the walk scene's excitations (that "
+                                                   "trial's CMC controls, right leg)",
+    "NOTICE": "the MyoLeg-derived files' and the gait data's origin and licences",
 }
 
 REINSTALL = ("python -m pip install --force-reinstall --no-deps WHEEL_OR_CHECKOUT (the "

@@ -36,6 +36,12 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
+def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
+    """``(3, 3)`` rotation by ``angle`` (rad) about unit ``axis``."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
 def sum_rows(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
     """``(n, k)``: the rows of ``values (m, k)`` summed by ``index (m,)`` (one
     ``bincount`` over the flattened rows: the same sums, in the same order,

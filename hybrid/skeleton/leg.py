@@ -43,6 +43,24 @@ JOINT_COORDINATES = {"hip": "hip_flexion_r", "knee": "knee_angle_r", "ankle": "a
 #: flexion positive; ``gait2392``: gait2392, gait2354, Gait10dof18musc and
 #: Hamner 2010's, knee flexion negative)
 MOTION_CONVENTIONS = {"rajagopal": {}, "gait2392": {"knee_angle_r": -1.0, "knee_angle_l": -1.0}}
+#: the pelvis's coordinates in a gait lab's motion (the ground-to-pelvis joint
+#: of OpenSim's models), in the order those models apply them: kind and axis
+#: in this frame (x right, y forward, z up: OpenSim's ground X forward, Y up,
+#: Z right turned into it; the rotations body-fixed, tilt then list then
+#: rotation; the translations the pelvis origin's in the ground); the leg's
+#: root, the hip bone, follows them (:class:`hybrid.motion.RootMotion`)
+ROOT_COORDINATES = {"pelvis_tilt": ("rotation", (1.0, 0.0, 0.0)),
+                    "pelvis_list": ("rotation", (0.0, 1.0, 0.0)),
+                    "pelvis_rotation": ("rotation", (0.0, 0.0, 1.0)),
+                    "pelvis_tx": ("translation", (0.0, 1.0, 0.0)),
+                    "pelvis_ty": ("translation", (0.0, 0.0, 1.0)),
+                    "pelvis_tz": ("translation", (1.0, 0.0, 0.0))}
+#: the right hip's centre (the root body's origin) in the pelvis frame, m, in
+#: this frame's axes, by the motion's model family: Rajagopal 2016's (MyoLeg's
+#: ``femur_r`` in its ``pelvis``: OpenSim (-0.0563, -0.0785, 0.0773)) and
+#: gait2392's (Gait10dof18musc's too: (-0.0707, -0.0661, 0.0835))
+ROOT_IN_PELVIS = {"rajagopal": (0.0773, -0.0563, -0.0785),
+                  "gait2392": (0.0835, -0.0707, -0.0661)}
 #: the angles each joint's moment arms are reported at, deg (knee flexion, hip
 #: flexion, ankle dorsiflexion positive; ``hybrid report moment-arms``)
 REPORT_ANGLES_DEG = {"knee": tuple(range(0, 121, 15)), "hip": tuple(range(-15, 91, 15)),

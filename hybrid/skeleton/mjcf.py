@@ -69,8 +69,8 @@ class BodyDef:
 
 
 def build_spec(bodies: list[BodyDef], bone_meshes: dict, mesh_dir: str | None = None,
-               model_name: str = "leg", gravity=(0.0, 0.0, -9.81), timestep: float = 1e-3
-               ) -> mujoco.MjSpec:
+               model_name: str = "leg", gravity=(0.0, 0.0, -9.81), timestep: float = 1e-3,
+               moving_root: bool = False) -> mujoco.MjSpec:
     """An ``MjSpec`` of the skeleton.
 
     Args:
@@ -78,6 +78,9 @@ def build_spec(bodies: list[BodyDef], bone_meshes: dict, mesh_dir: str | None = 
         bone_meshes: bone name -> ``hybrid.anatomy.mesh.Mesh`` (world coordinates, m).
         mesh_dir: if given, meshes are referenced as ``<mesh_dir>/<bone>.stl``
             files (for a model file on disk); otherwise vertex data is inlined.
+        moving_root: the bodies on the world are mocap bodies (placed by
+            ``data.mocap_pos``/``mocap_quat``: a recorded pelvis, kinematic)
+            rather than fixed.
     """
     spec = mujoco.MjSpec()
     spec.modelname = model_name
@@ -102,7 +105,8 @@ def build_spec(bodies: list[BodyDef], bone_meshes: dict, mesh_dir: str | None = 
         if b.parent not in made:
             raise ValueError(f"body {b.name!r}: parent {b.parent!r} must come before it")
         origin = np.asarray(b.origin, float)
-        body = made[b.parent].add_body(name=b.name, pos=origin - origins[b.parent])
+        body = made[b.parent].add_body(name=b.name, pos=origin - origins[b.parent],
+                                       mocap=moving_root and b.parent is None)
         if b.inertia is not None:
             body.mass = b.inertia.mass
             body.ipos = b.inertia.com - origin
