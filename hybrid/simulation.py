@@ -257,6 +257,20 @@ class SimulatorBase(abc.ABC):
         return np.array([np.interp(t, c[:, 0], c[:, 1]) if len(c) else 0.0
                          for c in self._external])
 
+    def _start_moving(self) -> None:
+        """At t = 0 a recorded motion's bones may already move (its first
+        velocities: a walk does not start from rest): the free vertices get
+        their segments' rigid motion too, so the tissue starts moving with
+        its bones instead of being jerked by them (a leg carried rigidly
+        stays undeformed)."""
+        if not self.sm.scene.motion.file:
+            return
+        self.set_joint_state(*self.drive_state(0.0))
+        _, origin, omega, vel = self.body_poses()
+        free = self.sm.cell.free_vert
+        self.state.vert_vel[free] += rigid_velocities(
+            self.state.vert_pos[free], self.sm.vert_frame_body[free], vel, omega, origin)
+
     def root_state(self, t: float):
         """``(rot, origin, omega, vel)`` of the root body at ``t`` where a
         recorded motion moves it (:class:`hybrid.motion.RootMotion`; while
@@ -290,8 +304,12 @@ class SimulatorBase(abc.ABC):
         q1 = self.initial_angles()
         total = self.sm.scene.simulation.settle
         turned = self.root is not None and self.root.turned_at_start
-        if total <= 0 or not (np.any(q1) or turned):
-            return
+        if total > 0 and (np.any(q1) or turned):
+            self._settle(q1, total)
+        self._start_moving()
+
+    def _settle(self, q1: np.ndarray, total: float) -> None:
+        """:meth:`settle`'s ramp to ``q1`` over ``total`` s."""
         n = int(round(total / self.dt))
         ramp = 0.7 * n * self.dt
 

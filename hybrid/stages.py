@@ -73,15 +73,22 @@ class FibreForce(Stage):
 
     def begin(self, step):
         self.tendon = step.x[self.sim._tendon_at], step.xv[self.sim._tendon_at]
+        # where the root moves, the paths' rates are measured in its frame
+        _, origin, omega, vel = step.poses
+        self.root = None if self.sim.root is None else (origin[0], omega[0], vel[0])
 
     def before(self, step, s):
         sim = self.sim
         tp, tv = self.tendon
+        frame = None
+        if self.root is not None:
+            origin, omega, vel = self.root
+            frame = (origin + (s * step.h) * vel, omega, vel)
         # at the substep's start (activation: the step's, advanced once per
         # step as it is recorded); its stiff parts implicit at the substep's
         # end, before the volume projection
         sim.control.vert_force = sim.sm.muscles.fibre_forces(sim.state, sim.time,
-                                                             (tp + (s * step.h) * tv, tv))
+                                                             (tp + (s * step.h) * tv, tv), frame)
         sim.control.after_step = sim._fibre_implicit
 
     def after(self, step, s):

@@ -337,3 +337,26 @@ def test_the_shipped_walk_scene_walks(tmp_path):
     volumes = run.muscles["volume"].columns
     assert len(volumes) == 28
     assert max(np.abs(v / v[0] - 1).max() for v in volumes.values()) < 0.01
+
+
+def test_a_leg_carried_at_constant_velocity_is_not_deformed_by_it(tmp_path):
+    """Galilean invariance of the moving root: the pelvis going forward at
+    1.3 m/s from the first sample on (the tissue starts moving with its
+    bones) while hip and knee flex leaves the tissue as it is when the
+    pelvis stays: every vertex where the standing run has it, shifted by the
+    pelvis' travel (the fibres' implicit step, the tendons, the wrapping
+    cylinder and the contacts all see only relative motion)."""
+    time = np.arange(0.0, 0.1001, 0.01)
+    still = {"hip_flexion_r": 200 * time**2, "knee_angle_r": 600 * time**2}  # deg
+    moving = dict(still, pelvis_tx=0.6 + 1.3 * time)
+    runs = []
+    for name, cols in (("still", still), ("moving", moving)):
+        sc = load_scene("knee_flexion").with_motion(write_mot(tmp_path / f"{name}.mot", cols,
+                                                              time=time))
+        sim = make_simulator(sc)
+        for _ in range(100):
+            sim.step()
+        runs.append(sim.state.vert_pos.copy())
+    travel = np.array([0.0, 1.3 * 0.1, 0.0])
+    assert np.abs(runs[1] - travel - runs[0]).max() < 1e-9
+    assert np.abs(runs[0] - make_simulator(load_scene("knee_flexion")).state.vert_pos).max() > 1e-4

@@ -90,7 +90,7 @@ def assemble(scene: Scene) -> SceneModel:
     cap, stiff = layer.contact_cap(cm, sim)
     wrapping, wrap = contacts.wrap_cylinder(cm, body_defs, body_names, body_origin, hinges,
                                             scene.body, scene.joint_or_main(scene.body.wrap_joint),
-                                            cap, sim.backend)
+                                            cap, sim.backend, root is not None)
     integrator = layer.integrator(cm, scene, pins, volume, wrapping, stiff)
 
     vert_joint = points.joint_vertices(vert_body, hinges)

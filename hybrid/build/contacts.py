@@ -87,7 +87,8 @@ def bone_contact(cm, cell_kind: np.ndarray, materials, h: float, backend: str,
 class WrapPlacement:
     """Where the wrapping cylinder sits: ``body`` (the wrap joint's parent),
     ``point`` and ``axis`` in that body's frame (m), and whether the body
-    moves in the scene (then the cylinder is placed with it every step)."""
+    moves in the scene (a joint above it turns or the root moves: then the
+    cylinder is placed with it every step)."""
 
     body: int
     point: np.ndarray
@@ -96,18 +97,20 @@ class WrapPlacement:
 
 
 def wrap_cylinder(cm, body_defs: list, body_names: list, body_origin: np.ndarray,
-                  hinges: list, body, joint: str, contact_cap: np.ndarray, backend: str):
+                  hinges: list, body, joint: str, contact_cap: np.ndarray, backend: str,
+                  root_moves: bool = False):
     """``(contact, placement)``: the free vertices kept out of the cylinder
     of ``body`` (the scene's ``[body]``) on the axis of ``joint`` (its
     ``wrap_joint``; its stiffness capped per vertex at ``contact_cap``,
     rad/s), fixed on that joint's parent; or ``(None, None)`` (no such
-    joint, or ``wrap_radius = 0``)."""
+    joint, or ``wrap_radius = 0``); ``root_moves``: the skeleton's root
+    follows a recorded motion (every body moves)."""
     at = joint_axis(body_defs, body_names, joint)
     if body.wrap_radius <= 0 or at is None:
         return None, None
     wrap_body, point, axis = at
     place = WrapPlacement(wrap_body, point - body_origin[wrap_body], axis,
-                          any(h.distal[wrap_body] for h in hinges))
+                          root_moves or any(h.distal[wrap_body] for h in hinges))
     contact = wrapping(WrapCylinder(point, axis, body.wrap_radius, body.wrap_half_length,
                                     body.wrap_frequency),
                        cm.vert_rest, ~cm.vert_kinematic, cm.vert_mass, contact_cap, backend)

@@ -89,15 +89,17 @@ class FibreLayout(NamedTuple):
 
 
 class FibreLoads(NamedTuple):
-    """A step's fibre forces per muscle: the path's rate at the step's start
-    ``rate_ref`` m/s, its ``tension`` N and its slopes ``damping`` N s/m and
-    ``stiffness`` N/m; the path's directions ``g`` per node, ``u`` and regularised
-    lengths ``soft`` per solved segment."""
+    """A step's fibre forces per muscle: the path's rate the damping is
+    relative to ``rate_ref`` m/s, the part of the rate its nodes do not make
+    ``rate_ext`` m/s, its ``tension`` N and its slopes ``damping`` N s/m and
+    ``stiffness`` N/m; the path's directions ``g`` per node, ``u`` and
+    regularised lengths ``soft`` per solved segment."""
 
     g: np.ndarray
     u: np.ndarray
     soft: np.ndarray
     rate_ref: np.ndarray
+    rate_ext: np.ndarray
     tension: np.ndarray
     damping: np.ndarray
     stiffness: np.ndarray
@@ -131,7 +133,7 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
     the velocity share of each, 0 on kinematic vertices)."""
     (order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr, ring_vert, ring_w,
      move_w) = layout
-    g, u, soft, rate_ref, tension, damping, stiffness = loads
+    g, u, soft, rate_ref, rate_ext, tension, damping, stiffness = loads
     for j in range(order.shape[0]):
         m = order[j]
         n0, n1 = node_adr[j], node_adr[j + 1]
@@ -163,6 +165,7 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
         gv = np.empty(nd)
         vp = np.zeros(nd)
         g_v0 = rate_ref[m]
+        ext = rate_ext[m]
         for i in range(k):
             nn = nodes[n0 + i]
             for p in range(3):
@@ -177,7 +180,7 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
         a_mat = np.empty((nd, nd))
         rhs = np.empty(nd)
         for p in range(nd):
-            acc = h * c * g_v0 * gv[p] + h * h * ka_v[p]
+            acc = (h * c * g_v0 - rank1 * ext) * gv[p] + h * h * ka_v[p]
             for q in range(nd):
                 e = h * h * kg[p, q] + rank1 * gv[p] * gv[q]
                 a_mat[p, q] = e
@@ -198,7 +201,7 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
         if not (np.isfinite(a_mat).all() and np.isfinite(rhs).all()):
             continue  # blown up: the step's divergence check names it
         d = np.linalg.solve(a_mat, rhs)
-        g_v1 = 0.0
+        g_v1 = ext
         for p in range(nd):
             g_v1 += gv[p] * (vp[p] + d[p])
         dt = h * kl * g_v1 + c * (g_v1 - g_v0)
@@ -507,7 +510,7 @@ class FibrePaths:
         return self._spread @ node_force
 
     def implicit_step(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                      rate_ref=None, theta: float = THETA, anchor=None):
+                      rate_ref=None, theta: float = THETA, anchor=None, rate_ext=None):
         """The fibre force's stiff parts implicitly (the theta rule: 1/2 the
         trapezoid, 1 backward Euler), after a step that applied ``-T g``
         explicitly; in place on ``vert_pos``/``vert_vel``.
@@ -518,12 +521,13 @@ class FibrePaths:
         of 10 g ring at ~5,000 rad/s under 1 kN), the force-velocity damping
         ``c g g^T`` (N s/m, ``damping``) and the force-length stiffness ``k g
         g^T`` (N/m, ``stiffness``, >= 0):
-        ``(M + theta (h c g g^T + h^2 (K + k g g^T))) v1 = M v' + theta h c g r0``
+        ``(M + theta (h c g g^T + h^2 (K + k g g^T))) v1 = M v' + theta h c g r0
+        - theta (h c + h^2 k) g e`` (``e = rate_ext``, below)
         (what follows writes ``K``, ``c``, ``k`` for theta times them), ``v'`` the
         nodes' velocities after the explicit step, ``r0 = rate_ref`` the length
         rate the damping is relative to (``(nmuscle,)``; default the rate at
-        the step's start; the simulators pass the last step's ``g . v1``, see
-        :meth:`hybrid.muscles.MuscleSet.fibre_implicit`), bone-riding nodes
+        the step's start; the simulators pass the rate ``g . v1 + e`` the last
+        step left, see :meth:`hybrid.muscles.MuscleSet.fibre_implicit`), bone-riding nodes
         held. One small dense solve per muscle, in turn (a loop over the few
         active muscles, not over cells); the muscles' polygons share no vertex
         (:func:`_own_vertices`), so the solves are independent but for the
@@ -534,8 +538,15 @@ class FibrePaths:
         - u u^T) / length``, times the muscle's tension) that moves at ``v``:
         that stiffness on the node's velocity relative to ``v`` joins ``K``
         (a junction on a short tendon under 1 kN rings at ~1,500 rad/s).
+        ``rate_ext``: ``(nmuscle,)`` m/s, ``e``, a rate added to the nodes'
+        ``g . v`` (zero by default), held over the step: the rates above are
+        ``g . v + e``. The simulators pass the rate the skeleton's root's
+        rigid motion would take from the nodes (``-g . w(x)``, where the root
+        moves), so that the rates are measured in the root's frame: a leg
+        carried rigidly keeps its tension and shape (without it, a leg carried
+        at 1.3 m/s was strained by ~5e-5 m a step).
         Returns ``(extra node forces (nnode, 3) N,
-        extra tension (nmuscle,) N, the rates g . v1 (nmuscle,) m/s)``: what the
+        extra tension (nmuscle,) N, the rates g . v1 + e (nmuscle,) m/s)``: what the
         implicit terms add to ``-T g``, and the reference for the next step."""
         if not 0.5 <= theta <= 1.0:
             raise ValueError(f"theta = {theta} is not in [0.5, 1] (0.5: the trapezoid, "
@@ -545,9 +556,11 @@ class FibrePaths:
         extra_t = np.zeros(self.nmuscle)
         extra_f = np.zeros_like(path["g"])
         rate1 = np.zeros(self.nmuscle)
+        rate_ext = (np.zeros(self.nmuscle) if rate_ext is None
+                    else np.ascontiguousarray(rate_ext, float))
         if rate_ref is None:
-            rate_ref = np.bincount(self.node_muscle, np.einsum("ij,ij->i", path["g"], path["vel"]),
-                                   self.nmuscle)
+            rate_ref = rate_ext + np.bincount(
+                self.node_muscle, np.einsum("ij,ij->i", path["g"], path["vel"]), self.nmuscle)
         if anchor is None:  # no node anchored: zeros, made once
             nnode = len(path["g"])
             if self._no_anchor is None or len(self._no_anchor[0]) != nnode:
@@ -561,18 +574,19 @@ class FibrePaths:
             kk = self._kernel
             loads = tuple(FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),
                                np.ascontiguousarray(path["length"][kk["segs"]]),
-                               np.asarray(rate_ref, float), np.asarray(tension, float),
+                               np.asarray(rate_ref, float), rate_ext, np.asarray(tension, float),
                                np.asarray(damping, float), np.asarray(stiffness, float)))
             implicit_kernel(kk["layout"], loads, float(h), vert_pos, vert_vel, extra_f, extra_t,
                             rate1, anchor_k, anchor_vel)
             return extra_f, extra_t, rate1
         with np.errstate(over="ignore", invalid="ignore"):  # a blow-up is skipped below
             self._implicit_numpy(path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                                 rate_ref, extra_f, extra_t, rate1, anchor_k, anchor_vel)
+                                 rate_ref, rate_ext, extra_f, extra_t, rate1, anchor_k,
+                                 anchor_vel)
         return extra_f, extra_t, rate1
 
     def _implicit_numpy(self, path, tension, damping, stiffness, h, vert_pos, vert_vel,
-                        rate_ref, extra_f, extra_t, rate1, anchor_k, anchor_vel):
+                        rate_ref, rate_ext, extra_f, extra_t, rate1, anchor_k, anchor_vel):
         """:meth:`implicit_step`'s numpy reference, into ``extra_f``, ``extra_t``, ``rate1``."""
         for m, ix in zip(self.solved, self._muscle):
             nodes, segs = ix["nodes"], ix["segs"]
@@ -597,7 +611,8 @@ class FibrePaths:
             vp = (ix["ring"] @ vert_vel).ravel()
             g_v0 = rate_ref[m]
             # the correction d = v1 - v': (M + stiff) d = -stiff v' + h c g (g . v0)
-            rhs = h * c * g_v0 * g - stiff @ vp + (h * h) * ka_v
+            ext = rate_ext[m]
+            rhs = (h * c * g_v0 - (h * h * kl + h * c) * ext) * g - stiff @ vp + (h * h) * ka_v
             held = ix["held"]
             a = np.where(held[:, None] | held[None, :], 0.0, stiff)
             a[np.diag_indices(3 * k)] += ix["mass"]
@@ -606,7 +621,7 @@ class FibrePaths:
                 continue  # blown up: the step's divergence check names it
             d = np.linalg.solve(a, rhs)
             v1 = vp + d
-            g_v1 = g @ v1
+            g_v1 = g @ v1 + ext
             dt = h * kl * g_v1 + c * (g_v1 - g_v0)
             extra_t[m] = dt
             rate1[m] = g_v1

@@ -231,7 +231,7 @@ class MuscleSet:
         org = on & ~on_ins
         self._ring_origin_share = np.bincount(ring.row[org], ring.data[org], ring.shape[0])
         self._step = None  # the fibre step's start
-        self._rate_ref = None  # the length rates the last fibre step left
+        self._vel_ref = None  # the path nodes' velocities the last fibre step left
         #: per muscle, at the last fibre step: tension (N), normalised fibre
         #: length and velocity; and the fibre force on each path node (N)
         self.last_tension = np.zeros(self.nmuscle)
@@ -250,6 +250,7 @@ class MuscleSet:
         self._tendons_pull = (self.tendons is not None and hill is not None
                               and bool((hill.f0[self.tendons.muscle] > 0).any()))
         self._anchor = None  # the tendons' lateral anchors of the step (fibre_forces)
+        self._rate_ext = None  # the paths' rates the bones' points make (fibre_forces)
         #: the tendons whose end node is free and whose muscle the implicit step solves
         self._anchored = np.zeros(0, np.int64) if self.tendons is None else np.flatnonzero(
             (self.fibres.node_mass[self.tendons.end_node] > 0)
@@ -337,12 +338,19 @@ class MuscleSet:
         return u, a
 
     # -- the Hill-type fibre force (``hill`` model) ---------------------------
-    def fibre_forces(self, state: State, t: float, tendon_points=None) -> np.ndarray:
+    def fibre_forces(self, state: State, t: float, tendon_points=None,
+                     frame=None) -> np.ndarray:
         """``(nvert, 3)`` the fibre forces for a step from ``state`` at time ``t``
         (tension at the start length and rate; ``tendon_points``: the tendons'
         points' positions and velocities then, ``(npoint, 3)`` each); call
         :meth:`fibre_implicit` after the step. The forces on the tendons' points
-        are left in :attr:`last_tendon_loads`."""
+        are left in :attr:`last_tendon_loads`. ``frame``: ``(origin (3,),
+        omega (3,), vel (3,))``, the rigid motion of the frame the implicit
+        step measures the paths' node velocities in (the skeleton's root where
+        it moves; None: the world): the nodes' rates less that motion's, which
+        makes a rigidly carried leg's no rate (:meth:`FibrePaths.implicit_step`'s
+        ``rate_ext``); the tendons' points' own share waits for the next
+        step's tension, as in a fixed frame."""
         _, a = self.levels(t)
         length, rate, path = self.fibres.geometry(state.vert_pos, state.vert_vel)
         td = self.tendons if self._tendons_pull else None
@@ -361,6 +369,12 @@ class MuscleSet:
         tension, damping, stiffness, self.last_norm_length, self.last_norm_velocity = \
             self.hill.evaluate(a, length, rate, self.fibres.backend)
         self._step = (path, tension, damping, stiffness)
+        self._rate_ext = None
+        if frame is not None:  # -g . w(x): the nodes' rates in the moving frame
+            origin, omega, vel = frame
+            w = vel + np.cross(omega, path["pos"] - origin)
+            self._rate_ext = -np.bincount(self.fibres.node_muscle,
+                                          np.einsum("ij,ij->i", path["g"], w), self.nmuscle)
         self._node_force = self.fibres.node_forces(tension, path)
         if td is not None:
             self.last_tendon_points = pts
@@ -392,18 +406,18 @@ class MuscleSet:
         (the trapezoid, :meth:`FibrePaths.implicit_step`, in place on ``state``). Returns
         ``(nvert, 3)`` their forces (those on kinematic vertices load the bones).
 
-        The force-velocity damping is relative to the length rate this step
-        left the last time (before the volume projection), not to the rate at
-        the step's start (after it): a muscle held isometric against its own
+        The force-velocity damping is relative to the path nodes' velocities
+        this step left the last time (before the volume projection), not to
+        those at the step's start (after it): a muscle held isometric against its own
         volume is shortened a little by every step and lengthened back by the
         projection, and measured against the start rate that pair looked like
         a shortening that cut the force by up to 90 % (the biceps femoris'
         short head at 0 deg). The force itself uses ``f_V`` at the start rate."""
         path, tension, damping, stiffness = self._step
         anchor = self._anchor if self._tendons_pull else None
-        extra, dt, self._rate_ref = self.fibres.implicit_step(
-            path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._rate_ref,
-            anchor=None if anchor is None else anchor[:2])
+        extra, dt, self._vel_ref = self.fibres.implicit_step(
+            path, tension, damping, stiffness, h, state.vert_pos, state.vert_vel, self._vel_ref,
+            anchor=None if anchor is None else anchor[:2], rate_ext=self._rate_ext)
         self.last_tension = tension + dt
         self._node_force = self._node_force + extra
         if self._tendons_pull:  # the extra tension on the tendons
