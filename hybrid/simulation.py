@@ -300,7 +300,9 @@ class SimulatorBase(abc.ABC):
         start at t = 0). Without
         it a scene starting flexed would begin with its tissue torn from its
         bones. Nothing of it is recorded; ``time`` and ``steps`` start at 0
-        after it, the joints at rest at their initial angles."""
+        after it, the joints at rest at their initial angles, or, where a
+        recorded motion drives them, moving at its first velocities with the
+        tissue carried along (:meth:`_start_moving`)."""
         q1 = self.initial_angles()
         total = self.sm.scene.simulation.settle
         turned = self.root is not None and self.root.turned_at_start
