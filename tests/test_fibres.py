@@ -350,7 +350,7 @@ def test_rest_fibre_length_from_the_table(tmp_path):
     from hybrid.build import assemble
     sm = assemble(load_scene("knee_flexion_drawn"))  # on the drawn phantom's table
     m = sm.muscles
-    assert (m.hill.norm_rest == 1.0).all()
+    assert (m.hill.norm_rest[m.active] == 1.0).all()  # the phantom's hamstrings: none given
     tm = dataclasses.replace(sm.tissue, table=table)
     h = hill_parameters(tm, m.names, [m.names[i] for i in m.active], sm.cell, sm.cell_index,
                         m.hill.l_rest)
@@ -410,3 +410,23 @@ def test_compiled_path_fibre_force_and_slot_forces_agree_with_numpy():
             sf._kernels = kernels
         assert kernels is not None and len(ref_f) > 100
         np.testing.assert_allclose(got_f, ref_f, rtol=1e-12, atol=1e-12 * np.abs(ref_f).max())
+
+
+def test_every_muscle_starts_at_its_tables_normalised_fibre_length():
+    """At rest (before a step) the recorded normalised fibre length of every
+    muscle, passive ones included, is the tissue table's rest value (MyoLeg's
+    at its standing pose), and its optimal fibre length the table's: the
+    passive muscles' lengths are reported on the model's scale too."""
+    from hybrid.anatomy import source_table
+    from hybrid.solvers import make_simulator
+    from hybrid.scene import load_scene
+    sim = make_simulator(load_scene("knee_flexion"))
+    m, table = sim.sm.muscles, source_table("myoleg")
+    norm = sim.frame(with_positions=False)["muscle"]["fibre_length_norm"]
+    passive = 0
+    for i, name in enumerate(m.names):
+        t = table.get(name)
+        passive += m.hill.f0[i] == 0
+        assert norm[i] == pytest.approx(t.rest_fibre_length_norm or 1.0, abs=1e-12), name
+        assert m.hill.l_opt[i] == pytest.approx(t.optimal_fibre_length or m.rest_length[i]), name
+    assert passive > 0  # the scene has passive muscles: the check covers them

@@ -98,7 +98,11 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     # OpenSim's fibre length state, m: the Hill model's normalised length x optimal length
     fl = data[:, labels.index("/forceset/semimem_r/fiber_length")]
     l_opt = run.optimal_fibre_length["semimembranosus"]
-    assert 0.05 < l_opt < 0.2 and fl[0] == pytest.approx(l_opt, rel=1e-3) and fl[-1] < l_opt
+    # at rest in the first frame: the normalised length the tissue table gives it
+    from hybrid.anatomy import source_table
+    at_rest = source_table("myoleg").get("semimembranosus").rest_fibre_length_norm
+    assert 0.05 < l_opt < 0.2 and fl[0] == pytest.approx(l_opt * at_rest, rel=1e-3)
+    assert fl[-1] < l_opt
     assert np.allclose(fl, l_opt * run.muscles["fibre_length_norm"]["semimembranosus"],
                        atol=1e-8)
     q = data[:, labels.index("/jointset/walker_knee_r/knee_angle_r/value")]
@@ -108,7 +112,7 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     labels, data, _, _ = _load_with_opensim_or_parser(
         tmp_path / "knee_MuscleAnalysis_NormalizedFiberLength.sto")
     nfl = data[:, labels.index("semimem_r")]
-    assert nfl[0] == pytest.approx(1.0, abs=1e-3) and nfl[-1] < 1.0
+    assert nfl[0] == pytest.approx(at_rest, abs=1e-3) and nfl[-1] < 1.0
     assert np.allclose(nfl, run.muscles["fibre_length_norm"]["semimembranosus"], atol=1e-6)
     labels, data, _, _ = _load_with_opensim_or_parser(
         tmp_path / "knee_MuscleAnalysis_MomentArm_knee_angle_r.sto")  # the excursion arm

@@ -218,11 +218,13 @@ def test_gait_report_writes_lengths_beside_myolegs_and_the_tissues_health(tmp_pa
     out = tmp_path / "gait"
     assert {p.name for p in out.iterdir()} >= {"gait.csv", "health.csv", "gait.md", "gait.png"}
     header = (out / "gait.csv").read_text().splitlines()[0]
-    assert header == "time,muscle,hybrid_mtu_m,myoleg_mtu_m,hybrid_fibre_norm,activation"
+    assert header == ("time,muscle,hybrid_mtu_m,myoleg_mtu_m,hybrid_fibre_norm,myoleg_fibre_norm,"
+                      "activation")
     assert s["frames"] == 21
     for m in ("semitendinosus", "biceps_femoris_long"):
         r = s["muscles"][m]
         assert r["rms_cm"] < 1.0 and r["correlation"] > 0.95, (m, r)
+        assert r["fibre_norm_max_diff"] < 0.1, (m, r)  # measured 0.058 each
     h = s["health"]
     assert h["inverted_cells"] == 0 and h["muscle_volume_change"] < 0.01
     assert "| semitendinosus |" in (out / "gait.md").read_text()

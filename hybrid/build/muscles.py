@@ -15,26 +15,28 @@ SPECIFIC_TENSION = 61e4  # Pa (61 N/cm^2, Arnold 2010): F0 = PCSA x this where n
 
 
 def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length):
-    """:class:`~hybrid.muscles.fibres.HillParameters` of the scene's muscles: the
-    active ones get F0 (the table's, else its PCSA, else its mean cross-section,
-    times :data:`SPECIFIC_TENSION`), the optimal fibre length (the table's,
-    else the belly's rest length) and the normalised length at rest (the
-    table's, else 1); the passive ones none (F0 = 0)."""
+    """:class:`~hybrid.muscles.fibres.HillParameters` of the scene's muscles:
+    every one its optimal fibre length (the table's, else the belly's rest
+    length) and its normalised length at rest (the table's, else 1), so that
+    the normalised fibre lengths recorded for passive muscles are the
+    model's too; the active ones F0 (the table's, else its PCSA, else its
+    mean cross-section, times :data:`SPECIFIC_TENSION`), the passive ones
+    none (F0 = 0: no force, whatever their length)."""
     n = len(chosen)
     f0, l_opt = np.zeros(n), np.array(rest_length, float)
     norm_rest = np.ones(n)
     cells = np.arange(cm.ncell)
     for i, name in enumerate(chosen):
-        if name not in active:
-            continue
         t = tm.table.get(name)
-        mine = cells[cell_muscle_of(cm, tm, cell_index, name)]
-        area = cm.cell_volume[mine].sum() / max(rest_length[i], 1e-9)
-        f0[i] = t.max_isometric_force or SPECIFIC_TENSION * (t.pcsa or area)
         if t.optimal_fibre_length:
             l_opt[i] = t.optimal_fibre_length
         if t.rest_fibre_length_norm:
             norm_rest[i] = t.rest_fibre_length_norm
+        if name not in active:
+            continue
+        mine = cells[cell_muscle_of(cm, tm, cell_index, name)]
+        area = cm.cell_volume[mine].sum() / max(rest_length[i], 1e-9)
+        f0[i] = t.max_isometric_force or SPECIFIC_TENSION * (t.pcsa or area)
     return HillParameters(f0=f0, l_opt=l_opt, l_rest=np.array(rest_length, float),
                           norm_rest=norm_rest)
 

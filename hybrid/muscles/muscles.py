@@ -235,7 +235,8 @@ class MuscleSet:
         #: per muscle, at the last fibre step: tension (N), normalised fibre
         #: length and velocity; and the fibre force on each path node (N)
         self.last_tension = np.zeros(self.nmuscle)
-        self.last_norm_length = np.ones(self.nmuscle)
+        self.last_norm_length = (np.array(hill.norm_rest, float) if hill is not None
+                                 else np.ones(self.nmuscle))  # at rest before a step
         self.last_norm_velocity = np.zeros(self.nmuscle)
         self._node_force = np.zeros((self.fibres.ring.shape[0], 3))
         #: the tendons past the bellies (or None), and their last loads: the

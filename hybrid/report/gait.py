@@ -10,7 +10,8 @@ coordinates (myo-sim, its coupled knee posed by
 installed or the muscle has no MyoLeg counterpart). Writes into ``out``:
 
 * ``gait.csv``: ``time, muscle, hybrid_mtu_m, myoleg_mtu_m,
-  hybrid_fibre_norm, activation``;
+  hybrid_fibre_norm, myoleg_fibre_norm, activation`` (MyoLeg's normalised
+  fibre length: its MuJoCo muscles' ``(L - L_T) / L_0``);
 * ``health.csv``: per frame the worst muscle volume change, the muscle and
   fat cells' lowest and highest volume ratio J, the cells with J <= 0;
 * ``gait.md``: per muscle the RMS difference of the two musculotendon
@@ -35,24 +36,34 @@ FLAT_M = 0.01
 
 
 class MyoLegLengths:
-    """MyoLeg's musculotendon lengths at given coordinates (None-valued where
-    myo-sim is missing)."""
+    """MyoLeg's musculotendon and normalised fibre lengths at given
+    coordinates (myo-sim's model; raises ValueError where it is missing)."""
 
-    def __init__(self, muscles: list, opensim: dict):
-        from ..anatomy.myoleg import myoleg_model
+    def __init__(self, muscles: list, table):
+        from ..anatomy.myoleg import architecture, muscle_parts, myoleg_model
         self.model, self.data = myoleg_model()
-        self.tendon = {}
+        opensim = {t.name: t.opensim for t in table.muscles}
+        parts = muscle_parts(table)
+        arch = architecture(self.model)
+        self.tendon, self.parts = {}, {}
         for m in muscles:
             name = opensim.get(m)
             if name:
                 try:
                     self.tendon[m] = self.model.tendon(f"{name}_tendon").id
                 except KeyError:
-                    continue
+                    pass
+            if parts.get(m):  # (actuator ids, F0, L0, LT) of its MyoLeg parts
+                self.parts[m] = tuple(np.array(x) for x in zip(*[
+                    (self.model.actuator(p).id, *arch[p]) for p in parts[m]]))
 
-    def lengths(self, coordinates: dict) -> dict:
-        """``{muscle: m}`` with the coordinates (name -> rad) set, the knee's
-        coupled ones following it."""
+    def lengths(self, coordinates: dict) -> tuple[dict, dict]:
+        """``({muscle: musculotendon length m}, {muscle: normalised fibre
+        length})`` with the coordinates (name -> rad) set, the knee's coupled
+        ones following it; the fibre length is MuJoCo's muscle model's ``(L -
+        L_T) / L_0`` (:func:`hybrid.anatomy.myoleg.architecture`), over a
+        muscle's several MyoLeg parts their F0-weighted mean (as
+        :func:`hybrid.anatomy.myoleg.hill_architecture` takes its rest value)."""
         import mujoco
 
         from ..anatomy.myoleg import set_coupled
@@ -63,7 +74,10 @@ class MyoLegLengths:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_tendon(m, d)
-        return {mus: float(d.ten_length[t]) for mus, t in self.tendon.items()}
+        mujoco.mj_transmission(m, d)
+        norm = {mus: float(f0 @ ((d.actuator_length[ids] - lt) / l0) / f0.sum())
+                for mus, (ids, f0, l0, lt) in self.parts.items()}
+        return {mus: float(d.ten_length[t]) for mus, t in self.tendon.items()}, norm
 
 
 def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
@@ -86,10 +100,9 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
     sim = make_simulator(sc)
     muscles = sim.sm.muscles
     names = muscles.names
-    table = {t.name: t.opensim for t in source_table(sc.anatomy.source).muscles}
     coords = source(sc.anatomy.source).coordinates
     try:
-        theirs = MyoLegLengths(names, table)
+        theirs = MyoLegLengths(names, source_table(sc.anatomy.source))
     except ValueError as e:  # myo-sim missing: our side only
         log.warning("%s: MyoLeg's lengths left out", e)
         theirs = None
@@ -103,12 +116,14 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
                 f = sim.frame(with_positions=False)["muscle"]
                 mtu = f["mtu_length"]
                 mine = dict(zip(sim.joint_names, sim.angles))
-                ref = (theirs.lengths({coords[j]: q for j, q in mine.items() if j in coords})
-                       if theirs is not None else {})
+                ref, ref_norm = (theirs.lengths({coords[j]: q for j, q in mine.items()
+                                                 if j in coords})
+                                 if theirs is not None else ({}, {}))
                 for k, n in enumerate(names):
                     rows.append({"time": sim.time, "muscle": n, "hybrid_mtu_m": float(mtu[k]),
                                  "myoleg_mtu_m": ref.get(n, ""),
                                  "hybrid_fibre_norm": float(f["fibre_length_norm"][k]),
+                                 "myoleg_fibre_norm": ref_norm.get(n, ""),
                                  "activation": float(f["activation"][k])})
                 j = cm.volumes(sim.state.vert_pos) / cm.cell_volume
                 mus, fat = j[kinds == "muscle"], j[kinds == "fat"]
@@ -154,7 +169,10 @@ def _summary(rows, health, names) -> dict:
         span = float(y.max() - y.min())
         corr = float(np.corrcoef(h, y)[0, 1]) if span >= FLAT_M and h.std() > 0 else None
         muscles[n] = {"rms_cm": float(100 * np.sqrt(np.mean((h - y) ** 2))),
-                      "range_cm": 100 * span, "correlation": corr}
+                      "range_cm": 100 * span, "correlation": corr, "fibre_norm_max_diff": None}
+        if mine[0]["myoleg_fibre_norm"] != "":
+            muscles[n]["fibre_norm_max_diff"] = float(np.abs(
+                [r["hybrid_fibre_norm"] - r["myoleg_fibre_norm"] for r in mine]).max())
 
     def worst(key, fn):
         vals = [r[key] for r in health if r[key] != ""]
@@ -171,11 +189,14 @@ def _markdown(s: dict, scene, motion) -> str:
     lines = [f"Gait: {scene.name} driven by {pathlib.Path(str(motion)).name} "
              f"({scene.motion.convention} convention, {scene.simulation.duration:g} s, "
              f"{s['frames']} frames).", "",
-             "| muscle | MTU RMS difference to MyoLeg, cm | MyoLeg's range, cm | correlation |",
-             "|---|---|---|---|"]
+             "| muscle | MTU RMS difference to MyoLeg, cm | MyoLeg's range, cm | correlation "
+             "| fibre length (normalised), largest difference to MyoLeg's |",
+             "|---|---|---|---|---|"]
     for n, r in s["muscles"].items():
         corr = f"{r['correlation']:.3f}" if r["correlation"] is not None else "-"
-        lines.append(f"| {n} | {r['rms_cm']:.2f} | {r['range_cm']:.2f} | {corr} |")
+        fib = (f"{r['fibre_norm_max_diff']:.3f}" if r["fibre_norm_max_diff"] is not None
+               else "-")
+        lines.append(f"| {n} | {r['rms_cm']:.2f} | {r['range_cm']:.2f} | {corr} | {fib} |")
     mj, fj = h["muscle_j"], h["fat_j"]
     lines += ["", "Tissue over the whole motion: every muscle's volume within "
               f"{100 * h['muscle_volume_change']:.3f} %; muscle cells' J in "
