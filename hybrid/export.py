@@ -6,7 +6,11 @@ tissue table and the skeleton give one (``knee_angle_r``, ``bflh_r``; our
 name otherwise):
 
 ============================================  ===================================
-``NAME.mot``                                  joint angles, degrees (``inDegrees=yes``)
+``NAME.mot``                                  joint angles, degrees (``inDegrees=yes``),
+                                              and where a recorded motion moved the
+                                              pelvis its coordinates (``pelvis_tilt``
+                                              degrees, ``pelvis_tx`` m, ...: the
+                                              motion file's own values)
 ``NAME_controls.sto``                         each muscle's excitation (0..1)
 ``NAME_states.sto``                           OpenSim's states: ``/forceset/M/activation``,
                                               ``/forceset/M/fiber_length`` (m, the Hill
@@ -153,7 +157,9 @@ def export_opensim(results, out_dir, model=None) -> list[pathlib.Path]:
             f"{str(run.complete).lower()}"]
     files = {}
     files[f"{stem}.mot"] = ("Coordinates", True, {
-        run.joint_opensim_names[j]: tab["angle_deg"] for j, tab in run.joints.items()})
+        **{n: np.degrees(run.root[n]) if kind == "rotation" else run.root[n]
+           for n, kind in run.root_kinds.items()},
+        **{run.joint_opensim_names[j]: tab["angle_deg"] for j, tab in run.joints.items()}})
     files[f"{stem}_controls.sto"] = ("controls", False, {
         labels[m]: run.muscles["excitation"][m] for m in in_model})
     states = {}

@@ -96,6 +96,12 @@ static ``/surfaces/<name>/``       the smooth render surfaces (``skin`` and
                                    without them are drawn as their cells
 ``/bodies/names``, ``origin``      body names; (nbody, 3) frame origins at
                                    the reference pose, m
+``/root/<coordinate>``             (F,) where a recorded motion moved the
+                                   skeleton's root: its coordinates by their
+                                   OpenSim names (``pelvis_tilt``, ...,
+                                   ``pelvis_tx``, ...), rad or m as attribute
+                                   ``kind`` (``rotation``, ``translation``)
+                                   says, the motion file's values
 =================================  ==========================================
 """
 
@@ -234,6 +240,11 @@ class ResultsWriter:
             f[f"muscles/{m}"].attrs.update(
                 opensim_name=opensim.get(m) or "", rest_length=float(sm.muscles.rest_length[i]),
                 optimal_fibre_length=float(hill.l_opt[i]) if hill is not None else 0.0)
+        root = sm.root
+        self._root = [] if root is None else list(root.names)
+        for name, kind in zip(self._root, [] if root is None else root.kinds):
+            series(f"root/{name}")
+            f[f"root/{name}"].attrs["kind"] = kind
         series("tissue/vert_pos", (nv, 3), "f4")
         series("bodies/pos", (nb, 3))
         series("bodies/rot", (nb, 3, 3))
@@ -260,7 +271,8 @@ class ResultsWriter:
         row = np.concatenate([[fr["time"]]]
                              + [[joints[j][q] for q in JOINT_FIELDS] for j in self._joints]
                              + [meas[q] for q in MUSCLE_FIELDS] + [fr["muscle_volume"]]
-                             + [meas[q].T.ravel() for q in MUSCLE_JOINT_FIELDS])
+                             + [meas[q].T.ravel() for q in MUSCLE_JOINT_FIELDS]
+                             + [[fr["root"][n] for n in self._root]])
         self._rows.append(row)
         self.nframe = n + 1
         if len(self._rows) >= self.BLOCK:
@@ -274,7 +286,7 @@ class ResultsWriter:
             names += [f"muscles/{m}/{q}" for m in muscles]
         for q in MUSCLE_JOINT_FIELDS:  # (nmuscle, njoint) transposed: joint-major
             names += [f"muscles/{m}/{q}/{j}" for j in self._joints for m in muscles]
-        return names
+        return names + [f"root/{n}" for n in self._root]
 
     def _write_rows(self) -> None:
         if not self._rows:
@@ -419,6 +431,11 @@ def check_layout(f: h5py.File) -> None:
         for q, d in g.items():
             if isinstance(d, h5py.Dataset) and d.shape[:1] != (nframe,):
                 raise ValueError(f"its joints/{name}/{q} has {d.shape[:1]} frames, not {nframe}")
+    for name, d in f.get("root", {}).items():
+        if not isinstance(d, h5py.Dataset) or d.shape != (nframe,) or d.dtype.kind != "f" \
+                or d.attrs.get("kind") not in ("rotation", "translation"):
+            raise ValueError(f"its root/{name} is not {nframe} numbers with a kind "
+                             f"(rotation or translation)")
     for m in names:
         if f"muscles/{m}" not in f:
             raise ValueError(f"muscle {m!r} of its muscle_names has no group muscles/{m}")
@@ -547,7 +564,11 @@ class Run:
         muscles: quantity (``tension``, ``volume``, ..., and per joint
             ``torque/<joint>``, ``moment_arm/<joint>``, ``insertion_arm/<joint>``,
             ``excursion_arm/<joint>``) -> :class:`Table` with a column per muscle;
-        muscle_names, active_muscles.
+        muscle_names, active_muscles;
+        root: the skeleton's root's coordinates where a recorded motion moved
+            it (:class:`Table`, ``pelvis_tilt`` rad, ``pelvis_tx`` m, ...;
+            ``root_kinds`` name -> ``"rotation"`` or ``"translation"``), else
+            an empty dict.
 
     The per-frame vertex positions and body poses stay on disk:
     :meth:`positions` and :meth:`body_poses` read one frame.
@@ -592,6 +613,12 @@ class Run:
                 for m in self.muscle_names}
             self.joint_opensim_names = {j: str(f[f"joints/{j}"].attrs.get("opensim_name", j))
                                         for j in self.joints}
+            self.root, self.root_kinds = {}, {}
+            if "root" in f:
+                self.root_kinds = {n: str(d.attrs["kind"]) for n, d in f["root"].items()}
+                self.root = Table(self.time, {n: f[f"root/{n}"][()] for n in self.root_kinds},
+                                  {n: "rad" if k == "rotation" else "m"
+                                   for n, k in self.root_kinds.items()})
             self.nframe = len(self.time)
 
     def muscle(self, name: str) -> Table:

@@ -516,8 +516,10 @@ class SimulatorBase(abc.ABC):
         """Everything a results frame holds, at the current time: ``joints``
         (name -> ``angle``, ``velocity``, ``tissue_torque`` and its parts),
         ``muscle`` (:meth:`hybrid.muscles.MuscleSet.measure` and the levels and
-        lengths), ``muscle_volume`` and, ``with_positions``, the vertices and
-        the body poses."""
+        lengths), ``muscle_volume``, where a recorded motion moves the
+        skeleton's root ``root`` (its coordinates' values, rad or m, by their
+        OpenSim names) and, ``with_positions``, the vertices and the body
+        poses."""
         m = self.sm.muscles
         pins = self.sm.pins
         poses = self.body_poses()
@@ -552,6 +554,8 @@ class SimulatorBase(abc.ABC):
                   for j, name in enumerate(self.joint_names)}
         out = {"time": self.time, "joints": joints, "muscle": meas,
                "muscle_volume": m.volumes(self.state.vert_pos)}
+        if self.root is not None:
+            out["root"] = dict(zip(self.root.names, self.root.coordinates(self.time)[0].tolist()))
         if with_positions:
             out["vert_pos"] = self.state.vert_pos
             rot, origin, _, _ = poses

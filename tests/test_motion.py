@@ -362,3 +362,34 @@ def test_a_leg_carried_at_constant_velocity_is_not_deformed_by_it(tmp_path):
     travel = np.array([0.0, 1.3 * 0.1, 0.0])
     assert np.abs(runs[1] - travel - runs[0]).max() < 1e-9
     assert np.abs(runs[0] - make_simulator(load_scene("knee_flexion")).state.vert_pos).max() > 1e-4
+
+
+def test_the_results_and_the_opensim_motion_carry_the_pelvis(tmp_path):
+    """A run whose pelvis moves records its coordinates per frame (the file's
+    values, by their OpenSim names) and exports them into the ``.mot`` beside
+    the joints' angles: rotations in degrees, translations in metres, as the
+    gait lab's own file; a run with a fixed root has none."""
+    from hybrid.export import export_opensim
+    from hybrid.motion import read_motion
+    from hybrid.results import open_results
+    from hybrid.run import run_scene
+    path = pelvis_file(tmp_path)
+    sc = load_scene("knee_flexion").with_motion(path, "gait2392").with_overrides(duration=0.05)
+    run_scene(sc, out=tmp_path / "p.h5", progress=False, handle_signals=False)
+    run = open_results(tmp_path / "p.h5")
+    assert run.root_kinds == {"pelvis_tilt": "rotation", "pelvis_tx": "translation",
+                              "pelvis_ty": "translation"}
+    w = 2 * np.pi / 0.4  # pelvis_file's motion
+    t = run.time
+    np.testing.assert_allclose(np.degrees(run.root["pelvis_tilt"]), 8.0 + 4.0 * np.sin(w * t),
+                               atol=2e-3)  # its spline through 10-ms samples
+    np.testing.assert_allclose(run.root["pelvis_tx"], 0.6 + 1.3 * t, atol=1e-9)
+    export_opensim(run, tmp_path / "osim")
+    back = read_motion(tmp_path / "osim" / "p.mot")  # degrees, as its header says
+    for name in ("pelvis_tilt", "pelvis_tx", "pelvis_ty"):
+        np.testing.assert_allclose(back.angles[name], run.root[name], atol=1e-7)
+    np.testing.assert_allclose(np.degrees(back.angles["knee_angle_r"]),
+                               run.joints["knee"]["angle_deg"], atol=1e-6)
+    run_scene(load_scene("knee_flexion").with_overrides(duration=0.01), out=tmp_path / "f.h5",
+              progress=False, handle_signals=False)
+    assert open_results(tmp_path / "f.h5").root == {}
