@@ -227,6 +227,12 @@ def test_gait_report_writes_lengths_beside_myolegs_and_the_tissues_health(tmp_pa
         assert r["fibre_norm_max_diff"] < 0.1, (m, r)  # measured 0.058 each
     h = s["health"]
     assert h["inverted_cells"] == 0 and h["muscle_volume_change"] < 0.01
+    # the crease report's probes, per frame: none at rest, finite depths after
+    health = (out / "health.csv").read_text().splitlines()
+    assert health[0].endswith("skin_in_skin_mm,skin_in_muscle_mm,skin_in_bone_mm")
+    assert health[1].endswith(",0.0,0.0,0.0")  # the first frame: the rest pose
+    assert all(0.0 <= h[f"{k}_mm"] < 100.0 for k in ("skin_in_skin", "skin_in_muscle",
+                                                       "skin_in_bone"))
     assert "| semitendinosus |" in (out / "gait.md").read_text()
 
 

@@ -109,59 +109,77 @@ def _cut(pos: np.ndarray, tris: np.ndarray, x0: float) -> np.ndarray:
     return np.take_along_axis(hit[two], order[..., None], axis=1)[..., 1:]
 
 
+class TissueProbe:
+    """The measures of the module docstring for one scene model, its tissue
+    contact built once (:meth:`__call__` probes a simulator's current pose;
+    the gait report probes every frame with one)."""
+
+    def __init__(self, sm):
+        from ..anatomy.tissue import SKIN
+        from ..build import contacts
+        self.sm = sm
+        self.skin = np.flatnonzero((sm.tissue.vert_class[sm.vert_index] & SKIN) > 0)
+        mat = dataclasses.replace(sm.scene.materials, tissue_contact=True,
+                                  contact_exclude=PROBE_EXCLUDE)
+        s = sm.scene.simulation
+        self.contact = contacts.tissue_contact(sm.cell, sm.cell_kind, mat, s.dt / s.substeps,
+                                               s.backend)
+
+    def __call__(self, sim, section_x: float | None = None) -> dict:
+        """The measures at ``sim``'s current pose (``sim`` on this model; see
+        :func:`probe`)."""
+        from ..build import contacts
+        sm, pos, skin, contact = sim.sm, sim.state.vert_pos, self.skin, self.contact
+        in_skin = contact.penetration(pos)
+        m = sm.muscles
+        in_muscle = np.zeros(len(skin))
+        for k in range(m.nmuscle):  # a few dozen muscles
+            tri = m.surface_triangles(k)
+            if len(tri):
+                own = np.isin(skin, tri)
+                in_muscle = np.maximum(in_muscle,
+                                       np.where(own, 0.0, _inside(pos[skin], pos[tri])))
+        rot, origin, _, _ = sim.body_poses()
+        in_bone = np.zeros(len(skin))
+        bone_cut = []
+        x0 = None if section_x is None else float(sm.first_joint.point[0]) + section_x
+        for b, name in contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes):  # a few
+            mesh = sm.tissue.bone_meshes[name]
+            v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
+            in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
+            if x0 is not None:
+                bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
+        capsule_cut = []  # the bones' contact's other obstacles (the joint's capsule)
+        if x0 is not None and sm.scene.materials.contact_bones:
+            given = sm.scene.materials
+            joint = sm.scene.joint_or_main(given.contact_capsule_joint)
+            for b, mesh in contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
+                                              given, joint)[len(bone_cut):]:
+                v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
+                capsule_cut.append(_cut(v, np.asarray(mesh.faces), x0))
+        j = sm.cell.volumes(pos) / sm.cell.cell_volume
+        fat = sm.cell_kind == "fat"
+        out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()),
+               "skin_in_skin_mm": 1e3 * in_skin.max(),
+               "skin_in_muscle": int((in_muscle > DEPTH_TOL).sum()),
+               "skin_in_muscle_mm": 1e3 * in_muscle.max(),
+               "skin_in_bone": int((in_bone > DEPTH_TOL).sum()),
+               "skin_in_bone_mm": 1e3 * in_bone.max(),
+               "min_j": float(j.min()), "inverted": int((j <= 0).sum())}
+        out.update(fat_j_min=float(j[fat].min()) if fat.any() else np.nan,
+                   fat_j_max=float(j[fat].max()) if fat.any() else np.nan)
+        if x0 is not None:
+            out["section"] = {name: np.concatenate(cut) if cut else np.zeros((0, 2, 2))
+                              for name, cut in (("bones", bone_cut), ("capsule", capsule_cut))}
+            out["section"]["skin"] = _cut(pos, contact.tris, x0)
+        return out
+
+
 def probe(sim, section_x: float | None = None) -> dict:
     """The measures of the module docstring at ``sim``'s current pose (with
     ``section_x``, m from the first joint's point, also ``section``: the skin's
     and the posed bones' cut by that sagittal plane, :func:`_cut`)."""
-    from ..anatomy.tissue import SKIN
-    from ..build import contacts
-    sm, pos = sim.sm, sim.state.vert_pos
-    skin = np.flatnonzero((sm.tissue.vert_class[sm.vert_index] & SKIN) > 0)
-    mat = dataclasses.replace(sm.scene.materials, tissue_contact=True,
-                              contact_exclude=PROBE_EXCLUDE)
-    sim_settings = sm.scene.simulation
-    contact = contacts.tissue_contact(sm.cell, sm.cell_kind, mat,
-                                      sim_settings.dt / sim_settings.substeps, sim_settings.backend)
-    in_skin = contact.penetration(pos)
-    m = sm.muscles
-    in_muscle = np.zeros(len(skin))
-    for k in range(m.nmuscle):  # a few dozen muscles
-        tri = m.surface_triangles(k)
-        if len(tri):
-            own = np.isin(skin, tri)
-            in_muscle = np.maximum(in_muscle, np.where(own, 0.0, _inside(pos[skin], pos[tri])))
-    rot, origin, _, _ = sim.body_poses()
-    in_bone = np.zeros(len(skin))
-    bone_cut = []
-    x0 = None if section_x is None else float(sm.first_joint.point[0]) + section_x
-    for b, name in contacts.bone_meshes(sm.body_defs, sm.tissue.bone_meshes):  # a few
-        mesh = sm.tissue.bone_meshes[name]
-        v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
-        in_bone = np.maximum(in_bone, _inside(pos[skin], v[mesh.faces]))
-        if x0 is not None:
-            bone_cut.append(_cut(v, np.asarray(mesh.faces), x0))
-    capsule_cut = []  # the bones' contact's other obstacles (the joint's capsule)
-    if x0 is not None and sm.scene.materials.contact_bones:
-        given = sm.scene.materials
-        for b, mesh in contacts.obstacles(sm.body_defs, sm.body_names, sm.tissue.bone_meshes,
-                                          given, sm.scene.joint_or_main(given.contact_capsule_joint)
-                                          )[len(bone_cut):]:
-            v = origin[b] + (mesh.vertices - sm.body_origin[b]) @ rot[b].T
-            capsule_cut.append(_cut(v, np.asarray(mesh.faces), x0))
-    j = sm.cell.volumes(pos) / sm.cell.cell_volume
-    fat = sm.cell_kind == "fat"
-    out = {"skin_in_skin": int((in_skin > DEPTH_TOL).sum()), "skin_in_skin_mm": 1e3 * in_skin.max(),
-           "skin_in_muscle": int((in_muscle > DEPTH_TOL).sum()),
-           "skin_in_muscle_mm": 1e3 * in_muscle.max(),
-           "skin_in_bone": int((in_bone > DEPTH_TOL).sum()), "skin_in_bone_mm": 1e3 * in_bone.max(),
-           "min_j": float(j.min()), "inverted": int((j <= 0).sum())}
-    out.update(fat_j_min=float(j[fat].min()) if fat.any() else np.nan,
-               fat_j_max=float(j[fat].max()) if fat.any() else np.nan)
-    if x0 is not None:
-        out["section"] = {name: np.concatenate(cut) if cut else np.zeros((0, 2, 2))
-                          for name, cut in (("bones", bone_cut), ("capsule", capsule_cut))}
-        out["section"]["skin"] = _cut(pos, contact.tris, x0)
-    return out
+    return TissueProbe(sim.sm)(sim, section_x)
 
 
 def measure_held(scene: str, setting) -> dict:

@@ -13,7 +13,9 @@ installed or the muscle has no MyoLeg counterpart). Writes into ``out``:
   hybrid_fibre_norm, myoleg_fibre_norm, activation`` (MyoLeg's normalised
   fibre length: its MuJoCo muscles' ``(L - L_T) / L_0``);
 * ``health.csv``: per frame the worst muscle volume change, the muscle and
-  fat cells' lowest and highest volume ratio J, the cells with J <= 0;
+  fat cells' lowest and highest volume ratio J, the cells with J <= 0, and
+  the deepest skin vertex inside another part of the skin, a muscle or a
+  bone, mm (:class:`hybrid.report.crease.TissueProbe`);
 * ``gait.md``: per muscle the RMS difference of the two musculotendon
   lengths and their correlation (where MyoLeg's range passes 1 cm), and the
   tissue's health over the whole motion;
@@ -106,6 +108,8 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
     except ValueError as e:  # myo-sim missing: our side only
         log.warning("%s: MyoLeg's lengths left out", e)
         theirs = None
+    from .crease import TissueProbe
+    probe = TissueProbe(sim.sm)
     cm, kinds = sim.sm.cell, sim.sm.cell_kind
     v0 = muscles.volumes(cm.vert_rest)
     rows, health = [], []
@@ -127,6 +131,7 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
                                  "activation": float(f["activation"][k])})
                 j = cm.volumes(sim.state.vert_pos) / cm.cell_volume
                 mus, fat = j[kinds == "muscle"], j[kinds == "fat"]
+                depth = probe(sim)
                 health.append({
                     "time": sim.time, **{f"{joint}_deg": float(np.degrees(q))
                                          for joint, q in mine.items()},
@@ -136,7 +141,9 @@ def run_gait(motion, out_dir, excitations=None, convention: str = "rajagopal",
                     "muscle_j_max": float(mus.max()) if mus.size else "",
                     "fat_j_min": float(fat.min()) if fat.size else "",
                     "fat_j_max": float(fat.max()) if fat.size else "",
-                    "inverted_cells": int((j <= 0).sum())})
+                    "inverted_cells": int((j <= 0).sum()),
+                    **{f"{k}_mm": depth[f"{k}_mm"]
+                       for k in ("skin_in_skin", "skin_in_muscle", "skin_in_bone")}})
             if i == nstep:
                 break
             sim.step()
@@ -181,7 +188,9 @@ def _summary(rows, health, names) -> dict:
         "muscle_volume_change": worst("muscle_volume_change", max),
         "muscle_j": (worst("muscle_j_min", min), worst("muscle_j_max", max)),
         "fat_j": (worst("fat_j_min", min), worst("fat_j_max", max)),
-        "inverted_cells": worst("inverted_cells", max)}}
+        "inverted_cells": worst("inverted_cells", max),
+        **{f"{k}_mm": worst(f"{k}_mm", max)
+           for k in ("skin_in_skin", "skin_in_muscle", "skin_in_bone")}}}
 
 
 def _markdown(s: dict, scene, motion) -> str:
@@ -202,7 +211,10 @@ def _markdown(s: dict, scene, motion) -> str:
               f"{100 * h['muscle_volume_change']:.3f} %; muscle cells' J in "
               f"[{mj[0]:.4f}, {mj[1]:.4f}]" + (f"; fat cells' J in [{fj[0]:.4f}, {fj[1]:.4f}]"
                                               if fj[0] is not None else "")
-              + f"; cells with J <= 0: {h['inverted_cells']}.", ""]
+              + f"; cells with J <= 0: {h['inverted_cells']}; the deepest skin vertex inside "
+              f"another part of the skin {h['skin_in_skin_mm']:.2f} mm, inside a muscle "
+              f"{h['skin_in_muscle_mm']:.2f} mm, inside a bone {h['skin_in_bone_mm']:.2f} mm "
+              "(the crease report's probes).", ""]
     return "\n".join(lines)
 
 
