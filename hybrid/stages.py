@@ -93,7 +93,8 @@ class FibreForce(Stage):
 
     def after(self, step, s):
         sim = self.sim  # the integrators leave the kinematic vertices' out
-        step.load[:step.nkin] += (sim.control.vert_force + sim._fibre_extra)[sim.sm.cell.kin_vert]
+        kin = sim.sm.cell.kin_vert
+        step.load[:step.nkin] += sim.control.vert_force[kin] + sim._fibre_extra[kin]
 
 
 class RidingVertices(Stage):

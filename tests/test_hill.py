@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from hybrid.elastic.kernels import resolve_backend
 from hybrid.muscles.hill import (
     ActivationDynamics, active_force_length, force_velocity, force_velocity_inverse,
     passive_force_length,
@@ -41,20 +42,40 @@ def test_curve_landmarks():
     assert np.allclose(force_velocity_inverse(force_velocity(v)), v, atol=1e-12)
 
 
+BACKENDS = ["numpy"] + (["numba"] if resolve_backend("auto") == "numba" else [])
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("a0, u", [(0.0, 1.0), (0.05, 0.7), (1.0, 0.0), (0.8, 0.2),
                                    (0.4, 0.4), (0.01, 0.02)])
-def test_activation_step_is_exact_for_any_step(a0, u):
+def test_activation_step_is_exact_for_any_step(a0, u, backend):
     ad = ActivationDynamics()
     for h in (1e-4, 1e-3, 1e-2, 0.1):
         sol = solve_ivp(lambda t, a: ad.rate(a, u), (0, h), [a0], rtol=1e-12, atol=1e-14,
                         method="DOP853")
-        assert ad.step(np.array([a0]), np.array([u]), h)[0] == pytest.approx(
+        assert ad.step(np.array([a0]), np.array([u]), h, backend)[0] == pytest.approx(
             sol.y[0, -1], abs=1e-11)
     # one long step equals many short ones (no step-size dependence)
     a = np.array([a0])
     for _ in range(100):
-        a = ad.step(a, np.array([u]), 1e-3)
-    assert a[0] == pytest.approx(ad.step(np.array([a0]), np.array([u]), 0.1)[0], abs=1e-12)
+        a = ad.step(a, np.array([u]), 1e-3, backend)
+    assert a[0] == pytest.approx(ad.step(np.array([a0]), np.array([u]), 0.1, backend)[0],
+                                 abs=1e-12)
+
+
+def test_activation_step_backends_agree():
+    """The compiled step (its Lambert W by Halley's iteration) against the
+    numpy one (scipy's), over activations, excitations past both ends and
+    step sizes: to round-off."""
+    if len(BACKENDS) < 2:
+        pytest.skip("numba is not installed")
+    ad = ActivationDynamics(a_min=0.01)
+    rng = np.random.default_rng(0)
+    a, u = rng.uniform(0.01, 1.0, 5000), rng.uniform(-0.2, 1.2, 5000)
+    u[:50] = a[:50]  # held
+    for h in (1e-5, 1e-3, 0.05, 1.0):
+        np.testing.assert_allclose(ad.step(a, u, h, "numba"), ad.step(a, u, h), rtol=0,
+                                   atol=2e-15)
 
 
 def test_activation_follows_its_time_constants():

@@ -214,10 +214,17 @@ def test_first_segments_end_where_the_path_leaves_the_end_node():
         for q in np.linspace(-0.4, 2.4, 15):
             pts = td.point_rest @ rotation_about(axis, q).T
             u, length, index, weight = td.first_segments(top[None], pts)
-            *_, again = td.geometry(top[None], np.zeros((1, 3)), pts, np.zeros_like(pts),
-                                    anchors=True)  # the same from the path's own cylinders
-            for a, b in zip(again, (u, length, index, weight)):
-                np.testing.assert_array_equal(a, b)
+            # the implicit step's anchor from the path's own cylinders: the same segment
+            wraps = td.geometry(top[None], np.zeros((1, 3)), pts, np.zeros_like(pts),
+                                anchors=True)[3]
+            k, v, pvel = np.zeros((2, 3, 3)), np.zeros((2, 3)), rng.normal(size=pts.shape)
+            idx, w = td.anchors([0], top[None], pts, pvel, wraps, k, v, [1])
+            np.testing.assert_array_equal(idx, index)
+            np.testing.assert_array_equal(w, weight)
+            np.testing.assert_allclose(k[1], (np.eye(3) - np.outer(u[0], u[0])) / length[0],
+                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(v[1], weight[0] @ pvel[index[0]], atol=1e-12)
+            assert not k[0].any() and not v[0].any()  # only the rows named
             (pull_node, _) = td.pulls(top[None], pts)
             np.testing.assert_allclose(u[0], pull_node[0], atol=1e-12)
             anchor = top + length[0] * u[0]
@@ -241,10 +248,11 @@ def test_first_segments_end_where_the_path_leaves_the_end_node():
 @pytest.mark.skipif(not __import__("hybrid.elastic.kernels", fromlist=["available"]).available(),
                     reason="needs numba")
 def test_compiled_paths_are_the_numpy_paths_on_the_knee():
-    """The numba pass over the segments and cylinders (:func:`tendon_paths`)
-    gives the numpy reference's lengths, rates, pulls and anchors to
-    round-off on the knee scene's 25 tendons as the knee flexes (cylinders
-    wrapped and not)."""
+    """The numba passes over the segments and cylinders (:func:`tendon_paths`,
+    :func:`first_anchors`, :func:`lateral_reaction`) give the numpy
+    reference's lengths, rates, pulls, cylinders, anchors and the anchors'
+    lateral reactions to round-off on the knee scene's 25 tendons as the
+    knee flexes (cylinders wrapped and not)."""
     from hybrid.coupling import HybridSimulator
     from hybrid.scene import load_scene
     sim = HybridSimulator.from_scene(load_scene("knee_flexion"))
@@ -261,12 +269,23 @@ def test_compiled_paths_are_the_numpy_paths_on_the_knee():
         nvel = ring @ sim.state.vert_vel + rng.normal(0, 0.5, (len(td), 3))
         xv = xv + rng.normal(0, 0.5, xv.shape)
         out = {}
+        on = m._anchored
+        rows = td.end_node[on]
+        scale = rng.uniform(0.1, 2.0, len(on))
         for backend in ("numpy", "numba"):
             td.backend = backend
-            out[backend] = td.geometry(node, nvel, x, xv, anchors=True)
+            geo = td.geometry(node, nvel, x, xv, anchors=True)
             wrapped.append(td._paths(node, x)[4][0])
+            k, v = np.zeros((len(m.fibres.node_mass), 3, 3)), np.zeros((len(m.fibres.node_mass), 3))
+            index, weight = td.anchors(on, node, x, xv, geo[3], k, v, rows)
+            loads = np.zeros_like(x)
+            td.lateral_loads(m._anchor_ring, sim.state.vert_vel, scale, k, v, rows, index,
+                             weight, loads)
+            out[backend] = geo + (k, v, index, weight, loads)
         a, b = out["numpy"], out["numba"]
-        for p, q in [(a[0], b[0]), (a[1], b[1]), *zip(a[2], b[2]), *zip(a[3], b[3])]:
+        assert len(on)
+        for p, q in [(a[0], b[0]), (a[1], b[1]), *zip(a[2], b[2]), *zip(a[3], b[3]), *zip(
+                a[4:], b[4:])]:
             np.testing.assert_allclose(p, q, rtol=0, atol=1e-12)
     wrapped = np.array(wrapped)
     assert td.nwrap >= 4 and wrapped.any() and (~wrapped).any()

@@ -567,9 +567,12 @@ class FibrePaths:
                 self._no_anchor = (np.zeros((nnode, 3, 3)), np.zeros((nnode, 3)))
             anchor = self._no_anchor
         anchor_k, anchor_vel = (np.ascontiguousarray(a, float) for a in anchor)
-        if not (np.isfinite(path["g"]).all() and np.isfinite(tension).all()
-                and np.isfinite(vert_vel).all()):
-            return extra_f, extra_t, rate1  # blown up: the step's divergence check names it
+        if self.backend != "numba" and not (np.isfinite(path["g"]).all()
+                                            and np.isfinite(tension).all()
+                                            and np.isfinite(vert_vel).all()):
+            # blown up: the step's divergence check names it (the compiled
+            # kernel checks each muscle's system and skips one that is not finite)
+            return extra_f, extra_t, rate1
         if self.backend == "numba":
             kk = self._kernel
             loads = tuple(FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),

@@ -129,9 +129,17 @@ class ActivationDynamics:
         c = 0.5 + 1.5 * a
         return np.where(u > a, (u - a) / (self.tau_act * c), (u - a) * c / self.tau_deact)
 
-    def step(self, a, u, h: float):
+    def step(self, a, u, h: float, backend: str = "numpy"):
         """Activation after ``h`` seconds from ``a`` with the excitation ``u``
-        held (arrays of one shape; ``u`` is clipped to ``[a_min, 1]``). Exact."""
+        held (arrays of one shape; ``u`` is clipped to ``[a_min, 1]``). Exact.
+        ``backend = "numba"``: one compiled pass (:func:`activation_step`, its
+        Lambert W by Halley's iteration to round-off; the same curve to ~1e-15)."""
+        if backend == "numba":
+            a = np.ascontiguousarray(a, float).ravel()
+            out = np.empty_like(a)
+            activation_step(a, np.ascontiguousarray(u, float).ravel(), float(h),
+                            self.tau_act, self.tau_deact, self.a_min, out)
+            return out.reshape(np.shape(u))
         a = np.asarray(a, float)
         # (np.minimum/np.maximum and the arrays' own any: np.clip and np.any cost
         # ~10 us each on a few muscles, once a step)
@@ -154,6 +162,47 @@ class ActivationDynamics:
             w1 = -(c0 / 1.5) * lambertw(z, 0).real
             out[up] = u0 - w1
         return out
+
+
+def _lambert_w0(z):
+    """The principal branch of Lambert's W at ``z`` in ``(-1/e, 0]`` (Halley's
+    iteration from the branch point's series or the origin's, to round-off)."""
+    if z == 0.0:
+        return 0.0
+    if z < -0.25:  # near the branch point -1/e
+        p = np.sqrt(max(2.0 * (np.e * z + 1.0), 0.0))
+        w = -1.0 + p - p * p / 3.0 + 11.0 / 72.0 * p * p * p
+    else:
+        w = z - z * z + 1.5 * z * z * z
+    for _ in range(20):
+        ew = np.exp(w)
+        f = w * ew - z
+        wp1 = w + 1.0
+        if wp1 == 0.0:
+            break
+        step = f / (ew * wp1 - (w + 2.0) * f / (2.0 * wp1))
+        w -= step
+        if abs(step) <= 1e-16 * (1.0 + abs(w)):
+            break
+    return w
+
+
+def _activation_step(a, u, h, tau_act, tau_deact, a_min, out):
+    """:meth:`ActivationDynamics.step` compiled: the same closed forms per muscle."""
+    for i in range(a.shape[0]):
+        ui = min(max(u[i], a_min), 1.0)
+        ai = a[i]
+        c = 0.5 + 1.5 * ui
+        if ui < ai:
+            k = (0.5 + 1.5 * ai) / (ai - ui) * np.exp(c * h / tau_deact)
+            out[i] = (0.5 + k * ui) / (k - 1.5)
+        elif ui > ai:
+            w0 = ui - ai
+            r = c * np.log(w0) - 1.5 * w0 - h / tau_act
+            z = -(1.5 / c) * np.exp(r / c)
+            out[i] = ui + (c / 1.5) * _lambert_w0(z)
+        else:
+            out[i] = ui
 
 
 def _fibre_force_kernel(f0, l_opt, l_rest, norm_rest, v_max, activation, length, rate,
@@ -196,3 +245,5 @@ def _fibre_force_kernel(f0, l_opt, l_rest, norm_rest, v_max, activation, length,
 
 #: compiled (None without numba: :mod:`hybrid.elastic.kernels.jit`)
 fibre_force_kernel = jit(_fibre_force_kernel)
+_lambert_w0 = jit(_lambert_w0)
+activation_step = jit(_activation_step)

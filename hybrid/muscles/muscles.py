@@ -307,7 +307,7 @@ class MuscleSet:
             a1 = np.clip(self.excitations.at(t), self.dynamics.a_min, 1.0)
         else:
             u = 0.5 * (self.excitations.at(self._act_time) + self.excitations.at(t))
-            a1 = self.dynamics.step(self._act, u, h)
+            a1 = self.dynamics.step(self._act, u, h, self.fibres.backend)
         self._act_integral += 0.5 * (self._act + a1) * h
         self._act_peak = np.maximum(self._act_peak, a1)
         self._act, self._act_time = a1, t
@@ -358,7 +358,7 @@ class MuscleSet:
         if td is not None:  # a rigid tendon: the fibre follows the whole path
             pts, pvel = tendon_points
             end = td.end_node  # the end nodes' rows of the path's node positions
-            excess, t_rate, pull, first = td.geometry(path["pos"][end], path["vel"][end],
+            excess, t_rate, pull, wraps = td.geometry(path["pos"][end], path["vel"][end],
                                                       pts, pvel, anchors=True)
             length, rate = length + excess, rate + t_rate
             # the end node's dL/dx is its belly's and its tendon's: the force
@@ -366,7 +366,8 @@ class MuscleSet:
             # free end sliding along its line changes no length)
             path["g"][td.end_node] -= pull[0]
             self._tendon_pull = pull
-            self._anchor = self._tendon_anchors(first, pvel, len(path["g"]))
+            self._anchor = self._tendon_anchors(path["pos"][end], pts, pvel, wraps,
+                                                len(path["g"]))
         tension, damping, stiffness, self.last_norm_length, self.last_norm_velocity = \
             self.hill.evaluate(a, length, rate, self.fibres.backend)
         self._step = (path, tension, damping, stiffness)
@@ -382,25 +383,22 @@ class MuscleSet:
             self.last_tendon_loads = td.forces(tension, pull)[1]
         return self.fibres.vertex_forces(self._node_force)
 
-    def _tendon_anchors(self, first, pvel, nnode: int):
-        """The tendons' first straight segments (``first``:
-        :meth:`Tendons.first_segments`' result; ``pvel`` the points'
-        velocities) as the implicit step's anchors
+    def _tendon_anchors(self, node_pos, points, pvel, wraps, nnode: int):
+        """The anchored tendons' first straight segments (:meth:`Tendons.anchors`;
+        ``node_pos`` their end nodes, ``points``/``pvel`` the points and their
+        velocities, ``wraps`` the cylinders') as the implicit step's anchors
         (:meth:`FibrePaths.implicit_step`): ``(k (nnode, 3, 3), v (nnode, 3),
         tendon (j,), index (j, 4), weight (j, 4))``, the lateral stiffness per
         newton of tension on each free end node, its anchor's velocity (a via
         point, or a tangent point as the affine combination ``weight`` of the
         points ``index``), and which tendons they are."""
-        u, length, index, weight = first  # Tendons.first_segments
         on = self._anchored
         if self._anchor_k is None:  # the same nodes every step: rows overwritten in place
             self._anchor_k, self._anchor_v = np.zeros((nnode, 3, 3)), np.zeros((nnode, 3))
         k, v = self._anchor_k, self._anchor_v
         nodes = self.tendons.end_node[on]  # one tendon per end node
-        inv = np.where(length[on] > 0, 1.0 / np.where(length[on] > 0, length[on], 1.0), 0.0)
-        k[nodes] = (np.eye(3) - u[on, :, None] * u[on, None, :]) * inv[:, None, None]
-        v[nodes] = np.einsum("tk,tkj->tj", weight[on], pvel[index[on]])
-        return k, v, on, index[on], weight[on]
+        index, weight = self.tendons.anchors(on, node_pos, points, pvel, wraps, k, v, nodes)
+        return k, v, on, index, weight
 
     def fibre_implicit(self, state: State, h: float) -> np.ndarray:
         """The fibre force's stiff parts over the step just taken, implicit
@@ -426,11 +424,10 @@ class MuscleSet:
                                       + self.tendons.forces(dt, self._tendon_pull)[1])
             k, v, on, index, weight = anchor
             if len(on):  # the lateral stiffness' reaction on the anchors, shared as they are
-                nodes = self.tendons.end_node[on]
-                v1 = self._anchor_ring @ state.vert_vel
-                t = THETA * tension[self.tendons.muscle[on]]
-                f = (h * t)[:, None] * np.einsum("kpq,kq->kp", k[nodes], v1 - v[nodes])
-                np.add.at(self.last_tendon_loads, index, weight[:, :, None] * f[:, None, :])
+                scale = h * (THETA * tension[self.tendons.muscle[on]])
+                self.tendons.lateral_loads(self._anchor_ring, state.vert_vel, scale, k, v,
+                                           self.tendons.end_node[on], index, weight,
+                                           self.last_tendon_loads)
         return self.fibres.vertex_forces(extra)
 
     def slot_forces(self, state: State, control: Control, vert_pos=None) -> np.ndarray:

@@ -141,6 +141,9 @@ class Tendons:
         # each tendon's first via point, and the cylinders on an end node's segment
         self._first_point = self.point_adr[:-1].copy()
         self._first_wraps = np.flatnonzero(self._wrap_span[:, 0] >= nvia)
+        #: ``(ntendon,)`` the cylinder on each tendon's first segment, -1 where none
+        self._first_wrap_of = np.full(n, -1, np.int64)
+        self._first_wrap_of[self._wrap_span[self._first_wraps, 0] - nvia] = self._first_wraps
         self._seg_tendon = via_tendon[~wrapped]
         #: ``(npoint,)`` body and rest position of every point the bodies carry
         self.point_body = np.concatenate([via_body, np.asarray(frames_body, np.int64)])
@@ -286,16 +289,61 @@ class Tendons:
         pulls (``pull = (node (ntendon, 3), points (npoint, 3))``, the force on
         each point per newton of tension, ``-dL/dx``); ``anchors``: and
         :meth:`first_segments`' result as a fourth item (its cylinders
-        computed once for both)."""
-        length, rate_t, pull, frame_pull, (on, w1) = self._paths(node_pos, points, node_vel,
-                                                                 point_vel)
+        computed once for both); ``anchors``: and the cylinders' ``(on, w1)``
+        as a fourth item, for :meth:`anchors`."""
+        length, rate_t, pull, frame_pull, wraps = self._paths(node_pos, points, node_vel,
+                                                              point_vel)
         excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
         rate = np.bincount(self.muscle, rate_t, self.nmuscle)
         out = excess, rate, self._split(pull, frame_pull)
         if anchors:
-            first = self._first_wraps
-            out += (self._first(node_pos, points, on[first], w1[first]),)
+            out += (wraps,)
         return out
+
+    def anchors(self, tendons, node_pos, points, point_vel, wraps, k_out, v_out, rows):
+        """The first straight segments of ``tendons`` (indices) as the fibres'
+        implicit step's anchors, written into rows ``rows`` of ``k_out``
+        ``(nnode, 3, 3)`` (``(I - u u^T) / length``, 1/m; zero for a segment
+        of no length) and ``v_out`` ``(nnode, 3)`` (the anchor's velocity,
+        m/s); ``node_pos`` ``(ntendon, 3)`` the end nodes, ``wraps`` the
+        cylinders' ``(on, w1)`` of :meth:`geometry`. Returns ``(index (j, 4),
+        weight (j, 4))``: each anchor as an affine combination of the points
+        (:meth:`first_segments`). The numba backend in one compiled pass
+        (:func:`first_anchors`), the same numbers."""
+        on, w1 = wraps
+        if self.backend == "numba":
+            j = len(tendons)
+            index, weight = np.empty((j, 4), np.int64), np.empty((j, 4))
+            first_anchors(np.asarray(tendons, np.int64), np.ascontiguousarray(node_pos, float),
+                          np.ascontiguousarray(points, float),
+                          np.ascontiguousarray(point_vel, float), self._first_point,
+                          self._first_wrap_of, on, np.ascontiguousarray(w1, float), self._nvia,
+                          np.asarray(rows, np.int64), k_out, v_out, index, weight)
+            return index, weight
+        first = self._first_wraps
+        u, length, index, weight = self._first(node_pos, points, on[first], w1[first])
+        u, length, index, weight = u[tendons], length[tendons], index[tendons], weight[tendons]
+        inv = np.where(length > 0, 1.0 / np.where(length > 0, length, 1.0), 0.0)
+        k_out[rows] = (np.eye(3) - u[:, :, None] * u[:, None, :]) * inv[:, None, None]
+        v_out[rows] = np.einsum("tk,tkj->tj", weight, point_vel[index])
+        return index, weight
+
+    def lateral_loads(self, ring, vert_vel, scale, k, v, rows, index, weight, out) -> None:
+        """Add to ``out`` ``(npoint, 3)`` the reaction on the anchors' points
+        of the end nodes' lateral stiffness: per anchor ``i``, ``f = scale_i
+        k[rows_i] (ring_i . vert_vel - v[rows_i])`` shared over its points
+        ``index`` by ``weight`` (``ring``: ``(j, nvert)`` CSR, each anchored
+        node from its vertices; :meth:`anchors`' ``k``, ``v``, ``index``,
+        ``weight``). Compiled with numba (:func:`lateral_reaction`)."""
+        if self.backend == "numba":
+            lateral_reaction(ring.indptr, ring.indices, ring.data,
+                             np.ascontiguousarray(vert_vel, float),
+                             np.ascontiguousarray(scale, float), k, v,
+                             np.asarray(rows, np.int64), index, weight, out)
+            return
+        v1 = ring @ vert_vel
+        f = scale[:, None] * np.einsum("kpq,kq->kp", k[rows], v1 - v[rows])
+        np.add.at(out, index, weight[:, :, None] * f[:, None, :])
 
     def first_segments(self, node_pos, points):
         """``(u (ntendon, 3), length (ntendon,), index (ntendon, 4), weight
@@ -551,7 +599,68 @@ def _tendon_paths(knots, kvel, frames, fvel, with_rate, layout, length, rate, pu
             rate[t] += q
 
 
+def _first_anchors(tendons, node_pos, points, point_vel, first_point, first_wrap, on, w1, nvia,
+                   rows, k_out, v_out, index, weight):
+    """:meth:`Tendons.anchors` compiled: for each of ``tendons``, its first
+    segment's far end as four points' affine combination (the first via point,
+    or the tangent point of the cylinder ``first_wrap`` where it wraps), and
+    rows ``rows`` of ``k_out``, ``v_out``; the same sums in the same order as
+    :meth:`Tendons._first`'s numpy."""
+    for i in range(tendons.shape[0]):
+        t = tendons[i]
+        w = first_wrap[t]
+        if w >= 0 and on[w]:
+            for kk in range(4):
+                index[i, kk] = nvia + 4 * w + kk
+                weight[i, kk] = w1[w, kk]
+        else:
+            for kk in range(4):
+                index[i, kk] = first_point[t]
+                weight[i, kk] = 1.0 if kk == 0 else 0.0
+        d = np.empty(3)
+        for p in range(3):
+            a = 0.0
+            for kk in range(4):
+                a += weight[i, kk] * points[index[i, kk], p]
+            d[p] = a - node_pos[t, p]
+        length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        scale = length if length > 0 else 1.0
+        inv = 1.0 / length if length > 0 else 0.0
+        r = rows[i]
+        for p in range(3):
+            for q in range(3):
+                k_out[r, p, q] = ((1.0 if p == q else 0.0) - (d[p] / scale) * (d[q] / scale)) * inv
+            a = 0.0
+            for kk in range(4):
+                a += weight[i, kk] * point_vel[index[i, kk], p]
+            v_out[r, p] = a
+
+
+def _lateral_reaction(ring_adr, ring_vert, ring_w, vert_vel, scale, k, v, rows, index, weight,
+                      out):
+    """:meth:`Tendons.lateral_loads` compiled (the same sums in the same order)."""
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        dv = np.zeros(3)
+        for jj in range(ring_adr[i], ring_adr[i + 1]):
+            for p in range(3):
+                dv[p] += ring_w[jj] * vert_vel[ring_vert[jj], p]
+        for p in range(3):
+            dv[p] -= v[r, p]
+        f = np.empty(3)
+        for p in range(3):
+            a = 0.0
+            for q in range(3):
+                a += k[r, p, q] * dv[q]
+            f[p] = scale[i] * a
+        for kk in range(4):
+            for p in range(3):
+                out[index[i, kk], p] += weight[i, kk] * f[p]
+
+
 # compiled (None without numba: hybrid.elastic.kernels.jit); a callee before its callers
 _winding2 = jit(_winding2)
 _crossing2 = jit(_crossing2)
 tendon_paths = jit(_tendon_paths)
+first_anchors = jit(_first_anchors)
+lateral_reaction = jit(_lateral_reaction)
