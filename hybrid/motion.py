@@ -38,6 +38,8 @@ the run is the file's first sample; past the last one the angle is held.
 
 from __future__ import annotations
 
+import bisect
+
 import dataclasses
 import pathlib
 
@@ -70,26 +72,36 @@ class MotionDrive:
     protocol: ``angle(t)``, ``velocity(t)``; the end value held past the end)."""
 
     def __init__(self, time: np.ndarray, angle_rad: np.ndarray):
-        from scipy.interpolate import CubicSpline, interp1d
+        from scipy.interpolate import CubicSpline
         self.t = np.asarray(time, float)
         self.q = np.asarray(angle_rad, float)
+        # the pieces as Python floats, evaluated by Horner's rule (a joint's
+        # angle and rate are read several times a step: scipy's call costs
+        # ~5 us, this ~1)
+        self._x = self.t.tolist()
         if len(self.t) >= 4:
-            self._spline = CubicSpline(self.t, self.q)
-        else:  # too few samples for a cubic: straight between them
-            self._spline = interp1d(self.t, self.q) if len(self.t) > 1 else None
+            self._c = CubicSpline(self.t, self.q).c.T.tolist()  # per piece, highest power first
+        elif len(self.t) > 1:  # too few samples for a cubic: straight between them
+            slope = np.diff(self.q) / np.diff(self.t)
+            self._c = [[0.0, 0.0, float(k), float(q)] for k, q in zip(slope, self.q[:-1])]
+        else:
+            self._c = None
+
+    def _piece(self, t: float):
+        i = min(max(bisect.bisect_right(self._x, t) - 1, 0), len(self._x) - 2)
+        return self._c[i], t - self._x[i]
 
     def angle(self, t: float) -> float:
-        if self._spline is None or t >= self.t[-1]:
+        if self._c is None or t >= self._x[-1]:
             return float(self.q[-1])
-        return float(self._spline(max(t, self.t[0])))
+        (c0, c1, c2, c3), s = self._piece(max(t, self._x[0]))
+        return ((c0 * s + c1) * s + c2) * s + c3
 
     def velocity(self, t: float) -> float:
-        if self._spline is None or t < self.t[0] or t >= self.t[-1]:
+        if self._c is None or t < self._x[0] or t >= self._x[-1]:
             return 0.0
-        if len(self.t) < 4:
-            i = int(np.searchsorted(self.t, t, side="right")) - 1
-            return float((self.q[i + 1] - self.q[i]) / (self.t[i + 1] - self.t[i]))
-        return float(self._spline(t, 1))
+        (c0, c1, c2, _), s = self._piece(t)
+        return (3.0 * c0 * s + 2.0 * c1) * s + c2
 
 
 def is_translation(coordinate: str) -> bool:
