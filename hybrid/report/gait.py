@@ -19,8 +19,9 @@ installed or the muscle has no MyoLeg counterpart). Writes into ``out``:
 * ``gait.md``: per muscle the RMS difference of the two musculotendon
   lengths and their correlation (where MyoLeg's range passes 1 cm), and the
   tissue's health over the whole motion;
-* ``gait.png``: the joint angles, and the lengths and activations of the
-  muscle groups Gait10dof18musc lumps (``hybrid/data/muscle_names.json``).
+* ``gait.png``: the joint angles, and the lengths (beside MyoLeg's) and
+  activations of the muscle groups Gait10dof18musc lumps
+  (``hybrid/data/muscle_names.json``).
 """
 
 from __future__ import annotations
@@ -236,6 +237,7 @@ def _plot(path, rows, health, joints) -> None:
     axes[0].set_ylabel("angle, deg")
     axes[0].legend(fontsize=7)
     for ax, (group, muscles) in zip(axes[1:], groups.items()):
+        act = ax.twinx()  # the activation on the right (0-1), dotted
         for m in muscles:
             mine = [r for r in rows if r["muscle"] == m]
             if not mine:
@@ -245,9 +247,12 @@ def _plot(path, rows, health, joints) -> None:
             if mine[0]["myoleg_mtu_m"] != "":
                 ax.plot(tt, [100 * r["myoleg_mtu_m"] for r in mine], "--",
                         color=line.get_color())
+            act.plot(tt, [r["activation"] for r in mine], ":", color=line.get_color(), lw=1)
+        act.set_ylim(0.0, 1.05)
+        act.set_ylabel("activation", fontsize=7)
         ax.set_ylabel(f"{group}\nMTU, cm")
         ax.legend(fontsize=6)
-    axes[-1].set_xlabel("time, s (dashed: MyoLeg)")
+    axes[-1].set_xlabel("time, s (dashed: MyoLeg's length; dotted: activation, right axis)")
     fig.tight_layout()
     with AtomicFile(path) as fa:
         fig.savefig(fa.tmp, dpi=100, format="png")
