@@ -606,8 +606,11 @@ class SimulatorBase(abc.ABC):
             for value in tables.pop().values():
                 if isinstance(value, dict):
                     tables.append(value)
-                else:
-                    total += value if isinstance(value, float) else float(np.sum(value))
+                elif isinstance(value, float):
+                    total += value
+                else:  # an array's own sum: half np.sum's cost
+                    total += float(value.sum() if isinstance(value, np.ndarray)
+                                   else np.sum(value))
         if math.isfinite(total):
             return
         flat = {}
