@@ -431,7 +431,7 @@ def test_isometric_report_rows_and_refusals(tmp_path):
                              progress=False)
     table = list(csv.DictReader(open(tmp_path / "isometric.csv")))
     assert list(table[0]) == ["angle_deg", "muscle", "force_n", "moment_arm_cm", "torque_nm",
-                              "excursion_arm_cm"]
+                              "excursion_arm_cm", "myoleg_torque_nm"]
     assert len(table) == 10  # 2 angles x (4 hamstrings + total)
     for a in (0.0, 45.0):
         at = [r for r in rows if r["angle_deg"] == a]
@@ -443,6 +443,15 @@ def test_isometric_report_rows_and_refusals(tmp_path):
             assert r["moment_arm_cm"] == pytest.approx(100 * r["torque_nm"] / r["force_n"])
     md = (tmp_path / "isometric.md").read_text()
     assert "| 45 |" in md and "Force balance" in md and "Excursion moment arm" in md
+    if __import__("importlib").util.find_spec("myo_sim"):  # MyoLeg's curve beside ours
+        for a in (0.0, 45.0):
+            at = [r for r in rows if r["angle_deg"] == a]
+            assert at[-1]["myoleg_torque_nm"] == pytest.approx(
+                sum(r["myoleg_torque_nm"] for r in at[:-1]))
+        # measured 185.7 and 202.4 N m: its four hamstrings' F0 (4,750 N) on 4-5 cm arms
+        assert [150 < r["myoleg_torque_nm"] < 250 for r in rows if r["muscle"] == "total"] \
+            == [True, True]
+        assert "MyoLeg's total N m" in md
     for r in rows:  # the ends pass force to their bones; the paths shorten as the knee flexes
         if r["muscle"] != "total":
             assert r["origin_n"] > 0 and r["insertion_n"] > 0

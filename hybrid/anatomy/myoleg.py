@@ -576,6 +576,47 @@ def hill_architecture(table, model=None, data=None) -> dict:
     return out
 
 
+def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, data=None,
+                      step: float = 1e-4) -> dict:
+    """``{muscle: (nangle,) N m}``: MyoLeg's isometric torque about
+    ``coordinate`` of each of the table's ``muscles`` fully active (every
+    one of its MyoLeg parts at activation 1), posed statically at each angle
+    (the coordinates that follow it by their polynomials, the rest at
+    ``qpos0``, no velocity): MuJoCo's muscle force (``actuator_force``, its
+    own force-length curves) times the excursion moment arm ``-dL/dq`` of the
+    part's path (central differences of ``step`` rad), summed over the parts.
+    Muscles MyoLeg lacks are left out."""
+    import mujoco
+    if model is None:
+        model, data = myoleg_model()
+    elif data is None:
+        data = mujoco.MjData(model)
+    parts = muscle_parts(table)
+    ids = {m: [model.actuator(p).id for p in parts.get(m, ())] for m in muscles}
+    ids = {m: a for m, a in ids.items() if a}
+
+    def lengths(q):
+        set_coupled(model, data, coordinate, q)
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_comPos(model, data)
+        mujoco.mj_tendon(model, data)
+        mujoco.mj_transmission(model, data)
+        return data.actuator_length.copy()
+
+    out = {m: np.zeros(len(angles_rad)) for m in ids}
+    for k, q in enumerate(angles_rad):
+        arm = -(lengths(q + step) - lengths(q - step)) / (2 * step)
+        set_coupled(model, data, coordinate, q)
+        data.qvel[:] = 0.0
+        data.act[:] = 0.0
+        for a in (a for m in ids.values() for a in m):
+            data.act[model.actuator_actadr[a]] = 1.0
+        mujoco.mj_forward(model, data)
+        for m, a in ids.items():
+            out[m][k] = float(np.sum(-data.actuator_force[a] * arm[a]))
+    return out
+
+
 def volume_targets(table, model=None, sigma: float = SIZING_SPECIFIC_TENSION) -> dict:
     """``{muscle: m^3}``: each of the table's muscles' volume from MyoLeg's
     architecture, ``V = sum over its parts of F0 L_opt / sigma`` (PCSA times

@@ -20,7 +20,11 @@ what each muscle's origin and insertion pass to its bones, the insertion's
 line-of-action arm; and the excursion moment arms),
 ``isometric.png`` (needs matplotlib, the ``report`` extra) with the band of
 maximal isometric knee flexion of healthy men (0.85-1.6 N m per kg body mass,
-Sarabon 2021, REFERENCE_DATA).
+Sarabon 2021, REFERENCE_DATA). Where myo-sim is installed each row also has
+``myoleg_torque_nm``: MyoLeg's torque of the same muscles fully active,
+posed statically at the angle (:func:`hybrid.anatomy.myoleg.isometric_torques`,
+MuJoCo's own muscle curves), drawn dashed in the plot and a column of the
+table (the peer's curve whose shape ours should keep).
 """
 
 from __future__ import annotations
@@ -116,11 +120,13 @@ def run_isometric(scene: str = MAIN_SCENE, out_dir="out/isometric", angles=ANGLE
         rows += r
     rows.sort(key=lambda r: (r["angle_deg"], r["muscle"] == "total", r["muscle"]))
     _excursion_arms(rows)
+    _myoleg_torques(scene, rows)
     from ..outputs import AtomicFile
     with AtomicFile(out / "isometric.csv") as f:
         with open(f.tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, ["angle_deg", "muscle", "force_n", "moment_arm_cm",
-                                    "torque_nm", "excursion_arm_cm"], extrasaction="ignore")
+                                    "torque_nm", "excursion_arm_cm", "myoleg_torque_nm"],
+                               extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
     from ..scene import load_scene
@@ -147,18 +153,46 @@ def _excursion_arms(rows) -> None:
         r.setdefault("excursion_arm_cm", "")
 
 
+def _myoleg_torques(scene: str, rows) -> None:
+    """``myoleg_torque_nm`` of every row (module docstring; ``""`` where
+    myo-sim is missing or MyoLeg lacks the muscle; ``total``: the sum)."""
+    from ..anatomy import source, source_table
+    from ..scene import load_scene
+    sc = load_scene(scene)
+    angles = sorted({r["angle_deg"] for r in rows})
+    muscles = [r["muscle"] for r in rows if r["muscle"] != "total" and r["angle_deg"] == angles[0]]
+    coordinate = source(sc.anatomy.source).coordinates.get(sc.joint_or_main(""))
+    theirs = {}
+    try:
+        from ..anatomy.myoleg import isometric_torques
+        if coordinate:
+            theirs = isometric_torques(source_table(sc.anatomy.source), muscles, coordinate,
+                                       np.radians(angles))
+    except ValueError as e:  # myo-sim missing: ours only
+        log.warning("%s: MyoLeg's isometric torques left out", e)
+    for r in rows:
+        k = angles.index(r["angle_deg"])
+        if r["muscle"] == "total":
+            r["myoleg_torque_nm"] = (float(sum(v[k] for v in theirs.values()))
+                                     if theirs else "")
+        else:
+            r["myoleg_torque_nm"] = float(theirs[r["muscle"]][k]) if r["muscle"] in theirs else ""
+
+
 def _markdown(path, rows, mass: float) -> None:
     from ..outputs import AtomicFile
     muscles = list(dict.fromkeys(r["muscle"] for r in rows if r["muscle"] != "total"))
     lo, hi = (mass * x for x in LITERATURE_NM_PER_KG)
     lines = ["| angle (deg) | " + " | ".join(f"{m} N m (cm)" for m in muscles)
-             + " | total N m | all tissue N m |",
-             "|---" * (len(muscles) + 3) + "|"]
+             + " | total N m | all tissue N m | MyoLeg's total N m |",
+             "|---" * (len(muscles) + 4) + "|"]
     for a in sorted({r["angle_deg"] for r in rows}):
         at = {r["muscle"]: r for r in rows if r["angle_deg"] == a}
         cells = [f"{at[m]['torque_nm']:.1f} ({at[m]['moment_arm_cm']:.1f})" for m in muscles]
+        theirs = at["total"].get("myoleg_torque_nm", "")
         lines.append(f"| {a:g} | " + " | ".join(cells)
-                     + f" | {at['total']['torque_nm']:.1f} | {at['total']['tissue_torque_nm']:.1f} |")
+                     + f" | {at['total']['torque_nm']:.1f} | {at['total']['tissue_torque_nm']:.1f}"
+                     + (f" | {theirs:.1f} |" if theirs != "" else " | - |"))
     lines.append("")
     lines.append(f"Maximal isometric knee flexion of healthy men: {lo:.0f}-{hi:.0f} N m at "
                  f"{mass:g} kg (0.85-1.6 N m/kg, Sarabon 2021).")
@@ -194,11 +228,17 @@ def _plot(path, rows, mass: float) -> None:
     for m in dict.fromkeys(r["muscle"] for r in rows):
         pts = sorted((r["angle_deg"], r["torque_nm"]) for r in rows if r["muscle"] == m)
         x, y = zip(*pts)
-        ax.plot(x, y, "k-o" if m == "total" else "-o", lw=2 if m == "total" else 1, ms=3,
-                label=m)
+        line, = ax.plot(x, y, "k-o" if m == "total" else "-o", lw=2 if m == "total" else 1,
+                        ms=3, label=m)
+        theirs = sorted((r["angle_deg"], r["myoleg_torque_nm"]) for r in rows
+                        if r["muscle"] == m and r.get("myoleg_torque_nm", "") != "")
+        if theirs:
+            tx, ty = zip(*theirs)
+            ax.plot(tx, ty, "--", color=line.get_color(), lw=line.get_linewidth(),
+                    label=f"{m}, MyoLeg" if m == "total" else None)
     ax.set_xlabel("knee flexion angle (deg)")
     ax.set_ylabel("knee flexion torque (N m)")
-    ax.set_title("isometric torque, contracting muscles fully active")
+    ax.set_title("isometric torque, contracting muscles fully active (dashed: MyoLeg)")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
