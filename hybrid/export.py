@@ -16,7 +16,9 @@ name otherwise):
                                               ``/forceset/M/fiber_length`` (m, the Hill
                                               model's: normalised length x optimal) and
                                               ``/jointset/J/C/value``, ``/speed`` (rad,
-                                              rad/s) of every coordinate
+                                              rad/s) of every coordinate, the
+                                              moving pelvis' too (m, m/s for its
+                                              translations)
 ``NAME_MuscleAnalysis_TendonForce.sto``       force, N (the fibre force: rigid tendon;
                                               ``paper`` model: mean of origin and
                                               insertion)
@@ -66,7 +68,7 @@ from .formats.osim import read_osim
 from .formats.storage import write_storage
 from .outputs import AtomicDir, check_paths
 from .results import Run, open_results
-from .skeleton.leg import RAJAGOPAL_COORDINATES
+from .skeleton.leg import RAJAGOPAL_COORDINATES, RAJAGOPAL_ROOT_JOINT
 
 log = logging.getLogger("hybrid")
 
@@ -168,6 +170,12 @@ def export_opensim(results, out_dir, model=None) -> list[pathlib.Path]:
         if coords[c] is not None:
             states[f"/jointset/{coords[c][0]}/{c}/value"] = tab["angle"]
             states[f"/jointset/{coords[c][0]}/{c}/speed"] = tab["velocity"]
+    for c in run.root_kinds:  # a moving pelvis: its joint's, the model's or Rajagopal's
+        joint = (osim.coordinates[c].joint if osim is not None and c in osim.coordinates
+                 else RAJAGOPAL_ROOT_JOINT if osim is None else None)
+        if joint is not None:
+            states[f"/jointset/{joint}/{c}/value"] = run.root[c]
+            states[f"/jointset/{joint}/{c}/speed"] = run.root_speed[c]
     norm = run.muscles.get("fibre_length_norm")
     for m in in_model:
         states[f"/forceset/{labels[m]}/activation"] = run.muscles["activation"][m]

@@ -96,12 +96,13 @@ static ``/surfaces/<name>/``       the smooth render surfaces (``skin`` and
                                    without them are drawn as their cells
 ``/bodies/names``, ``origin``      body names; (nbody, 3) frame origins at
                                    the reference pose, m
-``/root/<coordinate>``             (F,) where a recorded motion moved the
-                                   skeleton's root: its coordinates by their
-                                   OpenSim names (``pelvis_tilt``, ...,
-                                   ``pelvis_tx``, ...), rad or m as attribute
-                                   ``kind`` (``rotation``, ``translation``)
-                                   says, the motion file's values
+``/root/<coordinate>/value``,      (F,) each, where a recorded motion moved
+``/root/<coordinate>/speed``       the skeleton's root: its coordinates by
+                                   their OpenSim names (``pelvis_tilt``, ...,
+                                   ``pelvis_tx``, ...), rad or m (and per s)
+                                   as the group's attribute ``kind``
+                                   (``rotation``, ``translation``) says, the
+                                   motion file's values and its spline's rates
 =================================  ==========================================
 """
 
@@ -133,6 +134,8 @@ MUSCLE_FIELDS = ("tension", "tension_origin", "tension_insertion",
                  "force_at_origin", "force_at_insertion",
                  "excitation", "activation", "fibre_length", "fibre_length_norm",
                  "fibre_velocity_norm", "mtu_length")
+#: the moving root's series per coordinate (``/root/<coordinate>/<field>``)
+ROOT_FIELDS = ("value", "speed")
 #: per muscle, one series per joint (``/muscles/<name>/<quantity>/<joint>``)
 MUSCLE_JOINT_FIELDS = ("torque", "moment_arm", "insertion_arm", "excursion_arm")
 #: version <= 4 names of the per-joint series (the knee's)
@@ -243,7 +246,8 @@ class ResultsWriter:
         root = sm.root
         self._root = [] if root is None else list(root.names)
         for name, kind in zip(self._root, [] if root is None else root.kinds):
-            series(f"root/{name}")
+            series(f"root/{name}/value")
+            series(f"root/{name}/speed")
             f[f"root/{name}"].attrs["kind"] = kind
         series("tissue/vert_pos", (nv, 3), "f4")
         series("bodies/pos", (nb, 3))
@@ -272,7 +276,7 @@ class ResultsWriter:
                              + [[joints[j][q] for q in JOINT_FIELDS] for j in self._joints]
                              + [meas[q] for q in MUSCLE_FIELDS] + [fr["muscle_volume"]]
                              + [meas[q].T.ravel() for q in MUSCLE_JOINT_FIELDS]
-                             + [[fr["root"][n] for n in self._root]])
+                             + [[fr["root"][n][q] for n in self._root for q in ROOT_FIELDS]])
         self._rows.append(row)
         self.nframe = n + 1
         if len(self._rows) >= self.BLOCK:
@@ -286,7 +290,7 @@ class ResultsWriter:
             names += [f"muscles/{m}/{q}" for m in muscles]
         for q in MUSCLE_JOINT_FIELDS:  # (nmuscle, njoint) transposed: joint-major
             names += [f"muscles/{m}/{q}/{j}" for j in self._joints for m in muscles]
-        return names + [f"root/{n}" for n in self._root]
+        return names + [f"root/{n}/{q}" for n in self._root for q in ROOT_FIELDS]
 
     def _write_rows(self) -> None:
         if not self._rows:
@@ -431,11 +435,15 @@ def check_layout(f: h5py.File) -> None:
         for q, d in g.items():
             if isinstance(d, h5py.Dataset) and d.shape[:1] != (nframe,):
                 raise ValueError(f"its joints/{name}/{q} has {d.shape[:1]} frames, not {nframe}")
-    for name, d in f.get("root", {}).items():
-        if not isinstance(d, h5py.Dataset) or d.shape != (nframe,) or d.dtype.kind != "f" \
-                or d.attrs.get("kind") not in ("rotation", "translation"):
-            raise ValueError(f"its root/{name} is not {nframe} numbers with a kind "
-                             f"(rotation or translation)")
+    for name, g in f.get("root", {}).items():
+        if not isinstance(g, h5py.Group) or g.attrs.get("kind") not in ("rotation",
+                                                                       "translation"):
+            raise ValueError(f"its root/{name} is no group with a kind (rotation or "
+                             f"translation)")
+        for q in ROOT_FIELDS:
+            d = g.get(q)
+            if not isinstance(d, h5py.Dataset) or d.shape != (nframe,) or d.dtype.kind != "f":
+                raise ValueError(f"its root/{name}/{q} is not {nframe} numbers")
     for m in names:
         if f"muscles/{m}" not in f:
             raise ValueError(f"muscle {m!r} of its muscle_names has no group muscles/{m}")
@@ -565,10 +573,10 @@ class Run:
             ``torque/<joint>``, ``moment_arm/<joint>``, ``insertion_arm/<joint>``,
             ``excursion_arm/<joint>``) -> :class:`Table` with a column per muscle;
         muscle_names, active_muscles;
-        root: the skeleton's root's coordinates where a recorded motion moved
-            it (:class:`Table`, ``pelvis_tilt`` rad, ``pelvis_tx`` m, ...;
-            ``root_kinds`` name -> ``"rotation"`` or ``"translation"``), else
-            an empty dict.
+        root, root_speed: the skeleton's root's coordinates and their rates
+            where a recorded motion moved it (:class:`Table`, ``pelvis_tilt``
+            rad, ``pelvis_tx`` m, ..., and per s; ``root_kinds`` name ->
+            ``"rotation"`` or ``"translation"``), else empty dicts.
 
     The per-frame vertex positions and body poses stay on disk:
     :meth:`positions` and :meth:`body_poses` read one frame.
@@ -613,12 +621,15 @@ class Run:
                 for m in self.muscle_names}
             self.joint_opensim_names = {j: str(f[f"joints/{j}"].attrs.get("opensim_name", j))
                                         for j in self.joints}
-            self.root, self.root_kinds = {}, {}
+            self.root, self.root_speed, self.root_kinds = {}, {}, {}
             if "root" in f:
-                self.root_kinds = {n: str(d.attrs["kind"]) for n, d in f["root"].items()}
-                self.root = Table(self.time, {n: f[f"root/{n}"][()] for n in self.root_kinds},
-                                  {n: "rad" if k == "rotation" else "m"
-                                   for n, k in self.root_kinds.items()})
+                self.root_kinds = {n: str(g.attrs["kind"]) for n, g in f["root"].items()}
+                unit = {n: "rad" if k == "rotation" else "m" for n, k in self.root_kinds.items()}
+                self.root = Table(self.time, {n: f[f"root/{n}/value"][()]
+                                              for n in self.root_kinds}, unit)
+                self.root_speed = Table(self.time, {n: f[f"root/{n}/speed"][()]
+                                                    for n in self.root_kinds},
+                                        {n: f"{u}/s" for n, u in unit.items()})
             self.nframe = len(self.time)
 
     def muscle(self, name: str) -> Table:

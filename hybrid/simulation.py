@@ -517,8 +517,8 @@ class SimulatorBase(abc.ABC):
         (name -> ``angle``, ``velocity``, ``tissue_torque`` and its parts),
         ``muscle`` (:meth:`hybrid.muscles.MuscleSet.measure` and the levels and
         lengths), ``muscle_volume``, where a recorded motion moves the
-        skeleton's root ``root`` (its coordinates' values, rad or m, by their
-        OpenSim names) and, ``with_positions``, the vertices and the body
+        skeleton's root ``root`` (its coordinates by their OpenSim names ->
+        ``(value, speed)``, rad or m and per s) and, ``with_positions``, the vertices and the body
         poses."""
         m = self.sm.muscles
         pins = self.sm.pins
@@ -555,7 +555,9 @@ class SimulatorBase(abc.ABC):
         out = {"time": self.time, "joints": joints, "muscle": meas,
                "muscle_volume": m.volumes(self.state.vert_pos)}
         if self.root is not None:
-            out["root"] = dict(zip(self.root.names, self.root.coordinates(self.time)[0].tolist()))
+            q, qd = self.root.coordinates(self.time)
+            out["root"] = {n: {"value": float(a), "speed": float(b)}
+                           for n, a, b in zip(self.root.names, q, qd)}
         if with_positions:
             out["vert_pos"] = self.state.vert_pos
             rot, origin, _, _ = poses

@@ -390,7 +390,13 @@ def test_the_results_and_the_opensim_motion_carry_the_pelvis(tmp_path):
     np.testing.assert_allclose(np.degrees(run.root["pelvis_tilt"]), 8.0 + 4.0 * np.sin(w * t),
                                atol=2e-3)  # its spline through 10-ms samples
     np.testing.assert_allclose(run.root["pelvis_tx"], 0.6 + 1.3 * t, atol=1e-9)
+    np.testing.assert_allclose(run.root_speed["pelvis_tx"], 1.3, atol=1e-9)  # the spline's rate
+    np.testing.assert_allclose(np.degrees(run.root_speed["pelvis_tilt"]),
+                               4.0 * w * np.cos(w * t), atol=0.05)
     export_opensim(run, tmp_path / "osim")
+    states = (tmp_path / "osim" / "p_states.sto").read_text()
+    assert "/jointset/ground_pelvis/pelvis_tx/value" in states  # Rajagopal's pelvis joint
+    assert "/jointset/ground_pelvis/pelvis_tilt/speed" in states
     back = read_motion(tmp_path / "osim" / "p.mot")  # degrees, as its header says
     for name in ("pelvis_tilt", "pelvis_tx", "pelvis_ty"):
         np.testing.assert_allclose(back.angles[name], run.root[name], atol=1e-7)

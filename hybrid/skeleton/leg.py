@@ -70,6 +70,8 @@ REPORT_ANGLES_DEG = {"knee": tuple(range(0, 121, 15)), "hip": tuple(range(-15, 9
 MAIN_JOINT = "knee"
 #: what a positive angle of each is (OpenSim's signs)
 JOINT_POSITIVE = {"hip": "flexion", "knee": "flexion", "ankle": "dorsiflexion"}
+#: Rajagopal 2016's joint that holds the pelvis' six coordinates (the states' paths)
+RAJAGOPAL_ROOT_JOINT = "ground_pelvis"
 #: the coordinates our hinges export as, with Rajagopal 2016's joint of each
 #: (``/jointset/J/C``) and its range, degrees (MyoLeg's, which are Rajagopal's):
 #: what an OpenSim export is checked against when no model is given
