@@ -405,3 +405,37 @@ def test_the_results_and_the_opensim_motion_carry_the_pelvis(tmp_path):
     run_scene(load_scene("knee_flexion").with_overrides(duration=0.01), out=tmp_path / "f.h5",
               progress=False, handle_signals=False)
     assert open_results(tmp_path / "f.h5").root == {}
+
+
+@pytest.mark.slow
+def test_a_running_motion_keeps_the_tissue_whole(tmp_path):
+    """Not tuned to the one trial: a running-like motion (a 0.7-s stride,
+    the knee to 110 deg and the hip to 50, the pelvis going forward at 3.5 m/s
+    and bouncing 5 cm) on the walk scene: it runs through, every muscle
+    within 1 % of its volume, every fat cell's J in [0.85, 1.2] (the issue's
+    bounds; measured 0.02 % and [0.990, 1.012]), the joints on the file's
+    angles."""
+    stride = 0.7
+    t = np.arange(0.0, 1.4001, 1 / 120)
+    w = 2 * np.pi / stride
+    knee = 60 - 50 * np.cos(w * t + 0.6)
+    path = write_mot(tmp_path / "run.mot", {
+        "pelvis_tilt": 8 + 3 * np.sin(2 * w * t), "pelvis_tx": 3.5 * t,
+        "pelvis_ty": 1.0 + 0.05 * np.sin(2 * w * t), "hip_flexion_r": 15 + 35 * np.sin(w * t),
+        "knee_angle_r": -knee, "ankle_angle_r": 15 * np.sin(w * t - 1.0)}, time=t)
+    assert knee.max() > 105 and (15 + 35 * np.sin(w * t)).max() > 45
+    sc = load_scene("walk").with_motion(path, "gait2392")
+    sim = make_simulator(sc)
+    m, cm, kinds = sim.sm.muscles, sim.sm.cell, sim.sm.cell_kind
+    v0 = m.volumes(cm.vert_rest)
+    worst, fat = 0.0, [np.inf, -np.inf]
+    for i in range(int(round(sc.simulation.duration / sim.dt))):
+        sim.step()
+        if i % 20 == 19:
+            worst = max(worst, np.abs(m.volumes(sim.state.vert_pos) / v0 - 1).max())
+            j = (cm.volumes(sim.state.vert_pos) / cm.cell_volume)[kinds == "fat"]
+            fat = [min(fat[0], j.min()), max(fat[1], j.max())]
+            k = sim.joint_names.index("knee")
+            want = np.interp(sim.time, t, knee)  # between 1/120-s samples: spline ~ line
+            assert abs(np.degrees(sim.angles[k]) - want) < 0.1  # the issue's bound
+    assert worst < 0.01 and 0.85 <= fat[0] and fat[1] <= 1.2, (worst, fat)
