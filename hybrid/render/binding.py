@@ -229,9 +229,10 @@ def _normals_nb(pos, faces, out):  # pragma: no cover - compiled
     for i in range(out.shape[0]):
         s = np.sqrt(out[i, 0] ** 2 + out[i, 1] ** 2 + out[i, 2] ** 2)
         if s > 1e-300:
-            out[i, 0] /= s
-            out[i, 1] /= s
-            out[i, 2] /= s
+            r = 1.0 / s  # one division, three products
+            out[i, 0] *= r
+            out[i, 1] *= r
+            out[i, 2] *= r
     return out
 
 
