@@ -45,6 +45,7 @@ class HybridSimulator(SimulatorBase):
         self.model = self.spec.compile()
         self.data = mujoco.MjData(self.model)
         self._bodies = np.array([self.model.body(n).id for n in sm.body_names])
+        self._root_of = self.model.body_rootid[self._bodies]  # each body's tree's root
         # a moving root (a recorded pelvis): the mocap body it places, and its
         # motion at the time it was last placed (MuJoCo gives a mocap body no
         # velocity: body_poses adds it to every body's)
@@ -58,7 +59,6 @@ class HybridSimulator(SimulatorBase):
         self.data.qpos[self.qpos_adr] = self.initial_angles()
         self._place_root(0.0)
         mujoco.mj_forward(self.model, self.data)
-        self._vel6 = np.zeros(6)
         #: ``(njoint,)`` generalized force the tissues applied to each joint in the
         #: last step (MuJoCo's ``qfrc_applied``), N m
         self.joint_qfrc = np.zeros(len(ids))
@@ -103,13 +103,10 @@ class HybridSimulator(SimulatorBase):
         b = self._bodies
         rot = d.xmat[b].reshape(-1, 3, 3)
         origin = d.xpos[b].copy()
-        omega = np.zeros((len(b), 3))
-        vel = np.zeros((len(b), 3))
-        for i, bid in enumerate(b):  # one call per body (a handful), not per vertex
-            mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_XBODY, int(bid),
-                                     self._vel6, 0)
-            omega[i] = self._vel6[:3]
-            vel[i] = self._vel6[3:]
+        # mj_objectVelocity (world frame, at each body's origin) for all at
+        # once: cvel is at the subtree's centre of mass; the same numbers
+        omega = d.cvel[b, :3].copy()
+        vel = d.cvel[b, 3:] - np.cross(origin - d.subtree_com[self._root_of], omega)
         if self._root_now is not None:  # the moving root's motion carries every body
             _, o, w, v = self._root_now
             omega += w
