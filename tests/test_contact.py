@@ -317,6 +317,27 @@ def test_crease_probe_depth_inside_a_closed_surface():
     np.testing.assert_allclose(_inside(pts, tri), [0.02, 0.005, 0.005, 0.0, 0.0], atol=1e-12)
 
 
+@pytest.mark.skipif(not available(), reason="needs numba")
+def test_skin_penetration_backends_agree_in_deep_flexion():
+    """The probe of skin in skin (:meth:`TissueContact.penetration`) compiled
+    and in numpy on the knee swung to its end stop without contact (skin
+    folded into skin behind it): the same depths to round-off, some of them
+    centimetres."""
+    from hybrid.report.crease import TissueProbe
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(load_scene("knee_flexion"))
+    contact = TissueProbe(sim.sm).contact
+    for _ in range(400):
+        sim.step()
+    depth = {}
+    for backend in ("numpy", "numba"):
+        contact.backend = backend
+        depth[backend] = contact.penetration(sim.state.vert_pos)
+    np.testing.assert_allclose(depth["numba"], depth["numpy"], rtol=0, atol=1e-12)
+    assert (depth["numpy"] > 1e-3).sum() >= 3 and depth["numpy"].max() > 0.01  # measured 9, 27 mm
+
+
 # -- the bones as obstacles (FieldContact on a DistanceField) ----------------
 
 def _sphere_field(radius=0.03, spacing=0.003, margin=0.02):

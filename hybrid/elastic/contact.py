@@ -221,6 +221,7 @@ class TissueContact:
         #: m, the most a pair opens its gap in a step (:attr:`MAX_SPEED` times it)
         self.max_push = self.MAX_SPEED * float(dt)
         self._excluded = self._rest_pairs(np.asarray(vert_rest, float))
+        self._free_all = None  # (ncand, ntri) the pairs not excluded, made by penetration
         # the same per candidate (CSR rows of sorted triangle ids) for the kernel
         nt = len(self.tris)
         self._excl_tri = np.ascontiguousarray(self._excluded % nt)
@@ -323,10 +324,18 @@ class TissueContact:
         the depth is its distance to that one. (a) alone flags the apex of a
         fold (the crease behind a flexed knee sees the fold's sides all round
         it, in front of them), (b) alone every vertex of a convex limb (behind
-        the faces round the other side). For checks and reports (numpy)."""
+        the faces round the other side). For checks and reports (numpy; the
+        numba backend in one compiled pass, :func:`hybrid.elastic.kernels.penetration`,
+        ~10x faster, the same to round-off)."""
         pos = np.asarray(vert_pos, float)
         nc, nt = len(self.verts), len(self.tris)
-        free = self._free(np.arange(nc)[:, None] * nt + np.arange(nt)[None, :])
+        if self._free_all is None:  # the pairs not excluded (static)
+            self._free_all = self._free(np.arange(nc)[:, None] * nt + np.arange(nt)[None, :])
+        free = self._free_all
+        if self.backend == "numba":
+            out = np.empty(nc)
+            kernels.penetration(np.ascontiguousarray(pos), self.verts, self.tris, free, out)
+            return out
         a, b, c = (pos[self.tris[:, k]][None] for k in range(3))
         p = pos[self.verts][:, None]
         q = closest_on_triangles(p, a, b, c)  # (ncand, ntri, 3)

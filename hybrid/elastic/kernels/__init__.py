@@ -47,7 +47,8 @@ from __future__ import annotations
 
 from .bodies import body_resultants, cylinder_forces, rigid_points, rigid_velocities
 from .cells import cell_forces, local_quads, local_triangles, slot_forces, worst_step_ratio2
-from .contacts import moved_beyond, near_among, near_contacts, project_contacts, slab_allowance
+from .contacts import (moved_beyond, near_among, near_contacts, penetration, project_contacts,
+                       slab_allowance)
 from .fields import (field_cut, field_gaps, field_list_holds, pose_ahead, project_fields,
                      surface_distances, winding_numbers)
 from .jit import available
@@ -74,7 +75,8 @@ def resolve_backend(name: str) -> str:
 __all__ = ["BACKENDS", "available", "body_resultants", "cell_forces", "cylinder_forces",
            "field_cut", "field_gaps", "field_list_holds", "idle_field_args", "idle_triangle_args",
            "local_quads", "local_triangles", "lu_solve", "moved_beyond", "multirate_step",
-           "near_among", "near_contacts", "pose_ahead", "project_contacts", "project_fields",
+           "near_among", "near_contacts", "penetration", "pose_ahead", "project_contacts",
+           "project_fields",
            "project_stage", "project_volumes", "resolve_backend", "rigid_points",
            "rigid_velocities", "slab_allowance", "slot_forces", "surface_distances",
            "winding_numbers", "worst_step_ratio2"]

@@ -331,6 +331,91 @@ def _project_contacts(pos, inv_mass, pairs, law, count, scratch, impulse, stat):
 
 
 # compiled (None without numba); a callee before its callers
+def _closest_on_triangle(p, a, b, c, q):
+    """The point of triangle ``a b c`` nearest ``p`` into ``q`` (Ericson 5.1.5,
+    the regions in :func:`hybrid.elastic.geometry.closest_on_triangles`' order:
+    the first that holds wins)."""
+    ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ac0, ac1, ac2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    ap0, ap1, ap2 = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+    bp0, bp1, bp2 = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+    cp0, cp1, cp2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+    d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+    d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+    d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+    d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+    d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+    d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    if d1 <= 0 and d2 <= 0:
+        q[0], q[1], q[2] = a[0], a[1], a[2]
+    elif d3 >= 0 and d4 <= d3:
+        q[0], q[1], q[2] = b[0], b[1], b[2]
+    elif d6 >= 0 and d5 <= d6:
+        q[0], q[1], q[2] = c[0], c[1], c[2]
+    elif vc <= 0 and d1 >= 0 and d3 <= 0:
+        t = d1 / (d1 - d3)
+        q[0], q[1], q[2] = a[0] + t * ab0, a[1] + t * ab1, a[2] + t * ab2
+    elif vb <= 0 and d2 >= 0 and d6 <= 0:
+        t = d2 / (d2 - d6)
+        q[0], q[1], q[2] = a[0] + t * ac0, a[1] + t * ac1, a[2] + t * ac2
+    elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        t = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        q[0] = b[0] + t * (c[0] - b[0])
+        q[1] = b[1] + t * (c[1] - b[1])
+        q[2] = b[2] + t * (c[2] - b[2])
+    else:
+        den = va + vb + vc
+        v, w = vb / den, vc / den
+        q[0], q[1], q[2] = a[0] + v * ab0 + w * ac0, a[1] + v * ab1 + w * ac1, \
+            a[2] + v * ab2 + w * ac2
+
+
+def _penetration(pos, verts, tris, free, out):
+    """:meth:`hybrid.elastic.contact.TissueContact.penetration` compiled: per
+    candidate, the nearest free triangle, the winding number of the free
+    ones about it (van Oosterom-Strackee) and the depth behind the nearest;
+    the same tests (sums in another order: the same to round-off)."""
+    q, bq = np.empty(3), np.empty(3)
+    for i in range(verts.shape[0]):
+        p = pos[verts[i]]
+        best, bt, wind = np.inf, -1, 0.0
+        for t in range(tris.shape[0]):
+            if not free[i, t]:
+                continue
+            a, b, c = pos[tris[t, 0]], pos[tris[t, 1]], pos[tris[t, 2]]
+            _closest_on_triangle(p, a, b, c, q)
+            d = np.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
+            if d < best:
+                best, bt = d, t
+                bq[0], bq[1], bq[2] = q[0], q[1], q[2]
+            r0 = a - p
+            r1 = b - p
+            r2 = c - p
+            l0 = np.sqrt(r0[0] ** 2 + r0[1] ** 2 + r0[2] ** 2)
+            l1 = np.sqrt(r1[0] ** 2 + r1[1] ** 2 + r1[2] ** 2)
+            l2 = np.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
+            det = (r0[0] * (r1[1] * r2[2] - r1[2] * r2[1]) + r0[1] * (r1[2] * r2[0] - r1[0] * r2[2])
+                   + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0]))
+            den = (l0 * l1 * l2 + (r0[0] * r1[0] + r0[1] * r1[1] + r0[2] * r1[2]) * l2
+                   + (r1[0] * r2[0] + r1[1] * r2[1] + r1[2] * r2[2]) * l0
+                   + (r2[0] * r0[0] + r2[1] * r0[1] + r2[2] * r0[2]) * l1)
+            wind += np.arctan2(det, den) / (2.0 * np.pi)
+        out[i] = 0.0
+        if bt < 0:
+            continue
+        a, b, c = pos[tris[bt, 0]], pos[tris[bt, 1]], pos[tris[bt, 2]]
+        u0, u1, u2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        v0, v1, v2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        n0, n1, n2 = u1 * v2 - u2 * v1, u2 * v0 - u0 * v2, u0 * v1 - u1 * v0
+        nn = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        if not nn > 0:
+            continue
+        side = ((p[0] - bq[0]) * n0 + (p[1] - bq[1]) * n1 + (p[2] - bq[2]) * n2) / nn
+        if side < 0 and wind > 0.75:
+            out[i] = -side
+
+
 _triangle_frame = jit(_triangle_frame)
 _on_triangle = jit(_on_triangle)
 _edge_lengths = jit(_edge_lengths)
@@ -340,4 +425,6 @@ near_contacts = jit(_near_contacts)
 _slab_move2 = jit(_slab_move2, inline=True)
 moved_beyond = jit(_moved_beyond)
 slab_allowance = jit(_slab_allowance)
+_closest_on_triangle = jit(_closest_on_triangle)
+penetration = jit(_penetration)
 _project_contacts = project_contacts = jit(_project_contacts)
