@@ -106,7 +106,7 @@ class HybridSimulator(SimulatorBase):
         # mj_objectVelocity (world frame, at each body's origin) for all at
         # once: cvel is at the subtree's centre of mass; the same numbers
         omega = d.cvel[b, :3].copy()
-        vel = d.cvel[b, 3:] - np.cross(origin - d.subtree_com[self._root_of], omega)
+        vel = d.cvel[b, 3:] - cross_rows(origin - d.subtree_com[self._root_of], omega)
         if self._root_now is not None:  # the moving root's motion carries every body
             _, o, w, v = self._root_now
             omega += w

@@ -45,7 +45,7 @@ import pathlib
 
 import numpy as np
 
-from .elastic.geometry import rotation_about
+from .elastic.geometry import cross_rows, rotation_about
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -173,7 +173,7 @@ class RootMotion:
                 p = p + v * axis
                 pd = pd + vd * axis
         arm = rot @ self.offset
-        return (rot, self.origin + p + arm - self._anchor, omega, pd + np.cross(omega, arm))
+        return (rot, self.origin + p + arm - self._anchor, omega, pd + cross_rows(omega, arm))
 
     def state(self, t: float) -> tuple:
         """:meth:`pose` at ``t``."""

@@ -37,7 +37,7 @@ import itertools
 import numpy as np
 
 from .build import SceneModel
-from .elastic.geometry import rotation_about
+from .elastic.geometry import cross_rows, rotation_about
 from .simulation import SimulatorBase
 from .skeleton.mjcf import LIMIT_DAMPRATIO, LIMIT_IMPEDANCE, LIMIT_TIMECONST
 
@@ -114,7 +114,7 @@ class PureSimulator(SimulatorBase):
                 continue
             d = rot[p] @ (o0[b] - o0[p])
             origin[b] = origin[p] + d
-            vel[b] = vel[p] + np.cross(omega[p], d)
+            vel[b] = vel[p] + cross_rows(omega[p], d)
             j = self._joint_of[b]
             if j < 0:
                 rot[b], omega[b] = rot[p], omega[p]
@@ -138,7 +138,7 @@ class PureSimulator(SimulatorBase):
         nj = len(points)
         # per joint and body: the linear and angular Jacobian columns (0 where
         # the joint does not move the body)
-        jv = np.cross(axes[:, None, :], com[None, :, :] - points[:, None, :])
+        jv = cross_rows(axes[:, None, :], com[None, :, :] - points[:, None, :])
         jv = jv * self._distal[:, :, None]
         jw = axes[:, None, :] * self._distal[:, :, None]
         m = np.einsum("b,jbi,kbi->jk", self._mass, jv, jv)
@@ -160,19 +160,20 @@ class PureSimulator(SimulatorBase):
             if p < 0:
                 continue
             d = origin[b] - origin[p]
-            acc_o[b] = acc_o[p] + np.cross(alpha[p], d) + np.cross(omega[p], np.cross(omega[p], d))
+            acc_o[b] = (acc_o[p] + cross_rows(alpha[p], d)
+                        + cross_rows(omega[p], cross_rows(omega[p], d)))
             j = self._joint_of[b]
-            alpha[b] = alpha[p] if j < 0 else alpha[p] + np.cross(
+            alpha[b] = alpha[p] if j < 0 else alpha[p] + cross_rows(
                 omega[p], (rot[p] @ self._axis[j]) * self.qd[j])
         r = com - origin
-        acc_c = acc_o + np.cross(alpha, r) + np.cross(omega, np.cross(omega, r))
+        acc_c = acc_o + cross_rows(alpha, r) + cross_rows(omega, cross_rows(omega, r))
         force = self._mass[:, None] * (acc_c - self._gravity)
         iw = np.einsum("nij,nj->ni", inertia, omega)
-        moment = np.einsum("nij,nj->ni", inertia, alpha) + np.cross(omega, iw)
+        moment = np.einsum("nij,nj->ni", inertia, alpha) + cross_rows(omega, iw)
         c = np.empty(len(points))
         for j in range(len(points)):
             d = self._distal[j]
-            c[j] = axes[j] @ (np.cross(com[d] - points[j], force[d]) + moment[d]).sum(axis=0)
+            c[j] = axes[j] @ (cross_rows(com[d] - points[j], force[d]) + moment[d]).sum(axis=0)
         return c
 
     def limit_forces(self, a0: np.ndarray, minv: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import kernels
-from .geometry import sum_rows
+from .geometry import cross_rows, sum_rows
 from .kernels.bundles import VolumeCells, cell_arrays
 from .model import CellModel
 
@@ -355,9 +355,9 @@ class VolumeConstraint:
         centre = sum_rows(owner, x, ncell) / n[:, None]
         loc = x - centre[owner]
         a, b, c = (loc[corner[:, i]] for i in range(3))
-        bc = np.cross(b, c)
+        bc = cross_rows(b, c)
         six = np.bincount(tri_owner, np.einsum("ij,ij->i", a, bc), ncell)
-        grad = gather @ np.concatenate([bc, np.cross(c, a), np.cross(a, b)])
+        grad = gather @ np.concatenate([bc, cross_rows(c, a), cross_rows(a, b)])
         denom = np.bincount(owner, w[:, 0] * np.einsum("ij,ij->i", grad, grad), ncell)
         err = six / 6.0 - v0
         off = np.abs(err) > tol * v0

@@ -374,7 +374,7 @@ class MuscleSet:
         self._rate_ext = None
         if frame is not None:  # -g . w(x): the nodes' rates in the moving frame
             origin, omega, vel = frame
-            w = vel + np.cross(omega, path["pos"] - origin)
+            w = vel + cross_rows(omega, path["pos"] - origin)
             self._rate_ext = -np.bincount(self.fibres.node_muscle,
                                           np.einsum("ij,ij->i", path["g"], w), self.nmuscle)
         self._node_force = self.fibres.node_forces(tension, path)
