@@ -128,7 +128,21 @@ def temporary_name(name: str) -> str:
     return f".{head}{tail}"
 
 
-class AtomicFile:
+class _Atomic:
+    """An output written under a temporary name: as a context manager it
+    commits on success and discards on an exception."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.commit()
+        else:
+            self.discard()
+
+
+class AtomicFile(_Atomic):
     """A target path and the temporary path it is written under.
 
     ``tmp`` is where the writer writes; :meth:`commit` renames it over
@@ -155,15 +169,6 @@ class AtomicFile:
             self.tmp.unlink(missing_ok=True)
             self.done = True
 
-    def __enter__(self) -> "AtomicFile":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()
-
 
 def _sync(path: pathlib.Path) -> None:
     """Flush ``path``'s data to the device (a full disk fails here, before
@@ -178,7 +183,7 @@ def _sync(path: pathlib.Path) -> None:
         os.close(fd)
 
 
-class AtomicDir:
+class AtomicDir(_Atomic):
     """A directory of outputs written whole: its files go into ``tmp`` (a
     temporary directory beside ``path``) and :meth:`commit` moves them into
     ``path`` (made if missing; a file of the same name there is replaced, the
@@ -215,12 +220,3 @@ class AtomicDir:
         if not self.done:
             shutil.rmtree(self.tmp, ignore_errors=True)
             self.done = True
-
-    def __enter__(self) -> "AtomicDir":
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        if exc_type is None:
-            self.commit()
-        else:
-            self.discard()

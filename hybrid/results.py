@@ -464,18 +464,7 @@ def check_layout(f: h5py.File) -> None:
         if bad:
             raise ValueError(f"its {group}/{bad[0]} holds {f[group][bad[0]].dtype}, not numbers")
     for name, g in f.get("bones", {}).items():
-        v, fc = g.get("vertices"), g.get("faces")
-        if not (isinstance(v, h5py.Dataset) and isinstance(fc, h5py.Dataset)) \
-                or v.ndim != 2 or v.shape[1:] != (3,) or fc.ndim != 2 or fc.shape[1:] != (3,) \
-                or v.dtype.kind != "f" or fc.dtype.kind not in "iu":
-            raise ValueError(f"its bones/{name} is not (n, 3) vertices and (f, 3) vertex "
-                             f"indices")
-        faces = fc[()]
-        if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
-            raise ValueError(f"its bones/{name}/faces index vertex {int(faces.max())} of "
-                             f"{len(v)}")
-        if not np.isfinite(v[()]).all():
-            raise ValueError(f"its bones/{name}/vertices are not finite")
+        _check_mesh(g, f"bones/{name}")
     slot_vert = f["tissue/slot_vert"][()]
     if slot_vert.size and (slot_vert.min() < 0 or slot_vert.max() >= nvert):
         raise ValueError(f"its tissue/slot_vert indexes vertex {int(slot_vert.max())} of "
@@ -492,19 +481,7 @@ def check_layout(f: h5py.File) -> None:
         if name != "skin" and name not in names:
             raise ValueError(f"its surfaces/{name} is neither the skin nor a muscle of its "
                              f"muscle_names")
-        v, fc = g.get("vertices"), g.get("faces")
-        if not (isinstance(v, h5py.Dataset) and isinstance(fc, h5py.Dataset)):
-            raise ValueError(f"its surfaces/{name} lacks vertices or faces")
-        if v.ndim != 2 or v.shape[1] != 3 or fc.ndim != 2 or fc.shape[1] != 3 \
-                or not np.issubdtype(fc.dtype, np.integer):
-            raise ValueError(f"its surfaces/{name} vertices {v.shape} and faces {fc.shape} "
-                             f"are not (n, 3) points and (f, 3) vertex indices")
-        faces = fc[()]
-        if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
-            raise ValueError(f"its surfaces/{name}/faces index vertex {int(faces.max())} "
-                             f"of {len(v)}")
-        if not np.isfinite(v[()]).all():
-            raise ValueError(f"its surfaces/{name}/vertices are not finite")
+        _check_mesh(g, f"surfaces/{name}")
     for key in ("tissue/vert_pos", "bodies/pos", "bodies/rot"):
         d = f[key]
         for start in range(0, nframe, 256):  # a block of frames at a time
@@ -513,6 +490,23 @@ def check_layout(f: h5py.File) -> None:
                 bad = (~np.isfinite(block)).reshape(len(block), -1).any(axis=1)
                 k = start + int(np.flatnonzero(bad)[0])
                 raise ValueError(f"its {key} is not finite at frame {k}")
+
+
+def _check_mesh(g, where: str) -> None:
+    """ValueError unless group ``g`` (at ``where``) holds a mesh: ``vertices``
+    ``(n, 3)`` finite numbers and ``faces`` ``(f, 3)`` integers indexing them."""
+    v, fc = g.get("vertices"), g.get("faces")
+    if not (isinstance(v, h5py.Dataset) and isinstance(fc, h5py.Dataset)):
+        raise ValueError(f"its {where} lacks vertices or faces")
+    if v.ndim != 2 or v.shape[1:] != (3,) or fc.ndim != 2 or fc.shape[1:] != (3,) \
+            or v.dtype.kind != "f" or fc.dtype.kind not in "iu":
+        raise ValueError(f"its {where} vertices {v.shape} and faces {fc.shape} are not (n, 3) "
+                         f"points and (f, 3) vertex indices")
+    faces = fc[()]
+    if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
+        raise ValueError(f"its {where}/faces index vertex {int(faces.max())} of {len(v)}")
+    if not np.isfinite(v[()]).all():
+        raise ValueError(f"its {where}/vertices are not finite")
 
 
 class Table:

@@ -94,6 +94,30 @@ def set_coupled(model, data, joint: str, angle: float, reset: bool = True) -> No
             data.qpos[dep] = model.qpos0[dep] + sum(c[k] * x**k for k in range(5))
 
 
+def pose(model, data, coordinates: dict) -> None:
+    """Put MyoLeg at ``coordinates`` (name -> rad; the joints that follow
+    each by their polynomials, every other coordinate at ``qpos0``) and
+    compute its paths there: kinematics, tendon lengths, actuator lengths."""
+    import mujoco
+    data.qpos[:] = model.qpos0
+    for name, q in coordinates.items():
+        set_coupled(model, data, name, q, reset=False)
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_tendon(model, data)
+    mujoco.mj_transmission(model, data)
+
+
+def normalised_fibre_length(model, data, parts, arch: dict) -> float:
+    """MuJoCo's normalised fibre length ``(L - L_T) / L_0`` of a muscle made
+    of the MyoLeg ``parts`` at the pose ``data`` holds (:func:`pose`), their
+    F0-weighted mean (``arch``: :func:`architecture`)."""
+    f0 = np.array([arch[p][0] for p in parts])
+    norm = np.array([(data.actuator_length[model.actuator(p).id] - arch[p][2]) / arch[p][1]
+                     for p in parts])
+    return float(f0 @ norm / f0.sum())
+
+
 def standing(model=None, data=None):
     """``(model, data)`` posed at the standing pose (every coordinate at
     ``qpos0``, the knee's coupled ones consistent), kinematics done."""
@@ -570,9 +594,8 @@ def hill_architecture(table, model=None, data=None) -> dict:
             continue
         f0 = np.array([arch[p][0] for p in parts])
         l_opt = np.array([arch[p][1] for p in parts])
-        norm = np.array([(data.actuator_length[model.actuator(p).id] - arch[p][2]) / arch[p][1]
-                         for p in parts])
-        out[m] = (float(f0.sum()), float(f0 @ l_opt / f0.sum()), float(f0 @ norm / f0.sum()))
+        out[m] = (float(f0.sum()), float(f0 @ l_opt / f0.sum()),
+                  normalised_fibre_length(model, data, parts, arch))
     return out
 
 
@@ -596,11 +619,7 @@ def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, d
     ids = {m: a for m, a in ids.items() if a}
 
     def lengths(q):
-        set_coupled(model, data, coordinate, q)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        mujoco.mj_tendon(model, data)
-        mujoco.mj_transmission(model, data)
+        pose(model, data, {coordinate: q})
         return data.actuator_length.copy()
 
     out = {m: np.zeros(len(angles_rad)) for m in ids}

@@ -47,8 +47,8 @@ class MyoLegLengths:
         self.model, self.data = myoleg_model()
         opensim = {t.name: t.opensim for t in table.muscles}
         parts = muscle_parts(table)
-        arch = architecture(self.model)
-        self.tendon, self.parts = {}, {}
+        self.arch = architecture(self.model)
+        self.tendon = {}
         for m in muscles:
             name = opensim.get(m)
             if name:
@@ -56,9 +56,7 @@ class MyoLegLengths:
                     self.tendon[m] = self.model.tendon(f"{name}_tendon").id
                 except KeyError:
                     pass
-            if parts.get(m):  # (actuator ids, F0, L0, LT) of its MyoLeg parts
-                self.parts[m] = tuple(np.array(x) for x in zip(*[
-                    (self.model.actuator(p).id, *arch[p]) for p in parts[m]]))
+        self.parts = {m: parts[m] for m in muscles if parts.get(m)}  # its MyoLeg muscles
 
     def lengths(self, coordinates: dict) -> tuple[dict, dict]:
         """``({muscle: musculotendon length m}, {muscle: normalised fibre
@@ -67,19 +65,11 @@ class MyoLegLengths:
         L_T) / L_0`` (:func:`hybrid.anatomy.myoleg.architecture`), over a
         muscle's several MyoLeg parts their F0-weighted mean (as
         :func:`hybrid.anatomy.myoleg.hill_architecture` takes its rest value)."""
-        import mujoco
-
-        from ..anatomy.myoleg import set_coupled
+        from ..anatomy.myoleg import normalised_fibre_length, pose
         m, d = self.model, self.data
-        d.qpos[:] = m.qpos0
-        for name, q in coordinates.items():
-            set_coupled(m, d, name, q, reset=False)
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_tendon(m, d)
-        mujoco.mj_transmission(m, d)
-        norm = {mus: float(f0 @ ((d.actuator_length[ids] - lt) / l0) / f0.sum())
-                for mus, (ids, f0, l0, lt) in self.parts.items()}
+        pose(m, d, coordinates)
+        norm = {mus: normalised_fibre_length(m, d, parts, self.arch)
+                for mus, parts in self.parts.items()}
         return {mus: float(d.ten_length[t]) for mus, t in self.tendon.items()}, norm
 
 

@@ -36,7 +36,7 @@ import pathlib
 import numpy as np
 
 from ..data import MAIN_SCENE
-from ..anatomy.myoleg import myoleg_model, set_coupled
+from ..anatomy.myoleg import myoleg_model, pose
 from ..progress import log
 from .runs import smooth_points
 
@@ -47,16 +47,12 @@ CROSSES_M = 1e-3
 def myoleg_moment_arms(tendons, angles_deg, joint: str, step: float = 1e-4) -> dict:
     """``{tendon: (len(angles),) m}``: ``-dL/dtheta`` of MyoLeg's tendons about
     its coordinate ``joint`` (e.g. ``knee_angle_r``)."""
-    import mujoco
     model, data = myoleg_model()
     ids = {t: model.tendon(t).id for t in tendons}
     out = {t: np.zeros(len(angles_deg)) for t in tendons}
 
     def lengths(angle):
-        set_coupled(model, data, joint, angle)
-        mujoco.mj_kinematics(model, data)
-        mujoco.mj_comPos(model, data)
-        mujoco.mj_tendon(model, data)
+        pose(model, data, {joint: angle})
         return {t: float(data.ten_length[i]) for t, i in ids.items()}
 
     for k, a in enumerate(np.radians(angles_deg)):
