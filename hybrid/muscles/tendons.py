@@ -606,6 +606,7 @@ def _first_anchors(tendons, node_pos, points, point_vel, first_point, first_wrap
     or the tangent point of the cylinder ``first_wrap`` where it wraps), and
     rows ``rows`` of ``k_out``, ``v_out``; the same sums in the same order as
     :meth:`Tendons._first`'s numpy."""
+    d = np.empty(3)
     for i in range(tendons.shape[0]):
         t = tendons[i]
         w = first_wrap[t]
@@ -617,7 +618,6 @@ def _first_anchors(tendons, node_pos, points, point_vel, first_point, first_wrap
             for kk in range(4):
                 index[i, kk] = first_point[t]
                 weight[i, kk] = 1.0 if kk == 0 else 0.0
-        d = np.empty(3)
         for p in range(3):
             a = 0.0
             for kk in range(4):
@@ -639,15 +639,15 @@ def _first_anchors(tendons, node_pos, points, point_vel, first_point, first_wrap
 def _lateral_reaction(ring_adr, ring_vert, ring_w, vert_vel, scale, k, v, rows, index, weight,
                       out):
     """:meth:`Tendons.lateral_loads` compiled (the same sums in the same order)."""
+    dv, f = np.empty(3), np.empty(3)
     for i in range(rows.shape[0]):
         r = rows[i]
-        dv = np.zeros(3)
+        dv[:] = 0.0
         for jj in range(ring_adr[i], ring_adr[i + 1]):
             for p in range(3):
                 dv[p] += ring_w[jj] * vert_vel[ring_vert[jj], p]
         for p in range(3):
             dv[p] -= v[r, p]
-        f = np.empty(3)
         for p in range(3):
             a = 0.0
             for q in range(3):

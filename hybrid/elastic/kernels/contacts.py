@@ -389,17 +389,15 @@ def _penetration(pos, verts, tris, free, out):
             if d < best:
                 best, bt = d, t
                 bq[0], bq[1], bq[2] = q[0], q[1], q[2]
-            r0 = a - p
-            r1 = b - p
-            r2 = c - p
-            l0 = np.sqrt(r0[0] ** 2 + r0[1] ** 2 + r0[2] ** 2)
-            l1 = np.sqrt(r1[0] ** 2 + r1[1] ** 2 + r1[2] ** 2)
-            l2 = np.sqrt(r2[0] ** 2 + r2[1] ** 2 + r2[2] ** 2)
-            det = (r0[0] * (r1[1] * r2[2] - r1[2] * r2[1]) + r0[1] * (r1[2] * r2[0] - r1[0] * r2[2])
-                   + r0[2] * (r1[0] * r2[1] - r1[1] * r2[0]))
-            den = (l0 * l1 * l2 + (r0[0] * r1[0] + r0[1] * r1[1] + r0[2] * r1[2]) * l2
-                   + (r1[0] * r2[0] + r1[1] * r2[1] + r1[2] * r2[2]) * l0
-                   + (r2[0] * r0[0] + r2[1] * r0[1] + r2[2] * r0[2]) * l1)
+            ax, ay, az = a[0] - p[0], a[1] - p[1], a[2] - p[2]  # the corners from p
+            bx, by, bz = b[0] - p[0], b[1] - p[1], b[2] - p[2]
+            cx, cy, cz = c[0] - p[0], c[1] - p[1], c[2] - p[2]
+            la = np.sqrt(ax * ax + ay * ay + az * az)
+            lb = np.sqrt(bx * bx + by * by + bz * bz)
+            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+                   + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
             wind += np.arctan2(det, den) / (2.0 * np.pi)
         out[i] = 0.0
         if bt < 0:
