@@ -53,13 +53,15 @@ Euler moves them with ``v_n+1``) by one step's velocity change, the free
 tissue follows them one step late, and its inertial reaction on the bones
 (``-m dv / h`` through the cells and the volume projection) is the last
 step's: the limb starts as if lighter and runs ahead of the converged
-answer (the knee 0.38 deg at 1 ms). ``[simulation] riding_velocity =
+answer (the knee 0.34 deg at 1 ms, first order). ``[simulation] riding_velocity =
 "extrapolated"`` moves them with ``2 v_n - v_n-1`` instead, the bones'
-velocity over the step to first order: the knee 0.09 deg at 1 ms, 0.36 at
-2 ms (docs/reports.md, "Which setting for what"). The default, ``"auto"``, does so
-with the explicit integrators and keeps the start velocity with the
-implicit one, whose own lag that lead offsets (0.42 against 0.14 deg at 1
-ms). Under kinematic drives (the bones' motion given, the tissue's reaction
+velocity over the step to first order: the knee 0.17 deg at 1 ms, falling
+faster than the step (0.03 deg at 0.5 ms over the first 0.15 s; a test),
+but 0.66 at 2 ms, through the end stop's rebound, where the start velocity
+gives 0.56 (docs/reports.md, "Which setting for what"). The default,
+``"auto"``, does so with the explicit integrators and keeps the start
+velocity with the implicit one, whose own lag that lead offsets (0.69
+against 0.30 deg at 1 ms). Under kinematic drives (the bones' motion given, the tissue's reaction
 not fed back) the start velocity is kept.
 """
 

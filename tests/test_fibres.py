@@ -415,18 +415,44 @@ def test_compiled_path_fibre_force_and_slot_forces_agree_with_numpy():
 def test_every_muscle_starts_at_its_tables_normalised_fibre_length():
     """At rest (before a step) the recorded normalised fibre length of every
     muscle, passive ones included, is the tissue table's rest value (MyoLeg's
-    at its standing pose), and its optimal fibre length the table's: the
-    passive muscles' lengths are reported on the model's scale too."""
+    at its standing pose) plus, for a pulling muscle hung on two tendons, the
+    slack its belly takes up when taut (``taut_slack`` over its optimal
+    length: its fibre length counts from the taut length), and its optimal
+    fibre length the table's: the passive muscles' lengths are reported on
+    the model's scale too."""
     from hybrid.anatomy import source_table
+    from hybrid.build.muscles import taut_slack
     from hybrid.solvers import make_simulator
     from hybrid.scene import load_scene
     sim = make_simulator(load_scene("knee_flexion"))
     m, table = sim.sm.muscles, source_table("myoleg")
     norm = sim.frame(with_positions=False)["muscle"]["fibre_length_norm"]
-    passive = 0
+    table_rest = np.array([table.get(n).rest_fibre_length_norm or 1.0 for n in m.names])
+    extra = (norm - table_rest) * m.hill.l_opt  # m: the slack taken up
+    two = np.array([(m.tendons.muscle == i).sum() == 2 for i in range(m.nmuscle)])
+    taut = two & (m.hill.f0 > 0)
+    np.testing.assert_allclose(extra[~taut], 0.0, atol=1e-12)
+    np.testing.assert_allclose(extra[taut], (m.rest_length - m.hill.l_rest)[taut], atol=1e-12)
+    assert not taut_slack(m, m.hill.l_rest, m.model.vert_rest).any()  # nothing left slack
+    # the long hamstrings' bellies are slack at rest (the semimembranosus' by cm)
+    assert 0.02 < extra[m.names.index("semimembranosus")] < 0.05
     for i, name in enumerate(m.names):
         t = table.get(name)
-        passive += m.hill.f0[i] == 0
-        assert norm[i] == pytest.approx(t.rest_fibre_length_norm or 1.0, abs=1e-12), name
         assert m.hill.l_opt[i] == pytest.approx(t.optimal_fibre_length or m.rest_length[i]), name
-    assert passive > 0  # the scene has passive muscles: the check covers them
+    assert (m.hill.f0 == 0).any()  # the scene has passive muscles: the check covers them
+
+
+def test_a_pulling_belly_pulled_taut_reads_the_tables_normalised_length():
+    """Fully active with the knee held straight, each hamstring's belly
+    straightens onto its taut path: its normalised fibre length is the
+    table's standing value (MyoLeg's) to 0.02, where its slack path read up
+    to 0.26 more before the pull (``taut_slack``)."""
+    from hybrid.anatomy import source_table
+    from hybrid.report.isometric import measure_hold
+    table = source_table("myoleg")
+    rows = [r for r in measure_hold("knee_flexion", 0.0, settle=0.3, hold=0.3)
+            if r["muscle"] != "total"]
+    assert len(rows) == 4
+    for r in rows:
+        assert r["fibre_norm"] == pytest.approx(table.get(r["muscle"]).rest_fibre_length_norm,
+                                                abs=0.02), r["muscle"]

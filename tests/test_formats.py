@@ -98,9 +98,12 @@ def test_opensim_export_loads_with_opensim_names_and_degrees(knee_run, tmp_path)
     # OpenSim's fibre length state, m: the Hill model's normalised length x optimal length
     fl = data[:, labels.index("/forceset/semimem_r/fiber_length")]
     l_opt = run.optimal_fibre_length["semimembranosus"]
-    # at rest in the first frame: the normalised length the tissue table gives it
-    from hybrid.anatomy import source_table
-    at_rest = source_table("myoleg").get("semimembranosus").rest_fibre_length_norm
+    # at rest in the first frame: the model's normalised length before a step
+    # (the tissue table's, plus the slack its belly takes up taut: test_fibres)
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    m = make_simulator(load_scene("knee_flexion")).sm.muscles
+    at_rest = float(m.last_norm_length[m.names.index("semimembranosus")])
     assert 0.05 < l_opt < 0.2 and fl[0] == pytest.approx(l_opt * at_rest, rel=1e-3)
     assert fl[-1] < l_opt
     assert np.allclose(fl, l_opt * run.muscles["fibre_length_norm"]["semimembranosus"],
@@ -431,7 +434,8 @@ def test_isometric_report_rows_and_refusals(tmp_path):
                              progress=False)
     table = list(csv.DictReader(open(tmp_path / "isometric.csv")))
     assert list(table[0]) == ["angle_deg", "muscle", "force_n", "moment_arm_cm", "torque_nm",
-                              "excursion_arm_cm", "myoleg_torque_nm"]
+                              "excursion_arm_cm", "myoleg_torque_nm", "fibre_norm",
+                              "myoleg_fibre_norm"]
     assert len(table) == 10  # 2 angles x (4 hamstrings + total)
     for a in (0.0, 45.0):
         at = [r for r in rows if r["angle_deg"] == a]
@@ -452,6 +456,11 @@ def test_isometric_report_rows_and_refusals(tmp_path):
         assert [150 < r["myoleg_torque_nm"] < 250 for r in rows if r["muscle"] == "total"] \
             == [True, True]
         assert "MyoLeg's total N m" in md
+        # the fibres count from the bellies taut: each hamstring's normalised
+        # length is MyoLeg's (measured within 0.035 to 75 deg)
+        for r in rows:
+            if r["muscle"] != "total":
+                assert r["fibre_norm"] == pytest.approx(r["myoleg_fibre_norm"], abs=0.05), r
     for r in rows:  # the ends pass force to their bones; the paths shorten as the knee flexes
         if r["muscle"] != "total":
             assert r["origin_n"] > 0 and r["insertion_n"] > 0

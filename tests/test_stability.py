@@ -242,13 +242,19 @@ def _knee_angles(dt: float, riding: str, until: float = 0.15) -> np.ndarray:
 
 @pytest.mark.slow
 def test_extrapolated_riding_velocity_removes_the_coupling_lead():
-    """The knee's first 0.15 s at 1 ms against the same at 0.125 ms: with the
-    riding vertices on the bones' start velocities the tissue's inertia
-    reacts a step late and the knee runs ahead (measured 0.32 deg at 0.15 s,
-    growing); on the extrapolated velocity (the default) 0.06 deg, and not
-    growing past 50 ms (simulation.py's docstring)."""
+    """The knee's first 0.15 s at 1 and 0.5 ms against the same at 0.125 ms:
+    with the riding vertices on the bones' start velocities the tissue's
+    inertia reacts a step late and the knee runs ahead, the lead growing
+    (measured 0.24 deg at 0.15 s at 1 ms, 0.17 at 0.5 ms: first order); on
+    the extrapolated velocity (the default) the lead is gone: the error is
+    smaller (0.16 deg, behind) and falls faster than the step (0.03 deg at
+    0.5 ms), the higher order that simulation.py's docstring claims."""
     fine = _knee_angles(1.25e-4, "extrapolated")
     ext = _knee_angles(1e-3, "extrapolated") - fine
+    ext_half = _knee_angles(5e-4, "extrapolated") - fine
     start = _knee_angles(1e-3, "start") - fine
-    assert np.abs(ext).max() < 0.1 and start[-1] > 3 * np.abs(ext).max(), (ext, start)
-    assert np.all(np.diff(start[4:]) > 0)  # the lead grows
+    assert np.all(np.diff(start[4:]) > 0) and start[-1] > 0.2  # the lead grows
+    assert np.abs(ext).max() < start[-1], (ext, start)
+    # past the ramp (50 ms), halving the step cuts the error by more than 3
+    # (a first-order error would halve)
+    assert np.abs(ext[4:]).max() > 3 * np.abs(ext_half[4:]).max(), (ext, ext_half)

@@ -601,13 +601,15 @@ def hill_architecture(table, model=None, data=None) -> dict:
 
 def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, data=None,
                       step: float = 1e-4) -> dict:
-    """``{muscle: (nangle,) N m}``: MyoLeg's isometric torque about
+    """``{muscle: ((nangle,) N m, (nangle,) normalised fibre length)}``:
+    MyoLeg's isometric torque about
     ``coordinate`` of each of the table's ``muscles`` fully active (every
     one of its MyoLeg parts at activation 1), posed statically at each angle
     (the coordinates that follow it by their polynomials, the rest at
     ``qpos0``, no velocity): MuJoCo's muscle force (``actuator_force``, its
     own force-length curves) times the excursion moment arm ``-dL/dq`` of the
     part's path (central differences of ``step`` rad), summed over the parts.
+    The normalised fibre length is :func:`normalised_fibre_length`'s.
     Muscles MyoLeg lacks are left out."""
     import mujoco
     if model is None:
@@ -622,7 +624,8 @@ def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, d
         pose(model, data, {coordinate: q})
         return data.actuator_length.copy()
 
-    out = {m: np.zeros(len(angles_rad)) for m in ids}
+    arch = architecture(model)
+    out = {m: (np.zeros(len(angles_rad)), np.zeros(len(angles_rad))) for m in ids}
     for k, q in enumerate(angles_rad):
         arm = -(lengths(q + step) - lengths(q - step)) / (2 * step)
         set_coupled(model, data, coordinate, q)
@@ -632,7 +635,8 @@ def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, d
             data.act[model.actuator_actadr[a]] = 1.0
         mujoco.mj_forward(model, data)
         for m, a in ids.items():
-            out[m][k] = float(np.sum(-data.actuator_force[a] * arm[a]))
+            out[m][0][k] = float(np.sum(-data.actuator_force[a] * arm[a]))
+            out[m][1][k] = normalised_fibre_length(model, data, parts[m], arch)
     return out
 
 

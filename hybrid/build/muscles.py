@@ -3,6 +3,8 @@ the :class:`~hybrid.muscles.MuscleSet` that steps them."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from ..anatomy import TissueModel
@@ -133,4 +135,40 @@ def muscle_set(scene, tm, cm, cell_index, chosen: list, active: list, excitation
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
                         scene.simulation.backend, tendons, vert_frame_body, motions)
+    if hill is not None:
+        # the fibres count from the stepped paths' rest lengths (a pulling
+        # muscle's nodes over the polygon vertices it owns, FibrePaths) taut
+        belly = muscles.rest_length
+        slack = (taut_slack(muscles, belly, cm.vert_rest) if muscles.tendons is not None
+                 else np.zeros(len(chosen)))
+        muscles.hill = dataclasses.replace(hill, l_rest=belly - slack)
+        muscles.last_norm_length = hill.norm_rest + slack / hill.l_opt  # at rest, slack
     return muscles, f_max
+
+
+def taut_slack(muscles, belly_rest: np.ndarray, vert_rest: np.ndarray) -> np.ndarray:
+    """``(nmuscle,)`` m: how much longer each muscle's path (its belly's rest
+    length ``belly_rest`` and its tendons) is at rest than taut, for the pulling muscles (F0 > 0) hung on
+    tendons at both ends (0 for the others: a passive muscle's path has no
+    tension to straighten it). Taut, the belly runs straight between its two
+    tendons: the path is the tendons' via points (and cylinders) with both
+    end nodes at the first tendon's first via point. At rest the belly's
+    centroid path is slack (the semimembranosus' by 3.2 cm: taut, under its
+    own tension, it straightens onto that path, MyoLeg's to 0.1 mm), and a
+    fibre length counted from the slack length read 0.26 of an optimal
+    fibre length short whenever the muscle pulled. Where one end rides on a
+    bone, the belly's course along the bone is its own and no slack is
+    taken (a straight line from that end cuts through the calf: the soleus'
+    would be 1.8 cm)."""
+    td = muscles.tendons
+    out = np.zeros(muscles.nmuscle)
+    nodes = muscles.tendon_ring @ vert_rest
+    for m in range(muscles.nmuscle):  # a few dozen muscles, at build
+        ts = np.flatnonzero(td.muscle == m)
+        if len(ts) != 2 or muscles.hill.f0[m] <= 0:
+            continue
+        taut = nodes.copy()
+        taut[ts] = td.point_rest[td.point_adr[ts[0]]]
+        rest = belly_rest[m] + td.rest_length[ts].sum()
+        out[m] = max(rest - td.lengths(taut, td.point_rest)[ts].sum(), 0.0)
+    return out

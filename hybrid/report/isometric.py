@@ -13,7 +13,8 @@ differences; one-sided at the ends). The markdown table adds the torque of
 all tissue on the shank.
 
 Outputs in the directory you name: ``isometric.csv`` (columns ``angle_deg,
-muscle, force_n, moment_arm_cm, torque_nm, excursion_arm_cm``: a row per
+muscle, force_n, moment_arm_cm, torque_nm, excursion_arm_cm, myoleg_torque_nm,
+fibre_norm, myoleg_fibre_norm``: a row per
 angle and active muscle, and one with ``muscle = total``: the sum of their
 forces and torques), ``isometric.md`` (the torques, a force-balance table:
 what each muscle's origin and insertion pass to its bones, the insertion's
@@ -24,7 +25,9 @@ Sarabon 2021, REFERENCE_DATA). Where myo-sim is installed each row also has
 ``myoleg_torque_nm``: MyoLeg's torque of the same muscles fully active,
 posed statically at the angle (:func:`hybrid.anatomy.myoleg.isometric_torques`,
 MuJoCo's own muscle curves), drawn dashed in the plot and a column of the
-table (the peer's curve whose shape ours should keep).
+table (the peer's curve whose shape ours should keep). ``fibre_norm`` is the
+muscle's normalised fibre length held there, ``myoleg_fibre_norm`` MyoLeg's
+``(L - L_T) / L_0`` at the same pose.
 """
 
 from __future__ import annotations
@@ -73,7 +76,7 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
     nstep = int(round((settle + hold) / sim.dt))
     every = max(1, int(round(0.005 / sim.dt)))
     keys = ("tension", "torque", "force_at_origin", "force_at_insertion", "insertion_arm",
-            "fibre_length")
+            "fibre_length", "fibre_length_norm")
     joint_wise = ("torque", "insertion_arm")  # the scene's (first) joint's
     samples, tissue = {k: [] for k in keys}, []
     for i in range(nstep):
@@ -95,7 +98,8 @@ def measure_hold(scene: str, angle_deg: float, settle: float = 0.6, hold: float 
                      "origin_n": float(mean["force_at_origin"][j]),
                      "insertion_n": float(mean["force_at_insertion"][j]),
                      "insertion_arm_cm": float(100 * mean["insertion_arm"][j]),
-                     "fibre_length_m": float(mean["fibre_length"][j])})
+                     "fibre_length_m": float(mean["fibre_length"][j]),
+                     "fibre_norm": float(mean["fibre_length_norm"][j])})
     ft, tt = float(f.sum()), float(t.sum())
     rows.append({"angle_deg": float(angle_deg), "muscle": "total", "force_n": ft,
                  "moment_arm_cm": 100 * tt / ft if ft > 0 else 0.0, "torque_nm": tt,
@@ -125,7 +129,8 @@ def run_isometric(scene: str = MAIN_SCENE, out_dir="out/isometric", angles=ANGLE
     with AtomicFile(out / "isometric.csv") as f:
         with open(f.tmp, "w", newline="") as fh:
             w = csv.DictWriter(fh, ["angle_deg", "muscle", "force_n", "moment_arm_cm",
-                                    "torque_nm", "excursion_arm_cm", "myoleg_torque_nm"],
+                                    "torque_nm", "excursion_arm_cm", "myoleg_torque_nm",
+                                    "fibre_norm", "myoleg_fibre_norm"],
                                extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
@@ -173,10 +178,13 @@ def _myoleg_torques(scene: str, rows) -> None:
     for r in rows:
         k = angles.index(r["angle_deg"])
         if r["muscle"] == "total":
-            r["myoleg_torque_nm"] = (float(sum(v[k] for v in theirs.values()))
+            r["myoleg_torque_nm"] = (float(sum(v[0][k] for v in theirs.values()))
                                      if theirs else "")
+        elif r["muscle"] in theirs:
+            r["myoleg_torque_nm"] = float(theirs[r["muscle"]][0][k])
+            r["myoleg_fibre_norm"] = float(theirs[r["muscle"]][1][k])
         else:
-            r["myoleg_torque_nm"] = float(theirs[r["muscle"]][k]) if r["muscle"] in theirs else ""
+            r["myoleg_torque_nm"] = r["myoleg_fibre_norm"] = ""
 
 
 def _markdown(path, rows, mass: float) -> None:

@@ -7,11 +7,13 @@ what actually happens is seen: ``stable`` (ran), ``diverged`` (the typed
 divergence error), ``error`` (any other clear error). The linear analysis'
 predicted limit (:func:`hybrid.elastic.stable_dt`) is recorded beside it.
 
-Two scenes: ``single_muscle`` with its hinge driven kinematically (the
-elastic layer alone: what the integrators can hold), and ``knee_flexion``
-with the knee free (the coupled system: the tissue's reaction reaches the
-bones explicitly, first-order splitting, so a stiff tissue on light bones
-limits the step whatever the tissue integrator).
+Two scenes, each with its main joint driven kinematically (the elastic
+layer alone: what the integrators can hold): ``single_muscle`` and
+``knee_flexion`` (the whole leg's 645 cells, their volume constraints and
+Hill-type fibres). With the knee free the map says nothing about the
+integrators: Table 2's 1 kg per node puts 1.8 t of tissue (1,800 nodes)
+on a 2.6 kg shank and foot, whose explicit coupling diverges within 4
+steps at every step and stiffness of the map.
 
 Outputs: ``stability.csv``, ``stability.md`` and ``stability.png`` (one panel
 per scene and integrator; the predicted limit drawn as a line).
@@ -37,7 +39,9 @@ INTEGRATORS = ("paper", "symplectic", "implicit")
 MAX_STEPS = 100_000
 
 
-KINEMATIC = {"single_muscle": (("drive", "kinematic"), ("drive_deg", ((0.0, 0.0), (1.0, 30.0))))}
+#: each scene's main joint driven (0 to 30 deg over 1 s): the elastic layer alone
+KINEMATIC = {s: (("drive", "kinematic"), ("drive_deg", ((0.0, 0.0), (1.0, 30.0))))
+             for s in ("single_muscle", "knee_flexion")}
 
 
 def cell_spec(scene: str, integrator: str, k: float, dt: float, steps: int) -> RunSpec:
