@@ -55,9 +55,9 @@ tissue follows them one step late, and its inertial reaction on the bones
 step's: the limb starts as if lighter and runs ahead of the converged
 answer (the knee 0.34 deg at 1 ms, first order). ``[simulation] riding_velocity =
 "extrapolated"`` moves them with ``2 v_n - v_n-1`` instead, the bones'
-velocity over the step to first order: the knee 0.17 deg at 1 ms, falling
+velocity over the step to first order: the knee 0.16 deg at 1 ms, falling
 faster than the step (0.03 deg at 0.5 ms over the first 0.15 s; a test),
-but 0.66 at 2 ms, through the end stop's rebound, where the start velocity
+but 0.63 at 2 ms, through the end stop's rebound, where the start velocity
 gives 0.56 (docs/reports.md, "Which setting for what"). The default,
 ``"auto"``, does so with the explicit integrators and keeps the start
 velocity with the implicit one, whose own lag that lead offsets (0.69
@@ -76,8 +76,8 @@ import weakref
 
 from .build import SceneModel
 from .elastic import DivergenceError, make_control, make_state
-from .elastic.geometry import (body_resultants, cross_rows, rigid_points,  # noqa: F401
-                               rigid_velocities, rotation_about)
+from .elastic.geometry import (body_resultants, cross_rows, moment_rows,  # noqa: F401
+                               rigid_points, rigid_velocities, rotation_about)
 from .stages import Step, stages_of
 
 
@@ -590,14 +590,14 @@ class SimulatorBase(abc.ABC):
         fat, cons = np.zeros(nj), np.zeros(nj)
         for j in range(nj):  # a handful of joints
             on = self.sm.vert_joint[j][fv]
-            fat[j] = np.sum(cross_rows(x[fv[on]] - points[j], f[on]) @ axes[j])
+            fat[j] = np.sum(moment_rows(x[fv[on]] - points[j], f[on], axes[j]))
             kd = self.sm.vert_joint[j][kin]
-            cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
-                             @ axes[j])
+            cons[j] = np.sum(moment_rows(x[kin[kd]] - points[j], self._constraint_load[kd],
+                                         axes[j]))
             if self._field_load is not None:  # the bone contact's reaction
                 fb, fx, ff = self._field_load
                 on = self.sm.hinges[j].distal[fb]
-                cons[j] += np.sum(cross_rows(fx[on] - points[j], ff[on]) @ axes[j])
+                cons[j] += np.sum(moment_rows(fx[on] - points[j], ff[on], axes[j]))
         return fat, cons
 
     def _check_finite(self, frame: dict) -> None:

@@ -415,9 +415,9 @@ def test_compiled_path_fibre_force_and_slot_forces_agree_with_numpy():
 def test_every_muscle_starts_at_its_tables_normalised_fibre_length():
     """At rest (before a step) the recorded normalised fibre length of every
     muscle, passive ones included, is the tissue table's rest value (MyoLeg's
-    at its standing pose) plus, for a pulling muscle hung on two tendons, the
-    slack its belly takes up when taut (``taut_slack`` over its optimal
-    length: its fibre length counts from the taut length), and its optimal
+    at its standing pose) plus, for a pulling muscle, the slack its belly
+    takes up when taut (``taut_slack`` over its optimal length: its fibre
+    length counts from the taut length), and its optimal
     fibre length the table's: the passive muscles' lengths are reported on
     the model's scale too."""
     from hybrid.anatomy import source_table
@@ -429,8 +429,7 @@ def test_every_muscle_starts_at_its_tables_normalised_fibre_length():
     norm = sim.frame(with_positions=False)["muscle"]["fibre_length_norm"]
     table_rest = np.array([table.get(n).rest_fibre_length_norm or 1.0 for n in m.names])
     extra = (norm - table_rest) * m.hill.l_opt  # m: the slack taken up
-    two = np.array([(m.tendons.muscle == i).sum() == 2 for i in range(m.nmuscle)])
-    taut = two & (m.hill.f0 > 0)
+    taut = m.hill.f0 > 0
     np.testing.assert_allclose(extra[~taut], 0.0, atol=1e-12)
     np.testing.assert_allclose(extra[taut], (m.rest_length - m.hill.l_rest)[taut], atol=1e-12)
     assert not taut_slack(m, m.hill.l_rest, m.model.vert_rest).any()  # nothing left slack

@@ -139,36 +139,46 @@ def muscle_set(scene, tm, cm, cell_index, chosen: list, active: list, excitation
         # the fibres count from the stepped paths' rest lengths (a pulling
         # muscle's nodes over the polygon vertices it owns, FibrePaths) taut
         belly = muscles.rest_length
-        slack = (taut_slack(muscles, belly, cm.vert_rest) if muscles.tendons is not None
-                 else np.zeros(len(chosen)))
+        slack = taut_slack(muscles, belly, cm.vert_rest)
         muscles.hill = dataclasses.replace(hill, l_rest=belly - slack)
         muscles.last_norm_length = hill.norm_rest + slack / hill.l_opt  # at rest, slack
     return muscles, f_max
 
 
 def taut_slack(muscles, belly_rest: np.ndarray, vert_rest: np.ndarray) -> np.ndarray:
-    """``(nmuscle,)`` m: how much longer each muscle's path (its belly's rest
-    length ``belly_rest`` and its tendons) is at rest than taut, for the pulling muscles (F0 > 0) hung on
-    tendons at both ends (0 for the others: a passive muscle's path has no
-    tension to straighten it). Taut, the belly runs straight between its two
-    tendons: the path is the tendons' via points (and cylinders) with both
-    end nodes at the first tendon's first via point. At rest the belly's
-    centroid path is slack (the semimembranosus' by 3.2 cm: taut, under its
-    own tension, it straightens onto that path, MyoLeg's to 0.1 mm), and a
-    fibre length counted from the slack length read 0.26 of an optimal
-    fibre length short whenever the muscle pulled. Where one end rides on a
-    bone, the belly's course along the bone is its own and no slack is
-    taken (a straight line from that end cuts through the calf: the soleus'
-    would be 1.8 cm)."""
+    """``(nmuscle,)`` m: how much longer each pulling muscle's (F0 > 0) path
+    is at rest than taut (0 for the others: a passive muscle's path has no
+    tension to straighten it). At rest a belly's path through its
+    cross-sections' centroids is slack, curved with the anatomy; under its
+    own tension it straightens (even passive, by the settling of a posture:
+    the soleus' by 1.5 cm into a gait trial's first pose), so its fibre
+    length counts from the taut length, and a fibre length counted from the
+    slack one reads short whenever the muscle pulls (the semimembranosus by
+    0.26 of an optimal fibre length, the soleus by 0.40). Taut:
+
+    * a belly hung on tendons at both ends runs straight between them: its
+      path (``belly_rest`` and the tendons' rest lengths) against the tendons'
+      via points (and cylinders) with both end nodes at the first tendon's
+      first via point (the semimembranosus' slack 3.2 cm; taut, it lies on
+      MyoLeg's path to 0.1 mm);
+    * any other belly runs straight between its end nodes (lowest and
+      highest): ``belly_rest`` against their distance (the soleus 1.8 cm, the
+      vastus medialis 1.4, the iliopsoas 3.4); a tendon past an end is
+      unchanged."""
     td = muscles.tendons
     out = np.zeros(muscles.nmuscle)
-    nodes = muscles.tendon_ring @ vert_rest
-    for m in range(muscles.nmuscle):  # a few dozen muscles, at build
-        ts = np.flatnonzero(td.muscle == m)
-        if len(ts) != 2 or muscles.hill.f0[m] <= 0:
-            continue
-        taut = nodes.copy()
-        taut[ts] = td.point_rest[td.point_adr[ts[0]]]
-        rest = belly_rest[m] + td.rest_length[ts].sum()
-        out[m] = max(rest - td.lengths(taut, td.point_rest)[ts].sum(), 0.0)
+    rest = muscles.fibres.ring @ vert_rest  # the path's nodes at rest
+    ends = None if td is None else muscles.tendon_ring @ vert_rest
+    for m in np.flatnonzero(muscles.hill.f0 > 0):  # a few dozen muscles, at build
+        ts = np.flatnonzero(td.muscle == m) if td is not None else ()
+        if len(ts) == 2:
+            taut = ends.copy()
+            taut[ts] = td.point_rest[td.point_adr[ts[0]]]
+            path = belly_rest[m] + td.rest_length[ts].sum()
+            out[m] = max(path - td.lengths(taut, td.point_rest)[ts].sum(), 0.0)
+        else:
+            nodes = np.flatnonzero(muscles.fibres.node_muscle == m)
+            z = rest[nodes, 2]
+            chord = np.linalg.norm(rest[nodes[np.argmax(z)]] - rest[nodes[np.argmin(z)]])
+            out[m] = max(belly_rest[m] - chord, 0.0)
     return out
