@@ -76,8 +76,8 @@ import weakref
 
 from .build import SceneModel
 from .elastic import DivergenceError, make_control, make_state
-from .elastic.geometry import (body_resultants, cross_rows, moment_rows,  # noqa: F401
-                               rigid_points, rigid_velocities, rotation_about)
+from .elastic.geometry import (body_resultants, cross_rows, rigid_points,  # noqa: F401
+                               rigid_velocities, rotation_about)
 from .stages import Step, stages_of
 
 
@@ -590,14 +590,14 @@ class SimulatorBase(abc.ABC):
         fat, cons = np.zeros(nj), np.zeros(nj)
         for j in range(nj):  # a handful of joints
             on = self.sm.vert_joint[j][fv]
-            fat[j] = np.sum(moment_rows(x[fv[on]] - points[j], f[on], axes[j]))
+            fat[j] = np.sum(cross_rows(x[fv[on]] - points[j], f[on]) @ axes[j])
             kd = self.sm.vert_joint[j][kin]
-            cons[j] = np.sum(moment_rows(x[kin[kd]] - points[j], self._constraint_load[kd],
-                                         axes[j]))
+            cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
+                             @ axes[j])
             if self._field_load is not None:  # the bone contact's reaction
                 fb, fx, ff = self._field_load
                 on = self.sm.hinges[j].distal[fb]
-                cons[j] += np.sum(moment_rows(fx[on] - points[j], ff[on], axes[j]))
+                cons[j] += np.sum(cross_rows(fx[on] - points[j], ff[on]) @ axes[j])
         return fat, cons
 
     def _check_finite(self, frame: dict) -> None:

@@ -114,16 +114,3 @@ def test_cell_scaler_skips_a_write_that_changes_nothing():
     other = make_control(m)  # another control gets its own write
     scaler.apply(other, 0.7)
     np.testing.assert_array_equal(other.slot_rest, ctrl.slot_rest)
-
-
-def test_moment_rows_is_the_triple_product():
-    """``moment_rows(a, f, n)`` is ``(a x f) . n`` row by row (np.cross's, to
-    round-off), for any axis, and a moment of a force along its arm is 0."""
-    from hybrid.elastic.geometry import moment_rows
-    rng = np.random.default_rng(7)
-    a, f = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
-    n = rng.normal(size=3)
-    np.testing.assert_allclose(moment_rows(a, f, n), np.cross(a, f) @ n, rtol=1e-12,
-                               atol=1e-14)
-    np.testing.assert_allclose(moment_rows(a, 2.5 * a, n), 0.0, atol=1e-14)
-    assert moment_rows(np.zeros((0, 3)), np.zeros((0, 3)), n).shape == (0,)

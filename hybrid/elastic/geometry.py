@@ -36,18 +36,6 @@ def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
-def moment_rows(arm: np.ndarray, force: np.ndarray, axis: np.ndarray) -> np.ndarray:
-    """``(k,)``: each row's moment about ``axis`` (3,), ``(arm x force) . axis``
-    for ``(k, 3)`` arms and forces, as ``arm . (force x axis)`` (a third of
-    :func:`cross_rows`' cost followed by the product with the axis; the same
-    to round-off)."""
-    arm, force = np.asarray(arm, float), np.asarray(force, float)
-    n0, n1, n2 = (float(c) for c in axis)
-    f0, f1, f2 = force[:, 0], force[:, 1], force[:, 2]
-    return (arm[:, 0] * (f1 * n2 - f2 * n1) + arm[:, 1] * (f2 * n0 - f0 * n2)
-            + arm[:, 2] * (f0 * n1 - f1 * n0))
-
-
 def rotation_about(axis: np.ndarray, angle: float) -> np.ndarray:
     """``(3, 3)`` rotation by ``angle`` (rad) about unit ``axis``."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])

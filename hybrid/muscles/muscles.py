@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from ..elastic import CellModel, CellScaler, Control, State
 from ..elastic.forces import SlotForces
-from ..elastic.geometry import cross_rows, moment_rows, signed_volumes, sum_rows
+from ..elastic.geometry import cross_rows, signed_volumes, sum_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
 from .fibres import THETA, FibrePaths, HillParameters
 from .hill import ActivationDynamics
@@ -492,7 +492,7 @@ class MuscleSet:
             np.add.at(length, td.muscle, t_length - td.rest_length)  # as path_lengths
         for j in range(nj):  # the moving joints (a handful)
             w = self._riding_joint[j]
-            tau = moment_rows(xr[w] - points[j], fr[w], axes[j])
+            tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
             torque[:, j] = np.bincount(self._riding_owner[w], weights=tau, minlength=n)
             # the excursion moment arm -dL/dtheta: the path's change when the
             # distal segments turn by dtheta and carry their vertices (riding
@@ -500,11 +500,11 @@ class MuscleSet:
             # held), sum over those vertices of ((x - p) x -dL/dx) . axis
             arm = (self._ring_moved[j] @ state.vert_pos
                    - self._ring_moved_share[j][:, None] * points[j])
-            excursion[:, j] = -np.bincount(nm, moment_rows(arm, grad, axes[j]), n)
+            excursion[:, j] = np.bincount(nm, cross_rows(arm, -grad) @ axes[j], n)
             if self.hill is not None:  # fibre forces on the riding vertices it moves
                 arm_load = (self._ring_joint[j] @ x_load
                             - self._ring_joint_share[j][:, None] * points[j])
-                torque[:, j] += np.bincount(nm, moment_rows(arm_load, self._node_force, axes[j]),
+                torque[:, j] += np.bincount(nm, cross_rows(arm_load, self._node_force) @ axes[j],
                                             n)
             if td is not None:  # the tendons' points on the bodies it moves
                 moved = self.joint_distal[j]
@@ -546,10 +546,10 @@ class MuscleSet:
             org, ins = pe == 0, pe == 1
             for j in range(nj):
                 pd = self.joint_distal[j][pb]
-                tp = moment_rows(pp[pd] - points[j], pf[pd], axes[j])
+                tp = cross_rows(pp[pd] - points[j], pf[pd]) @ axes[j]
                 torque[:, j] += np.bincount(pm[pd], weights=tp, minlength=n)
                 ins_torque[:, j] = np.bincount(
-                    pm[ins], weights=moment_rows(pp[ins] - points[j], pf[ins], axes[j]),
+                    pm[ins], weights=cross_rows(pp[ins] - points[j], pf[ins]) @ axes[j],
                     minlength=n)
             fmag = np.linalg.norm(pf, axis=1)
             at_origin = np.bincount(pm[org], weights=fmag[org], minlength=n)

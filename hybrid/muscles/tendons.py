@@ -51,7 +51,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..elastic.geometry import across_axis, moment_rows
+from ..elastic.geometry import across_axis, cross_rows
 from ..elastic.kernels import resolve_backend
 from ..elastic.kernels.jit import jit
 
@@ -388,7 +388,7 @@ class Tendons:
         ``(index, rate (k, 3))``, points that also move on their bodies with
         this joint, at ``rate`` per radian (world; :mod:`hybrid.muscles.motions`)."""
         on = moved[self.point_body]
-        m = moment_rows(points[on] - point, pull_pts[on], axis)
+        m = cross_rows(points[on] - point, pull_pts[on]) @ axis
         out = np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
         if own is not None and len(own[0]):
             i, rate = own
