@@ -133,6 +133,11 @@ class MaterialSettings:
     # hill: Hill-type fibre force on passive cells (hybrid.muscles.fibres);
     # paper: eq. (4), the contracting cells' rest shapes shrink
     muscle_model: str = _f("hill", Choice("hill", "paper"))
+    # the Hill model's curves: degroote (De Groote 2016, OpenSim's
+    # DeGrooteFregly2016Muscle) or myoleg (MuJoCo's piecewise-quadratic
+    # curves with each muscle's parameters from the tissue table, MyoLeg's:
+    # the peer's muscle, for comparisons; hybrid.muscles.hill)
+    force_curves: str = _f("degroote", Choice("degroote", "myoleg"))
     # the paper model's contracting-cell modulus; calibrate: sized so that the
     # muscle reaches its maximum isometric force
     active_modulus_pa: object = _f("calibrate", Choice("calibrate") | _POSITIVE_PA)

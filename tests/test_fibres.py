@@ -455,3 +455,38 @@ def test_a_pulling_belly_pulled_taut_reads_the_tables_normalised_length():
     for r in rows:
         assert r["fibre_norm"] == pytest.approx(table.get(r["muscle"]).rest_fibre_length_norm,
                                                 abs=0.02), r["muscle"]
+
+
+@pytest.mark.slow
+def test_with_myolegs_curves_the_isometric_torque_is_myolegs(tmp_path):
+    """The knee held at 0, 60 and 90 deg, the hamstrings fully active, with
+    ``[materials] force_curves = "myoleg"`` (MyoLeg's MuJoCo curves on our
+    fibres): each muscle's torque is MyoLeg's own (its muscles posed
+    statically) within 5 % of the total's peak, and the total within 3 %
+    (measured 0.6 % / 1.1 % / 0.3 %): the paths, moment arms and taut
+    fibre lengths are MyoLeg's, the default curves (De Groote's) alone part
+    from it past 45 deg. Refused on an anatomy whose table has no curves."""
+    from hybrid.data import scene_dir
+    from hybrid.report.isometric import _myoleg_torques, measure_hold
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    pytest.importorskip("myo_sim")
+    text = (scene_dir() / "knee_flexion.toml").read_text()
+    text = text.replace('muscle_model = "hill"', 'muscle_model = "hill"\nforce_curves = "myoleg"')
+    path = tmp_path / "knee_myoleg_curves.toml"
+    path.write_text(text)
+    rows = [r for a in (0.0, 60.0, 90.0) for r in measure_hold(str(path), a)]
+    _myoleg_torques(str(path), rows)
+    totals = [r for r in rows if r["muscle"] == "total"]
+    peak = max(r["myoleg_torque_nm"] for r in totals)
+    for r in totals:
+        assert r["torque_nm"] == pytest.approx(r["myoleg_torque_nm"], abs=0.03 * peak), r
+    for r in rows:
+        if r["muscle"] != "total":
+            assert abs(r["torque_nm"] - r["myoleg_torque_nm"]) < 0.05 * peak, r
+    drawn = tmp_path / "drawn.toml"
+    drawn.write_text((scene_dir() / "knee_flexion_drawn.toml")
+                     .read_text().replace('muscle_model = "hill"',
+                                          'muscle_model = "hill"\nforce_curves = "myoleg"'))
+    with pytest.raises(ValueError, match="force_curves = 'myoleg' needs each pulling muscle"):
+        make_simulator(load_scene(str(drawn)))

@@ -117,3 +117,47 @@ def test_curve_slopes_are_the_curves_derivatives():
         x = np.linspace(lo, hi, 101)
         np.testing.assert_allclose(df(x), (f(x + e) - f(x - e)) / (2 * e), atol=1e-7)
     assert passive_force_length_slope(0.1) == 0.0  # held at 0 below l = 0.2
+
+
+def test_mujoco_curves_equal_mujocos_own():
+    """``force_curves = "myoleg"``: MuJoCo's active force-length and
+    force-velocity product (``mju_muscleGain``) and passive curve
+    (``mju_muscleBias``) to round-off at random lengths, velocities and
+    parameters, across every piece; their slopes the curves' derivatives
+    (central differences away from the pieces' joints); numpy and the
+    compiled kernel the same numbers."""
+    import mujoco
+    from hybrid.muscles.fibres import HillParameters
+    from hybrid.muscles.hill import mujoco_curves_and_slopes
+    rng = np.random.default_rng(5)
+    n = 500
+    curves = np.c_[rng.uniform(0.0, 0.8, n), rng.uniform(1.2, 3.5, n), rng.uniform(0.5, 2.0, n),
+                   rng.uniform(1.2, 1.8, n)]
+    l, v = rng.uniform(-0.2, 4.0, n), rng.uniform(-1.5, 1.5, n)
+    fl, dfl, fpe, dfpe, fv, dfv = mujoco_curves_and_slopes(l, v, curves)
+    gain, bias = np.empty(n), np.empty(n)
+    for i in range(n):  # F0 = 1, L0 = 1 (range [0, 1] over lengths [0, 1]), vmax 10
+        prm = np.array([0.0, 1.0, 1.0, 1.0, curves[i, 0], curves[i, 1], 10.0, curves[i, 2],
+                        curves[i, 3]])
+        gain[i] = -mujoco.mju_muscleGain(l[i], 10.0 * v[i], np.array([0.0, 1.0]), 1.0, prm)
+        bias[i] = -mujoco.mju_muscleBias(l[i], np.array([0.0, 1.0]), 1.0, prm)
+    np.testing.assert_allclose(fl * fv, gain, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(fpe, bias, rtol=1e-12, atol=1e-15)
+    assert (fl > 0).sum() > 100 and (fpe > 0).sum() > 100 and (fv > 1).sum() > 50
+    h = 1e-6
+    up, dn = (mujoco_curves_and_slopes(l + s, v + s, curves) for s in (h, -h))
+    lmin, lmax = curves[:, 0], curves[:, 1]
+    joints_l = np.c_[lmin, 0.5 * (lmin + 1), np.ones(n), 0.5 * (1 + lmax), lmax]
+    smooth_l = np.abs(l[:, None] - joints_l).min(axis=1) > 1e-3
+    smooth_v = np.abs(v[:, None] - np.c_[-np.ones(n), np.zeros(n), curves[:, 3] - 1]).min(
+        axis=1) > 1e-3
+    for k, slope, ok in ((0, dfl, smooth_l), (2, dfpe, smooth_l), (4, dfv, smooth_v)):
+        np.testing.assert_allclose((up[k] - dn[k])[ok] / (2 * h), slope[ok], rtol=1e-5,
+                                   atol=1e-6)
+    hill = HillParameters(np.full(n, 1000.0), np.full(n, 0.1), np.full(n, 0.2), np.ones(n),
+                          curves)
+    a, length, rate = rng.uniform(0, 1, n), rng.uniform(0.1, 0.4, n), rng.uniform(-1, 1, n)
+    ref = hill.tension(a, length, rate)
+    if resolve_backend("auto") == "numba":
+        for got, want in zip(hill.evaluate(a, length, rate, "numba"), ref):
+            np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12)

@@ -599,6 +599,23 @@ def hill_architecture(table, model=None, data=None) -> dict:
     return out
 
 
+def force_curves(table, model=None) -> dict:
+    """``{muscle: (lmin, lmax, fpmax, fvmax)}``: the table's muscles' MuJoCo
+    curve parameters as MyoLeg has them (``gainprm[4]``, ``[5]``, ``[7]``,
+    ``[8]``; a muscle of several MyoLeg parts the F0-weighted mean), for the
+    tissue table's ``force_curves`` (:mod:`hybrid.muscles.hill`)."""
+    if model is None:
+        model, _ = myoleg_model()
+    out = {}
+    for m, parts in muscle_parts(table).items():
+        if not parts:
+            continue
+        g = np.array([model.actuator_gainprm[model.actuator(p).id] for p in parts])
+        w = g[:, 2] / g[:, 2].sum()
+        out[m] = tuple(round(float(w @ g[:, k]), 4) for k in (4, 5, 7, 8))
+    return out
+
+
 def isometric_torques(table, muscles, coordinate: str, angles_rad, model=None, data=None,
                       step: float = 1e-4) -> dict:
     """``{muscle: ((nangle,) N m, (nangle,) normalised fibre length)}``:
@@ -903,10 +920,12 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     # lengths (0.12 m the long head's and the semimembranosus') are longer
     # than Ward 2009's the drawn phantom takes (0.098, 0.069)
     arch = hill_architecture(table, model, data)
+    curves = force_curves(table, model)  # its muscle curves, for force_curves = "myoleg"
     table = dataclasses.replace(table, tissues=tuple(
         dataclasses.replace(t, max_isometric_force=round(arch[t.name][0], 2),
                             optimal_fibre_length=round(arch[t.name][1], 4),
-                            rest_fibre_length_norm=round(arch[t.name][2], 3), pcsa=None)
+                            rest_fibre_length_norm=round(arch[t.name][2], 3), pcsa=None,
+                            force_curves=curves[t.name])
         if t.name in arch else t for t in table.tissues))
     # from the first slice with tissue (MyoLeg's heel is above the drawn foot's sole)
     k0 = int(np.flatnonzero(labels.any(axis=(1, 2)))[0])

@@ -212,6 +212,10 @@ class Tissue:
     # the normalised fibre length at the volume's pose (the Hill model's
     # operating point there); None: 1 (the pose is the optimal length)
     rest_fibre_length_norm: float | None = _f(None, Maybe(Number(0.3, 1.8)))
+    # MuJoCo's muscle curves of the model the table derives from, (lmin,
+    # lmax, fpmax, fvmax) (MyoLeg's, F0-weighted over its parts), for
+    # [materials] force_curves = "myoleg"; None: none given
+    force_curves: tuple | None = _f(None, Maybe(Vector(Number(0.0, 10.0), 4)))
     # the path past the insertion end: points on bones (and cylinders between
     # them), to the attachment
     tendon: tuple | None = _f(None, Maybe(TendonPath()))

@@ -16,14 +16,17 @@ from ..muscles.pins import Pins
 SPECIFIC_TENSION = 61e4  # Pa (61 N/cm^2, Arnold 2010): F0 = PCSA x this where no F0 is tabulated
 
 
-def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length):
+def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length,
+                    force_curves: str = "degroote"):
     """:class:`~hybrid.muscles.fibres.HillParameters` of the scene's muscles:
     every one its optimal fibre length (the table's, else the belly's rest
     length) and its normalised length at rest (the table's, else 1), so that
     the normalised fibre lengths recorded for passive muscles are the
     model's too; the active ones F0 (the table's, else its PCSA, else its
     mean cross-section, times :data:`SPECIFIC_TENSION`), the passive ones
-    none (F0 = 0: no force, whatever their length)."""
+    none (F0 = 0: no force, whatever their length). ``force_curves =
+    "myoleg"``: every muscle's MuJoCo curves from the table's
+    ``force_curves`` (ValueError naming a pulling muscle without them)."""
     n = len(chosen)
     f0, l_opt = np.zeros(n), np.array(rest_length, float)
     norm_rest = np.ones(n)
@@ -39,8 +42,19 @@ def hill_parameters(tm: TissueModel, chosen, active, cm, cell_index, rest_length
         mine = cells[cell_muscle_of(cm, tm, cell_index, name)]
         area = cm.cell_volume[mine].sum() / max(rest_length[i], 1e-9)
         f0[i] = t.max_isometric_force or SPECIFIC_TENSION * (t.pcsa or area)
+    curves = None
+    if force_curves == "myoleg":
+        lacking = [n for i, n in enumerate(chosen)
+                   if f0[i] > 0 and tm.table.get(n).force_curves is None]
+        if lacking:
+            raise ValueError(f"[materials] force_curves = 'myoleg' needs each pulling "
+                             f"muscle's curves in the tissue table ('force_curves'); "
+                             f"{lacking[0]!r} has none (the MyoLeg-based anatomy has them: "
+                             f"[anatomy] source = 'myoleg'; or force_curves = 'degroote')")
+        curves = np.array([tm.table.get(n).force_curves or (0.5, 1.6, 1.3, 1.4)
+                           for n in chosen], float)  # MuJoCo's defaults where F0 = 0
     return HillParameters(f0=f0, l_opt=l_opt, l_rest=np.array(rest_length, float),
-                          norm_rest=norm_rest)
+                          norm_rest=norm_rest, curves=curves)
 
 
 def cell_muscle_of(cm, tm, cell_index, name) -> np.ndarray:
@@ -118,7 +132,8 @@ def muscle_set(scene, tm, cm, cell_index, chosen: list, active: list, excitation
     hill, f_max = None, None
     if hill_model:
         rest = FibrePaths(cm, cell_muscle, len(chosen)).lengths(cm.vert_rest)
-        hill = hill_parameters(tm, chosen, active, cm, cell_index, rest)
+        hill = hill_parameters(tm, chosen, active, cm, cell_index, rest,
+                               scene.materials.force_curves)
         if excitations is None and len(active):  # the schedule is every active muscle's
             times, level = schedule.points()
             excitations = Excitations(times, np.tile(level[:, None], (1, len(active))),

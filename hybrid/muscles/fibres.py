@@ -63,7 +63,8 @@ from ..elastic import CellModel
 from ..elastic.kernels import resolve_backend
 from ..elastic.kernels.jit import jit
 from .hill import (active_force_length_and_slope, fibre_force_kernel, force_velocity,
-                   force_velocity_slope, passive_force_length_and_slope)
+                   force_velocity_slope, mujoco_curves_and_slopes,
+                   passive_force_length_and_slope)
 
 #: maximum shortening velocity, optimal fibre lengths per second (De Groote 2016)
 V_MAX = 10.0
@@ -640,12 +641,16 @@ class FibrePaths:
 class HillParameters:
     """Per muscle (``(nmuscle,)`` arrays; muscles with ``f0 = 0`` produce none):
     ``f0`` N, ``l_opt`` m (optimal fibre length), ``l_rest`` m (the path's
-    length at rest), ``norm_rest`` (normalised fibre length at rest)."""
+    length at rest), ``norm_rest`` (normalised fibre length at rest);
+    ``curves``: ``(nmuscle, 4)`` MuJoCo's curves per muscle, ``(lmin, lmax,
+    fpmax, fvmax)`` (:func:`hybrid.muscles.hill.mujoco_curves_and_slopes`),
+    or None: De Groote's (:mod:`hybrid.muscles.hill`)."""
 
     f0: np.ndarray
     l_opt: np.ndarray
     l_rest: np.ndarray
     norm_rest: np.ndarray
+    curves: np.ndarray | None = None
 
     def normalised(self, length: np.ndarray, rate: np.ndarray):
         """``(l, v)``: normalised fibre length and velocity (``v_max`` units)."""
@@ -658,14 +663,19 @@ class HillParameters:
         where ``f_V`` is clipped at 0, past the maximum shortening velocity) and
         in the length (N/m, from ``f_L`` and ``f_PE``)."""
         l, v = self.normalised(length, rate)
-        (fl, dfl), (fpe, dfpe) = active_force_length_and_slope(l), passive_force_length_and_slope(l)
-        fv = force_velocity(v)
-        shortening_limit = fv <= 0.0
-        fv = np.maximum(fv, 0.0)
-        af = self.f0 * activation
-        t = af * fl * fv + self.f0 * fpe
         lo = np.where(self.l_opt > 0, self.l_opt, 1.0)
-        c = np.where(shortening_limit, 0.0, af * fl * force_velocity_slope(v) / (V_MAX * lo))
+        af = self.f0 * activation
+        if self.curves is not None:  # MuJoCo's, per muscle
+            fl, dfl, fpe, dfpe, fv, dfv = mujoco_curves_and_slopes(l, v, self.curves)
+            c = af * fl * dfv / (V_MAX * lo)
+        else:
+            (fl, dfl), (fpe, dfpe) = (active_force_length_and_slope(l),
+                                      passive_force_length_and_slope(l))
+            fv = force_velocity(v)
+            shortening_limit = fv <= 0.0
+            fv = np.maximum(fv, 0.0)
+            c = np.where(shortening_limit, 0.0, af * fl * force_velocity_slope(v) / (V_MAX * lo))
+        t = af * fl * fv + self.f0 * fpe
         k = (af * dfl * fv + self.f0 * dfpe) / lo
         return t, c, k
 
@@ -677,7 +687,8 @@ class HillParameters:
             return self.tension(activation, length, rate) + self.normalised(length, rate)
         n = len(self.f0)
         out = tuple(np.empty(n) for _ in range(5))
+        curves = np.zeros((0, 4)) if self.curves is None else np.asarray(self.curves, float)
         fibre_force_kernel(self.f0, self.l_opt, self.l_rest, self.norm_rest, V_MAX,
                            np.asarray(activation, float), np.asarray(length, float),
-                           np.asarray(rate, float), *out)
+                           np.asarray(rate, float), curves, *out)
         return out

@@ -17,6 +17,17 @@ OpenSim's agree to round-off (tested against the ``opensim`` package):
 The fibre force is ``F0 (a f_L(l) f_V(v) + f_PE(l))`` along the fibre.
 Pennation is ignored (the cells' long axis is the fibre direction).
 
+MuJoCo's muscle curves (``[materials] force_curves = "myoleg"``: the
+peer's, for comparisons) are the other set, per muscle ``(lmin, lmax,
+fpmax, fvmax)`` (MuJoCo's ``gainprm[4:9]`` but ``vmax``, here ``v_max``):
+the active force-length curve four quadratic pieces, 0 outside ``[lmin,
+lmax]``, 1 at ``l = 1``, 1/2 half way to either end (``mju_muscleGainLength``);
+the passive a half quadratic from ``l = 1`` to ``b = (1 + lmax) / 2``,
+``fpmax / 2`` there, linear on; force-velocity ``(v + 1)^2`` shortening
+(0 from ``v = -1``), ``fvmax - (fvmax - 1 - v)^2 / (fvmax - 1)``
+lengthening up to ``fvmax`` (``mju_muscleGain``, ``mju_muscleBias``;
+tested against MuJoCo's own).
+
 Activation dynamics: Thelen 2003 (after Zajac 1989), ``da/dt = (u - a) /
 tau(a, u)`` with ``tau = tau_act (0.5 + 1.5 a)`` when ``u > a`` and
 ``tau_deact / (0.5 + 1.5 a)`` otherwise (10 ms and 40 ms by default).
@@ -48,6 +59,8 @@ D4 = 1.0 - D1 * np.arcsinh(D3)
 K_PE, E0, L_MIN = 4.0, 0.6, 0.2
 _OFFSET = np.exp(K_PE * (L_MIN - 1.0) / E0)
 _PE_SCALE = np.exp(K_PE) - _OFFSET
+#: MuJoCo's mjMINVAL: the smallest denominator its muscle curves take
+_MINVAL = 1e-15
 
 
 def active_force_length_and_slope(l):
@@ -103,6 +116,35 @@ def force_velocity_slope(v):
 def force_velocity_inverse(f):
     """The normalised velocity at which ``f_V`` equals ``f``."""
     return (np.sinh((np.asarray(f, float) - D4) / D1) - D3) / D2
+
+
+def mujoco_curves_and_slopes(l, v, curves):
+    """MuJoCo's muscle curves (module docstring) at normalised fibre length
+    ``l`` and velocity ``v`` (``(n,)`` each), ``curves`` ``(n, 4)`` each
+    muscle's ``(lmin, lmax, fpmax, fvmax)``: ``(f_L, df_L/dl, f_PE,
+    df_PE/dl, f_V, df_V/dv)``, each ``(n,)``."""
+    l, v = np.asarray(l, float), np.asarray(v, float)
+    lmin, lmax, fpmax, fvmax = np.asarray(curves, float).T
+    a, b = 0.5 * (lmin + 1.0), 0.5 * (1.0 + lmax)
+    lo_w, mid_lo = np.maximum(a - lmin, _MINVAL), np.maximum(1.0 - a, _MINVAL)
+    mid_hi, hi_w = np.maximum(b - 1.0, _MINVAL), np.maximum(lmax - b, _MINVAL)
+    inside = (lmin <= l) & (l <= lmax)
+    x1, x2, x3, x4 = (l - lmin) / lo_w, (1.0 - l) / mid_lo, (l - 1.0) / mid_hi, (lmax - l) / hi_w
+    fl = np.select([l <= a, l <= 1.0, l <= b], [0.5 * x1 * x1, 1 - 0.5 * x2 * x2,
+                                                 1 - 0.5 * x3 * x3], 0.5 * x4 * x4)
+    dfl = np.select([l <= a, l <= 1.0, l <= b], [x1 / lo_w, x2 / mid_lo, -x3 / mid_hi],
+                    -x4 / hi_w)
+    fl, dfl = np.where(inside, fl, 0.0), np.where(inside, dfl, 0.0)
+    xp, xq = (l - 1.0) / mid_hi, (l - b) / mid_hi
+    fpe = np.where(l <= 1.0, 0.0, np.where(l <= b, fpmax * 0.5 * xp * xp, fpmax * (0.5 + xq)))
+    dfpe = np.where(l <= 1.0, 0.0, np.where(l <= b, fpmax * xp / mid_hi, fpmax / mid_hi))
+    y = fvmax - 1.0
+    ys = np.maximum(y, _MINVAL)
+    fv = np.select([v <= -1.0, v <= 0.0, v <= y], [0.0, (v + 1.0) ** 2, fvmax - (y - v) ** 2 / ys],
+                   fvmax)
+    dfv = np.select([v <= -1.0, v <= 0.0, v <= y], [0.0, 2.0 * (v + 1.0), 2.0 * (y - v) / ys],
+                    0.0)
+    return fl, dfl, fpe, dfpe, fv, dfv
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,44 +248,93 @@ def _activation_step(a, u, h, tau_act, tau_deact, a_min, out):
 
 
 def _fibre_force_kernel(f0, l_opt, l_rest, norm_rest, v_max, activation, length, rate,
-                        t_out, c_out, k_out, l_out, v_out):
+                        curves, t_out, c_out, k_out, l_out, v_out):
     """The fibre force of every muscle compiled (numba; what
     :meth:`hybrid.muscles.fibres.HillParameters.tension` and ``normalised``
     compute with the curves above, scalar by scalar in one call: their numpy
     versions cost ~25 calls on a handful of muscles, every step): ``t_out``
     the force ``F0 (a f_L f_V + f_PE)`` N, ``c_out`` its slope in the length
     rate N s/m, ``k_out`` in the length N/m, ``l_out``/``v_out`` the
-    normalised fibre length and velocity."""
+    normalised fibre length and velocity. ``curves``: ``(n, 4)`` MuJoCo's
+    curves per muscle (:func:`mujoco_curves_and_slopes`), or ``(0, 4)``: De
+    Groote's."""
+    mj = curves.shape[0] > 0
     for m in range(f0.shape[0]):
         lo = l_opt[m] if l_opt[m] > 0.0 else 1.0
         l = norm_rest[m] + (length[m] - l_rest[m]) / lo
         v = rate[m] / (v_max * lo)
-        fl = 0.0
-        dfl = 0.0
-        for i in range(3):
-            den = B[i, 2] + B[i, 3] * l
-            x = (l - B[i, 1]) / den
-            g = B[i, 0] * np.exp(-0.5 * x * x)
-            fl += g
-            dfl += -g * x * ((B[i, 2] + B[i, 3] * B[i, 1]) / (den * den))
-        e = np.exp(K_PE * (max(l, L_MIN) - 1.0) / E0) / _PE_SCALE
-        fpe = e - _OFFSET / _PE_SCALE
-        dfpe = e * (K_PE / E0) if l > L_MIN else 0.0
-        xv = D2 * v + D3
-        fv = D1 * np.arcsinh(xv) + D4
         af = f0[m] * activation[m]
-        if fv <= 0.0:  # past the maximum shortening velocity: no force, no slope
-            fv = 0.0
-            c_out[m] = 0.0
+        if mj:
+            fl, dfl, fpe, dfpe, fv, dfv = _mujoco_point(l, v, curves[m, 0], curves[m, 1],
+                                                        curves[m, 2], curves[m, 3])
+            c_out[m] = af * fl * dfv / (v_max * lo)
         else:
-            c_out[m] = af * fl * (D1 * D2 / np.sqrt(xv * xv + 1.0)) / (v_max * lo)
+            fl = 0.0
+            dfl = 0.0
+            for i in range(3):
+                den = B[i, 2] + B[i, 3] * l
+                x = (l - B[i, 1]) / den
+                g = B[i, 0] * np.exp(-0.5 * x * x)
+                fl += g
+                dfl += -g * x * ((B[i, 2] + B[i, 3] * B[i, 1]) / (den * den))
+            e = np.exp(K_PE * (max(l, L_MIN) - 1.0) / E0) / _PE_SCALE
+            fpe = e - _OFFSET / _PE_SCALE
+            dfpe = e * (K_PE / E0) if l > L_MIN else 0.0
+            xv = D2 * v + D3
+            fv = D1 * np.arcsinh(xv) + D4
+            if fv <= 0.0:  # past the maximum shortening velocity: no force, no slope
+                fv = 0.0
+                c_out[m] = 0.0
+            else:
+                c_out[m] = af * fl * (D1 * D2 / np.sqrt(xv * xv + 1.0)) / (v_max * lo)
         t_out[m] = af * fl * fv + f0[m] * fpe
         k_out[m] = (af * dfl * fv + f0[m] * dfpe) / lo
         l_out[m] = l
         v_out[m] = v
 
 
+def _mujoco_point(l, v, lmin, lmax, fpmax, fvmax):
+    """:func:`mujoco_curves_and_slopes` for one muscle, on scalars (compiled)."""
+    fl = dfl = 0.0
+    a, b = 0.5 * (lmin + 1.0), 0.5 * (1.0 + lmax)
+    mid_hi = max(b - 1.0, _MINVAL)
+    if lmin <= l <= lmax:
+        if l <= a:
+            w = max(a - lmin, _MINVAL)
+            x = (l - lmin) / w
+            fl, dfl = 0.5 * x * x, x / w
+        elif l <= 1.0:
+            w = max(1.0 - a, _MINVAL)
+            x = (1.0 - l) / w
+            fl, dfl = 1.0 - 0.5 * x * x, x / w
+        elif l <= b:
+            x = (l - 1.0) / mid_hi
+            fl, dfl = 1.0 - 0.5 * x * x, -x / mid_hi
+        else:
+            w = max(lmax - b, _MINVAL)
+            x = (lmax - l) / w
+            fl, dfl = 0.5 * x * x, -x / w
+    fpe = dfpe = 0.0
+    if l > b:
+        fpe, dfpe = fpmax * (0.5 + (l - b) / mid_hi), fpmax / mid_hi
+    elif l > 1.0:
+        x = (l - 1.0) / mid_hi
+        fpe, dfpe = fpmax * 0.5 * x * x, fpmax * x / mid_hi
+    y = fvmax - 1.0
+    ys = max(y, _MINVAL)
+    if v <= -1.0:
+        fv, dfv = 0.0, 0.0
+    elif v <= 0.0:
+        fv, dfv = (v + 1.0) * (v + 1.0), 2.0 * (v + 1.0)
+    elif v <= y:
+        fv, dfv = fvmax - (y - v) * (y - v) / ys, 2.0 * (y - v) / ys
+    else:
+        fv, dfv = fvmax, 0.0
+    return fl, dfl, fpe, dfpe, fv, dfv
+
+
 #: compiled (None without numba: :mod:`hybrid.elastic.kernels.jit`)
+_mujoco_point = jit(_mujoco_point)  # a callee before its callers
 fibre_force_kernel = jit(_fibre_force_kernel)
 _lambert_w0 = jit(_lambert_w0)
 activation_step = jit(_activation_step)
