@@ -909,11 +909,11 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     tendons, heads = tendon_paths(table, model, data)  # MyoLeg's, not the drawn's
     free = {n: f[2] for n, f in BELLIES.items()}
     table = dataclasses.replace(table, tissues=tuple(
-        dataclasses.replace(t, tendon=tendons[t.name], origin_tendon=heads.get(t.name),
+        dataclasses.replace(t, tendon=tendons.get(t.name), origin_tendon=heads.get(t.name),
                             insertion=None if free.get(t.name) in ("insertion", "both")
                             else t.insertion,
                             origin=None if free.get(t.name) in ("origin", "both") else t.origin)
-        if t.name in tendons else t for t in table.tissues),
+        if t.name in tendons or t.name in heads else t for t in table.tissues),
         coupled_motions=coupled_motions(model, data))
     # every muscle's architecture MyoLeg's (F0, optimal fibre length, the
     # normalised fibre length at the standing pose): its hamstrings' optimal
