@@ -105,6 +105,7 @@ class SimulatorBase(abc.ABC):
         self.tissue_contact, self.bone_contact = sm.tissue_contact, sm.bone_contact
         self.wrapping = sm.wrapping
         self._field_load = None  # the last step's bone-contact loads: (body, point, force)
+        self._part_rows = None  # torque_parts' rows per joint, made on first use
         self._damp_bone = sm.scene.materials.damping_relative_to == "bone"
         self._extrapolate = (sim.riding_velocity == "extrapolated"
                              or (sim.riding_velocity == "auto" and sim.integrator != "implicit"))
@@ -584,15 +585,17 @@ class SimulatorBase(abc.ABC):
         cm = self.sm.cell
         fs = self.sm.fat_slot_forces
         f = fs(x, self.state.cell_rot, self.control.slot_rest)
-        fv = cm.slot_vert[fs.slots]
-        kin = cm.kin_vert
+        if self._part_rows is None:  # per joint: the fat slots' and the riding vertices' rows it moves
+            fv, kin = cm.slot_vert[fs.slots], cm.kin_vert
+            self._part_rows = []
+            for moved in self.sm.vert_joint:
+                on, kd = np.flatnonzero(moved[fv]), np.flatnonzero(moved[kin])
+                self._part_rows.append((on, fv[on], kd, kin[kd]))
         nj = len(points)
         fat, cons = np.zeros(nj), np.zeros(nj)
-        for j in range(nj):  # a handful of joints
-            on = self.sm.vert_joint[j][fv]
-            fat[j] = np.sum(cross_rows(x[fv[on]] - points[j], f[on]) @ axes[j])
-            kd = self.sm.vert_joint[j][kin]
-            cons[j] = np.sum(cross_rows(x[kin[kd]] - points[j], self._constraint_load[kd])
+        for j, (on, verts, kd, kin_verts) in enumerate(self._part_rows):  # a handful of joints
+            fat[j] = np.sum(cross_rows(x[verts] - points[j], f[on]) @ axes[j])
+            cons[j] = np.sum(cross_rows(x[kin_verts] - points[j], self._constraint_load[kd])
                              @ axes[j])
             if self._field_load is not None:  # the bone contact's reaction
                 fb, fx, ff = self._field_load

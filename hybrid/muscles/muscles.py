@@ -231,6 +231,7 @@ class MuscleSet:
         org = on & ~on_ins
         self._ring_origin_share = np.bincount(ring.row[org], ring.data[org], ring.shape[0])
         self._step = None  # the fibre step's start
+        self._sides = None  # measure's loads by side (_side_owners), made on first use
         self._vel_ref = None  # the path nodes' velocities the last fibre step left
         #: per muscle, at the last fibre step: tension (N), normalised fibre
         #: length and velocity; and the fibre force on each path node (N)
@@ -525,19 +526,12 @@ class MuscleSet:
             t_end = np.stack([tension, tension], axis=1)
             # the loads on the bones, insertion and origin side: fibre and cells
             side = []
-            if td is not None:  # the tendons' points' loads, by their muscle's side
-                tm = td.muscle[td.point_tendon]
-                t_ins = self._insertion_side[tm, td.point_body]
-            for k, (node_share, pos) in enumerate(((self._ring_insertion_share,
-                                                     self._pos_insertion),
-                                                    (self._ring_origin_share, self._pos_origin))):
-                fn = self._node_force * node_share[:, None]
-                fs = f[pos]
-                owner = self.cell_muscle[self.model.slot_cell[self._slots[pos]]]
-                total = sum_rows(nm, fn, n) + sum_rows(owner, fs, n)
-                if td is not None:
-                    on = t_ins if k == 0 else ~t_ins
-                    total += sum_rows(tm[on], self.last_tendon_loads[on], n)
+            for node_share, pos, owner, points_on in self._side_owners():
+                total = (sum_rows(nm, self._node_force * node_share[:, None], n)
+                         + sum_rows(owner, f[pos], n))
+                if points_on is not None:  # the tendons' points' loads on this side
+                    on, muscle_of = points_on
+                    total += sum_rows(muscle_of, self.last_tendon_loads[on], n)
                 side.append(np.linalg.norm(total, axis=1))
             at_insertion, at_origin = side
             ins_torque = torque.copy()
@@ -562,6 +556,25 @@ class MuscleSet:
                 "tension_insertion": t_end[:, 1], "torque": torque, "moment_arm": arm,
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,
                 "insertion_arm": ins_arm, "excursion_arm": excursion, "fibre_length": length}
+
+    def _side_owners(self) -> list:
+        """Per side, insertion then origin: ``(node share (nnode,), slot
+        positions, their muscles, (tendon points on the side, their muscles) or
+        None)``, for :meth:`measure`'s loads on the bones (fixed at build:
+        made once)."""
+        if self._sides is None:
+            td = self.tendons
+            if td is not None:  # the tendons' points by their muscle's side
+                tm = td.muscle[td.point_tendon]
+                t_ins = self._insertion_side[tm, td.point_body]
+            self._sides = [
+                (share, pos, self.cell_muscle[self.model.slot_cell[self._slots[pos]]],
+                 None if td is None else (on, tm[on]))
+                for share, pos, on in ((self._ring_insertion_share, self._pos_insertion,
+                                        None if td is None else t_ins),
+                                       (self._ring_origin_share, self._pos_origin,
+                                        None if td is None else ~t_ins))]
+        return self._sides
 
     def path_lengths(self, vert_pos: np.ndarray, tendon_points=None) -> np.ndarray:
         """``(nmuscle,)`` length of each muscle's path through the centroids of
