@@ -236,6 +236,38 @@ def test_gait_report_writes_lengths_beside_myolegs_and_the_tissues_health(tmp_pa
     assert "| semitendinosus |" in (out / "gait.md").read_text()
 
 
+@pytest.mark.slow
+def test_pulling_bellies_on_one_tendon_read_myolegs_fibre_lengths(tmp_path):
+    """The walk scene's calf and vasti pulling (excited at 0.3) through a
+    knee-and-ankle swing: the soleus' and the vasti's normalised fibre
+    lengths, their bellies hung on one tendon and slack at rest, follow
+    MyoLeg's within 0.05 from the first pull on (measured 0.003 and 0.015:
+    they count from the straight line between the belly's ends,
+    ``taut_slack``; from the slack rest path the soleus read 0.40 short
+    through a walk, the vastus medialis 0.16). The first frame, before the
+    pull, reads long by the slack."""
+    import csv
+    pytest.importorskip("myo_sim")
+    from hybrid.report.gait import run_gait
+    t = np.arange(0.0, 0.4001, 0.01)
+    motion = write_mot(tmp_path / "m.mot", {"knee_angle_r": 20 - 20 * np.cos(2 * np.pi * t / 0.4),
+                                            "ankle_angle_r": 10 * np.sin(2 * np.pi * t / 0.4)},
+                       time=t)
+    controls = write_controls(tmp_path / "c.sto", {n: 0.3 + 0 * t for n in (
+        "soleus_r", "vasmed_r", "vaslat_r", "vasint_r")}, time=t)
+    run_gait(motion, tmp_path / "gait", excitations=controls, scene="walk", every=20,
+             progress=False)
+    rows = list(csv.DictReader(open(tmp_path / "gait" / "gait.csv")))
+    for m in ("soleus", "vastus_medialis", "vastus_lateralis", "vastus_intermedius"):
+        mine = [r for r in rows if r["muscle"] == m]
+        first, pulled = mine[0], mine[1:]
+        assert float(first["hybrid_fibre_norm"]) > float(first["myoleg_fibre_norm"]) + 0.05, m
+        assert len(pulled) == 20 and all(float(r["activation"]) > 0.25 for r in pulled), m
+        worst = max(abs(float(r["hybrid_fibre_norm"]) - float(r["myoleg_fibre_norm"]))
+                    for r in pulled)
+        assert worst < 0.05, (m, worst)
+
+
 def pelvis_file(tmp_path, time=np.arange(0.0, 0.2001, 0.01)):
     """A walk-like motion: the pelvis tilting, moving forward and bouncing,
     the hip and knee swinging (Gait10dof18musc's columns, gait2392's signs)."""
