@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .fields import _half_solid_angle
 from .jit import jit
 
 
@@ -392,13 +393,7 @@ def _penetration(pos, verts, tris, free, out):
             ax, ay, az = a[0] - p[0], a[1] - p[1], a[2] - p[2]  # the corners from p
             bx, by, bz = b[0] - p[0], b[1] - p[1], b[2] - p[2]
             cx, cy, cz = c[0] - p[0], c[1] - p[1], c[2] - p[2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-                   + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
-            wind += np.arctan2(det, den) / (2.0 * np.pi)
+            wind += _half_solid_angle(ax, ay, az, bx, by, bz, cx, cy, cz) / (2.0 * np.pi)
         out[i] = 0.0
         if bt < 0:
             continue

@@ -383,6 +383,19 @@ def _surface_distances(points, corners, centre, radius, first, out):
         out[i] = best
 
 
+def _half_solid_angle(ax, ay, az, bx, by, bz, cx, cy, cz):
+    """Half the solid angle the triangle of corners ``a, b, c`` (taken from
+    the point) subtends at the point, signed by its winding (van
+    Oosterom-Strackee's ``atan2``; compiled, inlined into its callers)."""
+    la = np.sqrt(ax * ax + ay * ay + az * az)
+    lb = np.sqrt(bx * bx + by * by + bz * bz)
+    lc = np.sqrt(cx * cx + cy * cy + cz * cz)
+    det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
+    den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
+           + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
+    return np.arctan2(det, den)
+
+
 def _winding_numbers(points, corners, out):
     """``out (n,)``: the generalized winding number of each of ``points (n, 3)``
     about the triangles ``corners (m, 3, 3)`` (the sum of their solid angles
@@ -400,13 +413,7 @@ def _winding_numbers(points, corners, out):
             cx = corners[t, 2, 0] - points[i, 0]
             cy = corners[t, 2, 1] - points[i, 1]
             cz = corners[t, 2, 2] - points[i, 2]
-            la = np.sqrt(ax * ax + ay * ay + az * az)
-            lb = np.sqrt(bx * bx + by * by + bz * bz)
-            lc = np.sqrt(cx * cx + cy * cy + cz * cz)
-            det = ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
-            den = (la * lb * lc + (ax * bx + ay * by + az * bz) * lc
-                   + (bx * cx + by * cy + bz * cz) * la + (cx * ax + cy * ay + cz * az) * lb)
-            total += np.arctan2(det, den)
+            total += _half_solid_angle(ax, ay, az, bx, by, bz, cx, cy, cz)
         out[i] = total / (2.0 * np.pi)
 
 
@@ -420,5 +427,6 @@ pose_ahead = jit(_pose_ahead)
 field_cut = jit(_field_cut)
 field_list_holds = jit(_field_list_holds)
 _closest_distance2 = jit(_closest_distance2)
+_half_solid_angle = jit(_half_solid_angle, inline=True)
 surface_distances = jit(_surface_distances)
 winding_numbers = jit(_winding_numbers)
