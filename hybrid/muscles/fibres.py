@@ -24,8 +24,8 @@ along that path: the vertex forces are ``-T dL/dx``, so
 ``l = l_rest + (L - L_rest) / L_opt`` (``l_rest``: the tissue table's
 ``rest_fibre_length_norm``, 1 by default: the standing pose is the optimal
 fibre length; ``L_rest``: the belly's length at rest taut, its rest length
-less the slack a pulling belly hung on two tendons takes up when it
-straightens, :func:`hybrid.build.muscles.taut_slack`), ``v = dL/dt / (10 L_opt / s)``. F0 and ``L_opt``
+less the slack a pulling belly takes up when it straightens,
+:func:`hybrid.build.muscles.taut_slack`), ``v = dL/dt / (10 L_opt / s)``. F0 and ``L_opt``
 come from the tissue table (Rajagopal 2016 forces and Ward 2009 fibre
 lengths for the hamstrings); a muscle without them gets F0 = 61 N/cm^2 x its
 mean cross-section and its belly length as ``L_opt``.

@@ -567,13 +567,15 @@ class MuscleSet:
             if td is not None:  # the tendons' points by their muscle's side
                 tm = td.muscle[td.point_tendon]
                 t_ins = self._insertion_side[tm, td.point_body]
-            self._sides = [
-                (share, pos, self.cell_muscle[self.model.slot_cell[self._slots[pos]]],
-                 None if td is None else (on, tm[on]))
-                for share, pos, on in ((self._ring_insertion_share, self._pos_insertion,
-                                        None if td is None else t_ins),
-                                       (self._ring_origin_share, self._pos_origin,
-                                        None if td is None else ~t_ins))]
+            self._sides = []
+            for k, (share, pos) in enumerate(((self._ring_insertion_share, self._pos_insertion),
+                                              (self._ring_origin_share, self._pos_origin))):
+                owner = self.cell_muscle[self.model.slot_cell[self._slots[pos]]]
+                points_on = None
+                if td is not None:
+                    on = t_ins if k == 0 else ~t_ins
+                    points_on = (on, tm[on])
+                self._sides.append((share, pos, owner, points_on))
         return self._sides
 
     def path_lengths(self, vert_pos: np.ndarray, tendon_points=None) -> np.ndarray:

@@ -287,10 +287,9 @@ class Tendons:
         """``(excess (nmuscle,) m, rate (nmuscle,) m/s, pull)``: each muscle's
         tendon length over its rest length, its rate, and the unit-tension
         pulls (``pull = (node (ntendon, 3), points (npoint, 3))``, the force on
-        each point per newton of tension, ``-dL/dx``); ``anchors``: and
-        :meth:`first_segments`' result as a fourth item (its cylinders
-        computed once for both); ``anchors``: and the cylinders' ``(on, w1)``
-        as a fourth item, for :meth:`anchors`."""
+        each point per newton of tension, ``-dL/dx``); ``anchors``: and the
+        cylinders' ``(on, w1)`` as a fourth item, for :meth:`anchors` (computed
+        once for both)."""
         length, rate_t, pull, frame_pull, wraps = self._paths(node_pos, points, node_vel,
                                                               point_vel)
         excess = np.bincount(self.muscle, length - self.rest_length, self.nmuscle)
