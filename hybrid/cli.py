@@ -35,6 +35,8 @@ from .rules import Number, Rule, rules_of
 #: the --camera choices (checked against the scene's joints: hybrid.render.stage.check_camera)
 CAMERA_HELP = ("side (the whole model, the default), close (the first moving joint close "
                "up) or the name of a moving joint to frame close up")
+ANTIALIAS_HELP = ("4x multisampling in the video (stills always have it): smoother edges, "
+                  "about three times the time a frame takes drawn in software")
 SURFACE_HELP = ("what the skin and muscles are drawn as: smooth (the label volume's smooth "
                 "surfaces carried by the cells, the default) or cells (the simulation mesh)")
 
@@ -151,7 +153,7 @@ def _cmd_simulate(args) -> int:
     summary = run_scene(scene, out=args.out, video=args.video, camera=args.camera,
                         colormap=args.colormap, surface=args.surface,
                         width=args.width, height=args.height, fps=args.fps,
-                        progress=not args.quiet)
+                        progress=not args.quiet, antialias=args.antialias)
     if summary["stopped_by"]:
         kept = [p for p in (args.out, args.video) if p]
         print(f"hybrid simulate: {summary['error']}; {summary['frames']} frames written"
@@ -223,8 +225,8 @@ def _cmd_render(args) -> int:
     from .render import render_results
     path = render_results(args.results, out, camera=args.camera, colormap=args.colormap,
                           surface=args.surface, frames=args.frames, width=args.width,
-                          height=args.height,
-                          fps=args.fps or 30, progress=not args.quiet)
+                          height=args.height, fps=args.fps or 30, progress=not args.quiet,
+                          antialias=True if args.antialias else None)
     print(f"wrote {path}")
     return 0
 
@@ -337,6 +339,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--width", type=video["width"], default=640, help="pixels (16-4096)")
     simulate.add_argument("--height", type=video["height"], default=480, help="pixels (16-4096)")
     simulate.add_argument("--fps", type=video["fps"], default=30, help="frames per second of video")
+    simulate.add_argument("--antialias", action="store_true", help=ANTIALIAS_HELP)
     simulate.add_argument("--quiet", action="store_true", help="no progress bar")
     simulate.add_argument("--json", action="store_true", help="print the summary as JSON")
     simulate.set_defaults(func=_cmd_simulate)
@@ -371,6 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     rd.add_argument("--fps", type=_option(Number(1, 1000, integer=True, unit="frames/s")),
                     help="frames per second: of the video (1-240, default 30), or the rate a "
                     ".glb/USD animation is resampled to (1-1000, default: the run's own)")
+    rd.add_argument("--antialias", action="store_true", help=ANTIALIAS_HELP)
     rd.add_argument("--mesh-sequence", action="store_true",
                     help="export meshes (skin colours = colour map) instead of images")
     rd.add_argument("--mesh-format", default="ply", choices=("ply", "glb"))

@@ -37,11 +37,12 @@ def _whole_steps(scene):
 def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 640,
               height: int = 480, fps: int = 30, progress: bool = True,
               colormap: str = "none", handle_signals: bool = True,
-              surface: str = "smooth") -> dict:
+              surface: str = "smooth", antialias: bool = False) -> dict:
     """Simulate ``scene`` (a :class:`hybrid.scene.Scene`, or a shipped scene's
     name or a scene file's path); write results (``out``) and a video
     (``video``, its skin and muscles drawn as ``surface``: ``smooth`` or
-    ``cells``, :mod:`hybrid.render.stage`) if given.
+    ``cells``, :mod:`hybrid.render.stage`; ``antialias``: 4x multisampling,
+    off by default, :func:`hybrid.render.render_results`) if given.
 
     The video settings and both paths are checked before anything is built
     or written. With ``handle_signals`` (in the main thread), SIGINT (Ctrl-C)
@@ -91,7 +92,7 @@ def run_scene(scene, out=None, video=None, camera: str = "side", width: int = 64
         if video is not None:
             from .render import LiveVideo
             live = LiveVideo(sim, video, camera=camera, colormap=colormap, width=width,
-                             height=height, fps=fps, surface=surface)
+                             height=height, fps=fps, surface=surface, antialias=antialias)
         prog = bar(nstep, scene.name, "step", enabled=progress)
         t0 = time.perf_counter()
         with (signals if handle_signals else contextlib.nullcontext()), signals.deferred():

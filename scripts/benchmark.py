@@ -391,7 +391,8 @@ def bench_joints(duration: float = 0.5, repeat: int = 2) -> dict:
 def bench_render(nframes: int = 60) -> dict:
     """640x480 frames of the leg with every mesh updated, drawn as the smooth
     render surfaces and as the cells: frames per second with and without
-    shadows and the share spent updating meshes; the render surfaces'
+    shadows, with 4x multisampling (stills) and without (videos' default,
+    ``_video``), and the share spent updating meshes; the render surfaces'
     triangles and what carrying them costs a frame (deforming them and their
     normals, compiled; best of 20)."""
     import tempfile
@@ -410,21 +411,25 @@ def bench_render(nframes: int = 60) -> dict:
             topo = from_results(f)
             frames = [(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
                        f["bodies/rot"][k]) for k in range(f["time"].shape[0])]
-        for surface in ("smooth", "cells"):
-            for shadows in (False, True):
-                for cm in ("none", "area"):
-                    st = Stage(topo, 640, 480, cm, shadows=shadows, surface=surface)
-                    st.update(*frames[0])
-                    st.render()  # warm up
-                    st.mesh_seconds = 0.0
-                    t = time.perf_counter()
-                    for k in range(nframes):
-                        st.update(*frames[k % len(frames)])
-                        st.render()
-                    wall = time.perf_counter() - t
-                    out[f"{surface}_{'shadows' if shadows else 'no_shadows'}_{cm}"] = {
-                        "fps": nframes / wall, "mesh_share": st.mesh_seconds / wall}
-                    st.close()
+        cases = [(surface, shadows, cm, True) for surface in ("smooth", "cells")
+                 for shadows in (False, True) for cm in ("none", "area")]
+        cases += [(surface, False, cm, False) for surface in ("smooth", "cells")
+                  for cm in ("none", "area")]
+        for surface, shadows, cm, antialias in cases:
+            st = Stage(topo, 640, 480, cm, shadows=shadows, surface=surface,
+                       antialias=antialias)
+            st.update(*frames[0])
+            st.render()  # warm up
+            st.mesh_seconds = 0.0
+            t = time.perf_counter()
+            for k in range(nframes):
+                st.update(*frames[k % len(frames)])
+                st.render()
+            wall = time.perf_counter() - t
+            key = f"{surface}_{'shadows' if shadows else 'no_shadows'}_{cm}"
+            out[key + ("" if antialias else "_video")] = {
+                "fps": nframes / wall, "mesh_share": st.mesh_seconds / wall}
+            st.close()
     out["triangles"] = int(sum(len(topo.muscle_surface(n)[0]) for n in topo.muscle_names)
                            + 2 * len(topo.fat_cells))
     surf = topo.surfaces
@@ -601,7 +606,7 @@ def main(argv=None) -> int:
               f"({render['triangles']} triangles), all meshes updated every frame:")
         for key, r in render.items():
             if isinstance(r, dict) and "fps" in r:
-                print(f"  {key:27s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
+                print(f"  {key:33s} {r['fps']:6.1f} frames/s, mesh update {r['mesh_share']:.0%}")
     if knee:
         d = knee["default"]
         print(f"knee_flexion, {d['duration']:g} s simulated, default scene (dt {d['dt']:g} s, "

@@ -174,7 +174,19 @@ def test_stage_draws_smooth_and_cells(knee_topology):
         try:
             st.update(topo.vert_rest, pos, rot)
             images[surf] = st.render("close")
-            nvert[surf] = int(st.model.mesh_vertnum[st.model.mesh("skin").id])
+            # without a colour map the skin is a MuJoCo skin whose vertices the
+            # stage writes into the scene each frame: the frame's, not the rest's
+            sid = st.model.skin("skin").id
+            nvert[surf] = int(st.model.skin_vertnum[sid])
+            shift = np.array([0.02, 0.0, 0.0])
+            st.update(topo.vert_rest + shift, pos + shift, rot)
+            st.render("close")
+            scn = st.renderer.scene
+            a = 3 * int(scn.skinvertadr[sid])
+            drawn = np.asarray(scn.skinvert[a:a + 3 * nvert[surf]]).reshape(-1, 3)
+            rest = (topo.surfaces[SKIN].vertices if surf == "smooth"
+                    else topo.vert_rest[topo.skin_quads().ravel()])
+            np.testing.assert_allclose(drawn, rest + shift, atol=1e-6)
         finally:
             st.close()
     assert nvert["smooth"] == len(topo.surfaces[SKIN].vertices)

@@ -83,8 +83,8 @@ def assemble(scene: Scene) -> SceneModel:
     skin = contacts.tissue_contact(cm, cell_kind, mat, h, sim.backend)
     bone, field_body = contacts.bone_contact(
         cm, cell_kind, mat, h, sim.backend,
-        contacts.obstacles(body_defs, body_names, tm.bone_meshes, mat,
-                           scene.joint_or_main(mat.contact_capsule_joint)), body_origin)
+        lambda: contacts.obstacles(body_defs, body_names, tm.bone_meshes, mat,
+                                   scene.joint_or_main(mat.contact_capsule_joint)), body_origin)
     swept = [c for c in (skin, bone) if c is not None]
     volume = layer.volume_constraint(cm, cell_kind, mat, sim.backend, swept or None)
     cap, stiff = layer.contact_cap(cm, sim)

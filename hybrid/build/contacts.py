@@ -61,12 +61,16 @@ def obstacles(body_defs: list, body_names: list, meshes: dict, materials,
 def bone_contact(cm, cell_kind: np.ndarray, materials, h: float, backend: str,
                  surfaces: list, body_origin: np.ndarray):
     """``(contact, field_body)``: the fat cells' free vertices (the skin's
-    among them) kept off ``surfaces`` (:func:`obstacles`), each field's body;
-    or ``(None, None)`` (``tissue_contact`` or ``contact_bones`` off, or no
+    among them) kept off ``surfaces`` (:func:`obstacles`, or a zero-argument
+    callable giving them, called only where the contact is made: the
+    capsule's mesh needs trimesh, ~0.4 s to import), each field's body; or
+    ``(None, None)`` (``tissue_contact`` or ``contact_bones`` off, or no
     fat)."""
     fat = np.flatnonzero(cell_kind == "fat")
     if not (materials.tissue_contact and materials.contact_bones) or not fat.size:
         return None, None
+    if callable(surfaces):
+        surfaces = surfaces()
     # the grids' reach: wide enough that no candidate outside one is listed
     reach = (materials.contact_bone_distance + FieldContact.SLACK + FieldContact.MARGIN
              + 2 * materials.contact_bone_spacing)

@@ -45,11 +45,14 @@ def _check_frames(frames, n: int) -> list[int]:
 
 def render_results(path, out, camera: str = "side", colormap: str = "none", frames=None,
                    width: int = 640, height: int = 480, fps: int = 30,
-                   progress: bool = False, surface: str = "smooth") -> pathlib.Path:
+                   progress: bool = False, surface: str = "smooth",
+                   antialias: bool | None = None) -> pathlib.Path:
     """Draw a results file into ``out``: ``.mp4`` (every frame, or ``frames``) or
     ``.png`` (a sheet of ``frames``, default 100 200 300 as in the paper);
     ``surface`` ``smooth`` (the render surfaces, where the file has them) or
-    ``cells``."""
+    ``cells``; ``antialias`` (4x multisampling) by default on for stills and
+    off for videos, where it would triple the time a frame takes in software
+    (a preview's choice, as a viewport's playblast; on, the edges are smoother)."""
     out = pathlib.Path(out)
     if out.suffix.lower() not in (".mp4", ".png"):
         raise ValueError(f"output must be .mp4 or .png, got {out.name!r}")
@@ -61,7 +64,9 @@ def render_results(path, out, camera: str = "side", colormap: str = "none", fram
             frames = range(n) if out.suffix.lower() == ".mp4" else [100, 200, 300]
         frames = _check_frames(frames, n)
         check_camera(camera, list(topo.joint_body))
-        stage = Stage(topo, width, height, colormap, surface=surface)
+        if antialias is None:
+            antialias = out.suffix.lower() == ".png"
+        stage = Stage(topo, width, height, colormap, surface=surface, antialias=antialias)
         try:
             def image(k):
                 stage.update(f["tissue/vert_pos"][k].astype(float), f["bodies/pos"][k],
@@ -243,14 +248,17 @@ def export_animation(path, out, frames=None, fps=None, surface: str = "smooth") 
 
 
 class LiveVideo:
-    """Renders a running simulation frame by frame into an MP4 (streamed)."""
+    """Renders a running simulation frame by frame into an MP4 (streamed);
+    ``antialias`` as :func:`render_results`' (off by default for a video)."""
 
     def __init__(self, sim, path, camera: str = "side", colormap: str = "none",
-                 width: int = 640, height: int = 480, fps: int = 30, surface: str = "smooth"):
+                 width: int = 640, height: int = 480, fps: int = 30, surface: str = "smooth",
+                 antialias: bool = False):
         video_settings(path, width=width, height=height, fps=fps, camera=camera,
                        colormap=colormap, surface=surface)
         self.topo: Topology = from_scene_model(sim.sm, surfaces=surface == "smooth")
-        self.stage = Stage(self.topo, width, height, colormap, surface=surface)
+        self.stage = Stage(self.topo, width, height, colormap, surface=surface,
+                           antialias=antialias)
         self.stage.set_camera(camera)  # validates the name now, not at the first frame
         self.camera = camera
         self.colormap = colormap

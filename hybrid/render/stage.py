@@ -16,10 +16,23 @@ colour maps interpolated onto them from the cells; ``cells`` draws the
 simulation mesh itself: each muscle's prism stack, and the skin with four
 vertices of its own per fat cell, so each cell's face carries a flat colour.
 
-Each frame writes the deformed vertices and fresh area-weighted normals into
-``model.mesh_vert``/``mesh_normal`` (converted into each geom's compiled
-frame, since the compiler re-centres meshes) and uploads them with
-``mjr_uploadMesh``. Shadows are off by default (they cost most of a frame).
+Each frame gives every surface its deformed vertices and fresh area-weighted
+normals. A surface whose colours do not change (every muscle; the skin
+without a colour map) is a MuJoCo ``<skin>`` bound to the world body: its
+vertices and normals are written into the scene's ``skinvert``/``skinnormal``
+after ``mjv_updateScene``, and ``mjr_render`` streams them to the GPU (or
+Mesa) itself. The skin with a colour map needs per-vertex texture
+coordinates every frame, which a MuJoCo skin keeps fixed, so it is a mesh:
+its vertices, normals and texture coordinates written into
+``model.mesh_vert``/``mesh_normal``/``mesh_texcoord`` (converted into the
+geom's compiled frame, since the compiler re-centres meshes) and uploaded
+with ``mjr_uploadMesh``. The skin route is the cheaper one: on the knee's
+smooth surfaces (48k vertices, 96k triangles) ``mjr_uploadMesh`` of them all
+cost ~29 ms a frame, writing them into the scene ~1 ms, the same pixels.
+Shadows are off by default (they cost most of a frame); ``antialias``
+(4x multisampling, on by default) costs about two thirds of a frame drawn in
+software (Mesa's llvmpipe: ~60 against ~21 ms at 640x480 on one core), so
+the videos leave it off unless asked (:mod:`hybrid.render.draw`).
 """
 
 from __future__ import annotations
@@ -90,8 +103,34 @@ class _Mesh:
         self.binding = binding
         self.mesh_id = -1
         self.geom_id = -1
+        #: the model's skin id where it is drawn as a MuJoCo skin (-1: a mesh)
+        self.skin_id = -1
+
+    def add_skin(self, spec, rest: np.ndarray, rgba) -> None:
+        """Declare this surface as a skin on the world body (its vertices are
+        the scene's to overwrite each frame: :meth:`Stage.render`)."""
+        n = len(rest)
+        sk = spec.add_skin(name=self.name, vert=np.asarray(rest, float).ravel().tolist(),
+                           face=self.faces.astype(np.int32).ravel().tolist(), rgba=list(rgba),
+                           inflate=0.0)
+        sk.bodyname = ["world"]
+        sk.bindpos = [0.0, 0.0, 0.0]
+        sk.bindquat = [1.0, 0.0, 0.0, 0.0]
+        sk.vertid = [list(range(n))]
+        sk.vertweight = [[1.0] * n]
+        self.skin_id = 0  # resolved by finish
+        self._rest = np.array(rest, float)
 
     def finish(self, model, nvert: int):
+        self.buf = np.empty((nvert, 3))
+        self.nrm = np.empty((nvert, 3))
+        if self.skin_id >= 0:
+            self.skin_id = model.skin(self.name).id
+            if int(model.skin_vertnum[self.skin_id]) != nvert:
+                raise RuntimeError(f"skin {self.name}: the compiler changed its vertex count")
+            self.buf[:] = self._rest  # until the first frame
+            normals(self.buf, self.faces, self.nrm)
+            return
         self.mesh_id = model.mesh(self.name).id
         self.geom_id = model.geom(self.name).id
         self.adr = int(model.mesh_vertadr[self.mesh_id])
@@ -102,8 +141,6 @@ class _Mesh:
             raise RuntimeError(f"mesh {self.name}: the compiler changed its vertex count")
         self.pos = model.geom_pos[self.geom_id].copy()
         self.rot = _quat_to_mat(model.geom_quat[self.geom_id])
-        self.buf = np.empty((nvert, 3))
-        self.nrm = np.empty((nvert, 3))
 
     def points(self, vert_pos: np.ndarray) -> np.ndarray:
         """This mesh's vertices at the frame ``vert_pos``."""
@@ -140,7 +177,8 @@ class Stage:
     """
 
     def __init__(self, topo: Topology, width: int = 640, height: int = 480,
-                 colormap: str = "none", shadows: bool = False, surface: str = "smooth"):
+                 colormap: str = "none", shadows: bool = False, surface: str = "smooth",
+                 antialias: bool = True):
         if colormap not in cmap.COLORMAPS:
             raise ValueError(f"unknown colour map {colormap!r}; choose one of "
                              f"{', '.join(cmap.COLORMAPS)}")
@@ -156,6 +194,8 @@ class Stage:
         spec.visual.global_.offwidth = max(self.width, 640)
         spec.visual.global_.offheight = max(self.height, 480)
         spec.visual.quality.shadowsize = 1024 if shadows else 0
+        # 4x multisampling; off, a frame costs a third (Mesa draws every sample)
+        spec.visual.quality.offsamples = 4 if antialias else 0
         spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
         spec.visual.headlight.diffuse = [0.5, 0.5, 0.5]
         spec.worldbody.add_light(pos=[-1.5, -1.0, 2.0], dir=[1.0, 0.6, -1.0],
@@ -194,12 +234,7 @@ class Stage:
                 mesh.rings = (rings[0], rings[-1])
                 pts = np.concatenate([x0[used], x0[rings[0]].mean(0, keepdims=True),
                                       x0[rings[-1]].mean(0, keepdims=True)])
-            spec.add_mesh(name=mesh.name, uservert=pts.ravel(),
-                          userface=mesh.faces.astype(np.int32).ravel(),
-                          inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
-            spec.worldbody.add_geom(name=mesh.name, type=mujoco.mjtGeom.mjGEOM_MESH,
-                                    meshname=mesh.name, contype=0, conaffinity=0,
-                                    rgba=_muscle_rgba(i, name in topo.active))
+            mesh.add_skin(spec, pts, _muscle_rgba(i, name in topo.active))
             self._muscles.append(mesh)
         # skin: 4 own vertices per fat cell
         self._skin = None
@@ -217,23 +252,22 @@ class Stage:
                                                      np.stack([b, b + 2, b + 3], 1)]),
                              src=quads.ravel())
                 skin_rest = x0[skin.src]
-            kw = {}
-            if colormap != "none":
+            if colormap == "none":
+                skin.add_skin(spec, skin_rest, FAT_RGBA)
+            else:
                 tex = spec.add_texture(name="cmap", type=mujoco.mjtTexture.mjTEXTURE_2D,
                                        width=cmap.NTEX, height=1, nchannel=3)
                 tex.data = np.tile(cmap.texture(colormap)[None], (1, 1, 1)).tobytes()
                 mat = spec.add_material(name="cmap", emission=0.55, specular=0.1)
                 mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "cmap"
                 mat.texuniform = False
-                kw = dict(material="cmap", rgba=[1, 1, 1, 1])
-            else:
-                kw = dict(rgba=list(FAT_RGBA))
-            spec.add_mesh(name="skin", uservert=skin_rest.ravel(),
-                          userface=skin.faces.astype(np.int32).ravel(),
-                          usertexcoord=np.full((len(skin_rest), 2), 0.5).ravel(),
-                          inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
-            spec.worldbody.add_geom(name="skin", type=mujoco.mjtGeom.mjGEOM_MESH,
-                                    meshname="skin", contype=0, conaffinity=0, **kw)
+                spec.add_mesh(name="skin", uservert=skin_rest.ravel(),
+                              userface=skin.faces.astype(np.int32).ravel(),
+                              usertexcoord=np.full((len(skin_rest), 2), 0.5).ravel(),
+                              inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL)
+                spec.worldbody.add_geom(name="skin", type=mujoco.mjtGeom.mjGEOM_MESH,
+                                        meshname="skin", contype=0, conaffinity=0,
+                                        material="cmap", rgba=[1, 1, 1, 1])
             self._skin = skin
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
@@ -321,6 +355,11 @@ class Stage:
         self.camera.elevation = el
 
     def _upload(self, mesh: _Mesh, pts: np.ndarray, u=None) -> None:
+        if mesh.skin_id >= 0:  # kept for render to write into the scene
+            if pts is not mesh.buf:
+                mesh.buf[:] = pts
+            normals(mesh.buf, mesh.faces, mesh.nrm)
+            return
         m = self.model
         local = (pts - mesh.pos) @ mesh.rot  # R^T (p - pos), row vectors
         m.mesh_vert[mesh.adr:mesh.adr + mesh.n] = local
@@ -401,4 +440,10 @@ class Stage:
         """``(height, width, 3)`` uint8 image of the current frame."""
         self.set_camera(camera)
         self.renderer.update_scene(self.data, self.camera, self.scene_option)
+        scn = self.renderer.scene
+        for mesh in self._muscles + ([self._skin] if self._skin is not None else []):
+            if mesh.skin_id >= 0:  # the frame's vertices over MuJoCo's skinning
+                a = 3 * int(scn.skinvertadr[mesh.skin_id])
+                scn.skinvert[a:a + mesh.buf.size] = mesh.buf.ravel()
+                scn.skinnormal[a:a + mesh.nrm.size] = mesh.nrm.ravel()
         return self.renderer.render()

@@ -15,7 +15,6 @@ import dataclasses
 import pathlib
 import subprocess
 
-import mediapy
 import numpy as np
 
 from ..outputs import AtomicFile
@@ -88,7 +87,10 @@ class VideoSink:
         self.file = AtomicFile(self.path)
         cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-f", "rawvideo",
                "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", str(fps), "-i", "-", "-an",
-               "-vcodec", "h264", "-pix_fmt", "yuv420p", "-f", "mp4", "-y", str(self.file.tmp)]
+               # veryfast: 1.4 against medium's 2.4 s of encoding for the knee's 301
+               # frames at 640x480 (one core), a file no larger at the same quality
+               "-vcodec", "h264", "-preset", "veryfast", "-pix_fmt", "yuv420p", "-f", "mp4",
+               "-y", str(self.file.tmp)]
         self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                       stderr=subprocess.PIPE, start_new_session=True)
         self.frames = 0
@@ -142,6 +144,7 @@ class VideoSink:
 
 def write_sheet(path, images: list, gap: int = 6) -> pathlib.Path:
     """Images side by side on white, as one PNG."""
+    import mediapy  # here, not at the top: importing it takes ~1 s (IPython, matplotlib)
     h = max(im.shape[0] for im in images)
     padded = [np.pad(im, ((0, h - im.shape[0]), (gap // 2, gap // 2), (0, 0)),
                      constant_values=255) for im in images]
