@@ -252,3 +252,24 @@ def test_muscles_lie_inside_the_skin_at_rest(knee_topology):
     for name in topo.muscle_names:
         w = winding(topo.surfaces[name].vertices[::7], corners)
         assert w.min() > 0.5, name
+
+
+def test_antialias_changes_only_the_edges(knee_topology):
+    """4x multisampling (stills, ``--antialias``) against none (videos'
+    default): the same scene, the pixels apart only along edges."""
+    from hybrid.render.stage import Stage
+    topo = knee_topology
+    nb = len(topo.body_names)
+    pos, rot = topo.body_origin, np.tile(np.eye(3), (nb, 1, 1))
+    images = {}
+    for aa in (True, False):
+        st = Stage(topo, 320, 240, "none", antialias=aa)
+        try:
+            assert st.model.vis.quality.offsamples == (4 if aa else 0)
+            st.update(topo.vert_rest, pos, rot)
+            images[aa] = st.render("close").astype(int)
+        finally:
+            st.close()
+    diff = np.abs(images[True] - images[False]).max(axis=2)
+    assert images[False].std() > 5
+    assert 0.0 < (diff > 20).mean() < 0.05, (diff > 20).mean()
