@@ -20,6 +20,8 @@ others at 0.
 from __future__ import annotations
 
 
+import math
+
 import mujoco
 import numpy as np
 
@@ -62,7 +64,9 @@ class HybridSimulator(SimulatorBase):
         #: ``(njoint,)`` generalized force the tissues applied to each joint in the
         #: last step (MuJoCo's ``qfrc_applied``), N m
         self.joint_qfrc = np.zeros(len(ids))
-        self._bad_qacc = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        # MuJoCo's warning counts (a live view of the data's) and the bad-qacc one
+        self._warnings = self.data.warning.number
+        self._bad_qacc = int(self._warnings[mujoco.mjtWarning.mjWARN_BADQACC])
         self.settle()
 
     @property
@@ -101,12 +105,19 @@ class HybridSimulator(SimulatorBase):
     def body_poses(self):
         d = self.data
         b = self._bodies
-        rot = d.xmat[b].reshape(-1, 3, 3)
-        origin = d.xpos[b].copy()
         # mj_objectVelocity (world frame, at each body's origin) for all at
         # once: cvel is at the subtree's centre of mass; the same numbers
-        omega = d.cvel[b, :3].copy()
-        vel = d.cvel[b, 3:] - cross_rows(origin - d.subtree_com[self._root_of], omega)
+        if self._kernels is not None:  # the same arithmetic in one call
+            n = len(b)
+            rot, origin = np.empty((n, 3, 3)), np.empty((n, 3))
+            omega, vel = np.empty((n, 3)), np.empty((n, 3))
+            self._kernels.body_motion(b, self._root_of, d.xmat, d.xpos, d.cvel, d.subtree_com,
+                                      rot, origin, omega, vel)
+        else:
+            rot = d.xmat[b].reshape(-1, 3, 3)
+            origin = d.xpos[b].copy()
+            omega = d.cvel[b, :3].copy()
+            vel = d.cvel[b, 3:] - cross_rows(origin - d.subtree_com[self._root_of], omega)
         if self._root_now is not None:  # the moving root's motion carries every body
             _, o, w, v = self._root_now
             omega += w
@@ -147,8 +158,8 @@ class HybridSimulator(SimulatorBase):
     def _after_step(self) -> None:
         # MuJoCo resets an unstable state and only warns (as dm_control's
         # check_invalid_state does, turn that into the typed error)
-        bad = int(self.data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
-        if bad > self._bad_qacc or not np.isfinite(self.data.qpos[self.qpos_adr]).all():
+        bad = int(self._warnings[mujoco.mjtWarning.mjWARN_BADQACC])
+        if bad > self._bad_qacc or not math.isfinite(self.data.qpos[self.qpos_adr].sum()):
             from .elastic import DivergenceError
             said = f" ({_MUJOCO_SAID.pop()})" if _MUJOCO_SAID else ""
             _MUJOCO_SAID.clear()

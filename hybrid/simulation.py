@@ -375,14 +375,12 @@ class SimulatorBase(abc.ABC):
             return None
         local, rate = self._moving.local(self.angles)
         self._att_local[self._moving_at] = local
-        return np.einsum("nij,nj->ni", poses[0][self._att_body[self._moving_at]], rate)
+        return self._moving.turned(poses[0], self._att_body[self._moving_at], rate)
 
     def _add_moving_velocity(self, vel, index, along) -> None:
         """Add the moving points' own velocity (``along`` times their joints'
         rates) to ``vel[index]`` in place."""
-        j = self._moving.joint
-        on = j >= 0
-        vel[index[on]] += along[on] * self.velocities[j[on]][:, None]
+        self._moving.add_velocity(vel, index, along, self.velocities)
 
     def tendon_points(self, poses=None):
         """``(points (npoint, 3), velocities (npoint, 3), own)``: the tendons'
@@ -452,8 +450,8 @@ class SimulatorBase(abc.ABC):
                 stage.after(step, s)
         step.load /= self.substeps
         if along is not None:
-            self._moving_torque = self._moving.joint_torques(step.load[self._moving_at], along,
-                                                             len(self.sm.hinges))
+            self._moving_torque = self._moving.joint_torques(step.load, along,
+                                                             len(self.sm.hinges), self._moving_at)
         # per-body resultants over the attached points, then each stage's
         fm = self._resultants(self._att_body, x, step.load)
         for stage in self.stages:

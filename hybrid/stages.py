@@ -94,7 +94,10 @@ class FibreForce(Stage):
     def after(self, step, s):
         sim = self.sim  # the integrators leave the kinematic vertices' out
         kin = sim.sm.cell.kin_vert
-        step.load[:step.nkin] += sim.control.vert_force[kin] + sim._fibre_extra[kin]
+        if sim._kernels is not None:  # the same sums, in one call
+            sim._kernels.add_rows(step.load, sim.control.vert_force, sim._fibre_extra, kin)
+        else:
+            step.load[:step.nkin] += sim.control.vert_force[kin] + sim._fibre_extra[kin]
 
 
 class RidingVertices(Stage):
@@ -176,6 +179,12 @@ class Wrapping(Stage):
 
     def end(self, step, fm):
         sim = self.sim  # the candidates not in contact add zero
+        if sim._kernels is not None:  # the same sums without gathering the points
+            out = np.zeros_like(fm)
+            sim._kernels.body_resultants_rows(self.bodies, sim.state.vert_pos, sim.wrapping.verts,
+                                              self.reaction, float(sim.substeps), out)
+            fm += out
+            return
         fm += sim._resultants(self.bodies, sim.state.vert_pos[sim.wrapping.verts],
                               self.reaction / sim.substeps)
 

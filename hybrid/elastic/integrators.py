@@ -163,10 +163,20 @@ class Integrator(abc.ABC):
         state.vert_vel[m.kin_vert] = control.kin_vel
         if control.after_step is not None:
             control.after_step(state)
-        if self.volume is not None:
-            force = self._project(state, force)
-        state.vert_force = force
-        state.kin_force = force[m.kin_vert]
+        if self.volume is not None and self.backend == "numba":  # the same, in one call
+            impulse = self.volume.project(state.vert_pos)
+            out = np.empty_like(force)
+            state.kin_force = np.empty((m.nkin, 3))
+            state.constraint_force = np.empty((m.nkin, 3))
+            kernels.apply_impulse(impulse, state.vert_vel, self._inv_mass[:, 0], self.dt,
+                                  np.ascontiguousarray(force, float), m.kin_vert, out,
+                                  state.kin_force, state.constraint_force)
+            state.vert_force = out
+        else:
+            if self.volume is not None:
+                force = self._project(state, force)
+            state.vert_force = force
+            state.kin_force = force[m.kin_vert]
         state.step += 1
         state.time += self.dt
         if self.check is not None and (state.step % self.check.every == 0

@@ -107,10 +107,38 @@ class MovingPoints:
         rate = np.einsum("nij,nj->ni", da[m], self._rest) + db[m]
         return local, rate
 
-    def joint_torques(self, load: np.ndarray, along: np.ndarray, njoint: int) -> np.ndarray:
-        """``(njoint,)`` the generalized force of the ``load`` ``(nmoving, 3)`` on
-        the moving points through their own motion (``along``: their world
-        rates per radian, :meth:`local`'s turned with their bodies), N m."""
+    def turned(self, rot: np.ndarray, body: np.ndarray, rate: np.ndarray) -> np.ndarray:
+        """``(nmoving, 3)`` the rates ``rate`` turned by their bodies'
+        rotations ``rot[body]`` (world rates per radian)."""
+        if self.backend == "numba":
+            out = np.empty_like(rate)
+            turn_rows(rot, body, rate, out)
+            return out
+        return np.einsum("nij,nj->ni", rot[body], rate)
+
+    def add_velocity(self, vel: np.ndarray, rows: np.ndarray, along: np.ndarray,
+                     qvel: np.ndarray) -> None:
+        """Add the moving points' own velocity (``along`` times their joints'
+        rates ``qvel (njoint,)``) to ``vel[rows]`` in place."""
+        if self.backend == "numba":
+            add_own_velocity(vel, rows, self.joint, along, np.ascontiguousarray(qvel, float))
+            return
+        on = self.joint >= 0
+        vel[rows[on]] += along[on] * qvel[self.joint[on]][:, None]
+
+    def joint_torques(self, load: np.ndarray, along: np.ndarray, njoint: int,
+                      rows=None) -> np.ndarray:
+        """``(njoint,)`` the generalized force of the ``load`` ``(nmoving, 3)`` (or
+        its ``rows``) on the moving points through their own motion
+        (``along``: their world rates per radian, :meth:`local`'s turned with
+        their bodies, :meth:`turned`), N m."""
+        if self.backend == "numba":
+            out = np.zeros(njoint)
+            own_torques(load, np.arange(len(along)) if rows is None else rows, self.joint,
+                        along, out)
+            return out
+        if rows is not None:
+            load = load[rows]
         on = self.joint >= 0
         return np.bincount(self.joint[on], np.einsum("ij,ij->i", load[on], along[on]), njoint)
 
@@ -143,5 +171,40 @@ def _moving_local(knot_adr, knot_val, joint, angles, coef, motion, rest, origin,
                           + dv[m, 3 * r + 2] * rest[i, 2] + dv[m, 9 + r])
 
 
+def _turn_rows(rot, body, rate, out):
+    """``out[i] = rot[body[i]] @ rate[i]`` (:meth:`MovingPoints.turned`),
+    summed in the order numpy's einsum sums three terms (first and last, then
+    the middle: the same bits as the numpy backend's)."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        for r in range(3):
+            out[i, r] = ((rot[b, r, 0] * rate[i, 0] + rot[b, r, 2] * rate[i, 2])
+                         + rot[b, r, 1] * rate[i, 1])
+
+
+def _add_own_velocity(vel, rows, joint, along, qvel):
+    """:meth:`MovingPoints.add_velocity` compiled (the same arithmetic)."""
+    for i in range(rows.shape[0]):
+        j = joint[i]
+        if j >= 0:
+            v = rows[i]
+            for r in range(3):
+                vel[v, r] += along[i, r] * qvel[j]
+
+
+def _own_torques(load, rows, joint, along, out):
+    """:meth:`MovingPoints.joint_torques` compiled, into the zeroed ``out``
+    (each dot product in numpy's einsum order, as :func:`_turn_rows`)."""
+    for i in range(rows.shape[0]):
+        j = joint[i]
+        if j >= 0:
+            v = rows[i]
+            out[j] += ((load[v, 0] * along[i, 0] + load[v, 2] * along[i, 2])
+                       + load[v, 1] * along[i, 1])
+
+
 #: compiled (None without numba: :mod:`hybrid.elastic.kernels.jit`)
 moving_local = jit(_moving_local)
+turn_rows = jit(_turn_rows)
+add_own_velocity = jit(_add_own_velocity)
+own_torques = jit(_own_torques)

@@ -45,7 +45,8 @@ missing, ``backend = "auto"`` falls back to numpy.
 
 from __future__ import annotations
 
-from .bodies import body_resultants, cylinder_forces, rigid_points, rigid_velocities
+from .bodies import (add_rows, body_motion, body_resultants, body_resultants_rows,
+                     cylinder_forces, rigid_points, rigid_velocities)
 from .cells import cell_forces, local_quads, local_triangles, slot_forces, worst_step_ratio2
 from .contacts import (moved_beyond, near_among, near_contacts, penetration, project_contacts,
                        slab_allowance)
@@ -55,7 +56,7 @@ from .jit import available
 from .linalg import lu_solve
 from .multirate import multirate_step
 from .stage import idle_field_args, idle_triangle_args, project_stage
-from .volume import project_volumes
+from .volume import apply_impulse, project_volumes
 
 BACKENDS = ("auto", "numpy", "numba")
 
@@ -72,7 +73,8 @@ def resolve_backend(name: str) -> str:
     return name
 
 
-__all__ = ["BACKENDS", "available", "body_resultants", "cell_forces", "cylinder_forces",
+__all__ = ["BACKENDS", "add_rows", "apply_impulse", "available", "body_motion",
+           "body_resultants", "body_resultants_rows", "cell_forces", "cylinder_forces",
            "field_cut", "field_gaps", "field_list_holds", "idle_field_args", "idle_triangle_args",
            "local_quads", "local_triangles", "lu_solve", "moved_beyond", "multirate_step",
            "near_among", "near_contacts", "penetration", "pose_ahead", "project_contacts",

@@ -77,6 +77,22 @@ def _body_resultants(body, x, load, out):
         out[b, 5] += x[i, 0] * f1 - x[i, 1] * f0
 
 
+def _body_resultants_rows(body, pos, rows, load, divisor, out):
+    """:func:`_body_resultants` of the loads ``load / divisor`` on the points
+    ``pos[rows]`` (the same arithmetic as gathering them first), into the
+    zeroed ``out (nbody, 6)``."""
+    for i in range(body.shape[0]):
+        b = body[i]
+        v = rows[i]
+        f0, f1, f2 = load[i, 0] / divisor, load[i, 1] / divisor, load[i, 2] / divisor
+        out[b, 0] += f0
+        out[b, 1] += f1
+        out[b, 2] += f2
+        out[b, 3] += pos[v, 1] * f2 - pos[v, 2] * f1
+        out[b, 4] += pos[v, 2] * f0 - pos[v, 0] * f2
+        out[b, 5] += pos[v, 0] * f1 - pos[v, 1] * f0
+
+
 def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
     """Springs of the anchors ``ids`` (rows of ``target``/``tvel``, groups in CSR
     ``adr``/``verts``): ``-k (mean(x_group) - (target + t tvel))`` into ``out
@@ -103,9 +119,44 @@ def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
             force[verts[s], 2] += f2 / n
 
 
+def _body_motion(bodies, root_of, xmat, xpos, cvel, subtree_com, rot, origin, omega, vel):
+    """The bodies' poses and motion from MuJoCo's ``xmat``, ``xpos``, ``cvel``
+    and ``subtree_com`` (:meth:`hybrid.coupling.HybridSimulator.body_poses`,
+    the same arithmetic): ``rot (n, 3, 3)``, ``origin``, and the angular and
+    linear velocity at the origin, ``omega`` and ``vel = v_com - (origin -
+    com) x omega`` (``cvel`` is at the subtree's centre of mass of each
+    body's tree root ``root_of``)."""
+    for i in range(bodies.shape[0]):
+        b = bodies[i]
+        r = root_of[i]
+        for k in range(3):
+            for j in range(3):
+                rot[i, k, j] = xmat[b, 3 * k + j]
+        o0, o1, o2 = xpos[b, 0], xpos[b, 1], xpos[b, 2]
+        w0, w1, w2 = cvel[b, 0], cvel[b, 1], cvel[b, 2]
+        a0, a1, a2 = o0 - subtree_com[r, 0], o1 - subtree_com[r, 1], o2 - subtree_com[r, 2]
+        origin[i, 0], origin[i, 1], origin[i, 2] = o0, o1, o2
+        omega[i, 0], omega[i, 1], omega[i, 2] = w0, w1, w2
+        vel[i, 0] = cvel[b, 3] - (a1 * w2 - a2 * w1)
+        vel[i, 1] = cvel[b, 4] - (a2 * w0 - a0 * w2)
+        vel[i, 2] = cvel[b, 5] - (a0 * w1 - a1 * w0)
+
+
+def _add_rows(out, a, b, rows):
+    """``out += a[rows] + b[rows]`` (the loads a stage adds on the riding
+    vertices, the same arithmetic as numpy's)."""
+    for i in range(rows.shape[0]):
+        v = rows[i]
+        for j in range(3):
+            out[i, j] += a[v, j] + b[v, j]
+
+
 # compiled (None without numba); a callee before its callers
 _cylinder_forces_jit = cylinder_forces = jit(_cylinder_forces)
 rigid_velocities = jit(_rigid_velocities)
 rigid_points = jit(_rigid_points)
+body_motion = jit(_body_motion)
+add_rows = jit(_add_rows)
 body_resultants = jit(_body_resultants)
+body_resultants_rows = jit(_body_resultants_rows)
 _anchor_forces = jit(_anchor_forces)

@@ -95,5 +95,25 @@ def _project_volumes(pos, inv_mass, model, sweep, iterations, impulse):
             break
 
 
+def _apply_impulse(impulse, vel, inv_mass, dt, force, kin, force_out, kin_force, constraint):
+    """The projection's velocity correction and forces (the step's end,
+    :meth:`hybrid.elastic.integrators.Integrator._project`, the same
+    arithmetic): ``vel += impulse * (inv_mass / dt)``; ``force_out = force +
+    impulse / dt^2``, its kinematic rows ``kin`` into ``kin_force`` and the
+    impulse's there, ``/ dt^2``, into ``constraint``."""
+    c = 1.0 / dt**2
+    for v in range(vel.shape[0]):
+        s = inv_mass[v] / dt
+        for j in range(3):
+            vel[v, j] += impulse[v, j] * s
+            force_out[v, j] = force[v, j] + impulse[v, j] * c
+    for i in range(kin.shape[0]):
+        v = kin[i]
+        for j in range(3):
+            kin_force[i, j] = force_out[v, j]
+            constraint[i, j] = impulse[v, j] * c
+
+
 # compiled (None without numba); a callee before its callers
 _project_volumes = project_volumes = jit(_project_volumes)
+apply_impulse = jit(_apply_impulse)
