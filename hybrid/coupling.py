@@ -130,7 +130,12 @@ class HybridSimulator(SimulatorBase):
         joints' share of the tendon points' coupled motions."""
         m, d = self.model, self.data
         com = d.xipos[self._bodies]
-        torque = moment_b - cross_rows(com, force_b)
+        if self._kernels is not None:
+            torque = np.empty_like(moment_b)
+            self._kernels.com_torques(np.ascontiguousarray(moment_b), com,
+                                      np.ascontiguousarray(force_b), torque)
+        else:
+            torque = moment_b - cross_rows(com, force_b)
         d.qfrc_applied[:] = 0.0
         for i, bid in enumerate(self._bodies):  # a handful of bodies
             mujoco.mj_applyFT(m, d, force_b[i], torque[i], com[i], int(bid), d.qfrc_applied)

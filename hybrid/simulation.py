@@ -420,8 +420,11 @@ class SimulatorBase(abc.ABC):
         nkin = self.sm.cell.nkin
         st, ctrl = self.state, self.control
         kin = self.sm.cell.kin_vert
-        st.vert_pos[kin] = x[:nkin]
-        st.vert_vel[kin] = xv[:nkin]
+        if self._kernels is not None:
+            self._kernels.set_rows(st.vert_pos, st.vert_vel, kin, x, xv)
+        else:
+            st.vert_pos[kin] = x[:nkin]
+            st.vert_vel[kin] = xv[:nkin]
         if self.integrator.damping and self._damp_bone:  # relative to each vertex's bone
             # at the step's start, as the free vertices' velocities are (not
             # the extrapolated motion the riding vertices follow over the step)

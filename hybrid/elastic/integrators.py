@@ -159,8 +159,13 @@ class Integrator(abc.ABC):
 
     def _finish(self, state: State, control: Control, old_pos: np.ndarray, force) -> None:
         m = self.model
-        state.vert_pos[m.kin_vert] = control.kin_pos
-        state.vert_vel[m.kin_vert] = control.kin_vel
+        if self.backend == "numba":
+            kernels.set_rows(state.vert_pos, state.vert_vel, m.kin_vert,
+                             np.ascontiguousarray(control.kin_pos, float),
+                             np.ascontiguousarray(control.kin_vel, float))
+        else:
+            state.vert_pos[m.kin_vert] = control.kin_pos
+            state.vert_vel[m.kin_vert] = control.kin_vel
         if control.after_step is not None:
             control.after_step(state)
         if self.volume is not None and self.backend == "numba":  # the same, in one call

@@ -468,8 +468,11 @@ class FibrePaths:
         pos, vel = np.zeros((nnode, 3)), np.zeros((nnode, 3))
         u, soft, g = np.empty((nseg, 3)), np.empty(nseg), np.empty((nnode, 3))
         length, rate = np.empty(self.nmuscle), np.empty(self.nmuscle)
-        graph = tuple(PathGraph(ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices,
-                          inc.data, self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle))
+        graph = getattr(self, "_graph", None)
+        if graph is None:  # the paths' static arrays, made once
+            graph = self._graph = tuple(PathGraph(
+                ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices, inc.data,
+                self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle))
         geometry_kernel(graph, eps, np.ascontiguousarray(vert_pos, float),
                         np.ascontiguousarray(vert_vel if with_vel else vert_pos, float),
                         with_vel, pos, vel, u, soft, g, length, rate)

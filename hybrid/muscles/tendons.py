@@ -200,10 +200,18 @@ class Tendons:
                      np.ascontiguousarray(kvel if with_rate else knots, float),
                      np.ascontiguousarray(frames, float),
                      np.ascontiguousarray(fvel if with_rate else frames, float), with_rate,
-                     tuple(TendonLayout(self._seg_start, self._seg_end, self._seg_tendon,
-                                  self._wrap_span, self._wrap_radius, self._wrap_tendon)),
+                     self._layout(),
                      length, rate, pull, frame_pull, on, w1)
         return length, rate if with_rate else None, pull, frame_pull, (on, w1)
+
+    def _layout(self) -> tuple:
+        """The paths' static arrays as :func:`tendon_paths` takes them (made once)."""
+        layout = getattr(self, "_layout_tuple", None)
+        if layout is None:
+            layout = self._layout_tuple = tuple(TendonLayout(
+                self._seg_start, self._seg_end, self._seg_tendon, self._wrap_span,
+                self._wrap_radius, self._wrap_tendon))
+        return layout
 
     def _wrap_geometry(self, knots, frames):
         """The cylinders' paths now: ``(on (nwrap,), arc,
@@ -377,6 +385,11 @@ class Tendons:
         """``(node (ntendon, 3), points (npoint, 3))``: the forces of the
         muscles' tensions ``(nmuscle,)`` N on the end nodes and the points."""
         pull_node, pull_pts = pull
+        if self.backend == "numba":  # the same products in one call
+            node, pts = np.empty_like(pull_node), np.empty_like(pull_pts)
+            tendon_forces(np.ascontiguousarray(tension, float), self.muscle, self.point_tendon,
+                          pull_node, pull_pts, node, pts)
+            return node, pts
         t = tension[self.muscle]
         return t[:, None] * pull_node, t[self.point_tendon][:, None] * pull_pts
 
@@ -658,7 +671,20 @@ def _lateral_reaction(ring_adr, ring_vert, ring_w, vert_vel, scale, k, v, rows, 
 
 
 # compiled (None without numba: hybrid.elastic.kernels.jit); a callee before its callers
+def _tendon_forces(tension, muscle, point_tendon, pull_node, pull_pts, node, pts):
+    """:meth:`Tendons.forces` compiled (the same products)."""
+    for i in range(pull_node.shape[0]):
+        t = tension[muscle[i]]
+        for j in range(3):
+            node[i, j] = t * pull_node[i, j]
+    for i in range(pull_pts.shape[0]):
+        t = tension[muscle[point_tendon[i]]]
+        for j in range(3):
+            pts[i, j] = t * pull_pts[i, j]
+
+
 _winding2 = jit(_winding2)
+tendon_forces = jit(_tendon_forces)
 _crossing2 = jit(_crossing2)
 tendon_paths = jit(_tendon_paths)
 first_anchors = jit(_first_anchors)

@@ -142,6 +142,26 @@ def _body_motion(bodies, root_of, xmat, xpos, cvel, subtree_com, rot, origin, om
         vel[i, 2] = cvel[b, 5] - (a0 * w1 - a1 * w0)
 
 
+def _com_torques(moment, com, force, out):
+    """``out = moment - com x force`` (row-wise; the moment about the world
+    origin moved to each body's centre of mass)."""
+    for i in range(moment.shape[0]):
+        c0, c1, c2 = com[i, 0], com[i, 1], com[i, 2]
+        f0, f1, f2 = force[i, 0], force[i, 1], force[i, 2]
+        out[i, 0] = moment[i, 0] - (c1 * f2 - c2 * f1)
+        out[i, 1] = moment[i, 1] - (c2 * f0 - c0 * f2)
+        out[i, 2] = moment[i, 2] - (c0 * f1 - c1 * f0)
+
+
+def _set_rows(pos, vel, rows, new_pos, new_vel):
+    """``pos[rows] = new_pos[:len(rows)]`` and ``vel[rows] = new_vel[:len(rows)]``."""
+    for i in range(rows.shape[0]):
+        v = rows[i]
+        for j in range(3):
+            pos[v, j] = new_pos[i, j]
+            vel[v, j] = new_vel[i, j]
+
+
 def _add_rows(out, a, b, rows):
     """``out += a[rows] + b[rows]`` (the loads a stage adds on the riding
     vertices, the same arithmetic as numpy's)."""
@@ -157,6 +177,8 @@ rigid_velocities = jit(_rigid_velocities)
 rigid_points = jit(_rigid_points)
 body_motion = jit(_body_motion)
 add_rows = jit(_add_rows)
+com_torques = jit(_com_torques)
+set_rows = jit(_set_rows)
 body_resultants = jit(_body_resultants)
 body_resultants_rows = jit(_body_resultants_rows)
 _anchor_forces = jit(_anchor_forces)
