@@ -420,3 +420,28 @@ def test_attachment_forces_and_the_insertion_line_of_action():
     sim.step()
     fr = sim.frame(with_positions=False)["muscle"]
     assert not fr["force_at_origin"].any() and not fr["insertion_arm"].any()
+
+
+def test_stepping_holds_no_more_memory_as_it_goes():
+    """No step keeps what it allocates (a history appended to, a cache that
+    grows): over 1,000 steps of the knee after warm-up the memory Python
+    traces grows by less than 16 KB (the step's arrays are replaced, not
+    kept; tracemalloc's own snapshots are a few hundred bytes)."""
+    import gc
+    import tracemalloc
+    sim = HybridSimulator(assemble(load_scene("knee_flexion")))
+    for _ in range(50):
+        sim.step()
+    tracemalloc.start()
+    try:
+        for _ in range(200):
+            sim.step()
+        gc.collect()
+        before = tracemalloc.get_traced_memory()[0]
+        for _ in range(1000):
+            sim.step()
+        gc.collect()
+        growth = tracemalloc.get_traced_memory()[0] - before
+    finally:
+        tracemalloc.stop()
+    assert growth < 16 * 1024, growth
