@@ -30,6 +30,9 @@ EXPLICIT_TOL = 1e-13
 IMPLICIT_TOL = 2e-12
 #: rad, the joints' angles (measured below 3e-16)
 ANGLE_TOL = 1e-14
+#: relative, a results frame's torques, arms, tensions and lengths: the
+#: trajectories' round-off above, carried through the frame's sums
+FRAME_RTOL = 1e-8
 
 CASES = [  # (scene, integrator, overrides, the tissue contacts on)
     ("knee_flexion", "symplectic", {}, False),
@@ -63,9 +66,15 @@ def test_numba_steps_equal_the_numpy_reference(name, integrator, overrides, cont
         start = sim.state.vert_pos.copy()
         for _ in range(STEPS):
             sim.step()
-        runs[backend] = (sim.state.vert_pos.copy(), sim.angles, start)
-    (x_np, q_np, start), (x_nb, q_nb, _) = runs["numpy"], runs["numba"]
+        runs[backend] = (sim.state.vert_pos.copy(), sim.angles, start, sim.frame())
+    (x_np, q_np, start, fr_np), (x_nb, q_nb, _, fr_nb) = runs["numpy"], runs["numba"]
     assert np.abs(x_np - start).max() > 1e-7  # the tissue moved: there is something to compare
     tol = IMPLICIT_TOL if integrator == "implicit" else EXPLICIT_TOL
     assert np.abs(x_np - x_nb).max() <= tol
     assert np.abs(q_np - q_nb).max() <= ANGLE_TOL
+    # the results frame's measures (its compiled torques, arms and volumes)
+    for key in ("torque", "excursion_arm", "moment_arm", "tension", "fibre_length"):
+        a, b = fr_np["muscle"][key], fr_nb["muscle"][key]
+        np.testing.assert_allclose(b, a, rtol=FRAME_RTOL, atol=FRAME_RTOL * np.abs(a).max(initial=0.0),
+                                   err_msg=key)
+    np.testing.assert_allclose(fr_nb["muscle_volume"], fr_np["muscle_volume"], rtol=1e-12)

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from ..elastic import CellModel, CellScaler, Control, State
+from ..elastic import CellModel, CellScaler, Control, State, kernels
 from ..elastic.forces import SlotForces
 from ..elastic.geometry import cross_rows, signed_volumes, sum_rows
 from .activation import Activation, Contraction, Excitations, ratio_or_zero
@@ -232,6 +232,7 @@ class MuscleSet:
         self._ring_origin_share = np.bincount(ring.row[org], ring.data[org], ring.shape[0])
         self._step = None  # the fibre step's start
         self._sides = None  # measure's loads by side (_side_owners), made on first use
+        self._riding_rows_cache = None  # measure's riding rows per joint (_riding_rows)
         self._vel_ref = None  # the path nodes' velocities the last fibre step left
         #: per muscle, at the last fibre step: tension (N), normalised fibre
         #: length and velocity; and the fibre force on each path node (N)
@@ -491,22 +492,40 @@ class MuscleSet:
             t_length, (pull_node, pull_pts) = td.lengths_and_pulls(node, tendon_points)
             grad[td.end_node] -= pull_node  # dL/dx of the end node: the tendon's too
             np.add.at(length, td.muscle, t_length - td.rest_length)  # as path_lengths
+        compiled = self.fibres.backend == "numba"
+        if compiled:  # the moments below in compiled sums (a frame's, not the step's)
+            axial_moments = kernels.axial_moments
+            rows = self._riding_rows()
+            node_rows, origin = np.arange(len(nm)), np.zeros(3)
+            neg_grad = -grad
         for j in range(nj):  # the moving joints (a handful)
             w = self._riding_joint[j]
-            tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
-            torque[:, j] = np.bincount(self._riding_owner[w], weights=tau, minlength=n)
+            if compiled:
+                owner, xrows, frows = rows[j]
+                axial_moments(owner, x_load, xrows, f, frows, points[j], axes[j], torque[:, j])
+            else:
+                tau = cross_rows(xr[w] - points[j], fr[w]) @ axes[j]
+                torque[:, j] = np.bincount(self._riding_owner[w], weights=tau, minlength=n)
             # the excursion moment arm -dL/dtheta: the path's change when the
             # distal segments turn by dtheta and carry their vertices (riding
             # ones by their bone, free ones by their frame body; the rest
             # held), sum over those vertices of ((x - p) x -dL/dx) . axis
             arm = (self._ring_moved[j] @ state.vert_pos
                    - self._ring_moved_share[j][:, None] * points[j])
-            excursion[:, j] = np.bincount(nm, cross_rows(arm, -grad) @ axes[j], n)
+            if compiled:
+                axial_moments(nm, arm, node_rows, neg_grad, node_rows, origin, axes[j],
+                              excursion[:, j])
+            else:
+                excursion[:, j] = np.bincount(nm, cross_rows(arm, -grad) @ axes[j], n)
             if self.hill is not None:  # fibre forces on the riding vertices it moves
                 arm_load = (self._ring_joint[j] @ x_load
                             - self._ring_joint_share[j][:, None] * points[j])
-                torque[:, j] += np.bincount(nm, cross_rows(arm_load, self._node_force) @ axes[j],
-                                            n)
+                if compiled:
+                    axial_moments(nm, arm_load, node_rows, self._node_force, node_rows, origin,
+                                  axes[j], torque[:, j])
+                else:
+                    torque[:, j] += np.bincount(
+                        nm, cross_rows(arm_load, self._node_force) @ axes[j], n)
             if td is not None:  # the tendons' points on the bodies it moves
                 moved = self.joint_distal[j]
                 now, at_load = (None, None) if tendon_own is None else tendon_own[j]
@@ -557,6 +576,16 @@ class MuscleSet:
                 "force_at_origin": at_origin, "force_at_insertion": at_insertion,
                 "insertion_arm": ins_arm, "excursion_arm": excursion, "fibre_length": length}
 
+    def _riding_rows(self) -> list:
+        """Per joint ``(muscle, vertex, slot position)`` of the riding slots it
+        moves, for :meth:`measure`'s compiled torques (fixed at build: made once)."""
+        if self._riding_rows_cache is None:
+            verts = self.model.slot_vert[self._riding_slots]
+            self._riding_rows_cache = [
+                (np.ascontiguousarray(self._riding_owner[w]), np.ascontiguousarray(verts[w]),
+                 np.ascontiguousarray(self._pos_riding[w])) for w in self._riding_joint]
+        return self._riding_rows_cache
+
     def _side_owners(self) -> list:
         """Per side, insertion then origin: ``(node share (nnode,), slot
         positions, their muscles, (tendon points on the side, their muscles) or
@@ -606,4 +635,9 @@ class MuscleSet:
 
     def volumes(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` current volume of every muscle, m^3."""
+        if self.fibres.backend == "numba":  # the same sums, compiled
+            out = np.zeros(self.nmuscle)
+            kernels.signed_volumes(np.ascontiguousarray(vert_pos, float), self._vol_tri,
+                                   self._vol_owner, out)
+            return out
         return signed_volumes(vert_pos, self._vol_tri, self._vol_owner, self.nmuscle)

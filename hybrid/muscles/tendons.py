@@ -52,7 +52,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..elastic.geometry import across_axis, cross_rows
-from ..elastic.kernels import resolve_backend
+from ..elastic.kernels import axial_moments, resolve_backend
 from ..elastic.kernels.jit import jit
 
 
@@ -400,8 +400,15 @@ class Tendons:
         ``(index, rate (k, 3))``, points that also move on their bodies with
         this joint, at ``rate`` per radian (world; :mod:`hybrid.muscles.motions`)."""
         on = moved[self.point_body]
-        m = cross_rows(points[on] - point, pull_pts[on]) @ axis
-        out = np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
+        if self.backend == "numba":  # the same moments in one compiled sum
+            rows = np.flatnonzero(on)
+            out = np.zeros(self.nmuscle)
+            axial_moments(self.muscle[self.point_tendon[rows]], np.ascontiguousarray(points, float),
+                          rows, np.ascontiguousarray(pull_pts, float), rows,
+                          np.asarray(point, float), np.asarray(axis, float), out)
+        else:
+            m = cross_rows(points[on] - point, pull_pts[on]) @ axis
+            out = np.bincount(self.muscle[self.point_tendon[on]], m, self.nmuscle)
         if own is not None and len(own[0]):
             i, rate = own
             out += np.bincount(self.muscle[self.point_tendon[i]],

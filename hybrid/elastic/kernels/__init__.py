@@ -45,9 +45,10 @@ missing, ``backend = "auto"`` falls back to numpy.
 
 from __future__ import annotations
 
-from .bodies import (add_rows, body_motion, body_resultants, body_resultants_rows, com_torques,
+from .bodies import (add_rows, axial_moments, body_motion, body_resultants, body_resultants_rows, com_torques,
                      cylinder_forces, rigid_points, rigid_velocities, set_rows)
-from .cells import cell_forces, local_quads, local_triangles, slot_forces, worst_step_ratio2
+from .cells import (cell_forces, local_quads, local_triangles, signed_volumes, slot_forces,
+                    worst_step_ratio2)
 from .contacts import (moved_beyond, near_among, near_contacts, penetration, project_contacts,
                        slab_allowance)
 from .fields import (field_cut, field_gaps, field_list_holds, pose_ahead, project_fields,
@@ -73,12 +74,12 @@ def resolve_backend(name: str) -> str:
     return name
 
 
-__all__ = ["BACKENDS", "add_rows", "apply_impulse", "available", "body_motion",
+__all__ = ["BACKENDS", "add_rows", "apply_impulse", "available", "axial_moments", "body_motion",
            "body_resultants", "body_resultants_rows", "cell_forces", "com_torques", "cylinder_forces",
            "field_cut", "field_gaps", "field_list_holds", "idle_field_args", "idle_triangle_args",
            "local_quads", "local_triangles", "lu_solve", "moved_beyond", "multirate_step",
            "near_among", "near_contacts", "penetration", "pose_ahead", "project_contacts",
            "project_fields",
            "project_stage", "project_volumes", "resolve_backend", "rigid_points",
-           "rigid_velocities", "set_rows", "slab_allowance", "slot_forces", "surface_distances",
+           "rigid_velocities", "set_rows", "signed_volumes", "slab_allowance", "slot_forces", "surface_distances",
            "winding_numbers", "worst_step_ratio2"]

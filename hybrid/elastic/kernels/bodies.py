@@ -162,6 +162,18 @@ def _set_rows(pos, vel, rows, new_pos, new_vel):
             vel[v, j] = new_vel[i, j]
 
 
+def _axial_moments(owner, x, xrows, f, frows, point, axis, out):
+    """``out[owner[i]] += ((x[xrows[i]] - point) x f[frows[i]]) . axis``: the
+    moments of loads about an axis, summed per owner (a results frame's
+    torques and excursion arms)."""
+    for i in range(owner.shape[0]):
+        a, b = xrows[i], frows[i]
+        r0, r1, r2 = x[a, 0] - point[0], x[a, 1] - point[1], x[a, 2] - point[2]
+        f0, f1, f2 = f[b, 0], f[b, 1], f[b, 2]
+        out[owner[i]] += ((r1 * f2 - r2 * f1) * axis[0] + (r2 * f0 - r0 * f2) * axis[1]
+                          + (r0 * f1 - r1 * f0) * axis[2])
+
+
 def _add_rows(out, a, b, rows):
     """``out += a[rows] + b[rows]`` (the loads a stage adds on the riding
     vertices, the same arithmetic as numpy's)."""
@@ -177,6 +189,7 @@ rigid_velocities = jit(_rigid_velocities)
 rigid_points = jit(_rigid_points)
 body_motion = jit(_body_motion)
 add_rows = jit(_add_rows)
+axial_moments = jit(_axial_moments)
 com_torques = jit(_com_torques)
 set_rows = jit(_set_rows)
 body_resultants = jit(_body_resultants)

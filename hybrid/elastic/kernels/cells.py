@@ -328,6 +328,18 @@ def _slot_forces(pos, slots, slot_vert, slot_cell, cell_adr, cell_nvert, slot_k,
                          - (pos[v, 2] - cz))
 
 
+def _signed_volumes(pos, tri, owner, out):
+    """:func:`hybrid.elastic.geometry.signed_volumes` into the zeroed ``out``
+    (the same products and sums in the same order)."""
+    for t in range(tri.shape[0]):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        out[owner[t]] += (pos[a, 0] * (pos[b, 1] * pos[c, 2] - pos[b, 2] * pos[c, 1])
+                          + pos[a, 1] * (pos[b, 2] * pos[c, 0] - pos[b, 0] * pos[c, 2])
+                          + pos[a, 2] * (pos[b, 0] * pos[c, 1] - pos[b, 1] * pos[c, 0]))
+    for c in range(out.shape[0]):
+        out[c] /= 6.0
+
+
 def _worst_step_ratio2(pos, old, slot_vert, cell_adr, cell_nvert, vert_cell0, inv_size2):
     """The largest squared step of a vertex against its first cell's mean step,
     over the cell size squared (:func:`hybrid.elastic.diagnostics.check_step`'s
@@ -367,3 +379,4 @@ _volume_gradient = jit(_volume_gradient, inline=True)
 _cell_forces_jit = cell_forces = jit(_cell_forces)
 slot_forces = jit(_slot_forces)
 worst_step_ratio2 = jit(_worst_step_ratio2)
+signed_volumes = jit(_signed_volumes)
