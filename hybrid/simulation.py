@@ -594,10 +594,17 @@ class SimulatorBase(abc.ABC):
                 self._part_rows.append((on, fv[on], kd, kin[kd]))
         nj = len(points)
         fat, cons = np.zeros(nj), np.zeros(nj)
+        k = self._kernels
         for j, (on, verts, kd, kin_verts) in enumerate(self._part_rows):  # a handful of joints
-            fat[j] = np.sum(cross_rows(x[verts] - points[j], f[on]) @ axes[j])
-            cons[j] = np.sum(cross_rows(x[kin_verts] - points[j], self._constraint_load[kd])
-                             @ axes[j])
+            if k is not None:  # the same moments, summed compiled
+                k.axial_moments(np.zeros(len(on), np.int64), x, verts, f, on, points[j],
+                                axes[j], fat[j:j + 1])
+                k.axial_moments(np.zeros(len(kd), np.int64), x, kin_verts,
+                                self._constraint_load, kd, points[j], axes[j], cons[j:j + 1])
+            else:
+                fat[j] = np.sum(cross_rows(x[verts] - points[j], f[on]) @ axes[j])
+                cons[j] = np.sum(cross_rows(x[kin_verts] - points[j], self._constraint_load[kd])
+                                 @ axes[j])
             if self._field_load is not None:  # the bone contact's reaction
                 fb, fx, ff = self._field_load
                 on = self.sm.hinges[j].distal[fb]

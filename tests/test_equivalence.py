@@ -78,3 +78,7 @@ def test_numba_steps_equal_the_numpy_reference(name, integrator, overrides, cont
         np.testing.assert_allclose(b, a, rtol=FRAME_RTOL, atol=FRAME_RTOL * np.abs(a).max(initial=0.0),
                                    err_msg=key)
     np.testing.assert_allclose(fr_nb["muscle_volume"], fr_np["muscle_volume"], rtol=1e-12)
+    for joint, parts in fr_np["joints"].items():
+        for key in ("fat_torque", "constraint_torque", "tissue_torque"):
+            a, b = parts[key], fr_nb["joints"][joint][key]
+            assert abs(a - b) <= FRAME_RTOL * max(abs(a), 1e-3), (joint, key, a, b)
