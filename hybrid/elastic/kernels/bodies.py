@@ -63,24 +63,10 @@ def _rigid_points(body, local, rot, origin, omega, vel, out_x, out_v):
         out_v[i, 2] = vel[b, 2] + omega[b, 0] * r1 - omega[b, 1] * r0
 
 
-def _body_resultants(body, x, load, out):
-    """:func:`hybrid.elastic.geometry.body_resultants` compiled, into the zeroed
-    ``out (nbody, 6)``."""
-    for i in range(body.shape[0]):
-        b = body[i]
-        f0, f1, f2 = load[i, 0], load[i, 1], load[i, 2]
-        out[b, 0] += f0
-        out[b, 1] += f1
-        out[b, 2] += f2
-        out[b, 3] += x[i, 1] * f2 - x[i, 2] * f1
-        out[b, 4] += x[i, 2] * f0 - x[i, 0] * f2
-        out[b, 5] += x[i, 0] * f1 - x[i, 1] * f0
-
-
 def _body_resultants_rows(body, pos, rows, load, divisor, out):
-    """:func:`_body_resultants` of the loads ``load / divisor`` on the points
-    ``pos[rows]`` (the same arithmetic as gathering them first), into the
-    zeroed ``out (nbody, 6)``."""
+    """Each body's resultant force and moment about the world origin of the
+    loads ``load / divisor`` on the points ``pos[rows]`` (the same arithmetic
+    as gathering them first), into the zeroed ``out (nbody, 6)``."""
     for i in range(body.shape[0]):
         b = body[i]
         v = rows[i]
@@ -91,6 +77,13 @@ def _body_resultants_rows(body, pos, rows, load, divisor, out):
         out[b, 3] += pos[v, 1] * f2 - pos[v, 2] * f1
         out[b, 4] += pos[v, 2] * f0 - pos[v, 0] * f2
         out[b, 5] += pos[v, 0] * f1 - pos[v, 1] * f0
+
+
+def _body_resultants(body, x, load, out):
+    """:func:`hybrid.elastic.geometry.body_resultants` compiled, into the zeroed
+    ``out (nbody, 6)`` (the loads on the points ``x`` themselves; a division
+    by 1 changes no bit)."""
+    _body_resultants_rows_jit(body, x, np.arange(body.shape[0]), load, 1.0, out)
 
 
 def _anchor_forces(pos, adr, verts, k, target, tvel, ids, t, force, out):
@@ -192,6 +185,6 @@ add_rows = jit(_add_rows)
 axial_moments = jit(_axial_moments)
 com_torques = jit(_com_torques)
 set_rows = jit(_set_rows)
+_body_resultants_rows_jit = body_resultants_rows = jit(_body_resultants_rows)
 body_resultants = jit(_body_resultants)
-body_resultants_rows = jit(_body_resultants_rows)
 _anchor_forces = jit(_anchor_forces)
