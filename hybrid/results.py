@@ -458,6 +458,8 @@ def check_layout(f: h5py.File) -> None:
         if f[key].dtype.kind != "f":
             raise ValueError(f"its {key} holds {f[key].dtype}, not numbers")
     for group in ("joints", "muscles"):
+        if group not in f:  # a run without muscles (fat_sleeve) has no muscles group
+            continue
         bad = []
         f[group].visititems(lambda k, o: bad.append(k) if isinstance(o, h5py.Dataset)
                             and o.dtype.kind not in "fiub" else None)

@@ -252,3 +252,14 @@ def test_seated_scenes_render_with_gravity_down(tmp_path):
         topo = from_results(f)
     assert topo.joint_body == {"knee": "tibia"}
     np.testing.assert_allclose(topo.down, [0.0, -1.0, 0.0])
+
+
+def test_a_run_without_muscles_draws_and_exports(tmp_path):
+    """fat_sleeve has fat and bones but no muscle: its results file (no
+    ``muscles`` group) is drawn and exported like any other."""
+    from hybrid.render import export_animation
+    out = tmp_path / "fs.h5"
+    run_scene(load_scene("fat_sleeve").with_overrides(duration=0.01), out=out, progress=False)
+    image = render_results(out, tmp_path / "fs.png", frames=[0], width=160, height=120)
+    assert image.stat().st_size > 1000
+    assert export_animation(out, tmp_path / "fs.glb").stat().st_size > 1000
