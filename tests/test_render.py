@@ -263,3 +263,26 @@ def test_a_run_without_muscles_draws_and_exports(tmp_path):
     image = render_results(out, tmp_path / "fs.png", frames=[0], width=160, height=120)
     assert image.stat().st_size > 1000
     assert export_animation(out, tmp_path / "fs.glb").stat().st_size > 1000
+
+
+def test_the_live_video_shows_each_frame_as_the_results_file_has_it(tmp_path):
+    """The video drawn while simulating (in its own thread, frames copied as
+    they are queued) is the results file drawn again: the same frames, in
+    order, to the float32 rounding of the stored positions; a frame out of
+    place (or drawn from a later state) differs by the motion between
+    frames, several times more."""
+    out, live = tmp_path / "k.h5", tmp_path / "live.mp4"
+    run_scene(load_scene("knee_flexion").with_overrides(duration=0.1), out=out, video=live,
+              width=160, height=120, progress=False)
+    again = render_results(out, tmp_path / "again.mp4", width=160, height=120)
+
+    def frames(path):
+        gen = imageio_ffmpeg.read_frames(str(path))
+        next(gen)
+        return np.array([np.frombuffer(b, np.uint8).reshape(120, 160, 3) for b in gen], float)
+
+    a, b = frames(live), frames(again)
+    assert a.shape == b.shape and len(a) == 21
+    same = np.abs(a - b).mean(axis=(1, 2, 3))
+    step = np.abs(a[1:] - a[:-1]).mean(axis=(1, 2, 3))
+    assert same.max() < 0.25 * step[5:].min(), (same.max(), step[5:].min())

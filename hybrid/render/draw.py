@@ -249,34 +249,111 @@ def export_animation(path, out, frames=None, fps=None, surface: str = "smooth") 
 
 class LiveVideo:
     """Renders a running simulation frame by frame into an MP4 (streamed);
-    ``antialias`` as :func:`render_results`' (off by default for a video)."""
+    ``antialias`` as :func:`render_results`' (off by default for a video).
+
+    The drawing runs in a thread of its own, a few frames behind the
+    simulation (:data:`QUEUE_FRAMES`): MuJoCo's renderer, Mesa and the
+    compiled step all release the GIL, so on two cores the frames are drawn
+    while the next steps run and on one the two take turns. Each frame's
+    arrays are copied when it is queued (the simulation goes on changing its
+    own). Anything the drawing or the encoder raises (a full disk, a dead
+    encoder) is raised again here, at the next :meth:`add` or at
+    :meth:`close`; the video is the one drawn in the calling thread, byte
+    for byte."""
+
+    #: frames queued at most before :meth:`add` waits for the drawing
+    QUEUE_FRAMES = 4
 
     def __init__(self, sim, path, camera: str = "side", colormap: str = "none",
                  width: int = 640, height: int = 480, fps: int = 30, surface: str = "smooth",
                  antialias: bool = False):
+        import queue
+        import threading
         video_settings(path, width=width, height=height, fps=fps, camera=camera,
                        colormap=colormap, surface=surface)
         self.topo: Topology = from_scene_model(sim.sm, surfaces=surface == "smooth")
-        self.stage = Stage(self.topo, width, height, colormap, surface=surface,
-                           antialias=antialias)
-        self.stage.set_camera(camera)  # validates the name now, not at the first frame
         self.camera = camera
         self.colormap = colormap
-        self.sink = VideoSink(path, width, height, fps)
+        self._queue = queue.Queue(maxsize=self.QUEUE_FRAMES)
+        self._error = None
+        self._aborting = False
+        ready = threading.Event()
+        args = (width, height, colormap, surface, antialias)
+        self._thread = threading.Thread(target=self._draw, args=(args, ready),
+                                        name="hybrid-video", daemon=True)
+        self._thread.start()
+        ready.wait()
+        if self._error is not None:  # the stage could not be made: said now, not later
+            self._thread.join()
+            error, self._error = self._error, None
+            raise error
+        try:
+            self.sink = VideoSink(path, width, height, fps)
+        except BaseException:
+            self._stop()
+            raise
+
+    def _draw(self, args, ready) -> None:
+        """The drawing thread: its own stage (its GL context is this thread's),
+        then every queued frame into the sink until ``None``."""
+        width, height, colormap, surface, antialias = args
+        try:
+            stage = Stage(self.topo, width, height, colormap, surface=surface,
+                          antialias=antialias)
+            stage.set_camera(self.camera)  # validates the name now, not at the first frame
+        except BaseException as e:  # noqa: BLE001 - handed to the caller
+            self._error = e
+            ready.set()
+            return
+        ready.set()
+        try:
+            while True:
+                fr = self._queue.get()
+                if fr is None or self._aborting:
+                    break
+                if self._error is not None:
+                    continue  # drain the queue: the caller raises the error
+                try:
+                    stage.update(fr["vert_pos"], fr["body_pos"], fr["body_rot"])
+                    self.sink.add(cmap.legend(stage.render(self.camera), self.colormap,
+                                              _label(self.colormap, fr["time"])))
+                except BaseException as e:  # noqa: BLE001 - handed to the caller
+                    self._error = e
+        finally:
+            stage.close()
+
+    def _stop(self) -> None:
+        """End the drawing thread (the frames queued before are drawn first,
+        unless aborting)."""
+        import queue
+        while self._thread.is_alive():  # (an aborting thread may leave the queue full)
+            try:
+                self._queue.put(None, timeout=0.1)
+                break
+            except queue.Full:
+                continue
+        self._thread.join()
 
     def add(self, fr: dict) -> None:
-        self.stage.update(fr["vert_pos"], fr["body_pos"], fr["body_rot"])
-        self.sink.add(cmap.legend(self.stage.render(self.camera), self.colormap,
-                                  _label(self.colormap, fr["time"])))
+        if self._error is not None:
+            error, self._error = self._error, None
+            self._stop()
+            raise error
+        self._queue.put({"vert_pos": np.array(fr["vert_pos"], float),
+                         "body_pos": np.array(fr["body_pos"], float),
+                         "body_rot": np.array(fr["body_rot"], float), "time": fr["time"]})
 
     def close(self) -> None:
         """Finish the video and put it under its name."""
-        try:
-            self.sink.close()
-        finally:
-            self.stage.close()
+        self._stop()
+        if self._error is not None:
+            error, self._error = self._error, None
+            self.sink.abort()
+            raise error
+        self.sink.close()
 
     def abort(self) -> None:
         """Drop the unfinished video (a previous file of that name stays)."""
+        self._aborting = True
+        self._stop()
         self.sink.abort()
-        self.stage.close()
