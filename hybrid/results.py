@@ -89,7 +89,10 @@ static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
                                    into ``tissue_names``), ``vert_class``,
                                    ``vert_body``, ``fat_cells``
 static ``/bones/<name>/``          ``vertices`` (reference pose, m),
-                                   ``faces``, attribute ``body``
+                                   ``faces``, attribute ``body``: the meshes
+                                   drawn (the anatomy's own where it has
+                                   them: MyoLeg's, the whole foot;
+                                   :func:`hybrid.render.topology.scene_bones`)
 static ``/surfaces/<name>/``       the smooth render surfaces (``skin`` and
                                    each muscle; :mod:`hybrid.anatomy.render_surfaces`):
                                    ``vertices`` (rest, m), ``faces``; files
@@ -188,13 +191,12 @@ class ResultsWriter:
         t.attrs["muscle_names"] = json.dumps(sm.muscles.names)
         t.attrs["active_muscles"] = json.dumps([sm.muscles.names[i] for i in sm.muscles.active])
         bones = f.create_group("bones")
-        from .skeleton.leg import BONE_BODY
-        for name, mesh in sm.tissue.bone_meshes.items():
+        from .render.topology import scene_bones, scene_surfaces
+        for name, (verts, faces, body) in scene_bones(sm).items():
             g = bones.create_group(name)
-            g["vertices"] = np.asarray(mesh.vertices)
-            g["faces"] = np.asarray(mesh.faces)
-            g.attrs["body"] = BONE_BODY.get(name, name)
-        from .render.topology import scene_surfaces
+            g["vertices"] = verts
+            g["faces"] = faces
+            g.attrs["body"] = body
         fat = bool(np.any(sm.cell_kind == "fat"))
         for name, surf in scene_surfaces(scene, sm.muscles.names, fat).items():
             g = f.create_group(f"surfaces/{name}")

@@ -5,7 +5,8 @@
 The drawn phantom (``phantom_labels.h5``, ``phantom_tissues.json``): its
 anatomy, sources and simplifications are documented in
 ``hybrid/anatomy/phantom.py``. With ``--myoleg`` also the MyoLeg-based one
-(``myoleg_labels.h5``, ``myoleg_tissues.json``; needs myo-sim, ~45 s):
+(``myoleg_labels.h5``, ``myoleg_tissues.json`` and MyoLeg's own bone
+meshes for drawing, ``myoleg_bones.h5``; needs myo-sim, ~45 s):
 ``hybrid/anatomy/myoleg.py``.
 """
 
@@ -31,8 +32,10 @@ def main(argv=None) -> int:
         volume, table = make_myoleg_phantom()
         volume.save(out / "myoleg_labels.h5")
         table.save(out / "myoleg_tissues.json")
-        print(f"wrote {out / 'myoleg_labels.h5'} {volume.labels.shape} and "
-              f"{out / 'myoleg_tissues.json'}")
+        from hybrid.anatomy.myoleg import save_bone_meshes
+        save_bone_meshes(out / "myoleg_bones.h5")
+        print(f"wrote {out / 'myoleg_labels.h5'} {volume.labels.shape}, "
+              f"{out / 'myoleg_tissues.json'} and {out / 'myoleg_bones.h5'}")
     return 0
 
 

@@ -273,3 +273,31 @@ def test_antialias_changes_only_the_edges(knee_topology):
     diff = np.abs(images[True] - images[False]).max(axis=2)
     assert images[False].std() > 5
     assert 0.0 < (diff > 20).mean() < 0.05, (diff > 20).mean()
+
+
+def test_the_myoleg_leg_draws_myolegs_own_bones_with_the_whole_foot(knee_topology):
+    """The MyoLeg-based anatomy draws MyoLeg's bone meshes (the shipped
+    myoleg_bones.h5: its foot has the forefoot and toes), where the physics
+    keeps the meshes sliced from the labels (the foot a hindfoot stub); the
+    drawn phantom, which has no meshes of its own, draws the sliced ones."""
+    from hybrid import data
+    from hybrid.anatomy.myoleg import load_bone_meshes
+    from hybrid.build import assemble
+    from hybrid.render.topology import scene_bones
+    from hybrid.scene import load_scene
+    own = load_bone_meshes(data.path("myoleg_bones.h5"))
+    assert set(knee_topology.bones) == set(own)
+    for name, (verts, faces, body) in knee_topology.bones.items():
+        np.testing.assert_array_equal(verts, own[name][0])
+        np.testing.assert_array_equal(faces, own[name][1])
+        assert body in knee_topology.body_names
+    sm = assemble(load_scene("knee_flexion"))
+    sliced = sm.tissue.bone_meshes["foot"].vertices
+    foot = own["foot"][0]
+    # the toes reach past the sliced stub by more than 10 cm, the mesh is several
+    # geoms (calcaneus, talus, toes: thousands of vertices against tens)
+    reach = np.ptp(foot, axis=0).max() - np.ptp(sliced, axis=0).max()
+    assert reach > 0.10 and len(foot) > 20 * len(sliced), (reach, len(foot), len(sliced))
+    drawn = assemble(load_scene("knee_flexion_drawn"))
+    for name, (verts, _, _) in scene_bones(drawn).items():
+        np.testing.assert_array_equal(verts, drawn.tissue.bone_meshes[name].vertices)

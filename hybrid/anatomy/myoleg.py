@@ -165,6 +165,30 @@ def bone_meshes(model=None, data=None) -> dict:
     return out
 
 
+def save_bone_meshes(path, model=None, data=None) -> None:
+    """Write :func:`bone_meshes` (vertices and faces; the parts merged: they
+    are drawn, not sliced) to ``path`` (HDF5, ``/bones/<name>/vertices``,
+    ``faces``): the meshes the phantom's pictures draw, where the physics
+    uses the ones sliced from the labels (:mod:`hybrid.anatomy.build`).
+    Deterministic: the same file for the same MyoLeg."""
+    import h5py
+    with h5py.File(path, "w", track_order=True) as f:
+        f.attrs["source"] = ("MyoLeg's bone meshes (myo-sim, Apache-2.0) at the standing "
+                             "pose, in the phantom's frame, m")
+        for bone, (verts, faces, _) in bone_meshes(model, data).items():
+            g = f.create_group(f"bones/{bone}")
+            g.create_dataset("vertices", data=np.asarray(verts, float), track_times=False)
+            g.create_dataset("faces", data=np.asarray(faces, np.int32), track_times=False)
+
+
+def load_bone_meshes(path) -> dict:
+    """``{bone: (vertices (n, 3) m, faces (f, 3))}`` of a :func:`save_bone_meshes` file."""
+    import h5py
+    with h5py.File(path, "r") as f:
+        return {name: (g["vertices"][()], g["faces"][()].astype(np.int64))
+                for name, g in f["bones"].items()}
+
+
 def _elements(model, actuator: str) -> list:
     """A muscle actuator's tendon path in order: ``("site", id)`` and
     ``("wrap", geom id, side site id)`` entries."""

@@ -95,6 +95,12 @@ class AnatomySource(abc.ABC):
         """The centre ``(x, y, z)`` (m) of ``joint``."""
         return self.landmarks[joint]
 
+    def render_bones(self) -> dict | None:
+        """``{bone: (vertices (n, 3) m, faces (f, 3))}``: the bones as the
+        anatomy's own meshes, for drawing (the physics keeps the ones sliced
+        from the labels), or None: draw those."""
+        return None
+
     @abc.abstractmethod
     def skeleton(self, tm: TissueModel, vert_rest: np.ndarray, free: np.ndarray,
                  vert_mass: np.ndarray, joints: list, body) -> Skeleton:
@@ -130,6 +136,18 @@ class LegSource(AnatomySource):
     def slices(self) -> tuple:
         vol, tab = self.paths()
         return load_volume(vol), load_table(tab)
+
+    def render_bones(self) -> dict | None:
+        """The shipped ``STEM_bones.h5`` where there is one (the MyoLeg-based
+        phantom: MyoLeg's meshes, the whole foot, :func:`hybrid.anatomy.myoleg.save_bone_meshes`)."""
+        from .. import data
+        name = f"{self.stem}_bones.h5"
+        if name not in data.FILES:
+            return None
+        if getattr(self, "_render_bones", None) is None:  # read once a process
+            from .myoleg import load_bone_meshes
+            self._render_bones = load_bone_meshes(data.path(name))
+        return self._render_bones
 
     def skeleton(self, tm, vert_rest, free, vert_mass, joints, body) -> Skeleton:
         from ..skeleton import BONE_BODY, SEGMENT_BODY, leg_bodies, segment_of

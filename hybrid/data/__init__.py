@@ -37,6 +37,7 @@ FILES = {
     "phantom_tissues.json": "the drawn phantom's tissue table",
     "myoleg_labels.h5": "the MyoLeg-based phantom's label volume",
     "myoleg_tissues.json": "the MyoLeg-based phantom's tissue table",
+    "myoleg_bones.h5": "MyoLeg's bone meshes in the MyoLeg-based phantom's frame (drawn)",
     "leg.xml": "the MJCF skeleton (MuJoCo)",
     "muscle_names.json": "OpenSim model families' muscle names, mapped to ours",
     "motions/gait10dof18musc_walk_IK.mot": "the walk scene's kinematics (OpenSim's "

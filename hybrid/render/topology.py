@@ -131,15 +131,30 @@ def scene_surfaces(scene, muscles, fat: bool) -> dict:
     return {n: s for n, s in every.items() if n in keep}
 
 
+def scene_bones(sm) -> dict:
+    """``{bone: (vertices, faces, body name)}``: the bones a simulator's
+    scene draws (:class:`~hybrid.build.SceneModel`): its anatomy's own
+    meshes where it has them (MyoLeg's, the whole foot:
+    :meth:`hybrid.anatomy.sources.AnatomySource.render_bones`), else the
+    ones sliced from its labels, which the physics uses either way; only
+    the bones the scene has."""
+    from ..anatomy.sources import source
+    from ..skeleton.leg import BONE_BODY
+    own = source(sm.scene.anatomy.source).render_bones() or {}
+    out = {}
+    for name, mesh in sm.tissue.bone_meshes.items():
+        verts, faces = own.get(name, (mesh.vertices, mesh.faces))
+        out[name] = (np.asarray(verts, float), np.asarray(faces), BONE_BODY.get(name, name))
+    return out
+
+
 def from_scene_model(sm, surfaces: bool = True) -> Topology:
     """Topology of a simulator's :class:`~hybrid.build.SceneModel` (with its
     render surfaces unless ``surfaces`` is false)."""
-    from ..skeleton.leg import BONE_BODY
     cm = sm.cell
     names = sm.muscles.names
     cells = {n: np.flatnonzero(sm.muscles.cell_muscle == i) for i, n in enumerate(names)}
-    bones = {n: (np.asarray(m.vertices), np.asarray(m.faces), BONE_BODY.get(n, n))
-             for n, m in sm.tissue.bone_meshes.items()}
+    bones = scene_bones(sm)
     return Topology(vert_rest=cm.vert_rest, cell_adr=cm.cell_adr, cell_nvert=cm.cell_nvert,
                     slot_vert=cm.slot_vert, slot_rest=cm.slot_rest,
                     fat_cells=np.flatnonzero(sm.cell_kind == "fat"), muscle_names=names,
