@@ -2,9 +2,12 @@
 
 Built with ``MjSpec`` from a :class:`~hybrid.render.topology.Topology`:
 
-* every bone as its mesh on a mocap body posed from the frame;
-* every muscle as a closed mesh on the world body, opaque, in its own colour
-  (contracting muscles in saturated reds, passive ones in muted tones);
+* every bone as its mesh (the topology's: the anatomy's own where it has
+  them, :func:`hybrid.render.topology.scene_bones`) on a mocap body posed
+  from the frame;
+* every muscle as a closed surface (a MuJoCo skin, below), opaque, in its
+  own colour (contracting muscles in saturated reds, passive ones in muted
+  tones);
 * the skin semi-transparent (alpha 0.16, which MuJoCo's two-pass blending
   shows as ~0.3) without a colour map, opaque with one (a 256x1 texture
   indexed by per-vertex texture coordinates).
