@@ -160,6 +160,7 @@ class Excitations:
         if v.shape[1] != len(names):
             raise ValueError(f"{source}: {v.shape[1]} columns for {len(names)} names")
         self.times, self.values, self.names = t, v, list(names)
+        self._last = (None, None)  # (t, excitations at t): the step asks for each t twice
 
     @classmethod
     def from_curves(cls, curves: dict, source: str = "excitations") -> "Excitations":
@@ -171,12 +172,17 @@ class Excitations:
         return cls(times, values, list(curves), source)
 
     def at(self, t: float) -> np.ndarray:
-        """``(M,)`` excitations at time ``t``."""
+        """``(M,)`` excitations at time ``t`` (a new array each call)."""
+        if self._last[0] == t:
+            return self._last[1].copy()
         tt, v = self.times, self.values
         if t <= tt[0]:
-            return v[0].copy()
-        if t >= tt[-1]:
-            return v[-1].copy()
-        k = int(np.searchsorted(tt, t, side="right")) - 1
-        w = (t - tt[k]) / (tt[k + 1] - tt[k])
-        return v[k] + w * (v[k + 1] - v[k])
+            out = v[0].copy()
+        elif t >= tt[-1]:
+            out = v[-1].copy()
+        else:
+            k = int(np.searchsorted(tt, t, side="right")) - 1
+            w = (t - tt[k]) / (tt[k + 1] - tt[k])
+            out = v[k] + w * (v[k + 1] - v[k])
+        self._last = (t, out.copy())
+        return out

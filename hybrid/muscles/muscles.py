@@ -331,14 +331,22 @@ class MuscleSet:
     def levels(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """``(excitation, activation)``, each ``(nmuscle,)``, at ``t`` (0 for
         passive muscles; the schedule's level is both)."""
-        u, a = np.zeros(self.nmuscle), np.zeros(self.nmuscle)
+        a = self.activations(t)
+        if self.excitations is None:
+            return a.copy(), a
+        u = np.zeros(self.nmuscle)
+        u[self.active] = self.excitations.at(t)
+        return u, a
+
+    def activations(self, t: float) -> np.ndarray:
+        """``(nmuscle,)`` the activations at ``t`` (:meth:`levels`' second)."""
+        a = np.zeros(self.nmuscle)
         if self.excitations is not None:
             self._advance(t)
-            u[self.active] = self.excitations.at(t)
             a[self.active] = self._act
         else:
-            u[self.active] = a[self.active] = self.activation.level(t)
-        return u, a
+            a[self.active] = self.activation.level(t)
+        return a
 
     # -- the Hill-type fibre force (``hill`` model) ---------------------------
     def fibre_forces(self, state: State, t: float, tendon_points=None,
@@ -354,7 +362,7 @@ class MuscleSet:
         makes a rigidly carried leg's no rate (:meth:`FibrePaths.implicit_step`'s
         ``rate_ext``); the tendons' points' own share waits for the next
         step's tension, as in a fixed frame."""
-        _, a = self.levels(t)
+        a = self.activations(t)
         length, rate, path = self.fibres.geometry(state.vert_pos, state.vert_vel)
         td = self.tendons if self._tendons_pull else None
         if td is not None:  # a rigid tendon: the fibre follows the whole path
