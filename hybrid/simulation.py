@@ -586,7 +586,7 @@ class SimulatorBase(abc.ABC):
         cm = self.sm.cell
         fs = self.sm.fat_slot_forces
         f = fs(x, self.state.cell_rot, self.control.slot_rest)
-        if self._part_rows is None:  # per joint: the fat slots' and the riding vertices' rows it moves
+        if self._part_rows is None:  # per joint: the rows of the fat slots and riding vertices it moves
             fv, kin = cm.slot_vert[fs.slots], cm.kin_vert
             self._part_rows = []
             for moved in self.sm.vert_joint:

@@ -75,8 +75,8 @@ def test_numba_steps_equal_the_numpy_reference(name, integrator, overrides, cont
     # the results frame's measures (its compiled torques, arms and volumes)
     for key in ("torque", "excursion_arm", "moment_arm", "tension", "fibre_length"):
         a, b = fr_np["muscle"][key], fr_nb["muscle"][key]
-        np.testing.assert_allclose(b, a, rtol=FRAME_RTOL, atol=FRAME_RTOL * np.abs(a).max(initial=0.0),
-                                   err_msg=key)
+        atol = FRAME_RTOL * np.abs(a).max(initial=0.0)
+        np.testing.assert_allclose(b, a, rtol=FRAME_RTOL, atol=atol, err_msg=key)
     np.testing.assert_allclose(fr_nb["muscle_volume"], fr_np["muscle_volume"], rtol=1e-12)
     for joint, parts in fr_np["joints"].items():
         for key in ("fat_torque", "constraint_torque", "tissue_torque"):

@@ -124,6 +124,7 @@ class LegSource(AnatomySource):
         self.coordinates = dict(JOINT_COORDINATES)
         self.root_coordinates = dict(ROOT_COORDINATES)
         self.root_offset = dict(ROOT_IN_PELVIS)
+        self._render_bones = None  # render_bones' meshes, read on first use
 
     def paths(self):
         """The shipped label volume and tissue table (:mod:`hybrid.data`)."""
@@ -139,12 +140,13 @@ class LegSource(AnatomySource):
 
     def render_bones(self) -> dict | None:
         """The shipped ``STEM_bones.h5`` where there is one (the MyoLeg-based
-        phantom: MyoLeg's meshes, the whole foot, :func:`hybrid.anatomy.myoleg.save_bone_meshes`)."""
+        phantom: MyoLeg's meshes, the whole foot;
+        :func:`hybrid.anatomy.myoleg.save_bone_meshes`)."""
         from .. import data
         name = f"{self.stem}_bones.h5"
         if name not in data.FILES:
             return None
-        if getattr(self, "_render_bones", None) is None:  # read once a process
+        if self._render_bones is None:  # read once a process
             from .myoleg import load_bone_meshes
             self._render_bones = load_bone_meshes(data.path(name))
         return self._render_bones

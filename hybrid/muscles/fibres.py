@@ -390,6 +390,7 @@ class FibrePaths:
             (np.concatenate([np.ones(nseg), -np.ones(nseg)]),
              (np.concatenate([self.seg_b, self.seg_a]), np.tile(np.arange(nseg), 2))),
             shape=(nnode, nseg))
+        self._graph = None  # the compiled geometry's static arrays (_geometry_numba)
         rest = self.ring @ model.vert_rest
         #: each segment's regularising length, m: the force acts through
         #: ``sqrt(l^2 + eps^2)``, so a cell crushed to no length keeps a smooth
@@ -468,11 +469,11 @@ class FibrePaths:
         pos, vel = np.zeros((nnode, 3)), np.zeros((nnode, 3))
         u, soft, g = np.empty((nseg, 3)), np.empty(nseg), np.empty((nnode, 3))
         length, rate = np.empty(self.nmuscle), np.empty(self.nmuscle)
-        graph = getattr(self, "_graph", None)
-        if graph is None:  # the paths' static arrays, made once
-            graph = self._graph = tuple(PathGraph(
+        if self._graph is None:  # the paths' static arrays, made once
+            self._graph = tuple(PathGraph(
                 ring.indptr, ring.indices, ring.data, inc.indptr, inc.indices, inc.data,
                 self.seg_a, self.seg_b, self.seg_muscle, self.node_muscle))
+        graph = self._graph
         geometry_kernel(graph, eps, np.ascontiguousarray(vert_pos, float),
                         np.ascontiguousarray(vert_vel if with_vel else vert_pos, float),
                         with_vel, pos, vel, u, soft, g, length, rate)

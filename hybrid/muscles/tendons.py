@@ -154,6 +154,7 @@ class Tendons:
         #: ``(npoint,)`` tendon of every point
         self.point_tendon = np.concatenate([via_tendon, np.asarray(wrap_tendon, np.int64)])
         self._wrap_tendon = np.asarray(wrap_tendon[::4], np.int64)
+        self._layout_tuple = None  # the compiled paths' static arrays (_layout)
         self.rest_length = np.zeros(n)
         self.rest_length = self.lengths(np.asarray(rest_node, float).reshape(-1, 3),
                                         self.point_rest)
@@ -206,12 +207,11 @@ class Tendons:
 
     def _layout(self) -> tuple:
         """The paths' static arrays as :func:`tendon_paths` takes them (made once)."""
-        layout = getattr(self, "_layout_tuple", None)
-        if layout is None:
-            layout = self._layout_tuple = tuple(TendonLayout(
+        if self._layout_tuple is None:
+            self._layout_tuple = tuple(TendonLayout(
                 self._seg_start, self._seg_end, self._seg_tendon, self._wrap_span,
                 self._wrap_radius, self._wrap_tendon))
-        return layout
+        return self._layout_tuple
 
     def _wrap_geometry(self, knots, frames):
         """The cylinders' paths now: ``(on (nwrap,), arc,
@@ -677,7 +677,6 @@ def _lateral_reaction(ring_adr, ring_vert, ring_w, vert_vel, scale, k, v, rows, 
                 out[index[i, kk], p] += weight[i, kk] * f[p]
 
 
-# compiled (None without numba: hybrid.elastic.kernels.jit); a callee before its callers
 def _tendon_forces(tension, muscle, point_tendon, pull_node, pull_pts, node, pts):
     """:meth:`Tendons.forces` compiled (the same products)."""
     for i in range(pull_node.shape[0]):
@@ -690,6 +689,7 @@ def _tendon_forces(tension, muscle, point_tendon, pull_node, pull_pts, node, pts
             pts[i, j] = t * pull_pts[i, j]
 
 
+# compiled (None without numba: hybrid.elastic.kernels.jit); a callee before its callers
 _winding2 = jit(_winding2)
 tendon_forces = jit(_tendon_forces)
 _crossing2 = jit(_crossing2)

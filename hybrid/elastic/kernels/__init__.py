@@ -45,8 +45,8 @@ missing, ``backend = "auto"`` falls back to numpy.
 
 from __future__ import annotations
 
-from .bodies import (add_rows, axial_moments, body_motion, body_resultants, body_resultants_rows, com_torques,
-                     cylinder_forces, rigid_points, rigid_velocities, set_rows)
+from .bodies import (add_rows, axial_moments, body_motion, body_resultants, body_resultants_rows,
+                     com_torques, cylinder_forces, rigid_points, rigid_velocities, set_rows)
 from .cells import (cell_forces, local_quads, local_triangles, signed_volumes, slot_forces,
                     worst_step_ratio2)
 from .contacts import (moved_beyond, near_among, near_contacts, penetration, project_contacts,
@@ -75,11 +75,11 @@ def resolve_backend(name: str) -> str:
 
 
 __all__ = ["BACKENDS", "add_rows", "apply_impulse", "available", "axial_moments", "body_motion",
-           "body_resultants", "body_resultants_rows", "cell_forces", "com_torques", "cylinder_forces",
-           "field_cut", "field_gaps", "field_list_holds", "idle_field_args", "idle_triangle_args",
-           "local_quads", "local_triangles", "lu_solve", "moved_beyond", "multirate_step",
-           "near_among", "near_contacts", "penetration", "pose_ahead", "project_contacts",
-           "project_fields",
-           "project_stage", "project_volumes", "resolve_backend", "rigid_points",
-           "rigid_velocities", "set_rows", "signed_volumes", "slab_allowance", "slot_forces", "surface_distances",
-           "winding_numbers", "worst_step_ratio2"]
+           "body_resultants", "body_resultants_rows", "cell_forces", "com_torques",
+           "cylinder_forces", "field_cut", "field_gaps", "field_list_holds", "idle_field_args",
+           "idle_triangle_args", "local_quads", "local_triangles", "lu_solve", "moved_beyond",
+           "multirate_step", "near_among", "near_contacts", "penetration", "pose_ahead",
+           "project_contacts", "project_fields", "project_stage", "project_volumes",
+           "resolve_backend", "rigid_points", "rigid_velocities", "set_rows", "signed_volumes",
+           "slab_allowance", "slot_forces", "surface_distances", "winding_numbers",
+           "worst_step_ratio2"]
