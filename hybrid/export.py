@@ -24,8 +24,9 @@ name otherwise):
                                               insertion)
 ``NAME_MuscleAnalysis_FiberLength.sto``       fibre length, m (the states' one)
 ``NAME_MuscleAnalysis_Length.sto``            musculotendon length, m: the belly's
-                                              path and its tendons' (files with
-                                              ``mtu_length``)
+                                              path (below a fleshy origin's
+                                              ``mtu_top``) and its tendons'
+                                              (files with ``mtu_length``)
 ``NAME_MuscleAnalysis_NormalizedFiberLength.sto`` fibre length over the
                                               optimal fibre length (Hill model; older
                                               files: over the rest length)

@@ -70,8 +70,10 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/muscles/<name>/mtu_length``     (F,) m, the musculotendon length: the
                                    belly's path (``fibre_length`` less its
                                    tendons' stretch) and its tendons' paths,
-                                   as OpenSim's MuscleAnalysis ``Length``
-                                   (files before this field lack it)
+                                   as OpenSim's MuscleAnalysis ``Length``;
+                                   a belly with a fleshy origin (the tissue
+                                   table's ``mtu_top``) counted from that
+                                   height (files before this field lack it)
 ``/muscles/<name>/fibre_length_norm`` (F,) the Hill model's normalised fibre
                                    length (``paper`` model: length / rest
                                    length); ``fibre_velocity_norm``: its rate in

@@ -544,7 +544,7 @@ class SimulatorBase(abc.ABC):
             norm_length, norm_velocity = length / m.rest_length, np.zeros(m.nmuscle)
         meas.update(excitation=excitation, activation=activation,
                     fibre_length_norm=norm_length, fibre_velocity_norm=norm_velocity,
-                    mtu_length=length + m.tendon_rest_total)
+                    mtu_length=m.mtu_lengths(self.state.vert_pos, length))
         fat, constraint = self.torque_parts(frames)
         q, qd, tt = self.angles, self.velocities, self.last_tissue_torques
         muscles_torque = meas["torque"].sum(axis=0)

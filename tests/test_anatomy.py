@@ -232,6 +232,18 @@ def test_bad_tables(tmp_path):
         parse_table({"tissues": [{"label": 1, "name": "b", "kind": "bone"},
                                  {"label": 2, "name": "m", "kind": "muscle", "origin": "b",
                                   "insertion": "b", "order": 9}]})
+    # a fleshy origin's height: on a muscle with an origin bone only
+    bone = {"label": 1, "name": "b", "kind": "bone"}
+    muscle = {"label": 2, "name": "m", "kind": "muscle", "origin": "b", "insertion": "b",
+              "mtu_top": 0.74}
+    assert parse_table({"tissues": [bone, muscle]}).get("m").mtu_top == 0.74
+    with pytest.raises(ValueError, match="only a muscle has 'mtu_top'"):
+        parse_table({"tissues": [dict(bone, mtu_top=0.74)]})
+    with pytest.raises(ValueError, match="give the muscle an 'origin' bone"):
+        parse_table({"tissues": [bone, dict(muscle, origin=None,
+                                            origin_tendon=[["b", [0.0, 0.0, 0.9]]])]})
+    with pytest.raises(ValueError, match="mtu_top"):
+        parse_table({"tissues": [bone, dict(muscle, mtu_top="high")]})
     p = tmp_path / "t.json"
     p.write_text("{not json")
     with pytest.raises(ValueError, match="not valid JSON"):

@@ -143,10 +143,12 @@ def test_tendon_paths_are_myolegs_sites(posed):
     ankle muscles' over their sites on the tibia to the foot; the
     gastrocnemii's heads round the cylinder behind the knee to the femur, the
     rectus femoris' and the three long hamstrings' from their free tops to
-    the pelvis; the hamstrings' from their free lower ends (BELLIES) over
-    MyoLeg's sites, round its cylinders at the condyles. The knee-crossing paths' points on the knee's
-    far side from the belly follow its coupled motions; the ankle muscles'
-    stay fixed."""
+    the pelvis, the sartorius' and tensor fasciae latae's to the anterior
+    iliac spine and crest; the hamstrings' from their free lower ends
+    (BELLIES) over MyoLeg's sites, round its cylinders at the condyles; the
+    tensor fasciae latae's iliotibial tract past the lateral condyle to the
+    tibia. The knee-crossing paths' points on the knee's far side from the
+    belly follow its coupled motions; the ankle muscles' stay fixed."""
     from hybrid.anatomy.phantom import TENDONS, phantom_table
     from hybrid.anatomy.table import TendonWrap
     paths, heads = M.tendon_paths(phantom_table(), *posed)
@@ -154,10 +156,18 @@ def test_tendon_paths_are_myolegs_sites(posed):
     hamstrings = ("biceps_femoris_long", "biceps_femoris_short", "semimembranosus",
                   "semitendinosus")
     assert set(heads) == {"gastrocnemius_medial", "gastrocnemius_lateral", "rectus_femoris",
-                          *hamstrings} - {"biceps_femoris_short"}
+                          "sartorius", "tensor_fasciae_latae", *hamstrings} - {
+                              "biceps_femoris_short"}
     for name in ("rectus_femoris", "biceps_femoris_long", "semimembranosus", "semitendinosus"):
         (top,) = heads.pop(name)  # from the free top to the pelvis (AIIS, ischial tuberosity)
         assert top.bone == "hip_bone" and top.motion is None and top.point[2] > 0.85, name
+    for name in ("sartorius", "tensor_fasciae_latae"):  # to the ASIS and the iliac crest
+        top = heads.pop(name)
+        assert top[-1].bone == "hip_bone" and top[-1].point[2] > 0.95, name
+        assert all(e.motion is None for e in top), name
+    *condyle, gerdy = paths["tensor_fasciae_latae"]  # the iliotibial tract
+    assert all(p.bone == "femur" and p.motion is None for p in condyle)
+    assert gerdy.bone == "tibia" and gerdy.motion == "knee_tibia" and gerdy.point[2] < 0.5
     for name, head in heads.items():  # round the cylinder behind the knee to the femur
         assert isinstance(head[0], TendonWrap) and head[0].bone == "tibia"
         assert head[0].motion is None  # on the belly's side
@@ -263,7 +273,7 @@ def test_the_shipped_myoleg_phantom_is_what_the_generator_makes(shipped):
     vol, table = M.make_myoleg_phantom()
     np.testing.assert_array_equal(vol.labels, shipped[0].labels)
     np.testing.assert_allclose(vol.origin, shipped[0].origin)
-    assert [t.name for t in table.tissues] == [t.name for t in shipped[1].tissues]
+    assert table.to_json() == shipped[1].to_json()  # tendons, architecture, mtu_top too
 
 
 def test_myoleg_phantom_muscles_are_sized_to_their_targets(shipped, posed):
@@ -291,6 +301,51 @@ def test_the_knee_scene_runs_on_it():
         sim.step()
     assert np.degrees(sim.angle) > 20  # the hamstrings flex it
     assert sim.sm.muscles.nmuscle == 28
+
+
+def test_fleshy_origins_leave_the_belly_above_myolegs_origin_out_of_the_mtu(shipped):
+    """The vasti and the ankle's muscles ride on their bones above MyoLeg's
+    single origin sites: their musculotendon length counts from that site's
+    height (``mtu_top``). At rest what it leaves out is the belly's path
+    above that height, cut where a segment crosses it (the polyline's own
+    geometry here); a rigid motion of the whole leg changes none of it; a
+    muscle without one leaves nothing out; the results file's
+    ``mtu_length`` is the belly and tendons less it."""
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    table = shipped[1]
+    tops = {t.name: t.mtu_top for t in table.muscles if t.mtu_top is not None}
+    assert {"vastus_lateralis", "vastus_medialis", "vastus_intermedius",
+            "biceps_femoris_short", "tibialis_anterior"} <= set(tops)
+    assert abs(tops["vastus_lateralis"] - 0.739) < 1e-3  # MyoLeg's vaslat_r origin site
+    sim = make_simulator(load_scene("knee_flexion").with_overrides(duration=0.01))
+    m = sim.sm.muscles
+    rest = sim.sm.cell.vert_rest
+    out = m.fleshy_origin_lengths(rest)
+    node = m.fibres.ring @ rest
+    for name, top in tops.items():
+        i = m.names.index(name)
+        want = 0.0
+        for a, b in zip(m.fibres.seg_a[m.fibres.seg_muscle == i],
+                        m.fibres.seg_b[m.fibres.seg_muscle == i]):
+            pa, pb = node[a], node[b]  # bottom and top of the segment
+            if pa[2] >= top:
+                want += np.linalg.norm(pb - pa)
+            elif pb[2] > top:
+                cut = pa + (top - pa[2]) / (pb[2] - pa[2]) * (pb - pa)
+                want += np.linalg.norm(pb - cut)
+        assert out[i] == pytest.approx(want, abs=1e-12), name
+    assert out[m.names.index("vastus_lateralis")] > 0.1  # 13 cm of fleshy origin
+    others = [i for i, n in enumerate(m.names) if n not in tops]
+    assert np.all(out[others] == 0.0)
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    turned = rest @ np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]).T + [0.1, -0.2, 0.3]
+    np.testing.assert_allclose(m.fleshy_origin_lengths(turned), out, atol=1e-12)
+    sim.step()
+    frame = sim.frame()
+    length = frame["muscle"]["fibre_length"]
+    np.testing.assert_allclose(frame["muscle"]["mtu_length"], length + m.tendon_rest_total
+                               - m.fleshy_origin_lengths(sim.state.vert_pos), atol=1e-12)
 
 
 def test_its_free_ends_need_the_hill_model():

@@ -256,11 +256,12 @@ BELLIES = {"biceps_femoris_long": (0.70, 0.82, "both"),
            "biceps_femoris_short": (0.70, 0.80, "insertion"),
            "semimembranosus": (0.70, 0.82, "both"),
            "semitendinosus": (0.70, 0.82, "both"),
-           "sartorius": (0.58, None, "insertion"),
+           "sartorius": (0.58, None, "both"),
            "gracilis": (0.58, None, "insertion"),
            "rectus_femoris": (None, 0.90, "origin"),
            "vastus_lateralis": (0.64, None, "insertion"),
            "vastus_medialis": (0.62, None, "insertion"),
+           "tensor_fasciae_latae": (None, None, "both"),
            "gastrocnemius_medial": (0.20, 0.44, "origin"),
            "gastrocnemius_lateral": (0.20, 0.44, "origin"),
            **{m: (0.20, None, None) for m in (
@@ -710,6 +711,8 @@ def _belly_keys(name: str, keys: list) -> list:
     if name not in BELLIES:
         return keys
     lo, hi, _ = BELLIES[name]
+    if lo is None and hi is None:  # the drawn extents, only an end freed
+        return keys
     z0, z1 = keys[0][0], keys[-1][0]
     lo, hi = z0 if lo is None else lo, z1 if hi is None else hi
     return [(lo + (k[0] - z0) * (hi - lo) / (z1 - z0), *k[1:]) for k in keys]
@@ -847,7 +850,10 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
       slice, and the knee's fill (:data:`KNEE_FILL`); the skin its outer edge;
     * the table: the tendons MyoLeg's paths past the bellies
       (:func:`tendon_paths`; free ends where :data:`BELLIES` makes them),
-      every muscle's architecture MyoLeg's (:func:`hill_architecture`).
+      every muscle's architecture MyoLeg's (:func:`hill_architecture`), and
+      where a belly's upper end rides on its origin bone above MyoLeg's
+      origin site its ``mtu_top`` (that site's height: the drawn extents
+      are fleshy origins along the bone, MyoLeg's a point).
 
     Deterministic. The drawn phantom's painting (:mod:`hybrid.anatomy.phantom`)
     is reused; only the sources differ."""
@@ -939,6 +945,16 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
                             origin=None if free.get(t.name) in ("origin", "both") else t.origin)
         if t.name in tendons or t.name in heads else t for t in table.tissues),
         coupled_motions=coupled_motions(model, data))
+    # fleshy origins: a belly whose upper end rides on its origin bone above
+    # MyoLeg's (single) origin site there counts its musculotendon length from
+    # that site's height (the vasti on the femur's shaft, 8-13 cm; the ankle's
+    # muscles on the tibia and fibula, 1-6 cm)
+    tops = {t.name: round(float(paths[parts[t.name][0]][0, 2]), 4) for t in table.muscles
+            if t.origin and len(parts.get(t.name, ())) == 1
+            and paths[parts[t.name][0]][0, 2] < belly_keys[t.name][-1][0]}
+    table = dataclasses.replace(table, tissues=tuple(
+        dataclasses.replace(t, mtu_top=tops[t.name]) if t.name in tops else t
+        for t in table.tissues))
     # every muscle's architecture MyoLeg's (F0, optimal fibre length, the
     # normalised fibre length at the standing pose): its hamstrings' optimal
     # lengths (0.12 m the long head's and the semimembranosus') are longer

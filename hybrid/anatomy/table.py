@@ -37,6 +37,14 @@ from the belly's upper (origin) end to the origin's attachment (the
 gastrocnemii's heads over the back of the knee); ``origin`` may then be
 left out.
 
+``mtu_top`` (optional, m): where a belly's upper end rides on its origin
+bone over a length (a fleshy origin: the vasti along the femur's shaft),
+the height at the volume's pose from which its musculotendon length counts
+(``mtu_length`` in results files, OpenSim's MuscleAnalysis ``Length``): a
+musculoskeletal model's single origin site on that bone. The belly's path
+above it is not counted there; the fibre force and its lengths use the
+whole belly either way.
+
 A tendon point or cylinder may move on its bone as a joint turns (OpenSim's
 moving path points, a coupled knee's tibia and patella on a hinged one): a
 trailing name, ``[bone, [x, y, z], motion]`` or ``[bone, [x, y, z], radius,
@@ -221,6 +229,10 @@ class Tissue:
     tendon: tuple | None = _f(None, Maybe(TendonPath()))
     # the same past the origin end, from the belly outward
     origin_tendon: tuple | None = _f(None, Maybe(TendonPath()))
+    # m, a height at the volume's pose: the belly's path above it is its
+    # fleshy origin along its bone, not counted in the musculotendon length
+    # (the reference model's origin site's height); None: the whole belly
+    mtu_top: float | None = _f(None, Maybe(Number(-10.0, 10.0, unit="m")))
 
     @property
     def attachment(self) -> str | None:
@@ -338,6 +350,12 @@ def parse_table(data: dict, source: str = "tissue table") -> TissueTable:
                 raise ValueError(f"{where}: a muscle needs 'origin' and 'insertion' bones "
                                  f"(either may be left out where its tendon, 'origin_tendon' "
                                  f"or 'tendon', is given)")
+            if t.mtu_top is not None and not t.origin:
+                raise ValueError(f"{where}: 'mtu_top' is the height of a fleshy origin's "
+                                 f"reference site on the bone the belly's upper end rides on; "
+                                 f"give the muscle an 'origin' bone or leave 'mtu_top' out")
+        elif t.mtu_top is not None:
+            raise ValueError(f"{where}: only a muscle has 'mtu_top'; leave it out")
         labels.add(t.label)
         names.add(t.name)
         tissues.append(t)

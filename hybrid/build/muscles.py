@@ -149,7 +149,8 @@ def muscle_set(scene, tm, cm, cell_index, chosen: list, active: list, excitation
                         hinges, muscle_bodies, schedule,
                         Contraction(act.c, act.period, act.floor), excitations,
                         ActivationDynamics(act.tau_act, act.tau_deact), hill,
-                        scene.simulation.backend, tendons, vert_frame_body, motions)
+                        scene.simulation.backend, tendons, vert_frame_body, motions,
+                        [tm.table.get(n).mtu_top for n in chosen])
     if hill is not None:
         # the fibres count from the stepped paths' rest lengths (a pulling
         # muscle's nodes over the polygon vertices it owns, FibrePaths) taut

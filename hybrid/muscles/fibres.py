@@ -495,6 +495,11 @@ class FibrePaths:
         """``(nnode, 3)`` the exact ``dL/dP`` per node (:meth:`lengths_and_gradient`)."""
         return self.lengths_and_gradient(vert_pos)[1]
 
+    def segment_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nseg,)`` each segment's length, m (for reports; numpy)."""
+        _, d = self._segments(vert_pos)
+        return np.sqrt(np.einsum("ij,ij->i", d, d))
+
     def lengths(self, vert_pos: np.ndarray) -> np.ndarray:
         """``(nmuscle,)`` path lengths, m."""
         if self.backend == "numba":

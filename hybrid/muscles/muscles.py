@@ -98,6 +98,11 @@ class MuscleSet:
         motions: the coupled motions the tendons' points name, ``[(body,
             joint, angles (rad), affine (k, 12)), ...]``
             (:class:`~hybrid.muscles.motions.MovingPoints`).
+        mtu_top: ``(nmuscle,)`` m or None: per muscle the height at the
+            reference pose above which its belly's path is a fleshy origin
+            along its bone, left out of its musculotendon length
+            (:meth:`fleshy_origin_lengths`; the tissue table's ``mtu_top``;
+            None or NaN: none).
     """
 
     def __init__(self, model: CellModel, names, cell_muscle, cell_axis, active, vert_body,
@@ -105,7 +110,7 @@ class MuscleSet:
                  contraction: Contraction, excitations: Excitations | None = None,
                  dynamics: ActivationDynamics | None = None,
                  hill: HillParameters | None = None, backend: str = "auto", tendons=None,
-                 vert_frame_body=None, motions=()):
+                 vert_frame_body=None, motions=(), mtu_top=None):
         self.model = model
         #: the coupled motions the tendons' points may follow, ``[(body, joint,
         #: angles, affine), ...]`` (:class:`~hybrid.muscles.motions.MovingPoints`)
@@ -265,6 +270,21 @@ class MuscleSet:
         self.last_tendon_loads = np.zeros((npt, 3))
         #: ``(nmuscle,)`` belly path lengths at rest, m
         self.rest_length = self.path_lengths(model.vert_rest)
+        #: ``(nseg,)`` each path segment's share above its muscle's fleshy
+        #: origin height (by rest height, linear along the segment; 0 everywhere
+        #: without ``mtu_top``), or None where no muscle has one
+        self._fleshy_share = None
+        top = np.full(self.nmuscle, np.nan) if mtu_top is None else np.array(
+            [np.nan if z is None else z for z in mtu_top], float)
+        if np.isfinite(top).any():
+            f = self.fibres
+            rest = f.ring @ model.vert_rest
+            lo, hi = rest[f.seg_a, 2], rest[f.seg_b, 2]  # each cell's bottom and top node
+            cut = top[f.seg_muscle]
+            span = hi - lo
+            above = np.clip((hi - cut) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+            self._fleshy_share = np.where(np.isfinite(cut), np.where(
+                span > 0, above, (lo > cut).astype(float)), 0.0)
 
     def _tendons(self, paths) -> Tendons:
         """:class:`Tendons` from ``[(muscle, elements, end), ...]``, each
@@ -627,6 +647,24 @@ class MuscleSet:
             node = self.tendon_ring @ vert_pos
             np.add.at(out, td.muscle, td.lengths(node, tendon_points) - td.rest_length)
         return out
+
+    def fleshy_origin_lengths(self, vert_pos: np.ndarray) -> np.ndarray:
+        """``(nmuscle,)`` m: the length of each belly's path above its fleshy
+        origin height (``mtu_top``; a segment across it counted by the share
+        of its rest height above, exact for the straight segment): what its
+        musculotendon length leaves out of the belly (0 for the others)."""
+        if self._fleshy_share is None:
+            return np.zeros(self.nmuscle)
+        f = self.fibres
+        return np.bincount(f.seg_muscle, self._fleshy_share * f.segment_lengths(vert_pos),
+                           self.nmuscle)
+
+    def mtu_lengths(self, vert_pos: np.ndarray, fibre_length: np.ndarray) -> np.ndarray:
+        """``(nmuscle,)`` m: each musculotendon length, OpenSim's
+        MuscleAnalysis ``Length``: the belly's path below its fleshy origin
+        (:meth:`fleshy_origin_lengths`) and its tendons' paths, from the
+        frame's ``fibre_length`` (:meth:`path_lengths` with the tendons)."""
+        return fibre_length + self.tendon_rest_total - self.fleshy_origin_lengths(vert_pos)
 
     @property
     def tendon_rest_total(self) -> np.ndarray:

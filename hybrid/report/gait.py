@@ -3,7 +3,8 @@
 The scene (``knee_flexion`` by default) is driven by a recorded motion
 (:mod:`hybrid.motion`; its controls file, if given, excites the muscles)
 and, every ``every`` steps, records per muscle its musculotendon length
-(the belly's path plus its tendons', m), its normalised fibre length and
+(the belly's path plus its tendons', m: ``mtu_length``, a fleshy origin
+counted from the tissue table's ``mtu_top``), its normalised fibre length and
 its activation, beside MyoLeg's musculotendon length with the same
 coordinates (myo-sim, its coupled knee posed by
 :func:`hybrid.anatomy.myoleg.set_coupled`; left empty where myo-sim is not
