@@ -274,6 +274,12 @@ def _cmd_report(args) -> int:
                     run_stiffness(args.scenes[0] if args.scenes else "co_contraction", out,
                                   executor=ex, progress=not args.quiet)
                     print(open(f"{out}/stiffness.md").read())
+                elif args.which == "step-size":
+                    from .report.step_size import SCENES, run_step_size
+                    run_step_size(args.scenes or SCENES, out, executor=ex,
+                                  duration=0.05 if args.quick else None,
+                                  progress=not args.quiet)
+                    print(open(f"{out}/step_size.md").read())
                 elif args.which == "error-vs-runtime":
                     from .report.error_runtime import run_sweep
                     from .scene import strict_json
@@ -410,10 +416,14 @@ def build_parser() -> argparse.ArgumentParser:
                         "takes one scene). gait: a recorded motion (--motion, --excitations, "
                         "--motion-convention) run through the scene, each muscle's "
                         "musculotendon length beside MyoLeg's and the tissue's health per frame "
-                        "(gait.csv, health.csv, gait.md, gait.png). Runs go through a process "
-                        "pool or --scheduler.")
+                        "(gait.csv, health.csv, gait.md, gait.png). step-size: each scene "
+                        "(--scenes; default the shipped scenes whose joints move) over its "
+                        "whole run at its shipped dt, dt/2 and dt/4 against dt/8: every "
+                        "joint's angle and the cells' volumes (step_size.csv, table; --quick: "
+                        "0.05 s each). Runs go through a process pool or --scheduler.")
     rp.add_argument("which", choices=("error-vs-runtime", "stability", "isometric",
-                                      "moment-arms", "stiffness", "crease", "gait"))
+                                      "moment-arms", "stiffness", "crease", "gait",
+                                      "step-size"))
     rp.add_argument("--motion", help="gait: the recorded kinematics (.mot, .sto, .csv)")
     rp.add_argument("--excitations", help="gait: its controls (.sto, .mot, .csv)")
     rp.add_argument("--motion-convention", choices=("rajagopal", "gait2392"),

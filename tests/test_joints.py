@@ -136,12 +136,19 @@ def test_knee_extension_scene():
     names = sim.sm.muscles.names
     vl = names.index("vastus_lateralis")
     seen = []
+    fat = sim.sm.cell_kind == "fat"
+    worst = np.zeros(2)  # muscle cells', fat cells' largest volume change
     for i in range(300):
         sim.step()
+        j = np.abs(sim.sm.cell.volumes(sim.state.vert_pos) / sim.sm.cell.cell_volume - 1)
+        worst = np.maximum(worst, (j[~fat].max(), j[fat].max()))
         if i % 25 == 24:
             m = sim.frame(with_positions=False)["muscle"]
             seen.append((m["torque"][vl, 0], m["excursion_arm"][vl, 0], m["tension"][vl]))
     assert np.degrees(sim.angle) < 20.0
+    # held at the stop by ~2.5 kN of quadriceps: every cell keeps its volume
+    # (muscle within 3 %, fat within 5 %: the knee's bounds)
+    assert worst[0] < 0.03 and worst[1] < 0.05, worst
     torque, arm, tension = np.array(seen).T
     assert (torque < 0).all() and (arm < -0.02).all()  # extending, 2-6 cm
     np.testing.assert_allclose(torque, arm * tension, rtol=0.15)

@@ -258,3 +258,27 @@ def test_extrapolated_riding_velocity_removes_the_coupling_lead():
     # past the ramp (50 ms), halving the step cuts the error by more than 3
     # (a first-order error would halve)
     assert np.abs(ext[4:]).max() > 3 * np.abs(ext_half[4:]).max(), (ext, ext_half)
+
+
+def test_step_size_report_measures_the_shipped_step_against_finer_ones(tmp_path):
+    """``hybrid report step-size`` on 50 ms of co_contraction: a row per
+    coarser step, each against dt / 8; the angle errors fall as the step
+    halves (first order: at least 1.5x a halving), the cells' volume
+    changes too; the table says which meet the targets; an unknown scene is
+    refused before any run."""
+    import concurrent.futures as cf
+
+    from hybrid.report.step_size import run_step_size
+    with cf.ThreadPoolExecutor(2) as ex:
+        rows = run_step_size(("co_contraction",), tmp_path, duration=0.05, executor=ex,
+                             progress=False)
+    assert [r["dt"] for r in rows] == pytest.approx([1e-3, 5e-4, 2.5e-4])
+    err = [r["angle_max_deg"] for r in rows]
+    assert err[0] > 1.5 * err[1] > 2.25 * err[2] > 0
+    assert rows[0]["muscle_cell_pct"] > rows[2]["muscle_cell_pct"] > 0
+    assert all(r["meets"] for r in rows)  # co-contracted and held: within 0.01 deg
+    table = (tmp_path / "step_size.md").read_text()
+    assert "| co_contraction | 1 |" in table and table.count("| yes |") == 3
+    assert (tmp_path / "step_size.csv").read_text().count("\n") == 4
+    with pytest.raises(ValueError, match="no_such_scene"):
+        run_step_size(("no_such_scene",), tmp_path / "x", duration=0.05, progress=False)
