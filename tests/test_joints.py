@@ -87,7 +87,7 @@ def test_several_free_joints_coupled_equals_pure(name, steps):
     rad; 1e-8 allowed, far below any discretization error)."""
     sc = load_scene(name).with_overrides(duration=steps * 1e-3)
     h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
-    for _ in range(steps):
+    for _ in range(int(round(sc.simulation.duration / sc.simulation.dt))):
         h.step()
         p.step()
     assert (np.abs(h.angles) > 1e-3).all()  # every joint moved
@@ -205,7 +205,7 @@ def test_leg_swing_scene():
     brake turns the hip back; all three joints move, nothing diverges."""
     sim = HybridSimulator.from_scene(load_scene("leg_swing").with_overrides(duration=0.45))
     hip, knee, ankle = [], [], []
-    for _ in range(450):
+    for _ in range(int(round(0.45 / sim.dt))):
         sim.step()
         q = np.degrees(sim.angles)
         hip.append(q[0]), knee.append(q[1]), ankle.append(q[2])
