@@ -948,7 +948,7 @@ def make_myoleg_phantom(rounds: int = 8, fat_thickness: float = 0.008, model=Non
     # fleshy origins: a belly whose upper end rides on its origin bone above
     # MyoLeg's (single) origin site there counts its musculotendon length from
     # that site's height (the vasti on the femur's shaft, 8-13 cm; the ankle's
-    # muscles on the tibia and fibula, 1-6 cm)
+    # muscles on the tibia and fibula, 0.3-6 cm)
     tops = {t.name: round(float(paths[parts[t.name][0]][0, 2]), 4) for t in table.muscles
             if t.origin and len(parts.get(t.name, ())) == 1
             and paths[parts[t.name][0]][0, 2] < belly_keys[t.name][-1][0]}
