@@ -51,4 +51,4 @@ def test_without_an_output_folder_no_file_is_written(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     s, = run_many([load_scene("single_muscle").with_overrides(duration=0.01)], workers=1,
                   progress=False)
-    assert s["results"] is None and s["steps"] == 10 and list(tmp_path.iterdir()) == []
+    assert s["results"] is None and s["steps"] == 40 and list(tmp_path.iterdir()) == []

@@ -31,6 +31,9 @@ from hybrid.rules import rules_of
 from hybrid.scene import SCENE_DIR, SECTIONS, JointSettings, load_scene, parse_scene
 
 BASE = tomllib.loads((SCENE_DIR / "single_muscle.toml").read_text())
+# the template's step pinned (the bounds below count steps and frames of it)
+BASE["simulation"].update(dt=0.001, substeps=4)
+BASE["output"]["frame_every"] = 5
 #: examples per fuzz test: 40, the same ones every run (CI); set
 #: HYBRID_FUZZ_EXAMPLES=2000 for a long, randomized hunt
 _HUNT = int(os.environ.get("HYBRID_FUZZ_EXAMPLES", "0"))
@@ -348,17 +351,17 @@ def test_a_non_finite_frame_is_never_stored(tmp_path, monkeypatch):
 
     def poisoned(self):
         step(self)
-        if self.steps >= 7:
+        if self.steps >= 27:
             self.last_tissue_torques = np.array([math.nan])
     monkeypatch.setattr(coupling.HybridSimulator, "step", poisoned)
     out = tmp_path / "r.h5"
     s = run_scene(load_scene("single_muscle").with_overrides(duration=0.05), out=out,
                   progress=False)
-    assert "non-finite" in s["error"] and "tissue_torque" in s["error"] and "step 10" in s["error"]
+    assert "non-finite" in s["error"] and "tissue_torque" in s["error"] and "step 40" in s["error"]
     with h5py.File(out, "r") as f:
         assert not f.attrs["complete"] and "tissue_torque" in f.attrs["error"]
         assert np.isfinite(f["joints/knee/tissue_torque"][()]).all()
-        assert f["time"].shape[0] == 2  # frames at steps 0 and 5; the one at 10 is refused
+        assert f["time"].shape[0] == 2  # frames at steps 0 and 20; the one at 40 is refused
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
@@ -384,7 +387,7 @@ def test_json_summary_is_strict(capsys):
                        "--quiet")
     assert rc == 0
     d = json.loads(out, parse_constant=lambda c: pytest.fail(c))
-    assert d["steps"] == 2 and d["stopped_by"] == ""
+    assert d["steps"] == 8 and d["stopped_by"] == ""  # 2 ms at 0.25 ms
 
 
 # -- label volumes and tissue tables -------------------------------------------

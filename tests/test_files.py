@@ -52,7 +52,7 @@ def test_the_settling_steps_count_in_the_work_bound():
 
 def test_run_scene_takes_a_scene_or_its_name(tmp_path):
     by_name = run_scene("single_muscle", progress=False, handle_signals=False)
-    assert by_name["steps"] == 500  # the shipped scene's 0.5 s at 1 ms
+    assert by_name["steps"] == 2000  # the shipped scene's 0.5 s at 0.25 ms
     path = tmp_path / "s.toml"
     path.write_text('[anatomy]\nsource = "single_muscle"\nfat = false\n'
                     '[simulation]\nduration = 0.01\n')

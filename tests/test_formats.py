@@ -418,7 +418,8 @@ def test_progress_bar_shows_on_a_terminal(tmp_path):
     proc.wait(timeout=120)
     os.close(master)
     text = b"".join(chunks).decode(errors="replace")
-    assert proc.returncode == 0 and "\r" in text and "/200 [" in text and "step/s" in text
+    # 0.2 s at the scene's 0.25 ms: 800 steps
+    assert proc.returncode == 0 and "\r" in text and "/800 [" in text and "step/s" in text
 
 
 # -- isometric report ------------------------------------------------------------

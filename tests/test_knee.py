@@ -110,7 +110,7 @@ def test_at_rest_without_activation_or_gravity_nothing_moves():
 @pytest.mark.parametrize("cls", [HybridSimulator, PureSimulator])
 def test_riding_vertices_stay_on_their_bones(cls):
     sim = cls.from_scene(scene("single_muscle"))
-    for _ in range(200):
+    for _ in range(int(round(0.2 / sim.dt))):
         sim.step()
     assert sim.angle > 0.1
     if cls is HybridSimulator:  # mj_step2 integrated after the poses were read
@@ -135,7 +135,7 @@ def test_joint_limit_holds_and_both_solvers_share_the_limit_law():
     sc = scene("single_muscle", duration=0.4).with_joint("knee", range_deg=(-5.0, 30.0))
     h, p = HybridSimulator.from_scene(sc), PureSimulator.from_scene(sc)
     worst, diff = -np.inf, 0.0
-    for _ in range(400):
+    for _ in range(int(round(0.4 / h.dt))):
         h.step()
         p.step()
         worst = max(worst, h.angle)

@@ -62,7 +62,8 @@ def test_paper_parameters_scene_stops_with_the_typed_error():
 
 
 def extreme(**activation):
-    sc = load_scene("single_muscle")
+    # at 1 ms with 4 substeps, four times the scene's step: the cases stress it
+    sc = load_scene("single_muscle").with_overrides(dt=0.001, substeps=4)
     return dataclasses.replace(sc, activation=dataclasses.replace(sc.activation, **activation))
 
 
