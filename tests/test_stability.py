@@ -280,6 +280,10 @@ def test_step_size_report_measures_the_shipped_step_against_finer_ones(tmp_path)
     assert all(r["meets"] for r in rows)  # co-contracted and held: within 0.01 deg
     table = (tmp_path / "step_size.md").read_text()
     assert "| co_contraction | 1 |" in table and table.count("| yes |") == 3
+    assert "* co_contraction: 1 ms" in table
+    from hybrid.report.step_size import largest_meeting
+    rows[1] = dict(rows[1], meets=False)  # dt/2 failing: only dt/4 counts
+    assert largest_meeting(rows) == {"co_contraction": pytest.approx(2.5e-4)}
     assert (tmp_path / "step_size.csv").read_text().count("\n") == 4
     with pytest.raises(ValueError, match="no_such_scene"):
         run_step_size(("no_such_scene",), tmp_path / "x", duration=0.05, progress=False)

@@ -21,7 +21,9 @@ shipped (substeps, sweeps, contact). Measured per run:
 A run meets the targets when its angles are within :data:`TOL_DEG` of the
 reference's and its cells within :data:`BOUNDS` (the knee's: muscle cells 3
 %, fat cells 5 %, every muscle 1 %). Outputs in the directory you name:
-``step_size.csv`` (a row per run, :data:`COLUMNS`) and ``step_size.md``.
+``step_size.csv`` (a row per run, :data:`COLUMNS`) and ``step_size.md``
+(the table, and each scene's largest step that meets the targets with every
+finer one: :func:`largest_meeting`).
 """
 
 from __future__ import annotations
@@ -127,6 +129,20 @@ def _rows(runs: list[dict]) -> list[dict]:
     return rows
 
 
+def largest_meeting(rows: list[dict]) -> dict:
+    """``{scene: dt s or None}``: each scene's largest step whose row meets
+    the targets, and every finer step run meets them too (None: none)."""
+    out = {}
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        best = None
+        for r in sorted((r for r in rows if r["scene"] == scene), key=lambda r: r["dt"]):
+            if not r["meets"]:
+                break
+            best = r["dt"]
+        out[scene] = best
+    return out
+
+
 def run_step_size(scenes=SCENES, out_dir="out/step_size", duration: float | None = None,
                   executor=None, progress: bool = True) -> list[dict]:
     """The runs of the module docstring (``duration``: every scene's run
@@ -168,6 +184,9 @@ def run_step_size(scenes=SCENES, out_dir="out/step_size", duration: float | None
                      f"{r['angle_rms_deg']:.3f} | {r['muscle_cell_pct']:.2f} | "
                      f"{r['fat_cell_pct']:.2f} | {r['muscle_volume_pct']:.3f} | "
                      f"{r['wall_per_sim_s']:.2f} | {'yes' if r['meets'] else 'no'} |")
+    lines += ["", "The largest step that meets the targets:", ""]
+    for scene, step in largest_meeting(rows).items():
+        lines.append(f"* {scene}: " + (f"{1e3 * step:g} ms" if step else "none of those run"))
     (out / "step_size.md").write_text("\n".join(lines) + "\n")
     log.info("step-size: wrote %s", out)
     return rows
