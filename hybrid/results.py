@@ -82,7 +82,11 @@ attributes                         ``schema``, ``schema_version``, ``scene``,
 ``/joints/<joint>`` attributes     ``opensim_name`` (the OpenSim coordinate),
                                    ``point``, ``axis`` (its line at the
                                    reference pose, m), ``body`` (the body it
-                                   moves)
+                                   moves), ``parent`` (that body's parent,
+                                   where it has one) and ``segment_end`` (the
+                                   farthest origin of the bodies it moves, m):
+                                   the render surfaces' fold planes
+                                   (:mod:`hybrid.render.fold`)
 ``/tissue/vert_pos``               (F, nvert, 3) m, float32
 ``/bodies/pos``, ``/bodies/rot``   (F, nbody, 3), (F, nbody, 3, 3)
 static ``/tissue/*``               ``vert_rest``, ``cell_adr``, ``cell_nvert``,
@@ -193,6 +197,7 @@ class ResultsWriter:
         t.attrs["muscle_names"] = json.dumps(sm.muscles.names)
         t.attrs["active_muscles"] = json.dumps([sm.muscles.names[i] for i in sm.muscles.active])
         bones = f.create_group("bones")
+        from .render.fold import segment_end
         from .render.topology import scene_bones, scene_surfaces
         for name, (verts, faces, body) in scene_bones(sm).items():
             g = bones.create_group(name)
@@ -236,6 +241,10 @@ class ResultsWriter:
                 series(f"joints/{h.name}/{q}")
             f[f"joints/{h.name}"].attrs.update(opensim_name=h.opensim, point=h.point,
                                                axis=h.axis, body=sm.body_names[h.body])
+            if h.parent >= 0:  # what the render surfaces' fold planes need
+                f[f"joints/{h.name}"].attrs.update(
+                    parent=sm.body_names[h.parent],
+                    segment_end=segment_end(h.point, sm.body_origin[h.distal]))
         opensim = {t.name: t.opensim for t in sm.tissue.table.muscles}
         for i, m in enumerate(sm.muscles.names):
             for q in MUSCLE_FIELDS + ("volume",):

@@ -436,13 +436,14 @@ def bench_render(nframes: int = 60) -> dict:
     out["smooth_triangles"] = {"skin": len(surf["skin"].faces),
                                "muscles": sum(len(v.faces) for k, v in surf.items() if k != "skin"),
                                "vertices": sum(len(v.vertices) for v in surf.values())}
-    carried = [(topo.binding(n), s.faces) for n, s in surf.items()]
+    bufs = {n: np.empty_like(s.vertices) for n, s in surf.items()}
     best = np.inf
     for _ in range(20):
-        x = frames[_ % len(frames)][0]
+        x, body_pos, body_rot = frames[_ % len(frames)]
         t = time.perf_counter()
-        for b, faces in carried:
-            normals(b.deform(x), faces)
+        folds = topo.fold_frames(body_pos, body_rot)
+        for n, s in surf.items():  # carried, held by the fold planes, and their normals
+            normals(topo.carried(n, x, folds, bufs[n]), s.faces)
         best = min(best, time.perf_counter() - t)
     out["carry_ms"] = 1e3 * best
     return out

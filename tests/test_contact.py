@@ -249,7 +249,11 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     vertices 4.2 mm inside the skin at a 6-cm exclusion, or the apex row 22.6
     mm into the gap between the bones at 4 cm; without the bones' contact 3-4
     vertices of the apex row up to 9 mm inside the tibia); every way none
-    inside a muscle, no cell inverted, the fat's J within [0.85, 1.2]."""
+    inside a muscle, no cell inverted, the fat's J within [0.85, 1.2].
+    The smooth render skin, held by the knee's fold plane
+    (:mod:`hybrid.render.fold`), crosses itself in 34 pairs of triangles
+    there and lies 1.7 mm inside a muscle's render surface at most (294 and
+    3.6 mm carried by the cells alone)."""
     from hybrid.build import assemble
     from hybrid.report.crease import held_scene, measure_held
     sm = assemble(held_scene("knee_flexion", 125.0, "off"))
@@ -267,6 +271,7 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     assert off["skin_in_skin_mm"] < 10.0 and on["skin_in_skin"] == 0, (off, on)
     assert off["skin_in_bone"] > 0 and bones["skin_in_bone"] == 0, (off, bones)
     assert bones["skin_in_skin"] == 0, bones
+    assert bones["render_skin_crossings"] < 100 and bones["render_skin_in_muscle_mm"] < 2.5, bones
 
 
 def test_knee_capsule_is_a_cylinder_on_the_femur():

@@ -551,13 +551,15 @@ def test_glb_animation_carries_the_render_surfaces(knee_run, tmp_path):
     with open_file(knee_run) as f:
         topo = from_results(f)
         x40 = f["tissue/vert_pos"][40].astype(float)
+        folds40 = topo.fold_frames(f["bodies/pos"][40], f["bodies/rot"][40])
+    assert topo.folds  # the knee's fold plane travels with the file
     names = [m.name for m in g.meshes]
     for name in ("skin", "semitendinosus"):
         prim = g.meshes[names.index(name)].primitives[0]
         base = read(prim.attributes.POSITION)
         assert len(base) == len(topo.surfaces[name].vertices)
         moved = base + read(prim.targets[0]["POSITION"])
-        assert np.allclose(moved, topo.binding(name).deform(x40), atol=1e-5)
+        assert np.allclose(moved, topo.carried(name, x40, folds40), atol=1e-5)
 
 
 def test_mesh_sequence_carries_the_render_surfaces(knee_run, tmp_path):
@@ -567,6 +569,7 @@ def test_mesh_sequence_carries_the_render_surfaces(knee_run, tmp_path):
     with open_file(knee_run) as f:
         topo = from_results(f)
         x = f["tissue/vert_pos"][3].astype(float)
+        folds = topo.fold_frames(f["bodies/pos"][3], f["bodies/rot"][3])
     assert main(["render", str(knee_run), "--out", str(tmp_path / "s"), "--mesh-sequence",
                  "--frames", "3", "--quiet"]) == 0
     assert main(["render", str(knee_run), "--out", str(tmp_path / "c"), "--mesh-sequence",
@@ -576,5 +579,5 @@ def test_mesh_sequence_carries_the_render_surfaces(knee_run, tmp_path):
     bones = sum(len(v) for v, _, _ in topo.bones.values())
     assert len(smooth.vertices) == sum(len(s.vertices) for s in topo.surfaces.values()) + bones
     assert len(cells.vertices) < len(smooth.vertices) / 5
-    skin = topo.binding("skin").deform(x)  # the first part written: the skin, carried
+    skin = topo.carried("skin", x, folds)  # the first part written: the skin, carried
     assert np.allclose(np.asarray(smooth.vertices)[:len(skin)], skin, atol=1e-5)

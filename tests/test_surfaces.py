@@ -301,3 +301,102 @@ def test_the_myoleg_leg_draws_myolegs_own_bones_with_the_whole_foot(knee_topolog
     drawn = assemble(load_scene("knee_flexion_drawn"))
     for name, (verts, _, _) in scene_bones(drawn).items():
         np.testing.assert_array_equal(verts, drawn.tissue.bone_meshes[name].vertices)
+
+
+# -- fold planes ----------------------------------------------------------------
+def _plane_case():
+    """A hinge on the x axis at the origin, the parent ``a`` above and the
+    child ``b`` below (its segment 0.4 m down), and the child turned 120 deg
+    so that its segment swings to -y: the concave half is -y."""
+    from hybrid.render import fold
+    planes = fold.planes([("a", "b", np.zeros(3), [1.0, 0.0, 0.0], [0.0, 0.0, -0.4])])
+    rot = np.stack([np.eye(3), _rotation([1.0, 0.0, 0.0], -np.radians(120.0))])
+    return fold, planes, rot
+
+
+def test_fold_plane_holds_each_side_behind_the_bend():
+    fold, planes, rot = _plane_case()
+    assert len(planes) == 1 and np.allclose(planes[0].normal, [0, 0, 1])
+    names, origin = ["a", "b"], np.zeros((2, 3))
+    fr = fold.frames(planes, names, origin, origin, rot)
+    n, m = fr[0, 1], fr[0, 2]
+    assert np.allclose(n, [0, np.sin(np.radians(60)), np.cos(np.radians(60))])  # the bisector
+    assert np.allclose(m, [0, -np.cos(np.radians(60)), np.sin(np.radians(60))])  # the concave half
+    assert fr[0, 3, 0] == 1.0
+    # rest positions: two parent-side, one child-side, one at the plane
+    rest = np.array([[0.0, -0.05, 0.05], [0.0, 0.05, 0.05], [0.0, -0.05, -0.05],
+                     [0.0, -0.05, 0.0]])
+    fb = fold.bind(rest, planes)
+    assert sorted(fb.vert.tolist()) == [0, 1, 2] and np.allclose(fb.side[np.argsort(fb.vert)],
+                                                                 [1, 1, -1])
+    y = np.array([0.03 * m - 0.004 * n,     # parent vertex 4 mm past the plane, concave half
+                  -0.03 * m - 0.004 * n,    # the same on the convex half: left alone
+                  0.03 * m + 0.006 * n,     # child vertex 6 mm onto the parent's side
+                  0.03 * m - 0.004 * n])    # at the apex (rest on the plane): left alone
+    out = fold.apply(y.copy(), fb, fr)
+    assert np.allclose(out[0], 0.03 * m + fold.GAP * n)
+    assert np.allclose(out[2], 0.03 * m - fold.GAP * n)
+    assert np.array_equal(out[[1, 3]], y[[1, 3]])
+    # a vertex already on its own side beyond the gap does not move
+    far = np.array([0.03 * m + 0.01 * n, 0.0 * m, 0.03 * m - 0.01 * n, 0.0 * m])
+    assert np.allclose(fold.apply(far.copy(), fb, fr)[[0, 2]], far[[0, 2]])
+    # a straight joint: no plane acts
+    straight = fold.frames(planes, names, origin, origin, np.stack([np.eye(3)] * 2))
+    assert straight[0, 3, 0] == 0.0
+    assert np.array_equal(fold.apply(y.copy(), fb, straight), y)
+
+
+def test_fold_plane_is_continuous_and_compiled_equals_numpy(rng):
+    """The hold is a continuous map of the vertices (a small move gives a
+    move no larger than a few times it: no jumps at the weights' edges) and
+    the compiled pass is the numpy one."""
+    fold, planes, rot = _plane_case()
+    fr = fold.frames(planes, ["a", "b"], np.zeros((2, 3)), np.zeros((2, 3)), rot)
+    rest = rng.uniform(-0.08, 0.08, size=(4000, 3))
+    fb = fold.bind(rest, planes)
+    y = rng.uniform(-0.08, 0.08, size=(4000, 3))
+    a = fold.apply(y.copy(), fb, fr)
+    ref = fold._apply_py(y.copy(), fb.vert, fb.plane, fb.side, fb.weight, fr, fold.GAP,
+                         fold.CONCAVE)
+    assert np.allclose(a, ref, rtol=0, atol=1e-14) and not np.array_equal(a, y)
+    dy = rng.normal(scale=1e-7, size=y.shape)
+    b = fold.apply(y + dy, fb, fr)
+    assert np.abs(b - a).max() < 10 * np.abs(dy).max()
+
+
+def test_fold_planes_keep_the_rest_pose_and_move_rigidly(knee_topology):
+    """At the reference pose the fold planes move nothing (the rest pose
+    stays exact); bent, cells and bodies turned and shifted together, the
+    held surfaces turn and shift with them."""
+    topo = knee_topology
+    assert [(p.parent, p.child) for p in topo.folds] == [("femur", "tibia")]
+    nb = len(topo.body_names)
+    eye = np.stack([np.eye(3)] * nb)
+    rest = topo.fold_frames(topo.body_origin, eye)
+    for name, surf in topo.surfaces.items():
+        assert np.abs(topo.carried(name, topo.vert_rest, rest) - surf.vertices).max() < 1e-9
+    # the knee bent 100 deg (the tibia's bodies and the cells below the knee
+    # turned about its axis), then everything turned and shifted
+    from hybrid.scene import load_scene
+    from hybrid.build import assemble
+    h = assemble(load_scene("knee_flexion")).first_joint
+    bend = _rotation(h.axis, np.radians(100.0))
+    below = topo.vert_rest[:, 2] < h.point[2]
+    x = topo.vert_rest.copy()
+    x[below] = (x[below] - h.point) @ bend.T + h.point
+    rot = eye.copy()
+    pos = topo.body_origin.copy()
+    for b in (topo.body_names.index("tibia"), topo.body_names.index("foot"),
+              topo.body_names.index("patella")):
+        rot[b] = bend
+        pos[b] = (pos[b] - h.point) @ bend.T + h.point
+    r, t = _rotation([0.3, -1.0, 0.2], 1.1), np.array([0.2, -0.1, 0.4])
+    folds, moved = topo.fold_frames(pos, rot), topo.fold_frames(pos @ r.T + t, r @ rot)
+    assert folds[0, 3, 0] == 1.0
+    held = 0
+    for name in topo.surfaces:
+        y = topo.carried(name, x, folds)
+        held += int(np.count_nonzero(np.abs(y - topo.binding(name).deform(x)).max(axis=1) > 0))
+        z = topo.carried(name, x @ r.T + t, moved)
+        assert np.abs(z - (y @ r.T + t)).max() < 1e-8, name
+    assert held > 0  # the planes acted on this frame

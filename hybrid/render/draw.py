@@ -113,6 +113,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
         smooth = topo.surfaces if surface == "smooth" else {}
         for k in each(frames, "meshes", "frame", progress):
             x = f["tissue/vert_pos"][k].astype(float)
+            folds = topo.fold_frames(f["bodies/pos"][k], f["bodies/rot"][k])
             parts = []
             if len(quads):
                 if colormap == "area":
@@ -125,7 +126,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                 b = topo.binding(SKIN)
                 colours = (cmap.colour_of(b.values(topo.fat_vertex_mean @ vals), colormap)
                            if vals is not None else np.tile([245, 210, 160], (len(b.base), 1)))
-                parts.append(trimesh.Trimesh(b.deform(x), smooth[SKIN].faces,
+                parts.append(trimesh.Trimesh(topo.carried(SKIN, x, folds), smooth[SKIN].faces,
                                              vertex_colors=colours, process=False))
             elif len(quads):
                 verts = x[quads.ravel()]
@@ -137,7 +138,7 @@ def export_mesh_sequence(path, out_dir, colormap: str = "area", fmt: str = "ply"
                 parts.append(trimesh.Trimesh(verts, faces, vertex_colors=colours, process=False))
             for name in topo.muscle_names:
                 if name in smooth:
-                    m = trimesh.Trimesh(topo.binding(name).deform(x), smooth[name].faces,
+                    m = trimesh.Trimesh(topo.carried(name, x, folds), smooth[name].faces,
                                         process=False)
                 else:
                     faces, rings = topo.muscle_surface(name)
@@ -209,9 +210,10 @@ def export_animation(path, out, frames=None, fps=None, surface: str = "smooth") 
     morphs = []
     smooth = topo.surfaces if surface == "smooth" else {}
 
+    folds = [topo.fold_frames(p, r) for p, r in zip(body_pos, body_rot)]
+
     def carried(name):  # (F, n, 3) a render surface over the frames
-        b = topo.binding(name)
-        return np.stack([b.deform(xk) for xk in x])
+        return np.stack([topo.carried(name, xk, fk) for xk, fk in zip(x, folds)])
     quads = topo.skin_quads()
     skin_rgba = (0.96, 0.82, 0.62, 0.35)
     if SKIN in smooth:

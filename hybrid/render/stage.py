@@ -99,8 +99,10 @@ class _Mesh:
     frame's vertices, or ``binding``, a render surface's), its faces, its ids
     in the compiled model."""
 
-    def __init__(self, name: str, faces: np.ndarray, src=None, binding=None):
+    def __init__(self, name: str, faces: np.ndarray, src=None, binding=None, surface=None):
         self.name = name
+        #: the render surface it draws (with ``binding``)
+        self.surface = surface
         self.faces = np.ascontiguousarray(faces, np.int64)
         self.src = src
         self.binding = binding
@@ -145,10 +147,11 @@ class _Mesh:
         self.pos = model.geom_pos[self.geom_id].copy()
         self.rot = _quat_to_mat(model.geom_quat[self.geom_id])
 
-    def points(self, vert_pos: np.ndarray) -> np.ndarray:
-        """This mesh's vertices at the frame ``vert_pos``."""
+    def points(self, topo, vert_pos: np.ndarray, folds: np.ndarray) -> np.ndarray:
+        """This mesh's vertices at the frame ``vert_pos`` (a render surface's
+        held by the frame's fold planes ``folds``, :meth:`Topology.carried`)."""
         if self.binding is not None:
-            return self.binding.deform(vert_pos, self.buf)
+            return topo.carried(self.surface, vert_pos, folds, self.buf)
         return vert_pos[self.src]
 
 
@@ -223,7 +226,7 @@ class Stage:
         for i, name in enumerate(topo.muscle_names):
             if self.smooth and name in topo.surfaces:
                 mesh = _Mesh(f"muscle_{name}", topo.surfaces[name].faces,
-                             binding=topo.binding(name))
+                             binding=topo.binding(name), surface=name)
                 pts = topo.surfaces[name].vertices
             else:
                 faces, rings = topo.muscle_surface(name)
@@ -246,7 +249,8 @@ class Stage:
             self._quads = quads
             self._rest_area = cmap.quad_areas(x0, quads)
             if self.smooth and SKIN in topo.surfaces:
-                skin = _Mesh("skin", topo.surfaces[SKIN].faces, binding=topo.binding(SKIN))
+                skin = _Mesh("skin", topo.surfaces[SKIN].faces, binding=topo.binding(SKIN),
+                             surface=SKIN)
                 skin_rest = topo.surfaces[SKIN].vertices
             else:
                 nq = len(quads)
@@ -421,6 +425,7 @@ class Stage:
             corners[bone] = (c - self._origin_of(self._bone_body[bone])) @ body_rot[b].T \
                 + body_pos[b]
         self._frame_points(vert_pos, corners, body_pos)
+        folds = self.topo.fold_frames(body_pos, body_rot) if self.smooth else None
         ext = None
         for mesh in self._muscles:
             if mesh.binding is None:  # the prism stack: its cap centres appended
@@ -429,11 +434,11 @@ class Stage:
                 ext[-2:] = vert_pos[mesh.rings[0]].mean(0), vert_pos[mesh.rings[1]].mean(0)
                 self._upload(mesh, ext[mesh.src])
             else:
-                self._upload(mesh, mesh.points(vert_pos))
+                self._upload(mesh, mesh.points(self.topo, vert_pos, folds))
         if self._skin is not None:
             self.values = self.colour_values(vert_pos)
             u = None if self.values is None else self.skin_u(self.values)
-            self._upload(self._skin, self._skin.points(vert_pos), u)
+            self._upload(self._skin, self._skin.points(self.topo, vert_pos, folds), u)
         self.mesh_seconds += time.perf_counter() - t
 
     def _origin_of(self, body: str) -> np.ndarray:

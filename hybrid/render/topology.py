@@ -8,7 +8,10 @@ mesh sequences are drawn by the same code either way.
 
 A topology may hold smooth render surfaces (:attr:`Topology.surfaces`, from
 :mod:`hybrid.anatomy.render_surfaces`): each is bound to its tissue's cell
-vertices once (:meth:`Topology.binding`, :mod:`hybrid.render.binding`).
+vertices once (:meth:`Topology.binding`, :mod:`hybrid.render.binding`) and
+held on their side of each bent hinge (:attr:`Topology.folds`,
+:mod:`hybrid.render.fold`): :meth:`Topology.carried` gives a surface at a
+frame, :meth:`Topology.fold_frames` the planes of the frame's body poses.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import scipy.sparse as sp
 
 from ..anatomy.render_surfaces import SKIN, RenderSurface
 from ..anatomy.surface import SKIN_QUAD, prism_rings, tube_faces
+from . import fold
 from .binding import Binding, bind
 
 
@@ -50,6 +54,9 @@ class Topology:
     #: name (``skin`` or a muscle) -> its smooth render surface at rest (none:
     #: only the cells can be drawn)
     surfaces: dict = dataclasses.field(default_factory=dict)
+    #: the moving hinges' fold planes (:mod:`hybrid.render.fold`; none: the
+    #: surfaces are drawn as the cells carry them)
+    folds: list = dataclasses.field(default_factory=list)
 
     def surface_cells(self, name: str) -> np.ndarray:
         """The cells that carry render surface ``name``: the fat cells for the
@@ -65,6 +72,24 @@ class Topology:
             verts = np.unique(np.concatenate([self.cell_vertices(c) for c in cells]))
             self._bindings[name] = bind(self.surfaces[name].vertices, self.vert_rest, verts)
         return self._bindings[name]
+
+    _fold_bindings: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    def fold_frames(self, body_pos: np.ndarray, body_rot: np.ndarray) -> np.ndarray:
+        """The fold planes at a frame's body poses (:func:`hybrid.render.fold.frames`)."""
+        return fold.frames(self.folds, self.body_names, self.body_origin, body_pos, body_rot)
+
+    def carried(self, name: str, vert_pos: np.ndarray, folds: np.ndarray,
+                out: np.ndarray | None = None) -> np.ndarray:
+        """``(n, 3)`` render surface ``name`` at the frame ``vert_pos``: carried
+        by its cells (:meth:`binding`) and held by the frame's fold planes
+        ``folds`` (:meth:`fold_frames`)."""
+        y = self.binding(name).deform(vert_pos, out)
+        if self.folds:
+            if name not in self._fold_bindings:
+                self._fold_bindings[name] = fold.bind(self.surfaces[name].vertices, self.folds)
+            fold.apply(y, self._fold_bindings[name], folds)
+        return y
 
     @functools.cached_property
     def fat_vertex_mean(self) -> sp.csr_matrix:
@@ -114,7 +139,23 @@ def from_results(f) -> Topology:
                     down=np.asarray(json.loads(f.attrs["scene_json"])["body"].get(
                         "gravity_direction", (0.0, 0.0, -1.0)), float),
                     surfaces={name: RenderSurface(name, g["vertices"][()], g["faces"][()])
-                              for name, g in f.get("surfaces", {}).items()})
+                              for name, g in f.get("surfaces", {}).items()},
+                    folds=_file_folds(f))
+
+
+def _file_folds(f) -> list:
+    """The fold planes of a results file's joints (files before the joints'
+    ``parent`` and ``segment_end`` attributes have none)."""
+    return fold.planes([(g.attrs["parent"], g.attrs["body"], g.attrs["point"], g.attrs["axis"],
+                         g.attrs["segment_end"]) for g in f["joints"].values()
+                        if "parent" in g.attrs and "segment_end" in g.attrs])
+
+
+def scene_folds(sm) -> list:
+    """The fold planes of a simulator's moving hinges (those on the world left out)."""
+    return fold.planes([(sm.body_names[h.parent], sm.body_names[h.body], h.point, h.axis,
+                         fold.segment_end(h.point, sm.body_origin[h.distal]))
+                        for h in sm.hinges if h.parent >= 0])
 
 
 def scene_surfaces(scene, muscles, fat: bool) -> dict:
@@ -164,4 +205,4 @@ def from_scene_model(sm, surfaces: bool = True) -> Topology:
                     joint_body={h.name: sm.body_names[h.body] for h in sm.hinges},
                     down=np.asarray(sm.scene.body.gravity_direction, float),
                     surfaces=scene_surfaces(sm.scene, names, bool(np.any(sm.cell_kind == "fat")))
-                    if surfaces else {})
+                    if surfaces else {}, folds=scene_folds(sm))

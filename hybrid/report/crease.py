@@ -7,7 +7,8 @@ The targets of a flexed knee's soft tissue, measured at each angle (120 and
 ``contact_capsule_radius``; :data:`CONTACTS`): the knee is
 driven passively (no muscle active) to the angle over 0.5 s along a smooth
 ramp and held to 0.7 s (:func:`hybrid.report.moment_arms.sweep_scene`), and
-the final pose is probed:
+the final pose is probed; and the scene as it ships (its own excitations and
+contact, the row ``scene``, :data:`AS_SHIPPED`) at its deepest frame:
 
 * **skin in skin**: skin vertices more than 1 mm inside another part of the
   skin (:meth:`hybrid.elastic.contact.TissueContact.penetration`, always
@@ -23,7 +24,9 @@ the final pose is probed:
   (:func:`render_probe`): render skin vertices within 15 cm of the joint
   inside another part of the render skin, or inside a muscle's render
   surface, and the deepest; and how many pairs of its triangles there cut
-  through each other.
+  through each other. The render surfaces are probed as videos draw them:
+  carried by the cells and held by the knee's fold plane
+  (:mod:`hybrid.render.fold`).
 
 Outputs in the directory you name: ``crease.csv`` (a row per angle and
 contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
@@ -31,7 +34,7 @@ contact setting, the columns of :data:`COLUMNS`), ``crease.md`` and
 and the bones (and the capsule, grey) cut by the sagittal plane through
 the knee (:data:`SECTION_X`) at the deepest angle, one panel per contact
 setting.
-Six runs of 0.7 s, ~15 s on 2 cores.
+Six runs of 0.7 s and the scene's own twice, ~40 s on 2 cores.
 """
 
 from __future__ import annotations
@@ -182,20 +185,48 @@ def probe(sim, section_x: float | None = None) -> dict:
     return TissueProbe(sim.sm)(sim, section_x)
 
 
+#: the setting of the row that probes the scene as it ships, at its deepest frame
+AS_SHIPPED = "scene"
+
+
+def _deepest_step(scene: str) -> int:
+    """The step of ``scene`` (as it ships) at which its first joint is bent most."""
+    from ..scene import load_scene
+    from ..solvers import make_simulator
+    sim = make_simulator(load_scene(scene))
+    best, at = -np.inf, 0
+    for k in range(1, int(round(sim.sm.scene.simulation.duration / sim.dt)) + 1):
+        sim.step()
+        if sim.angle > best:
+            best, at = sim.angle, k
+    return at
+
+
 def measure_held(scene: str, setting) -> dict:
-    """One run: ``setting = (angle_deg, contact)``; the probe of its final pose."""
+    """One run: ``setting = (angle_deg, contact)``, the probe of its final
+    pose; or ``(None, AS_SHIPPED)``, of the scene as it ships at its deepest
+    frame (run twice: to find that step, then to it)."""
     from ..solvers import make_simulator
     angle, contact = setting
-    sim = make_simulator(held_scene(scene, angle, contact))
-    for _ in range(int(round(sim.sm.scene.simulation.duration / sim.dt))):
+    if contact == AS_SHIPPED:
+        from ..scene import load_scene
+        sim = make_simulator(load_scene(scene))
+        steps = _deepest_step(scene)
+        angle = None
+    else:
+        sim = make_simulator(held_scene(scene, angle, contact))
+        steps = int(round(sim.sm.scene.simulation.duration / sim.dt))
+    for _ in range(steps):
         sim.step()
+    if angle is None:
+        angle = round(float(np.degrees(sim.angle)), 1)
     from ..render.topology import from_scene_model
     topo = from_scene_model(sim.sm)
-    _, origin, _, _ = sim.body_poses()
+    rot, origin, _, _ = sim.body_poses()
     centre = origin[sim.sm.first_joint.body]
     return dict(angle_deg=float(angle), contact=contact,
                 reached_deg=float(np.degrees(sim.angle)), **probe(sim, SECTION_X),
-                **render_probe(topo, sim.state.vert_pos, centre))
+                **render_probe(topo, sim.state.vert_pos, centre, topo.fold_frames(origin, rot)))
 
 
 def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
@@ -203,16 +234,19 @@ def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
     """The runs of the module docstring, written to ``out_dir``."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    settings = [(float(a), c) for a in angles for c in CONTACTS]
+    settings = [(float(a), c) for a in angles for c in CONTACTS] + [(None, AS_SHIPPED)]
+    order = CONTACTS + (AS_SHIPPED,)
     rows = sorted((r for _, r in each_run(measure_held, scene, settings, "crease", "run",
                                           executor, progress)),
-                  key=lambda r: (r["angle_deg"], CONTACTS.index(r["contact"])))
+                  key=lambda r: (r["contact"] == AS_SHIPPED, r["angle_deg"],
+                                 order.index(r["contact"])))
     with open(out / "crease.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    lines = [f"# Skin and fat in deep flexion ({scene}, held; skin vertices more than "
-             f"{DEPTH_TOL * 1e3:g} mm inside, and the deepest)", "",
+    lines = [f"# Skin and fat in deep flexion ({scene}: held, and as it ships (`scene`) at "
+             f"its deepest frame; skin vertices more than {DEPTH_TOL * 1e3:g} mm inside, and "
+             f"the deepest)", "",
              "| angle (deg) | contact | in skin | in a muscle | in a bone | min J | fat J | "
              "inverted | render skin in skin | render skin in a muscle | render skin "
              "crossings |", "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -228,7 +262,8 @@ def run_crease(scene: str = MAIN_SCENE, out_dir="out/crease", angles=ANGLES_DEG,
     (out / "crease.md").write_text("\n".join(lines) + "\n")
     try:
         _plot_sections(out / "crease_section.png", [r for r in rows
-                                                    if r["angle_deg"] == max(angles)])
+                                                    if r["angle_deg"] == max(angles)
+                                                    and r["contact"] != AS_SHIPPED])
     except ImportError:
         log.warning("matplotlib not installed (pip install matplotlib): no "
                     "crease_section.png")
@@ -281,10 +316,11 @@ def _depth_to(points: np.ndarray, corners: np.ndarray, block: int = 64) -> np.nd
     return out
 
 
-def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
+def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray, folds: np.ndarray,
                  radius: float = RENDER_RADIUS) -> dict:
-    """Whether the smooth render skin (:mod:`hybrid.render.binding`, carried
-    by the frame ``vert_pos``) passes through itself or through the muscles'
+    """Whether the smooth render skin (carried by the frame ``vert_pos`` and
+    held by its fold planes ``folds``, :meth:`hybrid.render.topology.Topology.carried`,
+    as the videos draw it) passes through itself or through the muscles'
     render surfaces within ``radius`` of ``centre`` (the flexed joint's
     centre now), by the simulation mesh's own tests (:func:`probe`):
     ``render_skin_in_skin``, render skin vertices more than
@@ -302,7 +338,7 @@ def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
     from ..elastic.distance import winding
     from ..elastic.geometry import closest_on_triangles, self_intersections, solid_angles
     skin = topo.surfaces[SKIN]
-    y = topo.binding(SKIN).deform(vert_pos)
+    y = topo.carried(SKIN, vert_pos, folds)
     near = np.flatnonzero(np.linalg.norm(y - centre, axis=1) < radius)
     corners = y[skin.faces]
     rest = skin.vertices
@@ -326,7 +362,7 @@ def render_probe(topo, vert_pos: np.ndarray, centre: np.ndarray,
         if name not in topo.surfaces:
             continue
         m = topo.surfaces[name]
-        mc = topo.binding(name).deform(vert_pos)[m.faces]
+        mc = topo.carried(name, vert_pos, folds)[m.faces]
         lo, hi = mc.reshape(-1, 3).min(0), mc.reshape(-1, 3).max(0)
         box = np.flatnonzero(np.all((y[near] >= lo) & (y[near] <= hi), axis=1))
         if not len(box):
