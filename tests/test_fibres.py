@@ -490,3 +490,30 @@ def test_with_myolegs_curves_the_isometric_torque_is_myolegs(tmp_path):
                                           'muscle_model = "hill"\nforce_curves = "myoleg"'))
     with pytest.raises(ValueError, match="force_curves = 'myoleg' needs each pulling muscle"):
         make_simulator(load_scene(str(drawn)))
+
+
+def test_chain_solve_is_the_dense_block_tridiagonal_solve(rng):
+    """The implicit step's chain solver (a path's nodes in a chain: block
+    elimination down it, two right-hand sides at once) against numpy's dense
+    solve of the same block-tridiagonal system; and the chain test itself."""
+    from hybrid.elastic.kernels.jit import available
+    from hybrid.muscles import fibres
+    if not available():
+        pytest.skip("numba not installed")
+    k = 9
+    diag = rng.normal(size=(k, 3, 3))
+    diag = np.einsum("kij,klj->kil", diag, diag) + 3.0 * np.eye(3)  # SPD blocks
+    upper = 0.4 * rng.normal(size=(k, 3, 3))
+    dense = np.zeros((3 * k, 3 * k))
+    for i in range(k):
+        dense[3 * i:3 * i + 3, 3 * i:3 * i + 3] = diag[i]
+        if i + 1 < k:
+            dense[3 * i:3 * i + 3, 3 * i + 3:3 * i + 6] = upper[i]
+            dense[3 * i + 3:3 * i + 6, 3 * i:3 * i + 3] = upper[i].T
+    rhs = rng.normal(size=(k, 3, 2))
+    x = rhs.copy()
+    fibres._chain_solve(diag.copy(), upper, x, k, np.zeros((k, 3, 3)), np.zeros((3, 3)))
+    ref = np.linalg.solve(dense, rhs.reshape(3 * k, 2)).reshape(k, 3, 2)
+    assert np.allclose(x, ref, rtol=0, atol=1e-12)
+    la, lb = np.array([0, 1, 2, 0]), np.array([1, 2, 3, 3])
+    assert fibres._is_chain(la, lb, 0, 3) and not fibres._is_chain(la, lb, 0, 4)

@@ -125,6 +125,193 @@ class PathGraph(NamedTuple):
     node_muscle: np.ndarray
 
 
+def _inverse3(a, out):
+    """``out`` = the inverse of the 3x3 ``a`` (cofactors over the determinant)."""
+    c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
+    c01 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+    c02 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+    r = 1.0 / (a[0, 0] * c00 + a[0, 1] * c01 + a[0, 2] * c02)
+    out[0, 0] = c00 * r
+    out[0, 1] = (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2]) * r
+    out[0, 2] = (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1]) * r
+    out[1, 0] = c01 * r
+    out[1, 1] = (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0]) * r
+    out[1, 2] = (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2]) * r
+    out[2, 0] = c02 * r
+    out[2, 1] = (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1]) * r
+    out[2, 2] = (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]) * r
+
+
+def _chain_solve(diag, upper, x, k, pinv, c):
+    """Solve, in place on ``x (k, 3, ncol)``, the block-tridiagonal system
+    whose 3x3 diagonal blocks are ``diag[:k]`` (overwritten) and whose
+    blocks above the diagonal are ``upper[:k-1]`` (``A[i, i+1]``; below it
+    their transposes): block elimination down the chain, then back
+    substitution (``pinv``, ``c``: scratch, ``(k, 3, 3)`` and ``(3, 3)``)."""
+    ncol = x.shape[2]
+    _inverse3(diag[0], pinv[0])
+    for i in range(1, k):
+        e = upper[i - 1]
+        for p in range(3):  # c = e^T pinv[i-1]
+            for q in range(3):
+                c[p, q] = e[0, p] * pinv[i - 1, 0, q] + e[1, p] * pinv[i - 1, 1, q] \
+                    + e[2, p] * pinv[i - 1, 2, q]
+        for p in range(3):
+            for q in range(3):
+                diag[i, p, q] -= c[p, 0] * e[0, q] + c[p, 1] * e[1, q] + c[p, 2] * e[2, q]
+            for r in range(ncol):
+                x[i, p, r] -= c[p, 0] * x[i - 1, 0, r] + c[p, 1] * x[i - 1, 1, r] \
+                    + c[p, 2] * x[i - 1, 2, r]
+        _inverse3(diag[i], pinv[i])
+    for i in range(k - 1, -1, -1):
+        for r in range(ncol):
+            b0, b1, b2 = x[i, 0, r], x[i, 1, r], x[i, 2, r]
+            if i < k - 1:
+                e = upper[i]
+                for q in range(3):
+                    b0 -= e[0, q] * x[i + 1, q, r]
+                    b1 -= e[1, q] * x[i + 1, q, r]
+                    b2 -= e[2, q] * x[i + 1, q, r]
+            for p in range(3):
+                x[i, p, r] = pinv[i, p, 0] * b0 + pinv[i, p, 1] * b1 + pinv[i, p, 2] * b2
+
+
+def _is_chain(seg_la, seg_lb, s0, s1):
+    """Whether a muscle's segments ``s0:s1`` each join consecutive nodes."""
+    for s in range(s0, s1):
+        if abs(seg_la[s] - seg_lb[s]) != 1:
+            return False
+    return True
+
+
+_inverse3 = jit(_inverse3, inline=True)
+_chain_solve = jit(_chain_solve)
+_is_chain = jit(_is_chain, inline=True)
+
+
+def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k,
+                  anchor_vel, sc):
+    """:func:`_implicit_kernel` for solved muscle ``j`` whose path is a chain
+    (each segment joins consecutive nodes): the same system, its geometric
+    stiffness block-tridiagonal and the damping and force-length terms one
+    rank-one term ``rank1 g g^T``, solved by :func:`_chain_solve` for the
+    right-hand side and for ``g`` together and combined by Sherman and
+    Morrison's formula (~k 3x3 products where the dense solve took ~(3k)^3;
+    the same solution to round-off). ``sc``: work arrays, the geometric
+    stiffness' diagonal and upper blocks ``(kmax, 3, 3)``, the system's, the
+    right-hand side with ``g`` beside it ``(kmax, 3, 2)``, the solver's
+    scratch ``(kmax, 3, 3)`` and ``(3, 3)``, the nodes' ``g``, velocities and
+    anchor loads ``(kmax, 3)``."""
+    (order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr, ring_vert, ring_w,
+     move_w) = layout
+    g, u, soft, rate_ref, rate_ext, tension, damping, stiffness = loads
+    m = order[j]
+    n0, n1 = node_adr[j], node_adr[j + 1]
+    k = n1 - n0
+    t = tension[m]
+    dkg, ekg, dsys, esys, x, pinv, cs, gv, vp, kav = sc
+    dkg[:k] = 0.0
+    ekg[:k] = 0.0
+    for s in range(seg_adr[j], seg_adr[j + 1]):
+        a, b = seg_la[s], seg_lb[s]
+        lo = min(a, b)
+        c_l = t / soft[s]
+        for p in range(3):
+            for q in range(3):
+                e = c_l * ((1.0 if p == q else 0.0) - u[s, p] * u[s, q])
+                dkg[a, p, q] += e
+                dkg[b, p, q] += e
+                ekg[lo, p, q] -= e
+    for i in range(k):
+        nn = nodes[n0 + i]
+        for p in range(3):
+            kav[i, p] = 0.0
+            gv[i, p] = g[nn, p]
+            vp[i, p] = 0.0
+        if node_mass[nn] > 0.0:
+            for p in range(3):
+                for q in range(3):
+                    e = t * anchor_k[nn, p, q]
+                    dkg[i, p, q] += e
+                    kav[i, p] += e * anchor_vel[nn, q]
+        for r in range(ring_adr[nn], ring_adr[nn + 1]):
+            v = ring_vert[r]
+            for p in range(3):
+                vp[i, p] += ring_w[r] * vert_vel[v, p]
+    c = damping[m]
+    kl = max(stiffness[m], 0.0)
+    rank1 = h * h * kl + h * c
+    gvp = 0.0
+    for i in range(k):
+        gvp += gv[i, 0] * vp[i, 0] + gv[i, 1] * vp[i, 1] + gv[i, 2] * vp[i, 2]
+    base = h * c * rate_ref[m] - rank1 * rate_ext[m] - rank1 * gvp
+    finite = True
+    for i in range(k):
+        held = node_mass[nodes[n0 + i]] <= 0.0
+        for p in range(3):
+            kv = dkg[i, p, 0] * vp[i, 0] + dkg[i, p, 1] * vp[i, 1] + dkg[i, p, 2] * vp[i, 2]
+            if i + 1 < k:
+                kv += ekg[i, p, 0] * vp[i + 1, 0] + ekg[i, p, 1] * vp[i + 1, 1] \
+                    + ekg[i, p, 2] * vp[i + 1, 2]
+            if i > 0:
+                kv += ekg[i - 1, 0, p] * vp[i - 1, 0] + ekg[i - 1, 1, p] * vp[i - 1, 1] \
+                    + ekg[i - 1, 2, p] * vp[i - 1, 2]
+            x[i, p, 0] = 0.0 if held else base * gv[i, p] + h * h * (kav[i, p] - kv)
+            x[i, p, 1] = 0.0 if held else gv[i, p]
+            for q in range(3):
+                dsys[i, p, q] = (1.0 if p == q else 0.0) if held else h * h * dkg[i, p, q] + (
+                    node_mass[nodes[n0 + i]] if p == q else 0.0)
+                nxt_held = i + 1 < k and node_mass[nodes[n0 + i + 1]] <= 0.0
+                esys[i, p, q] = 0.0 if (held or nxt_held or i + 1 >= k) else h * h * ekg[i, p, q]
+                if not np.isfinite(dsys[i, p, q]) or not np.isfinite(esys[i, p, q]):
+                    finite = False
+            if not np.isfinite(x[i, p, 0]):
+                finite = False
+    if not finite:
+        return  # blown up: the step's divergence check names it
+    _chain_solve(dsys, esys, x, k, pinv, cs)
+    uy = 0.0
+    uz = 0.0
+    for i in range(k):
+        for p in range(3):
+            w = 0.0 if node_mass[nodes[n0 + i]] <= 0.0 else gv[i, p]
+            uy += w * x[i, p, 0]
+            uz += w * x[i, p, 1]
+    coef = rank1 * uy / (1.0 + rank1 * uz)
+    for i in range(k):  # d = y - coef z, kept in column 0
+        for p in range(3):
+            x[i, p, 0] -= coef * x[i, p, 1]
+    g_v1 = rate_ext[m]
+    for i in range(k):
+        for p in range(3):
+            g_v1 += gv[i, p] * (vp[i, p] + x[i, p, 0])
+    dt = h * kl * g_v1 + c * (g_v1 - rate_ref[m])
+    extra_t[m] = dt
+    rate_out[m] = g_v1
+    for i in range(k):
+        nn = nodes[n0 + i]
+        for p in range(3):
+            f = 0.0
+            for q in range(3):
+                f += dkg[i, p, q] * (vp[i, q] + x[i, q, 0])
+                if i + 1 < k:
+                    f += ekg[i, p, q] * (vp[i + 1, q] + x[i + 1, q, 0])
+                if i > 0:
+                    f += ekg[i - 1, q, p] * (vp[i - 1, q] + x[i - 1, q, 0])
+            extra_f[nn, p] = -(h * (f - kav[i, p]) + dt * gv[i, p])
+        for r in range(ring_adr[nn], ring_adr[nn + 1]):
+            v = ring_vert[r]
+            w = move_w[r]
+            if w != 0.0:
+                for p in range(3):
+                    dv = w * x[i, p, 0]
+                    vert_vel[v, p] += dv
+                    vert_pos[v, p] += h * dv
+
+
+_chain_muscle = jit(_chain_muscle)
+
+
 def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k,
                      anchor_vel):
     """:meth:`FibrePaths.implicit_step` compiled (``layout``: a
@@ -137,11 +324,22 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
     (order, node_adr, nodes, seg_adr, seg_la, seg_lb, node_mass, ring_adr, ring_vert, ring_w,
      move_w) = layout
     g, u, soft, rate_ref, rate_ext, tension, damping, stiffness = loads
+    kmax = 1
+    for j in range(order.shape[0]):
+        kmax = max(kmax, node_adr[j + 1] - node_adr[j])
+    # _chain_muscle's work arrays, made once a call
+    chain = (np.zeros((kmax, 3, 3)), np.zeros((kmax, 3, 3)), np.zeros((kmax, 3, 3)),
+             np.zeros((kmax, 3, 3)), np.zeros((kmax, 3, 2)), np.zeros((kmax, 3, 3)),
+             np.zeros((3, 3)), np.zeros((kmax, 3)), np.zeros((kmax, 3)), np.zeros((kmax, 3)))
     for j in range(order.shape[0]):
         m = order[j]
         n0, n1 = node_adr[j], node_adr[j + 1]
         k = n1 - n0
         nd = 3 * k
+        if _is_chain(seg_la, seg_lb, seg_adr[j], seg_adr[j + 1]):
+            _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rate_out,
+                          anchor_k, anchor_vel, chain)
+            continue
         kg = np.zeros((nd, nd))
         t = tension[m]
         for s in range(seg_adr[j], seg_adr[j + 1]):
@@ -540,7 +738,9 @@ class FibrePaths:
         rate the damping is relative to (``(nmuscle,)``; default the rate at
         the step's start; the simulators pass the rate ``g . v1 + e`` the last
         step left, see :meth:`hybrid.muscles.MuscleSet.fibre_implicit`), bone-riding nodes
-        held. One small dense solve per muscle, in turn (a loop over the few
+        held. One small solve per muscle, in turn (compiled: block-tridiagonal
+        elimination and a rank-one correction where the path is a chain, as
+        every shipped one is, :func:`_chain_muscle`; else dense; a loop over the few
         active muscles, not over cells); the muscles' polygons share no vertex
         (:func:`_own_vertices`), so the solves are independent but for the
         cells between them. Each node's ``v1 - v'`` goes to its free vertices
