@@ -274,6 +274,22 @@ def test_filled_knee_keeps_its_skin_out_of_the_joint():
     assert bones["render_skin_crossings"] < 100 and bones["render_skin_in_muscle_mm"] < 2.5, bones
 
 
+@pytest.mark.slow
+def test_render_skin_at_the_main_jobs_deepest_frame():
+    """``hybrid report crease``'s ``scene`` row: the main job as it ships, at
+    its deepest frame (136 deg, the end stop). Its render skin, held by the
+    knee's fold plane, crosses itself in 93 pairs of triangles within 15 cm
+    of the knee and lies 1.1 mm inside a muscle's render surface at most
+    (carried by the cells alone, from its results file: 405 pairs, 222
+    vertices up to 20 mm inside a muscle); no cell inverted."""
+    from hybrid.data import MAIN_SCENE
+    from hybrid.report.crease import AS_SHIPPED, measure_held
+    r = measure_held(MAIN_SCENE, (None, AS_SHIPPED))
+    assert r["contact"] == AS_SHIPPED and r["reached_deg"] > 135.0, r
+    assert r["inverted"] == 0
+    assert r["render_skin_crossings"] < 200 and r["render_skin_in_muscle_mm"] < 2.5, r
+
+
 def test_knee_capsule_is_a_cylinder_on_the_femur():
     """``contact_capsule_radius``: the bones' contact gets one more obstacle,
     on the knee's parent body (the femur), whose field is the cylinder's
