@@ -602,8 +602,9 @@ def main(argv=None) -> int:
     if render:
         t = render["smooth_triangles"]
         print(f"rendering 640x480, the leg as its render surfaces (skin {t['skin']} triangles, "
-              f"muscles {t['muscles']}, {t['vertices']} vertices; carried by the cells in "
-              f"{render['carry_ms']:.2f} ms a frame, surfaces and normals) or as its cells "
+              f"muscles {t['muscles']}, {t['vertices']} vertices; carried by the cells and held "
+              f"by the fold planes in {render['carry_ms']:.2f} ms a frame, surfaces and normals) "
+              f"or as its cells "
               f"({render['triangles']} triangles), all meshes updated every frame:")
         for key, r in render.items():
             if isinstance(r, dict) and "fps" in r:
