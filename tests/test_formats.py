@@ -581,3 +581,29 @@ def test_mesh_sequence_carries_the_render_surfaces(knee_run, tmp_path):
     assert len(cells.vertices) < len(smooth.vertices) / 5
     skin = topo.carried("skin", x, folds)  # the first part written: the skin, carried
     assert np.allclose(np.asarray(smooth.vertices)[:len(skin)], skin, atol=1e-5)
+
+
+def test_results_file_carries_the_fold_planes(knee_run, tmp_path):
+    """A results file keeps what the render surfaces' fold planes need (the
+    joints' parents and segment ends): read back, the knee's plane is the
+    simulator's; a file written before those attributes draws without one."""
+    import shutil
+    import h5py
+    from hybrid.build import assemble
+    from hybrid.render.topology import from_results, scene_folds
+    from hybrid.results import open_file
+    from hybrid.scene import load_scene
+    with open_file(knee_run) as f:
+        got = from_results(f).folds
+    want = scene_folds(assemble(load_scene("knee_flexion")))
+    assert [(p.parent, p.child) for p in got] == [(p.parent, p.child) for p in want] != []
+    for a, b in zip(got, want):
+        assert np.allclose(a.point, b.point) and np.allclose(a.normal, b.normal)
+    old = tmp_path / "old.h5"
+    shutil.copy(knee_run, old)
+    with h5py.File(old, "a") as f:
+        for g in f["joints"].values():
+            for name in ("parent", "segment_end"):
+                g.attrs.pop(name, None)
+    with open_file(old) as f:
+        assert from_results(f).folds == []
