@@ -176,6 +176,21 @@ def _chain_solve(diag, upper, x, k, pinv, c):
                 x[i, p, r] = pinv[i, p, 0] * b0 + pinv[i, p, 1] * b1 + pinv[i, p, 2] * b2
 
 
+def _move_ring(ring_adr, ring_vert, move_w, node, d0, d1, d2, h, vert_pos, vert_vel):
+    """A node's velocity change ``(d0, d1, d2)`` onto its polygon's free
+    vertices (each by its share ``move_w``; positions by ``h`` times it)."""
+    for r in range(ring_adr[node], ring_adr[node + 1]):
+        w = move_w[r]
+        if w != 0.0:
+            v = ring_vert[r]
+            vert_vel[v, 0] += w * d0
+            vert_vel[v, 1] += w * d1
+            vert_vel[v, 2] += w * d2
+            vert_pos[v, 0] += h * (w * d0)
+            vert_pos[v, 1] += h * (w * d1)
+            vert_pos[v, 2] += h * (w * d2)
+
+
 def _is_chain(seg_la, seg_lb, s0, s1):
     """Whether a muscle's segments ``s0:s1`` each join consecutive nodes."""
     for s in range(s0, s1):
@@ -187,6 +202,7 @@ def _is_chain(seg_la, seg_lb, s0, s1):
 _inverse3 = jit(_inverse3, inline=True)
 _chain_solve = jit(_chain_solve)
 _is_chain = jit(_is_chain, inline=True)
+_move_ring = jit(_move_ring, inline=True)
 
 
 def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rate_out, anchor_k,
@@ -281,15 +297,13 @@ def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rat
     for i in range(k):  # d = y - coef z, kept in column 0
         for p in range(3):
             x[i, p, 0] -= coef * x[i, p, 1]
-    g_v1 = rate_ext[m]
+    rate_out[m] = rate_ext[m]  # the rate g . v1 + e, then the tension it adds
     for i in range(k):
         for p in range(3):
-            g_v1 += gv[i, p] * (vp[i, p] + x[i, p, 0])
-    dt = h * kl * g_v1 + c * (g_v1 - rate_ref[m])
-    extra_t[m] = dt
-    rate_out[m] = g_v1
-    for i in range(k):
-        nn = nodes[n0 + i]
+            rate_out[m] += gv[i, p] * (vp[i, p] + x[i, p, 0])
+    extra_t[m] = h * kl * rate_out[m] + c * (rate_out[m] - rate_ref[m])
+    dt = extra_t[m]
+    for i, nn in enumerate(nodes[n0:n1]):  # the nodes' forces and velocities
         for p in range(3):
             f = 0.0
             for q in range(3):
@@ -299,14 +313,8 @@ def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rat
                 if i > 0:
                     f += ekg[i - 1, q, p] * (vp[i - 1, q] + x[i - 1, q, 0])
             extra_f[nn, p] = -(h * (f - kav[i, p]) + dt * gv[i, p])
-        for r in range(ring_adr[nn], ring_adr[nn + 1]):
-            v = ring_vert[r]
-            w = move_w[r]
-            if w != 0.0:
-                for p in range(3):
-                    dv = w * x[i, p, 0]
-                    vert_vel[v, p] += dv
-                    vert_pos[v, p] += h * dv
+        _move_ring(ring_adr, ring_vert, move_w, nn, x[i, 0, 0], x[i, 1, 0], x[i, 2, 0], h,
+                   vert_pos, vert_vel)
 
 
 _chain_muscle = jit(_chain_muscle)
@@ -415,14 +423,8 @@ def _implicit_kernel(layout, loads, h, vert_pos, vert_vel, extra_f, extra_t, rat
                 for q in range(nd):
                     f += kg[3 * i + p, q] * (vp[q] + d[q])
                 extra_f[nn, p] = -(h * (f - ka_v[3 * i + p]) + dt * gv[3 * i + p])
-            for r in range(ring_adr[nn], ring_adr[nn + 1]):
-                v = ring_vert[r]
-                w = move_w[r]
-                if w != 0.0:
-                    for p in range(3):
-                        dv = w * d[3 * i + p]
-                        vert_vel[v, p] += dv
-                        vert_pos[v, p] += h * dv
+            _move_ring(ring_adr, ring_vert, move_w, nn, d[3 * i], d[3 * i + 1], d[3 * i + 2], h,
+                       vert_pos, vert_vel)
 
 
 def _geometry_kernel(graph, seg_eps, vert_pos, vert_vel, with_vel, node_pos, node_vel, u, soft,
