@@ -7,13 +7,13 @@ lie up to ~2 cm outside or inside the coarse cells (the marching-cubes
 surface of the fine label volume against the cells' inscribed polygons),
 so in deep flexion the two sides' render skins pass through each other by
 as much. Character riggers solve this with a collision plane at the crease;
-this module is that plane, one per moving hinge, computed from the bodies'
-poses each frame:
+this module is that plane, one per moving hinge whose child segment has a
+length (:func:`planes`), computed from the bodies' poses each frame:
 
 * **the plane**: through the joint's axis, halfway between its parent's and
   its child's sides. At the reference pose its normal ``n0`` is the child
-  segment's direction towards the joint (the joint's point minus the
-  distal bodies' centre of mass, made perpendicular to the axis); a frame
+  segment's direction towards the joint (from the farthest origin of the
+  bodies the hinge moves, made perpendicular to the axis); a frame
   turns ``n0`` with the parent and with the child, and the plane's normal
   is their mean, ``n = unit(R_p n0 + R_c n0)`` (the bisector of the bend);
 * **the sides**: a render vertex belongs to the parent's side or the child's
