@@ -65,7 +65,7 @@ BEND_MIN = np.radians(45.0)
 GAP = 0.001
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class FoldPlane:
     """One hinge's plane at the reference pose: the bodies on either side
     (by name), a point on the axis and the unit normal ``n0`` towards the
