@@ -197,8 +197,7 @@ class ResultsWriter:
         t.attrs["muscle_names"] = json.dumps(sm.muscles.names)
         t.attrs["active_muscles"] = json.dumps([sm.muscles.names[i] for i in sm.muscles.active])
         bones = f.create_group("bones")
-        from .render.fold import segment_end
-        from .render.topology import scene_bones, scene_surfaces
+        from .render.topology import fold_joints, scene_bones, scene_surfaces
         for name, (verts, faces, body) in scene_bones(sm).items():
             g = bones.create_group(name)
             g["vertices"] = verts
@@ -236,15 +235,15 @@ class ResultsWriter:
             self._series[name] = h5py.Dataset(h5d.create(groups[group].id, leaf.encode(), tid,
                                                          space, dcpl=dcpl))
         series("time")
+        folds = fold_joints(sm)
         for h in sm.hinges:
             for q in JOINT_FIELDS:
                 series(f"joints/{h.name}/{q}")
             f[f"joints/{h.name}"].attrs.update(opensim_name=h.opensim, point=h.point,
                                                axis=h.axis, body=sm.body_names[h.body])
-            if h.parent >= 0:  # what the render surfaces' fold planes need
-                f[f"joints/{h.name}"].attrs.update(
-                    parent=sm.body_names[h.parent],
-                    segment_end=segment_end(h.point, sm.body_origin[h.distal]))
+            if h.name in folds:  # what the render surfaces' fold planes need
+                parent, _, _, _, end = folds[h.name]
+                f[f"joints/{h.name}"].attrs.update(parent=parent, segment_end=end)
         opensim = {t.name: t.opensim for t in sm.tissue.table.muscles}
         for i, m in enumerate(sm.muscles.names):
             for q in MUSCLE_FIELDS + ("volume",):

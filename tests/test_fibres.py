@@ -517,3 +517,51 @@ def test_chain_solve_is_the_dense_block_tridiagonal_solve(rng):
     assert np.allclose(x, ref, rtol=0, atol=1e-12)
     la, lb = np.array([0, 1, 2, 0]), np.array([1, 2, 3, 3])
     assert fibres._is_chain(la, lb, 0, 3) and not fibres._is_chain(la, lb, 0, 4)
+
+
+def test_chain_and_dense_implicit_solves_agree():
+    """The implicit kernel's two solves on the same muscles: the knee's
+    pulling paths as they are (chains: the block solve) and with each
+    muscle's nodes renumbered so no segment joins consecutive ones (the
+    dense solve), from the same state: the same velocities, forces, extra
+    tensions and rates to round-off."""
+    if not available():
+        pytest.skip("numba not installed")
+    from hybrid.muscles import fibres as F
+    from hybrid.scene import load_scene
+    from hybrid.solvers import make_simulator
+    sim = make_simulator(load_scene("knee_flexion"))
+    for _ in range(60):  # the hamstrings pulling, the knee moving
+        sim.step()
+    fp, st = sim.sm.muscles.fibres, sim.state
+    _, _, path = fp.geometry(st.vert_pos, st.vert_vel)
+    kk = fp._kernel
+    lay = F.FibreLayout(*kk["layout"])
+    order, node_adr, seg_adr = lay.order, lay.node_adr, lay.seg_adr
+    nodes, la, lb = lay.nodes.copy(), lay.seg_la.copy(), lay.seg_lb.copy()
+    for j in range(len(order)):  # evens first, then odds: neighbours never consecutive
+        n0, n1 = node_adr[j], node_adr[j + 1]
+        perm = np.r_[np.arange(0, n1 - n0, 2), np.arange(1, n1 - n0, 2)]
+        new = np.empty_like(perm)
+        new[perm] = np.arange(len(perm))
+        nodes[n0:n1] = lay.nodes[n0:n1][perm]
+        s = slice(seg_adr[j], seg_adr[j + 1])
+        la[s], lb[s] = new[lay.seg_la[s]], new[lay.seg_lb[s]]
+        assert not F._is_chain(la, lb, seg_adr[j], seg_adr[j + 1])
+    dense = lay._replace(nodes=nodes, seg_la=la, seg_lb=lb)
+    m = sim.sm.muscles.nmuscle
+    tension = np.full(m, 400.0)
+    loads = F.FibreLoads(path["g"], np.ascontiguousarray(path["u"][kk["segs"]]),
+                         np.ascontiguousarray(path["length"][kk["segs"]]), np.zeros(m),
+                         np.zeros(m), tension, np.full(m, 30.0), np.full(m, 2000.0))
+    nnode = len(path["g"])
+    anchor = (np.zeros((nnode, 3, 3)), np.zeros((nnode, 3)))
+    out = []
+    for layout in (lay, dense):
+        pos, vel = st.vert_pos.copy(), st.vert_vel.copy()
+        ef, et, rate = np.zeros((nnode, 3)), np.zeros(m), np.zeros(m)
+        F.implicit_kernel(tuple(layout), tuple(loads), 1e-3, pos, vel, ef, et, rate, *anchor)
+        out.append((pos, vel, ef, et, rate))
+    for a, b in zip(*out):
+        assert np.allclose(a, b, rtol=1e-9, atol=1e-12)
+    assert np.abs(out[0][1] - st.vert_vel).max() > 0  # the solve moved the vertices

@@ -264,6 +264,8 @@ def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rat
     finite = True
     for i in range(k):
         held = node_mass[nodes[n0 + i]] <= 0.0
+        # the coupling to the next node, none where either is held
+        coupled = i + 1 < k and not held and node_mass[nodes[n0 + i + 1]] > 0.0
         for p in range(3):
             kv = dkg[i, p, 0] * vp[i, 0] + dkg[i, p, 1] * vp[i, 1] + dkg[i, p, 2] * vp[i, 2]
             if i + 1 < k:
@@ -277,8 +279,7 @@ def _chain_muscle(layout, loads, h, j, vert_pos, vert_vel, extra_f, extra_t, rat
             for q in range(3):
                 dsys[i, p, q] = (1.0 if p == q else 0.0) if held else h * h * dkg[i, p, q] + (
                     node_mass[nodes[n0 + i]] if p == q else 0.0)
-                nxt_held = i + 1 < k and node_mass[nodes[n0 + i + 1]] <= 0.0
-                esys[i, p, q] = 0.0 if (held or nxt_held or i + 1 >= k) else h * h * ekg[i, p, q]
+                esys[i, p, q] = h * h * ekg[i, p, q] if coupled else 0.0
                 if not np.isfinite(dsys[i, p, q]) or not np.isfinite(esys[i, p, q]):
                     finite = False
             if not np.isfinite(x[i, p, 0]):

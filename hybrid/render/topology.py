@@ -151,11 +151,19 @@ def _file_folds(f) -> list:
                         if "parent" in g.attrs and "segment_end" in g.attrs])
 
 
+def fold_joints(sm) -> dict:
+    """``{joint: (parent body, child body, point, axis, segment end)}``: what
+    the fold planes of a simulator's moving hinges are made from
+    (:func:`hybrid.render.fold.planes`; a results file stores it per joint),
+    the hinges on the world left out."""
+    return {h.name: (sm.body_names[h.parent], sm.body_names[h.body], h.point, h.axis,
+                     fold.segment_end(h.point, sm.body_origin[h.distal]))
+            for h in sm.hinges if h.parent >= 0}
+
+
 def scene_folds(sm) -> list:
-    """The fold planes of a simulator's moving hinges (those on the world left out)."""
-    return fold.planes([(sm.body_names[h.parent], sm.body_names[h.body], h.point, h.axis,
-                         fold.segment_end(h.point, sm.body_origin[h.distal]))
-                        for h in sm.hinges if h.parent >= 0])
+    """The fold planes of a simulator's moving hinges (:func:`fold_joints`)."""
+    return fold.planes(list(fold_joints(sm).values()))
 
 
 def scene_surfaces(scene, muscles, fat: bool) -> dict:
